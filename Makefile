@@ -1,0 +1,36 @@
+# Thermal Twin: two commands for users (make demo, make test), the rest for developers.
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+DEMO_OUT ?= out/facade
+
+.PHONY: venv test demo demo-real lint extension samples bench clean
+
+venv: $(STAMP)
+
+# Re-run pip whenever the pins change; pip is a no-op when everything is already there.
+$(STAMP): requirements.txt
+	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Thermal Twin needs Python 3.11 (the bpy module pins it), found " + sys.version' 
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $@
+
+test: venv
+	$(VPY) -m pytest
+
+lint: venv
+	$(VENV)/bin/ruff check .
+
+demo: venv
+	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT)
+
+extension: venv
+	$(VPY) tools/build_extension.py --out dist
+
+samples: venv
+	$(VPY) -m sample_scenes.tiny.generate
+	$(VPY) -m sample_scenes.facade.generate
+
+clean:
+	rm -rf dist wheels out .pytest_cache

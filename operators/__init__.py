@@ -1,0 +1,25 @@
+"""Operators: one file each, thin (read properties, call the library, report)."""
+
+import bpy
+
+from . import import_colmap, import_mesh, set_active_camera
+
+_modules = (import_colmap, import_mesh, set_active_camera)
+classes = tuple(cls for module in _modules for cls in module.classes)
+
+
+def _menu_import(self, context):
+    self.layout.operator(import_colmap.THERMAL_OT_import_colmap.bl_idname, text="COLMAP Model (Thermal Twin)")
+    self.layout.operator(import_mesh.THERMAL_OT_import_mesh.bl_idname, text="Mesh for Thermal Twin")
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_file_import.append(_menu_import)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(_menu_import)
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

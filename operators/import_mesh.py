@@ -1,0 +1,27 @@
+import bpy
+from bpy.props import StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from ._report import run_reporting
+
+
+class THERMAL_OT_import_mesh(bpy.types.Operator, ImportHelper):
+    """Import a mesh (PLY, OBJ, GLB/GLTF, STL) in the reconstruction frame, keeping UVs, materials and names"""
+
+    bl_idname = "thermal.import_mesh"
+    bl_label = "Import Mesh for Thermal Twin"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: StringProperty(default="*.obj;*.ply;*.stl;*.glb;*.gltf", options={"HIDDEN"})
+
+    def execute(self, context):
+        from main.thermal_addon.scene.mesh_import import import_mesh
+
+        def job():
+            meshes = import_mesh(self.filepath)
+            return f"Imported {len(meshes)} mesh objects from {self.filepath}"
+
+        return run_reporting(self, job)
+
+
+classes = (THERMAL_OT_import_mesh,)

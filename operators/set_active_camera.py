@@ -1,0 +1,35 @@
+import bpy
+
+from ._report import run_reporting
+
+
+def _thermal_camera(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "CAMERA" and obj.data.thermal.image_name else None
+
+
+class THERMAL_OT_set_active_camera(bpy.types.Operator):
+    """Make the active camera the scene camera, with its own resolution and pixel aspect"""
+
+    bl_idname = "thermal.set_active_camera"
+    bl_label = "Set Active Camera"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _thermal_camera(context) is not None
+
+    def execute(self, context):
+        from main.thermal_addon.scene.camera_objects import activate_camera
+
+        obj = _thermal_camera(context)
+
+        def job():
+            activate_camera(context.scene, obj)
+            r = context.scene.render
+            return f"{obj.name}: {r.resolution_x}x{r.resolution_y}"
+
+        return run_reporting(self, job)
+
+
+classes = (THERMAL_OT_set_active_camera,)

@@ -1,0 +1,18 @@
+"""Panels of the 3D viewport sidebar tab "Thermal"."""
+
+import bpy
+
+from . import survey
+
+_modules = (survey,)
+classes = tuple(cls for module in _modules for cls in module.classes)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

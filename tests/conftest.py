@@ -1,0 +1,57 @@
+"""Test setup: the repository root is the extension package; load it as `thermal_twin`.
+
+Blender tests run in-process with the bpy module; the `blender` fixture resets the file per
+test with read_homefile(use_empty=True), which keeps registered add-ons (factory settings would not).
+"""
+
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DATASETS = ROOT.parent / "shared" / "datasets"
+os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+
+
+def _load_extension_package():
+    if "thermal_twin" in sys.modules:
+        return sys.modules["thermal_twin"]
+    spec = importlib.util.spec_from_file_location(
+        "thermal_twin", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)]
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["thermal_twin"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+_load_extension_package()
+
+
+def dataset(*parts) -> Path:
+    """A path inside ../shared/datasets; a missing dataset is a failure, never a skip."""
+    path = DATASETS.joinpath(*parts)
+    assert path.exists(), f"dataset missing: {path} (CI and developers get ../shared/datasets)"
+    return path
+
+
+@pytest.fixture(scope="session")
+def addon():
+    """The whole extension (operators and panels too) registered in-process."""
+    import thermal_twin
+
+    thermal_twin.register()
+    yield thermal_twin
+    thermal_twin.unregister()
+
+
+@pytest.fixture
+def blender(addon):
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    yield bpy
+    bpy.ops.wm.read_homefile(use_empty=True)

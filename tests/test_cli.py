@@ -1,0 +1,68 @@
+"""The command line: help, version, exit codes, and the same entry registered in Blender."""
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+
+import pytest
+from conftest import ROOT, dataset
+
+from thermal_twin.thermal_addon.cli import main
+
+
+def _version():
+    return tomllib.loads((ROOT / "blender_manifest.toml").read_text())["version"]
+
+
+def run_module(*args):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "thermal_addon", *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_help_and_version_as_a_module():
+    out = run_module("--help")
+    assert out.returncode == 0 and "bake" in out.stdout and "check" in out.stdout
+    out = run_module("--version")
+    assert out.returncode == 0 and out.stdout.strip() == f"Thermal Twin {_version()}"
+
+
+def test_bad_input_exits_2_and_names_the_file(tmp_path, capsys):
+    survey = tmp_path / "survey.toml"
+    survey.write_text('name = "x"\n[reconstruction]\ncolmap = "c"\ncolour = 3\n')
+    assert main(["check", str(survey)]) == 2
+    err = capsys.readouterr().err
+    assert str(survey) in err and "line 4" in err and "reconstruction.colour" in err
+    assert main(["check", str(tmp_path / "missing.toml")]) == 2
+    assert main(["no-such-command"]) == 2
+
+
+def test_info_on_the_real_castle(capsys):
+    assert main(["info", str(dataset("colmap_sceaux_castle", "bin")), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["images"] == 11 and summary["points"] == 7862
+    assert summary["mean_reprojection_error_px"] == pytest.approx(0.60434, abs=1e-4)
+
+
+def test_failure_while_running_exits_1(monkeypatch, capsys):
+    from thermal_twin.thermal_addon import cli
+
+    def explode(args):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setitem(cli._COMMANDS, "info", explode)
+    assert main(["info", "x"]) == 1
+    assert "disk on fire" in capsys.readouterr().err
+
+
+@pytest.mark.blender
+def test_cli_command_registered_in_blender(addon):
+    import bpy  # noqa: F401  (the addon fixture registered everything)
+
+    from thermal_twin.thermal_addon.scene import registration
+
+    assert registration.is_registered() and registration._state["cli"] is not None
+    # The bpy module has no -c dispatcher: call the registered function as Blender would.
+    assert registration._cli(["--version"]) == 0

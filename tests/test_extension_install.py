@@ -1,0 +1,45 @@
+"""The path a user takes: build the zip, install it into an isolated Blender user folder, enable."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT, dataset
+
+pytestmark = [pytest.mark.blender, pytest.mark.slow]
+
+
+def expected_classes():
+    import thermal_twin.operators as operators
+    import thermal_twin.panels as panels
+
+    return [cls.__name__ for cls in operators.classes + panels.classes]
+
+
+def test_build_install_enable_disable_enable(tmp_path):
+    out = tmp_path / "dist"
+    build = subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py"), "--out", str(out),
+                            "--platforms", "linux-x64"], capture_output=True, text=True, timeout=900)
+    assert build.returncode == 0, build.stderr[-3000:]
+    (zip_path,) = out.glob("thermal_twin-*-linux_x64.zip")
+    names = expected_classes()
+    assert "THERMAL_OT_import_colmap" in names and "VIEW3D_PT_thermal_survey" in names
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    run = subprocess.run([sys.executable, str(ROOT / "tests" / "install_check.py"), str(zip_path), json.dumps(names),
+                          str(dataset("colmap_sceaux_castle", "bin"))],
+                         capture_output=True, text=True, timeout=900, env=env, cwd=tmp_path)
+    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-3000:]
+    seen = json.loads(lines[-1][len("RESULT "):])
+    assert seen["install"] == ["FINISHED"]
+    assert all(seen["after_install"].values()), seen["after_install"]
+    assert not any(seen["after_disable"].values()), seen["after_disable"]
+    assert all(seen["after_enable"].values()), seen["after_enable"]
+    assert seen["cli_after_install"] and not seen["cli_after_disable"] and seen["cli_after_enable"]
+    assert seen["operator"] == ["FINISHED"] and seen["cameras"] == 11
+    # the bundled wheels were unpacked into the isolated user folder (a user's Blender has no venv)
+    site = tmp_path / "user" / "extensions" / ".local" / "lib" / "python3.11" / "site-packages"
+    for package in ("pycolmap", "cv2", "trimesh"):
+        assert (site / package / "__init__.py").is_file(), package

@@ -1,0 +1,120 @@
+"""The command line: `python -m thermal_addon ...` and `blender -b -c thermal ...` run this.
+
+Exit codes (DESIGN.md): 0 done, 1 failed while running, 2 bad input (the message names the file
+and the problem). Commands that need Blender import the scene layer only when they run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+
+from . import __version__
+from .errors import Cancelled, InputError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so a Blender session survives a typo."""
+
+    def error(self, message):
+        raise InputError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="thermal", description="Thermal Twin: thermal digital twins in Blender.")
+    parser.add_argument("--version", action="version", version=f"Thermal Twin {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    check = sub.add_parser("check", help="validate a survey file and its inputs")
+    check.add_argument("survey", help="survey.toml")
+    check.add_argument("--json", action="store_true", help="machine-readable summary")
+
+    info = sub.add_parser("info", help="summarise a COLMAP model (cameras, images, points, error)")
+    info.add_argument("colmap", help="folder with a COLMAP model (binary or text)")
+    info.add_argument("--json", action="store_true", help="machine-readable summary")
+
+    bake = sub.add_parser("bake", help="bake the survey's thermal images into textures (needs bpy)")
+    bake.add_argument("survey", help="survey.toml")
+    bake.add_argument("--out", required=True, help="output folder")
+    bake.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
+    bake.add_argument("--fusion", choices=("mean", "weighted", "median", "min", "max"))
+    bake.add_argument("--max-incidence", type=float, dest="max_incidence_deg", metavar="DEG")
+    bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
+    bake.add_argument("--device", choices=("CPU", "GPU"))
+    bake.add_argument("--json", action="store_true", help="machine-readable summary")
+    return parser
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help and --version exit through argparse
+            return int(exc.code or 0)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_OK
+        return _COMMANDS[args.command](args)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Cancelled as exc:
+        print(f"cancelled: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception:
+        traceback.print_exc()
+        return EXIT_FAILED
+
+
+def _cmd_check(args) -> int:
+    from .survey import load_survey
+
+    survey = load_survey(args.survey)
+    _emit(args, {"survey": str(survey.path), "name": survey.name, "ok": True}, f"{survey.path}: ok")
+    return EXIT_OK
+
+
+def _cmd_info(args) -> int:
+    from .colmap_io import mean_reprojection_error, read_model
+
+    model = read_model(args.colmap)
+    summary = {
+        "path": str(model.path),
+        "format": model.format,
+        "layout": model.layout,
+        "cameras": {cid: {"model": c.model, "width": c.width, "height": c.height} for cid, c in model.cameras.items()},
+        "images": len(model.images),
+        "points": len(model.points),
+        "mean_reprojection_error_px": mean_reprojection_error(model),
+    }
+    text = (
+        f"{model.path} ({model.format}, {model.layout}): {len(model.cameras)} cameras, {len(model.images)} images, "
+        f"{len(model.points)} points, mean reprojection error {summary['mean_reprojection_error_px']:.4f} px"
+    )
+    _emit(args, summary, text)
+    return EXIT_OK
+
+
+def _cmd_bake(args) -> int:
+    from .pipeline import run_bake
+
+    report = run_bake(args)
+    _emit(args, report, f"outputs in {report['out']}")
+    return EXIT_OK
+
+
+def _emit(args, data: dict, text: str):
+    if getattr(args, "json", False):
+        import json
+
+        print(json.dumps(data, indent=2, default=str))
+    else:
+        print(text)
+
+
+_COMMANDS = {"check": _cmd_check, "info": _cmd_info, "bake": _cmd_bake}

@@ -1,0 +1,132 @@
+"""PropertyGroups kept on cameras, lights and the scene."""
+
+import json
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from main.thermal_addon.cameras import MODELS
+
+MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
+MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
+
+
+def _on_params_edited(self, context):
+    # A slider edit makes the float32 vector the truth; drop the float64 copy that no longer matches.
+    if self.params_exact and not _exact_matches_vector(self):
+        self["params_exact"] = ""
+
+
+def _exact_matches_vector(cam) -> bool:
+    try:
+        exact = json.loads(cam.params_exact)
+    except ValueError:
+        return False
+    import numpy as np
+
+    vec = np.array(cam.params[: len(exact)], dtype=np.float32)
+    return bool(np.array_equal(vec, np.array(exact, dtype=np.float32)))
+
+
+class ThermalCameraModel(bpy.types.PropertyGroup):
+    """The full COLMAP camera model of a Blender camera or projector (Blender itself keeps only a pinhole)."""
+
+    model: EnumProperty(name="Model", items=MODEL_ITEMS, default="PINHOLE", description="COLMAP camera model")
+    width: IntProperty(name="Width", min=1, default=640, description="Image width in pixels")
+    height: IntProperty(name="Height", min=1, default=512, description="Image height in pixels")
+    params: FloatVectorProperty(
+        name="Parameters",
+        size=MAX_PARAMS,
+        precision=6,
+        description="Camera parameters in COLMAP's order for this model",
+        update=_on_params_edited,
+    )
+    params_exact: StringProperty(
+        name="Exact parameters", description="The parameters in float64 (JSON), kept for exact reprojection"
+    )
+    image_name: StringProperty(name="Image", description="Image this camera took (COLMAP image name)")
+    image_id: IntProperty(name="COLMAP image id", default=-1)
+    camera_id: IntProperty(name="COLMAP camera id", default=-1)
+
+    def set_camera(self, camera):
+        self.model = camera.model
+        self.width = camera.width
+        self.height = camera.height
+        values = list(camera.params) + [0.0] * (MAX_PARAMS - len(camera.params))
+        self["params"] = values
+        self["params_exact"] = json.dumps(list(camera.params))
+
+    def to_camera(self):
+        from main.thermal_addon.cameras import Camera
+
+        n = MODELS[self.model].num_params
+        if self.params_exact and _exact_matches_vector(self):
+            params = json.loads(self.params_exact)
+        else:
+            params = list(self.params[:n])
+        return Camera(self.model, self.width, self.height, tuple(params))
+
+
+class ThermalSceneSettings(bpy.types.PropertyGroup):
+    survey_path: StringProperty(name="Survey", subtype="FILE_PATH", description="survey.toml of this scene")
+    resolution: IntProperty(name="Resolution", default=2048, min=16, max=16384, description="Texture size in texels")
+    fusion: EnumProperty(
+        name="Fusion",
+        items=[
+            ("mean", "Mean", "Average of all views"),
+            ("weighted", "Weighted", "Average weighted by incidence cosine and edge weight"),
+            ("median", "Median", "Median of all views (removes reflections)"),
+            ("min", "Minimum", "Coldest view (removes sun reflections)"),
+            ("max", "Maximum", "Hottest view"),
+        ],
+        default="mean",
+        description="How values from many views are fused per texel",
+    )
+    max_incidence_deg: FloatProperty(
+        name="Max Incidence",
+        default=60.0,
+        min=1.0,
+        max=90.0,
+        description="Reject views that see a surface more obliquely than this angle",
+    )
+    min_views: IntProperty(name="Min Views", default=1, min=1, description="Texels seen by fewer views are no data")
+    device: EnumProperty(
+        name="Device",
+        items=[("CPU", "CPU", "Bake on the CPU"), ("GPU", "GPU", "Bake on the GPU Cycles finds")],
+        default="CPU",
+    )
+    last_result: StringProperty(name="Last Result", description="Summary of the last job")
+
+
+class ThermalProjectorSettings(bpy.types.PropertyGroup):
+    is_projector: BoolProperty(name="Thermal Projector", default=False)
+    camera: PointerProperty(type=ThermalCameraModel)
+    image: PointerProperty(type=bpy.types.Image, name="Thermal Image")
+    opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0)
+
+
+classes = (ThermalCameraModel, ThermalSceneSettings, ThermalProjectorSettings)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Camera.thermal = PointerProperty(type=ThermalCameraModel)
+    bpy.types.Scene.thermal = PointerProperty(type=ThermalSceneSettings)
+    bpy.types.Light.thermal = PointerProperty(type=ThermalProjectorSettings)
+
+
+def unregister():
+    del bpy.types.Light.thermal
+    del bpy.types.Scene.thermal
+    del bpy.types.Camera.thermal
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,278 @@
+"""survey.toml: one file names every input and setting of a survey (DESIGN.md, "Survey file").
+
+Paths are relative to the survey file. Unknown keys are errors that name the key and its line,
+so a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from .cameras import Camera
+from .conventions import Rigid3
+from .errors import InputError
+
+FUSION_MODES = ("mean", "weighted", "median", "min", "max")
+FORMATS = ("auto", "tiff", "png", "exr", "npy", "dji_rjpeg", "flir_rjpeg")
+VALUES = ("raw", "celsius", "kelvin")
+DEVICES = ("CPU", "GPU")
+LOOKUPS = ("linear", "nearest")
+COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
+
+# table -> allowed keys (None marks a sub-table)
+_SCHEMA: dict[str, dict[str, object]] = {
+    "": {"name": str, "reconstruction": None, "thermal": None, "radiometry": None, "bake": None, "components": None},
+    "reconstruction": {"colmap": str, "mesh": str, "rgb_images": str},
+    "thermal": {
+        "images": str,
+        "pairing": str,
+        "stem_replace": list,
+        "format": str,
+        "values": str,
+        "nodata": (int, float),
+        "camera": None,
+        "rig": None,
+    },
+    "thermal.camera": {"model": str, "width": int, "height": int, "params": list},
+    "thermal.rig": {"rotation_wxyz": list, "translation": list},
+    "radiometry": {"probes": str, "slope": (int, float), "intercept": (int, float), "air_temperature_c": (int, float)},
+    "bake": {
+        "resolution": int,
+        "fusion": str,
+        "max_incidence_deg": (int, float),
+        "min_views": int,
+        "device": str,
+        "lookup": str,
+        "edge_margin_px": (int, float),
+        "chunks": int,
+    },
+    "components": {"source": str, "ifc": str},
+}
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    resolution: int = 2048
+    fusion: str = "mean"
+    max_incidence_deg: float = 60.0
+    min_views: int = 1
+    device: str = "CPU"
+    lookup: str = "linear"  # thermal pixel lookup: bilinear, or nearest (for pixel-ID tests)
+    edge_margin_px: float = 2.0  # samples this close to a depth edge or the border get weight 0
+    chunks: int = 0  # spatial chunks per target (0: automatic)
+
+    def validated(self, where: str = "[bake]") -> BakeSettings:
+        if not 16 <= self.resolution <= 16384:
+            raise InputError(f"{where} resolution must be 16..16384, got {self.resolution}")
+        if self.fusion not in FUSION_MODES:
+            raise InputError(f"{where} fusion must be one of {', '.join(FUSION_MODES)}, got {self.fusion!r}")
+        if not 0 < self.max_incidence_deg <= 90:
+            raise InputError(f"{where} max_incidence_deg must be in (0, 90], got {self.max_incidence_deg}")
+        if self.min_views < 1:
+            raise InputError(f"{where} min_views must be >= 1, got {self.min_views}")
+        if self.device not in DEVICES:
+            raise InputError(f"{where} device must be CPU or GPU, got {self.device!r}")
+        if self.lookup not in LOOKUPS:
+            raise InputError(f"{where} lookup must be linear or nearest, got {self.lookup!r}")
+        if self.edge_margin_px < 0:
+            raise InputError(f"{where} edge_margin_px must be >= 0, got {self.edge_margin_px}")
+        return self
+
+
+@dataclass(frozen=True)
+class Survey:
+    path: Path
+    name: str
+    colmap: Path
+    mesh: Path | None
+    rgb_images: Path | None
+    thermal_images: Path
+    pairing: str
+    stem_replace: tuple[str, str] | None
+    format: str
+    values: str
+    nodata: float | None
+    thermal_camera: Camera | None
+    thermal_from_rgb: Rigid3
+    probes: Path | None
+    slope: float | None
+    intercept: float | None
+    air_temperature_c: float | None
+    bake: BakeSettings = field(default_factory=BakeSettings)
+    component_source: str = "materials"
+    ifc: Path | None = None
+
+    @property
+    def root(self) -> Path:
+        return self.path.parent
+
+    def with_bake(self, **overrides) -> Survey:
+        bake = replace(self.bake, **{k: v for k, v in overrides.items() if v is not None}).validated("override")
+        return replace(self, bake=bake)
+
+
+def load_survey(path) -> Survey:
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise InputError("survey file not found", path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML: {exc}", path) from None
+    _check_keys(data, "", text, path)
+    try:
+        return _build(data, path)
+    except InputError as exc:
+        if exc.path is None:  # value checks deep inside know the key, not the file
+            raise InputError(str(exc), path) from None
+        raise
+
+
+def _check_keys(table: dict, name: str, text: str, path: Path):
+    schema = _SCHEMA[name]
+    for key, value in table.items():
+        full = f"{name}.{key}" if name else key
+        if key not in schema:
+            line = _line_of(text, name, key)
+            allowed = ", ".join(k for k in schema)
+            raise InputError(f"line {line}: unknown key {full!r} (allowed here: {allowed})", path)
+        expected = schema[key]
+        if expected is None:
+            if not isinstance(value, dict):
+                raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a table", path)
+            _check_keys(value, full, text, path)
+        elif not isinstance(value, expected) or isinstance(value, bool):
+            line = _line_of(text, name, key)
+            raise InputError(f"line {line}: {full!r} has the wrong type ({type(value).__name__})", path)
+
+
+def _line_of(text: str, table: str, key: str) -> int | str:
+    """Line number of `key` inside `[table]` (tomllib keeps no positions, so we look it up)."""
+    current = ""
+    header = re.compile(r"^\s*\[\s*([^\]]+?)\s*\]")
+    assign = re.compile(r"^\s*" + re.escape(key) + r"\s*=")
+    for number, line in enumerate(text.splitlines(), start=1):
+        m = header.match(line)
+        if m:
+            current = m.group(1)
+            if current == (f"{table}.{key}" if table else key):
+                return number
+            continue
+        if current == table and assign.match(line):
+            return number
+    return "?"
+
+
+def _path(root: Path, value: str | None) -> Path | None:
+    return None if value is None else (root / value).resolve()
+
+
+def _require(table: dict, key: str, where: str, path: Path):
+    if key not in table:
+        raise InputError(f"missing required key {where}.{key}", path)
+    return table[key]
+
+
+def _build(data: dict, path: Path) -> Survey:
+    root = path.parent
+    recon = data.get("reconstruction", {})
+    thermal = data.get("thermal", {})
+    radiometry = data.get("radiometry", {})
+    colmap = _path(root, _require(recon, "colmap", "[reconstruction]", path))
+    images = _path(root, _require(thermal, "images", "[thermal]", path))
+    pairing = thermal.get("pairing", "stem")
+    if pairing not in ("stem", "colmap") and not pairing.endswith(".csv"):
+        raise InputError(f"[thermal] pairing must be 'stem', 'colmap' or a .csv file, got {pairing!r}", path)
+    stem_replace = thermal.get("stem_replace")
+    if stem_replace is not None:
+        if len(stem_replace) != 2 or not all(isinstance(s, str) for s in stem_replace):
+            raise InputError("[thermal] stem_replace must be two strings, [from, to]", path)
+        stem_replace = tuple(stem_replace)
+    fmt = thermal.get("format", "auto")
+    if fmt not in FORMATS:
+        raise InputError(f"[thermal] format must be one of {', '.join(FORMATS)}, got {fmt!r}", path)
+    values = thermal.get("values", "raw")
+    if values not in VALUES:
+        raise InputError(f"[thermal] values must be one of {', '.join(VALUES)}, got {values!r}", path)
+    camera = _camera(thermal.get("camera"), pairing, path)
+    rig = _rig(thermal.get("rig"), pairing, path)
+    slope, intercept = radiometry.get("slope"), radiometry.get("intercept")
+    if (slope is None) != (intercept is None):
+        raise InputError("[radiometry] slope and intercept go together", path)
+    if slope is not None and "probes" in radiometry:
+        raise InputError("[radiometry] give either probes or slope/intercept, not both", path)
+    bake = BakeSettings(**{k: v for k, v in data.get("bake", {}).items()}).validated()
+    components = data.get("components", {})
+    source = components.get("source", "materials")
+    if source not in COMPONENT_SOURCES:
+        raise InputError(f"[components] source must be one of {', '.join(COMPONENT_SOURCES)}", path)
+    survey = Survey(
+        path=path,
+        name=data.get("name", path.parent.name),
+        colmap=colmap,
+        mesh=_path(root, recon.get("mesh")),
+        rgb_images=_path(root, recon.get("rgb_images")),
+        thermal_images=images,
+        pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
+        stem_replace=stem_replace,
+        format=fmt,
+        values=values,
+        nodata=thermal.get("nodata"),
+        thermal_camera=camera,
+        thermal_from_rgb=rig,
+        probes=_path(root, radiometry.get("probes")),
+        slope=None if slope is None else float(slope),
+        intercept=None if intercept is None else float(intercept),
+        air_temperature_c=radiometry.get("air_temperature_c"),
+        bake=bake,
+        component_source=source,
+        ifc=_path(root, components.get("ifc")),
+    )
+    _check_paths(survey)
+    return survey
+
+
+def _camera(table, pairing, path) -> Camera | None:
+    if table is None:
+        if pairing != "colmap":
+            raise InputError("[thermal.camera] is required unless pairing = 'colmap'", path)
+        return None
+    try:
+        return Camera(
+            _require(table, "model", "[thermal.camera]", path),
+            _require(table, "width", "[thermal.camera]", path),
+            _require(table, "height", "[thermal.camera]", path),
+            tuple(_require(table, "params", "[thermal.camera]", path)),
+        )
+    except InputError as exc:
+        raise InputError(f"[thermal.camera] {exc}", path) from None
+
+
+def _rig(table, pairing, path) -> Rigid3:
+    if table is None:
+        return Rigid3.identity()
+    q = table.get("rotation_wxyz", [1.0, 0.0, 0.0, 0.0])
+    t = table.get("translation", [0.0, 0.0, 0.0])
+    if len(q) != 4 or len(t) != 3:
+        raise InputError("[thermal.rig] rotation_wxyz takes 4 numbers and translation 3", path)
+    return Rigid3.from_quaternion(q, t)
+
+
+def _check_paths(survey: Survey):
+    for label, p, want_dir in (
+        ("[reconstruction] colmap", survey.colmap, True),
+        ("[reconstruction] mesh", survey.mesh, False),
+        ("[thermal] images", survey.thermal_images, True),
+        ("[radiometry] probes", survey.probes, False),
+        ("[components] ifc", survey.ifc, False),
+    ):
+        if p is None:
+            continue
+        if want_dir and not p.is_dir():
+            raise InputError(f"{label}: folder not found: {p}", survey.path)
+        if not want_dir and not p.is_file():
+            raise InputError(f"{label}: file not found: {p}", survey.path)
