@@ -6,8 +6,7 @@ Prints one JSON line with what it saw; test_extension_install.py asserts on it.
 import json
 import sys
 
-import addon_utils
-import bpy  # noqa: I001  (bpy first: it puts Blender's modules on sys.path)
+import bpy
 
 MODULE = "bl_ext.user_default.thermal_twin"
 
@@ -22,6 +21,8 @@ def cli_registered():
 
 
 def main():
+    import addon_utils  # Blender's scripts/modules are on sys.path only once bpy is imported
+
     zip_path, expected, castle = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
     seen = {}
     result = bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
