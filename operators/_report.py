@@ -1,6 +1,6 @@
 """Shared operator plumbing: library errors become ERROR reports, never tracebacks."""
 
-from main.thermal_addon.errors import InputError, ThermalError
+from ..thermal_addon.errors import InputError, ThermalError
 
 
 def run_reporting(operator, job):

@@ -2,8 +2,7 @@ import bpy
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from main.thermal_addon.scene.registration import ensure_registered
-
+from ..thermal_addon.scene.registration import ensure_registered
 from ._report import run_reporting
 
 
@@ -28,7 +27,7 @@ class THERMAL_OT_import_colmap(bpy.types.Operator, ImportHelper):
     )
 
     def execute(self, context):
-        from main.thermal_addon.scene.colmap_import import import_colmap
+        from ..thermal_addon.scene.colmap_import import import_colmap
 
         ensure_registered()
         folder = self.directory or self.filepath

@@ -15,7 +15,7 @@ class THERMAL_OT_import_mesh(bpy.types.Operator, ImportHelper):
     filter_glob: StringProperty(default="*.obj;*.ply;*.stl;*.glb;*.gltf", options={"HIDDEN"})
 
     def execute(self, context):
-        from main.thermal_addon.scene.mesh_import import import_mesh
+        from ..thermal_addon.scene.mesh_import import import_mesh
 
         def job():
             meshes = import_mesh(self.filepath)

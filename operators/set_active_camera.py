@@ -20,7 +20,7 @@ class THERMAL_OT_set_active_camera(bpy.types.Operator):
         return _thermal_camera(context) is not None
 
     def execute(self, context):
-        from main.thermal_addon.scene.camera_objects import activate_camera
+        from ..thermal_addon.scene.camera_objects import activate_camera
 
         obj = _thermal_camera(context)
 

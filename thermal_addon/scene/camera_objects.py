@@ -3,8 +3,8 @@
 import bpy
 from mathutils import Matrix
 
-from main.thermal_addon.blender_camera import blender_intrinsics
-from main.thermal_addon.conventions import blender_matrix_world
+from ..blender_camera import blender_intrinsics
+from ..conventions import blender_matrix_world
 
 
 def apply_intrinsics(data, camera):

@@ -6,9 +6,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from main.thermal_addon.colmap_io import read_model
-from main.thermal_addon.errors import InputError
-
+from ..colmap_io import read_model
+from ..errors import InputError
 from .camera_objects import create_camera
 from .collections import kind_collection
 from .transaction import atomic

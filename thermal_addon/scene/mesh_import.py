@@ -11,8 +11,7 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix
 
-from main.thermal_addon.errors import InputError
-
+from ..errors import InputError
 from .collections import kind_collection
 from .transaction import new_ids_since, snapshot_ids
 

@@ -13,7 +13,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from main.thermal_addon.cameras import MODELS
+from ..cameras import MODELS
 
 MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
@@ -65,7 +65,7 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
         self["params_exact"] = json.dumps(list(camera.params))
 
     def to_camera(self):
-        from main.thermal_addon.cameras import Camera
+        from ..cameras import Camera
 
         n = MODELS[self.model].num_params
         if self.params_exact and _exact_matches_vector(self):

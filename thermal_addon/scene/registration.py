@@ -12,7 +12,7 @@ _state = {"registered": False, "cli": None}
 
 
 def _cli(argv):
-    from main.thermal_addon.cli import main
+    from ..cli import main
 
     return main(list(argv))
 
