@@ -153,7 +153,7 @@ def rgb_poses() -> list[tuple[str, Rigid3]]:
         target = (x + 6.0 * np.tan(np.radians(yaw)), 0.0, z)
         poses.append((f"IMG_{k:04d}", kit.look_at((x, -6.0, z), target)))
         k += 1
-    for i, x in enumerate((4.5, 6.0, 7.5)):  # low, looking up under the balcony
+    for x in (4.5, 6.0, 7.5):  # low, looking up under the balcony
         poses.append((f"IMG_{k:04d}", kit.look_at((x, -4.5, 0.8), (x, 0.0, 3.0))))
         k += 1
     return poses
@@ -204,9 +204,6 @@ def render_views(out: Path, cs, views, clean: bool):
 def sparse_points(renderer, cs, poses, rng):
     pts, comps = kit.surface_samples(cs, 6.0, rng)
     centres = [pose.centre for _, pose in poses]
-    observers = []
-    for p in pts:
-        observers.append([])
     vis = np.stack([renderer.visible(pts, c) for c in centres], axis=1)
     for ii, (_, pose) in enumerate(poses):
         px = RGB_CAMERA.img_from_cam(pose.apply(pts))
@@ -355,7 +352,8 @@ def generate(out: Path, clean=False, views=None, static=True):
             for r in rows:
                 w.writerow(r[:4])
         kit.dump_json(out / "truth.json", {
-            "radiometric_line": {"slope": SLOPE, "intercept": INTERCEPT, "formula": "temperature_c = slope * raw + intercept"},
+            "radiometric_line": {"slope": SLOPE, "intercept": INTERCEPT,
+                                 "formula": "temperature_c = slope * raw + intercept"},
             "noise_sigma_c": NOISE_C,
             "sky_c": SKY_C,
             "rig": {"rotation_wxyz": list(RIG_Q), "translation": list(RIG_T)},

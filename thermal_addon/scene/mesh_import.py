@@ -20,10 +20,10 @@ FORMATS = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".glb": "gltf", ".gltf":
 _GLTF_TO_FILE = Matrix(((1, 0, 0, 0), (0, 0, 1, 0), (0, -1, 0, 0), (0, 0, 0, 1)))
 
 
-def _run_importer(kind: str, path: Path):
+def _run_importer(kind: str, path: Path, split: bool):
     if kind == "obj":
         return bpy.ops.wm.obj_import(
-            filepath=str(path), forward_axis="Y", up_axis="Z", use_split_objects=True, use_split_groups=True
+            filepath=str(path), forward_axis="Y", up_axis="Z", use_split_objects=split, use_split_groups=split
         )
     if kind == "ply":
         return bpy.ops.wm.ply_import(filepath=str(path), forward_axis="Y", up_axis="Z")
@@ -32,8 +32,12 @@ def _run_importer(kind: str, path: Path):
     return bpy.ops.import_scene.gltf(filepath=str(path))
 
 
-def import_mesh(path, collection_name="Mesh"):
-    """Import a mesh file; returns the new mesh objects. InputError (nothing left behind) on failure."""
+def import_mesh(path, collection_name="Mesh", split=True):
+    """Import a mesh file; returns the new mesh objects. InputError (nothing left behind) on failure.
+
+    split=True makes one object per OBJ object/group (components by object); split=False keeps
+    one object whose materials name the components (one UV atlas, one baked texture).
+    """
     path = Path(path)
     kind = FORMATS.get(path.suffix.lower())
     if kind is None:
@@ -45,7 +49,7 @@ def import_mesh(path, collection_name="Mesh"):
     before = snapshot_ids()
     selected = [o for o in bpy.context.view_layer.objects if o.select_get()]
     try:
-        result = _run_importer(kind, path)
+        result = _run_importer(kind, path, split)
         created = new_ids_since(before)
         objects = [i for i in created if isinstance(i, bpy.types.Object)]
         meshes = [o for o in objects if o.type == "MESH" and len(o.data.polygons) > 0]

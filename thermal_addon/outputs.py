@@ -1,0 +1,122 @@
+"""Output files, written atomically (a temporary file in the same folder, then os.replace).
+
+Textures on disk are in the usual top-down order, so UV (0, 0) is the bottom-left corner of the
+picture as displayed; arrays from Blender (row 0 at the bottom) are flipped here and only here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+
+
+@contextmanager
+def atomic_path(path: Path):
+    """Yields a temporary path beside `path` (not yet existing, so writers that keep backups of
+    existing files make none); on success it replaces `path`, on failure it is removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{next(tempfile._get_candidate_names())}{path.suffix}")
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        for leftover in (tmp, Path(str(tmp) + "1")):
+            if leftover.exists():
+                leftover.unlink()
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_exr(path: Path, blender_rows: np.ndarray):
+    """A float32 single-channel EXR from an array in Blender row order."""
+    import cv2
+
+    data = np.ascontiguousarray(np.asarray(blender_rows, np.float32)[::-1])
+    with atomic_path(path) as tmp:
+        ok = cv2.imwrite(str(tmp), data, [cv2.IMWRITE_EXR_TYPE, cv2.IMWRITE_EXR_TYPE_FLOAT,
+                                          cv2.IMWRITE_EXR_COMPRESSION, cv2.IMWRITE_EXR_COMPRESSION_ZIP])
+        if not ok:
+            raise OSError(f"could not write {path}")
+
+
+def read_exr(path: Path) -> np.ndarray:
+    """An EXR written by write_exr, back in Blender row order."""
+    import cv2
+
+    data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if data is None:
+        raise OSError(f"could not read {path}")
+    return data[::-1]
+
+
+def write_json(path: Path, data: dict):
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=_jsonable) + "\n")
+
+
+def write_png(path: Path, image_bgr: np.ndarray):
+    import cv2
+
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), image_bgr):
+            raise OSError(f"could not write {path}")
+
+
+def _jsonable(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+INFERNO = np.array([(0, 0, 4), (40, 11, 84), (101, 21, 110), (159, 42, 99), (212, 72, 66), (245, 125, 21),
+                    (250, 193, 39), (252, 255, 164)], np.float64) / 255.0
+
+
+def false_colour(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
+    """RGB in [0, 1] (inferno-like ramp); NaN becomes mid grey."""
+    t = np.clip((values - vmin) / max(vmax - vmin, 1e-12), 0, 1)
+    pos = t * (len(INFERNO) - 1)
+    i = np.minimum(np.floor(np.nan_to_num(pos)).astype(int), len(INFERNO) - 2)
+    f = (np.nan_to_num(pos) - i)[..., None]
+    rgb = INFERNO[i] * (1 - f) + INFERNO[i + 1] * f
+    rgb[np.isnan(values)] = 0.5
+    return rgb
+
+
+def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C") -> np.ndarray:
+    """A colour bar with five labelled ticks on the right of a float RGB image; returns BGR uint8."""
+    import cv2
+
+    h, w = image_rgb.shape[:2]
+    bar_w, pad = 28, 70
+    canvas = np.full((h, w + bar_w + pad + 20, 3), 1.0)
+    canvas[:, :w] = image_rgb
+    ramp = np.linspace(vmax, vmin, h - 40)[:, None].repeat(bar_w, 1)
+    canvas[20:h - 20, w + 10:w + 10 + bar_w] = false_colour(ramp, vmin, vmax)
+    out = (np.clip(canvas, 0, 1) * 255).astype(np.uint8)[..., ::-1].copy()
+    for k in range(5):
+        value = vmax - k * (vmax - vmin) / 4
+        y = 20 + int(k * (h - 41) / 4)
+        cv2.putText(out, f"{value:.1f} {unit}", (w + 14 + bar_w, y + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+    return out

@@ -1,0 +1,356 @@
+"""The headless bake: survey -> scene -> projectors -> bake -> fusion -> radiometry -> outputs.
+
+`python -m thermal_addon bake SURVEY --out DIR` and `blender -b -c thermal bake ...` run this;
+the Blender operator runs the same `build_scene` and `bake_survey` steps.
+"""
+
+from __future__ import annotations
+
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .colmap_io import read_model
+from .errors import InputError
+from .survey import Survey, load_survey
+from .thermal_images import read_thermal
+from .views import pair_views
+
+
+@dataclass
+class SurveyScene:
+    survey: Survey
+    target: object  # the bpy mesh object baked
+    views: list  # [(ThermalView, projector object)]
+    rejected: list
+    uv_name: str
+    mesh_had_uv: bool
+
+
+def parse_shard(spec: str | None, n: int) -> slice:
+    if not spec:
+        return slice(0, n)
+    try:
+        a, b = spec.split(":")
+        start, stop = int(a or 0), int(b or n)
+    except ValueError:
+        raise InputError(f"--views takes A:B (a range of view indices), got {spec!r}") from None
+    if not 0 <= start < stop:
+        raise InputError(f"--views {spec}: need 0 <= A < B")
+    return slice(start, min(stop, n))
+
+
+def build_scene(survey: Survey, shard: slice | None = None, progress=print) -> SurveyScene:
+    """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing."""
+    import bpy
+
+    from .edge_weights import SceneRays, weight_image
+    from .scene import projectors as proj
+    from .scene.bake import ensure_uv
+    from .scene.collections import kind_collection
+    from .scene.mesh_import import import_mesh
+    from .scene.registration import ensure_registered
+    from .scene.transaction import atomic
+
+    ensure_registered()
+    if survey.mesh is None:
+        raise InputError("[reconstruction] mesh is required for a texture bake", survey.path)
+    model = read_model(survey.colmap)
+    views, rejected = pair_views(survey, model)
+    views = views[shard] if shard is not None else views
+    meshes = import_mesh(survey.mesh, split=False)
+    try:
+        target = _single_target(bpy, meshes)
+        had_uv = bool(target.data.uv_layers)
+        uv_name = ensure_uv(target)
+        rays = SceneRays(*_world_triangles(target))
+        with atomic() as txn:
+            coll = kind_collection("Projectors", txn)
+            made = []
+            for k, view in enumerate(views):
+                values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin")
+                if values.shape != (view.camera.height, view.camera.width):
+                    raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
+                                     f"{view.camera.width}x{view.camera.height}", view.image_path)
+                depth = rays.depth_map(view.camera, view.thermal_from_world)
+                weights = weight_image(depth, survey.bake.edge_margin_px)
+                image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
+                obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
+                                            lookup=survey.bake.lookup)
+                made.append((view, obj))
+                if progress:
+                    progress(f"projector {k + 1}/{len(views)}: {view.name}")
+    except BaseException:
+        for obj in meshes:
+            data = obj.data
+            bpy.data.objects.remove(obj)
+            bpy.data.meshes.remove(data)
+        raise
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
+
+
+def _single_target(bpy, meshes):
+    if len(meshes) == 1:
+        return meshes[0]
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(False)
+    for o in meshes:
+        o.select_set(True)
+    view_layer.objects.active = meshes[0]
+    bpy.ops.object.join()
+    return view_layer.objects.active
+
+
+def _world_triangles(obj):
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    verts = np.empty(len(mesh.vertices) * 3, np.float64)
+    mesh.vertices.foreach_get("co", verts)
+    verts = verts.reshape(-1, 3)
+    m = np.array(obj.matrix_world, np.float64)
+    verts = verts @ m[:3, :3].T + m[:3, 3]
+    tris = np.empty(len(mesh.loop_triangles) * 3, np.int64)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    return verts, tris.reshape(-1, 3)
+
+
+def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None):
+    import bpy
+
+    from .scene.bake import BakeSettings, bake_views
+
+    s = scene_data.survey.bake
+    settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg, min_views=s.min_views,
+                            device=s.device)
+    return bake_views(bpy.context.scene, scene_data.target, scene_data.views, settings, progress=progress,
+                      cancelled=cancelled)
+
+
+def calibrate(survey: Survey, result, raw_fused: np.ndarray):
+    """Degrees C per covered texel and the radiometry section of the report."""
+    from .radiometry import fit_line, read_probes, sample_at_probes
+
+    if survey.values in ("celsius", "kelvin"):
+        return raw_fused, {"source": "values are degrees C", "unit": "C"}
+    if survey.slope is not None:
+        fit = {"source": "known line", "slope": survey.slope, "intercept": survey.intercept, "unit": "C"}
+        return survey.slope * raw_fused + survey.intercept, fit
+    if survey.probes is not None:
+        probes = sample_at_probes(read_probes(survey.probes), result.positions, raw_fused)
+        line = fit_line([p.raw for p in probes], [p.temperature_c for p in probes])
+        fit = {"source": "probes", "unit": "C", **line.to_dict(),
+               "probe_readings": [{"xyz": p.xyz, "temperature_c": p.temperature_c, "raw": p.raw, "texels": p.texels}
+                                  for p in probes]}
+        return line.apply(raw_fused), fit
+    return raw_fused, {"source": "none: raw values, no calibration", "unit": "raw"}
+
+
+def texel_area_m2(result) -> np.ndarray:
+    """Surface area of each covered texel from finite differences of the baked positions."""
+    res = result.resolution
+    grid = np.full((res, res, 3), np.nan)
+    flat = grid.reshape(-1, 3)
+    flat[result.covered] = result.positions
+    du = _difference(grid, axis=1)
+    dv = _difference(grid, axis=0)
+    area = np.linalg.norm(np.cross(du, dv), axis=2).reshape(-1)[result.covered]
+    median = np.nanmedian(area)
+    return np.where(np.isfinite(area), area, median)
+
+
+def _difference(grid, axis):
+    fwd = np.diff(grid, axis=axis, append=np.nan)
+    bwd = np.diff(grid, axis=axis, prepend=np.nan)
+    nf, nb = np.linalg.norm(fwd, axis=2), np.linalg.norm(bwd, axis=2)
+    # across a chart seam or crease one side jumps: take the shorter (same-chart) difference
+    use_bwd = ~np.isfinite(nf) | (np.isfinite(nb) & (nb < nf))
+    return np.where(use_bwd[..., None], bwd, fwd)
+
+
+def component_statistics(result, temperature, area, min_views=1):
+    stats = {}
+    counts = result.fusion.result("mean").count
+    for i, name in enumerate(result.slot_names or ["mesh"]):
+        m = result.slot == i if result.slot_names else np.ones(len(area), bool)
+        if not m.any():
+            continue
+        seen = m & np.isfinite(temperature)
+        total = float(area[m].sum())
+        entry = {"area_m2": total, "observed_fraction": float(area[seen].sum() / total) if total else 0.0}
+        if seen.any():
+            t, w = temperature[seen], area[seen]
+            mean = float(np.average(t, weights=w))
+            order = np.argsort(t)
+            cw = np.cumsum(w[order]) / w.sum()
+            pct = {f"p{q}_c": float(t[order][np.searchsorted(cw, q / 100)]) for q in (5, 50, 95)}
+            entry.update(mean_c=mean, std_c=float(np.sqrt(np.average((t - mean) ** 2, weights=w))),
+                         min_c=float(t.min()), max_c=float(t.max()),
+                         mean_views=float(np.average(counts[seen], weights=w)), **pct)
+        stats[name] = entry
+    return stats
+
+
+def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
+    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend."""
+    import bpy
+
+    from . import outputs
+    from .scene import review
+
+    survey = scene_data.survey
+    fused = result.fusion.result(mode, survey.bake.min_views)
+    temperature, radiometry = calibrate(survey, result, fused.value.astype(np.float64))
+    temperature = temperature.astype(np.float32)
+    std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
+    if radiometry.get("source") == "probes":
+        std = fused.std * abs(radiometry["slope"])
+    out.mkdir(parents=True, exist_ok=True)
+    temp_img = result.texture(temperature)
+    outputs.write_exr(out / "temperature.exr", temp_img)
+    if survey.values == "raw" and radiometry["unit"] == "C":
+        outputs.write_exr(out / "raw.exr", result.texture(fused.value))
+    outputs.write_exr(out / "views.exr", result.texture(fused.count.astype(np.float32), fill=0.0))
+    outputs.write_exr(out / "std.exr", result.texture(std))
+    mesh_file = _write_mesh(out, scene_data)
+    finite = temperature[np.isfinite(temperature)]
+    vmin, vmax = (np.percentile(finite, [2, 98]) if finite.size else (0.0, 1.0))
+    image = review.float_image("Thermal Temperature", temp_img)
+    review.float_image("Thermal Views", result.texture(fused.count.astype(np.float32), fill=0.0))
+    review.show_review(scene_data.target, image, float(vmin), float(vmax), scene_data.uv_name)
+    preview = _preview(scene_data, float(vmin), float(vmax), radiometry["unit"])
+    outputs.write_png(out / "preview.png", preview)
+    area = texel_area_m2(result)
+    report = {
+        "survey": str(survey.path),
+        "name": survey.name,
+        "fusion": mode,
+        "resolution": result.resolution,
+        "units": radiometry["unit"],
+        "radiometry": radiometry,
+        "coverage": {"texels_on_charts": int(len(result.covered)),
+                     "texels_seen": int(np.isfinite(temperature).sum()),
+                     "fraction_seen": float(np.isfinite(temperature).mean()) if len(temperature) else 0.0,
+                     "area_m2": float(area.sum()),
+                     "area_seen_m2": float(area[np.isfinite(temperature)].sum())},
+        "components": component_statistics(result, temperature, area),
+        "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected},
+        "timings": result.timings,
+        "mesh": mesh_file,
+        "versions": {"thermal_twin": __version__, "blender": bpy.app.version_string, "python": sys.version.split()[0],
+                     "numpy": np.__version__, "platform": platform.platform()},
+        "value_range_2_98": [float(vmin), float(vmax)],
+    }
+    outputs.write_json(out / "report.json", report)
+    _pack_and_save(out / "thermal_twin.blend")
+    return report
+
+
+def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
+    import bpy
+
+    src = scene_data.survey.mesh
+    if scene_data.mesh_had_uv:
+        dst = out / ("mesh" + src.suffix.lower())
+        shutil.copyfile(src, dst)
+        mtl = src.with_suffix(".mtl")
+        if src.suffix.lower() == ".obj" and mtl.is_file():
+            shutil.copyfile(mtl, out / mtl.name)
+        return dst.name
+    dst = out / "mesh.obj"
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(False)
+    scene_data.target.select_set(True)
+    view_layer.objects.active = scene_data.target
+    bpy.ops.wm.obj_export(filepath=str(dst), export_selected_objects=True, export_uv=True, export_materials=False,
+                          forward_axis="Y", up_axis="Z", apply_modifiers=False)
+    return dst.name
+
+
+def _preview(scene_data, vmin, vmax, unit):
+    import bpy
+
+    from .outputs import add_legend
+    from .scene.review import render_preview
+
+    scene = bpy.context.scene
+    cam_data = bpy.data.cameras.new("Thermal Preview")
+    cam = bpy.data.objects.new("Thermal Preview", cam_data)
+    scene.collection.objects.link(cam)
+    try:
+        _frame_camera(cam, scene_data)
+        image = render_preview(scene, scene_data.target, cam)
+    finally:
+        bpy.data.objects.remove(cam)
+        bpy.data.cameras.remove(cam_data)
+    return add_legend(image, vmin, vmax, unit)
+
+
+def _frame_camera(cam, scene_data):
+    """Look at the target's bounding box from the mean thermal viewing direction."""
+    from mathutils import Matrix, Vector
+
+    from .conventions import blender_matrix_world
+
+    centres = np.array([v.thermal_from_world.centre for v, _ in scene_data.views])
+    corners = np.array([scene_data.target.matrix_world @ Vector(c) for c in scene_data.target.bound_box])
+    middle = corners.mean(axis=0)
+    radius = float(np.linalg.norm(corners - middle, axis=1).max())
+    direction = centres.mean(axis=0) - middle
+    direction /= max(np.linalg.norm(direction), 1e-9)
+    cam.data.lens = 35.0
+    eye = middle + direction * radius * 2.2
+    z = middle - eye
+    z /= np.linalg.norm(z)
+    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    from .conventions import Rigid3
+
+    rot = np.stack([x, y, z])
+    cam.matrix_world = Matrix(blender_matrix_world(Rigid3(rot, -rot @ eye)).tolist())
+    cam.data.clip_end = radius * 10
+
+
+def _pack_and_save(path: Path):
+    import bpy
+
+    from .outputs import atomic_path
+
+    for image in bpy.data.images:
+        if image.source == "GENERATED" and image.is_float and not image.packed_file:
+            image.pack()
+    with atomic_path(path) as tmp:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
+
+
+def run_bake(args) -> dict:
+    """CLI entry: bake the survey into args.out; prints progress lines with ETA."""
+    import bpy
+
+    survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
+                                                 max_incidence_deg=args.max_incidence_deg, device=args.device)
+    out = Path(args.out)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    t0 = time.perf_counter()
+    model_views = pair_views(survey, read_model(survey.colmap))[0]
+    shard = parse_shard(getattr(args, "views", None), len(model_views))
+    scene_data = build_scene(survey, shard, progress=lambda m: print(m, file=sys.stderr, flush=True))
+
+    def progress(done, total, elapsed):
+        eta = elapsed / done * (total - done)
+        print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
+
+    result = bake_survey(scene_data, progress=progress)
+    report = write_outputs(out, scene_data, result, survey.bake.fusion)
+    report["out"] = str(out)
+    report["timings"]["wall_s"] = time.perf_counter() - t0
+    return report

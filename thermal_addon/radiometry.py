@@ -1,0 +1,97 @@
+"""Radiometric calibration: raw sensor values against contact probes, a least-squares line.
+
+temperature_c = slope * raw + intercept, with R^2, RMSE, residuals, leave-one-out RMSE and
+outliers (|residual| > 3 RMSE). Probes come from probes.csv (x,y,z,temperature_c in the
+reconstruction frame); the raw value at a probe is the fused value averaged over a surface disk.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass
+class Probe:
+    xyz: tuple
+    temperature_c: float
+    raw: float = float("nan")
+    texels: int = 0
+
+
+@dataclass
+class LineFit:
+    slope: float
+    intercept: float
+    r2: float
+    rmse_c: float
+    loo_rmse_c: float
+    residuals_c: list
+    outliers: list
+    probes: int
+
+    def apply(self, raw):
+        return self.slope * np.asarray(raw) + self.intercept
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def read_probes(path) -> list[Probe]:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("probe file not found", path)
+    probes = []
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = {"x", "y", "z", "temperature_c"} - set(reader.fieldnames or [])
+        if missing:
+            raise InputError(f"probe file needs the columns x,y,z,temperature_c (missing {sorted(missing)})", path)
+        for line, row in enumerate(reader, start=2):
+            try:
+                probes.append(Probe((float(row["x"]), float(row["y"]), float(row["z"])), float(row["temperature_c"])))
+            except ValueError:
+                raise InputError(f"line {line}: not a number in {row}", path) from None
+    return probes
+
+
+def sample_at_probes(probes, positions, values, radius_m=0.03):
+    """Mean fused value of the texels within radius_m of each probe (a surface disk, not one texel)."""
+    ok = np.isfinite(values)
+    pos, vals = positions[ok], values[ok]
+    for p in probes:  # a dozen probes: a direct distance test beats building a tree
+        near = np.sum((pos - np.asarray(p.xyz)) ** 2, axis=1) <= radius_m * radius_m
+        p.texels = int(near.sum())
+        p.raw = float(vals[near].mean()) if p.texels else float("nan")
+    return probes
+
+
+def fit_line(raw, temperature_c) -> LineFit:
+    raw = np.asarray(raw, np.float64)
+    t = np.asarray(temperature_c, np.float64)
+    ok = np.isfinite(raw) & np.isfinite(t)
+    raw, t = raw[ok], t[ok]
+    if len(raw) < 2:
+        raise InputError(f"a radiometric fit needs at least 2 probes seen by the survey, got {len(raw)}")
+    if np.ptp(raw) <= 1e-9 * max(1.0, float(np.abs(raw).max())):
+        raise InputError("the probes' raw values have no spread; the line is undetermined")
+    a = np.column_stack([raw, np.ones_like(raw)])
+    (slope, intercept), *_ = np.linalg.lstsq(a, t, rcond=None)
+    residuals = t - (slope * raw + intercept)
+    rmse = float(np.sqrt(np.mean(residuals**2)))
+    ss_tot = float(np.sum((t - t.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(residuals**2)) / ss_tot if ss_tot > 0 else 1.0
+    loo = []
+    if len(raw) >= 3:
+        for i in range(len(raw)):
+            keep = np.arange(len(raw)) != i
+            (s, c), *_ = np.linalg.lstsq(a[keep], t[keep], rcond=None)
+            loo.append(t[i] - (s * raw[i] + c))
+    loo_rmse = float(np.sqrt(np.mean(np.square(loo)))) if loo else float("nan")
+    outliers = [int(i) for i in np.flatnonzero(np.abs(residuals) > 3 * rmse)] if rmse > 0 else []
+    return LineFit(float(slope), float(intercept), r2, rmse, loo_rmse, residuals.tolist(), outliers, len(raw))

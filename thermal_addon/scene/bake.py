@@ -1,0 +1,375 @@
+"""Cycles baking with CameraLights: one view at a time into a float texture, streamed into fusion.
+
+Per target: its UV map (or a new one when it has none; an existing map is never touched). Once
+per bake, a POSITION and a NORMAL bake give each texel's world position and normal (for the
+incidence angle, exactly, in float64). Then per view: only that projector renders, the targets'
+materials are swapped for a plain diffuse bake material, one DIFFUSE direct bake (one sample at
+the texel centre, margin 0, no clamping, no denoising, light threshold 0) writes (v w, w, B); the
+read-back is decoded (value = R/G), filtered (seen, no-data, incidence) and streamed into the
+accumulators. Afterwards the scene is as it was: materials, selection, visibility, render and
+Cycles settings; a cancelled or failed bake also removes every image it made.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from ..errors import Cancelled, InputError
+from ..fusion import MODES, Fusion
+
+BAKE_MATERIAL = "Thermal Bake Target"
+SCRATCH_IMAGE = "Thermal Bake Scratch"
+MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
+
+
+@dataclass
+class BakeSettings:
+    resolution: int = 2048
+    max_incidence_deg: float = 60.0
+    min_views: int = 1
+    device: str = "CPU"
+    modes: tuple = MODES
+
+
+@dataclass
+class ViewRecord:
+    name: str
+    seen_texels: int = 0
+    used_texels: int = 0
+    rejected: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+@dataclass
+class BakeResult:
+    resolution: int
+    covered: np.ndarray  # flat indices (Blender row order) of texels on the UV charts
+    fusion: Fusion
+    views: list
+    timings: dict
+    positions: np.ndarray  # (n_covered, 3)
+    normals: np.ndarray  # (n_covered, 3)
+    slot: np.ndarray  # (n_covered,) material slot index of each texel (-1 without slots)
+    slot_names: list
+
+    def texture(self, values: np.ndarray, fill=np.nan) -> np.ndarray:
+        """Scatter per-covered-texel values back into a (res, res) image, Blender row order."""
+        out = np.full(self.resolution * self.resolution, fill, dtype=np.float32)
+        out[self.covered] = values
+        return out.reshape(self.resolution, self.resolution)
+
+
+# --- keeping the user's scene intact ----------------------------------------------------------
+
+
+_RENDER_KEYS = ("engine",)
+_CYCLES_KEYS = ("device", "samples", "use_denoising", "use_adaptive_sampling", "light_sampling_threshold",
+                "sample_clamp_direct", "sample_clamp_indirect", "max_bounces", "bake_type", "use_light_tree",
+                "seed", "use_animated_seed")
+_BAKE_KEYS = ("use_pass_direct", "use_pass_indirect", "use_pass_color", "margin", "use_clear", "target",
+              "use_selected_to_active", "normal_space")
+
+
+@contextlib.contextmanager
+def preserved_scene(scene, targets):
+    """Restore render/Cycles/bake settings, world, selection, visibility and materials on exit."""
+    view_layer = bpy.context.view_layer
+    saved = {
+        "render": {k: getattr(scene.render, k) for k in _RENDER_KEYS},
+        "cycles": {k: getattr(scene.cycles, k) for k in _CYCLES_KEYS if hasattr(scene.cycles, k)},
+        "bake": {k: getattr(scene.render.bake, k) for k in _BAKE_KEYS},
+        "world": scene.world,
+        "selected": [o for o in view_layer.objects if o.select_get()],
+        "active": view_layer.objects.active,
+        "hide_render": {o.name: o.hide_render for o in scene.objects},
+        "materials": {o.name: [(s.link, s.material) for s in o.material_slots] for o in targets},
+        "uv_active": {o.name: o.data.uv_layers.active_index for o in targets if o.data.uv_layers},
+    }
+    try:
+        yield saved
+    finally:
+        for obj in targets:
+            _restore_materials(obj, saved["materials"].get(obj.name, []))
+            if obj.name in saved["uv_active"]:
+                obj.data.uv_layers.active_index = saved["uv_active"][obj.name]
+        for k, v in saved["render"].items():
+            setattr(scene.render, k, v)
+        for k, v in saved["cycles"].items():
+            setattr(scene.cycles, k, v)
+        for k, v in saved["bake"].items():
+            setattr(scene.render.bake, k, v)
+        scene.world = saved["world"]
+        for o in scene.objects:
+            if o.name in saved["hide_render"]:
+                o.hide_render = saved["hide_render"][o.name]
+        for o in view_layer.objects:
+            o.select_set(False)
+        for o in saved["selected"]:
+            if o.name in view_layer.objects:
+                o.select_set(True)
+        view_layer.objects.active = saved["active"]
+
+
+def _restore_materials(obj, slots):
+    while len(obj.material_slots) > len(slots):
+        obj.data.materials.pop()
+    for slot, (link, material) in zip(obj.material_slots, slots):
+        slot.link = link
+        slot.material = material
+
+
+def _swap_materials(obj, material):
+    if not obj.material_slots:
+        obj.data.materials.append(material)
+    for slot in obj.material_slots:
+        slot.link = "OBJECT" if slot.link == "OBJECT" else "DATA"
+        slot.material = material
+
+
+# --- Cycles setup --------------------------------------------------------------------------------
+
+
+def configure_cycles(scene, device: str):
+    scene.render.engine = "CYCLES"
+    cycles = scene.cycles
+    cycles.device = select_device(device)
+    cycles.samples = 1
+    cycles.use_denoising = False
+    cycles.use_adaptive_sampling = False
+    cycles.light_sampling_threshold = 0.0
+    cycles.sample_clamp_direct = 0.0
+    cycles.sample_clamp_indirect = 0.0
+    cycles.max_bounces = 0
+    cycles.seed = 0
+    cycles.use_animated_seed = False
+    if hasattr(cycles, "use_light_tree"):
+        cycles.use_light_tree = False
+    bake = scene.render.bake
+    bake.use_pass_direct = True
+    bake.use_pass_indirect = False
+    bake.use_pass_color = False
+    bake.margin = 0
+    bake.use_clear = True
+    bake.target = "IMAGE_TEXTURES"
+    bake.use_selected_to_active = False
+    scene.world = None  # no environment light
+
+
+def select_device(device: str) -> str:
+    """'CPU', or 'GPU' after enabling whatever compute backend Cycles finds (CUDA, OptiX, HIP, Metal, oneAPI)."""
+    if device != "GPU":
+        return "CPU"
+    prefs = bpy.context.preferences.addons["cycles"].preferences
+    for backend in ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI"):
+        try:
+            prefs.compute_device_type = backend
+        except TypeError:
+            continue
+        prefs.get_devices()
+        gpus = [d for d in prefs.devices if d.type == backend]
+        if gpus:
+            for d in prefs.devices:
+                d.use = d.type == backend
+            return "GPU"
+    raise InputError("device = 'GPU' was asked for, but Cycles finds no GPU on this machine (use CPU)")
+
+
+def bake_material():
+    mat = bpy.data.materials.new(BAKE_MATERIAL)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    diffuse = nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    out = nodes.new("ShaderNodeOutputMaterial")
+    mat.node_tree.links.new(diffuse.outputs["BSDF"], out.inputs["Surface"])
+    tex = nodes.new("ShaderNodeTexImage")
+    nodes.active = tex
+    return mat, tex
+
+
+# --- the bake ---------------------------------------------------------------------------------------
+
+
+def ensure_uv(obj, texel_size=None):
+    """The target's UV map; unwrap into a new one when it has none (never touches an existing map)."""
+    if obj.data.uv_layers:
+        return obj.data.uv_layers.active.name
+    view_layer = bpy.context.view_layer
+    prev_active = view_layer.objects.active
+    selected = [o for o in view_layer.objects if o.select_get()]
+    for o in selected:
+        o.select_set(False)
+    obj.select_set(True)
+    view_layer.objects.active = obj
+    uv = obj.data.uv_layers.new(name="ThermalUV")
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.uv.smart_project(angle_limit=math.radians(66), island_margin=0.004, scale_to_bounds=False)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    obj.select_set(False)
+    for o in selected:
+        o.select_set(True)
+    view_layer.objects.active = prev_active
+    return uv.name
+
+
+def _bake(targets, bake_type, tex_node, image, clear=True):
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(False)
+    for o in targets:
+        o.select_set(True)
+    view_layer.objects.active = targets[0]
+    if tex_node is not None:
+        tex_node.image = image
+    bpy.ops.object.bake(type=bake_type, pass_filter={"DIRECT"} if bake_type == "DIFFUSE" else set(), margin=0,
+                        use_clear=clear, target="IMAGE_TEXTURES", normal_space="OBJECT")
+
+
+def _read(image) -> np.ndarray:
+    buf = np.empty(len(image.pixels), dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    return buf.reshape(-1, 4)
+
+
+def _geometry(targets, tex_node, image):
+    """World positions and normals of every texel the UV charts cover (POSITION/NORMAL bakes).
+
+    The scratch image is zeroed, alpha included, and the POSITION bake runs without clearing, so
+    exactly the texels it writes get alpha 1: that is the coverage of the UV charts.
+    """
+    image.pixels.foreach_set(np.zeros(len(image.pixels), np.float32))
+    scene_bake = bpy.context.scene.render.bake
+    scene_bake.use_clear = False
+    _bake(targets, "POSITION", tex_node, image, clear=False)
+    scene_bake.use_clear = True
+    pos = _read(image)
+    covered = np.flatnonzero(pos[:, 3] > 0.5)
+    _bake(targets, "NORMAL", tex_node, image)
+    nrm = _read(image)
+    normals = nrm[covered, :3].astype(np.float64) * 2.0 - 1.0
+    # NORMAL bakes in object space: bring to world space (one target object per bake job)
+    m = np.array(targets[0].matrix_world, dtype=np.float64)
+    normal_matrix = np.linalg.inv(m[:3, :3]).T
+    normals = normals @ normal_matrix.T
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return covered, pos[covered, :3].astype(np.float64), normals
+
+
+def _slot_of_texels(target, image, covered, created, names):
+    """Material slot of every covered texel: one EMIT bake with slot i emitting exactly i + 1."""
+    if not names:
+        return np.full(len(covered), -1, np.int32), []
+    for i, slot in enumerate(target.material_slots):
+        mat = bpy.data.materials.new(f"Thermal Slot {i}")
+        created.append(mat)
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+        nodes = mat.node_tree.nodes
+        nodes.clear()
+        emission = nodes.new("ShaderNodeEmission")
+        emission.inputs["Color"].default_value = (float(i + 1), 0.0, 0.0, 1.0)
+        emission.inputs["Strength"].default_value = 1.0
+        out = nodes.new("ShaderNodeOutputMaterial")
+        mat.node_tree.links.new(emission.outputs["Emission"], out.inputs["Surface"])
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        nodes.active = tex
+        slot.material = mat
+    _bake([target], "EMIT", None, image)
+    slot_index = np.rint(_read(image)[covered, 0]).astype(np.int32) - 1
+    return slot_index, names
+
+
+def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None) -> BakeResult:
+    """Bake every projector of `views` (objects made by create_projector) onto `target`."""
+    if target.type != "MESH":
+        raise InputError(f"bake target {target.name!r} is not a mesh")
+    res = settings.resolution
+    created = []
+    timings = {"setup_s": 0.0, "bake_s": 0.0, "readback_s": 0.0, "fusion_s": 0.0}
+    t0 = time.perf_counter()
+    records = []
+    try:
+        with preserved_scene(scene, [target]) as saved:
+            ensure_uv(target)
+            configure_cycles(scene, settings.device)
+            mat, tex_node = bake_material()
+            created.append(mat)
+            image = bpy.data.images.new(SCRATCH_IMAGE, res, res, alpha=True, float_buffer=True, is_data=True)
+            created.append(image)
+            image.colorspace_settings.name = "Non-Color"
+            _swap_materials(target, mat)
+            for obj in scene.objects:
+                if obj.type == "LIGHT":
+                    obj.hide_render = True
+            covered, positions, normals = _geometry([target], tex_node, image)
+            slot_names = [m.name if m else f"slot_{i}" for i, (_, m) in enumerate(saved["materials"][target.name])]
+            slot, slot_names = _slot_of_texels(target, image, covered, created, slot_names)
+            _swap_materials(target, mat)
+            fusion = Fusion(len(covered), settings.modes)
+            cos_min = math.cos(math.radians(settings.max_incidence_deg))
+            timings["setup_s"] = time.perf_counter() - t0
+            for k, (view, proj) in enumerate(views):
+                if cancelled is not None and cancelled():
+                    raise Cancelled(f"bake cancelled after {k} of {len(views)} views")
+                tv = time.perf_counter()
+                proj.hide_render = False
+                _bake([target], "DIFFUSE", tex_node, image)
+                proj.hide_render = True
+                tb = time.perf_counter()
+                px = _read(image)[covered]
+                tr = time.perf_counter()
+                record = _fuse_view(view, px, positions, normals, cos_min, fusion)
+                tf = time.perf_counter()
+                timings["bake_s"] += tb - tv
+                timings["readback_s"] += tr - tb
+                timings["fusion_s"] += tf - tr
+                record.seconds = tf - tv
+                records.append(record)
+                if progress is not None:
+                    progress(k + 1, len(views), time.perf_counter() - t0)
+    except BaseException:
+        for idblock in created:
+            _remove_id(idblock)
+        raise
+    for idblock in created:
+        _remove_id(idblock)
+    timings["total_s"] = time.perf_counter() - t0
+    return BakeResult(res, covered, fusion, records, timings, positions, normals, slot, slot_names)
+
+
+def _fuse_view(view, px, positions, normals, cos_min, fusion) -> ViewRecord:
+    r, g, b = px[:, 0], px[:, 1], px[:, 2]
+    seen = b > 0.0
+    centre = view.thermal_from_world.centre
+    to_cam = centre - positions
+    cos = np.einsum("ij,ij->i", to_cam, normals) / np.linalg.norm(to_cam, axis=1)
+    grazing = seen & (cos < cos_min)
+    edge = seen & ~grazing & (g < MIN_WEIGHT * b)
+    use = seen & ~grazing & ~edge
+    idx = np.flatnonzero(use)
+    # G carries the weight times Cycles' cosine/normalisation factor, B that factor alone
+    weight = g[idx] / b[idx]
+    value = r[idx] / g[idx]
+    fusion.add(idx, value, weight, cos[idx])
+    return ViewRecord(view.name, int(seen.sum()), int(idx.size),
+                      {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
+
+
+def _remove_id(idblock):
+    try:
+        if isinstance(idblock, bpy.types.Material):
+            bpy.data.materials.remove(idblock)
+        elif isinstance(idblock, bpy.types.Image):
+            bpy.data.images.remove(idblock)
+    except ReferenceError:
+        pass

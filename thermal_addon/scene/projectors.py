@@ -1,0 +1,134 @@
+"""CameraLight projectors: a spot light per thermal view whose shader is the full thermal camera.
+
+The light (spot size 180 deg, radius 0, constant falloff) sits at the thermal camera's centre,
+oriented like the thermal camera. Its shader maps the direction to the shaded point through the
+shared "Thermal Camera Model" node group to a pixel, looks up the prepared thermal image there and
+emits (value * w, w, valid) inside the frame and (0, 0, 0) outside; Cycles' shadow rays give
+visibility. The prepared image holds R = value * w, G = w, B = 1 where the sensor has data.
+"""
+
+import math
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..conventions import blender_matrix_world
+from ..generic_model import generic_inputs
+from .camera_model_nodes import camera_model_group
+
+MODEL_NODE = "Thermal Camera Model"
+IMAGE_NODE = "Thermal Image"
+
+
+def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """RGBA float32 in Blender row order (row 0 at the bottom) from top-down value and weight arrays."""
+    valid = np.isfinite(values)
+    w = np.where(valid, weights, 0.0).astype(np.float32)
+    rgba = np.zeros(values.shape + (4,), np.float32)
+    rgba[..., 0] = np.where(valid, values, 0.0) * w
+    rgba[..., 1] = w
+    rgba[..., 2] = valid
+    rgba[..., 3] = 1.0
+    return rgba[::-1]
+
+
+def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None):
+    """A float, Non-Color Blender image holding a prepared thermal view (exact float32 values)."""
+    h, w = values.shape
+    image = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True, is_data=True)
+    if txn is not None:
+        txn.track(image)
+    image.colorspace_settings.name = "Non-Color"
+    image.alpha_mode = "NONE"
+    image.file_format = "OPEN_EXR"  # packing keeps float data
+    image.pixels.foreach_set(prepared_pixels(values, weights).ravel())
+    image.update()
+    return image
+
+
+def _use_nodes(idblock):
+    if bpy.app.version < (5, 0, 0) or not getattr(idblock, "use_nodes", True):
+        idblock.use_nodes = True
+
+
+def build_light_tree(light, camera, image, lookup="linear"):
+    _use_nodes(light)
+    tree = light.node_tree
+    tree.nodes.clear()
+    nodes, links = tree.nodes, tree.links
+    coords = nodes.new("ShaderNodeTexCoord")
+    coords.location = (-800, 0)
+    model = nodes.new("ShaderNodeGroup")
+    model.name = model.label = MODEL_NODE
+    model.node_tree = camera_model_group()
+    model.location = (-550, 0)
+    links.new(coords.outputs["Normal"], model.inputs["Direction"])
+    set_model_inputs(model, camera)
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.name = tex.label = IMAGE_NODE
+    tex.image = image
+    tex.interpolation = "Closest" if lookup == "nearest" else "Linear"
+    tex.extension = "CLIP"
+    tex.location = (-300, 100)
+    links.new(model.outputs["UV"], tex.inputs["Vector"])
+    scale = nodes.new("ShaderNodeVectorMath")
+    scale.operation = "SCALE"
+    scale.location = (-50, 100)
+    links.new(tex.outputs["Color"], scale.inputs[0])
+    links.new(model.outputs["Inside"], scale.inputs["Scale"])
+    falloff = nodes.new("ShaderNodeLightFalloff")
+    falloff.inputs["Strength"].default_value = 1.0
+    falloff.inputs["Smooth"].default_value = 0.0
+    falloff.location = (-50, -150)
+    emission = nodes.new("ShaderNodeEmission")
+    emission.location = (200, 0)
+    links.new(scale.outputs["Vector"], emission.inputs["Color"])
+    links.new(falloff.outputs["Constant"], emission.inputs["Strength"])
+    out = nodes.new("ShaderNodeOutputLight")
+    out.location = (400, 0)
+    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+
+
+def set_model_inputs(model_node, camera):
+    """Write a Camera's parameters into a projector's model node (live: no rebuild needed)."""
+    for name, value in generic_inputs(camera).items():
+        model_node.inputs[name].default_value = value
+
+
+def create_projector(name, view, image, collection, txn, lookup="linear", parent=None):
+    light = txn.track(bpy.data.lights.new(name, "SPOT"))
+    light.spot_size = math.pi
+    light.spot_blend = 0.0
+    light.shadow_soft_size = 0.0
+    light.energy = 1.0
+    if hasattr(light, "use_soft_falloff"):
+        light.use_soft_falloff = False
+    light.show_cone = False
+    build_light_tree(light, view.camera, image, lookup)
+    props = light.thermal
+    props.is_projector = True
+    props.camera.set_camera(view.camera)
+    props.camera.image_name = view.image_path.name
+    props.image = image
+    obj = txn.track(bpy.data.objects.new(name, light))
+    collection.objects.link(obj)
+    world = Matrix(blender_matrix_world(view.thermal_from_world).tolist())
+    if parent is not None:
+        obj.parent = parent
+        obj.matrix_parent_inverse = parent.matrix_world.inverted()
+    obj.matrix_world = world
+    obj["thermal_view"] = view.index
+    return obj
+
+
+def projectors(scene=None):
+    scene = scene or bpy.context.scene
+    return sorted((o for o in scene.objects if o.type == "LIGHT" and o.data.thermal.is_projector),
+                  key=lambda o: o.get("thermal_view", 0))
+
+
+def solo(scene, projector):
+    """Only this projector renders (Solo in the panel); None turns them all on."""
+    for obj in projectors(scene):
+        obj.hide_render = projector is not None and obj != projector

@@ -1,0 +1,138 @@
+"""Review: result images in Blender, a false-colour material, and a preview render.
+
+The review material is applied by a Geometry Nodes modifier ("Thermal Review") that sets it on
+every face of the evaluated mesh, so the user's own materials and slots stay untouched and
+removing the modifier removes the review without loss.
+"""
+
+import bpy
+import numpy as np
+
+from ..outputs import INFERNO
+
+REVIEW_MATERIAL = "Thermal Review"
+REVIEW_MODIFIER = "Thermal Review"
+REVIEW_GROUP = "Thermal Review Material"
+
+
+def float_image(name, blender_rows: np.ndarray, txn=None):
+    """A float, Non-Color image holding one channel in R (NaN kept), packed as EXR in the .blend."""
+    h, w = blender_rows.shape
+    image = bpy.data.images.get(name)
+    if image is not None and (image.size[0], image.size[1]) != (w, h):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, w, h, alpha=False, float_buffer=True, is_data=True)
+        if txn is not None:
+            txn.track(image)
+    image.colorspace_settings.name = "Non-Color"
+    image.file_format = "OPEN_EXR"
+    rgba = np.zeros((h, w, 4), np.float32)
+    rgba[..., 0] = rgba[..., 1] = rgba[..., 2] = blender_rows
+    rgba[..., 3] = 1.0
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()
+    return image
+
+
+def review_material(image, vmin, vmax, uv_name):
+    mat = bpy.data.materials.get(REVIEW_MATERIAL) or bpy.data.materials.new(REVIEW_MATERIAL)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    uv = nodes.new("ShaderNodeUVMap")
+    uv.uv_map = uv_name
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.interpolation = "Closest"
+    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    remap = nodes.new("ShaderNodeMapRange")
+    remap.name = "Range"
+    remap.inputs["From Min"].default_value = vmin
+    remap.inputs["From Max"].default_value = vmax
+    links.new(tex.outputs["Color"], remap.inputs["Value"])
+    ramp = nodes.new("ShaderNodeValToRGB")
+    elements = ramp.color_ramp.elements
+    while len(elements) < len(INFERNO):
+        elements.new(0.5)
+    for i, (element, rgb) in enumerate(zip(elements, INFERNO)):
+        element.position = i / (len(INFERNO) - 1)
+        element.color = (*(float(c) ** 2.2 for c in rgb), 1.0)
+    links.new(remap.outputs["Result"], ramp.inputs["Fac"])
+    emission = nodes.new("ShaderNodeEmission")
+    links.new(ramp.outputs["Color"], emission.inputs["Color"])
+    out = nodes.new("ShaderNodeOutputMaterial")
+    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    mat["thermal_range"] = (float(vmin), float(vmax))
+    return mat
+
+
+def _review_group(material):
+    group = bpy.data.node_groups.get(REVIEW_GROUP)
+    if group is None:
+        group = bpy.data.node_groups.new(REVIEW_GROUP, "GeometryNodeTree")
+        group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+        group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+        gin, gout = group.nodes.new("NodeGroupInput"), group.nodes.new("NodeGroupOutput")
+        setmat = group.nodes.new("GeometryNodeSetMaterial")
+        setmat.name = "Set Material"
+        group.links.new(gin.outputs["Geometry"], setmat.inputs["Geometry"])
+        group.links.new(setmat.outputs["Geometry"], gout.inputs["Geometry"])
+    group.nodes["Set Material"].inputs["Material"].default_value = material
+    return group
+
+
+def show_review(obj, image, vmin, vmax, uv_name):
+    """Apply (or update) the false-colour review on obj without touching its materials."""
+    material = review_material(image, vmin, vmax, uv_name)
+    mod = obj.modifiers.get(REVIEW_MODIFIER) or obj.modifiers.new(REVIEW_MODIFIER, "NODES")
+    mod.node_group = _review_group(material)
+    return mod
+
+
+def remove_review(obj):
+    mod = obj.modifiers.get(REVIEW_MODIFIER)
+    if mod is not None:
+        obj.modifiers.remove(mod)
+
+
+def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
+    """A Cycles render of the review (emission only: one sample per pixel is noise-free), linear RGB."""
+    import os
+    import tempfile
+
+    saved = (scene.render.engine, scene.camera, scene.render.resolution_x, scene.render.resolution_y,
+             scene.render.resolution_percentage, scene.cycles.samples, scene.render.filepath,
+             scene.render.image_settings.file_format, scene.world, scene.render.pixel_aspect_x,
+             scene.render.pixel_aspect_y)
+    fd, path = tempfile.mkstemp(suffix=".exr")
+    os.close(fd)
+    lights = {o.name: o.hide_render for o in scene.objects if o.type == "LIGHT"}
+    try:
+        for o in scene.objects:  # the review is emission only: projectors would only cost time
+            if o.type == "LIGHT":
+                o.hide_render = True
+        scene.render.engine = "CYCLES"
+        scene.camera = camera_obj
+        scene.render.resolution_x, scene.render.resolution_y = width, height
+        scene.render.resolution_percentage = 100
+        scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
+        scene.cycles.samples = 4
+        scene.world = None
+        scene.render.image_settings.file_format = "OPEN_EXR"
+        scene.render.filepath = path
+        bpy.ops.render.render(write_still=True)
+        import cv2
+
+        img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        return np.clip(img[..., 2::-1][..., :3], 0, 1) ** (1 / 2.2)
+    finally:
+        (scene.render.engine, scene.camera, scene.render.resolution_x, scene.render.resolution_y,
+         scene.render.resolution_percentage, scene.cycles.samples, scene.render.filepath,
+         scene.render.image_settings.file_format, scene.world, scene.render.pixel_aspect_x,
+         scene.render.pixel_aspect_y) = saved
+        for name, hidden in lights.items():
+            scene.objects[name].hide_render = hidden
+        os.remove(path)

@@ -1,0 +1,64 @@
+"""Thermal image files -> float32 arrays in the survey's units (raw counts or degrees C), exactly.
+
+16-bit PNG/TIFF keep their integer counts (23456 reads as 23456.0, not 0.3579), float TIFF/EXR
+and NPY keep their values; NaN marks no-data. Rows are top-down as in the file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # must precede the first `import cv2`
+
+EXTENSIONS = {
+    ".png": "png", ".tif": "tiff", ".tiff": "tiff", ".exr": "exr", ".npy": "npy",
+    ".jpg": "dji_rjpeg", ".jpeg": "dji_rjpeg",
+}
+
+
+def detect_format(path: Path) -> str:
+    fmt = EXTENSIONS.get(path.suffix.lower())
+    if fmt is None:
+        raise InputError(f"unknown thermal image type {path.suffix!r}", path)
+    return fmt
+
+
+def read_thermal(path, fmt: str = "auto", nodata: float | None = None, kelvin: bool = False) -> np.ndarray:
+    """One thermal image as a float32 (H, W) array; NaN where the sensor gave no data."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("thermal image not found", path)
+    fmt = detect_format(path) if fmt == "auto" else fmt
+    if fmt == "npy":
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (ValueError, OSError) as exc:
+            raise InputError(f"not a readable .npy array ({exc})", path) from None
+    elif fmt in ("png", "tiff", "exr"):
+        import cv2
+
+        data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)
+        if data is None:
+            raise InputError(f"could not decode the image as {fmt} (corrupt or truncated)", path)
+    else:
+        raise InputError(f"thermal format {fmt!r} is not supported by this reader yet", path)
+    if data.ndim == 3:
+        if data.shape[2] in (3, 4) and np.array_equal(data[..., 0], data[..., 1]):
+            data = data[..., 0]  # grey stored as RGB(A)
+        else:
+            raise InputError(f"expected a single-channel thermal image, got shape {data.shape}", path)
+    if data.ndim != 2:
+        raise InputError(f"expected a 2D thermal image, got shape {data.shape}", path)
+    if data.dtype == np.uint8:
+        raise InputError("8-bit images carry no radiometric data; use 16-bit counts or float values", path)
+    out = data.astype(np.float32)
+    if nodata is not None:
+        out[out == np.float32(nodata)] = np.nan
+    if kelvin:
+        out = out - np.float32(273.15)
+    return out
