@@ -29,6 +29,8 @@ def _load_extension_package():
 
 
 _load_extension_package()
+# sample_scenes (the independent ground-truth generators) import the library as `thermal_addon`
+sys.path.insert(0, str(ROOT))
 
 
 def dataset(*parts) -> Path:

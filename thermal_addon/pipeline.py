@@ -121,7 +121,7 @@ def _world_triangles(obj):
     return verts, tris.reshape(-1, 3)
 
 
-def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None):
+def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None):
     import bpy
 
     from .scene.bake import BakeSettings, bake_views
@@ -130,7 +130,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None):
     settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg, min_views=s.min_views,
                             device=s.device)
     return bake_views(bpy.context.scene, scene_data.target, scene_data.views, settings, progress=progress,
-                      cancelled=cancelled)
+                      cancelled=cancelled, on_view=on_view)
 
 
 def calibrate(survey: Survey, result, raw_fused: np.ndarray):

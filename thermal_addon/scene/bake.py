@@ -289,8 +289,13 @@ def _slot_of_texels(target, image, covered, created, names):
     return slot_index, names
 
 
-def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None) -> BakeResult:
-    """Bake every projector of `views` (objects made by create_projector) onto `target`."""
+def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None,
+               on_view=None) -> BakeResult:
+    """Bake every projector of `views` (objects made by create_projector) onto `target`.
+
+    on_view(view, seen, idx, value, weight), when given, receives each view's decoded samples
+    (covered-texel mask of what the light reached, and the indices/values/weights it fused).
+    """
     if target.type != "MESH":
         raise InputError(f"bake target {target.name!r} is not a mesh")
     res = settings.resolution
@@ -328,7 +333,7 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
                 tb = time.perf_counter()
                 px = _read(image)[covered]
                 tr = time.perf_counter()
-                record = _fuse_view(view, px, positions, normals, cos_min, fusion)
+                record = _fuse_view(view, px, positions, normals, cos_min, fusion, on_view)
                 tf = time.perf_counter()
                 timings["bake_s"] += tb - tv
                 timings["readback_s"] += tr - tb
@@ -347,7 +352,7 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
     return BakeResult(res, covered, fusion, records, timings, positions, normals, slot, slot_names)
 
 
-def _fuse_view(view, px, positions, normals, cos_min, fusion) -> ViewRecord:
+def _fuse_view(view, px, positions, normals, cos_min, fusion, on_view=None) -> ViewRecord:
     r, g, b = px[:, 0], px[:, 1], px[:, 2]
     seen = b > 0.0
     centre = view.thermal_from_world.centre
@@ -361,6 +366,8 @@ def _fuse_view(view, px, positions, normals, cos_min, fusion) -> ViewRecord:
     weight = g[idx] / b[idx]
     value = r[idx] / g[idx]
     fusion.add(idx, value, weight, cos[idx])
+    if on_view is not None:
+        on_view(view, seen, idx, value, weight)
     return ViewRecord(view.name, int(seen.sum()), int(idx.size),
                       {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
 

@@ -110,6 +110,7 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
     fd, path = tempfile.mkstemp(suffix=".exr")
     os.close(fd)
     lights = {o.name: o.hide_render for o in scene.objects if o.type == "LIGHT"}
+    had_result = "Render Result" in bpy.data.images
     try:
         for o in scene.objects:  # the review is emission only: projectors would only cost time
             if o.type == "LIGHT":
@@ -135,4 +136,6 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
          scene.render.pixel_aspect_y) = saved
         for name, hidden in lights.items():
             scene.objects[name].hide_render = hidden
+        if not had_result and "Render Result" in bpy.data.images:
+            bpy.data.images.remove(bpy.data.images["Render Result"])
         os.remove(path)

@@ -1,0 +1,126 @@
+"""Facade acceptance: accuracy against the analytic truth, occlusion, and what fusion removes."""
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from reference import near_edge, reference_view, texel_truth
+
+from sample_scenes.facade import generate as facade
+
+pytestmark = [pytest.mark.blender, pytest.mark.slow]
+RESOLUTION = 1024  # texels of 2.4 cm: the 3 cm interior margin still excludes every boundary texel
+HIGH_VIEWS = {f"IMG_{k:04d}_T" for k in range(27, 33)}  # from 9.5 m, above the balcony
+
+
+def _bake(survey_file, on_view=None):
+    import bpy
+
+    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.survey import load_survey
+
+    survey = load_survey(ROOT / "sample_scenes" / "facade" / survey_file).with_bake(resolution=RESOLUTION)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene_data = pipeline.build_scene(survey, progress=None)
+    return scene_data, pipeline.bake_survey(scene_data, on_view=on_view)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return texel_truth(facade, RESOLUTION)
+
+
+@pytest.fixture(scope="module")
+def noisy(addon):
+    seen = {}
+
+    def keep(view, seen_cov, idx, value, weight):
+        if view.name in HIGH_VIEWS:
+            seen[view.name] = seen_cov.copy()
+
+    scene_data, result = _bake("survey_known_line.toml", keep)
+    return scene_data, result, seen
+
+
+@pytest.fixture(scope="module")
+def clean(addon):
+    return _bake("survey_clean.toml")[1]
+
+
+def _errors(result, truth, mode, raw=True):
+    fused = result.fusion.result(mode)
+    value = fused.value * facade.SLOPE + facade.INTERCEPT if raw else fused.value
+    t = result.texture(value)
+    views = result.texture(fused.count.astype(np.float32), 0.0)
+    return t - truth["truth"], np.isfinite(t) & truth["on"], views
+
+
+def _rmse(e):
+    return float(np.sqrt(np.mean(e**2)))
+
+
+def test_noise_free_accuracy(clean, truth):
+    err, seen, views = _errors(clean, truth, "mean")
+    interior = seen & truth["interior"] & (views >= 3)
+    assert interior.sum() > 300000
+    assert _rmse(err[interior]) <= 0.02
+    assert np.percentile(np.abs(err[interior]), 99) <= 0.15
+    assert _rmse(err[seen]) <= 0.15  # component boundaries included
+
+
+def test_noisy_accuracy_with_median(noisy, truth):
+    _, result, _ = noisy
+    err, seen, views = _errors(result, truth, "median")
+    interior = seen & truth["interior"] & (views >= 3)
+    assert _rmse(err[interior]) <= 0.04
+    assert np.percentile(np.abs(err[interior]), 99) <= 0.15
+    assert _rmse(err[seen]) <= 0.15
+
+
+def _reflection_region(truth):
+    region = np.zeros(truth["on"].shape, bool)
+    pts = np.nan_to_num(truth["points"])
+    for blobs in facade.REFLECTION_VIEWS.values():
+        for centre, _, sigma in blobs:
+            region |= np.linalg.norm(pts - np.array(centre), axis=2) < 2 * sigma
+    return region & truth["interior"]
+
+
+def test_robust_fusion_removes_reflections_and_mean_does_not(noisy, truth):
+    _, result, _ = noisy
+    region = _reflection_region(truth)
+    worst = {}
+    for mode in ("median", "min", "mean"):
+        err, seen, _ = _errors(result, truth, mode)
+        worst[mode] = float(np.abs(err[seen & region]).max())
+    assert worst["median"] <= 0.3 and worst["min"] <= 0.3
+    assert worst["mean"] > 0.5  # the blobs visibly survive a plain mean
+
+
+def test_wall_under_the_balcony_is_not_painted_from_above(noisy, truth):
+    scene_data, result, seen = noisy
+    res = RESOLUTION
+    pts = truth["points"]
+    under = (truth["component"] == "wall") & (pts[..., 0] > 4.2) & (pts[..., 0] < 7.8) & (pts[..., 2] > 1.8) & (
+        pts[..., 2] < 2.95) & truth["interior"]
+    assert under.sum() > 1000
+    views = {v.name: v for v, _ in scene_data.views}
+    assert set(seen) == HIGH_VIEWS
+    for name, seen_cov in seen.items():
+        baked = np.zeros(res * res, bool)
+        baked[result.covered[seen_cov]] = True
+        ref_seen, _ = reference_view(truth, views[name], 75.0)
+        edge = near_edge(ref_seen.reshape(res, res), truth["on"]).ravel()
+        hidden = under.ravel() & ~ref_seen  # rays from this view to these texels hit the slab
+        assert hidden.sum() > 0.5 * under.sum()
+        assert not baked[hidden & ~edge].any(), f"{name} painted wall that the balcony hides from it"
+        # and the light did reach the wall above the slab wherever the reference sees it
+        above = ((truth["component"] == "wall") & (pts[..., 2] > 3.6) & (pts[..., 2] < 3.9)).ravel()
+        reached = above & ref_seen & ~edge
+        assert reached.sum() > 1000 and baked[reached].all()
+
+
+def test_fusion_share_of_bake_time_is_recorded(noisy):
+    _, result, _ = noisy
+    timings = result.timings
+    assert timings["bake_s"] > 0 and timings["fusion_s"] > 0
+    assert len(result.views) == 42 and all(v.seen_texels > 0 for v in result.views)
