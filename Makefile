@@ -23,7 +23,8 @@ lint: venv
 	$(VENV)/bin/ruff check .
 
 demo: venv
-	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT)
+	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT) --resolution 1024
+	@echo "Demo outputs: $(DEMO_OUT)/ (temperature.exr, views.exr, std.exr, raw.exr, report.json, preview.png, thermal_twin.blend)"
 
 extension: venv
 	$(VPY) tools/build_extension.py --out dist

@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import survey
+from . import bake, projectors, review, survey
 
-_modules = (survey,)
+_modules = (survey, projectors, bake, review)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

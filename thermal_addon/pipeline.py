@@ -46,8 +46,12 @@ def parse_shard(spec: str | None, n: int) -> slice:
     return slice(start, min(stop, n))
 
 
-def build_scene(survey: Survey, shard: slice | None = None, progress=print) -> SurveyScene:
-    """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing."""
+def build_scene(survey: Survey, shard: slice | None = None, progress=print, parents=None) -> SurveyScene:
+    """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
+
+    parents maps COLMAP image names to camera objects: each projector is parented to the RGB
+    camera of its view, so moving that camera moves its projector (and the rig stays fixed).
+    """
     import bpy
 
     from .edge_weights import SceneRays, weight_image
@@ -81,8 +85,9 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print) -> S
                 depth = rays.depth_map(view.camera, view.thermal_from_world)
                 weights = weight_image(depth, survey.bake.edge_margin_px)
                 image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
+                parent = (parents or {}).get(view.colmap_image)
                 obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
-                                            lookup=survey.bake.lookup)
+                                            lookup=survey.bake.lookup, parent=parent)
                 made.append((view, obj))
                 if progress:
                     progress(f"projector {k + 1}/{len(views)}: {view.name}")
@@ -93,6 +98,42 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print) -> S
             bpy.data.meshes.remove(data)
         raise
     return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
+
+
+def load_survey_scene(survey: Survey, progress=None) -> SurveyScene:
+    """What "Load Survey" does in Blender: COLMAP cameras and points, the mesh, the projectors."""
+    from .scene.colmap_import import import_colmap
+
+    imported = import_colmap(survey.colmap, survey.rgb_images)
+    parents = {o.data.thermal.image_name: o for o in imported.cameras}
+    try:
+        return build_scene(survey, progress=progress, parents=parents)
+    except BaseException:
+
+        from .scene.transaction import _remove
+
+        for obj in imported.cameras + ([imported.points] if imported.points else []):
+            data = obj.data
+            _remove(obj)
+            _remove(data)
+        raise
+
+
+def views_from_projectors(scene) -> list:
+    """(ThermalView, projector) for every projector in the scene, posed where it is now (live edits count)."""
+    from .conventions import cam_from_world_of_blender
+    from .scene.projectors import projectors
+    from .views import ThermalView
+
+    out = []
+    for obj in projectors(scene):
+        props = obj.data.thermal
+        camera = props.camera.to_camera()
+        pose = cam_from_world_of_blender(np.array(obj.matrix_world))
+        view = ThermalView(int(obj.get("thermal_view", len(out))), obj.name, Path(props.camera.image_name), camera,
+                           pose, props.camera.image_name, -1)
+        out.append((view, obj))
+    return out
 
 
 def _single_target(bpy, meshes):
@@ -202,7 +243,6 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
     import bpy
 
     from . import outputs
-    from .scene import review
 
     survey = scene_data.survey
     fused = result.fusion.result(mode, survey.bake.min_views)
@@ -219,11 +259,7 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
     outputs.write_exr(out / "views.exr", result.texture(fused.count.astype(np.float32), fill=0.0))
     outputs.write_exr(out / "std.exr", result.texture(std))
     mesh_file = _write_mesh(out, scene_data)
-    finite = temperature[np.isfinite(temperature)]
-    vmin, vmax = (np.percentile(finite, [2, 98]) if finite.size else (0.0, 1.0))
-    image = review.float_image("Thermal Temperature", temp_img)
-    review.float_image("Thermal Views", result.texture(fused.count.astype(np.float32), fill=0.0))
-    review.show_review(scene_data.target, image, float(vmin), float(vmax), scene_data.uv_name)
+    vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name)
     preview = _preview(scene_data, float(vmin), float(vmax), radiometry["unit"])
     outputs.write_png(out / "preview.png", preview)
     area = texel_area_m2(result)
@@ -250,6 +286,39 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
     outputs.write_json(out / "report.json", report)
     _pack_and_save(out / "thermal_twin.blend")
     return report
+
+
+def display_range(values: np.ndarray) -> tuple[float, float]:
+    """2nd to 98th percentile of the finite values: the default false-colour range."""
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return 0.0, 1.0
+    lo, hi = np.percentile(finite, [2, 98])
+    return float(lo), float(hi if hi > lo else lo + 1.0)
+
+
+def show_result(target, result, value_texture, counts, uv_name):
+    """Result images in Blender and the false-colour review on the target; returns the range."""
+    from .scene import review
+
+    vmin, vmax = display_range(value_texture)
+    image = review.float_image("Thermal Temperature", value_texture)
+    review.float_image("Thermal Views", result.texture(counts.astype(np.float32), fill=0.0))
+    review.show_review(target, image, vmin, vmax, uv_name)
+    return vmin, vmax
+
+
+def apply_result(scene, target, result, mode: str, min_views: int = 1) -> str:
+    """The operator's ending: fused values as images and the review material; a one-line summary."""
+    fused = result.fusion.result(mode, min_views)
+    texture = result.texture(fused.value)
+    uv_name = target.data.uv_layers.active.name
+    vmin, vmax = show_result(target, result, texture, fused.count, uv_name)
+    settings = scene.thermal
+    settings.display_min, settings.display_max = vmin, vmax
+    seen = float(np.isfinite(fused.value).mean()) if len(fused.value) else 0.0
+    return (f"Baked {len(result.views)} views ({mode}) into Thermal Temperature: {seen:.0%} of texels seen, "
+            f"{result.timings['total_s']:.1f} s")
 
 
 def _write_mesh(out: Path, scene_data: SurveyScene) -> str:

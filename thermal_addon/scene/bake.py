@@ -22,8 +22,10 @@ import numpy as np
 
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
+from .projectors import is_review, projectors, set_display
 
 BAKE_MATERIAL = "Thermal Bake Target"
+REVIEW_MODIFIER = "Thermal Review"  # scene/review.py adds it; a bake must not see it
 SCRATCH_IMAGE = "Thermal Bake Scratch"
 MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
 
@@ -90,6 +92,9 @@ def preserved_scene(scene, targets):
         "hide_render": {o.name: o.hide_render for o in scene.objects},
         "materials": {o.name: [(s.link, s.material) for s in o.material_slots] for o in targets},
         "uv_active": {o.name: o.data.uv_layers.active_index for o in targets if o.data.uv_layers},
+        "review": {o.name: is_review(o.data) for o in projectors(scene)},
+        "review_modifiers": {(o.name, m.name): m.show_render for o in targets for m in o.modifiers
+                             if m.name == REVIEW_MODIFIER},
     }
     try:
         yield saved
@@ -105,6 +110,10 @@ def preserved_scene(scene, targets):
         for k, v in saved["bake"].items():
             setattr(scene.render.bake, k, v)
         scene.world = saved["world"]
+        for name, review in saved["review"].items():
+            set_display(scene.objects[name].data, review)
+        for (obj_name, mod_name), shown in saved["review_modifiers"].items():
+            scene.objects[obj_name].modifiers[mod_name].show_render = shown
         for o in scene.objects:
             if o.name in saved["hide_render"]:
                 o.hide_render = saved["hide_render"][o.name]
@@ -114,6 +123,17 @@ def preserved_scene(scene, targets):
             if o.name in view_layer.objects:
                 o.select_set(True)
         view_layer.objects.active = saved["active"]
+
+
+def _hidden_while_baking(obj, target) -> bool:
+    """Everything that could add light or is not a surface: lights (projectors are shown one at a
+    time), point clouds and other non-mesh geometry, meshes turned into points by geometry nodes.
+    Plain meshes stay: they are occluders."""
+    if obj == target:
+        return False
+    if obj.type != "MESH":
+        return True
+    return any(m.type == "NODES" for m in obj.modifiers)
 
 
 def _restore_materials(obj, slots):
@@ -291,11 +311,27 @@ def _slot_of_texels(target, image, covered, created, names):
 
 def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None,
                on_view=None) -> BakeResult:
-    """Bake every projector of `views` (objects made by create_projector) onto `target`.
+    """Bake every projector of `views` (objects made by create_projector) onto `target`, blocking.
 
     on_view(view, seen, idx, value, weight), when given, receives each view's decoded samples
     (covered-texel mask of what the light reached, and the indices/values/weights it fused).
     """
+    steps = iter_bake_views(scene, target, views, settings, on_view)
+    try:
+        while True:
+            if cancelled is not None and cancelled():
+                steps.throw(Cancelled("bake cancelled"))
+            done, total, elapsed = next(steps)
+            if progress is not None:
+                progress(done, total, elapsed)
+    except StopIteration as stop:
+        return stop.value
+
+
+def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
+    """The bake as a generator: yields (views done, total, seconds) after each view and returns the
+    BakeResult. Closing it (or throwing Cancelled into it) restores the scene and removes what it
+    made, which is how the modal operator cancels between two views."""
     if target.type != "MESH":
         raise InputError(f"bake target {target.name!r} is not a mesh")
     res = settings.resolution
@@ -303,6 +339,7 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
     timings = {"setup_s": 0.0, "bake_s": 0.0, "readback_s": 0.0, "fusion_s": 0.0}
     t0 = time.perf_counter()
     records = []
+    k = 0
     try:
         with preserved_scene(scene, [target]) as saved:
             ensure_uv(target)
@@ -314,8 +351,12 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
             image.colorspace_settings.name = "Non-Color"
             _swap_materials(target, mat)
             for obj in scene.objects:
-                if obj.type == "LIGHT":
+                if _hidden_while_baking(obj, target):
                     obj.hide_render = True
+            for obj in projectors(scene):
+                set_display(obj.data, False)  # exact (v w, w, valid) emission, not the review colours
+            if REVIEW_MODIFIER in target.modifiers:  # it would put the review material on every face
+                target.modifiers[REVIEW_MODIFIER].show_render = False
             covered, positions, normals = _geometry([target], tex_node, image)
             slot_names = [m.name if m else f"slot_{i}" for i, (_, m) in enumerate(saved["materials"][target.name])]
             slot, slot_names = _slot_of_texels(target, image, covered, created, slot_names)
@@ -324,8 +365,6 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
             cos_min = math.cos(math.radians(settings.max_incidence_deg))
             timings["setup_s"] = time.perf_counter() - t0
             for k, (view, proj) in enumerate(views):
-                if cancelled is not None and cancelled():
-                    raise Cancelled(f"bake cancelled after {k} of {len(views)} views")
                 tv = time.perf_counter()
                 proj.hide_render = False
                 _bake([target], "DIFFUSE", tex_node, image)
@@ -340,8 +379,11 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
                 timings["fusion_s"] += tf - tr
                 record.seconds = tf - tv
                 records.append(record)
-                if progress is not None:
-                    progress(k + 1, len(views), time.perf_counter() - t0)
+                yield k + 1, len(views), time.perf_counter() - t0
+    except Cancelled:
+        for idblock in created:
+            _remove_id(idblock)
+        raise Cancelled(f"bake cancelled after {len(records)} of {len(views)} views") from None
     except BaseException:
         for idblock in created:
             _remove_id(idblock)

@@ -19,6 +19,11 @@ from .camera_model_nodes import camera_model_group
 
 MODEL_NODE = "Thermal Camera Model"
 IMAGE_NODE = "Thermal Image"
+EXACT_NODE = "Exact Emission"  # (v w, w, valid) inside the frame: what bakes read
+REVIEW_NODE = "Review Colour"  # false colour of v for the rendered viewport
+EMISSION_NODE = "Emission"
+RANGE_NODE = "Display Range"
+OPACITY_NODE = "Opacity"
 
 
 def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -73,21 +78,84 @@ def build_light_tree(light, camera, image, lookup="linear"):
     tex.location = (-300, 100)
     links.new(model.outputs["UV"], tex.inputs["Vector"])
     scale = nodes.new("ShaderNodeVectorMath")
+    scale.name = scale.label = EXACT_NODE
     scale.operation = "SCALE"
     scale.location = (-50, 100)
     links.new(tex.outputs["Color"], scale.inputs[0])
     links.new(model.outputs["Inside"], scale.inputs["Scale"])
+    _review_branch(tree, tex, model)
     falloff = nodes.new("ShaderNodeLightFalloff")
+    falloff.name = falloff.label = OPACITY_NODE
     falloff.inputs["Strength"].default_value = 1.0
     falloff.inputs["Smooth"].default_value = 0.0
     falloff.location = (-50, -150)
     emission = nodes.new("ShaderNodeEmission")
-    emission.location = (200, 0)
+    emission.name = EMISSION_NODE
+    emission.location = (400, 0)
     links.new(scale.outputs["Vector"], emission.inputs["Color"])
     links.new(falloff.outputs["Constant"], emission.inputs["Strength"])
     out = nodes.new("ShaderNodeOutputLight")
-    out.location = (400, 0)
+    out.location = (600, 0)
     links.new(emission.outputs["Emission"], out.inputs["Surface"])
+
+
+def _review_branch(tree, tex, model):
+    """value = R / G, mapped through the display range to a false colour, for review in the viewport."""
+    from ..outputs import INFERNO
+
+    nodes, links = tree.nodes, tree.links
+    sep = nodes.new("ShaderNodeSeparateColor")
+    links.new(tex.outputs["Color"], sep.inputs["Color"])
+    ratio = nodes.new("ShaderNodeMath")
+    ratio.operation = "DIVIDE"
+    links.new(sep.outputs["Red"], ratio.inputs[0])
+    links.new(sep.outputs["Green"], ratio.inputs[1])
+    remap = nodes.new("ShaderNodeMapRange")
+    remap.name = remap.label = RANGE_NODE
+    links.new(ratio.outputs[0], remap.inputs["Value"])
+    ramp = nodes.new("ShaderNodeValToRGB")
+    elements = ramp.color_ramp.elements
+    while len(elements) < len(INFERNO):
+        elements.new(0.5)
+    for i, (element, rgb) in enumerate(zip(elements, INFERNO)):
+        element.position = i / (len(INFERNO) - 1)
+        element.color = (*(float(c) ** 2.2 for c in rgb), 1.0)
+    links.new(remap.outputs["Result"], ramp.inputs["Fac"])
+    masked = nodes.new("ShaderNodeVectorMath")
+    masked.name = masked.label = REVIEW_NODE
+    masked.operation = "SCALE"
+    links.new(ramp.outputs["Color"], masked.inputs[0])
+    inside_valid = nodes.new("ShaderNodeMath")
+    inside_valid.operation = "MULTIPLY"
+    links.new(model.outputs["Inside"], inside_valid.inputs[0])
+    links.new(sep.outputs["Blue"], inside_valid.inputs[1])
+    links.new(inside_valid.outputs[0], masked.inputs["Scale"])
+
+
+def is_review(light) -> bool:
+    links = light.node_tree.nodes[EMISSION_NODE].inputs["Color"].links
+    return bool(links) and links[0].from_node.name == REVIEW_NODE
+
+
+def set_display(light, review: bool, vmin=None, vmax=None, opacity=None):
+    """Switch a projector between its exact bake emission and the false-colour review (a relink,
+    so the bake path never passes through a mix that could alter its values)."""
+    tree = light.node_tree
+    nodes = tree.nodes
+    if review != is_review(light):
+        source = nodes[REVIEW_NODE if review else EXACT_NODE]
+        tree.links.new(source.outputs["Vector"], nodes[EMISSION_NODE].inputs["Color"])
+    if vmin is not None:
+        nodes[RANGE_NODE].inputs["From Min"].default_value = vmin
+    if vmax is not None:
+        nodes[RANGE_NODE].inputs["From Max"].default_value = vmax
+    if opacity is not None:
+        nodes[OPACITY_NODE].inputs["Strength"].default_value = opacity
+
+
+def update_projector(light):
+    """Push the projector's ThermalCameraModel into its node inputs (live edits, no rebuild)."""
+    set_model_inputs(light.node_tree.nodes[MODEL_NODE], light.thermal.camera.to_camera())
 
 
 def set_model_inputs(model_node, camera):

@@ -23,6 +23,28 @@ def _on_params_edited(self, context):
     # A slider edit makes the float32 vector the truth; drop the float64 copy that no longer matches.
     if self.params_exact and not _exact_matches_vector(self):
         self["params_exact"] = ""
+    _push_to_projector(self)
+
+
+def _push_to_projector(camera_model):
+    """Live update: a projector's node inputs follow its camera model as it is edited."""
+    owner = camera_model.id_data
+    if isinstance(owner, bpy.types.Light) and owner.thermal.is_projector and owner.node_tree:
+        from .projectors import update_projector
+
+        update_projector(owner)
+
+
+def _on_model_edited(self, context):
+    _push_to_projector(self)
+
+
+def _on_display_edited(self, context):
+    from .projectors import projectors, set_display
+
+    scene = self.id_data
+    for obj in projectors(scene):
+        set_display(obj.data, self.projector_review, self.display_min, self.display_max, obj.data.thermal.opacity)
 
 
 def _exact_matches_vector(cam) -> bool:
@@ -36,12 +58,23 @@ def _exact_matches_vector(cam) -> bool:
     return bool(np.array_equal(vec, np.array(exact, dtype=np.float32)))
 
 
+def _on_opacity_edited(self, context):
+    from .projectors import set_display
+
+    light = self.id_data
+    if light.node_tree:
+        set_display(light, context.scene.thermal.projector_review, opacity=self.opacity)
+
+
 class ThermalCameraModel(bpy.types.PropertyGroup):
     """The full COLMAP camera model of a Blender camera or projector (Blender itself keeps only a pinhole)."""
 
-    model: EnumProperty(name="Model", items=MODEL_ITEMS, default="PINHOLE", description="COLMAP camera model")
-    width: IntProperty(name="Width", min=1, default=640, description="Image width in pixels")
-    height: IntProperty(name="Height", min=1, default=512, description="Image height in pixels")
+    model: EnumProperty(name="Model", items=MODEL_ITEMS, default="PINHOLE", description="COLMAP camera model",
+                        update=_on_model_edited)
+    width: IntProperty(name="Width", min=1, default=640, description="Image width in pixels",
+                       update=_on_model_edited)
+    height: IntProperty(name="Height", min=1, default=512, description="Image height in pixels",
+                        update=_on_model_edited)
     params: FloatVectorProperty(
         name="Parameters",
         size=MAX_PARAMS,
@@ -57,12 +90,14 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
     camera_id: IntProperty(name="COLMAP camera id", default=-1)
 
     def set_camera(self, camera):
-        self.model = camera.model
-        self.width = camera.width
-        self.height = camera.height
-        values = list(camera.params) + [0.0] * (MAX_PARAMS - len(camera.params))
-        self["params"] = values
+        # ID-property writes skip the update callbacks, which would push a half-set model to the
+        # projector nodes; one push follows once everything is set.
+        self["model"] = list(MODELS).index(camera.model)
+        self["width"] = camera.width
+        self["height"] = camera.height
+        self["params"] = list(camera.params) + [0.0] * (MAX_PARAMS - len(camera.params))
         self["params_exact"] = json.dumps(list(camera.params))
+        _push_to_projector(self)
 
     def to_camera(self):
         from ..cameras import Camera
@@ -104,13 +139,24 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         default="CPU",
     )
     last_result: StringProperty(name="Last Result", description="Summary of the last job")
+    projector_review: BoolProperty(
+        name="False Colour", default=True, update=_on_display_edited,
+        description="Show projected values in false colour in the rendered viewport (bakes always use exact values)",
+    )
+    display_min: FloatProperty(name="Min", default=0.0, update=_on_display_edited,
+                               description="Value shown as the coldest colour")
+    display_max: FloatProperty(name="Max", default=40.0, update=_on_display_edited,
+                               description="Value shown as the hottest colour")
+    progress: FloatProperty(name="Progress", default=0.0, min=0.0, max=1.0, subtype="FACTOR")
+    running: BoolProperty(name="Running", default=False)
 
 
 class ThermalProjectorSettings(bpy.types.PropertyGroup):
     is_projector: BoolProperty(name="Thermal Projector", default=False)
     camera: PointerProperty(type=ThermalCameraModel)
     image: PointerProperty(type=bpy.types.Image, name="Thermal Image")
-    opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0)
+    opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0, update=_on_opacity_edited,
+                           description="Strength of this projector in the rendered viewport")
 
 
 classes = (ThermalCameraModel, ThermalSceneSettings, ThermalProjectorSettings)

@@ -1,0 +1,37 @@
+import bpy
+
+from ._report import run_reporting
+
+
+class THERMAL_OT_add_projectors(bpy.types.Operator):
+    """Load the scene's survey: COLMAP cameras and points, the mesh, and one thermal projector per image"""
+
+    bl_idname = "thermal.add_projectors"
+    bl_label = "Add Thermal Projectors"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return bool(context.scene.thermal.survey_path)
+
+    def execute(self, context):
+        from ..thermal_addon import pipeline
+        from ..thermal_addon.scene.projectors import set_display
+        from ..thermal_addon.survey import load_survey
+
+        settings = context.scene.thermal
+
+        def job():
+            survey = load_survey(bpy.path.abspath(settings.survey_path))
+            data = pipeline.load_survey_scene(survey)
+            for _, obj in data.views:
+                set_display(obj.data, settings.projector_review, settings.display_min, settings.display_max)
+            view_layer = context.view_layer
+            view_layer.objects.active = data.target
+            settings.last_result = f"{len(data.views)} projectors on {data.target.name}"
+            return f"Added {len(data.views)} thermal projectors for {survey.name}"
+
+        return run_reporting(self, job)
+
+
+classes = (THERMAL_OT_add_projectors,)

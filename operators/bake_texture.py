@@ -1,0 +1,117 @@
+"""Bake Thermal Texture: modal with a progress bar and Esc to cancel in the UI, blocking headless."""
+
+import bpy
+
+from ._report import run_reporting
+
+
+def _target(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "MESH" else None
+
+
+class THERMAL_OT_bake_texture(bpy.types.Operator):
+    """Bake every thermal projector onto the active mesh with Cycles and fuse the views into a float texture"""
+
+    bl_idname = "thermal.bake_texture"
+    bl_label = "Bake Thermal Texture"
+    bl_options = {"REGISTER"}  # undo would drop the baked images; the bake restores the scene itself
+
+    _timer = None
+    _steps = None
+
+    @classmethod
+    def poll(cls, context):
+        from ..thermal_addon.scene.projectors import projectors
+
+        return _target(context) is not None and bool(projectors(context.scene)) and not context.scene.thermal.running
+
+    def _start(self, context):
+        from ..thermal_addon import pipeline
+        from ..thermal_addon.scene.bake import BakeSettings, iter_bake_views
+
+        s = context.scene.thermal
+        settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg,
+                                min_views=s.min_views, device=s.device)
+        self._views = pipeline.views_from_projectors(context.scene)
+        self._target_name = _target(context).name
+        self._steps = iter_bake_views(context.scene, _target(context), self._views, settings)
+
+    def _finish(self, context, result):
+        from ..thermal_addon import pipeline
+
+        s = context.scene.thermal
+        target = bpy.data.objects[self._target_name]
+        summary = pipeline.apply_result(context.scene, target, result, s.fusion, s.min_views)
+        s.last_result = summary
+        return summary
+
+    def execute(self, context):
+        """Blocking (background mode, scripts): run every view, then show the result."""
+
+        def job():
+            self._start(context)
+            while True:
+                try:
+                    next(self._steps)
+                except StopIteration as stop:
+                    return self._finish(context, stop.value)
+
+        return run_reporting(self, job)
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        try:
+            self._start(context)
+        except Exception as exc:  # bad input before anything ran
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        context.scene.thermal.running = True
+        context.scene.thermal.progress = 0.0
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, len(self._views))
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        from ..thermal_addon.errors import Cancelled, ThermalError
+
+        if event.type == "ESC":
+            try:
+                self._steps.throw(Cancelled("cancelled"))
+            except (Cancelled, StopIteration):
+                pass
+            self._end(context)
+            self.report({"WARNING"}, "Bake cancelled; the scene is as it was")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            done, total, elapsed = next(self._steps)
+        except StopIteration as stop:
+            summary = self._finish(context, stop.value)
+            self._end(context)
+            self.report({"INFO"}, summary)
+            return {"FINISHED"}
+        except ThermalError as exc:
+            self._end(context)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        context.scene.thermal.progress = done / total
+        context.window_manager.progress_update(done)
+        eta = elapsed / done * (total - done)
+        context.workspace.status_text_set(f"Thermal bake: view {done}/{total}, ETA {eta:.0f} s (Esc cancels)")
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+        context.scene.thermal.running = False
+
+
+classes = (THERMAL_OT_bake_texture,)

@@ -1,0 +1,34 @@
+import bpy
+
+from ._base import ThermalPanel
+
+
+class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
+    bl_label = "Bake"
+    bl_idname = "VIEW3D_PT_thermal_bake"
+
+    @classmethod
+    def poll(cls, context):
+        from ..thermal_addon.scene.projectors import projectors
+
+        return bool(projectors(context.scene))
+
+    def draw(self, context):
+        layout = self.layout
+        settings = context.scene.thermal
+        col = layout.column()
+        col.prop(settings, "resolution")
+        col.prop(settings, "fusion")
+        col.prop(settings, "max_incidence_deg")
+        col.prop(settings, "min_views")
+        col.prop(settings, "device")
+        obj = context.active_object
+        if obj is None or obj.type != "MESH":
+            layout.label(text="Select the mesh to bake onto", icon="INFO")
+        if settings.running:
+            layout.prop(settings, "progress", text="Baking (Esc cancels)", slider=True)
+        else:
+            layout.operator("thermal.bake_texture", icon="RENDER_STILL")
+
+
+classes = (VIEW3D_PT_thermal_bake,)

@@ -1,0 +1,55 @@
+import bpy
+
+from ..thermal_addon.cameras import MODELS
+from ._base import ThermalPanel, active_projector
+
+
+class VIEW3D_PT_thermal_projectors(ThermalPanel, bpy.types.Panel):
+    """The active projector's camera model and rig, editable live (the projection follows)."""
+
+    bl_label = "Projectors"
+    bl_idname = "VIEW3D_PT_thermal_projectors"
+
+    @classmethod
+    def poll(cls, context):
+        from ..thermal_addon.scene.projectors import projectors
+
+        return bool(projectors(context.scene))
+
+    def draw(self, context):
+        from ..thermal_addon.scene.projectors import projectors
+
+        layout = self.layout
+        settings = context.scene.thermal
+        layout.label(text=f"{len(projectors(context.scene))} projectors")
+        row = layout.row(align=True)
+        row.prop(settings, "projector_review")
+        sub = row.row(align=True)
+        sub.prop(settings, "display_min")
+        sub.prop(settings, "display_max")
+        row = layout.row(align=True)
+        row.operator("thermal.solo_projector", text="Solo", icon="SOLO_ON").all_on = False
+        row.operator("thermal.solo_projector", text="All On", icon="SOLO_OFF").all_on = True
+        obj = active_projector(context)
+        if obj is None:
+            layout.label(text="Select a projector to edit its camera", icon="INFO")
+            return
+        props = obj.data.thermal
+        box = layout.box()
+        box.label(text=obj.name, icon="LIGHT_SPOT")
+        box.prop(props, "opacity")
+        cam = props.camera
+        box.prop(cam, "model")
+        row = box.row(align=True)
+        row.prop(cam, "width")
+        row.prop(cam, "height")
+        col = box.column(align=True)
+        for i, name in enumerate(MODELS[cam.model].params_info):
+            col.prop(cam, "params", index=i, text=name)
+        rig = layout.box()
+        rig.label(text="Pose relative to its RGB camera" if obj.parent else "Pose", icon="OBJECT_ORIGIN")
+        rig.prop(obj, "location")
+        rig.prop(obj, "rotation_euler")
+
+
+classes = (VIEW3D_PT_thermal_projectors,)

@@ -1,0 +1,28 @@
+import bpy
+
+from ._base import ThermalPanel
+
+
+class VIEW3D_PT_thermal_review(ThermalPanel, bpy.types.Panel):
+    bl_label = "Review"
+    bl_idname = "VIEW3D_PT_thermal_review"
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and "Thermal Review" in obj.modifiers
+
+    def draw(self, context):
+        layout = self.layout
+        mod = context.active_object.modifiers["Thermal Review"]
+        layout.prop(mod, "show_viewport", text="Show False Colour")
+        mat = bpy.data.materials.get("Thermal Review")
+        if mat is not None and mat.node_tree and "Range" in mat.node_tree.nodes:
+            rng = mat.node_tree.nodes["Range"]
+            col = layout.column(align=True)
+            col.prop(rng.inputs["From Min"], "default_value", text="Min")
+            col.prop(rng.inputs["From Max"], "default_value", text="Max")
+        layout.label(text=context.scene.thermal.last_result or "")
+
+
+classes = (VIEW3D_PT_thermal_review,)

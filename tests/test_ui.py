@@ -1,0 +1,159 @@
+"""Operators and panels, in-process: the UI front door runs the same library as the CLI.
+
+Background mode never calls draw(); each panel's draw() runs here against a recording stand-in
+layout that checks every property it shows exists and every operator it offers is registered.
+"""
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+pytestmark = pytest.mark.blender
+TINY = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+
+
+class RecordingLayout:
+    def __init__(self, log):
+        self.log = log
+
+    def _child(self, *args, **kwargs):
+        return RecordingLayout(self.log)
+
+    row = column = box = split = column_flow = _child
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, f"{type(data).__name__} has no property {name!r}"
+        index = kwargs.get("index", -1)
+        if index >= 0:
+            assert index < len(getattr(data, name))
+        self.log.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        import bpy
+
+        category, name = idname.split(".")
+        assert hasattr(getattr(bpy.ops, category), name), f"operator {idname} is not registered"
+        self.log.append(("operator", idname))
+
+        class Props:
+            def __setattr__(self, key, value):
+                object.__setattr__(self, key, value)
+
+        return Props()
+
+
+def _draw(panel_cls, context):
+    log = []
+    panel_cls.draw(type("P", (), {"layout": RecordingLayout(log)})(), context)
+    return log
+
+
+def _load(bpy):
+    bpy.context.scene.thermal.survey_path = str(TINY)
+    assert bpy.ops.thermal.add_projectors() == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def test_add_projectors_operator_builds_cameras_mesh_and_projectors(blender):
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    target = _load(blender)
+    assert target.type == "MESH"
+    lights = projectors(blender.context.scene)
+    assert len(lights) == 8
+    cams = [o for o in blender.data.objects if o.type == "CAMERA"]
+    assert len(cams) == 8
+    # each projector is parented to its COLMAP camera; with pairing = "colmap" they coincide
+    for light in lights:
+        assert light.parent is not None and light.parent.type == "CAMERA"
+        assert np.allclose(np.array(light.matrix_world), np.array(light.parent.matrix_world), atol=1e-5)
+
+
+def test_bake_operator_and_review(blender):
+    target = _load(blender)
+    settings = blender.context.scene.thermal
+    settings.resolution = 128
+    assert blender.ops.thermal.bake_texture() == {"FINISHED"}
+    image = blender.data.images["Thermal Temperature"]
+    assert image.size[0] == 128 and image.is_float
+    px = np.empty(128 * 128 * 4, np.float32)
+    image.pixels.foreach_get(px)
+    values = px[0::4]
+    finite = values[np.isfinite(values)]
+    assert finite.size > 5000 and 5.0 < np.median(finite) < 30.0
+    assert "Thermal Review" in target.modifiers
+    assert settings.display_min < settings.display_max
+    assert "Baked 8 views" in settings.last_result
+    # a second bake, with the review modifier now on the target, gives the same texture
+    assert blender.ops.thermal.bake_texture() == {"FINISHED"}
+    again = np.empty_like(px)
+    blender.data.images["Thermal Temperature"].pixels.foreach_get(again)
+    assert np.array_equal(again, px, equal_nan=True)
+
+
+def test_live_camera_edit_updates_the_projector(blender):
+    from thermal_twin.thermal_addon.scene.projectors import MODEL_NODE, projectors
+
+    _load(blender)
+    light = projectors(blender.context.scene)[0]
+    node = light.data.node_tree.nodes[MODEL_NODE]
+    before = node.inputs["fx"].default_value
+    light.data.thermal.camera.params[0] = before + 10.0  # fx
+    assert node.inputs["fx"].default_value == pytest.approx(before + 10.0)
+    light.data.thermal.camera.model = "SIMPLE_RADIAL"
+    assert node.inputs["kind"].default_value == 0.0
+
+
+def test_solo_and_display_controls(blender):
+    from thermal_twin.thermal_addon.scene.projectors import RANGE_NODE, is_review, projectors
+
+    _load(blender)
+    lights = projectors(blender.context.scene)
+    blender.context.view_layer.objects.active = lights[2]
+    assert blender.ops.thermal.solo_projector(all_on=False) == {"FINISHED"}
+    assert [o.hide_render for o in lights] == [i != 2 for i in range(8)]
+    assert blender.ops.thermal.solo_projector(all_on=True) == {"FINISHED"}
+    assert not any(o.hide_render for o in lights)
+    settings = blender.context.scene.thermal
+    settings.display_max = 33.0
+    settings.projector_review = False
+    nodes = lights[0].data.node_tree.nodes
+    assert nodes[RANGE_NODE].inputs["From Max"].default_value == 33.0
+    assert not is_review(lights[0].data)
+    settings.projector_review = True
+    assert is_review(lights[0].data)
+
+
+def test_panels_draw_only_existing_properties_and_operators(blender):
+    import thermal_twin.panels as panels
+
+    target = _load(blender)
+    blender.context.scene.thermal.resolution = 64
+    blender.ops.thermal.bake_texture()
+    context = blender.context
+    drawn = {}
+    for cls in panels.classes:
+        if hasattr(cls, "poll") and not cls.poll(context):
+            blender.context.view_layer.objects.active = target
+        drawn[cls.__name__] = _draw(cls, context)
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    blender.context.view_layer.objects.active = projectors(context.scene)[0]
+    drawn["projector selected"] = _draw(panels.projectors.VIEW3D_PT_thermal_projectors, context)
+    assert ("operator", "thermal.bake_texture") in drawn["VIEW3D_PT_thermal_bake"]
+    assert ("operator", "thermal.add_projectors") in drawn["VIEW3D_PT_thermal_survey"]
+    assert ("prop", "params") in drawn["projector selected"]
+    assert ("prop", "From Max") not in drawn["VIEW3D_PT_thermal_review"]  # shown through default_value
+    assert ("prop", "default_value") in drawn["VIEW3D_PT_thermal_review"]
+
+
+def test_every_operator_has_label_tooltip_and_idname_prefix(addon):
+    import thermal_twin.operators as operators
+
+    for cls in operators.classes:
+        assert cls.bl_idname.startswith("thermal."), cls
+        assert cls.__name__.startswith("THERMAL_OT_")
+        assert cls.bl_label and (cls.__doc__ or "").strip(), f"{cls.__name__} needs a label and a tooltip"
