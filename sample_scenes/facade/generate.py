@@ -217,20 +217,44 @@ def sparse_points(renderer, cs, poses, rng):
     return pts, rgb, observers
 
 
-def truth_statistics(cs, chart_of_texel, points):
-    """Area-weighted statistics per component on the texel grid (uniform texel density)."""
+def truth_texture(cs, chart_of_texel, points):
+    """T at every texel centre (NaN off the charts) and each texel's component."""
     names = [c.component for c in cs]
     comp = np.array(names)[np.maximum(chart_of_texel, 0)]
     comp[chart_of_texel < 0] = ""
     valid = chart_of_texel >= 0
     t = np.full(chart_of_texel.shape, np.nan)
     t[valid] = temperature(points[valid], comp[valid])
+    return t, comp
+
+
+def truth_statistics(cs, spacing=0.004):
+    """Area-weighted statistics per component: midpoint rule on every cell at 4 mm spacing.
+
+    (Counting texels instead would over-weight thin parts such as the 5 cm reveals, whose
+    width is a few texels rounded.)"""
+    values, weights, comps = [], [], []
+    for c in cs:
+        ls, lt = c.size
+        for s0, s1, t0, t1 in c.cells:
+            ns = max(1, int(np.ceil((s1 - s0) * ls / spacing)))
+            nt = max(1, int(np.ceil((t1 - t0) * lt / spacing)))
+            ss, tt = np.meshgrid(s0 + (np.arange(ns) + 0.5) * (s1 - s0) / ns,
+                                 t0 + (np.arange(nt) + 0.5) * (t1 - t0) / nt)
+            p = c.point(ss.ravel(), tt.ravel())
+            values.append(temperature(p, np.full(len(p), c.component)))
+            weights.append(np.full(len(p), (s1 - s0) * ls * (t1 - t0) * lt / len(p)))
+            comps.append(np.full(len(p), c.component))
+    values, weights, comps = np.concatenate(values), np.concatenate(weights), np.concatenate(comps)
     stats = {}
-    for name in dict.fromkeys(names):
-        v = t[comp == name]
-        stats[name] = {"mean_c": float(v.mean()), "min_c": float(v.min()), "max_c": float(v.max()),
-                       "p95_c": float(np.percentile(v, 95)), "texels": int(v.size)}
-    return t, comp, stats
+    for name in dict.fromkeys(c.component for c in cs):
+        m = comps == name
+        v, w = values[m], weights[m]
+        order = np.argsort(v)
+        cw = np.cumsum(w[order]) / w.sum()
+        stats[name] = {"area_m2": float(w.sum()), "mean_c": float(np.average(v, weights=w)), "min_c": float(v.min()),
+                       "max_c": float(v.max()), "p95_c": float(v[order][np.searchsorted(cw, 0.95)])}
+    return stats
 
 
 def anomalies(step=0.005):
@@ -335,7 +359,8 @@ def generate(out: Path, clean=False, views=None, static=True):
         kit.write_colmap(colmap, RGB_CAMERA, [(n + "_W.JPG", p) for n, p in poses], pts, rgb, observers,
                          keypoint_noise_px=0.3, seed=SEED)
         chart_of_texel, s, t, points = kit.texel_positions(cs, TEXTURE)
-        truth_t, comp, stats = truth_statistics(cs, chart_of_texel, points)
+        truth_t, comp = truth_texture(cs, chart_of_texel, points)
+        stats = truth_statistics(cs)
         # files are top-down: flip Blender's bottom-up rows
         kit.write_exr(out / "truth_temperature.exr", truth_t[::-1])
         interior = kit.interior_mask(cs, chart_of_texel, s, t, INTERIOR_MARGIN_M)
@@ -382,7 +407,7 @@ def main(argv=None):
     parser.add_argument("--views", help="comma-separated view indices to render (default: all)")
     parser.add_argument("--no-static", action="store_true", help="only render thermal images")
     args = parser.parse_args(argv)
-    views = None if args.views is None else {int(v) for v in args.views.split(",")}
+    views = None if args.views is None else {int(v) for v in args.views.split(",") if v}
     generate(args.out, clean=args.clean, views=views, static=not args.no_static)
 
 
