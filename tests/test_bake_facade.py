@@ -119,6 +119,22 @@ def test_wall_under_the_balcony_is_not_painted_from_above(noisy, truth):
         assert reached.sum() > 1000 and baked[reached].all()
 
 
+def test_probe_fit_recovers_the_radiometric_line(noisy):
+    """The same thermal images as survey.toml (probes): the fit on fused raw values at the probes."""
+    from thermal_twin.thermal_addon.radiometry import fit_line, read_probes, sample_at_probes
+
+    _, result, _ = noisy
+    raw = result.fusion.result("median").value.astype(np.float64)
+    probes = sample_at_probes(read_probes(ROOT / "sample_scenes" / "facade" / "probes.csv"), result.positions, raw)
+    assert all(p.texels >= 3 for p in probes)
+    fit = fit_line([p.raw for p in probes], [p.temperature_c for p in probes])
+    assert fit.slope == pytest.approx(facade.SLOPE, rel=0.01)
+    assert fit.intercept == pytest.approx(facade.INTERCEPT, rel=0.01)
+    assert fit.rmse_c == pytest.approx(0.1, rel=0.2)  # the probes' own noise is 0.1 C
+    assert np.isfinite(fit.loo_rmse_c) and fit.loo_rmse_c >= fit.rmse_c
+    assert fit.probes == 12 and fit.r2 > 0.98
+
+
 def test_fusion_share_of_bake_time_is_recorded(noisy):
     _, result, _ = noisy
     timings = result.timings

@@ -95,3 +95,18 @@ def fit_line(raw, temperature_c) -> LineFit:
     loo_rmse = float(np.sqrt(np.mean(np.square(loo)))) if loo else float("nan")
     outliers = [int(i) for i in np.flatnonzero(np.abs(residuals) > 3 * rmse)] if rmse > 0 else []
     return LineFit(float(slope), float(intercept), r2, rmse, loo_rmse, residuals.tolist(), outliers, len(raw))
+
+
+def emissivity_correct(apparent_c, emissivity, reflected_c):
+    """Object temperature from an apparent (black-body) reading, broadband approximation:
+
+    T_obj = ((T_app^4 - (1 - e) T_refl^4) / e)^(1/4), temperatures in kelvin. It ignores the
+    camera's spectral band and the atmosphere; e = 1 returns the reading unchanged.
+    """
+    e = np.asarray(emissivity, np.float64)
+    if np.any((e <= 0) | (e > 1)):
+        raise InputError("emissivity must be in (0, 1]")
+    t_app = np.asarray(apparent_c, np.float64) + 273.15
+    t_refl = np.asarray(reflected_c, np.float64) + 273.15
+    radiance = (t_app**4 - (1 - e) * t_refl**4) / e
+    return np.where(radiance > 0, np.abs(radiance) ** 0.25, np.nan) - 273.15

@@ -1,0 +1,125 @@
+"""Calibration: heated-target geometry, PnP and the rig, the radiometric line, emissivity."""
+
+import cv2
+import numpy as np
+import pytest
+
+from sample_scenes.calibration import generate as boards
+from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.geometric_calibration import (
+    calibrate_camera,
+    pose_from_correspondences,
+    rig_from_poses,
+)
+from thermal_twin.thermal_addon.radiometry import emissivity_correct, fit_line
+
+
+@pytest.fixture(scope="module", params=[("full_opencv", "FULL_OPENCV"), ("fisheye", "OPENCV_FISHEYE")])
+def calibration(request, tmp_path_factory):
+    variant, model = request.param
+    folder = tmp_path_factory.mktemp(variant)
+    truth = boards.generate(folder, variant)
+    images = {p.name: cv2.imread(str(p), cv2.IMREAD_UNCHANGED).astype(np.float32)
+              for p in sorted(folder.glob("board_*.png"))}
+    assert all(im.dtype == np.float32 and im.max() > 10000 for im in images.values())  # 16-bit counts
+    return truth, calibrate_camera(images, model, size=boards.SIZE, spacing=boards.SQUARE)
+
+
+def test_heated_chessboard_recovers_the_camera(calibration):
+    truth, result = calibration
+    fx, fy = result.camera.focal
+    assert fx == pytest.approx(truth.focal[0], rel=0.005) and fy == pytest.approx(truth.focal[1], rel=0.005)
+    cx, cy = result.camera.principal_point
+    assert abs(cx - truth.principal_point[0]) <= 2 and abs(cy - truth.principal_point[1]) <= 2
+    assert result.rms_px <= 0.3
+    assert not result.rejected and len(result.per_image_rms_px) == 20
+    # the distortion itself: where the boards were seen (the central 60 % of the frame; the
+    # corners are extrapolation), the calibrated model maps rays to the same pixels
+    rng = np.random.default_rng(0)
+    xy = np.column_stack([rng.uniform(128, 512, 500), rng.uniform(102, 410, 500)])
+    rays = truth.ray_from_img(xy)
+    assert np.max(np.abs(result.camera.img_from_cam(rays) - xy)) <= 0.5
+
+
+def test_bad_images_are_rejected_with_a_reason(tmp_path):
+    truth = boards.generate(tmp_path, "full_opencv", views=6)
+    images = {p.name: cv2.imread(str(p), cv2.IMREAD_UNCHANGED).astype(np.float32)
+              for p in sorted(tmp_path.glob("board_*.png"))}
+    images["blank.png"] = np.full((512, 640), 12000.0, np.float32)
+    images["small.png"] = np.zeros((100, 100), np.float32)
+    result = calibrate_camera(images, "FULL_OPENCV", size=boards.SIZE, spacing=boards.SQUARE)
+    assert result.rejected["blank.png"] == "pattern not found"
+    assert "differs" in result.rejected["small.png"]
+    assert result.camera.focal[0] == pytest.approx(truth.focal[0], rel=0.01)
+    with pytest.raises(InputError, match="at least 3"):
+        calibrate_camera({"blank.png": images["blank.png"]}, "FULL_OPENCV")
+
+
+def test_pnp_over_the_facade_recovers_the_rig():
+    from sample_scenes.facade import generate as facade
+
+    rng = np.random.default_rng(5)
+    cam = facade.THERMAL_CAMERA
+    # facade corners a user would click: window, door and balcony corners
+    points = []
+    for x0, x1, z0, z1 in list(facade.WINDOWS.values()) + [facade.DOOR]:
+        points += [(x0, 0.0, z0), (x1, 0.0, z0), (x0, 0.0, z1), (x1, 0.0, z1)]
+    x0, x1, z0, z1, depth = facade.BALCONY
+    points += [(x0, -depth, z1), (x1, -depth, z1), (x0, -depth, z0), (x1, -depth, z0)]
+    points = np.array(points)
+    thermal, rgb = [], []
+    for _, rgb_pose in facade.rgb_poses():
+        pose = facade.THERMAL_FROM_RGB @ rgb_pose
+        px = cam.img_from_cam(pose.apply(points))
+        inside = np.all(np.isfinite(px), axis=1) & (px[:, 0] > 0) & (px[:, 0] < 640) & (px[:, 1] > 0) & (
+            px[:, 1] < 512) & (pose.apply(points)[:, 2] > 0)
+        idx = np.flatnonzero(inside)
+        if len(idx) < 8:
+            continue
+        pick = rng.choice(idx, 8, replace=False)
+        noisy = px[pick] + rng.normal(0, 0.5, (8, 2))
+        thermal.append(pose_from_correspondences(cam, noisy, points[pick]))
+        rgb.append(rgb_pose)
+    assert len(thermal) >= 20
+    rig = rig_from_poses(thermal, rgb)
+    assert np.linalg.norm(rig.translation - np.array(facade.RIG_T)) <= 0.01
+    delta = rig.rotation @ facade.THERMAL_FROM_RGB.rotation.T
+    angle = np.degrees(np.arccos(np.clip((np.trace(delta) - 1) / 2, -1, 1)))
+    assert angle <= 0.2
+
+
+def test_pose_needs_six_pairs():
+    from sample_scenes.facade import generate as facade
+
+    with pytest.raises(InputError, match="at least 6"):
+        pose_from_correspondences(facade.THERMAL_CAMERA, np.zeros((5, 2)), np.zeros((5, 3)))
+
+
+def test_line_fit_by_hand_and_refusals():
+    raw = np.array([1000.0, 2000.0, 3000.0, 4000.0])
+    t = 0.04 * raw - 273.15
+    fit = fit_line(raw, t)
+    assert fit.slope == pytest.approx(0.04) and fit.intercept == pytest.approx(-273.15)
+    assert fit.r2 == pytest.approx(1.0) and fit.rmse_c < 1e-9 and fit.loo_rmse_c < 1e-9
+    with pytest.raises(InputError, match="at least 2"):
+        fit_line([1.0], [2.0])
+    with pytest.raises(InputError, match="no spread"):
+        fit_line([5.0, 5.0, 5.0], [1.0, 2.0, 3.0])
+    # an outlier is flagged (|residual| > 3 RMSE) on a line with 20 points and one gross error
+    raw = np.linspace(9000, 12000, 20)
+    t = 0.01 * raw - 100 + np.random.default_rng(1).normal(0, 0.02, 20)
+    t[7] += 2.0
+    assert fit_line(raw, t).outliers == [7]
+
+
+def test_emissivity_textbook_values():
+    assert emissivity_correct(25.0, 1.0, 10.0) == pytest.approx(25.0)
+    # e = 0.9, T_refl = 20 C, T_app = 30 C: ((303.15^4 - 0.1 * 293.15^4) / 0.9)^(1/4) - 273.15
+    expected = ((303.15**4 - 0.1 * 293.15**4) / 0.9) ** 0.25 - 273.15
+    assert emissivity_correct(30.0, 0.9, 20.0) == pytest.approx(expected, abs=1e-9)
+    # by hand: (8.4457e9 - 7.3851e8) / 0.9 = 8.5635e9, ^1/4 = 304.20 K
+    assert expected == pytest.approx(31.05, abs=0.01)
+    with pytest.raises(InputError):
+        emissivity_correct(30.0, 0.0, 20.0)
+
+
