@@ -15,7 +15,7 @@ from ..generic_model import INPUT_NAMES
 from .node_math import NodeMath
 
 GROUP_NAME = "Thermal Camera Model"
-VERSION = 1  # bump when the formula changes: an existing group of an older version is rebuilt
+VERSION = 2  # bump when the formula changes: an existing group of an older version is rebuilt
 
 
 def camera_model_group():

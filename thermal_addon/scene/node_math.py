@@ -77,12 +77,17 @@ class NodeMath:
         return self.op("COMPARE", a, b, 0.25)
 
     def select(self, flag, when_true, when_false):
-        """flag in {0, 1}: when_false + flag * (when_true - when_false)."""
-        return self.madd(flag, self.sub(when_true, when_false), when_false)
+        """flag in {0, 1}: flag * when_true + (1 - flag) * when_false.
+
+        Written with plain MULTIPLY and ADD so that Cycles' constant folding (x * 0 = 0,
+        x + 0 = x) removes the unused branch when the flag is a constant group input."""
+        return self.add(self.mul(flag, when_true), self.mul(self.sub(1.0, flag), when_false))
 
     def poly(self, x, coefficients):
-        """1 + c1 x + c2 x^2 + ... (Horner), for sockets or numbers as coefficients."""
+        """1 + c1 x + c2 x^2 + ... (Horner), for sockets or numbers as coefficients.
+
+        MULTIPLY then ADD rather than MULTIPLY_ADD: zero coefficients then fold away."""
         acc = coefficients[-1]
         for c in reversed(coefficients[:-1]):
-            acc = self.madd(acc, x, c)
-        return self.madd(acc, x, 1.0)
+            acc = self.add(self.mul(acc, x), c)
+        return self.add(self.mul(acc, x), 1.0)
