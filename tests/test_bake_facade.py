@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 from conftest import ROOT
-from reference import near_edge, reference_view, texel_truth
 
 from sample_scenes.facade import generate as facade
+from sample_scenes.reference import near_edge, reference_view, texel_truth
 
 pytestmark = [pytest.mark.blender, pytest.mark.slow]
 RESOLUTION = 1024  # texels of 2.4 cm: the 3 cm interior margin still excludes every boundary texel

@@ -4,8 +4,8 @@ conventions together (nearest lookup: each texel must read the index of the pixe
 import numpy as np
 import pytest
 from conftest import ROOT
-from reference import near_edge, reference_view, texel_truth
 
+from sample_scenes.reference import near_edge, reference_view, texel_truth
 from sample_scenes.tiny import generate as tiny
 
 pytestmark = pytest.mark.blender

@@ -1,4 +1,4 @@
-"""Independent references for bake tests: the sample generators' own geometry and trimesh rays.
+"""Independent references for bake tests and benches: the sample generators' own geometry and trimesh rays.
 
 Nothing here calls the baker: texel centres come from the generators' charts (kit.texel_positions),
 visibility from trimesh/embree ray casts, projection from thermal_addon's camera models.
