@@ -70,3 +70,50 @@ def test_temperature_bake_on_tiny_scene(blender):
     # bilinear lookup of a field linear in 3D, projected: errors well below 0.05 C
     assert interior.sum() > 20000
     assert np.sqrt(np.mean(err**2)) < 0.05
+
+
+def test_spatial_chunks_change_nothing_but_the_work(blender):
+    """Baking per view only the chunks whose box can reach the image gives the same texture."""
+    import bpy
+
+    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.survey import load_survey
+
+    survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey_pixel_id.toml")
+    results = {}
+    for chunks in (1, 12):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        scene_data = pipeline.build_scene(survey.with_bake(chunks=chunks), progress=None)
+        results[chunks] = pipeline.bake_survey(scene_data)
+    whole, split = results[1], results[12]
+    assert np.array_equal(whole.covered, split.covered)
+    for mode in ("mean", "min"):
+        a, b = whole.fusion.result(mode), split.fusion.result(mode)
+        assert np.array_equal(a.count, b.count)
+        assert np.array_equal(a.value, b.value, equal_nan=True)
+    assert all(r.chunks_baked == 1 for r in whole.views)
+    assert max(r.chunks_baked for r in split.views) > 1
+    assert not [o for o in bpy.data.objects if o.name.startswith("Thermal Chunk")]  # all cleaned up
+
+
+def test_chunk_culling_is_conservative():
+    from thermal_twin.thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.conventions import Rigid3
+    from thermal_twin.thermal_addon.scene.chunks import chunk_in_view, image_extent
+    from thermal_twin.thermal_addon.views import ThermalView
+
+    cam = Camera("OPENCV", 640, 512, (500.0, 500.0, 320.0, 256.0, -0.2, 0.05, 0.0, 0.0))
+    view = ThermalView(0, "v", None, cam, Rigid3.identity(), "v", 0)
+    extent = image_extent(cam)
+
+    def box(centre, half=0.5):
+        c = np.asarray(centre, float)
+        return np.array([c + [x, y, z] for x in (-half, half) for y in (-half, half) for z in (-half, half)])
+
+    assert chunk_in_view(box((0, 0, 5)), view, extent)  # straight ahead
+    assert not chunk_in_view(box((0, 0, -5)), view, extent)  # behind
+    assert not chunk_in_view(box((20, 0, 5)), view, extent)  # far right of the frame
+    assert chunk_in_view(box((0, 0, 0.2)), view, extent)  # straddles the camera plane
+    # a box just inside the image's corner (distorted border) is kept
+    corner_ray = cam.ray_from_img([[5.0, 5.0]])[0]
+    assert chunk_in_view(box(corner_ray * 10, half=0.05), view, extent)

@@ -169,7 +169,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
 
     s = scene_data.survey.bake
     settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg, min_views=s.min_views,
-                            device=s.device)
+                            device=s.device, chunks=s.chunks)
     return bake_views(bpy.context.scene, scene_data.target, scene_data.views, settings, progress=progress,
                       cancelled=cancelled, on_view=on_view)
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
+from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .projectors import is_review, projectors, set_display
 
 BAKE_MATERIAL = "Thermal Bake Target"
@@ -37,6 +38,7 @@ class BakeSettings:
     min_views: int = 1
     device: str = "CPU"
     modes: tuple = MODES
+    chunks: int = 0  # spatial chunks of the target (0: automatic, 1: none)
 
 
 @dataclass
@@ -46,6 +48,7 @@ class ViewRecord:
     used_texels: int = 0
     rejected: dict = field(default_factory=dict)
     seconds: float = 0.0
+    chunks_baked: int = 1
 
 
 @dataclass
@@ -361,16 +364,28 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
             slot_names = [m.name if m else f"slot_{i}" for i, (_, m) in enumerate(saved["materials"][target.name])]
             slot, slot_names = _slot_of_texels(target, image, covered, created, slot_names)
             _swap_materials(target, mat)
+            n_chunks = chunk_count(len(target.data.polygons), settings.chunks)
+            chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
+            if chunks:
+                target.hide_render = True  # the chunks are the same surface, split up
+            extents = {}
             fusion = Fusion(len(covered), settings.modes)
             cos_min = math.cos(math.radians(settings.max_incidence_deg))
             timings["setup_s"] = time.perf_counter() - t0
             for k, (view, proj) in enumerate(views):
                 tv = time.perf_counter()
-                proj.hide_render = False
-                _bake([target], "DIFFUSE", tex_node, image)
-                proj.hide_render = True
+                baked = [target]
+                if chunks:
+                    key = view.camera
+                    if key not in extents:
+                        extents[key] = image_extent(view.camera)
+                    baked = [obj for obj, corners in chunks if chunk_in_view(corners, view, extents[key])]
+                if baked:
+                    proj.hide_render = False
+                    _bake(baked, "DIFFUSE", tex_node, image)
+                    proj.hide_render = True
                 tb = time.perf_counter()
-                px = _read(image)[covered]
+                px = _read(image)[covered] if baked else np.zeros((len(covered), 4), np.float32)
                 tr = time.perf_counter()
                 record = _fuse_view(view, px, positions, normals, cos_min, fusion, on_view)
                 tf = time.perf_counter()
@@ -378,18 +393,16 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
                 timings["readback_s"] += tr - tb
                 timings["fusion_s"] += tf - tr
                 record.seconds = tf - tv
+                record.chunks_baked = len(baked)
                 records.append(record)
                 yield k + 1, len(views), time.perf_counter() - t0
     except Cancelled:
-        for idblock in created:
-            _remove_id(idblock)
+        _remove_all(created)
         raise Cancelled(f"bake cancelled after {len(records)} of {len(views)} views") from None
     except BaseException:
-        for idblock in created:
-            _remove_id(idblock)
+        _remove_all(created)
         raise
-    for idblock in created:
-        _remove_id(idblock)
+    _remove_all(created)
     timings["total_s"] = time.perf_counter() - t0
     return BakeResult(res, covered, fusion, records, timings, positions, normals, slot, slot_names)
 
@@ -414,11 +427,17 @@ def _fuse_view(view, px, positions, normals, cos_min, fusion, on_view=None) -> V
                       {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
 
 
-def _remove_id(idblock):
-    try:
-        if isinstance(idblock, bpy.types.Material):
-            bpy.data.materials.remove(idblock)
-        elif isinstance(idblock, bpy.types.Image):
-            bpy.data.images.remove(idblock)
-    except ReferenceError:
-        pass
+def _remove_all(created):
+    for idblock in reversed(created):  # objects before the meshes they use
+        try:
+            if isinstance(idblock, bpy.types.Material):
+                bpy.data.materials.remove(idblock)
+            elif isinstance(idblock, bpy.types.Image):
+                bpy.data.images.remove(idblock)
+            elif isinstance(idblock, bpy.types.Object):
+                bpy.data.objects.remove(idblock)
+            elif isinstance(idblock, bpy.types.Mesh):
+                bpy.data.meshes.remove(idblock)
+        except ReferenceError:
+            pass
+    created.clear()
