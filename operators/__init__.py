@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import add_projectors, bake_texture, import_colmap, import_mesh, set_active_camera, solo_projector
+from . import add_projectors, bake_texture, import_colmap, import_mesh, probes, set_active_camera, solo_projector
 
-_modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture)
+_modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture, probes)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

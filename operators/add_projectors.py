@@ -24,6 +24,10 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         def job():
             survey = load_survey(bpy.path.abspath(settings.survey_path))
             data = pipeline.load_survey_scene(survey)
+            # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
+            b = survey.bake
+            settings.resolution, settings.fusion = b.resolution, b.fusion
+            settings.max_incidence_deg, settings.min_views, settings.device = b.max_incidence_deg, b.min_views, b.device
             for _, obj in data.views:
                 set_display(obj.data, settings.projector_review, settings.display_min, settings.display_max)
             view_layer = context.view_layer

@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import bake, projectors, review, survey
+from . import bake, calibration, projectors, review, survey
 
-_modules = (survey, projectors, bake, review)
+_modules = (survey, projectors, calibration, bake, review)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

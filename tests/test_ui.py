@@ -157,3 +157,56 @@ def test_every_operator_has_label_tooltip_and_idname_prefix(addon):
         assert cls.bl_idname.startswith("thermal."), cls
         assert cls.__name__.startswith("THERMAL_OT_")
         assert cls.bl_label and (cls.__doc__ or "").strip(), f"{cls.__name__} needs a label and a tooltip"
+
+
+def test_probes_fit_apply_and_write_back(blender, tmp_path):
+    import shutil
+    import tomllib
+
+    target = _load(blender)
+    scene = blender.context.scene
+    scene.thermal.resolution = 128
+    scene.thermal.probe_radius = 0.1  # texels are about 3 cm here: a 10 cm disk averages several
+    assert blender.ops.thermal.bake_texture() == {"FINISHED"}
+    # probes on the cube faces the views see, reading the analytic truth 20 + 3x - 2y + 4z
+    spots = [(0.5, -0.2, 0.6), (-0.2, -0.5, 0.4), (0.1, 0.2, 1.0), (-0.3, 0.1, 1.0), (0.5, 0.3, 0.2)]
+    for x, y, z in spots:
+        assert blender.ops.thermal.add_probe(location=(x, y, z), temperature_c=20 + 3 * x - 2 * y + 4 * z) == {
+            "FINISHED"}
+    assert len([o for o in blender.data.objects if o.get("thermal_probe") is not None]) == 5
+    assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
+    s = scene.thermal
+    # the texture already holds degrees C, so the line is the identity
+    assert s.slope == pytest.approx(1.0, abs=0.02) and s.intercept == pytest.approx(0.0, abs=0.4)
+    assert s.fit_rmse_c < 0.1 and all(p.texels >= 3 for p in s.probes)
+    assert "Thermal Calibration Plot" in blender.data.images
+    assert blender.ops.thermal.apply_radiometry() == {"FINISHED"}
+    assert "Thermal Temperature C" in blender.data.images and "Thermal Temperature" in blender.data.images
+    survey = tmp_path / "survey.toml"
+    shutil.copy(TINY, survey)
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.write_radiometry() == {"FINISHED"}
+    written = tomllib.loads(survey.read_text())
+    assert written["radiometry"]["slope"] == pytest.approx(s.slope, rel=1e-6)
+    assert written["bake"] == tomllib.loads(TINY.read_text())["bake"]  # the rest untouched
+    assert blender.ops.thermal.remove_probe(index=0) == {"FINISHED"}
+    assert len(s.probes) == 4
+    _ = target
+
+
+def test_survey_write_keeps_the_rest(tmp_path):
+    from thermal_twin.thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.survey_write import write_radiometric_line, write_thermal_camera
+
+    path = tmp_path / "survey.toml"
+    path.write_text('name = "x"  # keep me\n\n[thermal]\nimages = "t"\n\n[thermal.camera]\nmodel = "PINHOLE"\n'
+                    "width = 1\nheight = 1\nparams = [1.0, 1.0, 0.5, 0.5]\n\n[bake]\nresolution = 512\n")
+    write_thermal_camera(path, Camera("OPENCV", 640, 512, (500.0, 501.0, 320.5, 256.5, -0.1, 0.01, 0.0, 0.0)))
+    write_radiometric_line(path, 0.04, -273.15)
+    text = path.read_text()
+    assert '# keep me' in text and "resolution = 512" in text
+    import tomllib
+
+    data = tomllib.loads(text)
+    assert data["thermal"]["camera"]["model"] == "OPENCV" and data["thermal"]["camera"]["params"][2] == 320.5
+    assert data["radiometry"] == {"slope": 0.04, "intercept": -273.15}

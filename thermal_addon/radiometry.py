@@ -110,3 +110,58 @@ def emissivity_correct(apparent_c, emissivity, reflected_c):
     t_refl = np.asarray(reflected_c, np.float64) + 273.15
     radiance = (t_app**4 - (1 - e) * t_refl**4) / e
     return np.where(radiance > 0, np.abs(radiance) ** 0.25, np.nan) - 273.15
+
+
+def plot_fit(raw, temperature_c, fit: LineFit, width=640, height=480) -> np.ndarray:
+    """The calibration plot as a BGR image: probes and the fitted line above, residuals below.
+
+    Drawn with OpenCV (already a dependency) so the add-on needs no plotting library.
+    """
+    import cv2
+
+    raw = np.asarray(raw, np.float64)
+    t = np.asarray(temperature_c, np.float64)
+    ok = np.isfinite(raw) & np.isfinite(t)
+    raw, t = raw[ok], t[ok]
+    img = np.full((height, width, 3), 255, np.uint8)
+    left, right, top, split, bottom = 70, width - 20, 30, int(height * 0.68), height - 40
+    x0, x1 = raw.min(), raw.max()
+    pad = 0.05 * max(x1 - x0, 1e-9)
+    x0, x1 = x0 - pad, x1 + pad
+    y0, y1 = min(t.min(), fit.apply(x0)), max(t.max(), fit.apply(x1))
+    ypad = 0.05 * max(y1 - y0, 1e-9)
+    y0, y1 = y0 - ypad, y1 + ypad
+    res = np.asarray(fit.residuals_c, np.float64)
+    rmax = max(np.abs(res).max() if res.size else 0.0, 3 * fit.rmse_c, 1e-3)
+
+    def column(x):
+        return int(left + (x - x0) / (x1 - x0) * (right - left))
+
+    def px(x, y):
+        return column(x), int(split - 20 - (y - y0) / (y1 - y0) * (split - 20 - top))
+
+    def pr(x, r):
+        return column(x), int((split + bottom) / 2 - r / rmax * (bottom - split) / 2)
+
+    black, grey, red, blue = (0, 0, 0), (170, 170, 170), (40, 40, 220), (200, 90, 30)
+    cv2.rectangle(img, (left, top), (right, split - 20), black, 1)
+    cv2.rectangle(img, (left, split), (right, bottom), black, 1)
+    cv2.line(img, pr(x0, 0), pr(x1, 0), grey, 1)
+    for k in (-3, 3):
+        cv2.line(img, pr(x0, k * fit.rmse_c), pr(x1, k * fit.rmse_c), grey, 1, cv2.LINE_AA)
+    cv2.line(img, px(x0, fit.apply(x0)), px(x1, fit.apply(x1)), blue, 2, cv2.LINE_AA)
+    for i, (x, y) in enumerate(zip(raw, t)):
+        colour = red if i in fit.outliers else black
+        cv2.circle(img, px(x, y), 4, colour, -1, cv2.LINE_AA)
+        cv2.circle(img, pr(x, res[i]), 3, colour, -1, cv2.LINE_AA)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    title = (f"T = {fit.slope:.6g} raw + {fit.intercept:.6g}   R2 {fit.r2:.4f}   RMSE {fit.rmse_c:.3f} C"
+             f"   LOO {fit.loo_rmse_c:.3f} C")
+    cv2.putText(img, title, (10, 20), font, 0.4, black, 1, cv2.LINE_AA)
+    for y in (y0 + ypad, (y0 + y1) / 2, y1 - ypad):
+        cv2.putText(img, f"{y:.1f}", (8, px(x0, y)[1] + 4), font, 0.38, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"+{rmax:.2f}", (8, pr(x0, rmax)[1] + 12), font, 0.38, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"-{rmax:.2f}", (8, pr(x0, -rmax)[1]), font, 0.38, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"raw {x0 + pad:.5g} .. {x1 - pad:.5g}   (residuals below, +-3 RMSE in grey)", (left, height - 15),
+                font, 0.38, black, 1, cv2.LINE_AA)
+    return img

@@ -5,6 +5,7 @@ import json
 import bpy
 from bpy.props import (
     BoolProperty,
+    CollectionProperty,
     EnumProperty,
     FloatProperty,
     FloatVectorProperty,
@@ -110,6 +111,17 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
         return Camera(self.model, self.width, self.height, tuple(params))
 
 
+class ThermalProbe(bpy.types.PropertyGroup):
+    """A contact probe: where it touched the surface, what it read, and what the survey saw there."""
+
+    location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION")
+    temperature_c: FloatProperty(name="Temperature", description="Probe reading in degrees C")
+    raw: FloatProperty(name="Raw", default=float("nan"), description="Fused raw value around the probe")
+    texels: IntProperty(name="Texels", description="Seen texels averaged around the probe")
+    residual_c: FloatProperty(name="Residual", default=float("nan"), description="Probe minus fitted line")
+    outlier: BoolProperty(name="Outlier", description="|residual| above 3 RMSE")
+
+
 class ThermalSceneSettings(bpy.types.PropertyGroup):
     survey_path: StringProperty(name="Survey", subtype="FILE_PATH", description="survey.toml of this scene")
     resolution: IntProperty(name="Resolution", default=2048, min=16, max=16384, description="Texture size in texels")
@@ -148,6 +160,15 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     display_max: FloatProperty(name="Max", default=40.0, update=_on_display_edited,
                                description="Value shown as the hottest colour")
     progress: FloatProperty(name="Progress", default=0.0, min=0.0, max=1.0, subtype="FACTOR")
+    probes: CollectionProperty(type=ThermalProbe)
+    probe_radius: FloatProperty(name="Probe Radius", default=0.03, min=0.001, subtype="DISTANCE",
+                                description="Raw values are averaged over a surface disk of this radius")
+    has_fit: BoolProperty(name="Fitted", default=False)
+    slope: FloatProperty(name="Slope", precision=6, description="temperature_c = slope * raw + intercept")
+    intercept: FloatProperty(name="Intercept", precision=4)
+    fit_r2: FloatProperty(name="R2", precision=4)
+    fit_rmse_c: FloatProperty(name="RMSE", precision=3)
+    fit_loo_rmse_c: FloatProperty(name="Leave-one-out RMSE", precision=3)
     running: BoolProperty(name="Running", default=False)
 
 
@@ -159,7 +180,7 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
                            description="Strength of this projector in the rendered viewport")
 
 
-classes = (ThermalCameraModel, ThermalSceneSettings, ThermalProjectorSettings)
+classes = (ThermalCameraModel, ThermalProbe, ThermalSceneSettings, ThermalProjectorSettings)
 
 
 def register():

@@ -1,0 +1,133 @@
+"""Probe operators: add one under the mouse, remove one, fit the line, apply it, write it back."""
+
+import bpy
+from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
+
+from ._report import run_reporting
+
+
+def _mesh(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "MESH" else None
+
+
+class THERMAL_OT_add_probe(bpy.types.Operator):
+    """Place a contact probe on the surface under the mouse and enter its temperature"""
+
+    bl_idname = "thermal.add_probe"
+    bl_label = "Add Probe"
+    bl_options = {"REGISTER", "UNDO"}
+
+    location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION")
+    temperature_c: FloatProperty(name="Temperature (C)", default=20.0, description="What the contact probe read")
+
+    def invoke(self, context, event):
+        from bpy_extras import view3d_utils
+
+        region, rv3d = context.region, context.region_data
+        if region is not None and rv3d is not None and context.area and context.area.type == "VIEW_3D":
+            coord = (event.mouse_region_x, event.mouse_region_y)
+            origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, coord)
+            direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, coord)
+            hit, location, *_ = context.scene.ray_cast(context.evaluated_depsgraph_get(), origin, direction)
+            if not hit:
+                self.report({"ERROR"}, "No surface under the mouse")
+                return {"CANCELLED"}
+            self.location = location
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        from ..thermal_addon.scene.calibration import add_probe
+
+        def job():
+            add_probe(context.scene, self.location, self.temperature_c)
+            return f"Probe {len(context.scene.thermal.probes)}: {self.temperature_c:.2f} C"
+
+        return run_reporting(self, job)
+
+
+class THERMAL_OT_remove_probe(bpy.types.Operator):
+    """Remove a contact probe"""
+
+    bl_idname = "thermal.remove_probe"
+    bl_label = "Remove Probe"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(name="Index", default=0)
+
+    @classmethod
+    def poll(cls, context):
+        return len(context.scene.thermal.probes) > 0
+
+    def execute(self, context):
+        from ..thermal_addon.scene.calibration import remove_probe
+
+        return run_reporting(self, lambda: remove_probe(context.scene, self.index))
+
+
+class THERMAL_OT_fit_radiometry(bpy.types.Operator):
+    """Fit temperature = slope * raw + intercept to the probes (raw values from the baked texture)"""
+
+    bl_idname = "thermal.fit_radiometry"
+    bl_label = "Fit Radiometric Line"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh(context) is not None and len(context.scene.thermal.probes) >= 2
+
+    def execute(self, context):
+        from ..thermal_addon.scene.calibration import fit_probes
+
+        def job():
+            fit = fit_probes(context.scene, _mesh(context))
+            return (f"T = {fit.slope:.6g} raw + {fit.intercept:.6g}: R2 {fit.r2:.4f}, RMSE {fit.rmse_c:.3f} C, "
+                    f"LOO {fit.loo_rmse_c:.3f} C, {len(fit.outliers)} outliers")
+
+        return run_reporting(self, job)
+
+
+class THERMAL_OT_apply_radiometry(bpy.types.Operator):
+    """Turn the raw texture into degrees C with the fitted line (the raw texture is kept)"""
+
+    bl_idname = "thermal.apply_radiometry"
+    bl_label = "Apply Radiometric Line"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh(context) is not None and context.scene.thermal.has_fit
+
+    def execute(self, context):
+        from ..thermal_addon.scene.calibration import apply_fit
+
+        return run_reporting(self, lambda: f"Wrote {apply_fit(context.scene, _mesh(context)).name}")
+
+
+class THERMAL_OT_write_radiometry(bpy.types.Operator):
+    """Write the fitted line into the survey file's [radiometry] table"""
+
+    bl_idname = "thermal.write_radiometry"
+    bl_label = "Write Line to Survey"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        s = context.scene.thermal
+        return s.has_fit and bool(s.survey_path)
+
+    def execute(self, context):
+        from ..thermal_addon.survey_write import write_radiometric_line
+
+        s = context.scene.thermal
+        path = bpy.path.abspath(s.survey_path)
+
+        def job():
+            write_radiometric_line(path, s.slope, s.intercept)
+            return f"Wrote the line into {path}"
+
+        return run_reporting(self, job)
+
+
+classes = (THERMAL_OT_add_probe, THERMAL_OT_remove_probe, THERMAL_OT_fit_radiometry, THERMAL_OT_apply_radiometry,
+           THERMAL_OT_write_radiometry)

@@ -1,0 +1,63 @@
+"""Write calibration results back into survey.toml, keeping everything else as the user wrote it.
+
+A table ([thermal.camera], [radiometry]) is replaced as a block of text: its header up to the
+next header; comments and the other tables stay byte for byte. Written atomically.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from .cameras import Camera
+from .errors import InputError
+from .outputs import atomic_path
+
+_HEADER = re.compile(r"^\s*\[\s*([^\]]+?)\s*\]\s*(#.*)?$")
+
+
+def replace_table(text: str, table: str, body: str) -> str:
+    """text with the [table] block replaced by `body` (appended at the end when missing)."""
+    lines = text.splitlines(keepends=True)
+    start = end = None
+    for i, line in enumerate(lines):
+        m = _HEADER.match(line)
+        if m and start is None and m.group(1) == table:
+            start = i
+        elif m and start is not None:
+            end = i
+            break
+    block = f"[{table}]\n{body.rstrip()}\n"
+    if start is None:
+        sep = "" if text.endswith("\n\n") or not text else ("\n" if text.endswith("\n") else "\n\n")
+        return text + sep + block
+    end = len(lines) if end is None else end
+    tail = lines[end:]
+    return "".join(lines[:start]) + block + ("\n" if tail else "") + "".join(tail)
+
+
+def _write(path: Path, text: str):
+    import tomllib
+
+    try:
+        tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:  # never write a survey we could not read back
+        raise InputError(f"refusing to write an unreadable survey ({exc})", path) from None
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_thermal_camera(path, camera: Camera):
+    path = Path(path)
+    body = (f'model = "{camera.model}"\nwidth = {camera.width}\nheight = {camera.height}\n'
+            f"params = [{', '.join(repr(float(p)) for p in camera.params)}]\n")
+    _write(path, replace_table(path.read_text(encoding="utf-8"), "thermal.camera", body))
+
+
+def write_radiometric_line(path, slope: float, intercept: float, keep_probes: str | None = None):
+    """[radiometry] slope/intercept (the probe file is kept as a comment for the record)."""
+    path = Path(path)
+    body = f"slope = {slope!r}\nintercept = {intercept!r}\n"
+    if keep_probes:
+        body = f"# fitted from probes = {keep_probes!r}\n" + body
+    _write(path, replace_table(path.read_text(encoding="utf-8"), "radiometry", body))
