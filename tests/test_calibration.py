@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from sample_scenes.calibration import generate as boards
 from thermal_twin.thermal_addon.errors import InputError
@@ -123,3 +124,24 @@ def test_emissivity_textbook_values():
         emissivity_correct(30.0, 0.0, 20.0)
 
 
+
+
+def test_calibrate_command_writes_the_survey(tmp_path, capsys):
+    import json
+    import shutil
+    import tomllib
+
+    from thermal_twin.thermal_addon.cli import main
+
+    truth = boards.generate(tmp_path / "targets", "full_opencv", views=8)
+    survey = tmp_path / "survey.toml"
+    shutil.copy(ROOT / "sample_scenes" / "facade" / "survey.toml", survey)
+    before = tomllib.loads(survey.read_text())
+    assert main(["calibrate", str(survey), "--targets", str(tmp_path / "targets"), "--size", "9x6",
+                 "--spacing", "0.05", "--model", "FULL_OPENCV", "--write", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["rms_px"] <= 0.3 and summary["written"]
+    after = tomllib.loads(survey.read_text())
+    assert after["thermal"]["camera"]["params"][0] == pytest.approx(truth.focal[0], rel=0.005)
+    assert {k: v for k, v in after.items() if k != "thermal"} == {k: v for k, v in before.items() if k != "thermal"}
+    assert main(["calibrate", str(survey), "--targets", str(tmp_path / "nope")]) == 2

@@ -36,6 +36,16 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("colmap", help="folder with a COLMAP model (binary or text)")
     info.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    cal = sub.add_parser("calibrate", help="calibrate the thermal camera from heated-target images")
+    cal.add_argument("survey", help="survey.toml ([thermal.camera] is written with --write)")
+    cal.add_argument("--targets", required=True, help="folder of target images (16-bit PNG/TIFF, EXR, NPY)")
+    cal.add_argument("--pattern", choices=("chessboard", "circles"), default="chessboard")
+    cal.add_argument("--size", default="9x6", help="inner corners (chessboard) or circles per row x rows")
+    cal.add_argument("--spacing", type=float, default=0.05, help="square or circle spacing in metres")
+    cal.add_argument("--model", choices=("OPENCV", "FULL_OPENCV", "OPENCV_FISHEYE"), default="FULL_OPENCV")
+    cal.add_argument("--write", action="store_true", help="write the result into the survey's [thermal.camera]")
+    cal.add_argument("--json", action="store_true", help="machine-readable summary")
+
     bake = sub.add_parser("bake", help="bake the survey's thermal images into textures (needs bpy)")
     bake.add_argument("survey", help="survey.toml")
     bake.add_argument("--out", required=True, help="output folder")
@@ -100,6 +110,43 @@ def _cmd_info(args) -> int:
     return EXIT_OK
 
 
+def _cmd_calibrate(args) -> int:
+    from pathlib import Path
+
+    from .geometric_calibration import calibrate_camera
+    from .survey_write import write_thermal_camera
+    from .thermal_images import EXTENSIONS, read_thermal
+
+    survey = Path(args.survey)
+    if not survey.is_file():
+        raise InputError("survey file not found", survey)
+    try:
+        size = tuple(int(v) for v in args.size.lower().split("x"))
+        assert len(size) == 2
+    except (ValueError, AssertionError):
+        raise InputError(f"--size takes COLSxROWS, got {args.size!r}") from None
+    folder = Path(args.targets)
+    if not folder.is_dir():
+        raise InputError("target image folder not found", folder)
+    files = [p for p in sorted(folder.iterdir()) if p.suffix.lower() in EXTENSIONS and p.suffix.lower() != ".jpg"]
+    images = {p.name: read_thermal(p) for p in files}
+    result = calibrate_camera(images, args.model, args.pattern, size, args.spacing)
+    cam = result.camera
+    summary = {"model": cam.model, "width": cam.width, "height": cam.height, "params": list(cam.params),
+               "rms_px": result.rms_px, "per_image_rms_px": result.per_image_rms_px, "rejected": result.rejected,
+               "written": bool(args.write)}
+    if args.write:
+        write_thermal_camera(survey, cam)
+    lines = [f"{cam.model} {cam.width}x{cam.height}: " + ", ".join(
+        f"{n} {v:.6g}" for n, v in zip(cam.spec.params_info, cam.params)),
+        f"RMS {result.rms_px:.3f} px over {len(result.per_image_rms_px)} images"]
+    lines += [f"rejected {name}: {why}" for name, why in result.rejected.items()]
+    if args.write:
+        lines.append(f"wrote [thermal.camera] into {survey}")
+    _emit(args, summary, "\n".join(lines))
+    return EXIT_OK
+
+
 def _cmd_bake(args) -> int:
     from .pipeline import run_bake
 
@@ -117,4 +164,4 @@ def _emit(args, data: dict, text: str):
         print(text)
 
 
-_COMMANDS = {"check": _cmd_check, "info": _cmd_info, "bake": _cmd_bake}
+_COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake}
