@@ -28,6 +28,18 @@ def detect_format(path: Path) -> str:
     return fmt
 
 
+def _read_flir(path: Path) -> np.ndarray:
+    """FLIR radiometric JPEG through flyr (optional, EUPL-1.2): degrees C."""
+    try:
+        import flyr
+    except ImportError:
+        raise InputError("FLIR radiometric JPEGs need the optional package flyr (pip install flyr)", path) from None
+    try:
+        return np.asarray(flyr.unpack(str(path)).celsius, dtype=np.float32)
+    except Exception as exc:  # flyr raises many kinds on files it cannot parse
+        raise InputError(f"flyr could not read this FLIR JPEG ({exc})", path) from None
+
+
 def read_thermal(path, fmt: str = "auto", nodata: float | None = None, kelvin: bool = False) -> np.ndarray:
     """One thermal image as a float32 (H, W) array; NaN where the sensor gave no data."""
     path = Path(path)
@@ -45,8 +57,14 @@ def read_thermal(path, fmt: str = "auto", nodata: float | None = None, kelvin: b
         data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)
         if data is None:
             raise InputError(f"could not decode the image as {fmt} (corrupt or truncated)", path)
+    elif fmt == "dji_rjpeg":
+        from .rjpeg import read_dji_raw
+
+        data = read_dji_raw(path)
+    elif fmt == "flir_rjpeg":
+        data = _read_flir(path)
     else:
-        raise InputError(f"thermal format {fmt!r} is not supported by this reader yet", path)
+        raise InputError(f"unknown thermal format {fmt!r}", path)
     if data.ndim == 3:
         if data.shape[2] in (3, 4) and np.array_equal(data[..., 0], data[..., 1]):
             data = data[..., 0]  # grey stored as RGB(A)

@@ -1,0 +1,107 @@
+"""Thermal image formats: exact values, no-data, DJI R-JPEG raw counts, clear errors."""
+
+import re
+
+import cv2
+import numpy as np
+import pytest
+from conftest import dataset
+
+from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.rjpeg import read_dji_raw
+from thermal_twin.thermal_addon.thermal_images import read_thermal
+
+SAMPLES = ("radiometric_samples",)
+DJI_APP3 = ["DJI_H20T.jpg", "H20T_DJI_0001_R.JPG", "M2EA_DJI_0001_R.JPG", "M30T_DJI_0001_R.JPG",
+            "M3TD_DJI_0001_R.JPG", "M3T_DJI_0001_R.JPG", "M4T_DJI_0001_R.JPG"]
+NOT_DJI_APP3 = ["DJI_XTS.jpg", "FLIR.jpg", "FLIR_AX8.jpg", "FLIR_E40.jpg", "FLIR_T640.jpg"]
+
+
+def exiftool_fields(name):
+    raw = dataset(*SAMPLES, name.rsplit(".", 1)[0] + ".exiftool.txt").read_bytes()
+    text = raw.decode("utf-16") if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else raw.decode("utf-8", "replace")
+    fields = {}
+    for line in text.splitlines():
+        key, sep, value = line.partition(":")
+        if sep:
+            fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+@pytest.mark.parametrize("name", DJI_APP3)
+def test_dji_raw_counts_match_the_exiftool_dump(name):
+    counts = read_dji_raw(dataset(*SAMPLES, name))
+    fields = exiftool_fields(name)
+    h, w = counts.shape
+    nbytes = re.search(r"(\d+) bytes", fields.get("Thermal Data", ""))
+    if nbytes:  # the dump gives the raw block's size
+        assert w * h * 2 == int(nbytes.group(1))
+    width, height = int(fields["Image Width"]), int(fields["Image Height"])
+    assert (w, h) in ((width, height), (width // 2, height // 2))
+    assert counts.dtype == np.uint16 and 1000 < np.median(counts) < 40000 and counts.min() > 0
+    # a scene has structure: counts are not constant
+    assert counts.std() > 5
+
+
+@pytest.mark.parametrize("name", NOT_DJI_APP3)
+def test_other_radiometric_jpegs_give_a_clear_error(name):
+    with pytest.raises(InputError) as err:
+        read_dji_raw(dataset(*SAMPLES, name))
+    assert name in str(err.value)
+
+
+def test_the_real_survey_images_read_as_raw(tmp_path):
+    images = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))
+    assert len(images) == 33
+    counts = read_thermal(images[0], "dji_rjpeg")
+    assert counts.shape == (512, 640) and counts.dtype == np.float32
+
+
+def test_truncated_and_garbled_rjpeg(tmp_path):
+    data = dataset(*SAMPLES, "M2EA_DJI_0001_R.JPG").read_bytes()
+    short = tmp_path / "short.JPG"
+    short.write_bytes(data[:200000])
+    with pytest.raises(InputError, match="short.JPG"):
+        read_dji_raw(short)
+    garbled = bytearray(data)
+    start = garbled.index(b"\xff\xe3")
+    garbled[start + 2:start + 4] = b"\xff\xff"  # an APP3 length that runs past the next marker
+    bad = tmp_path / "garbled.JPG"
+    bad.write_bytes(bytes(garbled))
+    with pytest.raises(InputError, match="garbled.JPG"):
+        read_dji_raw(bad)
+    notjpeg = tmp_path / "x.jpg"
+    notjpeg.write_bytes(b"hello")
+    with pytest.raises(InputError, match="not a JPEG"):
+        read_dji_raw(notjpeg)
+
+
+def test_16bit_counts_are_exact_and_nodata_is_nan(tmp_path):
+    counts = np.array([[23456, 0], [65535, 1]], np.uint16)
+    cv2.imwrite(str(tmp_path / "a.png"), counts)
+    cv2.imwrite(str(tmp_path / "a.tif"), counts)
+    np.save(tmp_path / "a.npy", counts.astype(np.float32))
+    for name in ("a.png", "a.tif", "a.npy"):
+        values = read_thermal(tmp_path / name, nodata=0)
+        assert values[0, 0] == 23456.0 and values[1, 0] == 65535.0 and np.isnan(values[0, 1]), name
+    assert read_thermal(tmp_path / "a.png", nodata=None, kelvin=True)[1, 1] == pytest.approx(1 - 273.15)
+    cv2.imwrite(str(tmp_path / "eight.png"), np.zeros((4, 4), np.uint8))
+    with pytest.raises(InputError, match="8-bit"):
+        read_thermal(tmp_path / "eight.png")
+    (tmp_path / "broken.png").write_bytes(b"\x89PNG broken")
+    with pytest.raises(InputError, match="broken.png"):
+        read_thermal(tmp_path / "broken.png")
+
+
+def test_blender_image_holds_exact_counts(blender):
+    """A 16-bit count of 23456 reads back from the projector image as 23456.0, not 0.3579."""
+    from thermal_twin.thermal_addon.scene.projectors import thermal_image
+
+    values = np.array([[23456.0, np.nan], [65535.0, 7.25]], np.float32)
+    image = thermal_image("t", values, np.ones_like(values))
+    px = np.empty(16, np.float32)
+    image.pixels.foreach_get(px)
+    rgba = px.reshape(2, 2, 4)[::-1]  # back to top-down rows
+    assert rgba[0, 0, 0] == 23456.0 and rgba[1, 0, 0] == 65535.0 and rgba[1, 1, 0] == 7.25
+    assert rgba[0, 1, 2] == 0.0 and rgba[0, 0, 2] == 1.0  # no-data pixel: B = 0
+    assert image.colorspace_settings.name == "Non-Color" and image.is_float
