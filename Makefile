@@ -26,6 +26,13 @@ demo: venv
 	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT) --resolution 1024
 	@echo "Demo outputs: $(DEMO_OUT)/ (temperature.exr, views.exr, std.exr, raw.exr, report.json, preview.png, thermal_twin.blend)"
 
+# The real DJI survey: dji-thermal-cli (optional, AGPL; declares Python >= 3.12 but runs on 3.11)
+# converts its R-JPEGs to degrees C like DJI's SDK; it is installed here only, never bundled.
+demo-real: venv
+	$(VPY) -m pip install --quiet --disable-pip-version-check pillow
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --ignore-requires-python dji-thermal-cli==1.4.0
+	$(VPY) tools/demo_real.py --out out/dji_real
+
 extension: venv
 	$(VPY) tools/build_extension.py --out dist
 

@@ -46,7 +46,8 @@ def parse_shard(spec: str | None, n: int) -> slice:
     return slice(start, min(stop, n))
 
 
-def build_scene(survey: Survey, shard: slice | None = None, progress=print, parents=None) -> SurveyScene:
+def build_scene(survey: Survey, shard: slice | None = None, progress=print, parents=None,
+                keep=None) -> SurveyScene:
     """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
 
     parents maps COLMAP image names to camera objects: each projector is parented to the RGB
@@ -68,6 +69,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
     model = read_model(survey.colmap)
     views, rejected = pair_views(survey, model)
     views = views[shard] if shard is not None else views
+    if keep is not None:  # e.g. leave-one-out: every view but one
+        views = [v for v in views if keep(v)]
     meshes = import_mesh(survey.mesh, split=False)
     try:
         target = _single_target(bpy, meshes)
@@ -78,7 +81,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
             coll = kind_collection("Projectors", txn)
             made = []
             for k, view in enumerate(views):
-                values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin")
+                values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin",
+                                      rjpeg_celsius=survey.values == "celsius")
                 if values.shape != (view.camera.height, view.camera.width):
                     raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
                                      f"{view.camera.width}x{view.camera.height}", view.image_path)

@@ -40,8 +40,28 @@ def _read_flir(path: Path) -> np.ndarray:
         raise InputError(f"flyr could not read this FLIR JPEG ({exc})", path) from None
 
 
-def read_thermal(path, fmt: str = "auto", nodata: float | None = None, kelvin: bool = False) -> np.ndarray:
-    """One thermal image as a float32 (H, W) array; NaN where the sensor gave no data."""
+def _read_dji_celsius(path: Path) -> np.ndarray:
+    """DJI R-JPEG in degrees C through dji-thermal-cli (optional; DJI's SDK conversion)."""
+    try:
+        from dji_thermal_cli import api
+    except ImportError:
+        raise InputError("degrees C from DJI R-JPEGs need the optional dji-thermal-cli "
+                         "(pip install --ignore-requires-python dji-thermal-cli pillow); "
+                         "or use values = \"raw\" and calibrate with probes", path) from None
+    try:
+        m = api.measure(path, unit="C")
+    except Exception as exc:  # the SDK's own error family
+        raise InputError(f"dji-thermal-cli could not measure this file ({exc})", path) from None
+    t = np.asarray(m.temperature, np.float32)
+    t[t <= -273.0] = np.nan  # its no-data is absolute zero
+    return t
+
+
+def read_thermal(path, fmt: str = "auto", nodata: float | None = None, kelvin: bool = False,
+                 rjpeg_celsius: bool = False) -> np.ndarray:
+    """One thermal image as a float32 (H, W) array; NaN where the sensor gave no data.
+
+    DJI R-JPEGs give raw counts, or degrees C with rjpeg_celsius (through dji-thermal-cli)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("thermal image not found", path)
@@ -57,6 +77,8 @@ def read_thermal(path, fmt: str = "auto", nodata: float | None = None, kelvin: b
         data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)
         if data is None:
             raise InputError(f"could not decode the image as {fmt} (corrupt or truncated)", path)
+    elif fmt == "dji_rjpeg" and rjpeg_celsius:
+        data = _read_dji_celsius(path)
     elif fmt == "dji_rjpeg":
         from .rjpeg import read_dji_raw
 

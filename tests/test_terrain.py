@@ -1,0 +1,26 @@
+"""Terrain from the real DJI survey's sparse points: a 2.5D mesh facing the cameras."""
+
+import numpy as np
+from conftest import dataset
+
+from thermal_twin.thermal_addon.colmap_io import read_model
+from thermal_twin.thermal_addon.terrain import reliable_points, terrain_mesh, write_obj
+
+
+def test_terrain_from_the_real_survey(tmp_path):
+    model = read_model(dataset("dji_m2ea_nadir", "colmap_sparse"))
+    centres = np.array([im.cam_from_world.centre for im in model.images.values()])
+    points = reliable_points(model.points.xyz, model.points.error, model.points.track_lengths)
+    assert 5000 < len(points) <= len(model.points)
+    vertices, faces, uv = terrain_mesh(points, viewer=centres.mean(axis=0))
+    assert len(faces) > 1.5 * len(vertices)  # a triangulated sheet: about two faces per vertex
+    assert uv.min() >= 0 and uv.max() <= 1 + 1e-12
+    tri = vertices[faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    to_cameras = centres.mean(axis=0) - tri.mean(axis=1)
+    assert np.mean(np.einsum("ij,ij->i", normals, to_cameras) > 0) > 0.99  # faces look at the drone
+    # every reliable point is a vertex, so the mesh passes through the reconstruction
+    assert len(vertices) == len(np.unique(points, axis=0))
+    write_obj(tmp_path / "t.obj", vertices, faces, uv)
+    text = (tmp_path / "t.obj").read_text()
+    assert text.count("\nf ") == len(faces) and text.count("\nvt ") == len(uv)
