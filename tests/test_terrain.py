@@ -17,8 +17,14 @@ def test_terrain_from_the_real_survey(tmp_path):
     assert uv.min() >= 0 and uv.max() <= 1 + 1e-12
     tri = vertices[faces]
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    # 2.5D: every face is counter-clockwise seen from the drone's side of the ground plane ...
+    from thermal_twin.thermal_addon.terrain import plane_frame
+
+    _, axes = plane_frame(vertices, centres.mean(axis=0))
+    assert np.all(normals @ axes[2] > 0)
+    # ... and all but the steep ones (walls, trees: a few per cent) face the drone itself
     to_cameras = centres.mean(axis=0) - tri.mean(axis=1)
-    assert np.mean(np.einsum("ij,ij->i", normals, to_cameras) > 0) > 0.99  # faces look at the drone
+    assert np.mean(np.einsum("ij,ij->i", normals, to_cameras) > 0) > 0.9
     # every reliable point is a vertex, so the mesh passes through the reconstruction
     assert len(vertices) == len(np.unique(points, axis=0))
     write_obj(tmp_path / "t.obj", vertices, faces, uv)
