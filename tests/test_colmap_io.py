@@ -25,13 +25,18 @@ def test_castle_reads_like_pycolmap(variant):
         assert np.allclose(image.cam_from_world.rotation, pose.rotation.matrix(), atol=1e-15)
         assert np.allclose(image.cam_from_world.translation, pose.translation, atol=1e-15)
         projected = np.array([ref.cameras[image.camera_id].img_from_cam(pose * ref.points3D[p].xyz)
-                              for p in image.point3d_ids[image.point3d_ids >= 0][:50]])
+                              for p in image.point3d_ids[:50]])
         from thermal_twin.thermal_addon.colmap_io import project_points
 
         index = {pid: i for i, pid in enumerate(model.points.ids)}
-        rows = [index[p] for p in image.point3d_ids[image.point3d_ids >= 0][:50]]
+        rows = [index[p] for p in image.point3d_ids[:50]]
         assert np.max(np.abs(project_points(model, image, model.points.xyz[rows]) - projected)) <= 1e-6
     assert mean_reprojection_error(model) == pytest.approx(ref.compute_mean_reprojection_error(), rel=1e-3)
+    for iid, image in model.images.items():  # only observations are kept, with their keypoint index
+        ref_image = ref.images[iid]
+        assert len(image.point3d_ids) == ref_image.num_points3D and image.num_points2d == ref_image.num_points2D()
+        k = image.point2d_idx[len(image.point2d_idx) // 2]
+        assert np.allclose(image.points2d[image.rows_of([k])[0]], ref_image.points2D[int(k)].xy)
 
 
 def _assert_same_model(b, t, atol, rtol_intrinsics):

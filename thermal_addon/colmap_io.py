@@ -22,12 +22,21 @@ _MODEL_FILES = ("cameras", "images", "points3D")
 
 @dataclass
 class ColmapImage:
+    """One registered image. Only its observations (keypoints with a 3D point) are kept: an image
+    can hold far more keypoints than observations, and nothing downstream needs the others."""
+
     image_id: int
     name: str
     camera_id: int
     cam_from_world: Rigid3
-    points2d: np.ndarray  # (N, 2) COLMAP pixels
-    point3d_ids: np.ndarray  # (N,) int64, -1 where the keypoint has no 3D point
+    points2d: np.ndarray  # (K, 2) COLMAP pixels of the observations
+    point3d_ids: np.ndarray  # (K,) int64: the 3D point each observation sees
+    point2d_idx: np.ndarray  # (K,) int64, ascending: the keypoint index of each observation
+    num_points2d: int = 0  # all keypoints, observed or not
+
+    def rows_of(self, point2d_idx) -> np.ndarray:
+        """Observation rows of keypoint indices (as point tracks give them)."""
+        return np.searchsorted(self.point2d_idx, point2d_idx)
 
 
 @dataclass
@@ -187,10 +196,13 @@ def _camera_from_pycolmap(camera, folder) -> Camera:
 def _image_from_pycolmap(image) -> ColmapImage:
     pose = image.cam_from_world()
     rigid = Rigid3(np.array(pose.rotation.matrix(), dtype=np.float64), np.array(pose.translation, dtype=np.float64))
-    points2d = image.points2D
-    xy = np.array([p.xy for p in points2d], dtype=np.float64).reshape(-1, 2)
-    ids = np.array([p.point3D_id if p.has_point3D() else -1 for p in points2d], dtype=np.int64)
-    return ColmapImage(int(image.image_id), image.name, int(image.camera_id), rigid, xy, ids)
+    observed = image.get_observation_points2D()
+    idx = np.array(image.get_observation_point2D_idxs(), dtype=np.int64)
+    xy = np.array([p.xy for p in observed], dtype=np.float64).reshape(-1, 2)
+    ids = np.array([p.point3D_id for p in observed], dtype=np.int64)
+    order = np.argsort(idx, kind="stable")
+    return ColmapImage(int(image.image_id), image.name, int(image.camera_id), rigid, xy[order], ids[order],
+                       idx[order], int(image.num_points2D()))
 
 
 def _points_from_pycolmap(reconstruction) -> ColmapPoints:
@@ -221,7 +233,7 @@ def _check_observations(images, points, cameras, folder):
     """Catch models whose numbers cannot be right: dangling references (a truncated text file
     reads without error but loses the points or images the others refer to), or keypoints far
     outside their image (camera sizes that do not belong to these images)."""
-    referenced = np.concatenate([im.point3d_ids[im.point3d_ids >= 0] for im in images.values()] or [np.zeros(0)])
+    referenced = np.concatenate([im.point3d_ids for im in images.values()] or [np.zeros(0)])
     missing = ~np.isin(referenced, points.ids)
     if missing.any():
         raise InputError(
@@ -266,7 +278,8 @@ def reprojection_errors(model: ColmapModel) -> np.ndarray:
         rows = np.flatnonzero(pts.track_image_ids == image_id)
         image = model.images[int(image_id)]
         projected = project_points(model, image, pts.xyz[point_of_obs[rows]])
-        errors[rows] = np.linalg.norm(projected - image.points2d[pts.track_point2d_idx[rows]], axis=1)
+        observed = image.points2d[image.rows_of(pts.track_point2d_idx[rows])]
+        errors[rows] = np.linalg.norm(projected - observed, axis=1)
     return errors
 
 
