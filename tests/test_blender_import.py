@@ -164,3 +164,63 @@ def test_failure_while_building_rolls_back(blender, monkeypatch):
     with pytest.raises(RuntimeError, match="simulated"):
         colmap_import.import_colmap(dataset(*CASTLE, "bin"))
     assert _counts(blender) == before
+
+
+FACADE = ("sample_scenes", "facade")
+
+
+def _facade_file(name):
+    from conftest import ROOT
+
+    return ROOT.joinpath(*FACADE, name)
+
+
+@pytest.mark.parametrize("fmt", ["obj", "ply", "stl", "glb"])
+def test_import_mesh_formats_keep_coordinates_uvs_and_names(blender, tmp_path, fmt):
+    import trimesh
+
+    from thermal_twin.thermal_addon.scene.mesh_import import import_mesh
+
+    obj_path = _facade_file("mesh.obj")
+    if fmt == "obj":
+        path = obj_path
+    elif fmt == "ply":
+        path = _facade_file("mesh_no_uv.ply")
+    else:
+        mesh = trimesh.load(obj_path, force="mesh", process=False)
+        path = tmp_path / f"facade.{fmt}"
+        mesh.export(path)
+    objects = import_mesh(path, split=(fmt == "obj"))
+    verts = np.concatenate([np.array([o.matrix_world @ v.co for v in o.data.vertices]) for o in objects])
+    # file coordinates kept as they are (the facade spans x 0..12 at y <= 0.05, z 0..9.5)
+    assert verts[:, 0].min() == pytest.approx(-2.0, abs=1e-4) and verts[:, 0].max() == pytest.approx(14.0, abs=1e-4)
+    assert verts[:, 2].min() == pytest.approx(0.0, abs=1e-4) and verts[:, 2].max() == pytest.approx(9.5, abs=1e-4)
+    assert verts[:, 1].min() == pytest.approx(-10.0, abs=1e-4)
+    if fmt == "obj":  # groups become objects named for the components, UVs kept
+        names = {o.name for o in objects}
+        assert {"wall", "door", "balcony", "roof", "ground", "window_3"} <= names
+        assert all(o.data.uv_layers for o in objects)
+    if fmt == "glb":
+        assert objects[0].data.uv_layers  # glTF keeps the UVs
+    if fmt == "ply":
+        assert not objects[0].data.uv_layers
+
+
+@pytest.mark.parametrize("damage", ["missing", "empty", "garbled", "suffix"])
+def test_failed_mesh_import_leaves_nothing(blender, tmp_path, damage):
+    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.scene.mesh_import import import_mesh
+
+    path = tmp_path / ("mesh.xyz" if damage == "suffix" else "mesh.ply")
+    if damage == "empty":
+        path.write_bytes(b"")
+    elif damage == "garbled":
+        data = _facade_file("mesh_no_uv.ply").read_bytes()
+        path.write_bytes(data[:400] + b"\x00garbage" * 50)
+    elif damage == "suffix":
+        path.write_text("nothing")
+    before = _counts(blender)
+    with pytest.raises(InputError) as err:
+        import_mesh(path)
+    assert str(path) in str(err.value)
+    assert _counts(blender) == before
