@@ -66,3 +66,23 @@ def test_cli_command_registered_in_blender(addon):
     assert registration.is_registered() and registration._state["cli"] is not None
     # The bpy module has no -c dispatcher: call the registered function as Blender would.
     assert registration._cli(["--version"]) == 0
+
+
+def test_check_lists_every_problem_at_once(tmp_path, capsys):
+    import shutil
+
+    survey = tmp_path / "facade"
+    src = ROOT / "sample_scenes" / "facade"
+    shutil.copytree(src / "colmap", survey / "colmap")
+    shutil.copytree(src / "thermal", survey / "thermal")
+    shutil.copy(src / "survey.toml", survey / "survey.toml")
+    (survey / "mesh.obj").write_text("this is not a mesh\n")
+    (survey / "probes.csv").write_text("x,y,z,temperature_c\n0,0,0,15\n")
+    (survey / "thermal" / "IMG_0003_T.png").write_bytes(b"\x89PNG broken")
+    (survey / "thermal" / "STRAY_T.png").write_bytes((src / "thermal" / "IMG_0000_T.png").read_bytes())
+    assert main(["check", str(survey / "survey.toml"), "--json"]) == 2
+    problems = json.loads(capsys.readouterr().out)["problems"]
+    text = "\n".join(problems)
+    assert "IMG_0003_T.png" in text and "STRAY_T.png" in text and "mesh.obj" in text and "probes.csv" in text
+    assert len(problems) == 4
+    assert main(["check", str(src / "survey.toml")]) == 0

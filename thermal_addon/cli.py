@@ -82,11 +82,17 @@ def main(argv=None) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .survey import load_survey
+    from .survey_check import check_survey
 
-    survey = load_survey(args.survey)
-    _emit(args, {"survey": str(survey.path), "name": survey.name, "ok": True}, f"{survey.path}: ok")
-    return EXIT_OK
+    survey, problems = check_survey(args.survey)
+    summary = {"survey": str(args.survey), "name": getattr(survey, "name", None), "ok": not problems,
+               "problems": problems}
+    text = "\n".join(f"error: {p}" for p in problems) if problems else f"{args.survey}: ok"
+    if problems and not getattr(args, "json", False):
+        print(text, file=sys.stderr)
+    else:
+        _emit(args, summary, text)
+    return EXIT_BAD_INPUT if problems else EXIT_OK
 
 
 def _cmd_info(args) -> int:

@@ -55,7 +55,7 @@ def pair_views(survey, model: ColmapModel) -> tuple[list[ThermalView], list[dict
                 pairs.append((target, image))
     else:
         pairs = _pairs_from_csv(Path(survey.pairing), files, model)
-    rejected = [{"image": stem, "reason": "no COLMAP pose for this thermal image"}
+    rejected = [{"image": files[stem].name, "reason": "no COLMAP pose for this thermal image"}
                 for stem in sorted(set(files) - {p[0] for p in pairs})]
     if not pairs:
         raise InputError(f"no thermal image in {survey.thermal_images} pairs with a COLMAP image "
