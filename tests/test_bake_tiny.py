@@ -117,3 +117,43 @@ def test_chunk_culling_is_conservative():
     # a box just inside the image's corner (distorted border) is kept
     corner_ray = cam.ray_from_img([[5.0, 5.0]])[0]
     assert chunk_in_view(box(corner_ray * 10, half=0.05), view, extent)
+
+
+def test_harmonisation_recovers_view_drift(blender, tmp_path):
+    """Two views of the tiny survey drift by +1.0 C and -0.5 C; the offsets come back and the
+    fused texture loses the bias that a plain mean keeps."""
+    import shutil
+
+    import bpy
+    import cv2
+
+    from sample_scenes.reference import texel_truth
+    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.survey import load_survey
+
+    src = ROOT / "sample_scenes" / "tiny" / "pinhole"
+    work = tmp_path / "pinhole"
+    shutil.copytree(src, work)
+    drift = {"view_03": 1.0, "view_06": -0.5}
+    for name, d in drift.items():
+        path = work / "thermal" / f"{name}.exr"
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(path), (image + d).astype(np.float32))
+    text = (work / "survey.toml").read_text().replace('values = "celsius"', 'values = "celsius"\nharmonise = "offset"')
+    (work / "survey.toml").write_text(text)
+    ref = texel_truth(tiny, 256)
+    errors = {}
+    for mode in ("none", "offset"):
+        survey = load_survey(work / "survey.toml")
+        survey = survey if mode == "offset" else type(survey)(**{**survey.__dict__, "harmonise": "none"})
+        bpy.ops.wm.read_homefile(use_empty=True)
+        result = pipeline.bake_survey(pipeline.build_scene(survey, progress=None))
+        t = result.texture(result.fusion.result("mean").value)
+        inner = np.isfinite(t) & ref["interior"]
+        errors[mode] = float(np.mean((t - ref["truth"])[inner]))
+        if mode == "offset":
+            offsets = {r.name: r.offset for r in result.views}
+    base = np.median([offsets[n] for n in offsets if n not in drift])
+    assert offsets["view_03"] - base == pytest.approx(1.0, abs=0.05)
+    assert offsets["view_06"] - base == pytest.approx(-0.5, abs=0.05)
+    assert abs(errors["offset"]) < abs(errors["none"]) and abs(errors["offset"]) < 0.03

@@ -167,15 +167,33 @@ def _world_triangles(obj):
 
 
 def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None):
+    """The bake; with [thermal] harmonise = "offset", each view's offset against the consensus is
+    estimated from the kept samples and removed before the final fusion (no second bake)."""
     import bpy
 
+    from .harmonise import fuse, view_offsets
     from .scene.bake import BakeSettings, bake_views
 
     s = scene_data.survey.bake
     settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg, min_views=s.min_views,
                             device=s.device, chunks=s.chunks)
-    return bake_views(bpy.context.scene, scene_data.target, scene_data.views, settings, progress=progress,
-                      cancelled=cancelled, on_view=on_view)
+    harmonise = scene_data.survey.harmonise == "offset"
+    samples = []
+
+    def keep(view, seen, idx, value, weight):
+        if harmonise:
+            samples.append((idx.astype(np.int32), value.astype(np.float32), weight.astype(np.float32)))
+        if on_view is not None:
+            on_view(view, seen, idx, value, weight)
+
+    result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, settings, progress=progress,
+                        cancelled=cancelled, on_view=keep)
+    if harmonise:
+        offsets = view_offsets(samples, len(result.covered))
+        result.fusion = fuse(samples, offsets, len(result.covered), result.fusion.modes)
+        for record, offset in zip(result.views, offsets):
+            record.offset = float(offset)
+    return result
 
 
 def calibrate(survey: Survey, result, raw_fused: np.ndarray):

@@ -33,6 +33,7 @@ _SCHEMA: dict[str, dict[str, object]] = {
         "format": str,
         "values": str,
         "nodata": (int, float),
+        "harmonise": str,
         "camera": None,
         "rig": None,
     },
@@ -102,6 +103,7 @@ class Survey:
     intercept: float | None
     air_temperature_c: float | None
     bake: BakeSettings = field(default_factory=BakeSettings)
+    harmonise: str = "none"  # none | offset: per-view offsets against the consensus, removed before fusion
     component_source: str = "materials"
     ifc: Path | None = None
 
@@ -199,6 +201,9 @@ def _build(data: dict, path: Path) -> Survey:
     if values not in VALUES:
         raise InputError(f"[thermal] values must be one of {', '.join(VALUES)}, got {values!r}", path)
     camera = _camera(thermal.get("camera"), pairing, path)
+    harmonise = thermal.get("harmonise", "none")
+    if harmonise not in ("none", "offset"):
+        raise InputError(f"[thermal] harmonise must be 'none' or 'offset', got {harmonise!r}", path)
     rig = _rig(thermal.get("rig"), pairing, path)
     slope, intercept = radiometry.get("slope"), radiometry.get("intercept")
     if (slope is None) != (intercept is None):
@@ -229,6 +234,7 @@ def _build(data: dict, path: Path) -> Survey:
         intercept=None if intercept is None else float(intercept),
         air_temperature_c=radiometry.get("air_temperature_c"),
         bake=bake,
+        harmonise=harmonise,
         component_source=source,
         ifc=_path(root, components.get("ifc")),
     )

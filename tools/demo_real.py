@@ -35,6 +35,7 @@ images = "{images}"
 pairing = "colmap"
 format = "dji_rjpeg"
 values = "celsius"
+harmonise = "{harmonise}"
 
 [bake]
 resolution = {resolution}
@@ -89,6 +90,8 @@ def main():
     parser.add_argument("--resolution", type=int, default=1024)
     parser.add_argument("--holdout", type=int, default=8, help="views left out one at a time")
     parser.add_argument("--loo-resolution", type=int, default=512)
+    parser.add_argument("--harmonise", choices=("none", "offset"), default="offset",
+                        help="per-view offsets against the consensus (uncooled sensors drift)")
     args = parser.parse_args()
     import bpy
     import trimesh
@@ -104,7 +107,7 @@ def main():
     print(f"terrain: {nv} vertices, {nf} faces from the COLMAP points")
     survey_path = out / "survey.toml"
     survey_path.write_text(SURVEY.format(colmap=DATA / "colmap_sparse", images=DATA / "images",
-                                         resolution=args.resolution))
+                                         resolution=args.resolution, harmonise=args.harmonise))
     t = time.perf_counter()
     if cli(["bake", str(survey_path), "--out", str(out / "twin")]) != 0:
         raise SystemExit("the bake failed")
@@ -136,7 +139,8 @@ def main():
         print(f"  held out {view.name}: {r['pixels']} px, median |e| {r['median_abs_c']:.2f} C, mean |e| "
               f"{r['mean_abs_c']:.2f} C, RMSE {r['rmse_c']:.2f} C, offset {r['mean_offset_c']:+.2f} C")
     d = np.concatenate(errors)
-    summary = {"views": len(held), "pixels": int(d.size), "median_abs_c": float(np.median(np.abs(d))),
+    summary = {"views": len(held), "harmonise": args.harmonise, "pixels": int(d.size),
+               "median_abs_c": float(np.median(np.abs(d))),
                "mean_abs_c": float(np.mean(np.abs(d))), "rmse_c": float(np.sqrt(np.mean(d**2))), "per_view": results}
     (out / "leave_one_out.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"leave-one-out over {len(held)} views: median |e| {summary['median_abs_c']:.2f} C, "

@@ -49,6 +49,7 @@ class ViewRecord:
     rejected: dict = field(default_factory=dict)
     seconds: float = 0.0
     chunks_baked: int = 1
+    offset: float = 0.0  # radiometric harmonisation: removed from this view's values before fusion
 
 
 @dataclass

@@ -1,0 +1,49 @@
+"""Fusion and harmonisation: numbers computed by hand."""
+
+import numpy as np
+import pytest
+
+from thermal_twin.thermal_addon.fusion import MEDIAN_EXACT_VIEWS, Fusion
+from thermal_twin.thermal_addon.harmonise import view_offsets
+
+
+def test_modes_by_hand():
+    f = Fusion(3)
+    # texel 0 seen by three views, texel 1 by one, texel 2 by none
+    f.add([0, 1], [10.0, 5.0], [1.0, 1.0], [1.0, 0.5])
+    f.add([0], [12.0], [1.0], [0.5])
+    f.add([0], [20.0], [0.25], [1.0])
+    mean = f.result("mean")
+    assert mean.value[0] == pytest.approx((10 + 12 + 0.25 * 20) / 2.25)
+    assert mean.count.tolist() == [3, 1, 0] and np.isnan(mean.value[2])
+    weighted = f.result("weighted")
+    assert weighted.value[0] == pytest.approx((10 * 1 + 12 * 0.5 + 20 * 0.25) / (1 + 0.5 + 0.25))
+    # robust modes ignore the weight-0.25 sample
+    assert f.result("median").value[0] == pytest.approx(11.0)
+    assert f.result("min").value[0] == 10.0 and f.result("max").value[0] == 12.0
+    assert f.result("min", min_views=2).value[1] != f.result("min", min_views=2).value[1]  # NaN below min_views
+    assert f.best_cos[0] == 1.0
+
+
+def test_median_exact_then_reservoir():
+    n = MEDIAN_EXACT_VIEWS + 36
+    f = Fusion(1, ("median",), seed=1)
+    for k in range(n):
+        f.add([0], [float(k)], [1.0], [1.0])
+    assert f.stack.shape[1] == MEDIAN_EXACT_VIEWS
+    # beyond 64 values the median is that of a uniform 64-sample: close to the true 49.5
+    assert abs(f.result("median").value[0] - 49.5) < 12
+
+
+def test_view_offsets_recover_drift():
+    rng = np.random.default_rng(0)
+    n = 5000
+    truth = rng.uniform(10, 20, n)
+    drift = np.array([0.0, 0.5, -0.3, 3.3, 0.1, -0.2])
+    samples = []
+    for d in drift:
+        idx = rng.choice(n, 3000, replace=False)
+        samples.append((idx, truth[idx] + d + rng.normal(0, 0.05, idx.size), np.ones(idx.size)))
+    offsets = view_offsets(samples, n)
+    # the offsets are relative (their median is pinned at 0): compare differences
+    assert np.allclose(offsets - offsets[0], drift - drift[0], atol=0.02)

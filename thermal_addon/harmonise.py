@@ -1,0 +1,47 @@
+"""Radiometric harmonisation of views: each view's offset against the consensus of the others.
+
+Uncooled cameras drift between shots; a fused texture inherits the drift as seams and bias. With
+every view's fused samples kept (texel indices, values, weights), each view's offset is
+estimated against the consensus of all views on the texels they share, iterated with the
+corrected values; the offsets' median is held at 0 (the survey's overall level is kept).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .fusion import Fusion
+
+HARMONISE_MODES = ("none", "offset")
+
+
+def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float = 1e-4,
+                 min_shared: int = 100) -> np.ndarray:
+    """samples: per view (idx, value, weight). Returns one additive offset per view (value units).
+
+    Alternating least squares: the consensus is the per-texel mean of the corrected values, a
+    view's offset the median of its differences to it (robust to reflections); the passes repeat
+    until no offset changes by more than `tolerance`. (A per-texel median consensus stalls with
+    few views per texel: it sits on one of the views' own values.)"""
+    offsets = np.zeros(len(samples))
+    for _ in range(iterations):
+        consensus = fuse(samples, offsets, n_texels, ("mean",)).result("mean").value
+        step = np.zeros(len(samples))
+        for k, (idx, value, weight) in enumerate(samples):
+            d = (value - offsets[k]) - consensus[idx]
+            ok = np.isfinite(d) & (weight >= 0.5)
+            if ok.sum() >= min_shared:
+                step[k] = float(np.median(d[ok]))
+        offsets += step
+        offsets -= np.median(offsets)
+        if np.abs(step).max() < tolerance:
+            break
+    return offsets
+
+
+def fuse(samples, offsets, n_texels: int, modes) -> Fusion:
+    """Fusion of the kept samples with each view's offset removed."""
+    fusion = Fusion(n_texels, modes)
+    for (idx, value, weight), offset in zip(samples, offsets):
+        fusion.add(idx, value - offset, weight, np.ones_like(value))
+    return fusion
