@@ -187,7 +187,13 @@ def test_import_mesh_formats_keep_coordinates_uvs_and_names(blender, tmp_path, f
     elif fmt == "ply":
         path = _facade_file("mesh_no_uv.ply")
     else:
-        mesh = trimesh.load(obj_path, force="mesh", process=False)
+        # our OBJ pairs vertex i with UV i: build the mesh with its UVs (trimesh's OBJ loader drops
+        # them when it merges several materials into one mesh)
+        lines = obj_path.read_text().splitlines()
+        v = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("v ")])
+        vt = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("vt ")])
+        f = np.array([[int(c.split("/")[0]) - 1 for c in ln.split()[1:]] for ln in lines if ln.startswith("f ")])
+        mesh = trimesh.Trimesh(v, f, visual=trimesh.visual.TextureVisuals(uv=vt), process=False)
         path = tmp_path / f"facade.{fmt}"
         mesh.export(path)
     objects = import_mesh(path, split=(fmt == "obj"))
@@ -200,8 +206,11 @@ def test_import_mesh_formats_keep_coordinates_uvs_and_names(blender, tmp_path, f
         names = {o.name for o in objects}
         assert {"wall", "door", "balcony", "roof", "ground", "window_3"} <= names
         assert all(o.data.uv_layers for o in objects)
-    if fmt == "glb":
-        assert objects[0].data.uv_layers  # glTF keeps the UVs
+    if fmt == "glb":  # glTF keeps the UVs, exactly
+        (only,) = objects
+        uv = np.empty(len(only.data.loops) * 2, np.float32)
+        only.data.uv_layers.active.data.foreach_get("uv", uv)
+        assert abs(uv.reshape(-1, 2)[:, 0].max() - vt[:, 0].max()) < 1e-6
     if fmt == "ply":
         assert not objects[0].data.uv_layers
 
