@@ -1,6 +1,6 @@
 import bpy
 
-from ._base import ThermalPanel
+from ._base import ThermalPanel, has_projectors
 
 
 class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
@@ -9,9 +9,7 @@ class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        from ..thermal_addon.scene.projectors import projectors
-
-        return bool(projectors(context.scene))
+        return has_projectors(context)
 
     def draw(self, context):
         layout = self.layout

@@ -1,7 +1,7 @@
 import bpy
 
 from ..thermal_addon.cameras import MODELS
-from ._base import ThermalPanel, active_projector
+from ._base import ThermalPanel, active_projector, has_projectors
 
 
 class VIEW3D_PT_thermal_projectors(ThermalPanel, bpy.types.Panel):
@@ -12,9 +12,7 @@ class VIEW3D_PT_thermal_projectors(ThermalPanel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        from ..thermal_addon.scene.projectors import projectors
-
-        return bool(projectors(context.scene))
+        return has_projectors(context)
 
     def draw(self, context):
         from ..thermal_addon.scene.projectors import projectors

@@ -101,7 +101,7 @@ def build_light_tree(light, camera, image, lookup="linear"):
 
 def _review_branch(tree, tex, model):
     """value = R / G, mapped through the display range to a false colour, for review in the viewport."""
-    from ..outputs import INFERNO
+    from .false_colour import false_colour_ramp
 
     nodes, links = tree.nodes, tree.links
     sep = nodes.new("ShaderNodeSeparateColor")
@@ -110,17 +110,7 @@ def _review_branch(tree, tex, model):
     ratio.operation = "DIVIDE"
     links.new(sep.outputs["Red"], ratio.inputs[0])
     links.new(sep.outputs["Green"], ratio.inputs[1])
-    remap = nodes.new("ShaderNodeMapRange")
-    remap.name = remap.label = RANGE_NODE
-    links.new(ratio.outputs[0], remap.inputs["Value"])
-    ramp = nodes.new("ShaderNodeValToRGB")
-    elements = ramp.color_ramp.elements
-    while len(elements) < len(INFERNO):
-        elements.new(0.5)
-    for i, (element, rgb) in enumerate(zip(elements, INFERNO)):
-        element.position = i / (len(INFERNO) - 1)
-        element.color = (*(float(c) ** 2.2 for c in rgb), 1.0)
-    links.new(remap.outputs["Result"], ramp.inputs["Fac"])
+    _, ramp = false_colour_ramp(tree, ratio.outputs[0], RANGE_NODE)
     masked = nodes.new("ShaderNodeVectorMath")
     masked.name = masked.label = REVIEW_NODE
     masked.operation = "SCALE"

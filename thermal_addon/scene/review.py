@@ -8,7 +8,7 @@ removing the modifier removes the review without loss.
 import bpy
 import numpy as np
 
-from ..outputs import INFERNO
+from .false_colour import false_colour_ramp
 
 REVIEW_MATERIAL = "Thermal Review"
 REVIEW_MODIFIER = "Thermal Review"
@@ -48,19 +48,9 @@ def review_material(image, vmin, vmax, uv_name):
     tex.image = image
     tex.interpolation = "Closest"
     links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    remap = nodes.new("ShaderNodeMapRange")
-    remap.name = "Range"
+    remap, ramp = false_colour_ramp(mat.node_tree, tex.outputs["Color"], "Range")
     remap.inputs["From Min"].default_value = vmin
     remap.inputs["From Max"].default_value = vmax
-    links.new(tex.outputs["Color"], remap.inputs["Value"])
-    ramp = nodes.new("ShaderNodeValToRGB")
-    elements = ramp.color_ramp.elements
-    while len(elements) < len(INFERNO):
-        elements.new(0.5)
-    for i, (element, rgb) in enumerate(zip(elements, INFERNO)):
-        element.position = i / (len(INFERNO) - 1)
-        element.color = (*(float(c) ** 2.2 for c in rgb), 1.0)
-    links.new(remap.outputs["Result"], ramp.inputs["Fac"])
     emission = nodes.new("ShaderNodeEmission")
     links.new(ramp.outputs["Color"], emission.inputs["Color"])
     out = nodes.new("ShaderNodeOutputMaterial")
