@@ -134,7 +134,7 @@ def validate_binary_sizes(folder: Path):
         path = folder / name
         data = path.read_bytes()
         try:
-            end = step(memoryview(data))
+            end = step(data)
         except (IndexError, ValueError, KeyError, struct.error) as exc:
             raise InputError(f"corrupt or truncated binary file ({exc})", path) from None
         if end != len(data):
@@ -155,8 +155,8 @@ def validate_binary_sizes(folder: Path):
         (n,), pos = struct.unpack_from("<Q", buf, 0), 8
         for _ in range(n):
             pos += 4 + 56 + 4
-            nul = bytes(buf[pos:]).index(b"\0")
-            pos += nul + 1
+            nul = buf.index(b"\0", pos)  # on the bytes themselves: slicing would copy the rest of the file
+            pos = nul + 1
             (num_points,) = struct.unpack_from("<Q", buf, pos)
             pos += 8 + 24 * _bounded(num_points, buf, pos, 24)
         return _within(buf, pos)
