@@ -29,7 +29,6 @@ demo: venv
 # The real DJI survey: dji-thermal-cli (optional, AGPL; declares Python >= 3.12 but runs on 3.11)
 # converts its R-JPEGs to degrees C like DJI's SDK; it is installed here only, never bundled.
 demo-real: venv
-	$(VPY) -m pip install --quiet --disable-pip-version-check pillow
 	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --ignore-requires-python dji-thermal-cli==1.4.0
 	$(VPY) tools/demo_real.py --out out/dji_real
 
