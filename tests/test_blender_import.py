@@ -233,3 +233,23 @@ def test_failed_mesh_import_leaves_nothing(blender, tmp_path, damage):
         import_mesh(path)
     assert str(path) in str(err.value)
     assert _counts(blender) == before
+
+
+def test_unwrap_adds_a_uv_map_only_when_there_is_none(blender):
+    from thermal_twin.thermal_addon.scene.bake import ensure_uv
+    from thermal_twin.thermal_addon.scene.mesh_import import import_mesh
+
+    (ply,) = import_mesh(_facade_file("mesh_no_uv.ply"))
+    (obj,) = import_mesh(_facade_file("mesh.obj"), split=False)
+    blender.context.view_layer.objects.active = None
+    for o in blender.context.view_layer.objects:
+        o.select_set(False)
+    assert ensure_uv(ply) == "ThermalUV"
+    uv = np.empty(len(ply.data.loops) * 2, np.float32)
+    ply.data.uv_layers["ThermalUV"].data.foreach_get("uv", uv)
+    assert 0.0 <= uv.min() and uv.max() <= 1.0 and np.ptp(uv) > 0.5  # a real unwrap, inside the tile
+    before = [uv.name for uv in obj.data.uv_layers]
+    assert ensure_uv(obj) == before[0] and [uv.name for uv in obj.data.uv_layers] == before  # untouched
+    # the selection and active object are as they were
+    assert blender.context.view_layer.objects.active is None
+    assert not any(o.select_get() for o in blender.context.view_layer.objects)

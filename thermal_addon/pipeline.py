@@ -141,16 +141,13 @@ def views_from_projectors(scene) -> list:
 
 
 def _single_target(bpy, meshes):
+    from .scene.selection import select_only
+
     if len(meshes) == 1:
         return meshes[0]
-    view_layer = bpy.context.view_layer
-    for o in view_layer.objects:
-        o.select_set(False)
-    for o in meshes:
-        o.select_set(True)
-    view_layer.objects.active = meshes[0]
+    select_only(meshes)
     bpy.ops.object.join()
-    return view_layer.objects.active
+    return bpy.context.view_layer.objects.active
 
 
 def _world_triangles(obj):
@@ -354,12 +351,10 @@ def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
         if src.suffix.lower() == ".obj" and mtl.is_file():
             shutil.copyfile(mtl, out / mtl.name)
         return dst.name
+    from .scene.selection import select_only
+
     dst = out / "mesh.obj"
-    view_layer = bpy.context.view_layer
-    for o in view_layer.objects:
-        o.select_set(False)
-    scene_data.target.select_set(True)
-    view_layer.objects.active = scene_data.target
+    select_only([scene_data.target])
     bpy.ops.wm.obj_export(filepath=str(dst), export_selected_objects=True, export_uv=True, export_materials=False,
                           forward_axis="Y", up_axis="Z", apply_modifiers=False)
     return dst.name

@@ -24,6 +24,7 @@ from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .projectors import is_review, projectors, set_display
+from .selection import select_only
 
 BAKE_MATERIAL = "Thermal Bake Target"
 REVIEW_MODIFIER = "Thermal Review"  # scene/review.py adds it; a bake must not see it
@@ -229,29 +230,18 @@ def ensure_uv(obj, texel_size=None):
     view_layer = bpy.context.view_layer
     prev_active = view_layer.objects.active
     selected = [o for o in view_layer.objects if o.select_get()]
-    for o in selected:
-        o.select_set(False)
-    obj.select_set(True)
-    view_layer.objects.active = obj
+    select_only([obj])
     uv = obj.data.uv_layers.new(name="ThermalUV")
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
     bpy.ops.uv.smart_project(angle_limit=math.radians(66), island_margin=0.004, scale_to_bounds=False)
     bpy.ops.object.mode_set(mode="OBJECT")
-    obj.select_set(False)
-    for o in selected:
-        o.select_set(True)
-    view_layer.objects.active = prev_active
+    select_only(selected, active=prev_active)
     return uv.name
 
 
 def _bake(targets, bake_type, tex_node, image, clear=True):
-    view_layer = bpy.context.view_layer
-    for o in view_layer.objects:
-        o.select_set(False)
-    for o in targets:
-        o.select_set(True)
-    view_layer.objects.active = targets[0]
+    select_only(targets)
     if tex_node is not None:
         tex_node.image = image
     bpy.ops.object.bake(type=bake_type, pass_filter={"DIRECT"} if bake_type == "DIFFUSE" else set(), margin=0,
