@@ -2,12 +2,8 @@
 
 import bpy
 
+from ..thermal_addon.scene.active import active_mesh
 from ._report import run_reporting
-
-
-def _target(context):
-    obj = context.active_object
-    return obj if obj is not None and obj.type == "MESH" else None
 
 
 class THERMAL_OT_bake_texture(bpy.types.Operator):
@@ -24,7 +20,8 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
     def poll(cls, context):
         from ..thermal_addon.scene.projectors import projectors
 
-        return _target(context) is not None and bool(projectors(context.scene)) and not context.scene.thermal.running
+        idle = not context.scene.thermal.running
+        return idle and active_mesh(context) is not None and bool(projectors(context.scene))
 
     def _start(self, context):
         from ..thermal_addon import pipeline
@@ -34,8 +31,8 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg,
                                 min_views=s.min_views, device=s.device)
         self._views = pipeline.views_from_projectors(context.scene)
-        self._target_name = _target(context).name
-        self._steps = iter_bake_views(context.scene, _target(context), self._views, settings)
+        self._target_name = active_mesh(context).name
+        self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings)
 
     def _finish(self, context, result):
         from ..thermal_addon import pipeline

@@ -3,12 +3,8 @@
 import bpy
 from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 
+from ..thermal_addon.scene.active import active_mesh
 from ._report import run_reporting
-
-
-def _mesh(context):
-    obj = context.active_object
-    return obj if obj is not None and obj.type == "MESH" else None
 
 
 class THERMAL_OT_add_probe(bpy.types.Operator):
@@ -74,13 +70,13 @@ class THERMAL_OT_fit_radiometry(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh(context) is not None and len(context.scene.thermal.probes) >= 2
+        return active_mesh(context) is not None and len(context.scene.thermal.probes) >= 2
 
     def execute(self, context):
         from ..thermal_addon.scene.calibration import fit_probes
 
         def job():
-            fit = fit_probes(context.scene, _mesh(context))
+            fit = fit_probes(context.scene, active_mesh(context))
             return (f"T = {fit.slope:.6g} raw + {fit.intercept:.6g}: R2 {fit.r2:.4f}, RMSE {fit.rmse_c:.3f} C, "
                     f"LOO {fit.loo_rmse_c:.3f} C, {len(fit.outliers)} outliers")
 
@@ -96,12 +92,12 @@ class THERMAL_OT_apply_radiometry(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh(context) is not None and context.scene.thermal.has_fit
+        return active_mesh(context) is not None and context.scene.thermal.has_fit
 
     def execute(self, context):
         from ..thermal_addon.scene.calibration import apply_fit
 
-        return run_reporting(self, lambda: f"Wrote {apply_fit(context.scene, _mesh(context)).name}")
+        return run_reporting(self, lambda: f"Wrote {apply_fit(context.scene, active_mesh(context)).name}")
 
 
 class THERMAL_OT_write_radiometry(bpy.types.Operator):

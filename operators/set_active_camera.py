@@ -1,11 +1,7 @@
 import bpy
 
+from ..thermal_addon.scene.active import active_thermal_camera
 from ._report import run_reporting
-
-
-def _thermal_camera(context):
-    obj = context.active_object
-    return obj if obj is not None and obj.type == "CAMERA" and obj.data.thermal.image_name else None
 
 
 class THERMAL_OT_set_active_camera(bpy.types.Operator):
@@ -17,12 +13,12 @@ class THERMAL_OT_set_active_camera(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _thermal_camera(context) is not None
+        return active_thermal_camera(context) is not None
 
     def execute(self, context):
         from ..thermal_addon.scene.camera_objects import activate_camera
 
-        obj = _thermal_camera(context)
+        obj = active_thermal_camera(context)
 
         def job():
             activate_camera(context.scene, obj)

@@ -1,12 +1,8 @@
 import bpy
 from bpy.props import BoolProperty
 
+from ..thermal_addon.scene.active import active_projector
 from ._report import run_reporting
-
-
-def _active_projector(context):
-    obj = context.active_object
-    return obj if obj is not None and obj.type == "LIGHT" and obj.data.thermal.is_projector else None
 
 
 class THERMAL_OT_solo_projector(bpy.types.Operator):
@@ -28,7 +24,7 @@ class THERMAL_OT_solo_projector(bpy.types.Operator):
         from ..thermal_addon.scene.projectors import solo
 
         def job():
-            target = None if self.all_on else _active_projector(context)
+            target = None if self.all_on else active_projector(context)
             if not self.all_on and target is None:
                 raise ValueError("select a thermal projector first")
             solo(context.scene, target)

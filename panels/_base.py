@@ -7,11 +7,6 @@ class ThermalPanel:
     bl_category = "Thermal"
 
 
-def active_projector(context):
-    obj = context.active_object
-    return obj if obj is not None and obj.type == "LIGHT" and obj.data.thermal.is_projector else None
-
-
 def has_projectors(context) -> bool:
     from ..thermal_addon.scene.projectors import projectors
 

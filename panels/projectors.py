@@ -1,7 +1,8 @@
 import bpy
 
 from ..thermal_addon.cameras import MODELS
-from ._base import ThermalPanel, active_projector, has_projectors
+from ..thermal_addon.scene.active import active_projector
+from ._base import ThermalPanel, has_projectors
 
 
 class VIEW3D_PT_thermal_projectors(ThermalPanel, bpy.types.Panel):
