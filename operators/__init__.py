@@ -2,9 +2,23 @@
 
 import bpy
 
-from . import add_projectors, bake_texture, import_colmap, import_mesh, probes, set_active_camera, solo_projector
+from . import (
+    add_projectors,
+    bake_texture,
+    components,
+    import_colmap,
+    import_mesh,
+    inspect_components,
+    point_profile,
+    probes,
+    set_active_camera,
+    solo_projector,
+    tag_components,
+    write_report,
+)
 
-_modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture, probes)
+_modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture, probes,
+            components, tag_components, inspect_components, point_profile, write_report)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

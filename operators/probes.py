@@ -4,6 +4,7 @@ import bpy
 from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 
 from ..thermal_addon.scene.active import active_mesh
+from ._pick import surface_under_mouse
 from ._report import run_reporting
 
 
@@ -18,17 +19,11 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
     temperature_c: FloatProperty(name="Temperature (C)", default=20.0, description="What the contact probe read")
 
     def invoke(self, context, event):
-        from bpy_extras import view3d_utils
-
-        region, rv3d = context.region, context.region_data
-        if region is not None and rv3d is not None and context.area and context.area.type == "VIEW_3D":
-            coord = (event.mouse_region_x, event.mouse_region_y)
-            origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, coord)
-            direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, coord)
-            hit, location, *_ = context.scene.ray_cast(context.evaluated_depsgraph_get(), origin, direction)
-            if not hit:
-                self.report({"ERROR"}, "No surface under the mouse")
-                return {"CANCELLED"}
+        in_viewport, location = surface_under_mouse(context, event)
+        if in_viewport and location is None:
+            self.report({"ERROR"}, "No surface under the mouse")
+            return {"CANCELLED"}
+        if location is not None:
             self.location = location
         return context.window_manager.invoke_props_dialog(self)
 

@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import bake, calibration, projectors, review, survey
+from . import bake, calibration, components, projectors, review, survey
 
-_modules = (survey, projectors, calibration, bake, review)
+_modules = (survey, projectors, calibration, bake, components, review)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

@@ -31,6 +31,15 @@ class RecordingLayout:
             assert index < len(getattr(data, name))
         self.log.append(("prop", name))
 
+    def template_list(self, list_type, list_id, data, name, active_data, active_name, **kwargs):
+        import bpy
+
+        assert hasattr(bpy.types, list_type), f"UIList {list_type} is not registered"
+        assert name in data.bl_rna.properties and active_name in active_data.bl_rna.properties
+        self.log.append(("list", list_type))
+        for i, item in enumerate(getattr(data, name)):  # draw the rows the way Blender would
+            getattr(bpy.types, list_type).draw_item(None, None, self, data, item, 0, active_data, active_name, i)
+
     def operator(self, idname, **kwargs):
         import bpy
 
@@ -133,9 +142,10 @@ def test_panels_draw_only_existing_properties_and_operators(blender):
     target = _load(blender)
     blender.context.scene.thermal.resolution = 64
     blender.ops.thermal.bake_texture()
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
     context = blender.context
     drawn = {}
-    for cls in panels.classes:
+    for cls in [c for c in panels.classes if issubclass(c, blender.types.Panel)]:
         if hasattr(cls, "poll") and not cls.poll(context):
             blender.context.view_layer.objects.active = target
         drawn[cls.__name__] = _draw(cls, context)
@@ -144,6 +154,10 @@ def test_panels_draw_only_existing_properties_and_operators(blender):
     blender.context.view_layer.objects.active = projectors(context.scene)[0]
     drawn["projector selected"] = _draw(panels.projectors.VIEW3D_PT_thermal_projectors, context)
     assert ("operator", "thermal.bake_texture") in drawn["VIEW3D_PT_thermal_bake"]
+    components = drawn["VIEW3D_PT_thermal_components"]
+    assert ("list", "THERMAL_UL_components") in components
+    assert ("operator", "thermal.inspect_components") in components and ("prop", "emissivity") in components
+    assert any(kind == "label" and text.startswith("Mean ") for kind, text in components)  # the statistics
     assert ("operator", "thermal.add_projectors") in drawn["VIEW3D_PT_thermal_survey"]
     assert ("prop", "params") in drawn["projector selected"]
     assert ("prop", "From Max") not in drawn["VIEW3D_PT_thermal_review"]  # shown through default_value

@@ -5,6 +5,12 @@ mixes two surfaces, and a projected texel sampling it inherits the mix. The dept
 (one ray per pixel centre, cast with trimesh/embree against the scene's triangles) marks those
 pixels; the weight is 0 within `margin_px` of them or of the border and rises with a smoothstep
 to 1 at 2 * margin_px.
+
+Component boundaries mix too (a pixel on the edge of a window frame reads part frame, part wall)
+without any depth jump. With per-triangle component ids, the pixels on either side of a change of
+component get weight 0 as well (`component_margin_px`, default half a pixel: only those pixels).
+The projector interpolates value * weight and weight alike, so a texel next to the edge averages
+only the pure pixels around its sample point; a texel right on the edge is seen by no view.
 """
 
 from __future__ import annotations
@@ -20,8 +26,10 @@ DEPTH_JUMP = 0.03  # neighbours whose depths differ by more than 3 % are a disco
 class SceneRays:
     """Triangles of the whole scene (occluders included) for depth maps."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray | None = None):
         import trimesh
+
+        self.labels = None if labels is None else np.asarray(labels, np.int64)  # component id per triangle
 
         self.mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
         try:
@@ -32,6 +40,10 @@ class SceneRays:
 
     def depth_map(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None) -> np.ndarray:
         """Distance along each pixel-centre ray to the first hit (inf where nothing is hit), (H, W)."""
+        return self.depth_and_labels(camera, cam_from_world, rays_cam)[0]
+
+    def depth_and_labels(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None):
+        """Depth map and the label (component id) of the first hit per pixel (-1: none or no labels)."""
         if rays_cam is None:
             rays_cam = pixel_rays(camera)
         world_from_cam = cam_from_world.inverse()
@@ -42,7 +54,11 @@ class SceneRays:
         tri, ray, loc = self.intersector.intersects_id(origins, dirs[ok], multiple_hits=False, return_locations=True)
         idx = np.flatnonzero(ok)[ray]
         depth[idx] = np.linalg.norm(loc - world_from_cam.translation, axis=1)
-        return depth.reshape(camera.height, camera.width)
+        labels = np.full(len(dirs), -1, np.int64)
+        if self.labels is not None:
+            labels[idx] = self.labels[tri]
+        shape = (camera.height, camera.width)
+        return depth.reshape(shape), labels.reshape(shape)
 
 
 def pixel_rays(camera: Camera) -> np.ndarray:
@@ -65,26 +81,48 @@ def discontinuities(depth: np.ndarray, jump: float = DEPTH_JUMP) -> np.ndarray:
     return edge
 
 
+def label_changes(labels: np.ndarray) -> np.ndarray:
+    """Pixels on either side of a change of label (misses, -1, are the depth map's business)."""
+    edge = np.zeros(labels.shape, dtype=bool)
+    for axis in (0, 1):
+        a = np.moveaxis(labels, axis, 0)
+        d1, d2 = a[:-1], a[1:]
+        change = (d1 != d2) & (d1 >= 0) & (d2 >= 0)
+        e = np.moveaxis(edge, axis, 0)
+        e[:-1] |= change
+        e[1:] |= change
+    return edge
+
+
 def smoothstep(x):
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
-def weight_image(depth: np.ndarray, margin_px: float) -> np.ndarray:
-    """float32 (H, W) weights from a depth map; all ones when margin_px is 0."""
-    h, w = depth.shape
-    if margin_px <= 0:
-        return np.ones((h, w), np.float32)
+def _ramp(edge: np.ndarray, margin_px: float, dist_border=None) -> np.ndarray:
+    """0 within margin_px of an edge pixel centre (or the border), smoothstep to 1 at twice that."""
     import cv2
 
-    edge = discontinuities(depth)
-    # distance from each pixel centre to the nearest edge pixel centre
-    dist_edge = cv2.distanceTransform((~edge).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    if not edge.any():
-        dist_edge = np.full((h, w), np.inf, np.float32)
-    rows, cols = np.mgrid[0:h, 0:w]
-    dist_border = np.minimum.reduce([cols + 0.5, w - cols - 0.5, rows + 0.5, h - rows - 0.5]).astype(np.float32)
-    d = np.minimum(dist_edge, dist_border)
-    weight = smoothstep((d - margin_px) / margin_px)
-    weight[np.isinf(depth)] = 0.0
+    h, w = edge.shape
+    if edge.any():  # distance from each pixel centre to the nearest edge pixel centre
+        d = cv2.distanceTransform((~edge).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    else:
+        d = np.full((h, w), np.inf, np.float32)
+    if dist_border is not None:
+        d = np.minimum(d, dist_border)
+    return smoothstep((d - margin_px) / margin_px)
+
+
+def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None = None,
+                 component_margin_px: float = 0.0) -> np.ndarray:
+    """float32 (H, W) weights from a depth map (and component labels); all ones when both margins are 0."""
+    h, w = depth.shape
+    weight = np.ones((h, w), np.float64)
+    if margin_px > 0:
+        rows, cols = np.mgrid[0:h, 0:w]
+        dist_border = np.minimum.reduce([cols + 0.5, w - cols - 0.5, rows + 0.5, h - rows - 0.5]).astype(np.float32)
+        weight = _ramp(discontinuities(depth), margin_px, dist_border)
+        weight[np.isinf(depth)] = 0.0
+    if labels is not None and component_margin_px > 0:
+        weight = np.minimum(weight, _ramp(label_changes(labels), component_margin_px))
     return weight.astype(np.float32)

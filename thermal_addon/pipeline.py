@@ -6,7 +6,6 @@ the Blender operator runs the same `build_scene` and `bake_survey` steps.
 
 from __future__ import annotations
 
-import platform
 import shutil
 import sys
 import time
@@ -15,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from .colmap_io import read_model
 from .errors import InputError
 from .survey import Survey, load_survey
@@ -59,6 +57,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
     from .scene import projectors as proj
     from .scene.bake import ensure_uv
     from .scene.collections import kind_collection
+    from .scene.component_sources import tag_after_join, tag_before_join
+    from .scene.mesh_arrays import triangle_components, world_triangles
     from .scene.mesh_import import import_mesh
     from .scene.registration import ensure_registered
     from .scene.transaction import atomic
@@ -71,12 +71,16 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
     views = views[shard] if shard is not None else views
     if keep is not None:  # e.g. leave-one-out: every view but one
         views = [v for v in views if keep(v)]
-    meshes = import_mesh(survey.mesh, split=False)
+    meshes = import_mesh(survey.mesh, split=survey.component_source == "objects")
+    rows_before = len(bpy.context.scene.thermal.components)
     try:
+        tag_before_join(bpy.context.scene, survey, meshes)
         target = _single_target(bpy, meshes)
+        meshes = [target]
+        tag_after_join(bpy.context.scene, survey, target)
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
-        rays = SceneRays(*_world_triangles(target))
+        rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
         with atomic() as txn:
             coll = kind_collection("Projectors", txn)
             made = []
@@ -86,8 +90,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
                 if values.shape != (view.camera.height, view.camera.width):
                     raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
                                      f"{view.camera.width}x{view.camera.height}", view.image_path)
-                depth = rays.depth_map(view.camera, view.thermal_from_world)
-                weights = weight_image(depth, survey.bake.edge_margin_px)
+                depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world)
+                weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
                 image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
                 parent = (parents or {}).get(view.colmap_image)
                 obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
@@ -100,6 +104,9 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
             data = obj.data
             bpy.data.objects.remove(obj)
             bpy.data.meshes.remove(data)
+        rows = bpy.context.scene.thermal.components
+        while len(rows) > rows_before:
+            rows.remove(len(rows) - 1)
         raise
     return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
 
@@ -148,19 +155,6 @@ def _single_target(bpy, meshes):
     select_only(meshes)
     bpy.ops.object.join()
     return bpy.context.view_layer.objects.active
-
-
-def _world_triangles(obj):
-    mesh = obj.data
-    mesh.calc_loop_triangles()
-    verts = np.empty(len(mesh.vertices) * 3, np.float64)
-    mesh.vertices.foreach_get("co", verts)
-    verts = verts.reshape(-1, 3)
-    m = np.array(obj.matrix_world, np.float64)
-    verts = verts @ m[:3, :3].T + m[:3, 3]
-    tris = np.empty(len(mesh.loop_triangles) * 3, np.int64)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    return verts, tris.reshape(-1, 3)
 
 
 def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None):
@@ -212,56 +206,13 @@ def calibrate(survey: Survey, result, raw_fused: np.ndarray):
     return raw_fused, {"source": "none: raw values, no calibration", "unit": "raw"}
 
 
-def texel_area_m2(result) -> np.ndarray:
-    """Surface area of each covered texel from finite differences of the baked positions."""
-    res = result.resolution
-    grid = np.full((res, res, 3), np.nan)
-    flat = grid.reshape(-1, 3)
-    flat[result.covered] = result.positions
-    du = _difference(grid, axis=1)
-    dv = _difference(grid, axis=0)
-    area = np.linalg.norm(np.cross(du, dv), axis=2).reshape(-1)[result.covered]
-    median = np.nanmedian(area)
-    return np.where(np.isfinite(area), area, median)
-
-
-def _difference(grid, axis):
-    fwd = np.diff(grid, axis=axis, append=np.nan)
-    bwd = np.diff(grid, axis=axis, prepend=np.nan)
-    nf, nb = np.linalg.norm(fwd, axis=2), np.linalg.norm(bwd, axis=2)
-    # across a chart seam or crease one side jumps: take the shorter (same-chart) difference
-    use_bwd = ~np.isfinite(nf) | (np.isfinite(nb) & (nb < nf))
-    return np.where(use_bwd[..., None], bwd, fwd)
-
-
-def component_statistics(result, temperature, area, min_views=1):
-    stats = {}
-    counts = result.fusion.result("mean").count
-    for i, name in enumerate(result.slot_names or ["mesh"]):
-        m = result.slot == i if result.slot_names else np.ones(len(area), bool)
-        if not m.any():
-            continue
-        seen = m & np.isfinite(temperature)
-        total = float(area[m].sum())
-        entry = {"area_m2": total, "observed_fraction": float(area[seen].sum() / total) if total else 0.0}
-        if seen.any():
-            t, w = temperature[seen], area[seen]
-            mean = float(np.average(t, weights=w))
-            order = np.argsort(t)
-            cw = np.cumsum(w[order]) / w.sum()
-            pct = {f"p{q}_c": float(t[order][np.searchsorted(cw, q / 100)]) for q in (5, 50, 95)}
-            entry.update(mean_c=mean, std_c=float(np.sqrt(np.average((t - mean) ** 2, weights=w))),
-                         min_c=float(t.min()), max_c=float(t.max()),
-                         mean_views=float(np.average(counts[seen], weights=w)), **pct)
-        stats[name] = entry
-    return stats
-
-
 def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
     """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend."""
     import bpy
 
     from . import outputs
+    from .scene.deliverables import inspection_report, survey_date, write_deliverables
+    from .scene.review import preview_image
 
     survey = scene_data.survey
     fused = result.fusion.result(mode, survey.bake.min_views)
@@ -271,40 +222,55 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
     if radiometry.get("source") == "probes":
         std = fused.std * abs(radiometry["slope"])
     out.mkdir(parents=True, exist_ok=True)
+    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"])
+    if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
+        outputs.write_exr(out / "apparent.exr", result.texture(temperature))
+        temperature = found.temperature.astype(np.float32)
     temp_img = result.texture(temperature)
     outputs.write_exr(out / "temperature.exr", temp_img)
     if survey.values == "raw" and radiometry["unit"] == "C":
         outputs.write_exr(out / "raw.exr", result.texture(fused.value))
-    outputs.write_exr(out / "views.exr", result.texture(fused.count.astype(np.float32), fill=0.0))
+    views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
+    outputs.write_exr(out / "views.exr", views_img)
     outputs.write_exr(out / "std.exr", result.texture(std))
     mesh_file = _write_mesh(out, scene_data)
     vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name)
-    preview = _preview(scene_data, float(vmin), float(vmax), radiometry["unit"])
+    bpy.data.images["Thermal Temperature"]["thermal_units"] = radiometry["unit"]
+    preview = preview_image(scene_data.target, [v.thermal_from_world.centre for v, _ in scene_data.views],
+                            float(vmin), float(vmax), radiometry["unit"])
     outputs.write_png(out / "preview.png", preview)
-    area = texel_area_m2(result)
     report = {
         "survey": str(survey.path),
         "name": survey.name,
         "fusion": mode,
         "resolution": result.resolution,
-        "units": radiometry["unit"],
         "radiometry": radiometry,
-        "coverage": {"texels_on_charts": int(len(result.covered)),
-                     "texels_seen": int(np.isfinite(temperature).sum()),
-                     "fraction_seen": float(np.isfinite(temperature).mean()) if len(temperature) else 0.0,
-                     "area_m2": float(area.sum()),
-                     "area_seen_m2": float(area[np.isfinite(temperature)].sum())},
-        "components": component_statistics(result, temperature, area),
+        **inspection_report(found, radiometry["unit"], bpy.context.scene),
         "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected},
         "timings": result.timings,
         "mesh": mesh_file,
-        "versions": {"thermal_twin": __version__, "blender": bpy.app.version_string, "python": sys.version.split()[0],
-                     "numpy": np.__version__, "platform": platform.platform()},
         "value_range_2_98": [float(vmin), float(vmax)],
+        **survey_date(survey.date),
     }
+    report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
     outputs.write_json(out / "report.json", report)
     _pack_and_save(out / "thermal_twin.blend")
     return report
+
+
+def inspect_result(scene_data: SurveyScene, result, apparent, counts, units):
+    """Emissivity, statistics and anomalies of a bake; anomalies also go to the scene (list, markers)."""
+    import bpy
+
+    from .inspection import inspect
+    from .scene.anomaly_markers import show_anomalies
+    from .scene.components import records
+
+    scene = bpy.context.scene
+    found = inspect(result.resolution, result.covered, result.positions, result.component, apparent, counts,
+                    records(scene), scene.thermal.boundary_margin, scene.thermal.min_anomaly_area, units)
+    show_anomalies(scene, found.anomalies)
+    return found
 
 
 def display_range(values: np.ndarray) -> tuple[float, float]:
@@ -358,52 +324,6 @@ def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
     bpy.ops.wm.obj_export(filepath=str(dst), export_selected_objects=True, export_uv=True, export_materials=False,
                           forward_axis="Y", up_axis="Z", apply_modifiers=False)
     return dst.name
-
-
-def _preview(scene_data, vmin, vmax, unit):
-    import bpy
-
-    from .outputs import add_legend
-    from .scene.review import render_preview
-
-    scene = bpy.context.scene
-    cam_data = bpy.data.cameras.new("Thermal Preview")
-    cam = bpy.data.objects.new("Thermal Preview", cam_data)
-    scene.collection.objects.link(cam)
-    try:
-        _frame_camera(cam, scene_data)
-        image = render_preview(scene, scene_data.target, cam)
-    finally:
-        bpy.data.objects.remove(cam)
-        bpy.data.cameras.remove(cam_data)
-    return add_legend(image, vmin, vmax, unit)
-
-
-def _frame_camera(cam, scene_data):
-    """Look at the target's bounding box from the mean thermal viewing direction."""
-    from mathutils import Matrix, Vector
-
-    from .conventions import blender_matrix_world
-
-    centres = np.array([v.thermal_from_world.centre for v, _ in scene_data.views])
-    corners = np.array([scene_data.target.matrix_world @ Vector(c) for c in scene_data.target.bound_box])
-    middle = corners.mean(axis=0)
-    radius = float(np.linalg.norm(corners - middle, axis=1).max())
-    direction = centres.mean(axis=0) - middle
-    direction /= max(np.linalg.norm(direction), 1e-9)
-    cam.data.lens = 35.0
-    eye = middle + direction * radius * 2.2
-    z = middle - eye
-    z /= np.linalg.norm(z)
-    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    from .conventions import Rigid3
-
-    rot = np.stack([x, y, z])
-    cam.matrix_world = Matrix(blender_matrix_world(Rigid3(rot, -rot @ eye)).tolist())
-    cam.data.clip_end = radius * 10
 
 
 def _pack_and_save(path: Path):

@@ -112,6 +112,24 @@ def emissivity_correct(apparent_c, emissivity, reflected_c):
     return np.where(radiance > 0, np.abs(radiance) ** 0.25, np.nan) - 273.15
 
 
+def apparent_from_object(object_c, emissivity, reflected_c):
+    """The inverse of emissivity_correct: what a black-body camera reads from a surface at object_c."""
+    e = np.asarray(emissivity, np.float64)
+    t_obj = np.asarray(object_c, np.float64) + 273.15
+    t_refl = np.asarray(reflected_c, np.float64) + 273.15
+    return (e * t_obj**4 + (1 - e) * t_refl**4) ** 0.25 - 273.15
+
+
+def correct_per_texel(apparent_c, emissivity, reflected_c):
+    """emissivity_correct where a texel's component has a reflected temperature; unchanged elsewhere."""
+    apparent_c = np.asarray(apparent_c, np.float64)
+    known = np.isfinite(reflected_c) & (np.asarray(emissivity) < 1.0)
+    out = apparent_c.copy()
+    if known.any():
+        out[known] = emissivity_correct(apparent_c[known], np.asarray(emissivity)[known], reflected_c[known])
+    return out
+
+
 def plot_fit(raw, temperature_c, fit: LineFit, width=640, height=480) -> np.ndarray:
     """The calibration plot as a BGR image: probes and the fitted line above, residuals below.
 

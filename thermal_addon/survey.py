@@ -6,12 +6,14 @@ so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
+import datetime
 import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .cameras import Camera
+from .components import SETTING_KEYS as COMPONENT_KEYS
 from .conventions import Rigid3
 from .errors import InputError
 
@@ -24,7 +26,8 @@ COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
 
 # table -> allowed keys (None marks a sub-table)
 _SCHEMA: dict[str, dict[str, object]] = {
-    "": {"name": str, "reconstruction": None, "thermal": None, "radiometry": None, "bake": None, "components": None},
+    "": {"name": str, "date": (str, datetime.date), "reconstruction": None, "thermal": None, "radiometry": None,
+         "bake": None, "components": None},
     "reconstruction": {"colmap": str, "mesh": str, "rgb_images": str},
     "thermal": {
         "images": str,
@@ -48,9 +51,12 @@ _SCHEMA: dict[str, dict[str, object]] = {
         "device": str,
         "lookup": str,
         "edge_margin_px": (int, float),
+        "component_edge_px": (int, float),
         "chunks": int,
     },
-    "components": {"source": str, "ifc": str},
+    "components": {"source": str, "ifc": str, "min_anomaly_area_m2": (int, float), "boundary_margin_m": (int, float),
+                   **COMPONENT_KEYS, "*": None},  # [components.NAME]: settings of one component
+    "components.*": COMPONENT_KEYS,
 }
 
 
@@ -63,6 +69,7 @@ class BakeSettings:
     device: str = "CPU"
     lookup: str = "linear"  # thermal pixel lookup: bilinear, or nearest (for pixel-ID tests)
     edge_margin_px: float = 2.0  # samples this close to a depth edge or the border get weight 0
+    component_edge_px: float = 0.5  # pixels on a change of component get weight 0 (0: off)
     chunks: int = 0  # spatial chunks per target (0: automatic)
 
     def validated(self, where: str = "[bake]") -> BakeSettings:
@@ -80,6 +87,8 @@ class BakeSettings:
             raise InputError(f"{where} lookup must be linear or nearest, got {self.lookup!r}")
         if self.edge_margin_px < 0:
             raise InputError(f"{where} edge_margin_px must be >= 0, got {self.edge_margin_px}")
+        if self.component_edge_px < 0:
+            raise InputError(f"{where} component_edge_px must be >= 0, got {self.component_edge_px}")
         return self
 
 
@@ -106,6 +115,11 @@ class Survey:
     harmonise: str = "none"  # none | offset: per-view offsets against the consensus, removed before fusion
     component_source: str = "materials"
     ifc: Path | None = None
+    component_defaults: dict = field(default_factory=dict)  # [components] settings for every component
+    component_settings: dict = field(default_factory=dict)  # [components.NAME] tables by name
+    min_anomaly_area_m2: float = 0.01
+    date: str | None = None  # survey date (YYYY-MM-DD) for the report and the IFC property sets
+    boundary_margin_m: float = 0.0  # 0: half a texel spacing
 
     @property
     def root(self) -> Path:
@@ -134,19 +148,20 @@ def load_survey(path) -> Survey:
         raise
 
 
-def _check_keys(table: dict, name: str, text: str, path: Path):
-    schema = _SCHEMA[name]
+def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str | None = None):
+    schema = _SCHEMA[name if schema_name is None else schema_name]
     for key, value in table.items():
         full = f"{name}.{key}" if name else key
-        if key not in schema:
+        wildcard = key not in schema and "*" in schema and isinstance(value, dict)
+        if key not in schema and not wildcard:
             line = _line_of(text, name, key)
-            allowed = ", ".join(k for k in schema)
+            allowed = ", ".join(k if k != "*" else "[NAME] tables" for k in schema)
             raise InputError(f"line {line}: unknown key {full!r} (allowed here: {allowed})", path)
-        expected = schema[key]
+        expected = schema["*" if wildcard else key]
         if expected is None:
             if not isinstance(value, dict):
                 raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a table", path)
-            _check_keys(value, full, text, path)
+            _check_keys(value, full, text, path, f"{name}.*" if wildcard else None)
         elif not isinstance(value, expected) or isinstance(value, bool):
             line = _line_of(text, name, key)
             raise InputError(f"line {line}: {full!r} has the wrong type ({type(value).__name__})", path)
@@ -237,9 +252,25 @@ def _build(data: dict, path: Path) -> Survey:
         harmonise=harmonise,
         component_source=source,
         ifc=_path(root, components.get("ifc")),
+        component_defaults={k: v for k, v in components.items() if k in COMPONENT_KEYS},
+        component_settings={k: v for k, v in components.items() if isinstance(v, dict)},
+        min_anomaly_area_m2=float(components.get("min_anomaly_area_m2", 0.01)),
+        date=_date(data.get("date"), path),
+        boundary_margin_m=float(components.get("boundary_margin_m", 0.0)),
     )
     _check_paths(survey)
     return survey
+
+
+def _date(value, path) -> str | None:
+    if value is None:
+        return None
+    text = str(value)
+    try:
+        datetime.date.fromisoformat(text)
+    except ValueError:
+        raise InputError(f"date must be YYYY-MM-DD, got {text!r}", path) from None
+    return text
 
 
 def _camera(table, pairing, path) -> Camera | None:

@@ -325,11 +325,18 @@ device = "CPU"
 
 [components]
 source = "materials"
+emissivity = 1.0  # the synthetic surfaces are black bodies
+min_anomaly_area_m2 = 0.05
+
+[components.wall]  # the inspection thresholds of the wall (the others keep the default +-3 C)
+warm_delta_c = {anomaly}
+cold_delta_c = {anomaly}
 """
 
 
 def write_surveys(out: Path):
-    common = dict(params=", ".join(repr(p) for p in THERMAL_CAMERA.params), rig_q=", ".join(repr(q) for q in RIG_Q),
+    common = dict(anomaly=repr(ANOMALY_THRESHOLD_C),
+                  params=", ".join(repr(p) for p in THERMAL_CAMERA.params), rig_q=", ".join(repr(q) for q in RIG_Q),
                   rig_t=", ".join(repr(t) for t in RIG_T))
     (out / "survey.toml").write_text(SURVEY.format(images="thermal", radiometry='probes = "probes.csv"',
                                                    fusion="median", **common))

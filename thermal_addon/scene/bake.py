@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from ..components import ATTRIBUTE
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
@@ -62,8 +63,7 @@ class BakeResult:
     timings: dict
     positions: np.ndarray  # (n_covered, 3)
     normals: np.ndarray  # (n_covered, 3)
-    slot: np.ndarray  # (n_covered,) material slot index of each texel (-1 without slots)
-    slot_names: list
+    component: np.ndarray  # (n_covered,) component id of each texel (0: untagged)
 
     def texture(self, values: np.ndarray, fill=np.nan) -> np.ndarray:
         """Scatter per-covered-texel values back into a (res, res) image, Blender row order."""
@@ -278,29 +278,81 @@ def _geometry(targets, tex_node, image):
     return covered, pos[covered, :3].astype(np.float64), normals
 
 
-def _slot_of_texels(target, image, covered, created, names):
-    """Material slot of every covered texel: one EMIT bake with slot i emitting exactly i + 1."""
-    if not names:
-        return np.full(len(covered), -1, np.int32), []
-    for i, slot in enumerate(target.material_slots):
-        mat = bpy.data.materials.new(f"Thermal Slot {i}")
-        created.append(mat)
-        if bpy.app.version < (5, 0, 0):
-            mat.use_nodes = True
-        nodes = mat.node_tree.nodes
-        nodes.clear()
-        emission = nodes.new("ShaderNodeEmission")
-        emission.inputs["Color"].default_value = (float(i + 1), 0.0, 0.0, 1.0)
-        emission.inputs["Strength"].default_value = 1.0
-        out = nodes.new("ShaderNodeOutputMaterial")
-        mat.node_tree.links.new(emission.outputs["Emission"], out.inputs["Surface"])
-        tex = nodes.new("ShaderNodeTexImage")
-        tex.image = image
-        nodes.active = tex
-        slot.material = mat
+def _component_of_texels(target, image, covered, created):
+    """Component id of every covered texel: one EMIT bake of the `thermal_component` face attribute
+    (Cycles reads integer face attributes exactly); 0 (untagged) when the mesh has none."""
+    if ATTRIBUTE not in target.data.attributes:
+        return np.zeros(len(covered), np.int32)
+    mat = bpy.data.materials.new("Thermal Component Ids")
+    created.append(mat)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    attr = nodes.new("ShaderNodeAttribute")
+    attr.attribute_type = "GEOMETRY"
+    attr.attribute_name = ATTRIBUTE
+    emission = nodes.new("ShaderNodeEmission")
+    emission.inputs["Strength"].default_value = 1.0
+    out = nodes.new("ShaderNodeOutputMaterial")
+    mat.node_tree.links.new(attr.outputs["Fac"], emission.inputs["Color"])
+    mat.node_tree.links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    nodes.active = tex
+    _swap_materials(target, mat)
     _bake([target], "EMIT", None, image)
-    slot_index = np.rint(_read(image)[covered, 0]).astype(np.int32) - 1
-    return slot_index, names
+    return np.rint(_read(image)[covered, 0]).astype(np.int32)
+
+
+def _scratch_image(resolution, created):
+    image = bpy.data.images.new(SCRATCH_IMAGE, resolution, resolution, alpha=True, float_buffer=True, is_data=True)
+    created.append(image)
+    image.colorspace_settings.name = "Non-Color"
+    return image
+
+
+def _isolate(scene, target):
+    """Only the target, its occluders and (one at a time) the projectors take part in a bake."""
+    for obj in scene.objects:
+        if _hidden_while_baking(obj, target):
+            obj.hide_render = True
+    for obj in projectors(scene):
+        set_display(obj.data, False)  # exact (v w, w, valid) emission, not the review colours
+    if REVIEW_MODIFIER in target.modifiers:  # it would put the review material on every face
+        target.modifiers[REVIEW_MODIFIER].show_render = False
+
+
+@dataclass
+class TexelGeometry:
+    covered: np.ndarray  # flat indices (Blender row order) of texels on the UV charts
+    positions: np.ndarray  # (n, 3) world positions
+    normals: np.ndarray  # (n, 3) world normals
+    component: np.ndarray  # (n,) component id (0: untagged)
+
+
+def _texel_geometry(target, mat, tex_node, image, created) -> TexelGeometry:
+    _swap_materials(target, mat)
+    covered, positions, normals = _geometry([target], tex_node, image)
+    component = _component_of_texels(target, image, covered, created)
+    _swap_materials(target, mat)
+    return TexelGeometry(covered, positions, normals, component)
+
+
+def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU") -> TexelGeometry:
+    """Positions, normals and component ids of the target's texels, with the scene left as it was
+    (for statistics of a texture baked earlier)."""
+    created = []
+    try:
+        with preserved_scene(scene, [target]):
+            configure_cycles(scene, device)
+            mat, tex_node = bake_material()
+            created.append(mat)
+            image = _scratch_image(resolution, created)
+            _isolate(scene, target)
+            return _texel_geometry(target, mat, tex_node, image, created)
+    finally:
+        _remove_all(created)
 
 
 def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None,
@@ -335,26 +387,15 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
     records = []
     k = 0
     try:
-        with preserved_scene(scene, [target]) as saved:
+        with preserved_scene(scene, [target]):
             ensure_uv(target)
             configure_cycles(scene, settings.device)
             mat, tex_node = bake_material()
             created.append(mat)
-            image = bpy.data.images.new(SCRATCH_IMAGE, res, res, alpha=True, float_buffer=True, is_data=True)
-            created.append(image)
-            image.colorspace_settings.name = "Non-Color"
-            _swap_materials(target, mat)
-            for obj in scene.objects:
-                if _hidden_while_baking(obj, target):
-                    obj.hide_render = True
-            for obj in projectors(scene):
-                set_display(obj.data, False)  # exact (v w, w, valid) emission, not the review colours
-            if REVIEW_MODIFIER in target.modifiers:  # it would put the review material on every face
-                target.modifiers[REVIEW_MODIFIER].show_render = False
-            covered, positions, normals = _geometry([target], tex_node, image)
-            slot_names = [m.name if m else f"slot_{i}" for i, (_, m) in enumerate(saved["materials"][target.name])]
-            slot, slot_names = _slot_of_texels(target, image, covered, created, slot_names)
-            _swap_materials(target, mat)
+            image = _scratch_image(res, created)
+            _isolate(scene, target)
+            geometry = _texel_geometry(target, mat, tex_node, image, created)
+            covered, positions, normals = geometry.covered, geometry.positions, geometry.normals
             n_chunks = chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
@@ -395,7 +436,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
         raise
     _remove_all(created)
     timings["total_s"] = time.perf_counter() - t0
-    return BakeResult(res, covered, fusion, records, timings, positions, normals, slot, slot_names)
+    return BakeResult(res, covered, fusion, records, timings, positions, normals, geometry.component)
 
 
 def _fuse_view(view, px, positions, normals, cos_min, fusion, on_view=None) -> ViewRecord:

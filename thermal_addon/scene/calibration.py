@@ -6,7 +6,7 @@ import numpy as np
 from ..errors import InputError
 from ..radiometry import fit_line, plot_fit
 from .collections import kind_collection
-from .review import float_image, show_review
+from .review import chart_image, float_image, show_review
 from .surface_sampling import image_values, sample_disk
 
 RAW_IMAGE = "Thermal Temperature"  # what the bake writes (survey units: raw counts before calibration)
@@ -59,12 +59,7 @@ def fit_probes(scene, target):
     for k, p in enumerate(used):
         p.residual_c = fit.residuals_c[k]
         p.outlier = k in fit.outliers
-    plot = plot_fit(raw, temps, fit)[::-1, :, ::-1].astype(np.float32) / 255.0  # BGR top-down -> RGB bottom-up
-    img = bpy.data.images.get(PLOT_IMAGE) or bpy.data.images.new(PLOT_IMAGE, plot.shape[1], plot.shape[0])
-    img.scale(plot.shape[1], plot.shape[0])
-    rgba = np.ones(plot.shape[:2] + (4,), np.float32)
-    rgba[..., :3] = plot
-    img.pixels.foreach_set(rgba.ravel())
+    chart_image(PLOT_IMAGE, plot_fit(raw, temps, fit))
     return fit
 
 

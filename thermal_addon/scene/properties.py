@@ -15,6 +15,7 @@ from bpy.props import (
 )
 
 from ..cameras import MODELS
+from ..components import TYPES as COMPONENT_TYPES
 
 MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
@@ -122,6 +123,53 @@ class ThermalProbe(bpy.types.PropertyGroup):
     outlier: BoolProperty(name="Outlier", description="|residual| above 3 RMSE")
 
 
+def _on_anomaly_picked(self, context):
+    from .anomaly_markers import frame_anomaly
+
+    settings = self
+    if 0 <= settings.active_anomaly_index < len(settings.anomalies):
+        frame_anomaly(context, settings.anomalies[settings.active_anomaly_index])
+
+
+class ThermalComponent(bpy.types.PropertyGroup):
+    """A building component: faces whose `thermal_component` attribute holds this id."""
+
+    id: IntProperty(name="Id", min=1, description="Value of the thermal_component face attribute")
+    type: EnumProperty(name="Type", items=[(t, t.title(), f"Component of type {t}") for t in COMPONENT_TYPES],
+                       default="other", description="What kind of building part this is")
+    emissivity: FloatProperty(name="Emissivity", default=0.95, min=0.01, max=1.0, precision=3,
+                              description="Broadband emissivity used to turn apparent into object temperature")
+    use_reflected: BoolProperty(name="Own Reflected Temperature", default=False,
+                                description="Use this component's reflected temperature instead of the air "
+                                            "temperature")
+    reflected_c: FloatProperty(name="Reflected", default=0.0, description="Reflected apparent temperature (C)")
+    anomaly_mode: EnumProperty(
+        name="Anomalies", default="RELATIVE", description="How anomalous regions of this component are found",
+        items=[("RELATIVE", "Relative", "Warmer or colder than the component median by the given deltas"),
+               ("ABSOLUTE", "Absolute", "Above or below the given temperatures"),
+               ("OFF", "Off", "Do not look for anomalies on this component")])
+    warm_c: FloatProperty(name="Warm", default=3.0, description="Warm limit: delta above the median, or an "
+                                                                "absolute temperature (C)")
+    cold_c: FloatProperty(name="Cold", default=3.0, description="Cold limit: delta below the median, or an "
+                                                                "absolute temperature (C)")
+    colour: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0, default=(0.5, 0.5, 0.5),
+                                description="Colour of the component in the report and its markers")
+    ifc_guid: StringProperty(name="IFC GlobalId", description="GlobalId of the IFC element this component is")
+    ifc_class: StringProperty(name="IFC Class", description="IFC class of the element (IfcWall, IfcWindow, ...)")
+
+
+class ThermalAnomaly(bpy.types.PropertyGroup):
+    """A found anomaly (the region itself is in the last statistics; this is what the list shows)."""
+
+    component: StringProperty(name="Component")
+    kind: StringProperty(name="Kind", description="warm or cold")
+    area_m2: FloatProperty(name="Area", precision=3, description="Surface area of the region (m^2)")
+    peak_c: FloatProperty(name="Peak", precision=2, description="Most extreme temperature in the region")
+    peak_delta_c: FloatProperty(name="Peak Delta", precision=2, description="Peak minus the component median")
+    centroid: FloatVectorProperty(name="Centroid", size=3, subtype="TRANSLATION")
+    marker: PointerProperty(type=bpy.types.Object, name="Marker")
+
+
 class ThermalSceneSettings(bpy.types.PropertyGroup):
     survey_path: StringProperty(name="Survey", subtype="FILE_PATH", description="survey.toml of this scene")
     resolution: IntProperty(name="Resolution", default=2048, min=16, max=16384, description="Texture size in texels")
@@ -170,6 +218,22 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     fit_rmse_c: FloatProperty(name="RMSE", precision=3)
     fit_loo_rmse_c: FloatProperty(name="Leave-one-out RMSE", precision=3)
     running: BoolProperty(name="Running", default=False)
+    components: CollectionProperty(type=ThermalComponent)
+    active_component_index: IntProperty(name="Active Component", default=0)
+    anomalies: CollectionProperty(type=ThermalAnomaly)
+    active_anomaly_index: IntProperty(name="Active Anomaly", default=-1, update=_on_anomaly_picked)
+    min_anomaly_area: FloatProperty(name="Min Anomaly Area", default=0.01, min=0.0, precision=3,
+                                    description="Smaller regions are not reported (m^2)")
+    boundary_margin: FloatProperty(name="Boundary Margin", default=0.0, min=0.0, subtype="DISTANCE",
+                                   description="Min/max leave out texels this close to another component "
+                                               "(0: half a texel)")
+    air_temperature_c: FloatProperty(name="Air Temperature", default=float("nan"),
+                                     description="Reflected apparent temperature for components without their "
+                                                 "own (NaN: no emissivity correction)")
+    statistics_json: StringProperty(name="Statistics", description="Last per-component statistics (JSON)")
+    ifc_path: StringProperty(name="IFC", subtype="FILE_PATH",
+                             description="IFC file the components were tagged from (reports write a copy of it "
+                                         "with Pset_ThermalInspection)")
 
 
 class ThermalProjectorSettings(bpy.types.PropertyGroup):
@@ -180,7 +244,8 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
                            description="Strength of this projector in the rendered viewport")
 
 
-classes = (ThermalCameraModel, ThermalProbe, ThermalSceneSettings, ThermalProjectorSettings)
+classes = (ThermalCameraModel, ThermalProbe, ThermalComponent, ThermalAnomaly, ThermalSceneSettings,
+           ThermalProjectorSettings)
 
 
 def register():

@@ -15,6 +15,18 @@ REVIEW_MODIFIER = "Thermal Review"
 REVIEW_GROUP = "Thermal Review Material"
 
 
+def chart_image(name, bgr: np.ndarray):
+    """A plot drawn with OpenCV (BGR uint8, top row first) as a Blender image, replaced in place."""
+    h, w = bgr.shape[:2]
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = bgr[::-1, :, ::-1].astype(np.float32) / 255.0
+    image = bpy.data.images.get(name) or bpy.data.images.new(name, w, h)
+    if tuple(image.size) != (w, h):
+        image.scale(w, h)
+    image.pixels.foreach_set(rgba.ravel())
+    return image
+
+
 def float_image(name, blender_rows: np.ndarray, txn=None):
     """A float, Non-Color image holding one channel in R (NaN kept), packed as EXR in the .blend."""
     h, w = blender_rows.shape
@@ -129,3 +141,45 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
         if not had_result and "Render Result" in bpy.data.images:
             bpy.data.images.remove(bpy.data.images["Render Result"])
         os.remove(path)
+
+
+def preview_image(target, centres, vmin, vmax, unit):
+    """A false-colour render of the target from the mean viewing direction, with a legend."""
+    from ..outputs import add_legend
+
+    scene = bpy.context.scene
+    cam_data = bpy.data.cameras.new("Thermal Preview")
+    cam = bpy.data.objects.new("Thermal Preview", cam_data)
+    scene.collection.objects.link(cam)
+    try:
+        _frame_camera(cam, target, centres)
+        image = render_preview(scene, target, cam)
+    finally:
+        bpy.data.objects.remove(cam)
+        bpy.data.cameras.remove(cam_data)
+    return add_legend(image, vmin, vmax, unit)
+
+
+def _frame_camera(cam, target, centres):
+    """Look at the target's bounding box from the mean thermal viewing direction."""
+    from mathutils import Matrix, Vector
+
+    from ..conventions import Rigid3, blender_matrix_world
+
+    centres = np.asarray(centres, np.float64).reshape(-1, 3)
+    corners = np.array([target.matrix_world @ Vector(c) for c in target.bound_box])
+    middle = corners.mean(axis=0)
+    radius = float(np.linalg.norm(corners - middle, axis=1).max())
+    direction = centres.mean(axis=0) - middle
+    direction /= max(np.linalg.norm(direction), 1e-9)
+    cam.data.lens = 35.0
+    eye = middle + direction * radius * 2.2
+    z = middle - eye
+    z /= np.linalg.norm(z)
+    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    rot = np.stack([x, y, z])
+    cam.matrix_world = Matrix(blender_matrix_world(Rigid3(rot, -rot @ eye)).tolist())
+    cam.data.clip_end = radius * 10

@@ -1,0 +1,48 @@
+"""Thermal Point Profile: every view's value at a clicked surface point, and why views are out."""
+
+import bpy
+from bpy.props import FloatVectorProperty
+
+from ..thermal_addon.scene.active import active_mesh
+from ._pick import surface_under_mouse
+from ._report import run_reporting
+
+
+class THERMAL_OT_point_profile(bpy.types.Operator):
+    """Show, for the surface point under the mouse, the value from every view that sees it and the
+    views rejected with the reason (a reflection shows as one view far from the rest)"""
+
+    bl_idname = "thermal.point_profile"
+    bl_label = "Thermal Point Profile"
+    bl_options = {"REGISTER"}
+
+    location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION",
+                                  description="Surface point (world); picked under the mouse in the viewport")
+
+    @classmethod
+    def poll(cls, context):
+        return active_mesh(context) is not None
+
+    def invoke(self, context, event):
+        in_viewport, location = surface_under_mouse(context, event)
+        if in_viewport and location is None:
+            self.report({"ERROR"}, "No surface under the mouse")
+            return {"CANCELLED"}
+        if location is not None:
+            self.location = location
+        return self.execute(context)
+
+    def execute(self, context):
+        from ..thermal_addon.scene.point_profile import CHART_IMAGE, profile_at
+
+        def job():
+            entries = profile_at(context.scene, active_mesh(context), tuple(self.location))
+            used = [e for e in entries if e.used]
+            values = ", ".join(f"{e.value:.2f}" for e in used[:8]) + (" ..." if len(used) > 8 else "")
+            return f"{len(used)} views see this point ({values}); {len(entries) - len(used)} rejected. " \
+                   f"Chart: image '{CHART_IMAGE}'"
+
+        return run_reporting(self, job)
+
+
+classes = (THERMAL_OT_point_profile,)

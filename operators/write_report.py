@@ -1,0 +1,43 @@
+"""Write the inspection report of the scene into a folder."""
+
+import bpy
+from bpy.props import StringProperty
+
+from ..thermal_addon.scene.active import active_mesh
+from ._report import run_reporting
+
+
+class THERMAL_OT_write_report(bpy.types.Operator):
+    """Write report.json, components.csv, report.html, preview.png, the textures, a GLB for viewers and
+    an IFC with Pset_ThermalInspection into a folder, from the baked texture of the active mesh"""
+
+    bl_idname = "thermal.write_report"
+    bl_label = "Write Thermal Report"
+    bl_options = {"REGISTER"}
+
+    directory: StringProperty(name="Folder", subtype="DIR_PATH", description="Where the report files go")
+
+    @classmethod
+    def poll(cls, context):
+        return active_mesh(context) is not None and "Thermal Temperature" in bpy.data.images
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from ..thermal_addon.scene.scene_report import write_scene_report
+
+        def job():
+            if not self.directory:
+                from ..thermal_addon.errors import InputError
+
+                raise InputError("choose a folder for the report")
+            report = write_scene_report(context.scene, active_mesh(context), bpy.path.abspath(self.directory))
+            return f"Report in {self.directory}: {len(report['components'])} components, " \
+                   f"{len(report['anomalies'])} anomalies"
+
+        return run_reporting(self, job)
+
+
+classes = (THERMAL_OT_write_report,)

@@ -1,0 +1,158 @@
+"""IFC hand-off through ifcopenshell (optional: `pip install ifcopenshell`).
+
+Reading: one triangulated shape per IfcElement (world coordinates, metres), GlobalId and class
+kept, so components tagged from IFC can be written back to the same elements. Writing: a copy of
+the source IFC with the property set Pset_ThermalInspection on each inspected element, or, when
+the components did not come from IFC, a minimal IFC4 file with one IfcBuildingElementProxy per
+component (its faces as a mesh representation, the same property set).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .outputs import atomic_path
+
+PSET = "Pset_ThermalInspection"
+CLASS_TYPES = {"IfcWall": "wall", "IfcWallStandardCase": "wall", "IfcCurtainWall": "wall", "IfcWindow": "window",
+               "IfcDoor": "door", "IfcRoof": "roof", "IfcRailing": "balcony", "IfcGeographicElement": "ground"}
+
+
+def require_ifcopenshell():
+    try:
+        import ifcopenshell  # noqa: F401
+        import ifcopenshell.api  # noqa: F401
+        import ifcopenshell.geom  # noqa: F401
+    except ImportError:
+        raise InputError("IFC needs the optional package ifcopenshell (pip install ifcopenshell; in Blender, "
+                         "install it into Blender's Python or use the Bonsai extension's copy)") from None
+
+
+@dataclass
+class Element:
+    guid: str
+    ifc_class: str
+    name: str
+    vertices: np.ndarray  # (n, 3) world metres
+    triangles: np.ndarray  # (m, 3)
+
+    @property
+    def type(self) -> str:
+        return CLASS_TYPES.get(self.ifc_class, "other")
+
+
+def read_elements(path) -> list[Element]:
+    """Every IfcElement with geometry; elements without a body shape are skipped."""
+    require_ifcopenshell()
+    import ifcopenshell.geom
+
+    path = Path(path)
+    try:
+        model = ifcopenshell.open(str(path))
+    except Exception as exc:  # ifcopenshell raises its own error types for unreadable files
+        raise InputError(f"not a readable IFC file: {exc}", path) from None
+    settings = ifcopenshell.geom.settings()
+    settings.set("use-world-coords", True)
+    out = []
+    for element in model.by_type("IfcElement"):
+        if element.is_a("IfcOpeningElement") or element.is_a("IfcFeatureElement") or not element.Representation:
+            continue
+        try:
+            shape = ifcopenshell.geom.create_shape(settings, element)
+        except RuntimeError:
+            continue  # no body geometry the kernel can build
+        verts = np.asarray(shape.geometry.verts, np.float64).reshape(-1, 3)
+        tris = np.asarray(shape.geometry.faces, np.int64).reshape(-1, 3)
+        if len(tris):
+            out.append(Element(element.GlobalId, element.is_a(), element.Name or element.GlobalId, verts, tris))
+    if not out:
+        raise InputError("the IFC file has no elements with geometry", path)
+    return out
+
+
+def pset_values(stats: dict, anomalies: list, date: str) -> dict:
+    """Pset_ThermalInspection of one component from its statistics and anomalies."""
+    values = {"ObservedFraction": float(stats.get("observed_fraction", 0.0)), "AnomalyCount": len(anomalies),
+              "AnomalyArea": float(sum(a["area_m2"] for a in anomalies)), "SurveyDate": date}
+    for key, prop in (("mean_c", "MeanTemperature"), ("min_c", "MinTemperature"), ("max_c", "MaxTemperature"),
+                      ("p95_c", "P95Temperature")):
+        if key in stats:
+            values[prop] = float(stats[key])
+    return values
+
+
+def write_with_psets(source, dst, psets_by_guid: dict):
+    """A copy of the source IFC with Pset_ThermalInspection on each element named by GlobalId."""
+    require_ifcopenshell()
+    import ifcopenshell.api
+
+    model = ifcopenshell.open(str(source))
+    for guid, values in psets_by_guid.items():
+        try:
+            element = model.by_guid(guid)
+        except RuntimeError:
+            raise InputError(f"element {guid} is not in this IFC file", source) from None
+        _set_pset(ifcopenshell.api, model, element, values)
+    _write(model, dst)
+
+
+def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: dict, name: str = "Thermal Twin"):
+    """IFC4 with one IfcBuildingElementProxy per component (geometry_by_name: (vertices, triangles))."""
+    require_ifcopenshell()
+    import ifcopenshell.api
+
+    run = ifcopenshell.api.run
+    model = run("project.create_file", version="IFC4")
+    project = run("root.create_entity", model, ifc_class="IfcProject", name=name)
+    run("unit.assign_unit", model)
+    context = run("context.add_context", model, context_type="Model")
+    body = run("context.add_context", model, context_type="Model", context_identifier="Body",
+               target_view="MODEL_VIEW", parent=context)
+    site = run("root.create_entity", model, ifc_class="IfcSite", name="Site")
+    building = run("root.create_entity", model, ifc_class="IfcBuilding", name=name)
+    run("aggregate.assign_object", model, products=[site], relating_object=project)
+    run("aggregate.assign_object", model, products=[building], relating_object=site)
+    for comp in components:
+        proxy = run("root.create_entity", model, ifc_class="IfcBuildingElementProxy", name=comp.name)
+        proxy.ObjectType = comp.type
+        geometry = geometry_by_name.get(comp.name)
+        if geometry is not None and len(geometry[1]):
+            verts, tris = geometry
+            rep = run("geometry.add_mesh_representation", model, context=body,
+                      vertices=[[tuple(map(float, v)) for v in verts]], faces=[[tuple(map(int, t)) for t in tris]])
+            run("geometry.assign_representation", model, product=proxy, representation=rep)
+        run("spatial.assign_container", model, products=[proxy], relating_structure=building)
+        if comp.name in psets_by_name:
+            _set_pset(ifcopenshell.api, model, proxy, psets_by_name[comp.name])
+    _write(model, dst)
+
+
+def read_psets(path) -> dict:
+    """{GlobalId: (name, Pset_ThermalInspection values)} of a written file (for checks and tests)."""
+    require_ifcopenshell()
+    import ifcopenshell.util.element
+
+    model = ifcopenshell.open(str(path))
+    out = {}
+    for element in model.by_type("IfcElement"):
+        pset = ifcopenshell.util.element.get_psets(element).get(PSET)
+        if pset:
+            out[element.GlobalId] = (element.Name, {k: v for k, v in pset.items() if k != "id"})
+    return out
+
+
+def _set_pset(api, model, element, values):
+    existing = [rel.RelatingPropertyDefinition for rel in getattr(element, "IsDefinedBy", [])
+                if rel.is_a("IfcRelDefinesByProperties") and rel.RelatingPropertyDefinition.Name == PSET]
+    pset = existing[0] if existing else api.run("pset.add_pset", model, product=element, name=PSET)
+    api.run("pset.edit_pset", model, pset=pset, properties=values)
+
+
+def _write(model, dst):
+    dst = Path(dst)
+    with atomic_path(dst) as tmp:
+        model.write(str(tmp))

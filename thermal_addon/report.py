@@ -1,0 +1,215 @@
+"""The inspection report: components.csv and a self-contained report.html beside report.json.
+
+report.html embeds everything (plots as base64 PNG): the calibration plot, the temperature
+histogram per component, the views-per-texel map, the component table, the anomaly list and the
+preview render. Plots need matplotlib (optional: the CLI environment has it; without it the
+HTML report is skipped with a note in report.json and everything else is still written).
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .outputs import atomic_path
+
+CSV_COLUMNS = ("component", "id", "type", "area_m2", "observed_fraction", "mean_c", "std_c", "min_c", "max_c",
+               "p5_c", "p50_c", "p95_c", "min_all_c", "max_all_c", "mean_views", "anomalies", "anomaly_area_m2")
+
+
+CSS = """
+body { font: 14px/1.45 system-ui, sans-serif; margin: 24px auto; max-width: 1100px; color: #222; }
+h1 { font-size: 22px; margin-bottom: 2px; }
+h2 { font-size: 17px; border-bottom: 1px solid #ddd; margin-top: 28px; }
+table { border-collapse: collapse; font-size: 13px; }
+td, th { border: 1px solid #ccc; padding: 3px 8px; text-align: right; }
+td:first-child, th:first-child { text-align: left; }
+th { background: #f2f2f2; }
+.grid { display: flex; flex-wrap: wrap; gap: 16px; align-items: flex-start; }
+img { max-width: 100%; }
+.note { color: #777; }
+.kv span { margin-right: 22px; }
+"""
+
+
+def write_components_csv(path, report: dict):
+    types = {c["name"]: c["type"] for c in report.get("component_table", [])}
+    anomalies = report.get("anomalies", [])
+    with atomic_path(Path(path)) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(CSV_COLUMNS)
+        for name, st in report["components"].items():
+            mine = [a for a in anomalies if a["component"] == name]
+            row = {"component": name, "type": types.get(name, ""), "anomalies": len(mine),
+                   "anomaly_area_m2": sum(a["area_m2"] for a in mine), **st}
+            writer.writerow([_cell(row.get(k, "")) for k in CSV_COLUMNS])
+
+
+def _cell(v):
+    return f"{v:.6g}" if isinstance(v, float) else v
+
+
+def have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)  # files only: never open a window, also inside Blender's GUI
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _figure(width=6.4, height=3.6):
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(width, height), dpi=110)
+    return plt, fig, ax
+
+
+def _png(plt, fig) -> str:
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def calibration_plot(radiometry: dict) -> str | None:
+    readings = radiometry.get("probe_readings")
+    if not readings or "slope" not in radiometry:
+        return None
+    plt = _pyplot()
+    fig, (ax, ax_res) = plt.subplots(1, 2, figsize=(8.4, 3.4), dpi=110, gridspec_kw={"width_ratios": [3, 2]})
+    raw = np.array([r["raw"] for r in readings], float)
+    t = np.array([r["temperature_c"] for r in readings], float)
+    ok = np.isfinite(raw)
+    xs = np.linspace(np.nanmin(raw), np.nanmax(raw), 50)
+    sign = "-" if radiometry["intercept"] < 0 else "+"
+    ax.plot(xs, radiometry["slope"] * xs + radiometry["intercept"], color="#c0392b",
+            label=f"T = {radiometry['slope']:.5g} raw {sign} {abs(radiometry['intercept']):.4g}")
+    ax.xaxis.set_major_locator(plt.MaxNLocator(5))
+    ax.scatter(raw[ok], t[ok], color="#2c3e50", zorder=3, label="probes")
+    ax.set_xlabel("fused raw value")
+    ax.set_ylabel("probe temperature (C)")
+    ax.legend(fontsize=8)
+    ax.set_title(f"R2 {radiometry.get('r2', float('nan')):.4f}, RMSE {radiometry.get('rmse_c', float('nan')):.3f} C, "
+                 f"LOO {radiometry.get('loo_rmse_c', float('nan')):.3f} C", fontsize=9)
+    residuals = np.asarray(radiometry.get("residuals_c", []), float)
+    ax_res.bar(np.arange(len(residuals)) + 1, residuals, color="#2980b9")
+    ax_res.axhline(0, color="k", lw=0.8)
+    ax_res.set_xlabel("probe")
+    ax_res.set_ylabel("residual (C)")
+    return _png(plt, fig)
+
+
+def histogram_plot(components: dict, units: str) -> str | None:
+    plt, fig, ax = _figure()
+    drawn = False
+    for name, st in components.items():
+        h = st.get("histogram")
+        if not h:
+            continue
+        edges, area = np.array(h["edges_c"]), np.array(h["area_m2"])
+        ax.stairs(area, edges, label=name, lw=1.4)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel(f"temperature ({units})")
+    ax.set_ylabel("area per bin (m2)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("Temperature distribution by component (area weighted)", fontsize=9)
+    return _png(plt, fig)
+
+
+def texture_plot(texture: np.ndarray, title: str, label: str) -> str:
+    """A count texture (Blender row order) shown upright; texels no view saw are blank."""
+    plt, fig, ax = _figure(5.0, 4.4)
+    shown = np.ma.masked_invalid(np.where(texture > 0, texture, np.nan))
+    im = ax.imshow(shown[::-1], cmap="viridis", interpolation="nearest")
+    fig.colorbar(im, ax=ax, label=label, shrink=0.85)
+    ax.set_title(title, fontsize=9)
+    ax.set_axis_off()
+    return _png(plt, fig)
+
+
+def _table(rows, columns) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(_fmt(v)))}</td>" for v in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "-" if not np.isfinite(v) else f"{v:.2f}" if abs(v) >= 0.01 or v == 0 else f"{v:.2g}"
+    return v
+
+
+def _img(b64: str | None, alt: str) -> str:
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">' if b64 else \
+        f"<p class=note>{html.escape(alt)}: nothing to show.</p>"
+
+
+def write_html(path, report: dict, preview_png: Path | None, views_texture: np.ndarray | None):
+    """report.html: one file, no external resources."""
+    units = report.get("units", "C")
+    comps = report["components"]
+    table = _table([[n, s.get("area_m2", 0.0), s.get("observed_fraction", 0.0), s.get("mean_c", float("nan")),
+                     s.get("std_c", float("nan")), s.get("min_c", float("nan")), s.get("max_c", float("nan")),
+                     s.get("p95_c", float("nan")), s.get("mean_views", float("nan"))] for n, s in comps.items()],
+                   ["component", "area m2", "observed", f"mean {units}", "std", "min", "max", "p95", "views"])
+    anomalies = report.get("anomalies", [])
+    anomaly_table = _table([[a["name"], a["kind"], a["area_m2"], a["peak_c"], a["peak_delta_c"],
+                             ", ".join(f"{c:.2f}" for c in a["centroid"])] for a in anomalies],
+                           ["anomaly", "kind", "area m2", f"peak {units}", "peak - median", "centroid (x, y, z) m"]) \
+        if anomalies else "<p>No anomalies beyond the component thresholds.</p>"
+    radiometry = report.get("radiometry", {})
+    preview = base64.b64encode(Path(preview_png).read_bytes()).decode() if preview_png and Path(preview_png).is_file() \
+        else None
+    views_map = None if views_texture is None else texture_plot(views_texture, "Views fused per texel (UV layout)",
+                                                                 "views")
+    cov = report.get("coverage", {})
+    used = report.get("views", {}).get("used", [])
+    rejected = report.get("views", {}).get("rejected", [])
+    name = html.escape(str(report.get("name", "")))
+    seen = 100 * cov.get("area_seen_m2", 0) / max(cov.get("area_m2", 1e-12), 1e-12)
+    facts = [f"survey: {html.escape(str(report.get('survey', '')))}",
+             f"fusion: {html.escape(str(report.get('fusion', '')))}",
+             f"texture: {report.get('resolution', '')}&sup2;",
+             f"views used: {len(used)}, rejected: {len(rejected)}",
+             f"surface seen: {seen:.1f} % of {cov.get('area_m2', 0):.1f} m2",
+             f"survey date: {html.escape(str(report.get('survey_date', '')))}"]
+    calibration = _img(calibration_plot(radiometry), "calibration plot") if radiometry.get("probe_readings") else \
+        f"<p>{html.escape(str(radiometry.get('source', 'none')))}</p>"
+    margin_cm = report.get("boundary_margin_m", 0) * 100
+    doc = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>Thermal Twin report: {name}</title>
+<style>{CSS}</style></head><body>
+<h1>Thermal inspection: {name}</h1>
+<p class="kv">{"".join(f"<span>{f}</span>" for f in facts)}</p>
+<h2>Preview</h2>{_img(preview, "preview render")}
+<h2>Components</h2>{table}
+<p class="note">Area-weighted over the true surface area of each texel. Min/max leave out texels within
+{margin_cm:.1f} cm of another component.</p>
+<h2>Anomalies</h2>{anomaly_table}
+<h2>Calibration</h2>{calibration}
+<h2>Distributions and coverage</h2>
+<div class="grid">{_img(histogram_plot(comps, units), "temperature histogram")}
+{_img(views_map, "views per texel")}</div>
+<p class="note">Thermal Twin {html.escape(str(report.get("versions", {}).get("thermal_twin", "")))}</p>
+</body></html>
+"""
+    with atomic_path(Path(path)) as tmp:
+        tmp.write_text(doc, encoding="utf-8")

@@ -1,0 +1,57 @@
+"""Anomalies in the scene: the list on the scene settings and a named marker at each centroid."""
+
+from __future__ import annotations
+
+import math
+
+import bpy
+
+from .collections import kind_collection
+from .selection import select_only
+
+COLLECTION = "Anomalies"
+
+
+def clear_anomalies(scene):
+    for item in scene.thermal.anomalies:
+        marker = item.marker
+        if marker is not None and marker.get("thermal_anomaly"):
+            bpy.data.objects.remove(marker)
+    scene.thermal.anomalies.clear()
+    scene.thermal["active_anomaly_index"] = -1  # no update callback: nothing to frame
+
+
+def show_anomalies(scene, anomalies):
+    """Replace the listed anomalies and their markers by these (thermal_addon.anomalies.Anomaly)."""
+    clear_anomalies(scene)
+    coll = kind_collection(COLLECTION)
+    for a in anomalies:
+        sign = "+" if a.peak_delta_c >= 0 else ""
+        marker = bpy.data.objects.new(f"{a.name} ({sign}{a.peak_delta_c:.1f} C, {a.area_m2:.2f} m2)", None)
+        marker.empty_display_type = "SPHERE"
+        marker.empty_display_size = max(0.05, math.sqrt(a.area_m2 / math.pi))
+        marker.location = a.centroid
+        marker.show_name = True
+        marker["thermal_anomaly"] = a.name
+        coll.objects.link(marker)
+        item = scene.thermal.anomalies.add()
+        item.name, item.component, item.kind = a.name, a.component, a.kind
+        item.area_m2, item.peak_c, item.peak_delta_c = a.area_m2, a.peak_c, a.peak_delta_c
+        item.centroid = a.centroid
+        item.marker = marker
+
+
+def frame_anomaly(context, item):
+    """Select the anomaly's marker and centre every 3D view on it (sized to the region)."""
+    marker = item.marker
+    if marker is None or marker.name not in context.view_layer.objects:
+        return False
+    select_only([marker])
+    screen = getattr(context, "screen", None)
+    for area in (screen.areas if screen else []):
+        if area.type != "VIEW_3D":
+            continue
+        r3d = area.spaces.active.region_3d
+        r3d.view_location = marker.location
+        r3d.view_distance = max(1.0, 6.0 * marker.empty_display_size)
+    return True

@@ -1,0 +1,53 @@
+"""Tagging the survey mesh by the survey's [components] source, then applying its settings."""
+
+from __future__ import annotations
+
+from ..components import ATTRIBUTE, apply_settings
+from ..errors import InputError
+from . import components as table
+
+
+def tag_before_join(scene, survey, meshes):
+    """source = "objects": one component per imported object (must run before they are joined)."""
+    if survey.component_source == "objects":
+        table.tag_by_object(scene, meshes)
+
+
+def tag_after_join(scene, survey, target):
+    """The other sources, on the single baked object; then [components] settings on every row."""
+    source = survey.component_source
+    if source == "materials":
+        if not table.tag_by_material(scene, [target]):
+            raise InputError("[components] source = 'materials', but the mesh has no materials", survey.mesh)
+    elif source == "face_attribute":
+        if ATTRIBUTE not in target.data.attributes:
+            raise InputError(f"[components] source = 'face_attribute', but the mesh has no {ATTRIBUTE!r} "
+                             "face attribute", survey.mesh)
+        ids = sorted(set(table.face_ids(target.data).tolist()) - {0})
+        for cid in ids:
+            table.ensure_component_id(scene, cid)
+    elif source == "ifc":
+        from .ifc_import import import_ifc, tag_by_nearest_element
+
+        if survey.ifc is None:
+            raise InputError("[components] source = 'ifc' needs [components] ifc = \"model.ifc\"", survey.path)
+        tag_by_nearest_element(scene, target, import_ifc(survey.ifc))
+        scene.thermal.ifc_path = str(survey.ifc)
+    apply_survey_settings(scene, survey)
+
+
+def apply_survey_settings(scene, survey):
+    names = {row.name for row in table.table(scene)}
+    unknown = sorted(set(survey.component_settings) - names)
+    if unknown:
+        raise InputError(f"[components.{unknown[0]}]: no component of that name (components: "
+                         f"{', '.join(sorted(names)) or 'none'})", survey.path)
+    if survey.air_temperature_c is not None:
+        scene.thermal.air_temperature_c = survey.air_temperature_c
+    scene.thermal.min_anomaly_area = survey.min_anomaly_area_m2
+    scene.thermal.boundary_margin = survey.boundary_margin_m
+    for row, record in zip(table.table(scene), table.records(scene, float("nan"))):
+        try:
+            table.store_settings(row, apply_settings(record, survey.component_defaults, survey.component_settings))
+        except InputError as exc:
+            raise InputError(str(exc), survey.path) from None

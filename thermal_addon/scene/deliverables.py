@@ -1,0 +1,83 @@
+"""The files an inspection hands over, beside report.json: components.csv, report.html, twin.glb,
+and an IFC with Pset_ThermalInspection (a copy of the source IFC when components came from one)."""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
+from ..report import have_matplotlib, write_components_csv, write_html
+from .components import records
+from .mesh_arrays import component_meshes
+from .viewer_export import export_false_colour_glb
+
+
+def inspection_report(found, units: str, scene) -> dict:
+    """The report sections every inspection has: coverage, components, anomalies, versions."""
+    seen = np.isfinite(found.temperature)
+    return {
+        "units": units,
+        "coverage": {"texels_on_charts": int(len(seen)), "texels_seen": int(seen.sum()),
+                     "fraction_seen": float(seen.mean()) if len(seen) else 0.0,
+                     "area_m2": float(found.area.sum()), "area_seen_m2": float(found.area[seen].sum())},
+        "components": found.statistics,
+        "component_table": [c.to_dict() for c in records(scene)],
+        "anomalies": [a.to_dict() for a in found.anomalies],
+        "emissivity": found.emissivity,
+        "boundary_margin_m": found.boundary_margin_m,
+        "versions": {"thermal_twin": __version__, "blender": bpy.app.version_string, "python": sys.version.split()[0],
+                     "numpy": np.__version__, "platform": platform.platform()},
+    }
+
+
+def survey_date(date: str | None) -> dict:
+    return {"survey_date": date or time.strftime("%Y-%m-%d"),
+            "survey_date_source": "survey file" if date else 'processing date (set date = "YYYY-MM-DD")'}
+
+
+def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, views_img) -> dict:
+    """{file name: what it holds, or why it was skipped}."""
+    out = Path(out)
+    files = {}
+    write_components_csv(out / "components.csv", report)
+    files["components.csv"] = "per-component statistics"
+    if have_matplotlib():
+        write_html(out / "report.html", report, out / "preview.png", views_img)
+        files["report.html"] = "self-contained report"
+    else:
+        files["report.html"] = "skipped: matplotlib is not installed"
+    vmin, vmax = report["value_range_2_98"]
+    export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name)
+    files["twin.glb"] = "mesh with the false-colour texture (values in temperature.exr)"
+    try:
+        require_ifcopenshell()
+    except InputError as exc:
+        files["inspection.ifc"] = f"skipped: {exc}"
+        return files
+    files["inspection.ifc"] = write_inspection_ifc(out / "inspection.ifc", target, report)
+    return files
+
+
+def write_inspection_ifc(path: Path, target, report: dict) -> str:
+    """The source IFC (scene.thermal.ifc_path) with a property set per tagged element, or a
+    minimal IFC4 with one IfcBuildingElementProxy per component."""
+    scene = bpy.context.scene
+    comps = records(scene)
+    date = report["survey_date"]
+    psets = {c.name: pset_values(report["components"].get(c.name, {}),
+                                 [a for a in report["anomalies"] if a["component"] == c.name], date) for c in comps}
+    source = bpy.path.abspath(scene.thermal.ifc_path) if scene.thermal.ifc_path else ""
+    by_guid = {c.ifc_guid: psets[c.name] for c in comps if c.ifc_guid}
+    if source and by_guid:
+        write_with_psets(source, path, by_guid)
+        return f"copy of {Path(source).name} with Pset_ThermalInspection on {len(by_guid)} elements"
+    write_minimal(path, comps, psets, component_meshes(target, comps), report.get("name") or "Thermal Twin")
+    return f"minimal IFC4, one IfcBuildingElementProxy per component ({len(comps)})"

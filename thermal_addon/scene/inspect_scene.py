@@ -1,0 +1,47 @@
+"""Statistics and anomalies of the texture baked earlier in this scene (the Components panel)."""
+
+from __future__ import annotations
+
+import json
+
+import bpy
+
+from ..errors import InputError
+from ..inspection import inspect
+from .anomaly_markers import show_anomalies
+from .calibration import CELSIUS_IMAGE, RAW_IMAGE
+from .components import records
+from .surface_sampling import image_values
+
+VIEWS_IMAGE = "Thermal Views"
+
+
+def summary(statistics: dict) -> dict:
+    """What the panel keeps on the scene: the statistics without the histograms."""
+    return {name: {k: v for k, v in st.items() if k != "histogram"} for name, st in statistics.items()}
+
+
+def inspect_scene(scene, target):
+    """Bake the target's texel geometry, then statistics and anomalies of the temperature texture
+    (degrees C when the radiometric line was applied, else the raw values).
+
+    Returns (Inspection, TexelGeometry, the temperature image used)."""
+    image = bpy.data.images.get(CELSIUS_IMAGE) or bpy.data.images.get(RAW_IMAGE)
+    counts_image = bpy.data.images.get(VIEWS_IMAGE)
+    if image is None or counts_image is None:
+        raise InputError("bake a thermal texture first (there is no 'Thermal Temperature' image)")
+    res = image.size[0]
+    if image.size[0] != image.size[1] or tuple(counts_image.size) != tuple(image.size):
+        raise InputError(f"the images {image.name!r} and {counts_image.name!r} are not one square bake")
+    from .bake import bake_texel_geometry
+
+    geometry = bake_texel_geometry(scene, target, res, scene.thermal.device)
+    values = image_values(image).reshape(-1)[geometry.covered]
+    counts = image_values(counts_image).reshape(-1)[geometry.covered]
+    units = image.get("thermal_units", "C" if image.name == CELSIUS_IMAGE else "raw")
+    settings = scene.thermal
+    found = inspect(res, geometry.covered, geometry.positions, geometry.component, values, counts, records(scene),
+                    settings.boundary_margin, settings.min_anomaly_area, units)
+    show_anomalies(scene, found.anomalies)
+    settings.statistics_json = json.dumps(summary(found.statistics))
+    return found, geometry, image

@@ -1,0 +1,39 @@
+"""A mesh object's triangles as numpy arrays (world coordinates) and their component ids."""
+
+import numpy as np
+
+from .components import face_ids
+
+
+def world_triangles(obj):
+    """(vertices (n, 3) world, triangles (m, 3)) of the object's loop triangles."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    verts = np.empty(len(mesh.vertices) * 3, np.float64)
+    mesh.vertices.foreach_get("co", verts)
+    verts = verts.reshape(-1, 3)
+    m = np.array(obj.matrix_world, np.float64)
+    verts = verts @ m[:3, :3].T + m[:3, 3]
+    tris = np.empty(len(mesh.loop_triangles) * 3, np.int64)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    return verts, tris.reshape(-1, 3)
+
+
+def triangle_components(obj):
+    """Component id of each loop triangle, in the order world_triangles uses."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    poly = np.empty(len(mesh.loop_triangles), np.int64)
+    mesh.loop_triangles.foreach_get("polygon_index", poly)
+    return face_ids(mesh)[poly]
+
+
+def component_meshes(obj, components) -> dict:
+    """{component name: (vertices, triangles)} of the faces tagged with each component."""
+    verts, tris = world_triangles(obj)
+    labels = triangle_components(obj)
+    out = {}
+    for c in components:
+        used, inverse = np.unique(tris[labels == c.id], return_inverse=True)
+        out[c.name] = (verts[used], inverse.reshape(-1, 3))
+    return out

@@ -1,0 +1,67 @@
+"""The inspection report of the scene as it is (Components panel): the same files as the CLI's."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from .. import outputs
+from ..errors import InputError
+from .deliverables import inspection_report, survey_date, write_deliverables
+from .inspect_scene import VIEWS_IMAGE, inspect_scene
+from .projectors import projectors
+from .review import preview_image
+from .surface_sampling import image_values
+
+
+def _radiometry(settings) -> dict:
+    if not settings.has_fit:
+        return {"source": "none in this scene"}
+    probes = [{"xyz": list(p.location), "temperature_c": p.temperature_c, "raw": p.raw, "texels": p.texels}
+              for p in settings.probes]
+    return {"source": "probes", "unit": "C", "slope": settings.slope, "intercept": settings.intercept,
+            "r2": settings.fit_r2, "rmse_c": settings.fit_rmse_c, "loo_rmse_c": settings.fit_loo_rmse_c,
+            "residuals_c": [p.residual_c for p in settings.probes if np.isfinite(p.raw)], "probe_readings": probes}
+
+
+def write_scene_report(scene, target, out) -> dict:
+    """report.json, components.csv, report.html, preview.png, temperature.exr, views.exr, twin.glb and
+    an IFC into `out`, from the temperature texture baked (and calibrated) in this scene."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError("not a folder", out)
+    t0 = time.perf_counter()
+    found, geometry, image = inspect_scene(scene, target)
+    res = image.size[0]
+    temp = np.full(res * res, np.nan, np.float32)
+    temp[geometry.covered] = found.temperature
+    temp_img = temp.reshape(res, res)
+    views_img = image_values(bpy.data.images[VIEWS_IMAGE])
+    finite = temp_img[np.isfinite(temp_img)]
+    vmin, vmax = (np.percentile(finite, [2, 98]) if finite.size else (0.0, 1.0))
+    units = image.get("thermal_units", "C" if image.name.endswith(" C") else "raw")
+    out.mkdir(parents=True, exist_ok=True)
+    outputs.write_exr(out / "temperature.exr", temp_img)
+    outputs.write_exr(out / "views.exr", views_img)
+    lights = projectors(scene)
+    centres = [np.array(o.matrix_world.translation) for o in lights] or [np.array(target.location) + (0, -10, 5)]
+    outputs.write_png(out / "preview.png", preview_image(target, centres, float(vmin), float(vmax), units))
+    settings = scene.thermal
+    report = {
+        "survey": bpy.path.abspath(settings.survey_path) if settings.survey_path else "",
+        "name": Path(settings.survey_path).stem if settings.survey_path else bpy.path.basename(bpy.data.filepath),
+        "source": f"Blender scene {scene.name!r}, image {image.name!r}",
+        "resolution": res,
+        "radiometry": _radiometry(settings),
+        **inspection_report(found, units, scene),
+        "views": {"used": [{"name": o.name} for o in lights], "rejected": []},
+        "value_range_2_98": [float(vmin), float(vmax)],
+        **survey_date(None),
+    }
+    report["files"] = write_deliverables(out, target, target.data.uv_layers.active.name, report, temp_img, views_img)
+    report["timings"] = {"total_s": time.perf_counter() - t0}
+    outputs.write_json(out / "report.json", report)
+    return report

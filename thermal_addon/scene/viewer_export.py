@@ -1,0 +1,66 @@
+"""Viewer export: a GLB of the baked mesh wearing its false-colour texture (float data stays in EXR).
+
+The export works on a temporary copy of the target with its own material, so the user's object,
+materials and images are never touched; the copy and everything made for it are removed after.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..outputs import atomic_path, false_colour
+from .selection import select_only
+
+
+def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax: float, uv_name: str):
+    """values: the temperature texture (Blender row order, NaN unseen, shown grey)."""
+    rgb = false_colour(values, vmin, vmax)
+    rgba = np.ones(values.shape + (4,), np.float32)
+    rgba[..., :3] = rgb
+    rgba[~np.isfinite(values), :3] = 0.5
+    made = []
+    selected = [o for o in bpy.context.view_layer.objects if o.select_get()]
+    active = bpy.context.view_layer.objects.active
+    try:
+        image = bpy.data.images.new("Thermal False Colour", values.shape[1], values.shape[0], alpha=False)
+        made.append(image)
+        image.pixels.foreach_set(rgba.ravel())
+        image.file_format = "PNG"
+        image.pack()
+        mat = bpy.data.materials.new("Thermal False Colour")
+        made.append(mat)
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+        nodes, links = mat.node_tree.nodes, mat.node_tree.links
+        nodes.clear()
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        tex.interpolation = "Closest"  # texel values, not blends of neighbours
+        uv = nodes.new("ShaderNodeUVMap")
+        uv.uv_map = uv_name
+        emit = nodes.new("ShaderNodeEmission")
+        out = nodes.new("ShaderNodeOutputMaterial")
+        links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        links.new(tex.outputs["Color"], emit.inputs["Color"])
+        links.new(emit.outputs["Emission"], out.inputs["Surface"])
+        mesh = target.data.copy()
+        made.append(mesh)
+        mesh.materials.clear()
+        mesh.materials.append(mat)
+        obj = bpy.data.objects.new(f"{target.name} thermal", mesh)
+        made.insert(0, obj)
+        obj.matrix_world = target.matrix_world
+        bpy.context.scene.collection.objects.link(obj)
+        select_only([obj])
+        with atomic_path(Path(path)) as tmp:
+            bpy.ops.export_scene.gltf(filepath=str(tmp), export_format="GLB", use_selection=True,
+                                      export_materials="EXPORT", export_apply=False)
+    finally:
+        for idblock in made:
+            collection = {bpy.types.Object: bpy.data.objects, bpy.types.Mesh: bpy.data.meshes,
+                          bpy.types.Material: bpy.data.materials, bpy.types.Image: bpy.data.images}[type(idblock)]
+            collection.remove(idblock)
+        select_only(selected, active=active)
