@@ -90,6 +90,7 @@ class VIEW3D_PT_thermal_components(ThermalPanel, bpy.types.Panel):
         row = col.row(align=True)
         row.prop(s, "boundary_margin")
         row.prop(s, "min_anomaly_area")
+        col.prop(s, "extremes_min_views")
         layout.operator("thermal.inspect_components", icon="VIEWZOOM")
         if len(s.anomalies):
             layout.label(text=f"Anomalies ({len(s.anomalies)})")

@@ -42,6 +42,21 @@ def noisy(addon):
 
 
 @pytest.fixture(scope="module")
+def inspected(noisy):
+    """Statistics and anomalies of the noisy median bake in degrees C (the known line)."""
+    import bpy
+
+    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.scene.components import records
+
+    scene_data, result, _ = noisy
+    fused = result.fusion.result("median")
+    celsius = fused.value.astype(np.float64) * facade.SLOPE + facade.INTERCEPT
+    found = pipeline.inspect_result(scene_data, result, celsius, fused.count, "C")
+    return found, records(bpy.context.scene), result
+
+
+@pytest.fixture(scope="module")
 def clean(addon):
     return _bake("survey_clean.toml")[1]
 
@@ -140,3 +155,78 @@ def test_fusion_share_of_bake_time_is_recorded(noisy):
     timings = result.timings
     assert timings["bake_s"] > 0 and timings["fusion_s"] > 0
     assert len(result.views) == 42 and all(v.seen_texels > 0 for v in result.views)
+
+
+def _truth_json():
+    import json
+
+    return json.loads((ROOT / "sample_scenes" / "facade" / "truth.json").read_text())
+
+
+def test_component_statistics_match_the_truth(inspected, truth):
+    """Area, mean, min, max per component within 0.1 C: against truth.json where the survey saw
+    (almost) all of the component, and against the analytic truth of the same texels elsewhere
+    (nobody can measure the back half of the ground)."""
+    found, comps, result = inspected
+    truth_json = _truth_json()["components"]
+    from thermal_twin.thermal_addon.statistics import interior_mask
+
+    t_true = truth["truth"].reshape(-1)[result.covered]
+    counts = result.fusion.result("median").count
+    interior = interior_mask(result.positions, result.component, found.boundary_margin_m)
+    interior &= counts >= found.extremes_min_views  # min/max come from cross-checked texels (statistics.py)
+    assert {c.name for c in comps} == set(truth_json)
+    for c in comps:
+        st = found.statistics[c.name]
+        tj = truth_json[c.name]
+        assert st["area_m2"] == pytest.approx(tj["area_m2"], rel=0.01), c.name
+        seen = (result.component == c.id) & np.isfinite(found.temperature)
+        core = seen & interior
+        true_mean = np.average(t_true[seen], weights=found.area[seen])
+        assert abs(st["mean_c"] - true_mean) <= 0.1, c.name
+        assert abs(st["min_c"] - t_true[core].min()) <= 0.1, c.name
+        assert abs(st["max_c"] - t_true[core].max()) <= 0.1, c.name
+        if st["observed_fraction"] >= 0.98:
+            for key in ("mean_c", "min_c", "max_c"):
+                assert abs(st[key] - tj[key]) <= 0.1, (c.name, key, st[key], tj[key])
+
+
+def test_anomalies_are_where_the_truth_puts_them(inspected):
+    import bpy
+
+    found, _, _ = inspected
+    truth_anomalies = _truth_json()["anomalies"]
+    wall = [a for a in found.anomalies if a.component == "wall"]
+    assert len(wall) == 3, [a.name for a in found.anomalies]
+    for name, ta in truth_anomalies.items():
+        a = min(wall, key=lambda f: np.linalg.norm(np.array(f.centroid) - ta["centroid"]))
+        assert np.linalg.norm(np.array(a.centroid) - ta["centroid"]) <= 0.3, name
+        assert a.area_m2 == pytest.approx(ta["area_m2"], rel=0.15), name
+        assert a.kind == ta["kind"], name
+    # the scene lists them, each with a named marker at its centroid
+    items = bpy.context.scene.thermal.anomalies
+    assert len(items) == len(found.anomalies)
+    for item in items:
+        assert item.marker is not None and item.marker.name.startswith(item.name)
+        assert np.allclose(item.marker.location, item.centroid)
+
+
+def test_point_profile_gives_the_reflection_away(noisy, inspected):
+    """At the centre of the reflection in IMG_0003, that view reads far above the views that have
+    no reflection (IMG_0010's reflection nearby shows too)."""
+    import bpy
+
+    from thermal_twin.thermal_addon.scene.point_profile import profile_at
+
+    scene_data, _, _ = noisy
+    point, amplitude, _ = facade.REFLECTION_VIEWS[3][0]
+    bpy.context.scene.thermal.max_incidence_deg = 75.0
+    entries = profile_at(bpy.context.scene, scene_data.target, point, unit="raw")
+    used = {e.view: e.value * facade.SLOPE + facade.INTERCEPT for e in entries if e.used}
+    glint = {f"Projector IMG_{k:04d}_T" for k in facade.REFLECTION_VIEWS}
+    others = [v for k, v in used.items() if k not in glint]
+    assert len(others) >= 5
+    assert used["Projector IMG_0003_T"] - np.median(others) > 0.5 * amplitude
+    assert np.ptp(others) < 0.5  # views without a reflection agree (noise 0.05 C)
+    assert all(e.reason for e in entries if not e.used)
+    assert "Thermal Point Profile" in bpy.data.images

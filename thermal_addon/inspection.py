@@ -24,11 +24,14 @@ class Inspection:
     anomalies: list
     emissivity: dict  # what the correction did, for the report
     boundary_margin_m: float
+    extremes_min_views: int
 
 
 def inspect(resolution, covered, positions, ids, apparent, views_count, components, boundary_margin_m=0.0,
-            min_anomaly_area_m2=0.01, units="C") -> Inspection:
-    """Emissivity correction per component (degrees C only), statistics and anomalies."""
+            min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3) -> Inspection:
+    """Emissivity correction per component (degrees C only), statistics and anomalies.
+
+    surface_m2: {component id: exact surface area from the mesh faces}."""
     area = texel_area_m2(resolution, covered, positions)
     temperature = np.asarray(apparent, np.float64)
     emissivity = {"applied": False, "reason": "values are not degrees C" if units != "C" else ""}
@@ -43,6 +46,7 @@ def inspect(resolution, covered, positions, ids, apparent, views_count, componen
                       "no reflected temperature (set [components] reflected_c or [radiometry] air_temperature_c)"}
     margin = boundary_margin_m or 0.5 * texel_spacing_m(area)
     interior = interior_mask(positions, ids, margin)
-    stats = component_statistics(ids, temperature, area, views_count, components, interior)
+    stats = component_statistics(ids, temperature, area, views_count, components, interior, surface_m2,
+                                 extremes_min_views)
     found = find_anomalies(positions, ids, temperature, area, components, min_area_m2=min_anomaly_area_m2)
-    return Inspection(temperature, area, stats, found, emissivity, float(margin))
+    return Inspection(temperature, area, stats, found, emissivity, float(margin), int(extremes_min_views))

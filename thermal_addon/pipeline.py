@@ -265,10 +265,12 @@ def inspect_result(scene_data: SurveyScene, result, apparent, counts, units):
     from .inspection import inspect
     from .scene.anomaly_markers import show_anomalies
     from .scene.components import records
+    from .scene.mesh_arrays import component_areas
 
     scene = bpy.context.scene
     found = inspect(result.resolution, result.covered, result.positions, result.component, apparent, counts,
-                    records(scene), scene.thermal.boundary_margin, scene.thermal.min_anomaly_area, units)
+                    records(scene), scene.thermal.boundary_margin, scene.thermal.min_anomaly_area, units,
+                    component_areas(scene_data.target), scene.thermal.extremes_min_views)
     show_anomalies(scene, found.anomalies)
     return found
 

@@ -201,8 +201,8 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
 <p class="kv">{"".join(f"<span>{f}</span>" for f in facts)}</p>
 <h2>Preview</h2>{_img(preview, "preview render")}
 <h2>Components</h2>{table}
-<p class="note">Area-weighted over the true surface area of each texel. Min/max leave out texels within
-{margin_cm:.1f} cm of another component.</p>
+<p class="note">Area-weighted over the true surface area of each texel. Min/max come from texels fused from at
+least {report.get("extremes_min_views", 1)} views and farther than {margin_cm:.1f} cm from another component.</p>
 <h2>Anomalies</h2>{anomaly_table}
 <h2>Calibration</h2>{calibration}
 <h2>Distributions and coverage</h2>

@@ -4,11 +4,14 @@ Every covered texel has a world position (the POSITION bake), so its surface are
 finite differences of the positions along the texture's rows and columns; statistics weight each
 texel by that area, never by texel counts (UV charts are not equal-area).
 
-Min and max are taken over the component's interior. The bake already drops thermal pixels that
-straddle two components (edge_weights.py), but the texels on the seam itself (their centres on
-the line where a reveal meets the wall) take whichever side a view's pixels fall on, and one
-such texel sets a maximum. Texels touching another component (within `margin_m`, by default half
-a texel spacing, in 3D cells) are left out of min/max; `min_all_c`/`max_all_c` keep every texel.
+Min and max are taken over texels the survey cross-checked: in the component's interior and
+fused from at least `extremes_min_views` views (3: the fewest where a median outvotes one bad
+view). The bake already drops thermal pixels that straddle two components (edge_weights.py), but
+the texels on the seam itself (their centres on the line where a reveal meets the wall) take
+whichever side a view's pixels fall on; and a texel one view saw carries that pixel's noise
+(over thousands of texels, its extremes are 3-4 sigma out). Texels touching another component
+(within `margin_m`, by default half a texel spacing, in 3D cells) or seen by fewer views are left
+out of min/max; `min_all_c`/`max_all_c` keep every seen texel.
 """
 
 from __future__ import annotations
@@ -70,8 +73,13 @@ def histogram(values: np.ndarray, weights: np.ndarray, bins: int = HISTOGRAM_BIN
     return {"edges_c": edges.tolist(), "area_m2": area.tolist()}
 
 
-def component_statistics(ids, temperature, area, views_count, components, interior=None) -> dict:
-    """Statistics per component name (untagged texels under "untagged")."""
+def component_statistics(ids, temperature, area, views_count, components, interior=None, surface_m2=None,
+                         extremes_min_views=3) -> dict:
+    """Statistics per component name (untagged texels under "untagged").
+
+    surface_m2 ({id: m^2}, the mesh's own face areas) gives each component's exact area; without
+    it the texel areas are summed (which miscounts thin parts a few texels wide at chart borders).
+    """
     ids = np.asarray(ids)
     interior = np.ones(len(ids), bool) if interior is None else interior
     names = {c.id: c.name for c in components}
@@ -79,14 +87,15 @@ def component_statistics(ids, temperature, area, views_count, components, interi
     for cid in sorted(set(np.unique(ids).tolist()) | set(names)):
         m = ids == cid
         name = names.get(cid, "untagged" if cid == UNTAGGED else f"component_{cid}")
-        total = float(area[m].sum())
+        texel_total = float(area[m].sum())
+        total = float(surface_m2.get(cid, texel_total)) if surface_m2 is not None else texel_total
         seen = m & np.isfinite(temperature)
         entry = {"id": int(cid), "area_m2": total, "texels": int(m.sum()), "texels_seen": int(seen.sum()),
-                 "observed_fraction": float(area[seen].sum() / total) if total > 0 else 0.0}
+                 "observed_fraction": float(area[seen].sum() / texel_total) if texel_total > 0 else 0.0}
         if seen.any():
             t, w = temperature[seen].astype(np.float64), area[seen]
             mean = float(np.average(t, weights=w))
-            core = seen & interior
+            core = seen & interior & (views_count >= extremes_min_views)
             tc = temperature[core] if core.any() else t
             p = weighted_percentiles(t, w, PERCENTILES)
             entry.update(
@@ -94,7 +103,7 @@ def component_statistics(ids, temperature, area, views_count, components, interi
                 std_c=float(np.sqrt(np.average((t - mean) ** 2, weights=w))),
                 min_c=float(tc.min()), max_c=float(tc.max()),
                 min_all_c=float(t.min()), max_all_c=float(t.max()),
-                interior_fraction=float(area[core].sum() / w.sum()),
+                extremes_fraction=float(area[core].sum() / w.sum()),  # share of the seen area min/max come from
                 **{f"p{q}_c": v for q, v in zip(PERCENTILES, p)},
                 mean_views=float(np.average(views_count[seen], weights=w)),
                 histogram=histogram(t, w),

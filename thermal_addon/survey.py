@@ -55,6 +55,7 @@ _SCHEMA: dict[str, dict[str, object]] = {
         "chunks": int,
     },
     "components": {"source": str, "ifc": str, "min_anomaly_area_m2": (int, float), "boundary_margin_m": (int, float),
+                   "extremes_min_views": int,
                    **COMPONENT_KEYS, "*": None},  # [components.NAME]: settings of one component
     "components.*": COMPONENT_KEYS,
 }
@@ -120,6 +121,7 @@ class Survey:
     min_anomaly_area_m2: float = 0.01
     date: str | None = None  # survey date (YYYY-MM-DD) for the report and the IFC property sets
     boundary_margin_m: float = 0.0  # 0: half a texel spacing
+    extremes_min_views: int = 3  # min/max from texels fused from at least this many views
 
     @property
     def root(self) -> Path:
@@ -257,6 +259,7 @@ def _build(data: dict, path: Path) -> Survey:
         min_anomaly_area_m2=float(components.get("min_anomaly_area_m2", 0.01)),
         date=_date(data.get("date"), path),
         boundary_margin_m=float(components.get("boundary_margin_m", 0.0)),
+        extremes_min_views=int(components.get("extremes_min_views", 3)),
     )
     _check_paths(survey)
     return survey

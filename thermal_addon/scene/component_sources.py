@@ -46,6 +46,7 @@ def apply_survey_settings(scene, survey):
         scene.thermal.air_temperature_c = survey.air_temperature_c
     scene.thermal.min_anomaly_area = survey.min_anomaly_area_m2
     scene.thermal.boundary_margin = survey.boundary_margin_m
+    scene.thermal.extremes_min_views = survey.extremes_min_views
     for row, record in zip(table.table(scene), table.records(scene, float("nan"))):
         try:
             table.store_settings(row, apply_settings(record, survey.component_defaults, survey.component_settings))

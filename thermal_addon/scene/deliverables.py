@@ -33,6 +33,7 @@ def inspection_report(found, units: str, scene) -> dict:
         "anomalies": [a.to_dict() for a in found.anomalies],
         "emissivity": found.emissivity,
         "boundary_margin_m": found.boundary_margin_m,
+        "extremes_min_views": found.extremes_min_views,
         "versions": {"thermal_twin": __version__, "blender": bpy.app.version_string, "python": sys.version.split()[0],
                      "numpy": np.__version__, "platform": platform.platform()},
     }

@@ -11,6 +11,7 @@ from ..inspection import inspect
 from .anomaly_markers import show_anomalies
 from .calibration import CELSIUS_IMAGE, RAW_IMAGE
 from .components import records
+from .mesh_arrays import component_areas
 from .surface_sampling import image_values
 
 VIEWS_IMAGE = "Thermal Views"
@@ -41,7 +42,8 @@ def inspect_scene(scene, target):
     units = image.get("thermal_units", "C" if image.name == CELSIUS_IMAGE else "raw")
     settings = scene.thermal
     found = inspect(res, geometry.covered, geometry.positions, geometry.component, values, counts, records(scene),
-                    settings.boundary_margin, settings.min_anomaly_area, units)
+                    settings.boundary_margin, settings.min_anomaly_area, units, component_areas(target),
+                    settings.extremes_min_views)
     show_anomalies(scene, found.anomalies)
     settings.statistics_json = json.dumps(summary(found.statistics))
     return found, geometry, image

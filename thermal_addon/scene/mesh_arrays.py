@@ -37,3 +37,13 @@ def component_meshes(obj, components) -> dict:
         used, inverse = np.unique(tris[labels == c.id], return_inverse=True)
         out[c.name] = (verts[used], inverse.reshape(-1, 3))
     return out
+
+
+def component_areas(obj) -> dict:
+    """{component id: surface area in m^2} of the object's faces (world scale)."""
+    verts, tris = world_triangles(obj)
+    a = verts[tris]
+    area = 0.5 * np.linalg.norm(np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]), axis=1)
+    labels = triangle_components(obj)
+    ids, inverse = np.unique(labels, return_inverse=True)
+    return dict(zip(ids.tolist(), np.bincount(inverse, weights=area).tolist()))

@@ -227,6 +227,8 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     boundary_margin: FloatProperty(name="Boundary Margin", default=0.0, min=0.0, subtype="DISTANCE",
                                    description="Min/max leave out texels this close to another component "
                                                "(0: half a texel)")
+    extremes_min_views: IntProperty(name="Extremes Min Views", default=3, min=1,
+                                    description="Min/max come from texels fused from at least this many views")
     air_temperature_c: FloatProperty(name="Air Temperature", default=float("nan"),
                                      description="Reflected apparent temperature for components without their "
                                                  "own (NaN: no emissivity correction)")
