@@ -25,7 +25,7 @@ from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .projectors import is_review, projectors, set_display
-from .selection import select_only
+from .selection import select_only, selected_objects
 
 BAKE_MATERIAL = "Thermal Bake Target"
 REVIEW_MODIFIER = "Thermal Review"  # scene/review.py adds it; a bake must not see it
@@ -92,7 +92,7 @@ def preserved_scene(scene, targets):
         "cycles": {k: getattr(scene.cycles, k) for k in _CYCLES_KEYS if hasattr(scene.cycles, k)},
         "bake": {k: getattr(scene.render.bake, k) for k in _BAKE_KEYS},
         "world": scene.world,
-        "selected": [o for o in view_layer.objects if o.select_get()],
+        "selected": selected_objects(view_layer),
         "active": view_layer.objects.active,
         "hide_render": {o.name: o.hide_render for o in scene.objects},
         "materials": {o.name: [(s.link, s.material) for s in o.material_slots] for o in targets},
@@ -229,7 +229,7 @@ def ensure_uv(obj, texel_size=None):
         return obj.data.uv_layers.active.name
     view_layer = bpy.context.view_layer
     prev_active = view_layer.objects.active
-    selected = [o for o in view_layer.objects if o.select_get()]
+    selected = selected_objects(view_layer)
     select_only([obj])
     uv = obj.data.uv_layers.new(name="ThermalUV")
     bpy.ops.object.mode_set(mode="EDIT")

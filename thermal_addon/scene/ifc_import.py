@@ -60,11 +60,11 @@ def tag_by_nearest_element(scene, target, elements, max_distance: float = 0.25) 
     if not elements:
         raise InputError("there are no IFC elements to tag from")
     tree, owner = _tree(elements)
-    rows = []
+    rows = []  # (id, name): references to collection items go stale when the collection grows
     for obj in elements:
         row = ensure_component(scene, obj.name, obj.get("ifc_type"))
         row.ifc_guid, row.ifc_class = obj.get("ifc_guid", ""), obj.get("ifc_class", "")
-        rows.append(row)
+        rows.append((row.id, row.name))
     mesh = target.data
     centres = np.empty(len(mesh.polygons) * 3)
     mesh.polygons.foreach_get("center", centres)
@@ -75,8 +75,8 @@ def tag_by_nearest_element(scene, target, elements, max_distance: float = 0.25) 
         hit = tree.find_nearest(c.tolist(), max_distance)
         if hit[2] is None:
             continue
-        row = rows[owner[hit[2]]]
-        ids[f] = row.id
-        counts[row.name] = counts.get(row.name, 0) + 1
+        cid, name = rows[owner[hit[2]]]
+        ids[f] = cid
+        counts[name] = counts.get(name, 0) + 1
     set_face_ids(mesh, ids)
     return counts

@@ -13,6 +13,7 @@ from mathutils import Matrix
 
 from ..errors import InputError
 from .collections import kind_collection
+from .selection import selected_objects
 from .transaction import new_ids_since, snapshot_ids
 
 FORMATS = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".glb": "gltf", ".gltf": "gltf"}
@@ -47,7 +48,7 @@ def import_mesh(path, collection_name="Mesh", split=True):
     if path.stat().st_size == 0:
         raise InputError("mesh file is empty", path)
     before = snapshot_ids()
-    selected = [o for o in bpy.context.view_layer.objects if o.select_get()]
+    selected = selected_objects()
     try:
         result = _run_importer(kind, path, split)
         created = new_ids_since(before)

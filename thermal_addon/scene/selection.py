@@ -16,3 +16,9 @@ def select_only(objects, active=_FIRST):
     if active is _FIRST:
         active = objects[0] if objects else None
     view_layer.objects.active = active
+
+
+def selected_objects(view_layer=None) -> list:
+    """The selected objects of the view layer (objects removed a moment ago are skipped)."""
+    view_layer = view_layer or bpy.context.view_layer
+    return [o for o in view_layer.objects if o is not None and o.select_get()]

@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..outputs import atomic_path, false_colour
-from .selection import select_only
+from .selection import select_only, selected_objects
 
 
 def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax: float, uv_name: str):
@@ -22,7 +22,7 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
     rgba[..., :3] = rgb
     rgba[~np.isfinite(values), :3] = 0.5
     made = []
-    selected = [o for o in bpy.context.view_layer.objects if o.select_get()]
+    selected = selected_objects()
     active = bpy.context.view_layer.objects.active
     try:
         image = bpy.data.images.new("Thermal False Colour", values.shape[1], values.shape[0], alpha=False)
