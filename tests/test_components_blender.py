@@ -180,7 +180,16 @@ def test_unknown_component_table_in_the_survey_names_it(blender, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_report_files_ifc_round_trip_and_glb(blender, tmp_path):
+@pytest.fixture(scope="module")
+def tiny_twin(addon, tmp_path_factory):
+    """The tiny survey baked by the CLI (with a survey date)."""
+    tmp = tmp_path_factory.mktemp("tiny_twin")
+    survey = _tiny_survey(tmp, top='date = "2026-11-30"\n')
+    assert _bake_cli(survey, tmp / "out") == 0
+    return survey, tmp / "out"
+
+
+def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     """The CLI's report: components.csv and report.json agree, report.html embeds its plots, the IFC
     opens in ifcopenshell with the values of the report, the GLB wears the false colours."""
     import csv
@@ -191,9 +200,7 @@ def test_report_files_ifc_round_trip_and_glb(blender, tmp_path):
     from thermal_twin.thermal_addon.ifc import PSET, read_psets
     from thermal_twin.thermal_addon.outputs import false_colour
 
-    survey = _tiny_survey(tmp_path, top='date = "2026-11-30"\n')
-    out = tmp_path / "out"
-    assert _bake_cli(survey, out) == 0
+    _, out = tiny_twin
     report = json.loads((out / "report.json").read_text())
     assert report["survey_date"] == "2026-11-30"
     assert set(report["files"]) == {"components.csv", "report.html", "twin.glb", "inspection.ifc"}
@@ -265,3 +272,31 @@ def test_ifc_copy_of_the_source_with_property_sets(blender, tmp_path):
     assert psets[rows[0].ifc_guid][1]["AnomalyArea"] == pytest.approx(0.75)
     # the source file is untouched
     assert not read_psets(tmp_path / "facade.ifc")
+
+
+def test_report_and_export_commands_on_a_baked_twin(blender, tiny_twin, tmp_path):
+    """`report` re-inspects the saved twin (here with tighter thresholds from a survey) without baking;
+    `export` writes one deliverable; a folder without a twin is bad input (exit 2)."""
+    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.ifc import read_psets
+
+    survey, out = tiny_twin
+    first = json.loads((out / "report.json").read_text())
+    tight = tmp_path / "tight.toml"
+    tight.write_text(survey.read_text() + "\n[components]\nwarm_delta_c = 0.2\ncold_delta_c = 0.2\n"
+                                            "min_anomaly_area_m2 = 0.0\n")
+    assert main(["report", str(out), "--survey", str(tight), "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "report.json").read_text())
+    assert set(again["components"]) == set(first["components"])
+    for name, st in first["components"].items():  # the same texture, the same statistics
+        if "mean_c" in st:
+            assert again["components"][name]["mean_c"] == pytest.approx(st["mean_c"], abs=1e-4)
+    assert len(again["anomalies"]) > len(first["anomalies"])
+    assert (tmp_path / "again" / "report.html").is_file() and (tmp_path / "again" / "inspection.ifc").is_file()
+    assert main(["export", str(out), "--format", "ifc", "--out", str(tmp_path / "x.ifc")]) == 0
+    assert {n for n, _ in read_psets(tmp_path / "x.ifc").values()} == set(first["components"]) - {"untagged"}
+    assert main(["export", str(out), "--format", "glb", "--out", str(tmp_path / "x.glb")]) == 0
+    assert (tmp_path / "x.glb").read_bytes()[:4] == b"glTF"
+    assert main(["export", str(out), "--format", "csv", "--out", str(tmp_path / "x.csv")]) == 0
+    assert main(["report", str(tmp_path)]) == 2
+    assert main(["export", str(tmp_path), "--format", "csv", "--out", str(tmp_path / "y.csv")]) == 2

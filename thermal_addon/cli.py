@@ -55,6 +55,18 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
     bake.add_argument("--device", choices=("CPU", "GPU"))
     bake.add_argument("--json", action="store_true", help="machine-readable summary")
+
+    report = sub.add_parser("report", help="statistics, anomalies and report files of a baked twin, again")
+    report.add_argument("twin", help="folder a bake wrote (holds thermal_twin.blend)")
+    report.add_argument("--survey", help="apply this survey's [components] settings first (new thresholds)")
+    report.add_argument("--out", help="output folder (default: the twin's folder)")
+    report.add_argument("--json", action="store_true", help="machine-readable summary")
+
+    export = sub.add_parser("export", help="one deliverable of a baked twin: glb (viewers), ifc (BIM), csv")
+    export.add_argument("twin", help="folder a bake wrote")
+    export.add_argument("--format", required=True, choices=("glb", "ifc", "csv"))
+    export.add_argument("--out", required=True, help="file to write")
+    export.add_argument("--json", action="store_true", help="machine-readable summary")
     return parser
 
 
@@ -161,6 +173,23 @@ def _cmd_bake(args) -> int:
     return EXIT_OK
 
 
+def _cmd_report(args) -> int:
+    from .twin_commands import run_report
+
+    report = run_report(args)
+    _emit(args, report, f"report in {report['out']}: {len(report['components'])} components, "
+                        f"{len(report['anomalies'])} anomalies")
+    return EXIT_OK
+
+
+def _cmd_export(args) -> int:
+    from .twin_commands import run_export
+
+    summary = run_export(args)
+    _emit(args, summary, f"wrote {summary['out']}")
+    return EXIT_OK
+
+
 def _emit(args, data: dict, text: str):
     if getattr(args, "json", False):
         import json
@@ -170,4 +199,5 @@ def _emit(args, data: dict, text: str):
         print(text)
 
 
-_COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake}
+_COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
+             "report": _cmd_report, "export": _cmd_export}

@@ -290,7 +290,8 @@ def show_result(target, result, value_texture, counts, uv_name):
 
     vmin, vmax = display_range(value_texture)
     image = review.float_image("Thermal Temperature", value_texture)
-    review.float_image("Thermal Views", result.texture(counts.astype(np.float32), fill=0.0))
+    views = review.float_image("Thermal Views", result.texture(counts.astype(np.float32), fill=0.0))
+    image.use_fake_user = views.use_fake_user = True  # results: kept in the .blend even when nothing shows them
     review.show_review(target, image, vmin, vmax, uv_name)
     return vmin, vmax
 

@@ -30,7 +30,8 @@ def inspect_scene(scene, target):
     image = bpy.data.images.get(CELSIUS_IMAGE) or bpy.data.images.get(RAW_IMAGE)
     counts_image = bpy.data.images.get(VIEWS_IMAGE)
     if image is None or counts_image is None:
-        raise InputError("bake a thermal texture first (there is no 'Thermal Temperature' image)")
+        missing = RAW_IMAGE if image is None else VIEWS_IMAGE
+        raise InputError(f"bake a thermal texture first (there is no {missing!r} image)")
     res = image.size[0]
     if image.size[0] != image.size[1] or tuple(counts_image.size) != tuple(image.size):
         raise InputError(f"the images {image.name!r} and {counts_image.name!r} are not one square bake")

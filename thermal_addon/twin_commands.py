@@ -1,0 +1,79 @@
+"""`report` and `export`: work on a baked twin (DIR/thermal_twin.blend) without baking again."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .errors import InputError
+
+EXPORT_FORMATS = ("glb", "ifc", "csv")
+
+
+def open_twin(folder) -> tuple:
+    """Open DIR/thermal_twin.blend; returns (scene, target mesh)."""
+    import bpy
+
+    from .scene.registration import ensure_registered
+    from .scene.review import REVIEW_MODIFIER
+
+    ensure_registered()
+    folder = Path(folder)
+    blend = folder / "thermal_twin.blend"
+    if not blend.is_file():
+        raise InputError("no thermal_twin.blend here (bake into this folder first)", folder)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(blend))
+    except RuntimeError as exc:
+        raise InputError(f"could not be opened: {exc}", blend) from None
+    scene = bpy.context.scene
+    targets = [o for o in scene.objects if o.type == "MESH" and REVIEW_MODIFIER in o.modifiers]
+    if len(targets) != 1:
+        raise InputError(f"expected one baked mesh (with the {REVIEW_MODIFIER!r} modifier), found {len(targets)}",
+                         blend)
+    return scene, targets[0]
+
+
+def run_report(args) -> dict:
+    """Statistics, anomalies and the report files again, e.g. after new thresholds in the survey."""
+    from .scene.scene_report import write_scene_report
+
+    scene, target = open_twin(args.twin)
+    if args.survey:
+        from .scene.component_sources import apply_survey_settings
+        from .survey import load_survey
+
+        apply_survey_settings(scene, load_survey(args.survey))
+    out = Path(args.out or args.twin)
+    report = write_scene_report(scene, target, out)
+    report["out"] = str(out)
+    return report
+
+
+def run_export(args) -> dict:
+    from .report import write_components_csv
+    from .scene.deliverables import write_inspection_ifc
+    from .scene.surface_sampling import image_values
+    from .scene.viewer_export import export_false_colour_glb
+
+    if args.format not in EXPORT_FORMATS:
+        raise InputError(f"--format must be one of {', '.join(EXPORT_FORMATS)}")
+    report_path = Path(args.twin) / "report.json"
+    if not report_path.is_file():
+        raise InputError("no report.json here (bake or report into this folder first)", Path(args.twin))
+    report = json.loads(report_path.read_text())
+    out = Path(args.out)
+    if args.format == "csv":
+        write_components_csv(out, report)
+        return {"out": str(out), "format": "csv"}
+    import bpy
+
+    scene, target = open_twin(args.twin)
+    if args.format == "glb":
+        image = bpy.data.images.get("Thermal Temperature C") or bpy.data.images.get("Thermal Temperature")
+        if image is None:
+            raise InputError("the twin has no temperature texture", Path(args.twin) / "thermal_twin.blend")
+        vmin, vmax = report.get("value_range_2_98", (0.0, 1.0))
+        export_false_colour_glb(out, target, image_values(image), vmin, vmax, target.data.uv_layers.active.name)
+        return {"out": str(out), "format": "glb"}
+    return {"out": str(out), "format": "ifc", "what": write_inspection_ifc(out, target, report)}
