@@ -202,6 +202,12 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
 
     _, out = tiny_twin
     report = json.loads((out / "report.json").read_text())
+    schema = (ROOT / "docs" / "report.md").read_text()
+    documented = lambda key: f"`{key}`" in schema or f"`{key}," in schema or f" {key}`" in schema  # noqa: E731
+    assert [k for k in report if not documented(k)] == []
+    seen_component = next(st for st in report["components"].values() if "mean_c" in st)
+    assert [k for k in seen_component if not documented(k)] == []
+    assert [k for a in report["anomalies"] for k in a if not documented(k)] == []
     assert report["survey_date"] == "2026-11-30"
     assert set(report["files"]) == {"components.csv", "report.html", "twin.glb", "inspection.ifc"}
     rows = list(csv.DictReader(open(out / "components.csv")))

@@ -54,7 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--max-incidence", type=float, dest="max_incidence_deg", metavar="DEG")
     bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
     bake.add_argument("--device", choices=("CPU", "GPU"))
+    bake.add_argument("--no-cache", action="store_true", dest="no_cache",
+                      help="do not read or write DIR/cache (per-view results that make a run resumable)")
     bake.add_argument("--json", action="store_true", help="machine-readable summary")
+
+    fuse = sub.add_parser("fuse", help="fuse shards (bake --views A:B into several folders) into one result")
+    fuse.add_argument("shards", nargs="+", help="output folders of the shard bakes")
+    fuse.add_argument("--out", required=True, help="output folder of the fused result")
+    fuse.add_argument("--survey", help="survey.toml (default: the one the shards were baked from)")
+    fuse.add_argument("--json", action="store_true", help="machine-readable summary")
 
     report = sub.add_parser("report", help="statistics, anomalies and report files of a baked twin, again")
     report.add_argument("twin", help="folder a bake wrote (holds thermal_twin.blend)")
@@ -173,6 +181,16 @@ def _cmd_bake(args) -> int:
     return EXIT_OK
 
 
+def _cmd_fuse(args) -> int:
+    from .pipeline import run_fuse
+
+    for name in ("resolution", "fusion", "max_incidence_deg", "device", "views"):
+        setattr(args, name, None)  # the shards' own settings (in their cache manifest) decide
+    report = run_fuse(args)
+    _emit(args, report, f"fused {len(report['views']['used'])} views into {report['out']}")
+    return EXIT_OK
+
+
 def _cmd_report(args) -> int:
     from .twin_commands import run_report
 
@@ -200,4 +218,4 @@ def _emit(args, data: dict, text: str):
 
 
 _COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
-             "report": _cmd_report, "export": _cmd_export}
+             "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}

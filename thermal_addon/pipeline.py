@@ -157,7 +157,7 @@ def _single_target(bpy, meshes):
     return bpy.context.view_layer.objects.active
 
 
-def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None):
+def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None):
     """The bake; with [thermal] harmonise = "offset", each view's offset against the consensus is
     estimated from the kept samples and removed before the final fusion (no second bake)."""
     import bpy
@@ -178,7 +178,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
             on_view(view, seen, idx, value, weight)
 
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, settings, progress=progress,
-                        cancelled=cancelled, on_view=keep)
+                        cancelled=cancelled, on_view=keep, cache=cache)
     if harmonise:
         offsets = view_offsets(samples, len(result.covered))
         result.fusion = fuse(samples, offsets, len(result.covered), result.fusion.modes)
@@ -341,8 +341,21 @@ def _pack_and_save(path: Path):
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
 
 
-def run_bake(args) -> dict:
-    """CLI entry: bake the survey into args.out; prints progress lines with ETA."""
+def survey_cache(survey, out: Path):
+    """The view cache of this survey's bake settings under out/cache."""
+    from .view_cache import ViewCache, bake_key, file_digest
+
+    b = survey.bake
+    settings = {"resolution": b.resolution, "fusion": b.fusion, "max_incidence_deg": b.max_incidence_deg,
+                "device": b.device}
+    return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
+
+
+def run_bake(args, require_cached: bool = False) -> dict:
+    """CLI entry: bake the survey into args.out; prints progress lines with ETA.
+
+    Views already in out/cache (a killed run, or shards gathered by `fuse`) are not baked again;
+    with require_cached, a view missing from the cache is an error instead (fuse never bakes)."""
     import bpy
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
@@ -352,14 +365,40 @@ def run_bake(args) -> dict:
     t0 = time.perf_counter()
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     shard = parse_shard(getattr(args, "views", None), len(model_views))
+    cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
+    if require_cached:
+        missing = [v.name for v in model_views[shard] if not cache.path(v).is_file()]
+        if missing:
+            raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
+                             f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
     scene_data = build_scene(survey, shard, progress=lambda m: print(m, file=sys.stderr, flush=True))
 
     def progress(done, total, elapsed):
         eta = elapsed / done * (total - done)
         print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
 
-    result = bake_survey(scene_data, progress=progress)
+    result = bake_survey(scene_data, progress=progress, cache=cache)
     report = write_outputs(out, scene_data, result, survey.bake.fusion)
     report["out"] = str(out)
     report["timings"]["wall_s"] = time.perf_counter() - t0
+    if cache is not None:
+        report["cache"] = {"folder": str(cache.folder), "views_from_cache": cache.hits, "views_baked": cache.stored}
+        from .outputs import write_json
+
+        write_json(out / "report.json", report)
     return report
+
+
+def run_fuse(args) -> dict:
+    """Gather the view caches of shard folders into args.out and fuse them as one run would."""
+    from .view_cache import gather
+
+    out = Path(args.out)
+    manifest = gather(args.shards, out / "cache")
+    survey = args.survey or manifest.get("survey")
+    if not survey:
+        raise InputError("the shards do not name their survey: pass --survey")
+    args.survey = survey
+    for name, value in manifest.get("settings", {}).items():
+        setattr(args, name, value)  # the shards' flags: the same cache key, the same result
+    return run_bake(args, require_cached=True)

@@ -52,6 +52,7 @@ class ViewRecord:
     seconds: float = 0.0
     chunks_baked: int = 1
     offset: float = 0.0  # radiometric harmonisation: removed from this view's values before fusion
+    cached: bool = False  # taken from the view cache instead of baked
 
 
 @dataclass
@@ -356,13 +357,13 @@ def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU") -> 
 
 
 def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None,
-               on_view=None) -> BakeResult:
+               on_view=None, cache=None) -> BakeResult:
     """Bake every projector of `views` (objects made by create_projector) onto `target`, blocking.
 
     on_view(view, seen, idx, value, weight), when given, receives each view's decoded samples
     (covered-texel mask of what the light reached, and the indices/values/weights it fused).
     """
-    steps = iter_bake_views(scene, target, views, settings, on_view)
+    steps = iter_bake_views(scene, target, views, settings, on_view, cache)
     try:
         while True:
             if cancelled is not None and cancelled():
@@ -374,10 +375,12 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
         return stop.value
 
 
-def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
+def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, cache=None):
     """The bake as a generator: yields (views done, total, seconds) after each view and returns the
     BakeResult. Closing it (or throwing Cancelled into it) restores the scene and removes what it
-    made, which is how the modal operator cancels between two views."""
+    made, which is how the modal operator cancels between two views.
+
+    cache (view_cache.ViewCache): views found there are not baked; baked views are stored."""
     if target.type != "MESH":
         raise InputError(f"bake target {target.name!r} is not a mesh")
     res = settings.resolution
@@ -396,6 +399,8 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
             _isolate(scene, target)
             geometry = _texel_geometry(target, mat, tex_node, image, created)
             covered, positions, normals = geometry.covered, geometry.positions, geometry.normals
+            if cache is not None:
+                cache.prepare(covered)
             n_chunks = chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
@@ -406,6 +411,16 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
             timings["setup_s"] = time.perf_counter() - t0
             for k, (view, proj) in enumerate(views):
                 tv = time.perf_counter()
+                hit = cache.load(view, len(covered)) if cache is not None else None
+                if hit is not None:
+                    rec, seen, idx, value, weight, cos = hit
+                    fusion.add(idx, value, weight, cos)
+                    if on_view is not None:
+                        on_view(view, seen, idx, value, weight)
+                    records.append(ViewRecord(**{**rec, "cached": True}))
+                    timings["fusion_s"] += time.perf_counter() - tv
+                    yield k + 1, len(views), time.perf_counter() - t0
+                    continue
                 baked = [target]
                 if chunks:
                     key = view.camera
@@ -419,13 +434,18 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
                 tb = time.perf_counter()
                 px = _read(image)[covered] if baked else np.zeros((len(covered), 4), np.float32)
                 tr = time.perf_counter()
-                record = _fuse_view(view, px, positions, normals, cos_min, fusion, on_view)
+                record, seen, idx, value, weight, cos = _decode_view(view, px, positions, normals, cos_min)
+                fusion.add(idx, value, weight, cos)
+                if on_view is not None:
+                    on_view(view, seen, idx, value, weight)
                 tf = time.perf_counter()
                 timings["bake_s"] += tb - tv
                 timings["readback_s"] += tr - tb
                 timings["fusion_s"] += tf - tr
                 record.seconds = tf - tv
                 record.chunks_baked = len(baked)
+                if cache is not None:
+                    cache.store(view, record, seen, idx, value, weight, cos)
                 records.append(record)
                 yield k + 1, len(views), time.perf_counter() - t0
     except Cancelled:
@@ -439,7 +459,8 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None):
     return BakeResult(res, covered, fusion, records, timings, positions, normals, geometry.component)
 
 
-def _fuse_view(view, px, positions, normals, cos_min, fusion, on_view=None) -> ViewRecord:
+def _decode_view(view, px, positions, normals, cos_min):
+    """(record, seen mask, idx, value, weight, cos) of one baked view: what fusion takes."""
     r, g, b = px[:, 0], px[:, 1], px[:, 2]
     seen = b > 0.0
     centre = view.thermal_from_world.centre
@@ -452,11 +473,9 @@ def _fuse_view(view, px, positions, normals, cos_min, fusion, on_view=None) -> V
     # G carries the weight times Cycles' cosine/normalisation factor, B that factor alone
     weight = g[idx] / b[idx]
     value = r[idx] / g[idx]
-    fusion.add(idx, value, weight, cos[idx])
-    if on_view is not None:
-        on_view(view, seen, idx, value, weight)
-    return ViewRecord(view.name, int(seen.sum()), int(idx.size),
-                      {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
+    record = ViewRecord(view.name, int(seen.sum()), int(idx.size),
+                        {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
+    return record, seen, idx, value, weight, cos[idx]
 
 
 def _remove_all(created):

@@ -1,0 +1,145 @@
+"""Per-view bake results on disk: resumable bakes, shards, and fusing shards bit for bit.
+
+Each baked view's decoded samples (texel indices, values, weights, incidence cosines, the seen
+mask, its record) go to DIR/cache/<key>.npz, written atomically. The key hashes everything the
+samples depend on: the view (thermal image bytes, camera model, pose) and the bake (mesh file
+bytes, resolution, incidence limit, edge margins, lookup, no-data, units, cache format). A run
+that finds a view's key skips its Cycles bake and adds the stored arrays, in the same view order,
+to the same accumulators: a resumed run, or `fuse` over shards baked on several machines, gives
+the very floats of one uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+FORMAT = 1
+MANIFEST = "manifest.json"
+
+
+def file_digest(path: Path, _memo={}) -> str:  # noqa: B006 - a per-process memo of file hashes
+    path = Path(path)
+    stat = path.stat()
+    memo_key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if memo_key not in _memo:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        _memo[memo_key] = h.hexdigest()
+    return _memo[memo_key]
+
+
+def bake_key(survey, mesh_digest: str) -> str:
+    """What every view's samples of this survey depend on, besides the view itself (components
+    count: their edges set sample weights)."""
+    b = survey.bake
+    parts = {"format": FORMAT, "mesh": mesh_digest, "resolution": b.resolution, "max_incidence": b.max_incidence_deg,
+             "edge_margin_px": b.edge_margin_px, "component_edge_px": b.component_edge_px, "lookup": b.lookup,
+             "nodata": survey.nodata, "values": survey.values, "format_in": survey.format,
+             "components": survey.component_source, "ifc": file_digest(survey.ifc) if survey.ifc else None}
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def view_key(base: str, view) -> str:
+    cam = view.camera
+    parts = [base, view.name, file_digest(view.image_path), cam.model, cam.width, cam.height, list(cam.params),
+             np.asarray(view.thermal_from_world.matrix(), np.float64).round(12).tolist()]
+    return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()[:32]
+
+
+class ViewCache:
+    """DIR/cache of one bake configuration (base key)."""
+
+    def __init__(self, folder, base: str, survey_path=None, settings=None):
+        self.folder = Path(folder)
+        self.base = base
+        self.survey_path = str(survey_path) if survey_path else None
+        self.settings = settings or {}  # the bake flags of this run, so that `fuse` can repeat them
+        self.hits = 0
+        self.stored = 0
+
+    def prepare(self, covered: np.ndarray):
+        """Make the folder, drop leftovers of killed writers, record the manifest (checked: a cache
+        of another texel layout is an error, never silently mixed in)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for leftover in self.folder.glob(".*.tmp*"):
+            leftover.unlink(missing_ok=True)
+        layout = hashlib.sha256(np.ascontiguousarray(covered, np.int64).tobytes()).hexdigest()
+        manifest = self.folder / MANIFEST
+        if manifest.is_file():
+            old = json.loads(manifest.read_text())
+            if old.get("base") == self.base and old.get("layout") not in (None, layout):
+                raise InputError("the cached views were baked on another texel layout (delete the cache)", manifest)
+        _write_atomic(manifest, json.dumps({"base": self.base, "layout": layout, "survey": self.survey_path,
+                                            "settings": self.settings, "format": FORMAT}, indent=2).encode())
+
+    def path(self, view) -> Path:
+        return self.folder / f"{view_key(self.base, view)}.npz"
+
+    def load(self, view, n_covered: int):
+        """(record dict, seen, idx, value, weight, cos) or None."""
+        path = self.path(view)
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                record = json.loads(bytes(z["record"]).decode())
+                seen = np.unpackbits(z["seen"], count=n_covered).astype(bool)
+                out = record, seen, z["idx"], z["value"], z["weight"], z["cos"]
+        except (OSError, ValueError, KeyError):
+            path.unlink(missing_ok=True)  # unreadable: bake the view again
+            return None
+        self.hits += 1
+        return out
+
+    def store(self, view, record, seen, idx, value, weight, cos):
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, record=np.frombuffer(json.dumps(asdict(record)).encode(), np.uint8),
+                 seen=np.packbits(seen), idx=idx, value=value, weight=weight, cos=cos)
+        _write_atomic(self.path(view), buf.getvalue())
+        self.stored += 1
+
+
+def _write_atomic(path: Path, data: bytes):
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def gather(shards, out_cache: Path) -> dict:
+    """Copy (hard-link when possible) the cached views of several shard folders into one cache;
+    returns the shards' common manifest. Shards of different bake settings are refused."""
+    manifests = []
+    for shard in shards:
+        m = Path(shard) / "cache" / MANIFEST
+        if not m.is_file():
+            raise InputError(f"no cache/{MANIFEST} (not a bake output folder)", Path(shard))
+        manifests.append(json.loads(m.read_text()))
+    bases = {m["base"] for m in manifests}
+    if len(bases) != 1 or len({m.get("layout") for m in manifests}) != 1:
+        raise InputError("the shards were baked with different settings or meshes; they cannot be fused")
+    out_cache.mkdir(parents=True, exist_ok=True)
+    for shard in shards:
+        for f in (Path(shard) / "cache").glob("*.npz"):
+            dst = out_cache / f.name
+            if dst.exists():
+                continue
+            try:
+                os.link(f, dst)
+            except OSError:
+                _write_atomic(dst, f.read_bytes())
+    return manifests[0]
