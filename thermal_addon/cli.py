@@ -56,6 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--device", choices=("CPU", "GPU"))
     bake.add_argument("--no-cache", action="store_true", dest="no_cache",
                       help="do not read or write DIR/cache (per-view results that make a run resumable)")
+    bake.add_argument("--cluster", metavar="ADDRESS",
+                      help="spread view shards over this Dask scheduler (tcp://host:8786), then fuse here")
+    bake.add_argument("--shard-size", type=int, default=8, dest="shard_size", help="views per cluster task")
+    bake.add_argument("--worker-python", dest="worker_python",
+                      help="the Python with bpy on the cluster's workers (default: this one)")
+    bake.add_argument("--cache-only", action="store_true", dest="cache_only",
+                      help="bake the views into DIR/cache only (a shard for fuse or a cluster)")
     bake.add_argument("--json", action="store_true", help="machine-readable summary")
 
     fuse = sub.add_parser("fuse", help="fuse shards (bake --views A:B into several folders) into one result")
@@ -174,9 +181,16 @@ def _cmd_calibrate(args) -> int:
 
 
 def _cmd_bake(args) -> int:
-    from .pipeline import run_bake
+    if args.cluster:
+        if args.views or args.no_cache or args.cache_only:
+            raise InputError("--cluster shards the views itself (no --views) and needs the cache (no --no-cache)")
+        from .cluster import bake_on_cluster
 
-    report = run_bake(args)
+        report = bake_on_cluster(args)
+    else:
+        from .pipeline import run_bake
+
+        report = run_bake(args)
     _emit(args, report, f"outputs in {report['out']}")
     return EXIT_OK
 

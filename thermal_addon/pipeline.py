@@ -378,6 +378,9 @@ def run_bake(args, require_cached: bool = False) -> dict:
         print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
 
     result = bake_survey(scene_data, progress=progress, cache=cache)
+    if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs
+        return {"out": str(out), "cache": {"folder": str(cache.folder), "views_from_cache": cache.hits,
+                                           "views_baked": cache.stored}}
     report = write_outputs(out, scene_data, result, survey.bake.fusion)
     report["out"] = str(out)
     report["timings"]["wall_s"] = time.perf_counter() - t0

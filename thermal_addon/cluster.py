@@ -1,0 +1,74 @@
+"""`bake --cluster ADDRESS`: view shards on a Dask distributed cluster, fused here bit for bit.
+
+Each task runs `python -m thermal_addon bake SURVEY --views A:B --cache-only` in a fresh process
+on a worker (the bpy module is one global Blender session per process, so every shard gets its
+own), writing DIR/shards/NNNN/cache; the client then fuses the shard caches exactly as `fuse`
+does. A task is a plain command line, so workers need this library and the survey's files at the
+same paths as the client (a shared filesystem; `--worker-python` names the workers' Python),
+not this package pickled into them. Dask is optional (`pip install "dask[distributed]"`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from .errors import InputError
+
+LIBRARY_ROOT = Path(__file__).resolve().parents[1]  # the folder `python -m thermal_addon` runs from
+
+
+def shard_specs(n_views: int, shard_size: int) -> list[str]:
+    if shard_size < 1:
+        raise InputError(f"--shard-size must be >= 1, got {shard_size}")
+    return [f"{a}:{min(a + shard_size, n_views)}" for a in range(0, n_views, shard_size)]
+
+
+def shard_command(python: str, survey: str, out: str, views: str, overrides: dict) -> list[str]:
+    cmd = [python, "-m", "thermal_addon", "bake", survey, "--out", out, "--views", views, "--cache-only"]
+    for flag, key in (("--resolution", "resolution"), ("--fusion", "fusion"), ("--max-incidence", "max_incidence_deg"),
+                      ("--device", "device")):
+        if overrides.get(key) is not None:
+            cmd += [flag, str(overrides[key])]
+    return cmd
+
+
+def bake_on_cluster(args) -> dict:
+    """Shards over the cluster at args.cluster, then the fuse into args.out."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError('--cluster needs Dask: pip install "dask[distributed]"') from None
+    from .colmap_io import read_model
+    from .pipeline import run_fuse
+    from .survey import load_survey
+    from .views import pair_views
+
+    overrides = {k: getattr(args, k) for k in ("resolution", "fusion", "max_incidence_deg", "device")}
+    survey = load_survey(args.survey).with_bake(**overrides)
+    n = len(pair_views(survey, read_model(survey.colmap))[0])
+    out = Path(args.out).resolve()
+    shards = [out / "shards" / f"{k:04d}" for k in range(len(shard_specs(n, args.shard_size)))]
+    try:
+        client = Client(args.cluster, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f"--cluster {args.cluster}: cannot reach the Dask scheduler ({exc})") from None
+    python = args.worker_python or sys.executable
+    with client:
+        futures = [client.submit(subprocess.run, shard_command(python, str(survey.path), str(d), spec, overrides),
+                                 capture_output=True, text=True, cwd=str(LIBRARY_ROOT), pure=False,
+                                 key=f"thermal-shard-{spec}-{out}")
+                   for d, spec in zip(shards, shard_specs(n, args.shard_size))]
+        done = client.gather(futures)
+    failed = [(spec, p) for spec, p in zip(shard_specs(n, args.shard_size), done) if p.returncode != 0]
+    if failed:
+        spec, p = failed[0]
+        tail = "\n".join((p.stderr or "").strip().splitlines()[-5:])
+        raise RuntimeError(f"{len(failed)} of {len(done)} shards failed; views {spec}: exit {p.returncode}\n{tail}")
+    fuse_args = argparse.Namespace(shards=[str(d) for d in shards], out=str(out), survey=str(survey.path),
+                                   no_cache=False, json=False)
+    report = run_fuse(fuse_args)
+    report["cluster"] = {"address": str(args.cluster), "shards": len(shards), "worker_python": python}
+    return report
