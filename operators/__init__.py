@@ -6,6 +6,7 @@ from . import (
     add_projectors,
     bake_texture,
     components,
+    correspondences,
     import_colmap,
     import_mesh,
     inspect_components,
@@ -18,7 +19,7 @@ from . import (
 )
 
 _modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture, probes,
-            components, tag_components, inspect_components, point_profile, write_report)
+            correspondences, components, tag_components, inspect_components, point_profile, write_report)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

@@ -29,6 +29,17 @@ class VIEW3D_PT_thermal_calibration(ThermalPanel, bpy.types.Panel):
         col.operator("thermal.fit_radiometry", icon="GRAPH")
         col.operator("thermal.apply_radiometry", icon="CHECKMARK")
         col.operator("thermal.write_radiometry", icon="FILE_TICK")
+        box = layout.box()
+        box.label(text="Geometry: 2D-3D pairs", icon="CON_CAMERASOLVER")
+        row = box.row(align=True)
+        row.operator("thermal.add_correspondence_point", text="Point", icon="EMPTY_SINGLE_ARROW")
+        row.operator("thermal.pick_correspondence_pixel", text="Pixel", icon="RESTRICT_SELECT_OFF")
+        done = [c for c in s.correspondences if c.has_pixel and c.has_point]
+        box.label(text=f"{len(done)} complete pairs, {len(s.correspondences) - len(done)} open")
+        col = box.column(align=True)
+        col.operator("thermal.solve_thermal_pose", icon="CAMERA_DATA")
+        col.operator("thermal.refine_thermal_camera", icon="MODIFIER")
+        col.operator("thermal.solve_thermal_rig", icon="CON_CHILDOF")
         if s.has_fit:
             box = layout.box()
             box.prop(s, "slope")

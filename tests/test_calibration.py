@@ -56,30 +56,39 @@ def test_bad_images_are_rejected_with_a_reason(tmp_path):
         calibrate_camera({"blank.png": images["blank.png"]}, "FULL_OPENCV")
 
 
-def test_pnp_over_the_facade_recovers_the_rig():
+def _clicked_pairs(n_pairs, rng, noise_px=0.5):
+    """Facade corners a user would click (windows, door, balcony) seen in each view: per view
+    (noisy COLMAP pixels, world points, true thermal pose, RGB pose)."""
     from sample_scenes.facade import generate as facade
 
-    rng = np.random.default_rng(5)
     cam = facade.THERMAL_CAMERA
-    # facade corners a user would click: window, door and balcony corners
     points = []
     for x0, x1, z0, z1 in list(facade.WINDOWS.values()) + [facade.DOOR]:
         points += [(x0, 0.0, z0), (x1, 0.0, z0), (x0, 0.0, z1), (x1, 0.0, z1)]
     x0, x1, z0, z1, depth = facade.BALCONY
     points += [(x0, -depth, z1), (x1, -depth, z1), (x0, -depth, z0), (x1, -depth, z0)]
     points = np.array(points)
-    thermal, rgb = [], []
+    out = []
     for _, rgb_pose in facade.rgb_poses():
         pose = facade.THERMAL_FROM_RGB @ rgb_pose
         px = cam.img_from_cam(pose.apply(points))
         inside = np.all(np.isfinite(px), axis=1) & (px[:, 0] > 0) & (px[:, 0] < 640) & (px[:, 1] > 0) & (
             px[:, 1] < 512) & (pose.apply(points)[:, 2] > 0)
         idx = np.flatnonzero(inside)
-        if len(idx) < 8:
+        if len(idx) < n_pairs:
             continue
-        pick = rng.choice(idx, 8, replace=False)
-        noisy = px[pick] + rng.normal(0, 0.5, (8, 2))
-        thermal.append(pose_from_correspondences(cam, noisy, points[pick]))
+        pick = rng.choice(idx, n_pairs, replace=False)
+        out.append((px[pick] + rng.normal(0, noise_px, (n_pairs, 2)), points[pick], pose, rgb_pose))
+    return out
+
+
+def test_pnp_over_the_facade_recovers_the_rig():
+    from sample_scenes.facade import generate as facade
+
+    cam = facade.THERMAL_CAMERA
+    thermal, rgb = [], []
+    for pixels, points, _, rgb_pose in _clicked_pairs(8, np.random.default_rng(5)):
+        thermal.append(pose_from_correspondences(cam, pixels, points))
         rgb.append(rgb_pose)
     assert len(thermal) >= 20
     rig = rig_from_poses(thermal, rgb)
@@ -87,6 +96,37 @@ def test_pnp_over_the_facade_recovers_the_rig():
     delta = rig.rotation @ facade.THERMAL_FROM_RGB.rotation.T
     angle = np.degrees(np.arccos(np.clip((np.trace(delta) - 1) / 2, -1, 1)))
     assert angle <= 0.2
+
+
+def test_focal_and_k1_refinement_from_clicked_pairs():
+    """A thermal camera 3 % off in focal length and 0.05 off in k1: a dozen clicked pairs in ten
+    views bring both back (the poses re-solved with them)."""
+    from sample_scenes.facade import generate as facade
+    from thermal_twin.thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.geometric_calibration import refine_focal_k1
+
+    true = facade.THERMAL_CAMERA
+    p = list(true.params)
+    p[0] *= 1.03
+    p[1] *= 1.03
+    p[4] += 0.05
+    wrong = Camera(true.model, true.width, true.height, tuple(p))
+    pairs = _clicked_pairs(12, np.random.default_rng(11))[::3][:10]
+    assert len(pairs) == 10
+    observations = [(px, pts) for px, pts, _, _ in pairs]
+    poses = [pose_from_correspondences(wrong, px, pts) for px, pts in observations]
+    result = refine_focal_k1(wrong, observations, poses)
+    assert result.camera.params[0] == pytest.approx(true.params[0], rel=0.005)
+    assert result.camera.params[1] / result.camera.params[0] == pytest.approx(true.params[1] / true.params[0])
+    assert result.camera.params[4] == pytest.approx(true.params[4], abs=0.02)
+    assert result.camera.params[2:4] == true.params[2:4] and result.camera.params[5:] == true.params[5:]
+    assert result.rms_px < 0.8 < result.rms_px_before  # down to the 0.5 px click noise
+    # the poses end as good as PnP with the true camera gets them from the same noisy clicks
+    ours = [np.linalg.norm(r.centre - pose.centre) for r, (_, _, pose, _) in zip(result.poses, pairs)]
+    best = [np.linalg.norm(pose_from_correspondences(true, px, pts).centre - pose.centre)
+            for px, pts, pose, _ in pairs]
+    before = [np.linalg.norm(p.centre - pose.centre) for p, (_, _, pose, _) in zip(poses, pairs)]
+    assert np.median(ours) <= 1.5 * np.median(best) < np.median(before)
 
 
 def test_pose_needs_six_pairs():

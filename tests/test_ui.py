@@ -224,3 +224,38 @@ def test_survey_write_keeps_the_rest(tmp_path):
     data = tomllib.loads(text)
     assert data["thermal"]["camera"]["model"] == "OPENCV" and data["thermal"]["camera"]["params"][2] == 320.5
     assert data["radiometry"] == {"slope": 0.04, "intercept": -273.15}
+
+
+def test_correspondences_solve_the_pose_the_rig_and_the_focal_length(blender):
+    """Clicked pairs (given as properties, as a click would set them) move a displaced projector back
+    to its pose; the rig of the tiny survey (thermal = COLMAP cameras) comes out as the identity."""
+    from thermal_twin.thermal_addon.conventions import cam_from_world_of_blender
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    target = _load(blender)
+    proj = projectors(blender.context.scene)[0]
+    truth = cam_from_world_of_blender(np.array(proj.matrix_world))
+    camera = proj.data.thermal.camera.to_camera()
+    verts = np.array([target.matrix_world @ v.co for v in target.data.vertices])
+    cam_pts = truth.apply(verts)
+    px = camera.img_from_cam(cam_pts)
+    keep = (cam_pts[:, 2] > 0) & (px[:, 0] > 0) & (px[:, 0] < camera.width) & (px[:, 1] > 0) & (
+        px[:, 1] < camera.height)
+    assert keep.sum() >= 6
+    blender.context.view_layer.objects.active = proj
+    for point, pixel in zip(verts[keep], px[keep]):
+        assert blender.ops.thermal.add_correspondence_point(location=tuple(point)) == {"FINISHED"}
+        assert blender.ops.thermal.pick_correspondence_pixel(pixel=tuple(pixel)) == {"FINISHED"}
+    assert all(c.has_pixel and c.has_point for c in blender.context.scene.thermal.correspondences)
+    proj.matrix_world.translation.x += 0.3
+    assert blender.ops.thermal.solve_thermal_pose() == {"FINISHED"}
+    solved = cam_from_world_of_blender(np.array(proj.matrix_world))
+    assert np.linalg.norm(solved.centre - truth.centre) < 1e-3
+    assert np.allclose(solved.rotation, truth.rotation, atol=1e-4)
+    with pytest.raises(RuntimeError, match="k1"):  # a PINHOLE camera has no k1
+        blender.ops.thermal.refine_thermal_camera(refine_k1=True)
+    assert blender.ops.thermal.refine_thermal_camera(refine_k1=False) == {"FINISHED"}
+    assert proj.data.thermal.camera.to_camera().params[0] == pytest.approx(camera.params[0], rel=1e-4)
+    assert blender.ops.thermal.solve_thermal_rig(write=False) == {"FINISHED"}
+    for light in projectors(blender.context.scene):
+        assert np.allclose(np.array(light.matrix_world), np.array(light.parent.matrix_world), atol=1e-3)

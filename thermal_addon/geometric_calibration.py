@@ -178,3 +178,83 @@ def rig_from_poses(thermal_from_world: list[Rigid3], rgb_from_world: list[Rigid3
     from .conventions import rotation_from_quaternion_wxyz
 
     return Rigid3(rotation_from_quaternion_wxyz(q_mean), np.median(t[keep], axis=0))
+
+
+@dataclass
+class IntrinsicsRefinement:
+    camera: Camera
+    poses: list  # refined cam_from_world per image
+    rms_px: float
+    rms_px_before: float
+    iterations: int
+
+
+def refine_focal_k1(camera: Camera, observations, poses, refine_k1: bool = True,
+                    iterations: int = 50) -> IntrinsicsRefinement:
+    """Bundle-adjust the focal length (fx and fy scaled together) and k1 with every image's pose.
+
+    observations: per image (pixels (n, 2) COLMAP, world points (n, 3)); poses: the images' initial
+    cam_from_world (e.g. from pose_from_correspondences). Levenberg-Marquardt on the exact camera
+    model (any COLMAP model; k1 is its first distortion parameter), numeric Jacobian. The other
+    intrinsics stay as they are: a few clicked pairs cannot pin down more.
+    """
+    spec = camera.spec
+    if spec.num_focal == 0:
+        raise InputError(f"{camera.model} has no focal length to refine")
+    k1_index = spec.extra_start if refine_k1 and spec.extra_start < spec.num_params else None
+    if refine_k1 and k1_index is None:
+        raise InputError(f"{camera.model} has no distortion parameter k1 to refine")
+    pix = [np.asarray(p, np.float64).reshape(-1, 2) for p, _ in observations]
+    pts = [np.asarray(w, np.float64).reshape(-1, 3) for _, w in observations]
+    if not pix or any(len(p) < 6 or len(p) != len(w) for p, w in zip(pix, pts)) or len(poses) != len(pix):
+        raise InputError("every image needs at least 6 matching 2D-3D pairs and a pose to refine the focal length")
+    import cv2
+
+    base = np.array(camera.params)
+
+    def unpack(x):
+        params = base.copy()
+        params[: spec.num_focal] *= x[0]
+        if k1_index is not None:
+            params[k1_index] = x[1]
+        cam = Camera(camera.model, camera.width, camera.height, tuple(params))
+        off = 2 if k1_index is not None else 1
+        rigs = [Rigid3(cv2.Rodrigues(x[off + 6 * i: off + 6 * i + 3])[0], x[off + 6 * i + 3: off + 6 * i + 6])
+                for i in range(len(pix))]
+        return cam, rigs
+
+    def residuals(x):
+        cam, rigs = unpack(x)
+        out = []
+        for p, w, rig in zip(pix, pts, rigs):
+            out.append((cam.img_from_cam(rig.apply(w)) - p).ravel())
+        r = np.concatenate(out)
+        return np.where(np.isfinite(r), r, 1e3)
+
+    x = [1.0] + ([base[k1_index]] if k1_index is not None else [])
+    for pose in poses:
+        x += list(cv2.Rodrigues(pose.rotation)[0].ravel()) + list(pose.translation)
+    x = np.array(x, np.float64)
+    r = residuals(x)
+    rms_before = float(np.sqrt(np.mean(r**2) * 2))
+    lam, it = 1e-3, 0
+    steps = np.full(len(x), 1e-6)
+    for it in range(1, iterations + 1):  # noqa: B007 - the count is reported
+        jac = np.empty((len(r), len(x)))
+        for j in range(len(x)):
+            dx = np.zeros_like(x)
+            dx[j] = steps[j] * max(1.0, abs(x[j]))
+            jac[:, j] = (residuals(x + dx) - residuals(x - dx)) / (2 * dx[j])
+        jtj, jtr = jac.T @ jac, jac.T @ r
+        improved = False
+        while lam < 1e12:
+            step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), -jtr)
+            r_new = residuals(x + step)
+            if r_new @ r_new < r @ r:
+                x, r, lam, improved = x + step, r_new, lam * 0.3, True
+                break
+            lam *= 10
+        if not improved or np.max(np.abs(step)) < 1e-12:
+            break
+    cam, rigs = unpack(x)
+    return IntrinsicsRefinement(cam, rigs, float(np.sqrt(np.mean(r**2) * 2)), rms_before, it)

@@ -54,6 +54,15 @@ def write_thermal_camera(path, camera: Camera):
     _write(path, replace_table(path.read_text(encoding="utf-8"), "thermal.camera", body))
 
 
+def write_rig(path, thermal_from_rgb):
+    """[thermal.rig] rotation_wxyz / translation (thermal_from_rgb)."""
+    path = Path(path)
+    q = thermal_from_rgb.quaternion_wxyz()
+    body = (f"rotation_wxyz = [{', '.join(repr(float(v)) for v in q)}]\n"
+            f"translation = [{', '.join(repr(float(v)) for v in thermal_from_rgb.translation)}]\n")
+    _write(path, replace_table(path.read_text(encoding="utf-8"), "thermal.rig", body))
+
+
 def write_radiometric_line(path, slope: float, intercept: float, keep_probes: str | None = None):
     """[radiometry] slope/intercept (the probe file is kept as a comment for the record)."""
     path = Path(path)

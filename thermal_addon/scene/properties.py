@@ -131,6 +131,16 @@ def _on_anomaly_picked(self, context):
         frame_anomaly(context, settings.anomalies[settings.active_anomaly_index])
 
 
+class ThermalCorrespondence(bpy.types.PropertyGroup):
+    """A 2D-3D pair for the thermal pose: a pixel clicked in a thermal image and the surface point it shows."""
+
+    image: StringProperty(name="Image", description="Thermal image (COLMAP image name) the pixel is in")
+    pixel: FloatVectorProperty(name="Pixel", size=2, description="COLMAP pixel coordinates (pixel centre at +0.5)")
+    has_pixel: BoolProperty(name="Has Pixel", default=False)
+    point: FloatVectorProperty(name="Point", size=3, subtype="TRANSLATION", description="World point on the mesh")
+    has_point: BoolProperty(name="Has Point", default=False)
+
+
 class ThermalComponent(bpy.types.PropertyGroup):
     """A building component: faces whose `thermal_component` attribute holds this id."""
 
@@ -218,6 +228,7 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     fit_rmse_c: FloatProperty(name="RMSE", precision=3)
     fit_loo_rmse_c: FloatProperty(name="Leave-one-out RMSE", precision=3)
     running: BoolProperty(name="Running", default=False)
+    correspondences: CollectionProperty(type=ThermalCorrespondence)
     components: CollectionProperty(type=ThermalComponent)
     active_component_index: IntProperty(name="Active Component", default=0)
     anomalies: CollectionProperty(type=ThermalAnomaly)
@@ -246,8 +257,8 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
                            description="Strength of this projector in the rendered viewport")
 
 
-classes = (ThermalCameraModel, ThermalProbe, ThermalComponent, ThermalAnomaly, ThermalSceneSettings,
-           ThermalProjectorSettings)
+classes = (ThermalCameraModel, ThermalProbe, ThermalCorrespondence, ThermalComponent, ThermalAnomaly,
+           ThermalSceneSettings, ThermalProjectorSettings)
 
 
 def register():
