@@ -105,3 +105,69 @@ def test_blender_image_holds_exact_counts(blender):
     assert rgba[0, 0, 0] == 23456.0 and rgba[1, 0, 0] == 65535.0 and rgba[1, 1, 0] == 7.25
     assert rgba[0, 1, 2] == 0.0 and rgba[0, 0, 2] == 1.0  # no-data pixel: B = 0
     assert image.colorspace_settings.name == "Non-Color" and image.is_float
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in dataset(*SAMPLES).iterdir()
+                                        if p.suffix.lower() == ".jpg"))
+def test_capture_time_matches_pillow(name):
+    """(The ExifTool dumps beside the samples were made from earlier copies of some files: their
+    dates and GPS disagree with the files, so Pillow's EXIF reader is the reference here.)"""
+    from PIL import Image
+
+    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+
+    with Image.open(dataset(*SAMPLES, name)) as im:
+        expected = im.getexif().get_ifd(0x8769).get(0x9003)
+    assert expected, name
+    assert read_pose_hints(dataset(*SAMPLES, name)).captured_at == expected.strip()
+
+
+def _pillow_hints(path):
+    """GPS from Pillow's EXIF reader and the drone-dji attributes from its raw XMP through ElementTree."""
+    import xml.etree.ElementTree as ET
+
+    from PIL import Image
+
+    with Image.open(path) as im:
+        gps = im.getexif().get_ifd(0x8825)
+        xmp = im.info.get("xmp")
+    out = {}
+    if gps:
+        dms = lambda v: float(v[0]) + float(v[1]) / 60 + float(v[2]) / 3600  # noqa: E731
+        out["latitude_deg"] = dms(gps[2]) * (-1 if gps[1] == "S" else 1)
+        out["longitude_deg"] = dms(gps[4]) * (-1 if gps[3] == "W" else 1)
+    if xmp:
+        for el in ET.fromstring(xmp).iter():
+            for key, value in el.attrib.items():
+                if key.endswith("}GimbalYawDegree"):
+                    out["gimbal_yaw_deg"] = float(value)
+                if key.endswith("}RelativeAltitude"):
+                    out["relative_altitude_m"] = float(value)
+    return out
+
+
+def test_gps_and_gimbal_hints_of_the_real_survey_match_pillow():
+    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+
+    images = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))
+    assert len(images) >= 30
+    for path in images + [dataset(*SAMPLES, "DJI_H20T.jpg")]:
+        ours = read_pose_hints(path).to_dict()
+        theirs = _pillow_hints(path)
+        assert {"latitude_deg", "longitude_deg", "gimbal_yaw_deg"} <= set(theirs), path.name
+        for key, value in theirs.items():
+            assert ours[key] == pytest.approx(value, abs=1e-9), (path.name, key)
+        assert -90.5 <= ours["gimbal_pitch_deg"] <= 0
+
+
+def test_truncated_metadata_is_a_clear_error(tmp_path):
+    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+
+    data = dataset("dji_m2ea_nadir", "images").glob("*_T.JPG").__next__().read_bytes()
+    cut = tmp_path / "cut.jpg"
+    cut.write_bytes(data[:300])  # inside the EXIF segment
+    with pytest.raises(InputError, match="cut.jpg"):
+        read_pose_hints(cut)
+    (tmp_path / "x.jpg").write_bytes(b"not a jpeg")
+    with pytest.raises(InputError, match="not a JPEG"):
+        read_pose_hints(tmp_path / "x.jpg")

@@ -246,7 +246,8 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
         "resolution": result.resolution,
         "radiometry": radiometry,
         **inspection_report(found, radiometry["unit"], bpy.context.scene),
-        "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected},
+        "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected,
+                  "metadata": view_metadata(scene_data.views)},
         "timings": result.timings,
         "mesh": mesh_file,
         "value_range_2_98": [float(vmin), float(vmax)],
@@ -256,6 +257,20 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
     outputs.write_json(out / "report.json", report)
     _pack_and_save(out / "thermal_twin.blend")
     return report
+
+
+def view_metadata(views) -> dict:
+    """Capture time, GPS and gimbal angles of every JPEG thermal view (what its EXIF/XMP says)."""
+    from .pose_hints import read_pose_hints
+
+    out = {}
+    for view, _ in views:
+        if view.image_path.suffix.lower() in (".jpg", ".jpeg"):
+            try:
+                out[view.name] = read_pose_hints(view.image_path).to_dict()
+            except InputError as exc:
+                out[view.name] = {"error": str(exc)}
+    return out
 
 
 def inspect_result(scene_data: SurveyScene, result, apparent, counts, units):
