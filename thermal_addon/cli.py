@@ -46,6 +46,18 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--write", action="store_true", help="write the result into the survey's [thermal.camera]")
     cal.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    rec = sub.add_parser("reconstruct", help="structure from motion (pycolmap) and a terrain mesh from images")
+    rec.add_argument("images", help="folder of images (the thermal or RGB images of the survey)")
+    rec.add_argument("--out", required=True, help="output folder (sparse/0, terrain.obj)")
+    rec.add_argument("--matcher", choices=("exhaustive", "sequential"), default="exhaustive",
+                     help="exhaustive for up to a few hundred images, sequential for flight lines")
+    rec.add_argument("--camera-model", default="OPENCV", dest="camera_model", help="COLMAP camera model to fit")
+    rec.add_argument("--per-image-camera", action="store_true", dest="per_image_camera",
+                     help="one camera per image instead of one shared camera")
+    rec.add_argument("--mesh", choices=("terrain", "none"), default="terrain",
+                     help="terrain: a 2.5D Delaunay mesh of the points (nadir surveys)")
+    rec.add_argument("--json", action="store_true", help="machine-readable summary")
+
     bake = sub.add_parser("bake", help="bake the survey's thermal images into textures (needs bpy)")
     bake.add_argument("survey", help="survey.toml")
     bake.add_argument("--out", required=True, help="output folder")
@@ -180,6 +192,16 @@ def _cmd_calibrate(args) -> int:
     return EXIT_OK
 
 
+def _cmd_reconstruct(args) -> int:
+    from .reconstruct import reconstruct
+
+    summary = reconstruct(args.images, args.out, args.matcher, args.camera_model, not args.per_image_camera,
+                          args.mesh, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    _emit(args, summary, f"{summary['registered']} of {summary['images']} images registered, {summary['points']} "
+                         f"points: {summary['sparse']}" + (f", mesh {summary['mesh']}" if "mesh" in summary else ""))
+    return EXIT_OK
+
+
 def _cmd_bake(args) -> int:
     if args.cluster:
         if args.views or args.no_cache or args.cache_only:
@@ -232,4 +254,5 @@ def _emit(args, data: dict, text: str):
 
 
 _COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
+             "reconstruct": _cmd_reconstruct,
              "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}

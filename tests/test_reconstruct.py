@@ -1,0 +1,59 @@
+"""`thermal reconstruct`: pycolmap SfM on real thermal images, checked against the survey's own
+COLMAP model (camera centres after a similarity), and the terrain mesh."""
+
+import json
+import shutil
+
+import numpy as np
+from conftest import dataset
+
+from thermal_twin.thermal_addon.cli import main
+
+
+def _umeyama(src, dst):
+    """Similarity (s, R, t) with dst ~ s R src + t (least squares)."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, d, vt = np.linalg.svd(b.T @ a / len(src))
+    sign = np.eye(3)
+    sign[2, 2] = np.sign(np.linalg.det(u @ vt))
+    r = u @ sign @ vt
+    s = np.trace(np.diag(d) @ sign) / (a**2).sum(1).mean()
+    return s, r, md - s * r @ ms
+
+
+def test_reconstruct_a_flight_line_of_the_real_survey(tmp_path, capsys):
+    import pycolmap
+
+    images = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[:12]
+    folder = tmp_path / "images"
+    folder.mkdir()
+    for p in images:
+        shutil.copy(p, folder / p.name)
+    code = main(["reconstruct", str(folder), "--out", str(tmp_path / "out"), "--matcher", "sequential", "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["registered"] >= 10 and summary["points"] > 500
+    assert summary["mean_reprojection_error_px"] < 1.5
+    ours = pycolmap.Reconstruction(str(tmp_path / "out" / "sparse" / "0"))
+    ref = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
+    # the survey's model names the images .png (it was built from converted copies)
+    ref_centres = {im.name.rsplit(".", 1)[0]: im.projection_center() for im in ref.images.values()}
+    names = [im.name for im in ours.images.values() if im.name.rsplit(".", 1)[0] in ref_centres]
+    assert len(names) >= 10
+    src = np.array([ours.find_image_with_name(n).projection_center() for n in names])
+    dst = np.array([ref_centres[n.rsplit(".", 1)[0]] for n in names])
+    s, r, t = _umeyama(src, dst)
+    residual = np.linalg.norm((s * src @ r.T + t) - dst, axis=1)
+    extent = np.linalg.norm(dst - dst.mean(0), axis=1).max()
+    assert np.sqrt(np.mean(residual**2)) < 0.02 * extent
+    terrain = (tmp_path / "out" / "terrain.obj").read_text()
+    assert terrain.count("\nf ") > 100 and "vt " in terrain
+    assert not (tmp_path / "out" / ".sfm").exists()
+
+
+def test_reconstruct_refuses_too_few_images(tmp_path):
+    (tmp_path / "one").mkdir()
+    shutil.copy(sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[0], tmp_path / "one")
+    assert main(["reconstruct", str(tmp_path / "one"), "--out", str(tmp_path / "out")]) == 2
+    assert main(["reconstruct", str(tmp_path / "missing"), "--out", str(tmp_path / "out")]) == 2

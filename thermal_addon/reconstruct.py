@@ -1,0 +1,81 @@
+"""`thermal reconstruct IMAGES --out DIR`: structure from motion with pycolmap, and a mesh.
+
+Features (SIFT, CPU or GPU as pycolmap finds), matching (exhaustive for small sets, sequential
+for flight lines), incremental mapping; the largest model goes to DIR/sparse/0. Without a mesh
+of its own a survey needs one: for nadir surveys a 2.5D Delaunay terrain over the reliable points
+(terrain.py) goes to DIR/terrain.obj. (pycolmap's Poisson meshing needs a dense MVS cloud, which
+needs CUDA; on a machine without it the terrain is the mesh there is.)
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+from .errors import InputError
+from .thermal_images import EXTENSIONS
+
+MATCHERS = ("exhaustive", "sequential")
+
+
+def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "OPENCV", single_camera: bool = True,
+                mesh: str = "terrain", progress=print) -> dict:
+    import pycolmap
+
+    images, out = Path(images), Path(out)
+    if not images.is_dir():
+        raise InputError("image folder not found", images)
+    names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in EXTENSIONS)
+    if len(names) < 3:
+        raise InputError(f"structure from motion needs at least 3 images, found {len(names)}", images)
+    if matcher not in MATCHERS:
+        raise InputError(f"--matcher must be one of {', '.join(MATCHERS)}")
+    out.mkdir(parents=True, exist_ok=True)
+    work = out / ".sfm"
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir()
+    db = work / "database.db"
+    t = {"start": time.perf_counter()}
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = camera_model
+    mode = pycolmap.CameraMode.SINGLE if single_camera else pycolmap.CameraMode.AUTO
+    progress(f"reconstruct: features of {len(names)} images")
+    pycolmap.extract_features(db, images, image_names=names, camera_mode=mode, reader_options=reader)
+    t["features"] = time.perf_counter()
+    progress(f"reconstruct: {matcher} matching")
+    (pycolmap.match_exhaustive if matcher == "exhaustive" else pycolmap.match_sequential)(db)
+    t["matching"] = time.perf_counter()
+    progress("reconstruct: incremental mapping")
+    models = pycolmap.incremental_mapping(db, images, work / "sparse")
+    t["mapping"] = time.perf_counter()
+    if not models:
+        raise InputError("no model could be reconstructed (too little overlap or texture?)", images)
+    best = max(models.values(), key=lambda r: r.num_reg_images())
+    sparse = out / "sparse" / "0"
+    if sparse.exists():
+        shutil.rmtree(sparse)
+    sparse.mkdir(parents=True)
+    best.write(sparse)
+    summary = {"images": len(names), "registered": best.num_reg_images(), "points": best.num_points3D(),
+               "mean_reprojection_error_px": best.compute_mean_reprojection_error(), "sparse": str(sparse),
+               "seconds": {"features": t["features"] - t["start"], "matching": t["matching"] - t["features"],
+                           "mapping": t["mapping"] - t["matching"]}}
+    if mesh == "terrain":
+        summary["mesh"] = str(_terrain(sparse, out / "terrain.obj"))
+    shutil.rmtree(work, ignore_errors=True)
+    return summary
+
+
+def _terrain(sparse: Path, path: Path) -> Path:
+    import numpy as np
+
+    from .colmap_io import read_model
+    from .terrain import reliable_points, terrain_mesh, write_obj
+
+    model = read_model(sparse)
+    centres = np.array([im.cam_from_world.centre for im in model.images.values()])
+    points = reliable_points(model.points.xyz, model.points.error, model.points.track_lengths)
+    vertices, faces, uv = terrain_mesh(points, viewer=centres.mean(axis=0))
+    write_obj(path, vertices, faces, uv)
+    return path
