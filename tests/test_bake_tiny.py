@@ -157,3 +157,15 @@ def test_harmonisation_recovers_view_drift(blender, tmp_path):
     assert offsets["view_03"] - base == pytest.approx(1.0, abs=0.05)
     assert offsets["view_06"] - base == pytest.approx(-0.5, abs=0.05)
     assert abs(errors["offset"]) < abs(errors["none"]) and abs(errors["offset"]) < 0.03
+
+
+def test_smooth_harmonisation_needs_capture_times(blender, tmp_path):
+    from thermal_twin.thermal_addon.cli import main
+
+    survey = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+    text = survey.read_text().replace("[thermal]\n", '[thermal]\nharmonise = "smooth"\n')
+    for key, rel in (("colmap", "colmap/sparse/0"), ("mesh", "mesh.obj"), ("images", "thermal")):
+        text = text.replace(f'{key} = "{rel}"', f'{key} = "{(survey.parent / rel).as_posix()}"')
+    (tmp_path / "s.toml").write_text(text)
+    assert main(["bake", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out"), "--resolution", "64"]) == 2
+    assert not (tmp_path / "out" / "temperature.exr").exists()

@@ -47,3 +47,31 @@ def test_view_offsets_recover_drift():
     offsets = view_offsets(samples, n)
     # the offsets are relative (their median is pinned at 0): compare differences
     assert np.allclose(offsets - offsets[0], drift - drift[0], atol=0.02)
+
+
+def test_smooth_drift_in_capture_time():
+    """A warm-up drift climbing 4 C over 90 s (the issue's second flight) plus per-view scatter and
+    one view with a bias of its own: the robust time model follows the drift, not the odd view,
+    and is closer to the drift than the free offsets are."""
+    from thermal_twin.thermal_addon.harmonise import capture_seconds, smooth_offsets
+
+    rng = np.random.default_rng(4)
+    stamps = [f"2025:01:17 11:{13 + (s // 60):02d}:{s % 60:02d}" for s in range(0, 92, 3)]
+    t = capture_seconds(stamps)
+    assert t[0] == 0 and t[-1] == 90
+    drift = 4.0 * (1 - np.exp(-t / 60)) / (1 - np.exp(-1.5))  # warm-up: fast first, then levelling
+    n = 3000
+    truth = rng.uniform(10, 20, n)
+    samples = []
+    odd = 12
+    for k, d in enumerate(drift):
+        idx = rng.choice(n, 1500, replace=False)
+        own = 2.5 if k == odd else rng.normal(0, 0.15)  # the odd view, and shot-to-shot scatter
+        samples.append((idx, truth[idx] + d + own + rng.normal(0, 0.05, idx.size), np.ones(idx.size)))
+    free = view_offsets(samples, n)
+    smooth = smooth_offsets(free, t)
+    rel = lambda o: o - np.median(o - drift) - drift  # noqa: E731 - error after removing the free level
+    assert np.sqrt(np.mean(rel(smooth) ** 2)) < 0.15
+    assert np.sqrt(np.mean(rel(smooth) ** 2)) < 0.6 * np.sqrt(np.mean(rel(free) ** 2))
+    assert abs(rel(smooth)[odd]) < 0.3 < abs(rel(free)[odd])
+    assert np.median(smooth) == 0

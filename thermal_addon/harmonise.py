@@ -12,7 +12,7 @@ import numpy as np
 
 from .fusion import Fusion
 
-HARMONISE_MODES = ("none", "offset")
+HARMONISE_MODES = ("none", "offset", "smooth")
 
 
 def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float = 1e-4,
@@ -45,3 +45,38 @@ def fuse(samples, offsets, n_texels: int, modes) -> Fusion:
     for (idx, value, weight), offset in zip(samples, offsets):
         fusion.add(idx, value - offset, weight, np.ones_like(value))
     return fusion
+
+
+def capture_seconds(stamps) -> np.ndarray:
+    """Seconds since the first of EXIF-style "YYYY:MM:DD HH:MM:SS" stamps (dashes accepted)."""
+    from datetime import datetime
+
+    times = []
+    for s in stamps:
+        text = str(s).strip().replace("-", ":")
+        times.append(datetime.strptime(text[:19], "%Y:%m:%d %H:%M:%S").timestamp())
+    t = np.asarray(times, np.float64)
+    return t - t.min()
+
+
+def smooth_offsets(offsets, seconds, degree: int = 2, iterations: int = 20) -> np.ndarray:
+    """A drift smooth in capture time through the free per-view offsets (sensor warm-up): a robust
+    (Tukey-weighted) polynomial of `degree` in time, so one view with its own bias (a glint, a
+    calibration shutter) does not bend the curve; the result's median is held at 0 as before."""
+    offsets = np.asarray(offsets, np.float64)
+    t = np.asarray(seconds, np.float64)
+    span = max(t.max() - t.min(), 1e-9)
+    x = (t - t.min()) / span * 2 - 1
+    degree = int(min(degree, max(len(np.unique(x)) - 1, 0)))
+    a = np.vander(x, degree + 1)
+    w = np.ones(len(x))
+    for _ in range(iterations):
+        coef = np.linalg.lstsq(a * w[:, None], offsets * w, rcond=None)[0]
+        r = offsets - a @ coef
+        scale = 4.685 * 1.4826 * max(np.median(np.abs(r - np.median(r))), 1e-6)
+        w_new = np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0)
+        if np.allclose(w_new, w, atol=1e-6):
+            break
+        w = w_new
+    fitted = a @ coef
+    return fitted - np.median(fitted)

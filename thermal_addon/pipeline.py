@@ -162,13 +162,14 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     estimated from the kept samples and removed before the final fusion (no second bake)."""
     import bpy
 
-    from .harmonise import fuse, view_offsets
+    from .harmonise import fuse, smooth_offsets, view_offsets
     from .scene.bake import BakeSettings, bake_views
 
     s = scene_data.survey.bake
     settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg, min_views=s.min_views,
                             device=s.device, chunks=s.chunks)
-    harmonise = scene_data.survey.harmonise == "offset"
+    harmonise = scene_data.survey.harmonise in ("offset", "smooth")
+    seconds = capture_times(scene_data) if scene_data.survey.harmonise == "smooth" else None
     samples = []
 
     def keep(view, seen, idx, value, weight):
@@ -181,10 +182,30 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
                         cancelled=cancelled, on_view=keep, cache=cache)
     if harmonise:
         offsets = view_offsets(samples, len(result.covered))
+        if seconds is not None:
+            offsets = smooth_offsets(offsets, seconds)
         result.fusion = fuse(samples, offsets, len(result.covered), result.fusion.modes)
         for record, offset in zip(result.views, offsets):
             record.offset = float(offset)
     return result
+
+
+def capture_times(scene_data: SurveyScene) -> np.ndarray:
+    """Seconds since the first view, from each thermal image's EXIF capture time."""
+    from .harmonise import capture_seconds
+    from .pose_hints import read_pose_hints
+
+    stamps = []
+    for view, _ in scene_data.views:
+        if view.image_path.suffix.lower() not in (".jpg", ".jpeg"):
+            raise InputError("[thermal] harmonise = 'smooth' needs capture times, and this image has no EXIF",
+                             view.image_path)
+        stamp = read_pose_hints(view.image_path).captured_at
+        if not stamp:
+            raise InputError("[thermal] harmonise = 'smooth' needs capture times: no DateTimeOriginal here",
+                             view.image_path)
+        stamps.append(stamp)
+    return capture_seconds(stamps)
 
 
 def calibrate(survey: Survey, result, raw_fused: np.ndarray):

@@ -113,7 +113,7 @@ class Survey:
     intercept: float | None
     air_temperature_c: float | None
     bake: BakeSettings = field(default_factory=BakeSettings)
-    harmonise: str = "none"  # none | offset: per-view offsets against the consensus, removed before fusion
+    harmonise: str = "none"  # none | offset | smooth: per-view offsets (free, or smooth in capture time)
     component_source: str = "materials"
     ifc: Path | None = None
     component_defaults: dict = field(default_factory=dict)  # [components] settings for every component
@@ -219,8 +219,8 @@ def _build(data: dict, path: Path) -> Survey:
         raise InputError(f"[thermal] values must be one of {', '.join(VALUES)}, got {values!r}", path)
     camera = _camera(thermal.get("camera"), pairing, path)
     harmonise = thermal.get("harmonise", "none")
-    if harmonise not in ("none", "offset"):
-        raise InputError(f"[thermal] harmonise must be 'none' or 'offset', got {harmonise!r}", path)
+    if harmonise not in ("none", "offset", "smooth"):
+        raise InputError(f"[thermal] harmonise must be 'none', 'offset' or 'smooth', got {harmonise!r}", path)
     rig = _rig(thermal.get("rig"), pairing, path)
     slope, intercept = radiometry.get("slope"), radiometry.get("intercept")
     if (slope is None) != (intercept is None):

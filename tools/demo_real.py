@@ -90,7 +90,7 @@ def main():
     parser.add_argument("--resolution", type=int, default=1024)
     parser.add_argument("--holdout", type=int, default=8, help="views left out one at a time")
     parser.add_argument("--loo-resolution", type=int, default=512)
-    parser.add_argument("--harmonise", choices=("none", "offset"), default="none",
+    parser.add_argument("--harmonise", choices=("none", "offset", "smooth"), default="none",
                         help="per-view offsets against the consensus (uncooled sensors drift)")
     args = parser.parse_args()
     import bpy
