@@ -15,11 +15,13 @@ from . import (
     set_active_camera,
     solo_projector,
     tag_components,
+    tune_rig,
     write_report,
 )
 
 _modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture, probes,
-            correspondences, components, tag_components, inspect_components, point_profile, write_report)
+            tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
+            write_report)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

@@ -49,6 +49,9 @@ class VIEW3D_PT_thermal_projectors(ThermalPanel, bpy.types.Panel):
         rig.label(text="Pose relative to its RGB camera" if obj.parent else "Pose", icon="OBJECT_ORIGIN")
         rig.prop(obj, "location")
         rig.prop(obj, "rotation_euler")
+        col = rig.column(align=True)
+        col.operator("thermal.apply_rig_to_all", icon="LINKED")
+        col.operator("thermal.write_camera_rig", icon="FILE_TICK")
 
 
 classes = (VIEW3D_PT_thermal_projectors,)

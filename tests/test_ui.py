@@ -259,3 +259,35 @@ def test_correspondences_solve_the_pose_the_rig_and_the_focal_length(blender):
     assert blender.ops.thermal.solve_thermal_rig(write=False) == {"FINISHED"}
     for light in projectors(blender.context.scene):
         assert np.allclose(np.array(light.matrix_world), np.array(light.parent.matrix_world), atol=1e-3)
+
+
+def test_tuned_rig_applies_to_all_projectors_and_is_written_to_the_survey(blender, tmp_path):
+    import tomllib
+
+    from thermal_twin.thermal_addon.scene.correspondences import rig_of
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    _load(blender)
+    survey = tmp_path / "survey.toml"
+    survey.write_text(TINY.read_text())
+    blender.context.scene.thermal.survey_path = str(survey)
+    lights = projectors(blender.context.scene)
+    src = lights[0]
+    src.location.x += 0.05  # tuned by hand against its RGB camera (5 cm)
+    src.rotation_euler.z += np.radians(0.5)
+    blender.context.view_layer.update()
+    blender.context.view_layer.objects.active = src
+    tuned = rig_of(src)
+    assert np.linalg.norm(tuned.translation) == pytest.approx(0.05, abs=1e-4)
+    assert blender.ops.thermal.apply_rig_to_all() == {"FINISHED"}
+    blender.context.view_layer.update()
+    for light in lights[1:]:
+        rig = rig_of(light)
+        assert np.allclose(rig.translation, tuned.translation, atol=1e-5)
+        assert np.allclose(rig.rotation, tuned.rotation, atol=1e-5)
+    assert blender.ops.thermal.write_camera_rig() == {"FINISHED"}
+    data = tomllib.loads(survey.read_text())
+    # Blender keeps matrices in float32: 1e-6 m is that precision, not a tolerance on the rig
+    assert np.allclose(data["thermal"]["rig"]["translation"], tuned.translation, atol=1e-6)
+    assert np.allclose(data["thermal"]["camera"]["params"], src.data.thermal.camera.to_camera().params)
+    assert data["bake"]["resolution"] == tomllib.loads(TINY.read_text())["bake"]["resolution"]  # the rest kept

@@ -57,7 +57,7 @@ def write_thermal_camera(path, camera: Camera):
 def write_rig(path, thermal_from_rgb):
     """[thermal.rig] rotation_wxyz / translation (thermal_from_rgb)."""
     path = Path(path)
-    q = thermal_from_rgb.quaternion_wxyz()
+    q = thermal_from_rgb.quaternion_wxyz
     body = (f"rotation_wxyz = [{', '.join(repr(float(v)) for v in q)}]\n"
             f"translation = [{', '.join(repr(float(v)) for v in thermal_from_rgb.translation)}]\n")
     _write(path, replace_table(path.read_text(encoding="utf-8"), "thermal.rig", body))

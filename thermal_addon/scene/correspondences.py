@@ -82,6 +82,24 @@ def refine_camera(scene, refine_k1: bool = True):
     return result
 
 
+def rig_of(projector):
+    """thermal_from_rgb as the projector sits now against its RGB camera (its parent)."""
+    if projector.parent is None or projector.parent.type != "CAMERA":
+        raise InputError(f"{projector.name!r} has no RGB camera parent: it has no rig")
+    thermal = cam_from_world_of_blender(np.array(projector.matrix_world))
+    return thermal @ cam_from_world_of_blender(np.array(projector.parent.matrix_world)).inverse()
+
+
+def place_by_rig(scene, rig) -> int:
+    """Every projector with an RGB camera parent placed by the rig; returns how many."""
+    moved = 0
+    for p in projectors(scene):
+        if p.parent is not None and p.parent.type == "CAMERA":
+            _set_pose(p, rig @ cam_from_world_of_blender(np.array(p.parent.matrix_world)))
+            moved += 1
+    return moved
+
+
 def solve_rig(scene):
     """thermal_from_rgb from the solved projectors and their RGB cameras (parents); every projector
     with a parent camera is then placed by the rig. Returns the rig."""
@@ -93,7 +111,5 @@ def solve_rig(scene):
     thermal = [cam_from_world_of_blender(np.array(p.matrix_world)) for p in solvable]
     rgb = [cam_from_world_of_blender(np.array(p.parent.matrix_world)) for p in solvable]
     rig = rig_from_poses(thermal, rgb)
-    for p in projectors(scene):
-        if p.parent is not None and p.parent.type == "CAMERA":
-            _set_pose(p, rig @ cam_from_world_of_blender(np.array(p.parent.matrix_world)))
+    place_by_rig(scene, rig)
     return rig
