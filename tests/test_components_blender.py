@@ -77,13 +77,15 @@ def test_assign_selected_faces_in_edit_mode(blender):
     assert (_ids_by_name(scene, obj) == "").all()
 
 
-def _facade_ifc(path, bpy):
-    """An IFC4 of the facade built here with ifcopenshell's API: one element per OBJ group."""
+def _facade_ifc(path, bpy, mesh=FACADE / "mesh.obj"):
+    """An IFC4 of a sample mesh built here with ifcopenshell's API: one element per OBJ group."""
     import ifcopenshell.api
 
     from thermal_twin.thermal_addon.scene.mesh_arrays import world_triangles
+    from thermal_twin.thermal_addon.scene.mesh_import import import_mesh
 
-    classes = {"wall": "IfcWall", "door": "IfcDoor", "roof": "IfcRoof", "balcony": "IfcSlab", "ground": "IfcSlab"}
+    classes = {"wall": "IfcWall", "door": "IfcDoor", "roof": "IfcRoof", "balcony": "IfcSlab", "ground": "IfcSlab",
+               "cube": "IfcBuildingElementProxy"}
     run = ifcopenshell.api.run
     model = run("project.create_file", version="IFC4")
     project = run("root.create_entity", model, ifc_class="IfcProject", name="Facade")
@@ -94,7 +96,7 @@ def _facade_ifc(path, bpy):
     site = run("root.create_entity", model, ifc_class="IfcSite", name="Site")
     run("aggregate.assign_object", model, products=[site], relating_object=project)
     guids = {}
-    for obj in _facade_mesh(bpy, split=True):
+    for obj in import_mesh(mesh, split=True):
         name = obj.name.split(".")[0]
         verts, tris = world_triangles(obj)
         el = run("root.create_entity", model, ifc_class=classes.get(name, "IfcWindow"), name=name)
@@ -306,3 +308,21 @@ def test_report_and_export_commands_on_a_baked_twin(blender, tiny_twin, tmp_path
     assert main(["export", str(out), "--format", "csv", "--out", str(tmp_path / "x.csv")]) == 0
     assert main(["report", str(tmp_path)]) == 2
     assert main(["export", str(tmp_path), "--format", "csv", "--out", str(tmp_path / "y.csv")]) == 2
+
+
+def test_survey_components_from_ifc_end_to_end(blender, tmp_path):
+    """[components] source = "ifc": the bake tags the mesh from the IFC, the statistics are per
+    element, and inspection.ifc is the source file with Pset_ThermalInspection on each element."""
+    from thermal_twin.thermal_addon.ifc import read_psets
+
+    guids = _facade_ifc(tmp_path / "tiny.ifc", blender, TINY / "mesh.obj")
+    survey = _tiny_survey(tmp_path, f'\n[components]\nsource = "ifc"\nifc = "{(tmp_path / "tiny.ifc").as_posix()}"\n')
+    assert _bake_cli(survey, tmp_path / "out") == 0
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["files"]["inspection.ifc"].startswith("copy of tiny.ifc")
+    assert {c["name"] for c in report["component_table"]} == set(guids)
+    assert {c["ifc_guid"] for c in report["component_table"]} == set(guids.values())
+    psets = read_psets(tmp_path / "out" / "inspection.ifc")
+    assert set(psets) == set(guids.values())
+    for name, values in psets.values():
+        assert values["MeanTemperature"] == pytest.approx(report["components"][name]["mean_c"])
