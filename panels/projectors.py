@@ -37,6 +37,8 @@ class VIEW3D_PT_thermal_projectors(ThermalPanel, bpy.types.Panel):
         box = layout.box()
         box.label(text=obj.name, icon="LIGHT_SPOT")
         box.prop(props, "opacity")
+        if props.offset:
+            box.label(text=f"Harmonisation offset {props.offset:+.3f} (removed before fusion)", icon="MOD_OFFSET")
         cam = props.camera
         box.prop(cam, "model")
         row = box.row(align=True)

@@ -153,6 +153,10 @@ def test_harmonisation_recovers_view_drift(blender, tmp_path):
         errors[mode] = float(np.mean((t - ref["truth"])[inner]))
         if mode == "offset":
             offsets = {r.name: r.offset for r in result.views}
+            from thermal_twin.thermal_addon.scene.projectors import projectors
+
+            for proj in projectors(bpy.context.scene):  # each projector carries its offset (the panel shows it)
+                assert proj.data.thermal.offset == pytest.approx(offsets[proj.name.removeprefix("Projector ")])
     base = np.median([offsets[n] for n in offsets if n not in drift])
     assert offsets["view_03"] - base == pytest.approx(1.0, abs=0.05)
     assert offsets["view_06"] - base == pytest.approx(-0.5, abs=0.05)

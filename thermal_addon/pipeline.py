@@ -185,8 +185,9 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
         if seconds is not None:
             offsets = smooth_offsets(offsets, seconds)
         result.fusion = fuse(samples, offsets, len(result.covered), result.fusion.modes)
-        for record, offset in zip(result.views, offsets):
+        for record, (_, proj), offset in zip(result.views, scene_data.views, offsets):
             record.offset = float(offset)
+            proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
     return result
 
 

@@ -253,6 +253,9 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
     is_projector: BoolProperty(name="Thermal Projector", default=False)
     camera: PointerProperty(type=ThermalCameraModel)
     image: PointerProperty(type=bpy.types.Image, name="Thermal Image")
+    offset: FloatProperty(name="Harmonisation Offset", default=0.0, precision=3,
+                          description="Offset estimated against the other views and removed from this view's "
+                                      "values before fusion (survey units; [thermal] harmonise)")
     opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0, update=_on_opacity_edited,
                            description="Strength of this projector in the rendered viewport")
 
