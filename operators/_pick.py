@@ -14,3 +14,16 @@ def surface_under_mouse(context, event):
     direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, coord)
     hit, location, *_ = context.scene.ray_cast(context.evaluated_depsgraph_get(), origin, direction)
     return True, (location if hit else None)
+
+
+def take_mouse_location(operator, context, event) -> bool:
+    """Set operator.location to the surface under the mouse; False (with an ERROR report) when the
+    operator was started in a viewport with nothing under the mouse. Outside a viewport the
+    operator keeps the location it was given."""
+    in_viewport, location = surface_under_mouse(context, event)
+    if in_viewport and location is None:
+        operator.report({"ERROR"}, "No surface under the mouse")
+        return False
+    if location is not None:
+        operator.location = location
+    return True

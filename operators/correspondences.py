@@ -5,7 +5,7 @@ import bpy
 from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
 
 from ..thermal_addon.scene.active import active_projector
-from ._pick import surface_under_mouse
+from ._pick import take_mouse_location
 from ._report import run_reporting
 
 
@@ -36,12 +36,8 @@ class THERMAL_OT_add_correspondence_point(bpy.types.Operator):
         return active_projector(context) is not None or bool(context.scene.thermal.correspondences)
 
     def invoke(self, context, event):
-        in_viewport, location = surface_under_mouse(context, event)
-        if in_viewport and location is None:
-            self.report({"ERROR"}, "No surface under the mouse")
+        if not take_mouse_location(self, context, event):
             return {"CANCELLED"}
-        if location is not None:
-            self.location = location
         return self.execute(context)
 
     def execute(self, context):

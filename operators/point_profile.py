@@ -4,7 +4,7 @@ import bpy
 from bpy.props import FloatVectorProperty
 
 from ..thermal_addon.scene.active import active_mesh
-from ._pick import surface_under_mouse
+from ._pick import take_mouse_location
 from ._report import run_reporting
 
 
@@ -24,12 +24,8 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
         return active_mesh(context) is not None
 
     def invoke(self, context, event):
-        in_viewport, location = surface_under_mouse(context, event)
-        if in_viewport and location is None:
-            self.report({"ERROR"}, "No surface under the mouse")
+        if not take_mouse_location(self, context, event):
             return {"CANCELLED"}
-        if location is not None:
-            self.location = location
         return self.execute(context)
 
     def execute(self, context):

@@ -4,7 +4,7 @@ import bpy
 from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 
 from ..thermal_addon.scene.active import active_mesh
-from ._pick import surface_under_mouse
+from ._pick import take_mouse_location
 from ._report import run_reporting
 
 
@@ -19,12 +19,8 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
     temperature_c: FloatProperty(name="Temperature (C)", default=20.0, description="What the contact probe read")
 
     def invoke(self, context, event):
-        in_viewport, location = surface_under_mouse(context, event)
-        if in_viewport and location is None:
-            self.report({"ERROR"}, "No surface under the mouse")
+        if not take_mouse_location(self, context, event):
             return {"CANCELLED"}
-        if location is not None:
-            self.location = location
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):

@@ -2,6 +2,7 @@ import json
 
 import bpy
 
+from ..thermal_addon.scene.active import active_mesh
 from ._base import ThermalPanel
 
 
@@ -47,8 +48,7 @@ class VIEW3D_PT_thermal_components(ThermalPanel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return (obj is not None and obj.type == "MESH") or len(context.scene.thermal.components) > 0
+        return active_mesh(context) is not None or len(context.scene.thermal.components) > 0
 
     def draw(self, context):
         layout = self.layout

@@ -40,6 +40,19 @@ def dataset(*parts) -> Path:
     return path
 
 
+def tiny_survey_copy(folder: Path, extra: str = "", top: str = "", thermal: str = "") -> Path:
+    """The tiny pinhole survey (degrees C) written into `folder` with its paths made absolute, plus
+    TOML: `top` before every table, `thermal` inside [thermal], `extra` at the end."""
+    tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
+    text = (tiny / "survey.toml").read_text()
+    for key, rel in (("colmap", "colmap/sparse/0"), ("mesh", "mesh.obj"), ("images", "thermal")):
+        text = text.replace(f'{key} = "{rel}"', f'{key} = "{(tiny / rel).as_posix()}"')
+    text = text.replace("[thermal]\n", "[thermal]\n" + thermal)
+    survey = folder / "survey.toml"
+    survey.write_text(top + text + extra)
+    return survey
+
+
 @pytest.fixture(scope="session")
 def addon():
     """The whole extension (operators and panels too) registered in-process."""

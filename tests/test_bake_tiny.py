@@ -3,7 +3,7 @@ conventions together (nearest lookup: each texel must read the index of the pixe
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, tiny_survey_copy
 
 from sample_scenes.reference import near_edge, reference_view, texel_truth
 from sample_scenes.tiny import generate as tiny
@@ -166,10 +166,6 @@ def test_harmonisation_recovers_view_drift(blender, tmp_path):
 def test_smooth_harmonisation_needs_capture_times(blender, tmp_path):
     from thermal_twin.thermal_addon.cli import main
 
-    survey = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
-    text = survey.read_text().replace("[thermal]\n", '[thermal]\nharmonise = "smooth"\n')
-    for key, rel in (("colmap", "colmap/sparse/0"), ("mesh", "mesh.obj"), ("images", "thermal")):
-        text = text.replace(f'{key} = "{rel}"', f'{key} = "{(survey.parent / rel).as_posix()}"')
-    (tmp_path / "s.toml").write_text(text)
-    assert main(["bake", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out"), "--resolution", "64"]) == 2
+    survey = tiny_survey_copy(tmp_path, thermal='harmonise = "smooth"\n')
+    assert main(["bake", str(survey), "--out", str(tmp_path / "out"), "--resolution", "64"]) == 2
     assert not (tmp_path / "out" / "temperature.exr").exists()

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, tiny_survey_copy
 
 pytestmark = pytest.mark.blender
 FACADE = ROOT / "sample_scenes" / "facade"
@@ -139,14 +139,6 @@ def test_ifc_import_refuses_a_broken_file(blender, tmp_path):
     assert set(blender.data.objects) == before and not blender.context.scene.thermal.components
 
 
-def _tiny_survey(tmp_path, extra="", top=""):
-    """The tiny pinhole survey (degrees C) copied beside its data with extra TOML appended."""
-    survey = tmp_path / "survey.toml"
-    text = (TINY / "survey.toml").read_text()
-    for key, rel in (("colmap", "colmap/sparse/0"), ("mesh", "mesh.obj"), ("images", "thermal")):
-        text = text.replace(f'{key} = "{rel}"', f'{key} = "{(TINY / rel).as_posix()}"')
-    survey.write_text(top + text + extra)
-    return survey
 
 
 def _bake_cli(survey, out, *flags):
@@ -159,7 +151,7 @@ def test_emissivity_is_applied_per_component(blender, tmp_path):
     from thermal_twin.thermal_addon.outputs import read_exr
     from thermal_twin.thermal_addon.radiometry import emissivity_correct
 
-    survey = _tiny_survey(tmp_path, '\n[components]\nemissivity = 0.9\nreflected_c = -10.0\n'
+    survey = tiny_survey_copy(tmp_path, '\n[components]\nemissivity = 0.9\nreflected_c = -10.0\n'
                                     '[components.ground]\nemissivity = 1.0\n')
     assert _bake_cli(survey, tmp_path / "out") == 0
     report = json.loads((tmp_path / "out" / "report.json").read_text())
@@ -177,7 +169,7 @@ def test_emissivity_is_applied_per_component(blender, tmp_path):
 def test_unknown_component_table_in_the_survey_names_it(blender, tmp_path):
     from thermal_twin.thermal_addon.cli import main
 
-    survey = _tiny_survey(tmp_path, '\n[components.chimney]\nemissivity = 0.9\n')
+    survey = tiny_survey_copy(tmp_path, '\n[components.chimney]\nemissivity = 0.9\n')
     assert main(["bake", str(survey), "--out", str(tmp_path / "out")]) == 2
     assert not (tmp_path / "out").exists()
 
@@ -186,7 +178,7 @@ def test_unknown_component_table_in_the_survey_names_it(blender, tmp_path):
 def tiny_twin(addon, tmp_path_factory):
     """The tiny survey baked by the CLI (with a survey date)."""
     tmp = tmp_path_factory.mktemp("tiny_twin")
-    survey = _tiny_survey(tmp, top='date = "2026-11-30"\n')
+    survey = tiny_survey_copy(tmp, top='date = "2026-11-30"\n')
     assert _bake_cli(survey, tmp / "out") == 0
     return survey, tmp / "out"
 
@@ -316,7 +308,8 @@ def test_survey_components_from_ifc_end_to_end(blender, tmp_path):
     from thermal_twin.thermal_addon.ifc import read_psets
 
     guids = _facade_ifc(tmp_path / "tiny.ifc", blender, TINY / "mesh.obj")
-    survey = _tiny_survey(tmp_path, f'\n[components]\nsource = "ifc"\nifc = "{(tmp_path / "tiny.ifc").as_posix()}"\n')
+    ifc = (tmp_path / "tiny.ifc").as_posix()
+    survey = tiny_survey_copy(tmp_path, f'\n[components]\nsource = "ifc"\nifc = "{ifc}"\n')
     assert _bake_cli(survey, tmp_path / "out") == 0
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["files"]["inspection.ifc"].startswith("copy of tiny.ifc")

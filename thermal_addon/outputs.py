@@ -120,3 +120,12 @@ def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C")
         cv2.putText(out, f"{value:.1f} {unit}", (w + 14 + bar_w, y + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
                     cv2.LINE_AA)
     return out
+
+
+def display_range(values: np.ndarray) -> tuple[float, float]:
+    """2nd to 98th percentile of the finite values: the default false-colour range."""
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return 0.0, 1.0
+    lo, hi = np.percentile(finite, [2, 98])
+    return float(lo), float(hi if hi > lo else lo + 1.0)

@@ -16,6 +16,7 @@ import numpy as np
 
 from .colmap_io import read_model
 from .errors import InputError
+from .outputs import display_range
 from .survey import Survey, load_survey
 from .thermal_images import read_thermal
 from .views import pair_views
@@ -228,8 +229,10 @@ def calibrate(survey: Survey, result, raw_fused: np.ndarray):
     return raw_fused, {"source": "none: raw values, no calibration", "unit": "raw"}
 
 
-def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
-    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend."""
+def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=None, started=None):
+    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend.
+
+    extra: more report keys; started: perf_counter() at the start of the run (for timings.wall_s)."""
     import bpy
 
     from . import outputs
@@ -276,6 +279,9 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str):
         **survey_date(survey.date),
     }
     report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
+    report.update(extra or {})
+    if started is not None:
+        report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
     _pack_and_save(out / "thermal_twin.blend")
     return report
@@ -299,26 +305,10 @@ def inspect_result(scene_data: SurveyScene, result, apparent, counts, units):
     """Emissivity, statistics and anomalies of a bake; anomalies also go to the scene (list, markers)."""
     import bpy
 
-    from .inspection import inspect
-    from .scene.anomaly_markers import show_anomalies
-    from .scene.components import records
-    from .scene.mesh_arrays import component_areas
+    from .scene.inspect_scene import inspect_texels
 
-    scene = bpy.context.scene
-    found = inspect(result.resolution, result.covered, result.positions, result.component, apparent, counts,
-                    records(scene), scene.thermal.boundary_margin, scene.thermal.min_anomaly_area, units,
-                    component_areas(scene_data.target), scene.thermal.extremes_min_views)
-    show_anomalies(scene, found.anomalies)
-    return found
-
-
-def display_range(values: np.ndarray) -> tuple[float, float]:
-    """2nd to 98th percentile of the finite values: the default false-colour range."""
-    finite = values[np.isfinite(values)]
-    if not finite.size:
-        return 0.0, 1.0
-    lo, hi = np.percentile(finite, [2, 98])
-    return float(lo), float(hi if hi > lo else lo + 1.0)
+    return inspect_texels(bpy.context.scene, scene_data.target, result.resolution, result.covered, result.positions,
+                          result.component, apparent, counts, units)
 
 
 def show_result(target, result, value_texture, counts, uv_name):
@@ -415,18 +405,10 @@ def run_bake(args, require_cached: bool = False) -> dict:
         print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
 
     result = bake_survey(scene_data, progress=progress, cache=cache)
+    extra = {"out": str(out)} if cache is None else {"out": str(out), "cache": cache.summary()}
     if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs
-        return {"out": str(out), "cache": {"folder": str(cache.folder), "views_from_cache": cache.hits,
-                                           "views_baked": cache.stored}}
-    report = write_outputs(out, scene_data, result, survey.bake.fusion)
-    report["out"] = str(out)
-    report["timings"]["wall_s"] = time.perf_counter() - t0
-    if cache is not None:
-        report["cache"] = {"folder": str(cache.folder), "views_from_cache": cache.hits, "views_baked": cache.stored}
-        from .outputs import write_json
-
-        write_json(out / "report.json", report)
-    return report
+        return extra
+    return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
 
 
 def run_fuse(args) -> dict:

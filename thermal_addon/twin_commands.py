@@ -53,6 +53,7 @@ def run_report(args) -> dict:
 def run_export(args) -> dict:
     from .report import write_components_csv
     from .scene.deliverables import write_inspection_ifc
+    from .scene.inspect_scene import temperature_image
     from .scene.surface_sampling import image_values
     from .scene.viewer_export import export_false_colour_glb
 
@@ -66,11 +67,10 @@ def run_export(args) -> dict:
     if args.format == "csv":
         write_components_csv(out, report)
         return {"out": str(out), "format": "csv"}
-    import bpy
 
     scene, target = open_twin(args.twin)
     if args.format == "glb":
-        image = bpy.data.images.get("Thermal Temperature C") or bpy.data.images.get("Thermal Temperature")
+        image = temperature_image()
         if image is None:
             raise InputError("the twin has no temperature texture", Path(args.twin) / "thermal_twin.blend")
         vmin, vmax = report.get("value_range_2_98", (0.0, 1.0))

@@ -67,6 +67,9 @@ class ViewCache:
         self.hits = 0
         self.stored = 0
 
+    def summary(self) -> dict:
+        return {"folder": str(self.folder), "views_from_cache": self.hits, "views_baked": self.stored}
+
     def prepare(self, covered: np.ndarray):
         """Make the folder, drop leftovers of killed writers, record the manifest (checked: a cache
         of another texel layout is an error, never silently mixed in)."""

@@ -24,6 +24,7 @@ from ..components import ATTRIBUTE
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
+from .materials import emit, node_material
 from .projectors import is_review, projectors, set_display
 from .selection import select_only, selected_objects
 
@@ -207,11 +208,8 @@ def select_device(device: str) -> str:
 
 
 def bake_material():
-    mat = bpy.data.materials.new(BAKE_MATERIAL)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
+    mat = node_material(BAKE_MATERIAL)
     nodes = mat.node_tree.nodes
-    nodes.clear()
     diffuse = nodes.new("ShaderNodeBsdfDiffuse")
     diffuse.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
     out = nodes.new("ShaderNodeOutputMaterial")
@@ -284,20 +282,13 @@ def _component_of_texels(target, image, covered, created):
     (Cycles reads integer face attributes exactly); 0 (untagged) when the mesh has none."""
     if ATTRIBUTE not in target.data.attributes:
         return np.zeros(len(covered), np.int32)
-    mat = bpy.data.materials.new("Thermal Component Ids")
+    mat = node_material("Thermal Component Ids")
     created.append(mat)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
     nodes = mat.node_tree.nodes
-    nodes.clear()
     attr = nodes.new("ShaderNodeAttribute")
     attr.attribute_type = "GEOMETRY"
     attr.attribute_name = ATTRIBUTE
-    emission = nodes.new("ShaderNodeEmission")
-    emission.inputs["Strength"].default_value = 1.0
-    out = nodes.new("ShaderNodeOutputMaterial")
-    mat.node_tree.links.new(attr.outputs["Fac"], emission.inputs["Color"])
-    mat.node_tree.links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    emit(mat, attr.outputs["Fac"]).inputs["Strength"].default_value = 1.0
     tex = nodes.new("ShaderNodeTexImage")
     tex.image = image
     nodes.active = tex

@@ -204,8 +204,7 @@ def records(scene, air_temperature_c: float | None = None) -> list[Component]:
 
 def store_settings(row, component: Component):
     """A record's settings (from the survey) into a table row."""
-    row.type = component.type if component.type in ("wall", "window", "door", "roof", "balcony", "ground") \
-        else "other"
+    row.type = component.type  # validated against TYPES (the row's enum items)
     row.emissivity = component.emissivity
     row.use_reflected = component.reflected_c is not None
     if component.reflected_c is not None:

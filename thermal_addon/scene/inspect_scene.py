@@ -22,12 +22,32 @@ def summary(statistics: dict) -> dict:
     return {name: {k: v for k, v in st.items() if k != "histogram"} for name, st in statistics.items()}
 
 
-def inspect_scene(scene, target):
-    """Bake the target's texel geometry, then statistics and anomalies of the temperature texture
-    (degrees C when the radiometric line was applied, else the raw values).
+def temperature_image():
+    """The temperature texture of the scene: degrees C when the radiometric line was applied, else
+    what the bake wrote (None before any bake)."""
+    return bpy.data.images.get(CELSIUS_IMAGE) or bpy.data.images.get(RAW_IMAGE)
 
-    Returns (Inspection, TexelGeometry, the temperature image used)."""
-    image = bpy.data.images.get(CELSIUS_IMAGE) or bpy.data.images.get(RAW_IMAGE)
+
+def image_units(image) -> str:
+    return image.get("thermal_units", "C" if image.name == CELSIUS_IMAGE else "raw")
+
+
+def inspect_texels(scene, target, resolution, covered, positions, component, values, counts, units):
+    """Emissivity, statistics and anomalies with the scene's component table and settings; the
+    anomalies go to the scene (list and markers)."""
+    settings = scene.thermal
+    found = inspect(resolution, covered, positions, component, values, counts, records(scene),
+                    settings.boundary_margin, settings.min_anomaly_area, units, component_areas(target),
+                    settings.extremes_min_views)
+    show_anomalies(scene, found.anomalies)
+    return found
+
+
+def inspect_scene(scene, target):
+    """Bake the target's texel geometry, then statistics and anomalies of the temperature texture.
+
+    Returns (Inspection, TexelGeometry, the temperature image used, its units)."""
+    image = temperature_image()
     counts_image = bpy.data.images.get(VIEWS_IMAGE)
     if image is None or counts_image is None:
         missing = RAW_IMAGE if image is None else VIEWS_IMAGE
@@ -40,11 +60,8 @@ def inspect_scene(scene, target):
     geometry = bake_texel_geometry(scene, target, res, scene.thermal.device)
     values = image_values(image).reshape(-1)[geometry.covered]
     counts = image_values(counts_image).reshape(-1)[geometry.covered]
-    units = image.get("thermal_units", "C" if image.name == CELSIUS_IMAGE else "raw")
-    settings = scene.thermal
-    found = inspect(res, geometry.covered, geometry.positions, geometry.component, values, counts, records(scene),
-                    settings.boundary_margin, settings.min_anomaly_area, units, component_areas(target),
-                    settings.extremes_min_views)
-    show_anomalies(scene, found.anomalies)
-    settings.statistics_json = json.dumps(summary(found.statistics))
-    return found, geometry, image
+    units = image_units(image)
+    found = inspect_texels(scene, target, res, geometry.covered, geometry.positions, geometry.component, values,
+                           counts, units)
+    scene.thermal.statistics_json = json.dumps(summary(found.statistics))
+    return found, geometry, image, units

@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from .false_colour import false_colour_ramp
+from .materials import emit, node_material, uv_texture
 
 REVIEW_MATERIAL = "Thermal Review"
 REVIEW_MODIFIER = "Thermal Review"
@@ -49,24 +50,12 @@ def float_image(name, blender_rows: np.ndarray, txn=None):
 
 
 def review_material(image, vmin, vmax, uv_name):
-    mat = bpy.data.materials.get(REVIEW_MATERIAL) or bpy.data.materials.new(REVIEW_MATERIAL)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    nodes.clear()
-    uv = nodes.new("ShaderNodeUVMap")
-    uv.uv_map = uv_name
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    tex.interpolation = "Closest"
-    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    mat = node_material(REVIEW_MATERIAL, reuse=True)
+    tex = uv_texture(mat, image, uv_name)
     remap, ramp = false_colour_ramp(mat.node_tree, tex.outputs["Color"], "Range")
     remap.inputs["From Min"].default_value = vmin
     remap.inputs["From Max"].default_value = vmax
-    emission = nodes.new("ShaderNodeEmission")
-    links.new(ramp.outputs["Color"], emission.inputs["Color"])
-    out = nodes.new("ShaderNodeOutputMaterial")
-    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    emit(mat, ramp.outputs["Color"])
     mat["thermal_range"] = (float(vmin), float(vmax))
     return mat
 

@@ -34,15 +34,13 @@ def write_scene_report(scene, target, out) -> dict:
     if out.exists() and not out.is_dir():
         raise InputError("not a folder", out)
     t0 = time.perf_counter()
-    found, geometry, image = inspect_scene(scene, target)
+    found, geometry, image, units = inspect_scene(scene, target)
     res = image.size[0]
     temp = np.full(res * res, np.nan, np.float32)
     temp[geometry.covered] = found.temperature
     temp_img = temp.reshape(res, res)
     views_img = image_values(bpy.data.images[VIEWS_IMAGE])
-    finite = temp_img[np.isfinite(temp_img)]
-    vmin, vmax = (np.percentile(finite, [2, 98]) if finite.size else (0.0, 1.0))
-    units = image.get("thermal_units", "C" if image.name.endswith(" C") else "raw")
+    vmin, vmax = outputs.display_range(temp_img)
     out.mkdir(parents=True, exist_ok=True)
     outputs.write_exr(out / "temperature.exr", temp_img)
     outputs.write_exr(out / "views.exr", views_img)

@@ -12,6 +12,7 @@ import bpy
 import numpy as np
 
 from ..outputs import atomic_path, false_colour
+from .materials import emit, node_material, uv_texture
 from .selection import select_only, selected_objects
 
 
@@ -30,22 +31,9 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
         image.pixels.foreach_set(rgba.ravel())
         image.file_format = "PNG"
         image.pack()
-        mat = bpy.data.materials.new("Thermal False Colour")
+        mat = node_material("Thermal False Colour")
         made.append(mat)
-        if bpy.app.version < (5, 0, 0):
-            mat.use_nodes = True
-        nodes, links = mat.node_tree.nodes, mat.node_tree.links
-        nodes.clear()
-        tex = nodes.new("ShaderNodeTexImage")
-        tex.image = image
-        tex.interpolation = "Closest"  # texel values, not blends of neighbours
-        uv = nodes.new("ShaderNodeUVMap")
-        uv.uv_map = uv_name
-        emit = nodes.new("ShaderNodeEmission")
-        out = nodes.new("ShaderNodeOutputMaterial")
-        links.new(uv.outputs["UV"], tex.inputs["Vector"])
-        links.new(tex.outputs["Color"], emit.inputs["Color"])
-        links.new(emit.outputs["Emission"], out.inputs["Surface"])
+        emit(mat, uv_texture(mat, image, uv_name).outputs["Color"])
         mesh = target.data.copy()
         made.append(mesh)
         mesh.materials.clear()
