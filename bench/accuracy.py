@@ -16,6 +16,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 
 
 def castle():
@@ -23,8 +24,8 @@ def castle():
     from bpy_extras.object_utils import world_to_camera_view
     from mathutils import Vector
 
-    from thermal_addon.scene.camera_objects import activate_camera
-    from thermal_addon.scene.colmap_import import import_colmap
+    from thermal_twin.thermal_addon.scene.camera_objects import activate_camera
+    from thermal_twin.thermal_addon.scene.colmap_import import import_colmap
 
     path = ROOT.parent / "shared" / "datasets" / "colmap_sceaux_castle" / "bin"
     import bpy
@@ -56,8 +57,8 @@ def tiny_pixel_id():
 
     from sample_scenes.reference import reference_view, texel_truth
     from sample_scenes.tiny import generate as tiny
-    from thermal_addon import pipeline
-    from thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.app import bake_run, survey_scene
+    from thermal_twin.thermal_addon.survey import load_survey
 
     for variant in ("pinhole", "fisheye"):
         survey = load_survey(ROOT / "sample_scenes" / "tiny" / variant / "survey_pixel_id.toml")
@@ -67,8 +68,8 @@ def tiny_pixel_id():
         def keep(view, seen, idx, value, weight, store=per_view):
             store[view.name] = (idx, value)
 
-        sd = pipeline.build_scene(survey, progress=None)
-        result = pipeline.bake_survey(sd, on_view=keep)
+        sd = survey_scene.build_scene(survey, progress=None)
+        result = bake_run.bake_survey(sd, on_view=keep)
         ref = texel_truth(tiny, survey.bake.resolution)
         exact = total = 0
         for view, _ in sd.views:
@@ -87,8 +88,8 @@ def facade(resolution):
 
     from sample_scenes.facade import generate as fg
     from sample_scenes.reference import texel_truth
-    from thermal_addon import pipeline
-    from thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.app import bake_run, survey_scene
+    from thermal_twin.thermal_addon.survey import load_survey
 
     truth = texel_truth(fg, resolution)
     region = np.zeros(truth["on"].shape, bool)
@@ -100,7 +101,7 @@ def facade(resolution):
     for label, survey_file in (("noise-free", "survey_clean.toml"), ("noisy", "survey_known_line.toml")):
         survey = load_survey(ROOT / "sample_scenes" / "facade" / survey_file).with_bake(resolution=resolution)
         bpy.ops.wm.read_homefile(use_empty=True)
-        result = pipeline.bake_survey(pipeline.build_scene(survey, progress=None))
+        result = bake_run.bake_survey(survey_scene.build_scene(survey, progress=None))
         print(f"facade {label}, {resolution}^2:  mode      RMSE int>=3  p99 int>=3  RMSE all seen  "
               "max err in reflections")
         for mode in ("mean", "weighted", "median", "min", "max"):
@@ -120,7 +121,7 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--resolution", type=int, default=1024)
     args = parser.parse_args()
-    from thermal_addon.scene.registration import ensure_registered
+    from thermal_twin.thermal_addon.scene.registration import ensure_registered
 
     ensure_registered()
     castle()

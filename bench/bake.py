@@ -25,16 +25,18 @@ SURVEY = ROOT / "sample_scenes" / "facade" / "survey_known_line.toml"
 TIMING = r"""
 import json, sys, time
 sys.path.insert(0, {root!r})
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 import bpy, numpy as np
-from thermal_addon import pipeline
-from thermal_addon.survey import load_survey
-from thermal_addon.scene import bake as B
+from thermal_twin.thermal_addon.app import bake_run, survey_scene
+from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.scene import bake as B
+from thermal_twin.thermal_addon.views import parse_shard
 survey = load_survey({survey!r}).with_bake(resolution={res})
 bpy.ops.wm.read_homefile(use_empty=True)
 t = time.perf_counter()
-sd = pipeline.build_scene(survey, pipeline.parse_shard("0:{views}", 999), progress=None)
+sd = survey_scene.build_scene(survey, parse_shard("0:{views}", 999), progress=None)
 build_s = time.perf_counter() - t
-result = pipeline.bake_survey(sd)
+result = bake_run.bake_survey(sd)
 tm = result.timings
 # the floor: a plain diffuse bake of the same object, same resolution, one ordinary point light
 scene = bpy.context.scene
@@ -61,13 +63,15 @@ print(json.dumps({{"views": len(result.views), "build_s": build_s, "timings": tm
 MEMORY = r"""
 import json, resource, sys
 sys.path.insert(0, {root!r})
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 import bpy
-from thermal_addon import pipeline
-from thermal_addon.survey import load_survey
-from thermal_addon.scene.bake import BakeSettings, bake_views
+from thermal_twin.thermal_addon.app import bake_run, survey_scene
+from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.scene.bake import bake_views
+from thermal_twin.thermal_addon.survey import BakeSettings
 survey = load_survey({survey!r}).with_bake(resolution={res})
 bpy.ops.wm.read_homefile(use_empty=True)
-sd = pipeline.build_scene(survey, progress=None)
+sd = survey_scene.build_scene(survey, progress=None)
 views = [sd.views[i % len(sd.views)] for i in range({views})]
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 result = bake_views(bpy.context.scene, sd.target, views, BakeSettings(resolution={res}))

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STAGE = r"""
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 path, stage = {path!r}, {stage!r}
 t = time.perf_counter()
 if stage == "pycolmap":
@@ -27,14 +28,14 @@ if stage == "pycolmap":
     rec = pycolmap.Reconstruction(path)
     n = rec.num_points3D()
 elif stage == "library":
-    from thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.colmap_io import read_model
     t = time.perf_counter()
     n = len(read_model(path).points)
 else:
     import bpy
-    from thermal_addon.scene import registration
+    from thermal_twin.thermal_addon.scene import registration
     registration.ensure_registered()
-    from thermal_addon.scene.colmap_import import import_colmap
+    from thermal_twin.thermal_addon.scene.colmap_import import import_colmap
     bpy.ops.wm.read_homefile(use_empty=True)
     t = time.perf_counter()
     n = len(import_colmap(path).cameras)

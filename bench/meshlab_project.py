@@ -26,13 +26,15 @@ import numpy as np
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
+
 T_MIN, T_MAX = 6.0, 24.0  # the facade spans 8..22 C; the margin keeps noise from clipping
 
 
 def undistorted_8bit(camera, raw, slope, intercept):
     import cv2
 
-    from thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.cameras import Camera
 
     fx, fy = camera.focal
     cx, cy = camera.principal_point

@@ -22,16 +22,17 @@ SURVEY = ROOT / "sample_scenes" / "facade" / "survey_known_line.toml"
 CELL = r"""
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 import bpy
-from thermal_addon import pipeline
-from thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.app import bake_run, survey_scene
+from thermal_twin.thermal_addon.survey import load_survey
 survey = load_survey({survey!r}).with_bake(resolution={res}, fusion="mean")
 bpy.ops.wm.read_homefile(use_empty=True)
-sd = pipeline.build_scene(survey, None, progress=None)
+sd = survey_scene.build_scene(survey, None, progress=None)
 views = sd.views
 sd.views = [views[k % len(views)] for k in range({views})]
 t = time.perf_counter()
-result = pipeline.bake_survey(sd)
+result = bake_run.bake_survey(sd)
 print(json.dumps({{"bake_s": time.perf_counter() - t, "per_view_s": result.timings["bake_s"] / {views},
                    "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
 """

@@ -1,4 +1,6 @@
-"""Operators: one file each, thin (read properties, call the library, report)."""
+"""Operators, thin (read properties, call the library, report): one module per job, holding that
+job's operators (probes.py: add, remove, fit, apply, write the radiometric line). Helpers start
+with an underscore: _run_job (library errors become ERROR reports), _pick (what is under the mouse)."""
 
 import bpy
 

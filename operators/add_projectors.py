@@ -1,6 +1,6 @@
 import bpy
 
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_add_projectors(bpy.types.Operator):
@@ -15,7 +15,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         return bool(context.scene.thermal.survey_path)
 
     def execute(self, context):
-        from ..thermal_addon import pipeline
+        from ..thermal_addon.app import survey_scene
         from ..thermal_addon.scene.projectors import set_display
         from ..thermal_addon.survey import load_survey
 
@@ -23,7 +23,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
 
         def job():
             survey = load_survey(bpy.path.abspath(settings.survey_path))
-            data = pipeline.load_survey_scene(survey)
+            data = survey_scene.load_survey_scene(survey)
             # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
             b = survey.bake
             settings.resolution, settings.fusion = b.resolution, b.fusion
@@ -35,7 +35,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
             settings.last_result = f"{len(data.views)} projectors on {data.target.name}"
             return f"Added {len(data.views)} thermal projectors for {survey.name}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_add_projectors,)

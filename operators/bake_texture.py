@@ -3,7 +3,7 @@
 import bpy
 
 from ..thermal_addon.scene.active import active_mesh
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_bake_texture(bpy.types.Operator):
@@ -24,22 +24,23 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         return idle and active_mesh(context) is not None and bool(projectors(context.scene))
 
     def _start(self, context):
-        from ..thermal_addon import pipeline
-        from ..thermal_addon.scene.bake import BakeSettings, iter_bake_views
+        from ..thermal_addon.scene.bake import iter_bake_views
+        from ..thermal_addon.scene.projectors import views_from_projectors
+        from ..thermal_addon.survey import BakeSettings
 
         s = context.scene.thermal
         settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg,
-                                min_views=s.min_views, device=s.device)
-        self._views = pipeline.views_from_projectors(context.scene)
+                                min_views=s.min_views, device=s.device).validated("Bake panel:")
+        self._views = views_from_projectors(context.scene)
         self._target_name = active_mesh(context).name
         self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings)
 
     def _finish(self, context, result):
-        from ..thermal_addon import pipeline
+        from ..thermal_addon.scene.bake_result import apply_result
 
         s = context.scene.thermal
         target = bpy.data.objects[self._target_name]
-        summary = pipeline.apply_result(context.scene, target, result, s.fusion, s.min_views)
+        summary = apply_result(context.scene, target, result, s.fusion, s.min_views)
         s.last_result = summary
         return summary
 
@@ -54,7 +55,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
                 except StopIteration as stop:
                     return self._finish(context, stop.value)
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
     def invoke(self, context, event):
         if bpy.app.background:
@@ -73,42 +74,51 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
-        from ..thermal_addon.errors import Cancelled, ThermalError
+        """One view per timer tick. Every way out (done, Esc, any error) ends the job: the timer,
+        the progress bar and the scene's `running` flag, which would otherwise lock the panel."""
+        from ..thermal_addon.errors import Cancelled
 
-        if event.type == "ESC":
-            try:
+        if event.type not in ("ESC", "TIMER"):
+            return {"PASS_THROUGH"}
+        try:
+            if event.type == "ESC":
                 self._steps.throw(Cancelled("cancelled"))
-            except (Cancelled, StopIteration):
-                pass
+            done, total, elapsed = next(self._steps)
+        except Cancelled:
             self._end(context)
             self.report({"WARNING"}, "Bake cancelled; the scene is as it was")
             return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        try:
-            done, total, elapsed = next(self._steps)
         except StopIteration as stop:
-            summary = self._finish(context, stop.value)
+            result = stop.value
+        except Exception as exc:  # the generator restored the scene before raising
             self._end(context)
-            self.report({"INFO"}, summary)
-            return {"FINISHED"}
-        except ThermalError as exc:
-            self._end(context)
-            self.report({"ERROR"}, str(exc))
+            self.report({"ERROR"}, f"Bake failed: {exc}")
             return {"CANCELLED"}
-        context.scene.thermal.progress = done / total
-        context.window_manager.progress_update(done)
-        eta = elapsed / done * (total - done)
-        context.workspace.status_text_set(f"Thermal bake: view {done}/{total}, ETA {eta:.0f} s (Esc cancels)")
-        return {"RUNNING_MODAL"}
+        else:
+            context.scene.thermal.progress = done / total
+            context.window_manager.progress_update(done)
+            eta = elapsed / done * (total - done)
+            context.workspace.status_text_set(f"Thermal bake: view {done}/{total}, ETA {eta:.0f} s (Esc cancels)")
+            return {"RUNNING_MODAL"}
+        try:
+            summary = self._finish(context, result)
+        except Exception as exc:
+            self.report({"ERROR"}, f"Bake failed while showing the result: {exc}")
+            return {"CANCELLED"}
+        finally:
+            self._end(context)
+        self.report({"INFO"}, summary)
+        return {"FINISHED"}
 
     def _end(self, context):
+        context.scene.thermal.running = False  # first: whatever fails below, the panel is free again
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
+            self._timer = None
         wm.progress_end()
-        context.workspace.status_text_set(None)
-        context.scene.thermal.running = False
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
 
 
 classes = (THERMAL_OT_bake_texture,)

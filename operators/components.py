@@ -4,7 +4,7 @@ import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from ..thermal_addon.components import TYPES
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_add_component(bpy.types.Operator):
@@ -29,7 +29,7 @@ class THERMAL_OT_add_component(bpy.types.Operator):
             context.scene.thermal.active_component_index = list(context.scene.thermal.components).index(row)
             return f"Component {row.name!r} {'exists' if existed else 'added'} (id {row.id})"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_remove_component(bpy.types.Operator):
@@ -57,7 +57,7 @@ class THERMAL_OT_remove_component(bpy.types.Operator):
             s.active_component_index = min(s.active_component_index, len(s.components) - 1)
             return f"Removed component {name!r}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_add_component, THERMAL_OT_remove_component)

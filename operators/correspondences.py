@@ -6,7 +6,7 @@ from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
 
 from ..thermal_addon.scene.active import active_projector
 from ._pick import take_mouse_location
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 def _image_name(context, explicit=""):
@@ -51,7 +51,7 @@ class THERMAL_OT_add_correspondence_point(bpy.types.Operator):
             add_point(context.scene, image, tuple(self.location))
             return f"Point added for {image}: now click its pixel in the thermal image (Image Editor)"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_pick_correspondence_pixel(bpy.types.Operator):
@@ -90,7 +90,7 @@ class THERMAL_OT_pick_correspondence_pixel(bpy.types.Operator):
             set_pixel(context.scene, image, tuple(self.pixel))
             return f"Pixel ({self.pixel[0]:.1f}, {self.pixel[1]:.1f}) for {image}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_solve_thermal_pose(bpy.types.Operator):
@@ -108,7 +108,7 @@ class THERMAL_OT_solve_thermal_pose(bpy.types.Operator):
         from ..thermal_addon.scene.correspondences import solve_pose
 
         proj = active_projector(context)
-        return run_reporting(self, lambda: f"{proj.name}: pose solved, reprojection RMS "
+        return run_job(self, lambda: f"{proj.name}: pose solved, reprojection RMS "
                                            f"{solve_pose(context.scene, proj):.2f} px")
 
 
@@ -133,7 +133,7 @@ class THERMAL_OT_refine_thermal_camera(bpy.types.Operator):
             return (f"f {r.camera.focal[0]:.2f} px, params {', '.join(f'{p:.5g}' for p in r.camera.params[:5])}: "
                     f"RMS {r.rms_px_before:.2f} -> {r.rms_px:.2f} px over {len(r.poses)} images")
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_solve_thermal_rig(bpy.types.Operator):
@@ -164,7 +164,7 @@ class THERMAL_OT_solve_thermal_rig(bpy.types.Operator):
                 msg += f"; written into {s.survey_path}"
             return msg
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_add_correspondence_point, THERMAL_OT_pick_correspondence_pixel, THERMAL_OT_solve_thermal_pose,

@@ -3,7 +3,7 @@ from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from ..thermal_addon.scene.registration import ensure_registered
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_import_colmap(bpy.types.Operator, ImportHelper):
@@ -37,7 +37,7 @@ class THERMAL_OT_import_colmap(bpy.types.Operator, ImportHelper):
             n = len(result.model.points) if result.points else 0
             return f"Imported {len(result.cameras)} cameras and {n} points from {folder}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_import_colmap,)

@@ -2,7 +2,7 @@ import bpy
 from bpy.props import StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_import_mesh(bpy.types.Operator, ImportHelper):
@@ -21,7 +21,7 @@ class THERMAL_OT_import_mesh(bpy.types.Operator, ImportHelper):
             meshes = import_mesh(self.filepath)
             return f"Imported {len(meshes)} mesh objects from {self.filepath}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_import_mesh,)

@@ -3,7 +3,8 @@
 import bpy
 
 from ..thermal_addon.scene.active import active_mesh
-from ._report import run_reporting
+from ..thermal_addon.scene.bake_result import BAKED_IMAGE
+from ._run_job import run_job
 
 
 class THERMAL_OT_inspect_components(bpy.types.Operator):
@@ -16,7 +17,7 @@ class THERMAL_OT_inspect_components(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_mesh(context) is not None and "Thermal Temperature" in bpy.data.images
+        return active_mesh(context) is not None and BAKED_IMAGE in bpy.data.images
 
     def execute(self, context):
         from ..thermal_addon.scene.inspect_scene import inspect_scene
@@ -32,7 +33,7 @@ class THERMAL_OT_inspect_components(bpy.types.Operator):
             return (f"{len(found.statistics)} components, {len(found.anomalies)} anomalies "
                     f"(min/max margin {found.boundary_margin_m * 100:.1f} cm)")
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_frame_anomaly(bpy.types.Operator):

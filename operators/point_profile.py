@@ -5,7 +5,7 @@ from bpy.props import FloatVectorProperty
 
 from ..thermal_addon.scene.active import active_mesh
 from ._pick import take_mouse_location
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_point_profile(bpy.types.Operator):
@@ -38,7 +38,7 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
             return f"{len(used)} views see this point ({values}); {len(entries) - len(used)} rejected. " \
                    f"Chart: image '{CHART_IMAGE}'"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_point_profile,)

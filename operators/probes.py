@@ -5,7 +5,7 @@ from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 
 from ..thermal_addon.scene.active import active_mesh
 from ._pick import take_mouse_location
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_add_probe(bpy.types.Operator):
@@ -30,7 +30,7 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
             add_probe(context.scene, self.location, self.temperature_c)
             return f"Probe {len(context.scene.thermal.probes)}: {self.temperature_c:.2f} C"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_remove_probe(bpy.types.Operator):
@@ -49,7 +49,7 @@ class THERMAL_OT_remove_probe(bpy.types.Operator):
     def execute(self, context):
         from ..thermal_addon.scene.calibration import remove_probe
 
-        return run_reporting(self, lambda: remove_probe(context.scene, self.index))
+        return run_job(self, lambda: remove_probe(context.scene, self.index))
 
 
 class THERMAL_OT_fit_radiometry(bpy.types.Operator):
@@ -71,7 +71,7 @@ class THERMAL_OT_fit_radiometry(bpy.types.Operator):
             return (f"T = {fit.slope:.6g} raw + {fit.intercept:.6g}: R2 {fit.r2:.4f}, RMSE {fit.rmse_c:.3f} C, "
                     f"LOO {fit.loo_rmse_c:.3f} C, {len(fit.outliers)} outliers")
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_apply_radiometry(bpy.types.Operator):
@@ -88,7 +88,7 @@ class THERMAL_OT_apply_radiometry(bpy.types.Operator):
     def execute(self, context):
         from ..thermal_addon.scene.calibration import apply_fit
 
-        return run_reporting(self, lambda: f"Wrote {apply_fit(context.scene, active_mesh(context)).name}")
+        return run_job(self, lambda: f"Wrote {apply_fit(context.scene, active_mesh(context)).name}")
 
 
 class THERMAL_OT_write_radiometry(bpy.types.Operator):
@@ -113,7 +113,7 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
             write_radiometric_line(path, s.slope, s.intercept)
             return f"Wrote the line into {path}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_add_probe, THERMAL_OT_remove_probe, THERMAL_OT_fit_radiometry, THERMAL_OT_apply_radiometry,

@@ -1,7 +1,7 @@
 import bpy
 
 from ..thermal_addon.scene.active import active_thermal_camera
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_set_active_camera(bpy.types.Operator):
@@ -25,7 +25,7 @@ class THERMAL_OT_set_active_camera(bpy.types.Operator):
             r = context.scene.render
             return f"{obj.name}: {r.resolution_x}x{r.resolution_y}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_set_active_camera,)

@@ -2,7 +2,7 @@ import bpy
 from bpy.props import BoolProperty
 
 from ..thermal_addon.scene.active import active_projector
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_solo_projector(bpy.types.Operator):
@@ -31,7 +31,7 @@ class THERMAL_OT_solo_projector(bpy.types.Operator):
             return "All projectors on" if target is None else f"Solo: {target.name}"
 
         try:
-            return run_reporting(self, job)
+            return run_job(self, job)
         except ValueError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -4,7 +4,7 @@ import bpy
 from bpy.props import FloatProperty, StringProperty
 
 from ..thermal_addon.scene.active import active_mesh
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 def _active_row(context):
@@ -41,7 +41,7 @@ class THERMAL_OT_assign_faces(bpy.types.Operator):
             return f"{tag_faces(obj, sel, row)} faces of {obj.name} -> {row.name}"
 
         try:
-            return run_reporting(self, job)
+            return run_job(self, job)
         finally:
             if was_edit:
                 bpy.ops.object.mode_set(mode="EDIT")
@@ -62,7 +62,7 @@ class THERMAL_OT_tag_by_material(bpy.types.Operator):
         from ..thermal_addon.scene.components import tag_by_material
 
         objs = [o for o in context.selected_objects if o.type == "MESH"]
-        return run_reporting(self, lambda: "Components from materials: " + ", ".join(
+        return run_job(self, lambda: "Components from materials: " + ", ".join(
             tag_by_material(context.scene, objs)))
 
 
@@ -81,7 +81,7 @@ class THERMAL_OT_tag_by_object(bpy.types.Operator):
         from ..thermal_addon.scene.components import tag_by_object
 
         objs = [o for o in context.selected_objects if o.type == "MESH"]
-        return run_reporting(self, lambda: f"Components from objects: {', '.join(tag_by_object(context.scene, objs))}")
+        return run_job(self, lambda: f"Components from objects: {', '.join(tag_by_object(context.scene, objs))}")
 
 
 class THERMAL_OT_tag_by_obj_groups(bpy.types.Operator):
@@ -110,7 +110,7 @@ class THERMAL_OT_tag_by_obj_groups(bpy.types.Operator):
                 raise InputError(f"{obj.name!r} was not imported from an OBJ file: choose one")
             return f"Components from OBJ groups: {', '.join(tag_by_obj_groups(context.scene, obj, path))}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_tag_from_ifc(bpy.types.Operator):
@@ -145,7 +145,7 @@ class THERMAL_OT_tag_from_ifc(bpy.types.Operator):
             context.scene.thermal.ifc_path = self.filepath
             return f"{len(elements)} IFC elements; tagged {sum(counts.values())} of {len(target.data.polygons)} faces"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_assign_faces, THERMAL_OT_tag_by_material, THERMAL_OT_tag_by_object, THERMAL_OT_tag_by_obj_groups,

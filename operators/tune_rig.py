@@ -4,7 +4,7 @@ every projector, and into the survey."""
 import bpy
 
 from ..thermal_addon.scene.active import active_projector
-from ._report import run_reporting
+from ._run_job import run_job
 
 
 class THERMAL_OT_apply_rig_to_all(bpy.types.Operator):
@@ -35,7 +35,7 @@ class THERMAL_OT_apply_rig_to_all(bpy.types.Operator):
             n = place_by_rig(context.scene, rig)
             return f"{n} projectors placed by the rig of {src.name}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 class THERMAL_OT_write_camera_rig(bpy.types.Operator):
@@ -63,7 +63,7 @@ class THERMAL_OT_write_camera_rig(bpy.types.Operator):
             write_rig(path, rig)
             return f"Wrote [thermal.camera] and [thermal.rig] of {src.name} into {path}"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_apply_rig_to_all, THERMAL_OT_write_camera_rig)

@@ -4,7 +4,8 @@ import bpy
 from bpy.props import StringProperty
 
 from ..thermal_addon.scene.active import active_mesh
-from ._report import run_reporting
+from ..thermal_addon.scene.bake_result import BAKED_IMAGE
+from ._run_job import run_job
 
 
 class THERMAL_OT_write_report(bpy.types.Operator):
@@ -19,14 +20,14 @@ class THERMAL_OT_write_report(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_mesh(context) is not None and "Thermal Temperature" in bpy.data.images
+        return active_mesh(context) is not None and BAKED_IMAGE in bpy.data.images
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        from ..thermal_addon.scene.scene_report import write_scene_report
+        from ..thermal_addon.scene.report_from_scene import write_scene_report
 
         def job():
             if not self.directory:
@@ -37,7 +38,7 @@ class THERMAL_OT_write_report(bpy.types.Operator):
             return f"Report in {self.directory}: {len(report['components'])} components, " \
                    f"{len(report['anomalies'])} anomalies"
 
-        return run_reporting(self, job)
+        return run_job(self, job)
 
 
 classes = (THERMAL_OT_write_report,)

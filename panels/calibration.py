@@ -1,5 +1,6 @@
 import bpy
 
+from ..thermal_addon.scene.bake_result import BAKED_IMAGE
 from ._base import ThermalPanel
 
 
@@ -11,7 +12,7 @@ class VIEW3D_PT_thermal_calibration(ThermalPanel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        return "Thermal Temperature" in bpy.data.images or len(context.scene.thermal.probes) > 0
+        return BAKED_IMAGE in bpy.data.images or len(context.scene.thermal.probes) > 0
 
     def draw(self, context):
         layout = self.layout

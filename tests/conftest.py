@@ -1,10 +1,9 @@
-"""Test setup: the repository root is the extension package; load it as `thermal_twin`.
+"""Test setup: the repository root is the extension package, loaded as `thermal_twin` (extension_package.py).
 
 Blender tests run in-process with the bpy module; the `blender` fixture resets the file per
 test with read_homefile(use_empty=True), which keeps registered add-ons (factory settings would not).
 """
 
-import importlib.util
 import os
 import sys
 from pathlib import Path
@@ -14,23 +13,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DATASETS = ROOT.parent / "shared" / "datasets"
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+sys.path.insert(0, str(ROOT))  # extension_package and sample_scenes
 
+import extension_package  # noqa: E402  (loads the checkout as `thermal_twin`: the only import path)
 
-def _load_extension_package():
-    if "thermal_twin" in sys.modules:
-        return sys.modules["thermal_twin"]
-    spec = importlib.util.spec_from_file_location(
-        "thermal_twin", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["thermal_twin"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-_load_extension_package()
-# sample_scenes (the independent ground-truth generators) import the library as `thermal_addon`
-sys.path.insert(0, str(ROOT))
+extension_package.load()
 
 
 def dataset(*parts) -> Path:

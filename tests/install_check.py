@@ -16,8 +16,8 @@ def registered(names):
 
 
 def cli_registered():
-    module = sys.modules.get(MODULE + ".thermal_addon.scene.registration")
-    return bool(module and module._state["cli"] is not None)
+    module = sys.modules.get(MODULE + ".thermal_addon.app.cli")
+    return bool(module and module.blender_command_registered())
 
 
 def main():

@@ -15,13 +15,13 @@ HIGH_VIEWS = {f"IMG_{k:04d}_T" for k in range(27, 33)}  # from 9.5 m, above the 
 def _bake(survey_file, on_view=None):
     import bpy
 
-    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.app import bake_run, survey_scene
     from thermal_twin.thermal_addon.survey import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "facade" / survey_file).with_bake(resolution=RESOLUTION)
     bpy.ops.wm.read_homefile(use_empty=True)
-    scene_data = pipeline.build_scene(survey, progress=None)
-    return scene_data, pipeline.bake_survey(scene_data, on_view=on_view)
+    scene_data = survey_scene.build_scene(survey, progress=None)
+    return scene_data, bake_run.bake_survey(scene_data, on_view=on_view)
 
 
 @pytest.fixture(scope="module")
@@ -46,13 +46,13 @@ def inspected(noisy):
     """Statistics and anomalies of the noisy median bake in degrees C (the known line)."""
     import bpy
 
-    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.app import twin_outputs
     from thermal_twin.thermal_addon.scene.components import records
 
     scene_data, result, _ = noisy
     fused = result.fusion.result("median")
     celsius = fused.value.astype(np.float64) * facade.SLOPE + facade.INTERCEPT
-    found = pipeline.inspect_result(scene_data, result, celsius, fused.count, "C")
+    found = twin_outputs.inspect_result(scene_data, result, celsius, fused.count, "C")
     return found, records(bpy.context.scene), result
 
 

@@ -47,12 +47,12 @@ def snapshot(bpy):
 
 
 def _user_scene(bpy):
-    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.app import survey_scene
     from thermal_twin.thermal_addon.survey import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml")
     bpy.ops.wm.read_homefile(use_empty=True)
-    scene_data = pipeline.build_scene(survey, progress=None)
+    scene_data = survey_scene.build_scene(survey, progress=None)
     scene = bpy.context.scene
     # what a user has: a world, a lamp of their own, their render settings, a selection
     scene.world = bpy.data.worlds.new("User World")
@@ -70,22 +70,22 @@ def _user_scene(bpy):
 
 
 def test_bake_restores_everything(blender):
-    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.app import bake_run
 
     scene_data = _user_scene(blender)
     before = snapshot(blender)
-    result = pipeline.bake_survey(scene_data)
+    result = bake_run.bake_survey(scene_data)
     assert len(result.views) == 8
     assert snapshot(blender) == before
 
 
 def test_outputs_add_only_images_and_the_review(blender, tmp_path):
-    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.app import bake_run, twin_outputs
 
     scene_data = _user_scene(blender)
     before = snapshot(blender)
-    result = pipeline.bake_survey(scene_data)
-    pipeline.write_outputs(tmp_path, scene_data, result, "mean")
+    result = bake_run.bake_survey(scene_data)
+    twin_outputs.write_outputs(tmp_path, scene_data, result, "mean")
     after = snapshot(blender)
     assert set(after["images"]) - set(before["images"]) == {"Thermal Temperature", "Thermal Views"}
     assert set(after["materials"]) - set(before["materials"]) == {"Thermal Review"}
@@ -106,7 +106,7 @@ def test_outputs_add_only_images_and_the_review(blender, tmp_path):
 
 
 def test_cancelled_bake_leaves_the_scene_as_it_was(blender):
-    from thermal_twin.thermal_addon import pipeline
+    from thermal_twin.thermal_addon.app import bake_run
     from thermal_twin.thermal_addon.errors import Cancelled
 
     scene_data = _user_scene(blender)
@@ -118,5 +118,62 @@ def test_cancelled_bake_leaves_the_scene_as_it_was(blender):
         return len(calls) > 3
 
     with pytest.raises(Cancelled, match="after 3 of 8"):
-        pipeline.bake_survey(scene_data, cancelled=cancelled)
+        bake_run.bake_survey(scene_data, cancelled=cancelled)
     assert snapshot(blender) == before
+
+
+class _ModalDriver:
+    """Drives THERMAL_OT_bake_texture's modal steps as Blender's event loop would (background mode
+    has no event loop): the operator's own methods on a stand-in instance that records reports."""
+
+    def __init__(self, bpy):
+        from thermal_twin.operators.bake_texture import THERMAL_OT_bake_texture as op
+
+        self.reports = []
+        self._timer = None
+        for name in ("_start", "_finish", "_end", "modal"):
+            setattr(self, name, getattr(op, name).__get__(self))
+        self.context = bpy.context
+
+    def report(self, kind, message):
+        self.reports.append((next(iter(kind)), message))
+
+    def run(self):
+        from types import SimpleNamespace
+
+        self._start(self.context)
+        self.context.scene.thermal.running = True  # what invoke() sets
+        for _ in range(100):
+            state = self.modal(self.context, SimpleNamespace(type="TIMER"))
+            if state != {"RUNNING_MODAL"}:
+                return state
+        raise AssertionError("the modal bake never ended")
+
+
+@pytest.mark.parametrize("where", ["during a view", "while showing the result"])
+def test_modal_bake_failure_ends_the_job_and_reports(blender, monkeypatch, where):
+    """Any exception in the modal bake ends the job (running off, timer and progress ended), is
+    reported as an ERROR, and leaves the scene as it was."""
+    from thermal_twin.thermal_addon.scene import bake, bake_result
+
+    scene_data = _user_scene(blender)
+    blender.context.view_layer.objects.active = scene_data.target
+    before = snapshot(blender)
+    calls = []
+
+    def explode(*args, **kwargs):
+        calls.append(1)
+        raise ValueError("injected failure")
+
+    if where == "during a view":
+        monkeypatch.setattr(bake, "_decode_view", explode)
+    else:
+        monkeypatch.setattr(bake_result, "apply_result", explode)
+    driver = _ModalDriver(blender)
+    assert driver.run() == {"CANCELLED"}
+    assert calls, "the failure was not injected"
+    assert blender.context.scene.thermal.running is False
+    assert [kind for kind, _ in driver.reports] == ["ERROR"]
+    assert "injected failure" in driver.reports[0][1]
+    after = snapshot(blender)
+    assert after == before

@@ -98,6 +98,33 @@ def test_pnp_over_the_facade_recovers_the_rig():
     assert angle <= 0.2
 
 
+def test_rig_average_drops_an_image_whose_rotation_is_wrong():
+    """Nine images agree on the rig; a tenth has the right translation but a rotation 15 deg off
+    (a bad PnP): the average is the nine images' rig, not pulled 1.5 deg towards the tenth."""
+    from thermal_twin.thermal_addon.conventions import Rigid3, rotation_from_quaternion_wxyz
+
+    def rot(axis, deg):
+        axis = np.asarray(axis, float) / np.linalg.norm(axis)
+        h = np.radians(deg) / 2
+        return rotation_from_quaternion_wxyz(np.r_[np.cos(h), np.sin(h) * axis])
+
+    rng = np.random.default_rng(2)
+    rig = Rigid3(rot((0.2, 1.0, 0.1), 0.5), np.array([-0.045, 0.002, 0.01]))
+    thermal, rgb = [], []
+    for k in range(10):
+        rgb_pose = Rigid3(rot(rng.normal(size=3), rng.uniform(0, 90)), rng.normal(0, 5, 3))
+        noisy = Rigid3(rot(rng.normal(size=3), 0.02) @ rig.rotation, rig.translation + rng.normal(0, 1e-4, 3))
+        if k == 6:
+            noisy = Rigid3(rot((1.0, 0.0, 0.3), 15.0) @ rig.rotation, rig.translation)
+        thermal.append(noisy @ rgb_pose)
+        rgb.append(rgb_pose)
+    got = rig_from_poses(thermal, rgb)
+    delta = got.rotation @ rig.rotation.T
+    angle = np.degrees(np.arccos(np.clip((np.trace(delta) - 1) / 2, -1, 1)))
+    assert angle < 0.05
+    assert np.linalg.norm(got.translation - rig.translation) < 5e-4
+
+
 def test_focal_and_k1_refinement_from_clicked_pairs():
     """A thermal camera 3 % off in focal length and 0.05 off in k1: a dozen clicked pairs in ten
     views bring both back (the poses re-solved with them)."""
@@ -171,7 +198,7 @@ def test_calibrate_command_writes_the_survey(tmp_path, capsys):
     import shutil
     import tomllib
 
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     truth = boards.generate(tmp_path / "targets", "full_opencv", views=8)
     survey = tmp_path / "survey.toml"

@@ -9,7 +9,7 @@ import tomllib
 import pytest
 from conftest import ROOT, dataset
 
-from thermal_twin.thermal_addon.cli import main
+from thermal_twin.thermal_addon.app.cli import main
 
 
 def _version():
@@ -47,7 +47,7 @@ def test_info_on_the_real_castle(capsys):
 
 
 def test_failure_while_running_exits_1(monkeypatch, capsys):
-    from thermal_twin.thermal_addon import cli
+    from thermal_twin.thermal_addon.app import cli
 
     def explode(args):
         raise RuntimeError("disk on fire")
@@ -61,11 +61,12 @@ def test_failure_while_running_exits_1(monkeypatch, capsys):
 def test_cli_command_registered_in_blender(addon):
     import bpy  # noqa: F401  (the addon fixture registered everything)
 
+    from thermal_twin.thermal_addon.app import cli
     from thermal_twin.thermal_addon.scene import registration
 
-    assert registration.is_registered() and registration._state["cli"] is not None
+    assert registration.is_registered() and cli.blender_command_registered()
     # The bpy module has no -c dispatcher: call the registered function as Blender would.
-    assert registration._cli(["--version"]) == 0
+    assert cli.blender_command(["--version"]) == 0
 
 
 def test_check_lists_every_problem_at_once(tmp_path, capsys):

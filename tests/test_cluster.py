@@ -14,7 +14,7 @@ TINY = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
 def test_two_worker_local_cluster_matches_a_local_run(blender, tmp_path):
     from distributed import LocalCluster
 
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
     from thermal_twin.thermal_addon.outputs import read_exr
 
     assert main(["bake", str(TINY), "--out", str(tmp_path / "local"), "--resolution", "256", "--no-cache"]) == 0
@@ -33,7 +33,7 @@ def test_two_worker_local_cluster_matches_a_local_run(blender, tmp_path):
 
 
 def test_unreachable_scheduler_is_bad_input(blender, tmp_path):
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     assert main(["bake", str(TINY), "--out", str(tmp_path / "x"), "--cluster", "tcp://127.0.0.1:9",
                  "--resolution", "64"]) == 2

@@ -142,7 +142,7 @@ def test_ifc_import_refuses_a_broken_file(blender, tmp_path):
 
 
 def _bake_cli(survey, out, *flags):
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     return main(["bake", str(survey), "--out", str(out), *flags])
 
@@ -167,7 +167,7 @@ def test_emissivity_is_applied_per_component(blender, tmp_path):
 
 
 def test_unknown_component_table_in_the_survey_names_it(blender, tmp_path):
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     survey = tiny_survey_copy(tmp_path, '\n[components.chimney]\nemissivity = 0.9\n')
     assert main(["bake", str(survey), "--out", str(tmp_path / "out")]) == 2
@@ -277,7 +277,7 @@ def test_ifc_copy_of_the_source_with_property_sets(blender, tmp_path):
 def test_report_and_export_commands_on_a_baked_twin(blender, tiny_twin, tmp_path):
     """`report` re-inspects the saved twin (here with tighter thresholds from a survey) without baking;
     `export` writes one deliverable; a folder without a twin is bad input (exit 2)."""
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
     from thermal_twin.thermal_addon.ifc import read_psets
 
     survey, out = tiny_twin

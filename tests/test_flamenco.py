@@ -62,7 +62,7 @@ def test_shards_then_fuse_with_the_cli_arguments():
 
 def test_the_arguments_are_the_cli_that_the_tests_run():
     """The shard and fuse command lines parse with the CLI's own parser."""
-    from thermal_twin.thermal_addon.cli import build_parser
+    from thermal_twin.thermal_addon.app.cli import build_parser
 
     got = _compile({"survey": "s.toml", "views": 3, "shard_size": 2, "output_root": "o", "resolution": 0,
                     "fusion": "median"})

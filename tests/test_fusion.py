@@ -75,3 +75,24 @@ def test_smooth_drift_in_capture_time():
     assert np.sqrt(np.mean(rel(smooth) ** 2)) < 0.6 * np.sqrt(np.mean(rel(free) ** 2))
     assert abs(rel(smooth)[odd]) < 0.3 < abs(rel(free)[odd])
     assert np.median(smooth) == 0
+
+
+def test_robust_fit_solves_the_weighted_normal_equations():
+    """IRLS: at its fixed point the coefficients solve A^T W (y - A c) = 0 for the final Tukey
+    weights W (rows scaled by sqrt(w)); scaling rows by w would solve A^T W^2 r = 0 instead,
+    which differs wherever a weight lies strictly between 0 and 1."""
+    from thermal_twin.thermal_addon.harmonise import robust_fit
+
+    rng = np.random.default_rng(11)
+    x = np.linspace(-1, 1, 40)
+    a = np.vander(x, 3)
+    y = 0.3 * x**2 - 1.2 * x + 0.5 + rng.normal(0, 0.1, x.size)
+    y[[5, 17, 30]] += (0.25, -0.3, 2.0)  # two moderate outliers (partial weights) and one far one
+    coef, w = robust_fit(a, y, iterations=200)
+    r = y - a @ coef
+    assert np.sum((w > 0.05) & (w < 0.95)) >= 3 and w[30] == 0.0
+    assert np.abs(a.T @ (w * r)).max() < 1e-6
+    assert np.abs(a.T @ (w**2 * r)).max() > 1e-3  # the other equations really are other ones
+    # and the weights are Tukey's of the final residuals (a fixed point)
+    scale = 4.685 * 1.4826 * np.median(np.abs(r - np.median(r)))
+    assert np.allclose(w, np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0), atol=1e-6)

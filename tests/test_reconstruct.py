@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 from conftest import dataset
 
-from thermal_twin.thermal_addon.cli import main
+from thermal_twin.thermal_addon.app.cli import main
 
 
 def _umeyama(src, dst):

@@ -19,7 +19,7 @@ FLAGS = ["--resolution", "256"]
 
 
 def _bake(survey, out, *extra):
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     return main(["bake", str(survey), "--out", str(out), *FLAGS, *extra])
 
@@ -44,7 +44,7 @@ def tiny_reference(addon, tmp_path_factory):
 
 
 def test_shards_fuse_into_the_same_floats_as_one_run(blender, tiny_reference, tmp_path):
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     assert _bake(TINY, tmp_path / "a", "--views", "0:3") == 0
     assert _bake(TINY, tmp_path / "b", "--views", "3:8") == 0
@@ -60,7 +60,7 @@ def test_shards_fuse_into_the_same_floats_as_one_run(blender, tiny_reference, tm
 
 
 def test_shards_of_other_settings_are_refused(blender, tmp_path):
-    from thermal_twin.thermal_addon.cli import main
+    from thermal_twin.thermal_addon.app.cli import main
 
     assert _bake(TINY, tmp_path / "a", "--views", "0:4") == 0
     assert main(["bake", str(TINY), "--out", str(tmp_path / "b"), "--resolution", "128", "--views", "4:8"]) == 0

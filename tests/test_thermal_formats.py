@@ -171,3 +171,71 @@ def test_truncated_metadata_is_a_clear_error(tmp_path):
     (tmp_path / "x.jpg").write_bytes(b"not a jpeg")
     with pytest.raises(InputError, match="not a JPEG"):
         read_pose_hints(tmp_path / "x.jpg")
+
+
+def _tiff_ifd(entries, start):
+    """One little-endian IFD at byte `start` of the TIFF block, values over 4 bytes after it."""
+    import struct
+
+    head = struct.pack("<H", len(entries))
+    body, data = b"", b""
+    data_at = start + 2 + 12 * len(entries) + 4
+    for tag, typ, count, payload in sorted(entries):
+        if len(payload) <= 4:
+            body += struct.pack("<HHI", tag, typ, count) + payload.ljust(4, b"\0")
+        else:
+            body += struct.pack("<HHII", tag, typ, count, data_at + len(data))
+            data += payload + b"\0" * (len(payload) % 2)
+    return head + body + struct.pack("<I", 0) + data
+
+
+def _exif_with_every_tiff_type():
+    """EXIF (TIFF) bytes whose IFD0 holds entries of the types 6, 8, 11, 12, 13 and an unknown
+    type 99, with the Exif pointer itself of type IFD (13), as cameras and editing tools write them."""
+    import struct
+
+    def rational(*values):
+        return b"".join(struct.pack("<II", round(v * 1000), 1000) for v in values)
+
+    exif_entries = [(0x9003, 2, 20, b"2026:12:16 10:20:30\0")]
+    gps_entries = [(1, 2, 2, b"S\0"), (2, 5, 3, rational(33, 51, 7.25)), (3, 2, 2, b"W\0"),
+                   (4, 5, 3, rational(151, 12, 40.5)), (5, 1, 1, b"\1"), (6, 5, 1, rational(12.5))]
+
+    def ifd0(exif_at, gps_at, sub_at):
+        return [(0x010F, 2, 4, b"DJI\0"), (0xA001, 8, 2, struct.pack("<hh", -3, 7)),
+                (0xA002, 11, 1, struct.pack("<f", 1.5)), (0xA003, 12, 2, struct.pack("<dd", 2.25, -1e-3)),
+                (0xA004, 6, 2, struct.pack("<bb", -1, 2)), (0xA005, 13, 1, struct.pack("<I", sub_at)),
+                (0xA006, 99, 3, b"\1\2\3"), (0x8769, 13, 1, struct.pack("<I", exif_at)),
+                (0x8825, 4, 1, struct.pack("<I", gps_at))]
+
+    size0 = len(_tiff_ifd(ifd0(0, 0, 0), 8))
+    exif_at = 8 + size0
+    exif = _tiff_ifd(exif_entries, exif_at)
+    gps_at = exif_at + len(exif)
+    gps = _tiff_ifd(gps_entries, gps_at)
+    sub_at = gps_at + len(gps)
+    sub = _tiff_ifd([(0x0001, 3, 1, struct.pack("<H", 5))], sub_at)
+    return b"II*\0" + struct.pack("<I", 8) + _tiff_ifd(ifd0(exif_at, gps_at, sub_at), 8) + exif + gps + sub
+
+
+def test_every_tiff_field_type_reads_and_matches_pillow(tmp_path):
+    """SSHORT, FLOAT, DOUBLE, SBYTE and IFD entries (and one of an unknown type) are read or
+    skipped, not a KeyError; the hints agree with Pillow's reading of the same EXIF bytes."""
+    from PIL import Image
+
+    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+
+    tiff = _exif_with_every_tiff_type()
+    app1 = b"Exif\0\0" + tiff
+    jpeg = tmp_path / "types.jpg"
+    jpeg.write_bytes(b"\xff\xd8\xff\xe1" + (len(app1) + 2).to_bytes(2, "big") + app1 + b"\xff\xd9")
+    ours = read_pose_hints(jpeg)
+    exif = Image.Exif()
+    exif.load(app1)
+    gps = exif.get_ifd(0x8825)
+    dms = lambda v: float(v[0]) + float(v[1]) / 60 + float(v[2]) / 3600  # noqa: E731
+    assert ours.captured_at == exif.get_ifd(0x8769)[0x9003] == "2026:12:16 10:20:30"
+    assert ours.latitude_deg == pytest.approx(-dms(gps[2]), abs=1e-12)
+    assert ours.longitude_deg == pytest.approx(-dms(gps[4]), abs=1e-12)
+    assert ours.gps_altitude_m == pytest.approx(-float(gps[6]), abs=1e-12)
+    assert exif[0xA002] == pytest.approx(1.5) and exif[0xA003] == (2.25, -1e-3)  # Pillow read them too

@@ -15,7 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-MODES = ("mean", "weighted", "median", "min", "max")
+# The fusion modes (survey, CLI, Blender enum): label and description of each.
+MODE_INFO = {
+    "mean": ("Mean", "Average of all views"),
+    "weighted": ("Weighted", "Average weighted by incidence cosine and edge weight"),
+    "median": ("Median", "Median of all views (removes reflections)"),
+    "min": ("Minimum", "Coldest view (removes sun reflections)"),
+    "max": ("Maximum", "Hottest view"),
+}
+MODES = tuple(MODE_INFO)
 MEDIAN_EXACT_VIEWS = 64
 ROBUST_MIN_WEIGHT = 0.5  # median/min/max use samples whose edge weight is at least this
 

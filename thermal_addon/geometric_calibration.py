@@ -161,22 +161,26 @@ def pose_from_correspondences(camera: Camera, pixels, points, refine: bool = Tru
 def rig_from_poses(thermal_from_world: list[Rigid3], rgb_from_world: list[Rigid3]) -> Rigid3:
     """Robust average of thermal_from_rgb = thermal_from_world o inverse(rgb_from_world) over images.
 
-    Rotations: sign-aligned quaternion mean after dropping those farther than 3 median
-    deviations from the median; translations: the component-wise median of the kept ones.
+    An image is dropped when its rotation or its translation lies farther than 3 median
+    deviations from the median (angle to the normalised component-wise median quaternion, distance
+    to the component-wise median translation); the rest give a sign-aligned quaternion mean and
+    the median translation.
     """
+    from .conventions import rotation_from_quaternion_wxyz
+
     rigs = [t @ r.inverse() for t, r in zip(thermal_from_world, rgb_from_world)]
     if not rigs:
         raise InputError("no image poses to average into a rig")
     q = np.array([quaternion_wxyz_from_rotation(r.rotation) for r in rigs])
     q *= np.sign(q @ q[0])[:, None]
+    q_med = np.median(q, axis=0)
+    q_med /= np.linalg.norm(q_med)
+    angle = 2 * np.arccos(np.clip(np.abs(q @ q_med), 0.0, 1.0))
     t = np.array([r.translation for r in rigs])
-    t_med = np.median(t, axis=0)
-    dev = np.linalg.norm(t - t_med, axis=1)
-    keep = dev <= 3 * max(np.median(dev), 1e-12)
+    dev = np.linalg.norm(t - np.median(t, axis=0), axis=1)
+    keep = (angle <= 3 * max(np.median(angle), 1e-9)) & (dev <= 3 * max(np.median(dev), 1e-12))
     q_mean = q[keep].mean(axis=0)
     q_mean /= np.linalg.norm(q_mean)
-    from .conventions import rotation_from_quaternion_wxyz
-
     return Rigid3(rotation_from_quaternion_wxyz(q_mean), np.median(t[keep], axis=0))
 
 

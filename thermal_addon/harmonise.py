@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
 from .fusion import Fusion
 
 HARMONISE_MODES = ("none", "offset", "smooth")
@@ -59,6 +60,23 @@ def capture_seconds(stamps) -> np.ndarray:
     return t - t.min()
 
 
+def capture_times(views) -> np.ndarray:
+    """Seconds since the first view, from each thermal image's EXIF capture time."""
+    from .pose_hints import read_pose_hints
+
+    stamps = []
+    for view in views:
+        if view.image_path.suffix.lower() not in (".jpg", ".jpeg"):
+            raise InputError("[thermal] harmonise = 'smooth' needs capture times, and this image has no EXIF",
+                             view.image_path)
+        stamp = read_pose_hints(view.image_path).captured_at
+        if not stamp:
+            raise InputError("[thermal] harmonise = 'smooth' needs capture times: no DateTimeOriginal here",
+                             view.image_path)
+        stamps.append(stamp)
+    return capture_seconds(stamps)
+
+
 def smooth_offsets(offsets, seconds, degree: int = 2, iterations: int = 20) -> np.ndarray:
     """A drift smooth in capture time through the free per-view offsets (sensor warm-up): a robust
     (Tukey-weighted) polynomial of `degree` in time, so one view with its own bias (a glint, a
@@ -69,14 +87,24 @@ def smooth_offsets(offsets, seconds, degree: int = 2, iterations: int = 20) -> n
     x = (t - t.min()) / span * 2 - 1
     degree = int(min(degree, max(len(np.unique(x)) - 1, 0)))
     a = np.vander(x, degree + 1)
-    w = np.ones(len(x))
-    for _ in range(iterations):
-        coef = np.linalg.lstsq(a * w[:, None], offsets * w, rcond=None)[0]
-        r = offsets - a @ coef
-        scale = 4.685 * 1.4826 * max(np.median(np.abs(r - np.median(r))), 1e-6)
-        w_new = np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0)
-        if np.allclose(w_new, w, atol=1e-6):
-            break
-        w = w_new
+    coef, _ = robust_fit(a, offsets, iterations)
     fitted = a @ coef
     return fitted - np.median(fitted)
+
+
+def robust_fit(a: np.ndarray, y: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Iteratively reweighted least squares with Tukey's biweight: coefficients and the final
+    weights. Each pass minimises sum w r^2, so the rows are scaled by sqrt(w) (scaling by w would
+    minimise sum w^2 r^2 and over-trust the rows already trusted)."""
+    w = np.ones(len(y))
+    coef = np.zeros(a.shape[1])
+    for _ in range(iterations):
+        root = np.sqrt(w)
+        coef = np.linalg.lstsq(a * root[:, None], y * root, rcond=None)[0]
+        r = y - a @ coef
+        scale = 4.685 * 1.4826 * max(np.median(np.abs(r - np.median(r))), 1e-6)
+        w_new = np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0)
+        if np.allclose(w_new, w, atol=1e-9):
+            break
+        w = w_new
+    return coef, w

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,26 +20,18 @@ os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
 
 @contextmanager
 def atomic_path(path: Path):
-    """Yields a temporary path beside `path` (not yet existing, so writers that keep backups of
-    existing files make none); on success it replaces `path`, on failure it is removed."""
+    """Yields a temporary path beside `path`, in a private folder of its own (so the file does not
+    exist yet: writers that back up an existing file make no backup, and it is created with the
+    process's usual permissions); on success it replaces `path`, on failure nothing is left."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{next(tempfile._get_candidate_names())}{path.suffix}")
+    folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
+        tmp = folder / path.name
         yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
-        for leftover in (tmp, Path(str(tmp) + "1")):
-            if leftover.exists():
-                leftover.unlink()
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def write_exr(path: Path, blender_rows: np.ndarray):

@@ -18,7 +18,11 @@ _XMP_KEYS = {"GimbalYawDegree": "gimbal_yaw_deg", "GimbalPitchDegree": "gimbal_p
              "GimbalRollDegree": "gimbal_roll_deg", "FlightYawDegree": "flight_yaw_deg",
              "FlightPitchDegree": "flight_pitch_deg", "FlightRollDegree": "flight_roll_deg",
              "AbsoluteAltitude": "absolute_altitude_m", "RelativeAltitude": "relative_altitude_m"}
-_TYPE_SIZES = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 7: 1, 9: 4, 10: 8}
+# TIFF field types (TIFF 6.0 and the EXIF additions): byte size and struct code of one value;
+# 2 ASCII, 5 RATIONAL and 10 SRATIONAL are decoded apart. Entries of any other type are skipped,
+# as the TIFF specification asks of readers.
+_TYPES = {1: (1, "B"), 2: (1, None), 3: (2, "H"), 4: (4, "I"), 5: (8, None), 6: (1, "b"), 7: (1, "B"),
+          8: (2, "h"), 9: (4, "i"), 10: (8, None), 11: (4, "f"), 12: (8, "d"), 13: (4, "I")}
 
 
 @dataclass
@@ -56,6 +60,18 @@ def read_pose_hints(path) -> PoseHints:
     return hints
 
 
+def views_metadata(views) -> dict:
+    """Capture time, GPS and gimbal angles of every JPEG thermal view (what its EXIF/XMP says)."""
+    out = {}
+    for view in views:
+        if view.image_path.suffix.lower() in (".jpg", ".jpeg"):
+            try:
+                out[view.name] = read_pose_hints(view.image_path).to_dict()
+            except InputError as exc:
+                out[view.name] = {"error": str(exc)}
+    return out
+
+
 def _exif_tiff(data: bytes, path) -> bytes | None:
     """The TIFF block of the APP1 "Exif" segment, or None."""
     pos = 2
@@ -83,7 +99,9 @@ def _ifd(tiff: bytes, offset: int, endian: str, path) -> dict:
         if e + 12 > len(tiff):
             raise InputError("EXIF directory is truncated", path)
         tag, typ, count = struct.unpack(endian + "HHI", tiff[e:e + 8])
-        size = _TYPE_SIZES.get(typ, 1) * count
+        if typ not in _TYPES:
+            continue
+        size = _TYPES[typ][0] * count
         if size <= 4:
             raw = tiff[e + 8:e + 8 + size]
         else:
@@ -102,8 +120,7 @@ def _values(entry, endian):
     if typ in (5, 10):
         nums = struct.unpack(endian + ("I" if typ == 5 else "i") * (2 * count), raw)
         return [a / b if b else float("nan") for a, b in zip(nums[::2], nums[1::2])]
-    fmt = {1: "B", 3: "H", 4: "I", 7: "B", 9: "i"}[typ]
-    return list(struct.unpack(endian + fmt * count, raw))
+    return list(struct.unpack(endian + _TYPES[typ][1] * count, raw))
 
 
 def _read_exif(tiff: bytes, hints: PoseHints, path):

@@ -97,6 +97,26 @@ def fit_line(raw, temperature_c) -> LineFit:
     return LineFit(float(slope), float(intercept), r2, rmse, loo_rmse, residuals.tolist(), outliers, len(raw))
 
 
+def calibrate_fused(survey, positions, raw_fused: np.ndarray):
+    """Degrees C per covered texel from the survey's radiometry, and the report's radiometry section.
+
+    Values already in C (or K) pass through; a known line is applied; probes are fitted against
+    the fused values at their positions; with none of these the values stay raw."""
+    if survey.values in ("celsius", "kelvin"):
+        return raw_fused, {"source": "values are degrees C", "unit": "C"}
+    if survey.slope is not None:
+        fit = {"source": "known line", "slope": survey.slope, "intercept": survey.intercept, "unit": "C"}
+        return survey.slope * raw_fused + survey.intercept, fit
+    if survey.probes is not None:
+        probes = sample_at_probes(read_probes(survey.probes), positions, raw_fused)
+        line = fit_line([p.raw for p in probes], [p.temperature_c for p in probes])
+        fit = {"source": "probes", "unit": "C", **line.to_dict(),
+               "probe_readings": [{"xyz": p.xyz, "temperature_c": p.temperature_c, "raw": p.raw, "texels": p.texels}
+                                  for p in probes]}
+        return line.apply(raw_fused), fit
+    return raw_fused, {"source": "none: raw values, no calibration", "unit": "raw"}
+
+
 def emissivity_correct(apparent_c, emissivity, reflected_c):
     """Object temperature from an apparent (black-body) reading, broadband approximation:
 

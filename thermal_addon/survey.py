@@ -16,8 +16,8 @@ from .cameras import Camera
 from .components import SETTING_KEYS as COMPONENT_KEYS
 from .conventions import Rigid3
 from .errors import InputError
+from .fusion import MODES as FUSION_MODES
 
-FUSION_MODES = ("mean", "weighted", "median", "min", "max")
 FORMATS = ("auto", "tiff", "png", "exr", "npy", "dji_rjpeg", "flir_rjpeg")
 VALUES = ("raw", "celsius", "kelvin")
 DEVICES = ("CPU", "GPU")

@@ -28,6 +28,20 @@ class ThermalView:
     colmap_image_id: int
 
 
+def parse_shard(spec: str | None, n: int) -> slice:
+    """The views of `--views A:B` (A..B-1) out of n; the whole range when spec is empty."""
+    if not spec:
+        return slice(0, n)
+    try:
+        a, b = spec.split(":")
+        start, stop = int(a or 0), int(b or n)
+    except ValueError:
+        raise InputError(f"--views takes A:B (a range of view indices), got {spec!r}") from None
+    if not 0 <= start < stop:
+        raise InputError(f"--views {spec}: need 0 <= A < B")
+    return slice(start, min(stop, n))
+
+
 def _thermal_files(folder: Path) -> dict[str, Path]:
     files = {}
     for p in sorted(folder.iterdir()):

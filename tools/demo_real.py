@@ -22,6 +22,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
+
 DATA = ROOT.parent / "shared" / "datasets" / "dji_m2ea_nadir"
 
 SURVEY = """name = "DJI M2EA nadir survey (real)"
@@ -47,8 +49,8 @@ edge_margin_px = 2
 
 
 def make_terrain(out: Path):
-    from thermal_addon.colmap_io import read_model
-    from thermal_addon.terrain import reliable_points, terrain_mesh, write_obj
+    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.terrain import reliable_points, terrain_mesh, write_obj
 
     model = read_model(DATA / "colmap_sparse")
     centres = np.array([im.cam_from_world.centre for im in model.images.values()])
@@ -62,7 +64,7 @@ def project_twin(texture, renderer_mesh, uv, view):
     """The twin seen from a view: per pixel, the texel at the first hit (NaN where none)."""
     import trimesh
 
-    from thermal_addon.edge_weights import pixel_rays
+    from thermal_twin.thermal_addon.edge_weights import pixel_rays
 
     cam = view.camera
     world_from_cam = view.thermal_from_world.inverse()
@@ -96,10 +98,12 @@ def main():
     import bpy
     import trimesh
 
-    from thermal_addon import pipeline
-    from thermal_addon.cli import main as cli
-    from thermal_addon.survey import load_survey
-    from thermal_addon.thermal_images import read_thermal
+    from thermal_twin.thermal_addon.app import bake_run, survey_scene
+    from thermal_twin.thermal_addon.app.cli import main as cli
+    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.thermal_images import read_thermal
+    from thermal_twin.thermal_addon.views import pair_views
 
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -119,13 +123,13 @@ def main():
     uv = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("vt ")])
     faces = np.array([[int(c.split("/")[0]) - 1 for c in ln.split()[1:]] for ln in lines if ln.startswith("f ")])
     mesh = trimesh.Trimesh(vertices, faces, process=False)
-    all_views = pipeline.pair_views(survey, pipeline.read_model(survey.colmap))[0]
+    all_views = pair_views(survey, read_model(survey.colmap))[0]
     held = [all_views[i] for i in np.linspace(0, len(all_views) - 1, args.holdout).round().astype(int)]
     results, errors = [], []
     for view in held:
         bpy.ops.wm.read_homefile(use_empty=True)
-        scene_data = pipeline.build_scene(survey, progress=None, keep=lambda v, name=view.name: v.name != name)
-        result = pipeline.bake_survey(scene_data)
+        scene_data = survey_scene.build_scene(survey, progress=None, keep=lambda v, name=view.name: v.name != name)
+        result = bake_run.bake_survey(scene_data)
         texture = result.texture(result.fusion.result("median").value)
         seen = project_twin(texture, mesh, uv, view)
         own = read_thermal(view.image_path, "dji_rjpeg", rjpeg_celsius=True)

@@ -23,25 +23,17 @@ import numpy as np
 from ..components import ATTRIBUTE
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
+from ..survey import BakeSettings
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .materials import emit, node_material
 from .projectors import is_review, projectors, set_display
+from .review import REVIEW_MODIFIER
 from .selection import select_only, selected_objects
+from .transaction import remove_ids
 
 BAKE_MATERIAL = "Thermal Bake Target"
-REVIEW_MODIFIER = "Thermal Review"  # scene/review.py adds it; a bake must not see it
 SCRATCH_IMAGE = "Thermal Bake Scratch"
 MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
-
-
-@dataclass
-class BakeSettings:
-    resolution: int = 2048
-    max_incidence_deg: float = 60.0
-    min_views: int = 1
-    device: str = "CPU"
-    modes: tuple = MODES
-    chunks: int = 0  # spatial chunks of the target (0: automatic, 1: none)
 
 
 @dataclass
@@ -344,17 +336,17 @@ def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU") -> 
             _isolate(scene, target)
             return _texel_geometry(target, mat, tex_node, image, created)
     finally:
-        _remove_all(created)
+        remove_ids(created)
 
 
 def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None,
-               on_view=None, cache=None) -> BakeResult:
+               on_view=None, cache=None, modes=MODES) -> BakeResult:
     """Bake every projector of `views` (objects made by create_projector) onto `target`, blocking.
 
     on_view(view, seen, idx, value, weight), when given, receives each view's decoded samples
     (covered-texel mask of what the light reached, and the indices/values/weights it fused).
     """
-    steps = iter_bake_views(scene, target, views, settings, on_view, cache)
+    steps = iter_bake_views(scene, target, views, settings, on_view, cache, modes)
     try:
         while True:
             if cancelled is not None and cancelled():
@@ -366,12 +358,13 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
         return stop.value
 
 
-def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, cache=None):
+def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, cache=None, modes=MODES):
     """The bake as a generator: yields (views done, total, seconds) after each view and returns the
     BakeResult. Closing it (or throwing Cancelled into it) restores the scene and removes what it
     made, which is how the modal operator cancels between two views.
 
-    cache (view_cache.ViewCache): views found there are not baked; baked views are stored."""
+    cache (view_cache.ViewCache): views found there are not baked; baked views are stored.
+    modes: the fusion modes to accumulate (all by default, so any can be read from the result)."""
     if target.type != "MESH":
         raise InputError(f"bake target {target.name!r} is not a mesh")
     res = settings.resolution
@@ -397,7 +390,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if chunks:
                 target.hide_render = True  # the chunks are the same surface, split up
             extents = {}
-            fusion = Fusion(len(covered), settings.modes)
+            fusion = Fusion(len(covered), modes)
             cos_min = math.cos(math.radians(settings.max_incidence_deg))
             timings["setup_s"] = time.perf_counter() - t0
             for k, (view, proj) in enumerate(views):
@@ -440,12 +433,12 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 records.append(record)
                 yield k + 1, len(views), time.perf_counter() - t0
     except Cancelled:
-        _remove_all(created)
+        remove_ids(created)
         raise Cancelled(f"bake cancelled after {len(records)} of {len(views)} views") from None
     except BaseException:
-        _remove_all(created)
+        remove_ids(created)
         raise
-    _remove_all(created)
+    remove_ids(created)
     timings["total_s"] = time.perf_counter() - t0
     return BakeResult(res, covered, fusion, records, timings, positions, normals, geometry.component)
 
@@ -467,19 +460,3 @@ def _decode_view(view, px, positions, normals, cos_min):
     record = ViewRecord(view.name, int(seen.sum()), int(idx.size),
                         {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
     return record, seen, idx, value, weight, cos[idx]
-
-
-def _remove_all(created):
-    for idblock in reversed(created):  # objects before the meshes they use
-        try:
-            if isinstance(idblock, bpy.types.Material):
-                bpy.data.materials.remove(idblock)
-            elif isinstance(idblock, bpy.types.Image):
-                bpy.data.images.remove(idblock)
-            elif isinstance(idblock, bpy.types.Object):
-                bpy.data.objects.remove(idblock)
-            elif isinstance(idblock, bpy.types.Mesh):
-                bpy.data.meshes.remove(idblock)
-        except ReferenceError:
-            pass
-    created.clear()

@@ -5,12 +5,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..radiometry import fit_line, plot_fit
+from .bake_result import BAKED_IMAGE, CELSIUS_IMAGE
 from .collections import kind_collection
 from .review import chart_image, float_image, show_review
 from .surface_sampling import image_values, sample_disk
 
-RAW_IMAGE = "Thermal Temperature"  # what the bake writes (survey units: raw counts before calibration)
-CELSIUS_IMAGE = "Thermal Temperature C"
 PLOT_IMAGE = "Thermal Calibration Plot"
 
 
@@ -42,7 +41,7 @@ def remove_probe(scene, index):
 
 def fit_probes(scene, target):
     """Sample the raw texture at every probe, fit the line, store it in the scene; returns the fit."""
-    image = bpy.data.images.get(RAW_IMAGE)
+    image = bpy.data.images.get(BAKED_IMAGE)
     if image is None:
         raise InputError("bake a thermal texture first: there are no raw values to fit")
     settings = scene.thermal
@@ -68,7 +67,7 @@ def apply_fit(scene, target):
     settings = scene.thermal
     if not settings.has_fit:
         raise InputError("fit the radiometric line first")
-    raw = bpy.data.images.get(RAW_IMAGE)
+    raw = bpy.data.images.get(BAKED_IMAGE)
     if raw is None:
         raise InputError("there is no baked raw texture to convert")
     celsius = settings.slope * image_values(raw) + settings.intercept

@@ -14,7 +14,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
-from ..report import have_matplotlib, write_components_csv, write_html
+from ..report_html import have_matplotlib, write_components_csv, write_html
 from .components import records
 from .mesh_arrays import component_meshes
 from .viewer_export import export_false_colour_glb

@@ -9,27 +9,15 @@ import bpy
 from ..errors import InputError
 from ..inspection import inspect
 from .anomaly_markers import show_anomalies
-from .calibration import CELSIUS_IMAGE, RAW_IMAGE
+from .bake_result import BAKED_IMAGE, VIEWS_IMAGE, image_units, temperature_image
 from .components import records
 from .mesh_arrays import component_areas
 from .surface_sampling import image_values
-
-VIEWS_IMAGE = "Thermal Views"
 
 
 def summary(statistics: dict) -> dict:
     """What the panel keeps on the scene: the statistics without the histograms."""
     return {name: {k: v for k, v in st.items() if k != "histogram"} for name, st in statistics.items()}
-
-
-def temperature_image():
-    """The temperature texture of the scene: degrees C when the radiometric line was applied, else
-    what the bake wrote (None before any bake)."""
-    return bpy.data.images.get(CELSIUS_IMAGE) or bpy.data.images.get(RAW_IMAGE)
-
-
-def image_units(image) -> str:
-    return image.get("thermal_units", "C" if image.name == CELSIUS_IMAGE else "raw")
 
 
 def inspect_texels(scene, target, resolution, covered, positions, component, values, counts, units):
@@ -50,7 +38,7 @@ def inspect_scene(scene, target):
     image = temperature_image()
     counts_image = bpy.data.images.get(VIEWS_IMAGE)
     if image is None or counts_image is None:
-        missing = RAW_IMAGE if image is None else VIEWS_IMAGE
+        missing = BAKED_IMAGE if image is None else VIEWS_IMAGE
         raise InputError(f"bake a thermal texture first (there is no {missing!r} image)")
     res = image.size[0]
     if image.size[0] != image.size[1] or tuple(counts_image.size) != tuple(image.size):

@@ -14,7 +14,7 @@ from mathutils import Matrix
 from ..errors import InputError
 from .collections import kind_collection
 from .selection import selected_objects
-from .transaction import new_ids_since, snapshot_ids
+from .transaction import new_ids_since, remove_ids, snapshot_ids
 
 FORMATS = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".glb": "gltf", ".gltf": "gltf"}
 # glTF's importer maps file (x, y, z) to Blender (x, -z, y); this matrix maps it back.
@@ -68,20 +68,12 @@ def import_mesh(path, collection_name="Mesh", split=True):
             obj["thermal_source"] = str(path)
         return meshes
     except InputError:
-        _remove_all(new_ids_since(before))
+        remove_ids(new_ids_since(before))
         raise
     except Exception as exc:  # Blender's importers raise RuntimeError with their report text
-        _remove_all(new_ids_since(before))
+        remove_ids(new_ids_since(before))
         raise InputError(f"could not be imported: {str(exc).strip()}", path) from exc
     finally:
         for o in selected:
             if o.name in bpy.context.view_layer.objects:
                 o.select_set(True)
-
-
-def _remove_all(ids):
-    from .transaction import _remove
-
-    # Objects first, then their data, so nothing is still in use when it is removed.
-    for idblock in sorted(ids, key=lambda i: 0 if isinstance(i, bpy.types.Object) else 1):
-        _remove(idblock)

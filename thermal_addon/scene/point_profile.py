@@ -10,6 +10,7 @@ from mathutils import Vector
 
 from ..errors import InputError
 from ..profile import point_profile, profile_chart
+from .projectors import views_from_projectors
 from .review import chart_image
 
 CHART_IMAGE = "Thermal Point Profile"
@@ -53,8 +54,6 @@ def surface_normal(target, point):
 
 def profile_at(scene, target, point, unit="C"):
     """Profile entries at a world point of target; also the chart image and the scene's JSON copy."""
-    from ..pipeline import views_from_projectors
-
     pairs = views_from_projectors(scene)
     if not pairs:
         raise InputError("there are no thermal projectors (Add Thermal Projectors first)")

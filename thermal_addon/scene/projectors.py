@@ -8,13 +8,15 @@ visibility. The prepared image holds R = value * w, G = w, B = 1 where the senso
 """
 
 import math
+from pathlib import Path
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ..conventions import blender_matrix_world
+from ..conventions import blender_matrix_world, cam_from_world_of_blender
 from ..generic_model import generic_inputs
+from ..views import ThermalView
 from .camera_model_nodes import camera_model_group
 
 MODEL_NODE = "Thermal Camera Model"
@@ -184,6 +186,18 @@ def projectors(scene=None):
     scene = scene or bpy.context.scene
     return sorted((o for o in scene.objects if o.type == "LIGHT" and o.data.thermal.is_projector),
                   key=lambda o: o.get("thermal_view", 0))
+
+
+def views_from_projectors(scene) -> list:
+    """(ThermalView, projector) for every projector in the scene, posed where it is now (live edits count)."""
+    out = []
+    for obj in projectors(scene):
+        props = obj.data.thermal
+        pose = cam_from_world_of_blender(np.array(obj.matrix_world))
+        view = ThermalView(int(obj.get("thermal_view", len(out))), obj.name, Path(props.camera.image_name),
+                           props.camera.to_camera(), pose, props.camera.image_name, -1)
+        out.append((view, obj))
+    return out
 
 
 def solo(scene, projector):

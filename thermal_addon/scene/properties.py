@@ -16,6 +16,7 @@ from bpy.props import (
 
 from ..cameras import MODELS
 from ..components import TYPES as COMPONENT_TYPES
+from ..fusion import MODE_INFO as FUSION_MODE_INFO
 
 MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
@@ -185,13 +186,7 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     resolution: IntProperty(name="Resolution", default=2048, min=16, max=16384, description="Texture size in texels")
     fusion: EnumProperty(
         name="Fusion",
-        items=[
-            ("mean", "Mean", "Average of all views"),
-            ("weighted", "Weighted", "Average weighted by incidence cosine and edge weight"),
-            ("median", "Median", "Median of all views (removes reflections)"),
-            ("min", "Minimum", "Coldest view (removes sun reflections)"),
-            ("max", "Maximum", "Hottest view"),
-        ],
+        items=[(mode, label, text) for mode, (label, text) in FUSION_MODE_INFO.items()],
         default="mean",
         description="How values from many views are fused per texel",
     )

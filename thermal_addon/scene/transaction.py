@@ -34,9 +34,18 @@ class Transaction:
         return idblock
 
     def rollback(self):
-        for idblock in reversed(self.created):
-            _remove(idblock)
+        remove_ids(self.created)
         self.created.clear()
+
+
+def remove_ids(ids):
+    """Remove these datablocks: objects first, then their data (so nothing is still in use when it
+    goes), each group newest first; ones already gone are skipped."""
+    ids = list(ids)
+    objects = [i for i in ids if isinstance(i, bpy.types.Object)]
+    others = [i for i in ids if not isinstance(i, bpy.types.Object)]
+    for idblock in objects[::-1] + others[::-1]:
+        _remove(idblock)
 
 
 def _remove(idblock):

@@ -1,5 +1,8 @@
 """The command line: `python -m thermal_addon ...` and `blender -b -c thermal ...` run this.
 
+The only code that reads argparse. The extension's register() registers `thermal` as a Blender
+command line command (register_blender_command); `python -m thermal_addon` calls main().
+
 Exit codes (DESIGN.md): 0 done, 1 failed while running, 2 bad input (the message names the file
 and the problem). Commands that need Blender import the scene layer only when they run.
 """
@@ -10,8 +13,9 @@ import argparse
 import sys
 import traceback
 
-from . import __version__
-from .errors import Cancelled, InputError
+from .. import __version__
+from ..errors import Cancelled, InputError
+from ..fusion import MODES as FUSION_MODES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -62,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("survey", help="survey.toml")
     bake.add_argument("--out", required=True, help="output folder")
     bake.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
-    bake.add_argument("--fusion", choices=("mean", "weighted", "median", "min", "max"))
+    bake.add_argument("--fusion", choices=FUSION_MODES)
     bake.add_argument("--max-incidence", type=float, dest="max_incidence_deg", metavar="DEG")
     bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
     bake.add_argument("--device", choices=("CPU", "GPU"))
@@ -121,7 +125,7 @@ def main(argv=None) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .survey_check import check_survey
+    from ..survey_check import check_survey
 
     survey, problems = check_survey(args.survey)
     summary = {"survey": str(args.survey), "name": getattr(survey, "name", None), "ok": not problems,
@@ -135,7 +139,7 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    from .colmap_io import mean_reprojection_error, read_model
+    from ..colmap_io import mean_reprojection_error, read_model
 
     model = read_model(args.colmap)
     summary = {
@@ -158,9 +162,9 @@ def _cmd_info(args) -> int:
 def _cmd_calibrate(args) -> int:
     from pathlib import Path
 
-    from .geometric_calibration import calibrate_camera
-    from .survey_write import write_thermal_camera
-    from .thermal_images import EXTENSIONS, read_thermal
+    from ..geometric_calibration import calibrate_camera
+    from ..survey_write import write_thermal_camera
+    from ..thermal_images import EXTENSIONS, read_thermal
 
     survey = Path(args.survey)
     if not survey.is_file():
@@ -193,7 +197,7 @@ def _cmd_calibrate(args) -> int:
 
 
 def _cmd_reconstruct(args) -> int:
-    from .reconstruct import reconstruct
+    from ..reconstruct import reconstruct
 
     summary = reconstruct(args.images, args.out, args.matcher, args.camera_model, not args.per_image_camera,
                           args.mesh, progress=lambda m: print(m, file=sys.stderr, flush=True))
@@ -210,7 +214,7 @@ def _cmd_bake(args) -> int:
 
         report = bake_on_cluster(args)
     else:
-        from .pipeline import run_bake
+        from .bake_run import run_bake
 
         report = run_bake(args)
     _emit(args, report, f"outputs in {report['out']}")
@@ -218,7 +222,7 @@ def _cmd_bake(args) -> int:
 
 
 def _cmd_fuse(args) -> int:
-    from .pipeline import run_fuse
+    from .bake_run import run_fuse
 
     for name in ("resolution", "fusion", "max_incidence_deg", "device", "views"):
         setattr(args, name, None)  # the shards' own settings (in their cache manifest) decide
@@ -256,3 +260,32 @@ def _emit(args, data: dict, text: str):
 _COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
              "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}
+
+
+# --- `blender -b -c thermal ...`: registered by the extension's register() ------------------------
+
+_blender_command = {"handle": None}
+
+
+def register_blender_command():
+    import bpy
+
+    if _blender_command["handle"] is None and hasattr(bpy.utils, "register_cli_command"):
+        _blender_command["handle"] = bpy.utils.register_cli_command("thermal", blender_command)
+
+
+def unregister_blender_command():
+    import bpy
+
+    if _blender_command["handle"] is not None:
+        bpy.utils.unregister_cli_command(_blender_command["handle"])
+        _blender_command["handle"] = None
+
+
+def blender_command_registered() -> bool:
+    return _blender_command["handle"] is not None
+
+
+def blender_command(argv) -> int:
+    """What `blender -b -c thermal ARGS` runs."""
+    return main(list(argv))

@@ -10,8 +10,9 @@ import numpy as np
 
 from .. import outputs
 from ..errors import InputError
+from .bake_result import VIEWS_IMAGE
 from .deliverables import inspection_report, survey_date, write_deliverables
-from .inspect_scene import VIEWS_IMAGE, inspect_scene
+from .inspect_scene import inspect_scene
 from .projectors import projectors
 from .review import preview_image
 from .surface_sampling import image_values

@@ -15,9 +15,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 
-LIBRARY_ROOT = Path(__file__).resolve().parents[1]  # the folder `python -m thermal_addon` runs from
+LIBRARY_ROOT = Path(__file__).resolve().parents[2]  # the folder `python -m thermal_addon` runs from
 
 
 def shard_specs(n_views: int, shard_size: int) -> list[str]:
@@ -41,10 +41,10 @@ def bake_on_cluster(args) -> dict:
         from distributed import Client
     except ImportError:
         raise InputError('--cluster needs Dask: pip install "dask[distributed]"') from None
-    from .colmap_io import read_model
-    from .pipeline import run_fuse
-    from .survey import load_survey
-    from .views import pair_views
+    from ..colmap_io import read_model
+    from ..survey import load_survey
+    from ..views import pair_views
+    from .bake_run import run_fuse
 
     overrides = {k: getattr(args, k) for k in ("resolution", "fusion", "max_incidence_deg", "device")}
     survey = load_survey(args.survey).with_bake(**overrides)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 
 EXPORT_FORMATS = ("glb", "ifc", "csv")
 
@@ -14,8 +14,8 @@ def open_twin(folder) -> tuple:
     """Open DIR/thermal_twin.blend; returns (scene, target mesh)."""
     import bpy
 
-    from .scene.registration import ensure_registered
-    from .scene.review import REVIEW_MODIFIER
+    from ..scene.registration import ensure_registered
+    from ..scene.review import REVIEW_MODIFIER
 
     ensure_registered()
     folder = Path(folder)
@@ -36,12 +36,12 @@ def open_twin(folder) -> tuple:
 
 def run_report(args) -> dict:
     """Statistics, anomalies and the report files again, e.g. after new thresholds in the survey."""
-    from .scene.scene_report import write_scene_report
+    from ..scene.report_from_scene import write_scene_report
 
     scene, target = open_twin(args.twin)
     if args.survey:
-        from .scene.component_sources import apply_survey_settings
-        from .survey import load_survey
+        from ..scene.component_sources import apply_survey_settings
+        from ..survey import load_survey
 
         apply_survey_settings(scene, load_survey(args.survey))
     out = Path(args.out or args.twin)
@@ -51,11 +51,11 @@ def run_report(args) -> dict:
 
 
 def run_export(args) -> dict:
-    from .report import write_components_csv
-    from .scene.deliverables import write_inspection_ifc
-    from .scene.inspect_scene import temperature_image
-    from .scene.surface_sampling import image_values
-    from .scene.viewer_export import export_false_colour_glb
+    from ..report_html import write_components_csv
+    from ..scene.bake_result import temperature_image
+    from ..scene.deliverables import write_inspection_ifc
+    from ..scene.surface_sampling import image_values
+    from ..scene.viewer_export import export_false_colour_glb
 
     if args.format not in EXPORT_FORMATS:
         raise InputError(f"--format must be one of {', '.join(EXPORT_FORMATS)}")

@@ -3,7 +3,7 @@
 from ..thermal_addon.errors import InputError, ThermalError
 
 
-def run_reporting(operator, job):
+def run_job(operator, job):
     """Run job(); on a library error report it as an ERROR and cancel (nothing half made)."""
     try:
         message = job()

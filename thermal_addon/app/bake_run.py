@@ -1,0 +1,110 @@
+"""The headless bake: survey -> scene -> projectors -> bake -> fusion -> radiometry -> outputs.
+
+`python -m thermal_addon bake SURVEY --out DIR` and `blender -b -c thermal bake ...` run this;
+the Blender operators run the same scene building (survey_scene) and bake steps.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..colmap_io import read_model
+from ..errors import InputError
+from ..survey import load_survey
+from ..views import pair_views, parse_shard
+from .survey_scene import SurveyScene, build_scene
+from .twin_outputs import write_outputs
+
+
+def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None):
+    """The bake; with [thermal] harmonise = "offset", each view's offset against the consensus is
+    estimated from the kept samples and removed before the final fusion (no second bake)."""
+    import bpy
+
+    from ..harmonise import capture_times, fuse, smooth_offsets, view_offsets
+    from ..scene.bake import bake_views
+
+    harmonise = scene_data.survey.harmonise in ("offset", "smooth")
+    views = [v for v, _ in scene_data.views]
+    seconds = capture_times(views) if scene_data.survey.harmonise == "smooth" else None
+    samples = []
+
+    def keep(view, seen, idx, value, weight):
+        if harmonise:
+            samples.append((idx.astype(np.int32), value.astype(np.float32), weight.astype(np.float32)))
+        if on_view is not None:
+            on_view(view, seen, idx, value, weight)
+
+    result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
+                        progress=progress, cancelled=cancelled, on_view=keep, cache=cache)
+    if harmonise:
+        offsets = view_offsets(samples, len(result.covered))
+        if seconds is not None:
+            offsets = smooth_offsets(offsets, seconds)
+        result.fusion = fuse(samples, offsets, len(result.covered), result.fusion.modes)
+        for record, (_, proj), offset in zip(result.views, scene_data.views, offsets):
+            record.offset = float(offset)
+            proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
+    return result
+
+
+def survey_cache(survey, out: Path):
+    """The view cache of this survey's bake settings under out/cache."""
+    from ..view_cache import ViewCache, bake_key, file_digest
+
+    b = survey.bake
+    settings = {"resolution": b.resolution, "fusion": b.fusion, "max_incidence_deg": b.max_incidence_deg,
+                "device": b.device}
+    return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
+
+
+def run_bake(args, require_cached: bool = False) -> dict:
+    """CLI entry: bake the survey into args.out; prints progress lines with ETA.
+
+    Views already in out/cache (a killed run, or shards gathered by `fuse`) are not baked again;
+    with require_cached, a view missing from the cache is an error instead (fuse never bakes)."""
+    import bpy
+
+    survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
+                                                 max_incidence_deg=args.max_incidence_deg, device=args.device)
+    out = Path(args.out)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    t0 = time.perf_counter()
+    model_views = pair_views(survey, read_model(survey.colmap))[0]
+    shard = parse_shard(getattr(args, "views", None), len(model_views))
+    cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
+    if require_cached:
+        missing = [v.name for v in model_views[shard] if not cache.path(v).is_file()]
+        if missing:
+            raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
+                             f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
+    scene_data = build_scene(survey, shard, progress=lambda m: print(m, file=sys.stderr, flush=True))
+
+    def progress(done, total, elapsed):
+        eta = elapsed / done * (total - done)
+        print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
+
+    result = bake_survey(scene_data, progress=progress, cache=cache)
+    extra = {"out": str(out)} if cache is None else {"out": str(out), "cache": cache.summary()}
+    if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs
+        return extra
+    return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
+
+
+def run_fuse(args) -> dict:
+    """Gather the view caches of shard folders into args.out and fuse them as one run would."""
+    from ..view_cache import gather
+
+    out = Path(args.out)
+    manifest = gather(args.shards, out / "cache")
+    survey = args.survey or manifest.get("survey")
+    if not survey:
+        raise InputError("the shards do not name their survey: pass --survey")
+    args.survey = survey
+    for name, value in manifest.get("settings", {}).items():
+        setattr(args, name, value)  # the shards' flags: the same cache key, the same result
+    return run_bake(args, require_cached=True)

@@ -1,0 +1,115 @@
+"""Scene building for a survey: the mesh, its components and one projector per thermal view.
+
+The headless bake and Blender's "Add Thermal Projectors" both build the scene here; either all
+of it is made or, when anything fails, nothing is left behind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..colmap_io import read_model
+from ..edge_weights import SceneRays, weight_image
+from ..errors import InputError
+from ..survey import Survey
+from ..thermal_images import read_thermal
+from ..views import pair_views
+
+
+@dataclass
+class SurveyScene:
+    survey: Survey
+    target: object  # the bpy mesh object baked
+    views: list  # [(ThermalView, projector object)]
+    rejected: list
+    uv_name: str
+    mesh_had_uv: bool
+
+
+def build_scene(survey: Survey, shard: slice | None = None, progress=print, parents=None,
+                keep=None) -> SurveyScene:
+    """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
+
+    parents maps COLMAP image names to camera objects: each projector is parented to the RGB
+    camera of its view, so moving that camera moves its projector (and the rig stays fixed).
+    keep(view) -> bool, when given, picks views (e.g. leave-one-out: every view but one).
+    """
+    import bpy
+
+    from ..scene import projectors as proj
+    from ..scene.bake import ensure_uv
+    from ..scene.collections import kind_collection
+    from ..scene.component_sources import tag_after_join, tag_before_join
+    from ..scene.mesh_arrays import triangle_components, world_triangles
+    from ..scene.mesh_import import import_mesh
+    from ..scene.registration import ensure_registered
+    from ..scene.transaction import atomic, new_ids_since, remove_ids, snapshot_ids
+
+    ensure_registered()
+    if survey.mesh is None:
+        raise InputError("[reconstruction] mesh is required for a texture bake", survey.path)
+    model = read_model(survey.colmap)
+    views, rejected = pair_views(survey, model)
+    views = views[shard] if shard is not None else views
+    if keep is not None:
+        views = [v for v in views if keep(v)]
+    before = snapshot_ids()
+    rows_before = len(bpy.context.scene.thermal.components)
+    try:
+        meshes = import_mesh(survey.mesh, split=survey.component_source == "objects")
+        tag_before_join(bpy.context.scene, survey, meshes)
+        target = _single_target(bpy, meshes)
+        tag_after_join(bpy.context.scene, survey, target)
+        had_uv = bool(target.data.uv_layers)
+        uv_name = ensure_uv(target)
+        rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
+        with atomic() as txn:
+            coll = kind_collection("Projectors", txn)
+            made = []
+            for k, view in enumerate(views):
+                values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin",
+                                      rjpeg_celsius=survey.values == "celsius")
+                if values.shape != (view.camera.height, view.camera.width):
+                    raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
+                                     f"{view.camera.width}x{view.camera.height}", view.image_path)
+                depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world)
+                weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
+                image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
+                parent = (parents or {}).get(view.colmap_image)
+                obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
+                                            lookup=survey.bake.lookup, parent=parent)
+                made.append((view, obj))
+                if progress:
+                    progress(f"projector {k + 1}/{len(views)}: {view.name}")
+    except BaseException:
+        remove_ids(new_ids_since(before))
+        rows = bpy.context.scene.thermal.components
+        while len(rows) > rows_before:
+            rows.remove(len(rows) - 1)
+        raise
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
+
+
+def load_survey_scene(survey: Survey, progress=None) -> SurveyScene:
+    """What "Add Thermal Projectors" does in Blender: COLMAP cameras and points, the mesh, the projectors."""
+    from ..scene.colmap_import import import_colmap
+    from ..scene.transaction import new_ids_since, remove_ids, snapshot_ids
+
+    before = snapshot_ids()
+    imported = import_colmap(survey.colmap, survey.rgb_images)
+    parents = {o.data.thermal.image_name: o for o in imported.cameras}
+    try:
+        return build_scene(survey, progress=progress, parents=parents)
+    except BaseException:
+        remove_ids(new_ids_since(before))
+        raise
+
+
+def _single_target(bpy, meshes):
+    from ..scene.selection import select_only
+
+    if len(meshes) == 1:
+        return meshes[0]
+    select_only(meshes)
+    bpy.ops.object.join()
+    return bpy.context.view_layer.objects.active

@@ -1,0 +1,113 @@
+"""The files of a baked twin: textures, mesh, preview, report.json, deliverables and the .blend."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import outputs
+from ..pose_hints import views_metadata
+from ..radiometry import calibrate_fused
+from .survey_scene import SurveyScene
+
+
+def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=None, started=None):
+    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend.
+
+    extra: more report keys; started: perf_counter() at the start of the run (for timings.wall_s)."""
+    import bpy
+
+    from ..scene.bake_result import show_result
+    from ..scene.deliverables import inspection_report, survey_date, write_deliverables
+    from ..scene.review import preview_image
+
+    survey = scene_data.survey
+    fused = result.fusion.result(mode, survey.bake.min_views)
+    temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
+    temperature = temperature.astype(np.float32)
+    std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
+    if radiometry.get("source") == "probes":
+        std = fused.std * abs(radiometry["slope"])
+    out.mkdir(parents=True, exist_ok=True)
+    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"])
+    if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
+        outputs.write_exr(out / "apparent.exr", result.texture(temperature))
+        temperature = found.temperature.astype(np.float32)
+    temp_img = result.texture(temperature)
+    outputs.write_exr(out / "temperature.exr", temp_img)
+    if survey.values == "raw" and radiometry["unit"] == "C":
+        outputs.write_exr(out / "raw.exr", result.texture(fused.value))
+    views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
+    outputs.write_exr(out / "views.exr", views_img)
+    outputs.write_exr(out / "std.exr", result.texture(std))
+    mesh_file = _write_mesh(out, scene_data)
+    vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
+                             units=radiometry["unit"])
+    preview = preview_image(scene_data.target, [v.thermal_from_world.centre for v, _ in scene_data.views],
+                            float(vmin), float(vmax), radiometry["unit"])
+    outputs.write_png(out / "preview.png", preview)
+    report = {
+        "survey": str(survey.path),
+        "name": survey.name,
+        "fusion": mode,
+        "resolution": result.resolution,
+        "radiometry": radiometry,
+        **inspection_report(found, radiometry["unit"], bpy.context.scene),
+        "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected,
+                  "metadata": views_metadata([v for v, _ in scene_data.views])},
+        "timings": result.timings,
+        "mesh": mesh_file,
+        "value_range_2_98": [float(vmin), float(vmax)],
+        **survey_date(survey.date),
+    }
+    report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
+    report.update(extra or {})
+    if started is not None:
+        report["timings"]["wall_s"] = time.perf_counter() - started
+    outputs.write_json(out / "report.json", report)
+    _pack_and_save(out / "thermal_twin.blend")
+    return report
+
+
+def inspect_result(scene_data: SurveyScene, result, apparent, counts, units):
+    """Emissivity, statistics and anomalies of a bake; anomalies also go to the scene (list, markers)."""
+    import bpy
+
+    from ..scene.inspect_scene import inspect_texels
+
+    return inspect_texels(bpy.context.scene, scene_data.target, result.resolution, result.covered, result.positions,
+                          result.component, apparent, counts, units)
+
+
+def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
+    """The mesh with the UV map the textures use: the input file itself when it had UVs."""
+    import bpy
+
+    from ..scene.selection import select_only
+
+    src = scene_data.survey.mesh
+    if scene_data.mesh_had_uv:
+        dst = out / ("mesh" + src.suffix.lower())
+        shutil.copyfile(src, dst)
+        mtl = src.with_suffix(".mtl")
+        if src.suffix.lower() == ".obj" and mtl.is_file():
+            shutil.copyfile(mtl, out / mtl.name)
+        return dst.name
+    dst = out / "mesh.obj"
+    select_only([scene_data.target])
+    bpy.ops.wm.obj_export(filepath=str(dst), export_selected_objects=True, export_uv=True, export_materials=False,
+                          forward_axis="Y", up_axis="Z", apply_modifiers=False)
+    return dst.name
+
+
+def _pack_and_save(path: Path):
+    import bpy
+
+    for image in bpy.data.images:
+        if image.source == "GENERATED" and image.is_float and not image.packed_file:
+            image.pack()
+    with outputs.atomic_path(path) as tmp:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
