@@ -206,6 +206,9 @@ class Camera:
             raise InputError(f"camera size must be positive, got {self.width}x{self.height}")
         if not all(np.isfinite(params)):
             raise InputError(f"camera parameters must be finite numbers, got {params}")
+        if spec.num_focal and min(params[:spec.num_focal]) <= 0:
+            names = ", ".join(spec.params_info[:spec.num_focal])
+            raise InputError(f"camera focal length ({names}) must be positive, got {params[:spec.num_focal]}")
         object.__setattr__(self, "params", params)
 
     @property

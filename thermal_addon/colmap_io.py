@@ -115,14 +115,15 @@ def read_model(folder) -> ColmapModel:
             continue
         if image.camera_id not in cameras:
             raise InputError(f"image {image.name!r} refers to missing camera {image.camera_id}", folder)
-        images[iid] = _image_from_pycolmap(image)
+        images[iid] = _image_from_pycolmap(image, folder)
     points = _points_from_pycolmap(reconstruction)
     _check_observations(images, points, cameras, folder)
     return ColmapModel(folder, cameras, images, points, layout=layout, format=fmt)
 
 
 def validate_binary_sizes(folder: Path):
-    """Check that the record counts in cameras/images/points3D.bin fit their file sizes exactly.
+    """Check that the record counts in every .bin file of the model (cameras, images, points3D,
+    and COLMAP 4's rigs and frames) fit their file sizes exactly.
 
     pycolmap reads a truncated binary file without complaint (short reads leave garbage) or
     tries to allocate what a garbled count says; walking the length fields first turns both into
@@ -169,9 +170,34 @@ def validate_binary_sizes(folder: Path):
             pos += 8 + 8 * _bounded(track, buf, pos, 8)
         return _within(buf, pos)
 
+    def rigs(buf):
+        (n,), pos = struct.unpack_from("<Q", buf, 0), 8
+        for _ in range(n):
+            (_rig_id, sensors), pos = struct.unpack_from("<II", buf, pos), pos + 8
+            if sensors:
+                pos += 8  # the reference sensor: type, id
+            for _ in range(max(sensors - 1, 0)):
+                _within(buf, pos + 9)
+                (has_pose,) = struct.unpack_from("<B", buf, pos + 8)
+                if has_pose not in (0, 1):
+                    raise ValueError(f"a sensor's has-pose flag at byte {pos + 8} is {has_pose}, not 0 or 1")
+                pos += 9 + 56 * has_pose
+        return _within(buf, pos)
+
+    def frames(buf):
+        (n,), pos = struct.unpack_from("<Q", buf, 0), 8
+        for _ in range(n):
+            pos += 4 + 4 + 56
+            (num_data,) = struct.unpack_from("<I", buf, pos)
+            pos += 4 + 16 * _bounded(num_data, buf, pos + 4, 16)
+        return _within(buf, pos)
+
     walk("cameras.bin", cameras)
     walk("images.bin", images)
     walk("points3D.bin", points)
+    for name, step in (("rigs.bin", rigs), ("frames.bin", frames)):
+        if (folder / name).is_file():
+            walk(name, step)
 
 
 def _bounded(count: int, buf, pos: int, size: int) -> int:
@@ -193,9 +219,16 @@ def _camera_from_pycolmap(camera, folder) -> Camera:
         raise InputError(f"camera {camera.camera_id}: {exc}", folder) from None
 
 
-def _image_from_pycolmap(image) -> ColmapImage:
+def _image_from_pycolmap(image, folder) -> ColmapImage:
     pose = image.cam_from_world()
-    rigid = Rigid3(np.array(pose.rotation.matrix(), dtype=np.float64), np.array(pose.translation, dtype=np.float64))
+    quat = np.array(pose.rotation.quat, dtype=np.float64)
+    rotation = np.array(pose.rotation.matrix(), dtype=np.float64)
+    translation = np.array(pose.translation, dtype=np.float64)
+    if not (np.all(np.isfinite(quat)) and abs(np.linalg.norm(quat) - 1.0) < 1e-6 and np.all(np.isfinite(translation))
+            and np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6)):
+        raise InputError(f"image {image.name!r} has no valid pose (quaternion {quat.tolist()}, "
+                         f"translation {translation.tolist()}: not finite, or not a unit quaternion)", folder)
+    rigid = Rigid3(rotation, translation)
     observed = image.get_observation_points2D()
     idx = np.array(image.get_observation_point2D_idxs(), dtype=np.int64)
     xy = np.array([p.xy for p in observed], dtype=np.float64).reshape(-1, 2)

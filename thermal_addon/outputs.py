@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
 
 
@@ -122,3 +124,76 @@ def display_range(values: np.ndarray) -> tuple[float, float]:
         return 0.0, 1.0
     lo, hi = np.percentile(finite, [2, 98])
     return float(lo), float(hi if hi > lo else lo + 1.0)
+
+
+# --- an output folder holds one run's files ------------------------------------------------------
+
+INCOMPLETE = "INCOMPLETE"  # present only while a run swaps its files in; says which run and what
+OUTPUTS_MANIFEST = ".thermal_outputs.json"  # the files the last run wrote (the next run replaces those)
+
+
+def check_output_folder(out: Path):
+    """The output folder exists (made when missing) and takes files; else an InputError naming it."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError("the output folder is a file", out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise InputError(f"the output folder cannot be written ({exc.strerror or exc})", out) from None
+
+
+def require_complete(folder: Path):
+    """Readers of a twin refuse a folder whose last run was interrupted while swapping files in."""
+    if (Path(folder) / INCOMPLETE).exists():
+        raise InputError(f"the last run into this folder was interrupted ({INCOMPLETE} is there): run it again",
+                         folder)
+
+
+@contextmanager
+def staged_outputs(out: Path, replaces=(), whole_run: bool = True):
+    """Yields a private folder inside `out` for a run's files; when the block ends without error
+    they replace the previous run's files (those its manifest lists, and the names in `replaces`
+    for a folder written before manifests existed) in `out`, else they are dropped and `out` is
+    untouched. whole_run=False (a run that rewrites some of a twin's files, like `report`) swaps
+    its files in and leaves the others. The swap itself is a few renames under an INCOMPLETE marker:
+    a run killed then leaves the marker, and readers refuse the folder until a run completes."""
+    out = Path(out)
+    check_output_folder(out)
+    for leftover in out.glob(".staging.*"):  # of runs killed before their swap: never part of the outputs
+        shutil.rmtree(leftover, ignore_errors=True)
+    stage = Path(tempfile.mkdtemp(prefix=".staging.", dir=out))
+    try:
+        yield stage
+        _swap_in(stage, out, replaces, whole_run)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _swap_in(stage: Path, out: Path, replaces, whole_run: bool):
+    new = sorted(p.name for p in stage.iterdir())
+    folders = [n for n in new if (stage / n).is_dir()]
+    if folders:
+        raise RuntimeError(f"outputs must be files, found folders {folders}")
+    previous = _previous_outputs(out)
+    old = previous + [n for n in replaces if (out / n).is_file()] if whole_run else []
+    write_json(out / INCOMPLETE, {"files": new, "pid": os.getpid()})
+    for name in sorted(set(old) - set(new)):
+        (out / name).unlink(missing_ok=True)
+    for name in new:
+        os.replace(stage / name, out / name)
+    write_json(out / OUTPUTS_MANIFEST, {"files": new if whole_run else sorted(set(previous) | set(new))})
+    (out / INCOMPLETE).unlink()
+
+
+def _previous_outputs(out: Path) -> list[str]:
+    """What the last run wrote: its manifest, or (an interrupted swap) the marker's list too."""
+    names = set()
+    for meta in (out / OUTPUTS_MANIFEST, out / INCOMPLETE):
+        try:
+            names.update(json.loads(meta.read_text()).get("files", []))
+        except (OSError, ValueError, AttributeError):
+            continue
+    return sorted(n for n in names if "/" not in n and n not in (OUTPUTS_MANIFEST, INCOMPLETE))

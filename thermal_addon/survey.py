@@ -7,6 +7,7 @@ so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import datetime
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -23,6 +24,8 @@ VALUES = ("raw", "celsius", "kelvin")
 DEVICES = ("CPU", "GPU")
 LOOKUPS = ("linear", "nearest")
 COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
+MISSING_IMAGES = ("warn", "error")
+MAX_MARGIN_PX = 1000.0  # an edge margin wider than any thermal sensor removes every sample
 
 # table -> allowed keys (None marks a sub-table)
 _SCHEMA: dict[str, dict[str, object]] = {
@@ -37,6 +40,7 @@ _SCHEMA: dict[str, dict[str, object]] = {
         "values": str,
         "nodata": (int, float),
         "harmonise": str,
+        "missing_images": str,
         "camera": None,
         "rig": None,
     },
@@ -86,10 +90,12 @@ class BakeSettings:
             raise InputError(f"{where} device must be CPU or GPU, got {self.device!r}")
         if self.lookup not in LOOKUPS:
             raise InputError(f"{where} lookup must be linear or nearest, got {self.lookup!r}")
-        if self.edge_margin_px < 0:
-            raise InputError(f"{where} edge_margin_px must be >= 0, got {self.edge_margin_px}")
-        if self.component_edge_px < 0:
-            raise InputError(f"{where} component_edge_px must be >= 0, got {self.component_edge_px}")
+        for key in ("edge_margin_px", "component_edge_px"):
+            value = getattr(self, key)
+            if not 0 <= value <= MAX_MARGIN_PX:  # NaN fails this too
+                raise InputError(f"{where} {key} must be a number from 0 to {MAX_MARGIN_PX} pixels, got {value}")
+        if self.chunks < 0:
+            raise InputError(f"{where} chunks must be >= 0 (0: automatic), got {self.chunks}")
         return self
 
 
@@ -123,6 +129,8 @@ class Survey:
     boundary_margin_m: float = 0.0  # 0: half a texel spacing
     extremes_min_views: int = 3  # min/max from texels fused from at least this many views
 
+    missing_images: str = "warn"  # a COLMAP image without its thermal image: warn (named) or error
+
     @property
     def root(self) -> Path:
         return self.path.parent
@@ -133,10 +141,16 @@ class Survey:
 
 
 def load_survey(path) -> Survey:
-    path = Path(path).resolve()
+    path = resolve_path(Path(path), "survey file")
     if not path.is_file():
-        raise InputError("survey file not found", path)
-    text = path.read_text(encoding="utf-8")
+        raise InputError("survey file not found" if not path.exists() else "survey file is not a file", path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start} is 0x{exc.object[exc.start]:02X}); save the survey as "
+                         "UTF-8", path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read: {exc.strerror or exc}", path) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -150,10 +164,21 @@ def load_survey(path) -> Survey:
         raise
 
 
+def resolve_path(path: Path, label: str) -> Path:
+    """path made absolute with its links followed; a link loop is an InputError naming the label."""
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError) as exc:  # Python raises RuntimeError on a symbolic link loop
+        raise InputError(f"{label} cannot be resolved ({exc}; a symbolic link loop?)", path) from None
+
+
 def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str | None = None):
     schema = _SCHEMA[name if schema_name is None else schema_name]
     for key, value in table.items():
         full = f"{name}.{key}" if name else key
+        numbers = value if isinstance(value, list) else [value]
+        if any(isinstance(v, float) and not math.isfinite(v) for v in numbers):
+            raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a finite number, got {value}", path)
         wildcard = key not in schema and "*" in schema and isinstance(value, dict)
         if key not in schema and not wildcard:
             line = _line_of(text, name, key)
@@ -186,8 +211,8 @@ def _line_of(text: str, table: str, key: str) -> int | str:
     return "?"
 
 
-def _path(root: Path, value: str | None) -> Path | None:
-    return None if value is None else (root / value).resolve()
+def _path(root: Path, value: str | None, label: str = "path") -> Path | None:
+    return None if value is None else resolve_path(root / value, label)
 
 
 def _require(table: dict, key: str, where: str, path: Path):
@@ -201,8 +226,8 @@ def _build(data: dict, path: Path) -> Survey:
     recon = data.get("reconstruction", {})
     thermal = data.get("thermal", {})
     radiometry = data.get("radiometry", {})
-    colmap = _path(root, _require(recon, "colmap", "[reconstruction]", path))
-    images = _path(root, _require(thermal, "images", "[thermal]", path))
+    colmap = _path(root, _require(recon, "colmap", "[reconstruction]", path), "[reconstruction] colmap")
+    images = _path(root, _require(thermal, "images", "[thermal]", path), "[thermal] images")
     pairing = thermal.get("pairing", "stem")
     if pairing not in ("stem", "colmap") and not pairing.endswith(".csv"):
         raise InputError(f"[thermal] pairing must be 'stem', 'colmap' or a .csv file, got {pairing!r}", path)
@@ -227,6 +252,11 @@ def _build(data: dict, path: Path) -> Survey:
         raise InputError("[radiometry] slope and intercept go together", path)
     if slope is not None and "probes" in radiometry:
         raise InputError("[radiometry] give either probes or slope/intercept, not both", path)
+    if slope == 0:
+        raise InputError("[radiometry] slope must not be 0 (every texel would get the same temperature)", path)
+    missing_images = thermal.get("missing_images", "warn")
+    if missing_images not in MISSING_IMAGES:
+        raise InputError(f"[thermal] missing_images must be 'warn' or 'error', got {missing_images!r}", path)
     bake = BakeSettings(**{k: v for k, v in data.get("bake", {}).items()}).validated()
     components = data.get("components", {})
     source = components.get("source", "materials")
@@ -236,8 +266,8 @@ def _build(data: dict, path: Path) -> Survey:
         path=path,
         name=data.get("name", path.parent.name),
         colmap=colmap,
-        mesh=_path(root, recon.get("mesh")),
-        rgb_images=_path(root, recon.get("rgb_images")),
+        mesh=_path(root, recon.get("mesh"), "[reconstruction] mesh"),
+        rgb_images=_path(root, recon.get("rgb_images"), "[reconstruction] rgb_images"),
         thermal_images=images,
         pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
         stem_replace=stem_replace,
@@ -246,20 +276,21 @@ def _build(data: dict, path: Path) -> Survey:
         nodata=thermal.get("nodata"),
         thermal_camera=camera,
         thermal_from_rgb=rig,
-        probes=_path(root, radiometry.get("probes")),
+        probes=_path(root, radiometry.get("probes"), "[radiometry] probes"),
         slope=None if slope is None else float(slope),
         intercept=None if intercept is None else float(intercept),
         air_temperature_c=radiometry.get("air_temperature_c"),
         bake=bake,
         harmonise=harmonise,
         component_source=source,
-        ifc=_path(root, components.get("ifc")),
+        ifc=_path(root, components.get("ifc"), "[components] ifc"),
         component_defaults={k: v for k, v in components.items() if k in COMPONENT_KEYS},
         component_settings={k: v for k, v in components.items() if isinstance(v, dict)},
         min_anomaly_area_m2=float(components.get("min_anomaly_area_m2", 0.01)),
         date=_date(data.get("date"), path),
         boundary_margin_m=float(components.get("boundary_margin_m", 0.0)),
         extremes_min_views=int(components.get("extremes_min_views", 3)),
+        missing_images=missing_images,
     )
     _check_paths(survey)
     return survey
@@ -299,7 +330,10 @@ def _rig(table, pairing, path) -> Rigid3:
     t = table.get("translation", [0.0, 0.0, 0.0])
     if len(q) != 4 or len(t) != 3:
         raise InputError("[thermal.rig] rotation_wxyz takes 4 numbers and translation 3", path)
-    return Rigid3.from_quaternion(q, t)
+    norm = math.sqrt(sum(float(v) ** 2 for v in q))
+    if abs(norm - 1.0) > 1e-3:  # written to a few digits is fine; anything else is not a rotation
+        raise InputError(f"[thermal.rig] rotation_wxyz must be a unit quaternion, its norm is {norm:.6g}", path)
+    return Rigid3.from_quaternion([float(v) / norm for v in q], t)
 
 
 def _check_paths(survey: Survey):

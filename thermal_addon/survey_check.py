@@ -5,15 +5,17 @@ from __future__ import annotations
 from .errors import InputError
 
 
-def check_survey(path) -> tuple[object | None, list[str]]:
-    """(survey or None, problems). Each problem names its file."""
+def check_survey(path) -> tuple[object | None, list[str], list[str]]:
+    """(survey or None, problems, warnings). Each names its file; warnings do not stop a bake
+    (a COLMAP image whose thermal image is missing: the view is left out, and said so)."""
     from .survey import load_survey
 
     try:
         survey = load_survey(path)
     except InputError as exc:
-        return None, [str(exc)]  # later checks need the parsed survey
+        return None, [str(exc)], []  # later checks need the parsed survey
     problems: list[str] = []
+    warnings: list[str] = []
     model = views = None
     try:
         from .colmap_io import read_model
@@ -23,10 +25,13 @@ def check_survey(path) -> tuple[object | None, list[str]]:
         problems.append(str(exc))
     if model is not None:
         try:
-            from .views import pair_views
+            from .views import NO_POSE, pair_views
 
             views, rejected = pair_views(survey, model)
-            problems += [f"{survey.thermal_images / r['image']}: {r['reason']}" for r in rejected]
+            problems += [f"{survey.thermal_images / r['image']}: {r['reason']}" for r in rejected
+                         if r["kind"] == NO_POSE]
+            warnings += [f"{survey.colmap}: {r['image']}: {r['reason']} (left out)" for r in rejected
+                         if r["kind"] != NO_POSE]
         except InputError as exc:
             problems.append(str(exc))
     for view in views or []:
@@ -50,7 +55,7 @@ def check_survey(path) -> tuple[object | None, list[str]]:
                 problems.append(f"{survey.probes}: a radiometric fit needs at least 2 probes")
         except InputError as exc:
             problems.append(str(exc))
-    return survey, problems
+    return survey, problems, warnings
 
 
 def _mesh_problems(path) -> list[str]:

@@ -7,6 +7,9 @@ bytes, resolution, incidence limit, edge margins, lookup, no-data, units, cache 
 that finds a view's key skips its Cycles bake and adds the stored arrays, in the same view order,
 to the same accumulators: a resumed run, or `fuse` over shards baked on several machines, gives
 the very floats of one uninterrupted run.
+
+Every entry carries a SHA-256 of its arrays, checked on read: an entry that is truncated, damaged
+or altered is named (a warning), dropped and its view baked again, never used.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 
 from .errors import InputError
 
-FORMAT = 1
+FORMAT = 2  # 2: entries carry a checksum of their arrays
 MANIFEST = "manifest.json"
 
 
@@ -66,20 +69,38 @@ class ViewCache:
         self.settings = settings or {}  # the bake flags of this run, so that `fuse` can repeat them
         self.hits = 0
         self.stored = 0
+        self.damaged: list[dict] = []  # entries found damaged and dropped (their views baked again)
+        self.warn = None  # callable(message) to tell the user at once; the summary keeps them too
 
     def summary(self) -> dict:
-        return {"folder": str(self.folder), "views_from_cache": self.hits, "views_baked": self.stored}
+        return {"folder": str(self.folder), "views_from_cache": self.hits, "views_baked": self.stored,
+                "damaged": self.damaged}
+
+    def _drop(self, path: Path, reason: str):
+        path.unlink(missing_ok=True)
+        self.damaged.append({"file": str(path), "reason": reason})
+        if self.warn is not None:
+            self.warn(f"{path}: damaged cache entry ({reason}); dropped, its view is baked again")
 
     def prepare(self, covered: np.ndarray):
         """Make the folder, drop leftovers of killed writers, record the manifest (checked: a cache
         of another texel layout is an error, never silently mixed in)."""
-        self.folder.mkdir(parents=True, exist_ok=True)
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError("the view cache folder is a file (remove it, or bake with --no-cache)", self.folder)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"the view cache folder cannot be made ({exc.strerror or exc})", self.folder) from None
         for leftover in self.folder.glob(".*.tmp*"):
             leftover.unlink(missing_ok=True)
         layout = hashlib.sha256(np.ascontiguousarray(covered, np.int64).tobytes()).hexdigest()
         manifest = self.folder / MANIFEST
-        if manifest.is_file():
-            old = json.loads(manifest.read_text())
+        old = _read_manifest(manifest) if manifest.exists() else {}
+        if old is None:  # unreadable: nothing in the folder can be checked against this bake
+            for entry in self.folder.glob("*.npz"):
+                self._drop(entry, f"{MANIFEST} of the cache is damaged")
+            old = {}
+        if old:
             if old.get("base") == self.base and old.get("layout") not in (None, layout):
                 raise InputError("the cached views were baked on another texel layout (delete the cache)", manifest)
         _write_atomic(manifest, json.dumps({"base": self.base, "layout": layout, "survey": self.survey_path,
@@ -91,47 +112,89 @@ class ViewCache:
     def load(self, view, n_covered: int):
         """(record dict, seen, idx, value, weight, cos) or None."""
         path = self.path(view)
-        if not path.is_file():
+        if not path.exists():
             return None
+        if not path.is_file():
+            raise InputError("a view cache entry is not a file (remove it)", path)
         try:
             with np.load(path, allow_pickle=False) as z:
-                record = json.loads(bytes(z["record"]).decode())
-                seen = np.unpackbits(z["seen"], count=n_covered).astype(bool)
-                out = record, seen, z["idx"], z["value"], z["weight"], z["cos"]
-        except (OSError, ValueError, KeyError):
-            path.unlink(missing_ok=True)  # unreadable: bake the view again
+                arrays = {name: z[name] for name in _ARRAYS}
+                stored = bytes(z["checksum"]).decode("ascii")
+            if stored != _checksum(arrays):
+                raise ValueError("its checksum does not match its content")
+            record = json.loads(bytes(arrays["record"]).decode())
+            seen = np.unpackbits(arrays["seen"], count=n_covered).astype(bool)
+            idx = arrays["idx"]
+            lengths = {len(arrays[k]) for k in ("idx", "value", "weight", "cos")}
+            if len(lengths) != 1 or (idx.size and (idx.min() < 0 or idx.max() >= n_covered)):
+                raise ValueError("its arrays do not fit this bake's texels")
+        except Exception as exc:  # a damaged zip, array or record raises anything from EOFError to KeyError
+            self._drop(path, f"{type(exc).__name__}: {exc}")
             return None
         self.hits += 1
-        return out
+        return record, seen, idx, arrays["value"], arrays["weight"], arrays["cos"]
 
     def store(self, view, record, seen, idx, value, weight, cos):
         import io
 
+        arrays = {"record": np.frombuffer(json.dumps(asdict(record)).encode(), np.uint8),
+                  "seen": np.packbits(seen), "idx": idx, "value": value, "weight": weight, "cos": cos}
         buf = io.BytesIO()
-        np.savez(buf, record=np.frombuffer(json.dumps(asdict(record)).encode(), np.uint8),
-                 seen=np.packbits(seen), idx=idx, value=value, weight=weight, cos=cos)
+        np.savez(buf, checksum=np.frombuffer(_checksum(arrays).encode("ascii"), np.uint8), **arrays)
         _write_atomic(self.path(view), buf.getvalue())
         self.stored += 1
 
 
+_ARRAYS = ("record", "seen", "idx", "value", "weight", "cos")
+
+
+def _checksum(arrays: dict) -> str:
+    """SHA-256 over each array's dtype, shape and bytes, in a fixed order."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _read_manifest(path: Path) -> dict | None:
+    """The cache manifest, or None when it is not a readable JSON object."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def _write_atomic(path: Path, data: bytes):
+    """Write to a temporary name beside `path`, then rename; the temporary file never outlives a
+    failure (a full disk, a killed write leaves it only for the next prepare() to remove)."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def gather(shards, out_cache: Path) -> dict:
     """Copy (hard-link when possible) the cached views of several shard folders into one cache;
-    returns the shards' common manifest. Shards of different bake settings are refused."""
+    returns the shards' manifests. Shards whose samples differ (mesh, resolution, margins, ...)
+    are refused; the fusion mode is not in the samples, so shards of different modes can be fused."""
     manifests = []
     for shard in shards:
         m = Path(shard) / "cache" / MANIFEST
         if not m.is_file():
             raise InputError(f"no cache/{MANIFEST} (not a bake output folder)", Path(shard))
-        manifests.append(json.loads(m.read_text()))
+        manifest = _read_manifest(m)
+        if manifest is None or "base" not in manifest:
+            raise InputError("the shard's cache manifest is damaged (bake the shard again)", m)
+        manifests.append(manifest)
     bases = {m["base"] for m in manifests}
     if len(bases) != 1 or len({m.get("layout") for m in manifests}) != 1:
         raise InputError("the shards were baked with different settings or meshes; they cannot be fused")
@@ -145,4 +208,4 @@ def gather(shards, out_cache: Path) -> dict:
                 os.link(f, dst)
             except OSError:
                 _write_atomic(dst, f.read_bytes())
-    return manifests[0]
+    return manifests

@@ -16,6 +16,9 @@ from .conventions import Rigid3
 from .errors import InputError
 from .thermal_images import EXTENSIONS
 
+NO_POSE = "thermal image without a COLMAP pose"  # a problem for check (the survey names the images)
+MISSING_THERMAL = "COLMAP image without its thermal image"  # a warning unless missing_images = "error"
+
 
 @dataclass(frozen=True)
 class ThermalView:
@@ -39,26 +42,38 @@ def parse_shard(spec: str | None, n: int) -> slice:
         raise InputError(f"--views takes A:B (a range of view indices), got {spec!r}") from None
     if not 0 <= start < stop:
         raise InputError(f"--views {spec}: need 0 <= A < B")
+    if start >= n:
+        raise InputError(f"--views {spec}: the survey has {n} views (0:{n})")
     return slice(start, min(stop, n))
 
 
-def _thermal_files(folder: Path) -> dict[str, Path]:
-    files = {}
+def _thermal_files(folder: Path) -> tuple[dict[str, Path], dict[str, str]]:
+    """{stem: image file} of the folder, and {stem: why not} for entries with an image's name that
+    are no image file (a folder, a broken link, a link loop)."""
+    files, unusable = {}, {}
     for p in sorted(folder.iterdir()):
-        if p.suffix.lower() in EXTENSIONS and p.is_file():
+        if p.suffix.lower() not in EXTENSIONS:
+            continue
+        if p.is_file():
             if p.stem in files:
                 raise InputError(f"two thermal images share the stem {p.stem!r}", folder)
             files[p.stem] = p
+        else:
+            unusable[p.stem] = (f"{p.name} is a folder, not an image" if p.is_dir()
+                                else f"{p.name} is a broken link" if p.is_symlink() else f"{p.name} is not a file")
     if not files:
         raise InputError("no thermal images (png, tif, exr, npy, jpg) in the folder", folder)
-    return files
+    return files, unusable
 
 
 def pair_views(survey, model: ColmapModel) -> tuple[list[ThermalView], list[dict]]:
-    """Views sorted by name, and the images left out with the reason (for the report)."""
-    files = _thermal_files(survey.thermal_images)
+    """Views sorted by name, and what was left out with the reason (for check and the report):
+    thermal images without a COLMAP pose, and COLMAP images without their thermal image (named;
+    an error instead with [thermal] missing_images = "error")."""
+    files, unusable = _thermal_files(survey.thermal_images)
     by_stem = {Path(im.name).stem: im for im in model.images.values()}
     pairs: list[tuple[str, object]] = []  # (thermal stem, colmap image)
+    missing = []
     if survey.pairing in ("stem", "colmap"):
         for stem, image in by_stem.items():
             target = stem
@@ -67,10 +82,19 @@ def pair_views(survey, model: ColmapModel) -> tuple[list[ThermalView], list[dict
                 target = stem.replace(old, new)
             if target in files:
                 pairs.append((target, image))
+            else:
+                why = unusable.get(target, f"no thermal image {target}.* in the folder")
+                missing.append({"image": image.name, "reason": f"COLMAP image without its thermal image: {why}",
+                                "kind": MISSING_THERMAL})
     else:
         pairs = _pairs_from_csv(Path(survey.pairing), files, model)
-    rejected = [{"image": files[stem].name, "reason": "no COLMAP pose for this thermal image"}
+    rejected = [{"image": files[stem].name, "reason": "no COLMAP pose for this thermal image", "kind": NO_POSE}
                 for stem in sorted(set(files) - {p[0] for p in pairs})]
+    missing.sort(key=lambda r: r["image"])
+    if missing and getattr(survey, "missing_images", "warn") == "error":
+        names = ", ".join(r["image"] for r in missing[:5]) + (", ..." if len(missing) > 5 else "")
+        raise InputError(f"{len(missing)} COLMAP images have no thermal image in {survey.thermal_images} ({names}); "
+                         "[thermal] missing_images = 'error'", survey.path)
     if not pairs:
         raise InputError(f"no thermal image in {survey.thermal_images} pairs with a COLMAP image "
                          f"(pairing = {survey.pairing!r})", survey.path)
@@ -81,7 +105,7 @@ def pair_views(survey, model: ColmapModel) -> tuple[list[ThermalView], list[dict
         else:
             camera, pose = survey.thermal_camera, survey.thermal_from_rgb @ image.cam_from_world
         views.append(ThermalView(i, stem, files[stem], camera, pose, image.name, image.image_id))
-    return views, rejected
+    return views, rejected + missing
 
 
 def _pairs_from_csv(path: Path, files, model):

@@ -15,7 +15,7 @@ import numpy as np
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..survey import load_survey
-from ..views import pair_views, parse_shard
+from ..views import MISSING_THERMAL, pair_views, parse_shard
 from .survey_scene import SurveyScene, build_scene
 from .twin_outputs import write_outputs
 
@@ -62,49 +62,89 @@ def survey_cache(survey, out: Path):
     return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
 
 
-def run_bake(args, require_cached: bool = False) -> dict:
+def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> dict:
     """CLI entry: bake the survey into args.out; prints progress lines with ETA.
 
     Views already in out/cache (a killed run, or shards gathered by `fuse`) are not baked again;
-    with require_cached, a view missing from the cache is an error instead (fuse never bakes)."""
+    with require_cached, a view missing from the cache is an error instead (fuse never bakes).
+    Warnings (views left out or seeing nothing, damaged cache entries) go to stderr at once and
+    into report.json's "warnings"."""
     import bpy
+
+    from ..outputs import check_output_folder
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  max_incidence_deg=args.max_incidence_deg, device=args.device)
     out = Path(args.out)
+    check_output_folder(out)
     bpy.ops.wm.read_homefile(use_empty=True)
     t0 = time.perf_counter()
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     shard = parse_shard(getattr(args, "views", None), len(model_views))
+    if survey.bake.min_views > len(model_views):
+        raise InputError(f"[bake] min_views = {survey.bake.min_views}, but the survey has {len(model_views)} views",
+                         survey.path)
+    warnings = []
+
+    def warn(message):
+        warnings.append(message)
+        print(f"warning: {message}", file=sys.stderr, flush=True)
+
     cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
+    if cache is not None:
+        cache.warn = warn
     if require_cached:
         missing = [v.name for v in model_views[shard] if not cache.path(v).is_file()]
         if missing:
             raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
     scene_data = build_scene(survey, shard, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    for r in scene_data.rejected:
+        if r["kind"] == MISSING_THERMAL:
+            warn(f"{r['image']}: {r['reason']} (left out)")
 
     def progress(done, total, elapsed):
         eta = elapsed / done * (total - done)
         print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
 
     result = bake_survey(scene_data, progress=progress, cache=cache)
-    extra = {"out": str(out)} if cache is None else {"out": str(out), "cache": cache.summary()}
+    for record in result.views:
+        if record.used_texels == 0:
+            warn(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
+                 f"{record.rejected}): check its pose, camera and the bake settings")
+    extra = {**(extra or {}), "out": str(out), "warnings": warnings}
+    if cache is not None:
+        extra["cache"] = cache.summary()
     if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs
         return extra
     return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
 
 
 def run_fuse(args) -> dict:
-    """Gather the view caches of shard folders into args.out and fuse them as one run would."""
+    """Gather the view caches of shard folders into args.out and fuse them as one run would.
+
+    The shards' bake flags are repeated (the same cache keys, the same samples). The fusion mode
+    is args.fusion when given; else the shards' mode when they agree; else the survey's [bake]
+    fusion, and the report says which and why."""
     from ..view_cache import gather
 
     out = Path(args.out)
-    manifest = gather(args.shards, out / "cache")
-    survey = args.survey or manifest.get("survey")
+    manifests = gather(args.shards, out / "cache")
+    survey = args.survey or manifests[0].get("survey")
     if not survey:
         raise InputError("the shards do not name their survey: pass --survey")
     args.survey = survey
-    for name, value in manifest.get("settings", {}).items():
+    wanted = getattr(args, "fusion", None)
+    for name, value in manifests[0].get("settings", {}).items():
         setattr(args, name, value)  # the shards' flags: the same cache key, the same result
-    return run_bake(args, require_cached=True)
+    modes = sorted({m.get("settings", {}).get("fusion") for m in manifests} - {None})
+    if wanted:
+        args.fusion, source = wanted, "--fusion"
+    elif len(modes) > 1:
+        args.fusion = None  # the survey's [bake] fusion
+        source = f"the survey's [bake] fusion (the shards were baked with {', '.join(modes)})"
+        print(f"note: the shards were baked with fusion {', '.join(modes)}; fusing with the survey's [bake] "
+              "fusion (--fusion chooses)", file=sys.stderr)
+    else:
+        source = "the shards"
+    return run_bake(args, require_cached=True, extra={"fusion_from": source})

@@ -30,6 +30,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="thermal", description="Thermal Twin: thermal digital twins in Blender.")
     parser.add_argument("--version", action="version", version=f"Thermal Twin {__version__}")
+    parser.add_argument("--verbose", action="store_true", help="show tracebacks and Blender's own messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     check = sub.add_parser("check", help="validate a survey file and its inputs")
@@ -85,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("shards", nargs="+", help="output folders of the shard bakes")
     fuse.add_argument("--out", required=True, help="output folder of the fused result")
     fuse.add_argument("--survey", help="survey.toml (default: the one the shards were baked from)")
+    fuse.add_argument("--fusion", choices=FUSION_MODES,
+                      help="fusion mode (default: the shards' own, or the survey's when the shards differ)")
     fuse.add_argument("--json", action="store_true", help="machine-readable summary")
 
     report = sub.add_parser("report", help="statistics, anomalies and report files of a baked twin, again")
@@ -103,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    verbose = "--verbose" in argv
     try:
         parser = build_parser()
         try:
@@ -119,22 +123,33 @@ def main(argv=None) -> int:
     except Cancelled as exc:
         print(f"cancelled: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except Exception:
-        traceback.print_exc()
+    except OSError as exc:  # a full disk, a file that vanished under us: one line naming the file
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+        if verbose:
+            traceback.print_exc()
+        return EXIT_FAILED
+    except Exception as exc:
+        if verbose:
+            traceback.print_exc()
+        print(f"error: failed while running ({type(exc).__name__}: {exc})"
+              + ("" if verbose else "; --verbose shows where"), file=sys.stderr)
         return EXIT_FAILED
 
 
 def _cmd_check(args) -> int:
     from ..survey_check import check_survey
 
-    survey, problems = check_survey(args.survey)
+    survey, problems, warnings = check_survey(args.survey)
     summary = {"survey": str(args.survey), "name": getattr(survey, "name", None), "ok": not problems,
-               "problems": problems}
-    text = "\n".join(f"error: {p}" for p in problems) if problems else f"{args.survey}: ok"
-    if problems and not getattr(args, "json", False):
-        print(text, file=sys.stderr)
+               "problems": problems, "warnings": warnings}
+    if getattr(args, "json", False):
+        _emit(args, summary, "")
     else:
-        _emit(args, summary, text)
+        for line in [f"error: {p}" for p in problems] + [f"warning: {w}" for w in warnings]:
+            print(line, file=sys.stderr)
+        if not problems:
+            print(f"{args.survey}: ok" + (f" ({len(warnings)} warnings)" if warnings else ""))
     return EXIT_BAD_INPUT if problems else EXIT_OK
 
 
@@ -224,7 +239,7 @@ def _cmd_bake(args) -> int:
 def _cmd_fuse(args) -> int:
     from .bake_run import run_fuse
 
-    for name in ("resolution", "fusion", "max_incidence_deg", "device", "views"):
+    for name in ("resolution", "max_incidence_deg", "device", "views"):
         setattr(args, name, None)  # the shards' own settings (in their cache manifest) decide
     report = run_fuse(args)
     _emit(args, report, f"fused {len(report['views']['used'])} views into {report['out']}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .. import outputs
 from ..errors import InputError
 
 EXPORT_FORMATS = ("glb", "ifc", "csv")
@@ -19,6 +20,7 @@ def open_twin(folder) -> tuple:
 
     ensure_registered()
     folder = Path(folder)
+    outputs.require_complete(folder)
     blend = folder / "thermal_twin.blend"
     if not blend.is_file():
         raise InputError("no thermal_twin.blend here (bake into this folder first)", folder)
@@ -45,7 +47,8 @@ def run_report(args) -> dict:
 
         apply_survey_settings(scene, load_survey(args.survey))
     out = Path(args.out or args.twin)
-    report = write_scene_report(scene, target, out)
+    with outputs.staged_outputs(out, whole_run=out.resolve() != Path(args.twin).resolve()) as stage:
+        report = write_scene_report(scene, target, stage)
     report["out"] = str(out)
     return report
 
@@ -59,6 +62,7 @@ def run_export(args) -> dict:
 
     if args.format not in EXPORT_FORMATS:
         raise InputError(f"--format must be one of {', '.join(EXPORT_FORMATS)}")
+    outputs.require_complete(Path(args.twin))
     report_path = Path(args.twin) / "report.json"
     if not report_path.is_file():
         raise InputError("no report.json here (bake or report into this folder first)", Path(args.twin))

@@ -9,15 +9,38 @@ from pathlib import Path
 import numpy as np
 
 from .. import outputs
+from ..errors import InputError
 from ..pose_hints import views_metadata
 from ..radiometry import calibrate_fused
 from .survey_scene import SurveyScene
 
+# Every file a bake can write: a folder written before output manifests existed has these replaced.
+TWIN_FILES = ("temperature.exr", "raw.exr", "apparent.exr", "views.exr", "std.exr", "mesh.obj", "mesh.ply",
+              "mesh.stl", "mesh.glb", "mesh.gltf", "preview.png", "report.json", "components.csv", "report.html",
+              "twin.glb", "inspection.ifc", "thermal_twin.blend")
+
+
+class EmptyTwin(InputError):
+    """No texel was seen by enough views: nothing to write."""
+
 
 def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=None, started=None):
-    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend.
+    """The twin's files into `out`, all of one run: written into a staging folder inside it and
+    swapped in at the end (outputs.staged_outputs), so `out` never mixes two runs.
 
     extra: more report keys; started: perf_counter() at the start of the run (for timings.wall_s)."""
+    fused = result.fusion.result(mode, scene_data.survey.bake.min_views)
+    if not np.isfinite(fused.value).any():
+        raise EmptyTwin(f"no texel of the mesh was seen by at least {scene_data.survey.bake.min_views} view(s) "
+                        f"([bake] min_views): every view's pose, camera or settings leave the twin empty",
+                        scene_data.survey.path)
+    with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage:
+        report = _write_files(stage, scene_data, result, mode, fused, extra, started)
+    return report
+
+
+def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started):
+    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend."""
     import bpy
 
     from ..scene.bake_result import show_result
@@ -25,13 +48,11 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
     from ..scene.review import preview_image
 
     survey = scene_data.survey
-    fused = result.fusion.result(mode, survey.bake.min_views)
     temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
     temperature = temperature.astype(np.float32)
     std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
     if radiometry.get("source") == "probes":
         std = fused.std * abs(radiometry["slope"])
-    out.mkdir(parents=True, exist_ok=True)
     found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"])
     if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
         outputs.write_exr(out / "apparent.exr", result.texture(temperature))

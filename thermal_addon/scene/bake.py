@@ -95,33 +95,69 @@ def preserved_scene(scene, targets):
         "review_modifiers": {(o.name, m.name): m.show_render for o in targets for m in o.modifiers
                              if m.name == REVIEW_MODIFIER},
     }
+    prefs = _cycles_preferences()
+    if prefs is not None:  # select_device() changes these for a GPU bake
+        saved["device_type"] = prefs.compute_device_type
+        saved["devices"] = {(d.id, d.type): d.use for d in prefs.devices}
     try:
         yield saved
     finally:
-        for obj in targets:
-            _restore_materials(obj, saved["materials"].get(obj.name, []))
-            if obj.name in saved["uv_active"]:
-                obj.data.uv_layers.active_index = saved["uv_active"][obj.name]
-        for k, v in saved["render"].items():
-            setattr(scene.render, k, v)
-        for k, v in saved["cycles"].items():
-            setattr(scene.cycles, k, v)
-        for k, v in saved["bake"].items():
-            setattr(scene.render.bake, k, v)
-        scene.world = saved["world"]
-        for name, review in saved["review"].items():
-            set_display(scene.objects[name].data, review)
-        for (obj_name, mod_name), shown in saved["review_modifiers"].items():
-            scene.objects[obj_name].modifiers[mod_name].show_render = shown
-        for o in scene.objects:
-            if o.name in saved["hide_render"]:
-                o.hide_render = saved["hide_render"][o.name]
-        for o in view_layer.objects:
-            o.select_set(False)
-        for o in saved["selected"]:
-            if o.name in view_layer.objects:
-                o.select_set(True)
-        view_layer.objects.active = saved["active"]
+        _restore(scene, view_layer, targets, saved, prefs)
+
+
+def _restore(scene, view_layer, targets, saved, prefs):
+    """Put back everything preserved_scene saved. Each step runs even when another fails (a mesh
+    without material slots once stopped the restore at its first step); the first failure is
+    raised after all of them ran."""
+    steps = [(f"materials of {obj.name}", lambda o=obj: _restore_materials(o, saved["materials"].get(o.name, [])))
+             for obj in targets]
+    steps += [(f"active UV map of {obj.name}",
+               lambda o=obj: setattr(o.data.uv_layers, "active_index", saved["uv_active"][o.name]))
+              for obj in targets if obj.name in saved["uv_active"]]
+    steps += [(f"render.{k}", lambda k=k, v=v: setattr(scene.render, k, v)) for k, v in saved["render"].items()]
+    steps += [(f"cycles.{k}", lambda k=k, v=v: setattr(scene.cycles, k, v)) for k, v in saved["cycles"].items()]
+    steps += [(f"bake.{k}", lambda k=k, v=v: setattr(scene.render.bake, k, v)) for k, v in saved["bake"].items()]
+    steps.append(("world", lambda: setattr(scene, "world", saved["world"])))
+    steps += [(f"display of {name}", lambda n=name, r=review: set_display(scene.objects[n].data, r))
+              for name, review in saved["review"].items()]
+    steps += [(f"modifier {mod}",
+               lambda o=obj, m=mod, v=shown: setattr(scene.objects[o].modifiers[m], "show_render", v))
+              for (obj, mod), shown in saved["review_modifiers"].items()]
+    steps += [(f"visibility of {o.name}", lambda o=o: setattr(o, "hide_render", saved["hide_render"][o.name]))
+              for o in scene.objects if o.name in saved["hide_render"]]
+    steps.append(("selection", lambda: _restore_selection(view_layer, saved)))
+    if "device_type" in saved:
+        steps.append(("Cycles devices", lambda: _restore_devices(prefs, saved)))
+    failures = []
+    for what, step in steps:
+        try:
+            step()
+        except Exception as exc:  # keep restoring the rest
+            failures.append((what, exc))
+    if failures:
+        what, exc = failures[0]
+        raise RuntimeError(f"the scene could not be fully restored ({what}: {exc})") from exc
+
+
+def _restore_selection(view_layer, saved):
+    for o in view_layer.objects:
+        o.select_set(False)
+    for o in saved["selected"]:
+        if o.name in view_layer.objects:
+            o.select_set(True)
+    view_layer.objects.active = saved["active"]
+
+
+def _cycles_preferences():
+    addon = bpy.context.preferences.addons.get("cycles")
+    return addon.preferences if addon is not None else None
+
+
+def _restore_devices(prefs, saved):
+    prefs.compute_device_type = saved["device_type"]
+    for d in prefs.devices:
+        if (d.id, d.type) in saved["devices"]:
+            d.use = saved["devices"][(d.id, d.type)]
 
 
 def _hidden_while_baking(obj, target) -> bool:
@@ -136,8 +172,14 @@ def _hidden_while_baking(obj, target) -> bool:
 
 
 def _restore_materials(obj, slots):
-    while len(obj.material_slots) > len(slots):
-        obj.data.materials.pop()
+    """The object's material slots as they were: slots the bake added are removed (a mesh with no
+    slots gets one during the bake), the others get back their link and material."""
+    mesh = obj.data
+    if not slots:  # the bake gave a slot-less mesh its one slot
+        mesh.materials.clear()  # (pop() would leave the object's own slot count at 1)
+        return
+    while len(mesh.materials) > len(slots):
+        mesh.materials.pop(index=len(mesh.materials) - 1)
     for slot, (link, material) in zip(obj.material_slots, slots):
         slot.link = link
         slot.material = material
@@ -184,7 +226,9 @@ def select_device(device: str) -> str:
     """'CPU', or 'GPU' after enabling whatever compute backend Cycles finds (CUDA, OptiX, HIP, Metal, oneAPI)."""
     if device != "GPU":
         return "CPU"
-    prefs = bpy.context.preferences.addons["cycles"].preferences
+    prefs = _cycles_preferences()
+    if prefs is None:
+        raise InputError("device = 'GPU' was asked for, but Cycles is not enabled in this Blender")
     for backend in ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI"):
         try:
             prefs.compute_device_type = backend
@@ -215,20 +259,27 @@ def bake_material():
 
 
 def ensure_uv(obj, texel_size=None):
-    """The target's UV map; unwrap into a new one when it has none (never touches an existing map)."""
+    """The target's UV map; unwrap into a new one when it has none (never touches an existing map).
+
+    Only names cross the edit-mode round trip: it rebuilds the mesh's layers, and a Python
+    reference to one taken before may then point at freed data (or at another layer)."""
     if obj.data.uv_layers:
         return obj.data.uv_layers.active.name
     view_layer = bpy.context.view_layer
     prev_active = view_layer.objects.active
     selected = selected_objects(view_layer)
     select_only([obj])
-    uv = obj.data.uv_layers.new(name="ThermalUV")
+    name = obj.data.uv_layers.new(name="ThermalUV").name
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
     bpy.ops.uv.smart_project(angle_limit=math.radians(66), island_margin=0.004, scale_to_bounds=False)
     bpy.ops.object.mode_set(mode="OBJECT")
     select_only(selected, active=prev_active)
-    return uv.name
+    layers = obj.data.uv_layers
+    if name not in layers:
+        raise RuntimeError(f"the UV map {name!r} made for {obj.name!r} is gone after unwrapping")
+    layers.active = layers[name]
+    return name
 
 
 def _bake(targets, bake_type, tex_node, image, clear=True):
