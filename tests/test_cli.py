@@ -87,3 +87,49 @@ def test_check_lists_every_problem_at_once(tmp_path, capsys):
     assert "IMG_0003_T.png" in text and "STRAY_T.png" in text and "mesh.obj" in text and "probes.csv" in text
     assert len(problems) == 4
     assert main(["check", str(src / "survey.toml")]) == 0
+
+
+OUR_LINES = (r"^(projectors|bake views): \d+/\d+, [\d.]+ s elapsed, ETA [\d.]+ s$", r"^outputs in \S+$",
+             r"^warning: ", r"^note: ")
+
+
+@pytest.mark.slow
+def test_the_facade_bake_prints_only_our_lines(tmp_path):
+    """No Blender, Cycles, OBJ importer or glTF exporter line reaches the terminal by default."""
+    import re
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-m", "thermal_addon", "bake", str(ROOT / "sample_scenes/facade/survey_known_line.toml"),
+                          "--out", str(tmp_path / "out"), "--resolution", "128", "--no-cache"],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = (out.stdout + out.stderr).splitlines()
+    foreign = [ln for ln in lines if not any(re.match(p, ln) for p in OUR_LINES)]
+    assert not foreign, foreign[:10]
+    assert sum(ln.startswith("bake views: ") for ln in lines) == 42
+    verbose = subprocess.run([sys.executable, "-m", "thermal_addon", "--verbose", "export", str(tmp_path / "out"),
+                              "--format", "glb", "--out", str(tmp_path / "x.glb")],
+                             cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert verbose.returncode == 0 and "glTF" in verbose.stdout + verbose.stderr  # --verbose lets it through
+
+
+def test_progress_is_a_bar_on_a_terminal_and_lines_in_a_log(monkeypatch):
+    import io
+
+    from thermal_twin.thermal_addon.app.console import Console
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    for stream, terminal in ((Terminal(), True), (io.StringIO(), False)):
+        monkeypatch.setattr(sys, "stderr", stream)
+        console = Console()
+        for done in range(1, 6):
+            console.progress("bake views", done, 5, done * 2.0)
+        text = stream.getvalue()
+        if terminal:
+            assert text.count("\r") >= 2 and "[" + "#" * 30 + "] 5/5" in text and text.endswith("\n")
+        else:
+            assert text.splitlines() == [f"bake views: {k}/5, {2.0 * k:.1f} s elapsed, ETA {2.0 * (5 - k):.1f} s"
+                                         for k in range(1, 6)]

@@ -6,7 +6,6 @@ the Blender operators run the same scene building (survey_scene) and bake steps.
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from ..colmap_io import read_model
 from ..errors import InputError
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
+from .console import console
 from .survey_scene import SurveyScene, build_scene
 from .twin_outputs import write_outputs
 
@@ -88,7 +88,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
 
     def warn(message):
         warnings.append(message)
-        print(f"warning: {message}", file=sys.stderr, flush=True)
+        console.warn(message)
 
     cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
     if cache is not None:
@@ -98,16 +98,15 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         if missing:
             raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
-    scene_data = build_scene(survey, shard, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    started = time.perf_counter()
+    scene_data = build_scene(survey, shard, progress=lambda done, total, name: console.progress(
+        "projectors", done, total, time.perf_counter() - started))
     for r in scene_data.rejected:
         if r["kind"] == MISSING_THERMAL:
             warn(f"{r['image']}: {r['reason']} (left out)")
 
-    def progress(done, total, elapsed):
-        eta = elapsed / done * (total - done)
-        print(f"bake: view {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
-
-    result = bake_survey(scene_data, progress=progress, cache=cache)
+    result = bake_survey(scene_data, cache=cache,
+                         progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
     for record in result.views:
         if record.used_texels == 0:
             warn(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
@@ -143,8 +142,8 @@ def run_fuse(args) -> dict:
     elif len(modes) > 1:
         args.fusion = None  # the survey's [bake] fusion
         source = f"the survey's [bake] fusion (the shards were baked with {', '.join(modes)})"
-        print(f"note: the shards were baked with fusion {', '.join(modes)}; fusing with the survey's [bake] "
-              "fusion (--fusion chooses)", file=sys.stderr)
+        console.line(f"note: the shards were baked with fusion {', '.join(modes)}; fusing with the survey's [bake] "
+                     "fusion (--fusion chooses)")
     else:
         source = "the shards"
     return run_bake(args, require_cached=True, extra={"fusion_from": source})

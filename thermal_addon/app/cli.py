@@ -116,7 +116,10 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help()
             return EXIT_OK
-        return _COMMANDS[args.command](args)
+        from .console import quiet
+
+        with quiet(args.verbose):
+            return _COMMANDS[args.command](args)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -146,10 +149,12 @@ def _cmd_check(args) -> int:
     if getattr(args, "json", False):
         _emit(args, summary, "")
     else:
+        from .console import console
+
         for line in [f"error: {p}" for p in problems] + [f"warning: {w}" for w in warnings]:
-            print(line, file=sys.stderr)
+            console.line(line)
         if not problems:
-            print(f"{args.survey}: ok" + (f" ({len(warnings)} warnings)" if warnings else ""))
+            _emit(args, summary, f"{args.survey}: ok" + (f" ({len(warnings)} warnings)" if warnings else ""))
     return EXIT_BAD_INPUT if problems else EXIT_OK
 
 
@@ -213,9 +218,10 @@ def _cmd_calibrate(args) -> int:
 
 def _cmd_reconstruct(args) -> int:
     from ..reconstruct import reconstruct
+    from .console import console
 
     summary = reconstruct(args.images, args.out, args.matcher, args.camera_model, not args.per_image_camera,
-                          args.mesh, progress=lambda m: print(m, file=sys.stderr, flush=True))
+                          args.mesh, progress=console.line)
     _emit(args, summary, f"{summary['registered']} of {summary['images']} images registered, {summary['points']} "
                          f"points: {summary['sparse']}" + (f", mesh {summary['mesh']}" if "mesh" in summary else ""))
     return EXIT_OK
@@ -264,12 +270,14 @@ def _cmd_export(args) -> int:
 
 
 def _emit(args, data: dict, text: str):
+    from .console import console
+
     if getattr(args, "json", False):
         import json
 
-        print(json.dumps(data, indent=2, default=str))
-    else:
-        print(text)
+        print(json.dumps(data, indent=2, default=str), file=console.out, flush=True)
+    elif text:
+        print(text, file=console.out, flush=True)
 
 
 _COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,

@@ -13,9 +13,11 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from ..errors import InputError
+from .console import console
 
 LIBRARY_ROOT = Path(__file__).resolve().parents[2]  # the folder `python -m thermal_addon` runs from
 
@@ -38,7 +40,7 @@ def shard_command(python: str, survey: str, out: str, views: str, overrides: dic
 def bake_on_cluster(args) -> dict:
     """Shards over the cluster at args.cluster, then the fuse into args.out."""
     try:
-        from distributed import Client
+        from distributed import Client, as_completed
     except ImportError:
         raise InputError('--cluster needs Dask: pip install "dask[distributed]"') from None
     from ..colmap_io import read_model
@@ -56,11 +58,18 @@ def bake_on_cluster(args) -> dict:
     except (OSError, TimeoutError) as exc:
         raise InputError(f"--cluster {args.cluster}: cannot reach the Dask scheduler ({exc})") from None
     python = args.worker_python or sys.executable
+    specs = shard_specs(n, args.shard_size)
     with client:
         futures = [client.submit(subprocess.run, shard_command(python, str(survey.path), str(d), spec, overrides),
                                  capture_output=True, text=True, cwd=str(LIBRARY_ROOT), pure=False,
                                  key=f"thermal-shard-{spec}-{out}")
-                   for d, spec in zip(shards, shard_specs(n, args.shard_size))]
+                   for d, spec in zip(shards, specs)]
+        spec_of = {f.key: spec for f, spec in zip(futures, specs)}
+        started = time.perf_counter()
+        for k, future in enumerate(as_completed(futures), start=1):  # each shard said as it finishes
+            status = "done" if future.result().returncode == 0 else f"FAILED (exit {future.result().returncode})"
+            console.line(f"shard {k}/{len(futures)} (views {spec_of[future.key]}) {status}, "
+                         f"{time.perf_counter() - started:.1f} s")
         done = client.gather(futures)
     failed = [(spec, p) for spec, p in zip(shard_specs(n, args.shard_size), done) if p.returncode != 0]
     if failed:

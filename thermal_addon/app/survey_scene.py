@@ -26,13 +26,14 @@ class SurveyScene:
     mesh_had_uv: bool
 
 
-def build_scene(survey: Survey, shard: slice | None = None, progress=print, parents=None,
+def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
                 keep=None) -> SurveyScene:
     """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
 
     parents maps COLMAP image names to camera objects: each projector is parented to the RGB
     camera of its view, so moving that camera moves its projector (and the rig stays fixed).
     keep(view) -> bool, when given, picks views (e.g. leave-one-out: every view but one).
+    progress(done, total, view name) after each projector.
     """
     import bpy
 
@@ -80,7 +81,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=print, pare
                                             lookup=survey.bake.lookup, parent=parent)
                 made.append((view, obj))
                 if progress:
-                    progress(f"projector {k + 1}/{len(views)}: {view.name}")
+                    progress(k + 1, len(views), view.name)
     except BaseException:
         remove_ids(new_ids_since(before))
         rows = bpy.context.scene.thermal.components
