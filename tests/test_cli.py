@@ -99,7 +99,8 @@ def test_the_facade_bake_prints_only_our_lines(tmp_path):
     import re
 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-m", "thermal_addon", "bake", str(ROOT / "sample_scenes/facade/survey_known_line.toml"),
+    survey = ROOT / "sample_scenes/facade/survey_known_line.toml"
+    out = subprocess.run([sys.executable, "-m", "thermal_addon", "bake", str(survey),
                           "--out", str(tmp_path / "out"), "--resolution", "128", "--no-cache"],
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]

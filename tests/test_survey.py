@@ -1,6 +1,9 @@
 """survey.toml parsing: paths, defaults, and errors that name the key and its line."""
 
+import tomllib
+
 import pytest
+from conftest import ROOT
 
 from thermal_twin.thermal_addon.errors import InputError
 from thermal_twin.thermal_addon.survey import load_survey
@@ -71,3 +74,41 @@ def test_invalid_toml(folder):
     (folder / "survey.toml").write_text("name = \n")
     with pytest.raises(InputError, match="not valid TOML"):
         load_survey(folder / "survey.toml")
+
+
+def test_the_survey_docs_and_json_schema_are_generated_from_the_parser():
+    """docs/survey.md and docs/survey.schema.json are what tools/survey_docs.py writes from
+    survey.SCHEMA now: regenerate them (the message says how) when a key changes."""
+    from thermal_twin.thermal_addon import survey_docs
+
+    docs = ROOT / "docs"
+    assert (docs / "survey.md").read_text() == survey_docs.markdown(), "run tools/survey_docs.py"
+    assert (docs / "survey.schema.json").read_text() == survey_docs.json_text(), "run tools/survey_docs.py"
+    from thermal_twin.thermal_addon.survey import SCHEMA
+
+    for table, keys in SCHEMA.items():
+        for key in keys:
+            if key != "*":
+                assert f"`{key}`" in (docs / "survey.md").read_text() or keys[key].type is None, (table, key)
+
+
+def test_every_sample_survey_validates_against_the_json_schema_and_typos_do_not():
+    import jsonschema
+
+    from thermal_twin.thermal_addon import survey_docs
+
+    schema = survey_docs.json_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+    surveys = sorted((ROOT / "sample_scenes").rglob("survey*.toml"))
+    assert len(surveys) >= 6
+    for path in surveys:
+        data = tomllib.loads(path.read_text())
+        errors = list(validator.iter_errors(data))
+        assert not errors, (path, [e.message for e in errors])
+    data = tomllib.loads((ROOT / "sample_scenes/facade/survey.toml").read_text())
+    data["bake"]["fusoin"] = "median"
+    assert any("fusoin" in e.message for e in validator.iter_errors(data))
+    data = tomllib.loads((ROOT / "sample_scenes/facade/survey.toml").read_text())
+    data["bake"]["fusion"] = "avg"
+    assert any("avg" in e.message for e in validator.iter_errors(data))

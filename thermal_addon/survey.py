@@ -15,9 +15,11 @@ from pathlib import Path
 
 from .cameras import Camera
 from .components import SETTING_KEYS as COMPONENT_KEYS
+from .components import TYPES as COMPONENT_TYPES
 from .conventions import Rigid3
 from .errors import InputError
 from .fusion import MODES as FUSION_MODES
+from .harmonise import HARMONISE_MODES
 
 FORMATS = ("auto", "tiff", "png", "exr", "npy", "dji_rjpeg", "flir_rjpeg")
 VALUES = ("raw", "celsius", "kelvin")
@@ -27,41 +29,110 @@ COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
 MISSING_IMAGES = ("warn", "error")
 MAX_MARGIN_PX = 1000.0  # an edge margin wider than any thermal sensor removes every sample
 
-# table -> allowed keys (None marks a sub-table)
-_SCHEMA: dict[str, dict[str, object]] = {
-    "": {"name": str, "date": (str, datetime.date), "reconstruction": None, "thermal": None, "radiometry": None,
-         "bake": None, "components": None},
-    "reconstruction": {"colmap": str, "mesh": str, "rgb_images": str},
+NUMBER = (int, float)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of the survey file: its TOML type(s), default, allowed values and what it means.
+    The parser checks keys and types against these, and docs/survey.md and the JSON Schema are
+    generated from them (tools/survey_docs.py; a test keeps the committed files in step)."""
+
+    type: object  # a Python type or tuple of types; None: a sub-table
+    text: str
+    default: object = None
+    choices: tuple = ()
+    required: bool = False
+    unit: str = ""
+
+
+_COMPONENT_SETTINGS = {
+    "type": Key(str, "What the component is (statistics and the IFC class follow it)", "guessed from the name",
+                COMPONENT_TYPES),
+    "emissivity": Key(NUMBER, "Emissivity for the apparent -> object temperature correction (0 < e <= 1)", 0.95),
+    "reflected_c": Key(NUMBER, "Reflected apparent temperature; with an emissivity it turns on the correction",
+                       "[radiometry] air_temperature_c", unit="C"),
+    "warm_delta_c": Key(NUMBER, "Anomaly: warmer than the component's median by this much", 3.0, unit="C"),
+    "cold_delta_c": Key(NUMBER, "Anomaly: colder than the component's median by this much", 3.0, unit="C"),
+    "warm_above_c": Key(NUMBER, "Anomaly: warmer than this absolute temperature (instead of warm_delta_c)", unit="C"),
+    "cold_below_c": Key(NUMBER, "Anomaly: colder than this absolute temperature (instead of cold_delta_c)", unit="C"),
+}
+assert set(_COMPONENT_SETTINGS) == set(COMPONENT_KEYS)  # the keys components.py applies
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "": {
+        "name": Key(str, "Name of the survey (reports, the Blender scene)", "the survey folder's name"),
+        "date": Key((str, datetime.date), "Survey date, YYYY-MM-DD (report, IFC property sets)"),
+        "reconstruction": Key(None, "Geometry: the COLMAP model and the mesh"),
+        "thermal": Key(None, "The thermal images, their camera and rig"),
+        "radiometry": Key(None, "From sensor values to degrees C"),
+        "bake": Key(None, "How the views are baked and fused"),
+        "components": Key(None, "Building components: tagging, corrections, anomaly limits"),
+    },
+    "reconstruction": {
+        "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout)", required=True),
+        "mesh": Key(str, "The mesh to bake onto (PLY, OBJ, GLB/GLTF, STL; its UVs are kept, else unwrapped)"),
+        "rgb_images": Key(str, "Folder of the RGB images (review backgrounds in Blender)"),
+    },
     "thermal": {
-        "images": str,
-        "pairing": str,
-        "stem_replace": list,
-        "format": str,
-        "values": str,
-        "nodata": (int, float),
-        "harmonise": str,
-        "missing_images": str,
-        "camera": None,
-        "rig": None,
+        "images": Key(str, "Folder of the thermal images", required=True),
+        "pairing": Key(str, "How thermal images find their COLMAP image: 'stem' (same file stem), 'colmap' (the "
+                       "thermal images are the COLMAP images) or a pairs .csv (colmap_image,thermal_image)",
+                       "stem"),
+        "stem_replace": Key(list, "With pairing = 'stem': [from, to] applied to COLMAP stems (DJI: ['_W', '_T'])"),
+        "format": Key(str, "Thermal image format", "auto", FORMATS),
+        "values": Key(str, "What the pixels hold", "raw", VALUES),
+        "nodata": Key(NUMBER, "Pixel value that means no data (besides NaN)"),
+        "harmonise": Key(str, "Per-view radiometric offsets: none, 'offset' (free per view), 'smooth' (a drift in "
+                         "EXIF capture time)", "none", HARMONISE_MODES),
+        "missing_images": Key(str, "A COLMAP image without its thermal image: 'warn' (named, left out) or 'error'",
+                              "warn", MISSING_IMAGES),
+        "camera": Key(None, "Intrinsics of the thermal camera (omit with pairing = 'colmap')"),
+        "rig": Key(None, "thermal_from_rgb, in COLMAP camera axes (omit with pairing = 'colmap')"),
     },
-    "thermal.camera": {"model": str, "width": int, "height": int, "params": list},
-    "thermal.rig": {"rotation_wxyz": list, "translation": list},
-    "radiometry": {"probes": str, "slope": (int, float), "intercept": (int, float), "air_temperature_c": (int, float)},
+    "thermal.camera": {
+        "model": Key(str, "COLMAP camera model name (FULL_OPENCV, OPENCV_FISHEYE, ...)", required=True),
+        "width": Key(int, "Image width", required=True, unit="px"),
+        "height": Key(int, "Image height", required=True, unit="px"),
+        "params": Key(list, "The model's parameters in COLMAP's order (FULL_OPENCV: fx, fy, cx, cy, k1, k2, p1, p2, "
+                      "k3, k4, k5, k6), COLMAP pixel convention", required=True),
+    },
+    "thermal.rig": {
+        "rotation_wxyz": Key(list, "Unit quaternion (w, x, y, z) of R_rel: X_thermal = R_rel X_rgb + t_rel",
+                             [1.0, 0.0, 0.0, 0.0]),
+        "translation": Key(list, "t_rel in reconstruction units (an IR centre at c in RGB coordinates: -c)",
+                           [0.0, 0.0, 0.0]),
+    },
+    "radiometry": {
+        "probes": Key(str, "CSV of contact probes: x,y,z,temperature_c in the reconstruction frame (a fitted line)"),
+        "slope": Key(NUMBER, "Known line: temperature_c = slope * raw + intercept (with intercept)"),
+        "intercept": Key(NUMBER, "Known line's intercept (with slope)", unit="C"),
+        "air_temperature_c": Key(NUMBER, "Air temperature; the default reflected temperature", unit="C"),
+    },
     "bake": {
-        "resolution": int,
-        "fusion": str,
-        "max_incidence_deg": (int, float),
-        "min_views": int,
-        "device": str,
-        "lookup": str,
-        "edge_margin_px": (int, float),
-        "component_edge_px": (int, float),
-        "chunks": int,
+        "resolution": Key(int, "Texture size (16..16384)", 2048, unit="texels"),
+        "fusion": Key(str, "How the views are fused per texel", "mean", FUSION_MODES),
+        "max_incidence_deg": Key(NUMBER, "Samples seen more obliquely than this are rejected (0 < a <= 90)", 60.0,
+                                 unit="deg"),
+        "min_views": Key(int, "A texel needs this many views, else it is no data", 1),
+        "device": Key(str, "Cycles device (GPU: whatever backend Cycles finds)", "CPU", DEVICES),
+        "lookup": Key(str, "Thermal pixel lookup: bilinear, or nearest (pixel-ID tests)", "linear", LOOKUPS),
+        "edge_margin_px": Key(NUMBER, "Samples this close to a depth edge or the image border get weight 0, rising "
+                              f"to 1 at twice the distance (0..{MAX_MARGIN_PX:g})", 2.0, unit="px"),
+        "component_edge_px": Key(NUMBER, "Pixels on a change of component get weight 0 (0: off)", 0.5, unit="px"),
+        "chunks": Key(int, "Spatial chunks of the mesh per view (0: automatic, 1: none)", 0),
     },
-    "components": {"source": str, "ifc": str, "min_anomaly_area_m2": (int, float), "boundary_margin_m": (int, float),
-                   "extremes_min_views": int,
-                   **COMPONENT_KEYS, "*": None},  # [components.NAME]: settings of one component
-    "components.*": COMPONENT_KEYS,
+    "components": {
+        "source": Key(str, "Where the components come from", "materials", COMPONENT_SOURCES),
+        "ifc": Key(str, "IFC file (source = 'ifc': each face takes the nearest IfcElement)"),
+        "min_anomaly_area_m2": Key(NUMBER, "Smaller anomalies are not reported", 0.01, unit="m^2"),
+        "boundary_margin_m": Key(NUMBER, "Statistics skip texels this close to another component (0: half a texel)",
+                                 0.0, unit="m"),
+        "extremes_min_views": Key(int, "min/max come from texels fused from at least this many views", 3),
+        **_COMPONENT_SETTINGS,
+        "*": Key(None, "[components.NAME]: the settings below for one component, by name"),
+    },
+    "components.*": _COMPONENT_SETTINGS,
 }
 
 
@@ -173,7 +244,7 @@ def resolve_path(path: Path, label: str) -> Path:
 
 
 def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str | None = None):
-    schema = _SCHEMA[name if schema_name is None else schema_name]
+    schema = SCHEMA[name if schema_name is None else schema_name]
     for key, value in table.items():
         full = f"{name}.{key}" if name else key
         numbers = value if isinstance(value, list) else [value]
@@ -184,7 +255,7 @@ def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str 
             line = _line_of(text, name, key)
             allowed = ", ".join(k if k != "*" else "[NAME] tables" for k in schema)
             raise InputError(f"line {line}: unknown key {full!r} (allowed here: {allowed})", path)
-        expected = schema["*" if wildcard else key]
+        expected = schema["*" if wildcard else key].type
         if expected is None:
             if not isinstance(value, dict):
                 raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a table", path)
@@ -244,7 +315,7 @@ def _build(data: dict, path: Path) -> Survey:
         raise InputError(f"[thermal] values must be one of {', '.join(VALUES)}, got {values!r}", path)
     camera = _camera(thermal.get("camera"), pairing, path)
     harmonise = thermal.get("harmonise", "none")
-    if harmonise not in ("none", "offset", "smooth"):
+    if harmonise not in HARMONISE_MODES:
         raise InputError(f"[thermal] harmonise must be 'none', 'offset' or 'smooth', got {harmonise!r}", path)
     rig = _rig(thermal.get("rig"), pairing, path)
     slope, intercept = radiometry.get("slope"), radiometry.get("intercept")
