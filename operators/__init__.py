@@ -12,6 +12,7 @@ from . import (
     import_colmap,
     import_mesh,
     inspect_components,
+    new_survey,
     point_profile,
     probes,
     set_active_camera,
@@ -21,8 +22,8 @@ from . import (
     write_report,
 )
 
-_modules = (import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture, probes,
-            tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
+_modules = (new_survey, import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture,
+            probes, tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
             write_report)
 classes = tuple(cls for module in _modules for cls in module.classes)
 

@@ -12,6 +12,7 @@ class VIEW3D_PT_thermal_survey(ThermalPanel, bpy.types.Panel):
         settings = context.scene.thermal
         layout.prop(settings, "survey_path")
         col = layout.column(align=True)
+        col.operator("thermal.new_survey_from_images", icon="FILE_FOLDER")
         col.operator("thermal.add_projectors", icon="LIGHT_SPOT")
         col.operator("thermal.import_colmap", icon="IMPORT")
         col.operator("thermal.import_mesh", icon="MESH_DATA")

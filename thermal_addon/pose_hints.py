@@ -28,6 +28,8 @@ _TYPES = {1: (1, "B"), 2: (1, None), 3: (2, "H"), 4: (4, "I"), 5: (8, None), 6: 
 @dataclass
 class PoseHints:
     captured_at: str | None = None  # EXIF DateTimeOriginal, "YYYY:MM:DD HH:MM:SS" (camera local time)
+    camera_make: str | None = None  # EXIF Make / Model
+    camera_model: str | None = None
     latitude_deg: float | None = None
     longitude_deg: float | None = None
     gps_altitude_m: float | None = None
@@ -129,6 +131,9 @@ def _read_exif(tiff: bytes, hints: PoseHints, path):
     endian = "<" if tiff[:2] == b"II" else ">"
     (ifd0_at,) = struct.unpack(endian + "I", tiff[4:8])
     ifd0 = _ifd(tiff, ifd0_at, endian, path)
+    for tag, name in ((0x010F, "camera_make"), (0x0110, "camera_model")):
+        if tag in ifd0 and ifd0[tag][0] == 2:
+            setattr(hints, name, _values(ifd0[tag], endian).strip() or None)
     if 0x8769 in ifd0:
         exif = _ifd(tiff, _values(ifd0[0x8769], endian)[0], endian, path)
         if 0x9003 in exif:

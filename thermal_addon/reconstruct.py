@@ -62,12 +62,13 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
                "seconds": {"features": t["features"] - t["start"], "matching": t["matching"] - t["features"],
                            "mapping": t["mapping"] - t["matching"]}}
     if mesh == "terrain":
-        summary["mesh"] = str(_terrain(sparse, out / "terrain.obj"))
+        summary["mesh"] = str(terrain_from_model(sparse, out / "terrain.obj"))
     shutil.rmtree(work, ignore_errors=True)
     return summary
 
 
-def _terrain(sparse: Path, path: Path) -> Path:
+def terrain_from_model(sparse: Path, path: Path) -> Path:
+    """A 2.5D terrain mesh (OBJ with UVs) over the reliable points of a COLMAP model."""
     import numpy as np
 
     from .colmap_io import read_model

@@ -63,6 +63,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="terrain: a 2.5D Delaunay mesh of the points (nadir surveys)")
     rec.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    init = sub.add_parser("init", help="a survey from a folder of images: SfM, terrain, survey.toml, check")
+    init.add_argument("images", help="folder of thermal images (DJI R-JPEG, 16-bit counts, float TIFF/EXR/NPY)")
+    init.add_argument("--out", required=True, help="folder for survey.toml, the reconstruction and the twin")
+    init.add_argument("--colmap", help="use this COLMAP model instead of running the structure from motion")
+    init.add_argument("--mesh", help="use this mesh instead of a terrain from the sparse points")
+    init.add_argument("--matcher", choices=("exhaustive", "sequential"),
+                      help="SfM matching (default: exhaustive up to 60 images, sequential beyond)")
+    init.add_argument("--bake", action="store_true", help="go on and bake the twin into OUT/twin")
+    init.add_argument("--force", action="store_true", help="overwrite an existing OUT/survey.toml")
+    init.add_argument("--json", action="store_true", help="machine-readable summary")
+
     bake = sub.add_parser("bake", help="bake the survey's thermal images into textures (needs bpy)")
     bake.add_argument("survey", help="survey.toml")
     bake.add_argument("--out", required=True, help="output folder")
@@ -227,6 +238,50 @@ def _cmd_reconstruct(args) -> int:
     return EXIT_OK
 
 
+def _cmd_init(args) -> int:
+    from pathlib import Path
+
+    from ..outputs import atomic_path, check_output_folder
+    from ..survey_check import check_survey
+    from ..survey_init import plan_survey, survey_text
+    from .console import console
+
+    out = Path(args.out)
+    survey_path = out / "survey.toml"
+    if survey_path.exists() and not args.force:
+        raise InputError("a survey is already here (edit it, or --force to write a new one)", survey_path)
+    check_output_folder(out)
+    for given, label in ((args.colmap, "--colmap"), (args.mesh, "--mesh")):
+        if given and not Path(given).exists():
+            raise InputError(f"{label}: not found", Path(given))
+    plan = plan_survey(args.images, out, args.colmap, args.mesh, args.matcher, progress=console.line)
+    with atomic_path(survey_path) as tmp:
+        tmp.write_text(survey_text(plan, out))
+    _, problems, warnings = check_survey(survey_path)
+    for line in [f"error: {p}" for p in problems] + [f"warning: {w}" for w in warnings]:
+        console.line(line)
+    command = f"thermal bake {survey_path} --out {out / 'twin'}"
+    summary = {"survey": str(survey_path), "ok": not problems, "problems": problems, "warnings": warnings,
+               "notes": plan.notes, "bake_command": command, "reconstruction": plan.reconstruction}
+    if problems:
+        _emit(args, summary, f"wrote {survey_path}, but check finds problems (above)")
+        return EXIT_BAD_INPUT
+    if not args.bake:
+        _emit(args, summary, "\n".join(plan.notes + [f"wrote {survey_path} (checked: ok)", "bake it with:",
+                                                       f"  {command}"]))
+        return EXIT_OK
+    import argparse
+
+    from .bake_run import run_bake
+
+    console.line("\n".join(plan.notes + [f"wrote {survey_path} (checked: ok); baking into {out / 'twin'}"]))
+    bake_args = argparse.Namespace(survey=str(survey_path), out=str(out / "twin"), resolution=None, fusion=None,
+                                   max_incidence_deg=None, device=None, views=None, no_cache=False, cache_only=False)
+    summary["twin"] = run_bake(bake_args)["out"]
+    _emit(args, summary, f"outputs in {summary['twin']}")
+    return EXIT_OK
+
+
 def _cmd_bake(args) -> int:
     if args.cluster:
         if args.views or args.no_cache or args.cache_only:
@@ -280,7 +335,7 @@ def _emit(args, data: dict, text: str):
         print(text, file=console.out, flush=True)
 
 
-_COMMANDS = {"check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
+_COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
              "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}
 

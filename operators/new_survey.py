@@ -1,0 +1,143 @@
+"""New Survey from Images: what `thermal init` does, as a job with a progress bar, then the projectors.
+
+The structure from motion runs in a worker thread (it touches no Blender data); the modal timer
+shows its stages and Esc stops it after the stage under way (pycolmap cannot be interrupted
+inside one). Headless (background mode, scripts) it runs blocking.
+"""
+
+import threading
+from pathlib import Path
+
+import bpy
+from bpy.props import BoolProperty, StringProperty
+
+from ._run_job import run_job
+
+_STAGES = 5  # inventory, features, matching, mapping, terrain
+
+
+class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
+    """Make a survey from a folder of thermal images (structure from motion, terrain mesh, a commented
+    survey.toml), then add its cameras, mesh and thermal projectors to the scene"""
+
+    bl_idname = "thermal.new_survey_from_images"
+    bl_label = "New Survey from Images"
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: StringProperty(name="Images", subtype="DIR_PATH", description="Folder of thermal images")
+    out: StringProperty(name="Survey Folder", subtype="DIR_PATH",
+                        description="Where survey.toml and the reconstruction go (default: next to the images)")
+    overwrite: BoolProperty(name="Overwrite", default=False, description="Replace a survey.toml already there")
+
+    _timer = None
+
+    @classmethod
+    def poll(cls, context):
+        return not context.scene.thermal.running
+
+    def _folders(self):
+        images = Path(bpy.path.abspath(self.directory))
+        out = Path(bpy.path.abspath(self.out)) if self.out else images.parent / f"{images.name}_twin"
+        return images, out
+
+    def _plan(self, images, out, say):
+        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.survey_init import plan_survey
+
+        if (out / "survey.toml").exists() and not self.overwrite:
+            raise InputError("a survey is already here (tick Overwrite to replace it)", out / "survey.toml")
+        return plan_survey(images, out, progress=say)
+
+    def _finish(self, context, plan, out):
+        from ..thermal_addon.app import survey_scene
+        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.outputs import atomic_path
+        from ..thermal_addon.survey import load_survey
+        from ..thermal_addon.survey_check import check_survey
+        from ..thermal_addon.survey_init import survey_text
+
+        path = out / "survey.toml"
+        with atomic_path(path) as tmp:
+            tmp.write_text(survey_text(plan, out))
+        _, problems, _ = check_survey(path)
+        if problems:
+            raise InputError(f"the survey was written, but check finds a problem: {problems[0]}", path)
+        settings = context.scene.thermal
+        settings.survey_path = str(path)
+        data = survey_scene.load_survey_scene(load_survey(path))
+        context.view_layer.objects.active = data.target
+        settings.last_result = f"{len(data.views)} projectors on {data.target.name}"
+        return f"New survey {path}: {len(data.views)} thermal projectors"
+
+    def execute(self, context):
+        """Blocking headless; in the UI (after the folder browser) the modal job with progress."""
+        if not bpy.app.background and context.window is not None:
+            return self._start(context)
+        images, out = self._folders()
+        return run_job(self, lambda: self._finish(context, self._plan(images, out, say=None), out))
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _start(self, context):
+        images, out = self._folders()
+        self._state = {"stage": 0, "text": "looking at the images", "plan": None, "error": None, "stop": False}
+
+        def say(text):
+            if self._state["stop"]:
+                raise InterruptedError("stopped")
+            self._state["stage"] += 1
+            self._state["text"] = text
+
+        def work():
+            try:
+                self._state["plan"] = self._plan(images, out, say)
+            except BaseException as exc:  # handed to the main thread, which reports it
+                self._state["error"] = exc
+
+        self._out = out
+        self._thread = threading.Thread(target=work, daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        context.scene.thermal.running = True
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, _STAGES)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._state["stop"] = True
+            context.workspace.status_text_set("New survey: stopping after the current stage...")
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if self._thread.is_alive():
+            context.window_manager.progress_update(min(self._state["stage"], _STAGES))
+            context.workspace.status_text_set(f"New survey: {self._state['text']} (Esc stops)")
+            return {"RUNNING_MODAL"}
+        self._end(context)
+        error = self._state["error"]
+        if isinstance(error, InterruptedError):
+            self.report({"WARNING"}, "New survey stopped; nothing was added to the scene")
+            return {"CANCELLED"}
+        if error is not None:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        return run_job(self, lambda: self._finish(context, self._state["plan"], self._out))
+
+    def _end(self, context):
+        context.scene.thermal.running = False
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+
+
+classes = (THERMAL_OT_new_survey_from_images,)

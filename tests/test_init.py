@@ -1,0 +1,134 @@
+"""`thermal init`: from a folder of real DJI thermal images, with nothing else, to a survey that
+check accepts and that bakes; and the folders it must refuse."""
+
+import json
+import shutil
+import tomllib
+
+import cv2
+import numpy as np
+import pytest
+from conftest import dataset
+
+from thermal_twin.thermal_addon.app.cli import main
+
+
+def _images(folder, n):
+    folder.mkdir(parents=True)
+    for p in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[:n]:
+        shutil.copy(p, folder / p.name)
+    return folder
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
+    images = _images(tmp_path / "flight" / "images", 12)
+    out = tmp_path / "survey"
+    assert main(["init", str(images), "--out", str(out), "--bake", "--json"]) == 0
+    printed = capsys.readouterr().out.splitlines()  # in-process, Blender's own lines land here too
+    summary = json.loads("\n".join(printed[printed.index("{"):]))
+    survey = out / "survey.toml"
+    text = survey.read_text()
+    data = tomllib.loads(text)
+    assert data["name"] == "flight" and data["date"] == "2025-01-17"
+    assert data["thermal"]["pairing"] == "colmap" and data["thermal"]["format"] == "dji_rjpeg"
+    assert "nadir (mapping) flight" in text and "SfM registered" in text and "# raw sensor counts" in text
+    assert summary["ok"] and summary["bake_command"].startswith("thermal bake ")
+    assert main(["check", str(survey)]) == 0
+    # the twin: raw DJI counts on the terrain, most of the mesh seen
+    temperature = cv2.imread(str(out / "twin" / "temperature.exr"), cv2.IMREAD_UNCHANGED)
+    finite = temperature[np.isfinite(temperature)]
+    assert finite.size > 0.3 * temperature.size
+    assert 1000 < np.median(finite) < 65535  # 16-bit counts
+    report = json.loads((out / "twin" / "report.json").read_text())
+    assert len(report["views"]["used"]) == 12 and report["radiometry"]["unit"] == "raw"
+
+
+def test_init_refuses_what_it_cannot_use(tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["init", str(empty), "--out", str(tmp_path / "a")]) == 2
+    assert "no images" in capsys.readouterr().err
+    rgb = tmp_path / "rgb"
+    rgb.mkdir()
+    for k in range(3):
+        cv2.imwrite(str(rgb / f"DJI_{k:04d}_W.JPG"), np.full((64, 80, 3), 40 * k, np.uint8))
+    assert main(["init", str(rgb), "--out", str(tmp_path / "b")]) == 2
+    assert "no thermal images" in capsys.readouterr().err
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "survey.toml").write_text("# mine\n")
+    assert main(["init", str(rgb), "--out", str(tmp_path / "c")]) == 2
+    assert "already here" in capsys.readouterr().err
+    assert (tmp_path / "c" / "survey.toml").read_text() == "# mine\n"  # never overwritten without --force
+    assert main(["init", str(rgb), "--out", str(tmp_path / "d"), "--colmap", str(tmp_path / "nowhere")]) == 2
+    assert "--colmap" in capsys.readouterr().err
+
+
+def test_inventory_finds_the_rgb_twins_and_the_metadata(tmp_path):
+    from thermal_twin.thermal_addon.survey_init import inventory
+
+    images = _images(tmp_path / "pairs", 4)
+    for p in sorted(images.glob("*_T.JPG"))[:3]:
+        cv2.imwrite(str(p.with_name(p.stem[:-2] + "_W.JPG")), np.full((48, 64, 3), 90, np.uint8))
+    inv = inventory(images)
+    assert inv.kind == "dji_rjpeg" and len(inv.thermal) == 4 and len(inv.visible) == 3
+    assert inv.size == (640, 512) and inv.cameras == ["DJI MAVIC2-ENTERPRISE-ADVANCED"]
+    assert inv.with_gps == 4 and inv.nadir_flight and inv.first.startswith("2025:01:17")
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_new_survey_from_images_operator_adds_the_projectors(blender, tmp_path):
+    images = _images(tmp_path / "flight" / "images", 12)
+    out = tmp_path / "twin_survey"
+    assert blender.ops.thermal.new_survey_from_images(directory=str(images), out=str(out)) == {"FINISHED"}
+    settings = blender.context.scene.thermal
+    assert settings.survey_path == str(out / "survey.toml") and (out / "survey.toml").is_file()
+    projectors = [o for o in blender.data.objects if o.type == "LIGHT" and o.data.thermal.is_projector]
+    cameras = [o for o in blender.data.objects if o.type == "CAMERA"]
+    assert len(projectors) == 12 and len(cameras) == 12
+    assert all(p.parent in cameras for p in projectors)
+    # a second run into the same folder is refused (the survey may have been edited), the scene unchanged
+    before = sorted(o.name for o in blender.data.objects)
+    with pytest.raises(RuntimeError, match="already here"):
+        blender.ops.thermal.new_survey_from_images(directory=str(images), out=str(out))
+    assert sorted(o.name for o in blender.data.objects) == before
+
+
+class _Stub:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+@pytest.mark.blender
+def test_new_survey_modal_job_stops_on_esc_and_leaves_nothing(blender, tmp_path):
+    """The UI path: the SfM runs in a thread under a modal timer; Esc stops it after the current
+    stage, the scene gets nothing and the panel is free again."""
+    import time
+    from types import SimpleNamespace
+
+    from thermal_twin.operators.new_survey import THERMAL_OT_new_survey_from_images as op
+
+    images = _images(tmp_path / "flight" / "images", 6)
+    reports = []
+    stub = _Stub(directory=str(images), out=str(tmp_path / "s"), overwrite=False, _timer=None,
+                 report=lambda kind, text: reports.append((next(iter(kind)), text)))
+    for name in ("_folders", "_plan", "_finish", "_start", "modal", "_end"):
+        setattr(stub, name, getattr(op, name).__get__(stub))
+    wm = _Stub(event_timer_add=lambda *a, **k: "timer", event_timer_remove=lambda t: None,
+               modal_handler_add=lambda o: None, progress_begin=lambda a, b: None, progress_update=lambda v: None,
+               progress_end=lambda: None)
+    context = _Stub(scene=blender.context.scene, window=None, window_manager=wm,
+                    workspace=_Stub(status_text_set=lambda text: None), view_layer=blender.context.view_layer)
+    objects_before = len(blender.data.objects)
+    assert stub._start(context) == {"RUNNING_MODAL"} and blender.context.scene.thermal.running
+    assert stub.modal(context, SimpleNamespace(type="ESC")) == {"RUNNING_MODAL"}
+    for _ in range(600):
+        state = stub.modal(context, SimpleNamespace(type="TIMER"))
+        if state != {"RUNNING_MODAL"}:
+            break
+        time.sleep(0.1)
+    assert state == {"CANCELLED"} and reports[-1][0] == "WARNING" and "stopped" in reports[-1][1]
+    assert not blender.context.scene.thermal.running
+    assert len(blender.data.objects) == objects_before and not (tmp_path / "s" / "survey.toml").exists()
