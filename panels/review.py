@@ -16,6 +16,7 @@ class VIEW3D_PT_thermal_review(ThermalPanel, bpy.types.Panel):
         layout = self.layout
         mod = context.active_object.modifiers["Thermal Review"]
         layout.prop(mod, "show_viewport", text="Show False Colour")
+        layout.prop(context.scene.thermal, "colormap")
         mat = bpy.data.materials.get("Thermal Review")
         if mat is not None and mat.node_tree and "Range" in mat.node_tree.nodes:
             rng = mat.node_tree.nodes["Range"]

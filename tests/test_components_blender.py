@@ -191,8 +191,8 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     import cv2
     import trimesh
 
+    from thermal_twin.thermal_addon.colormaps import false_colour
     from thermal_twin.thermal_addon.ifc import PSET, read_psets
-    from thermal_twin.thermal_addon.outputs import false_colour
 
     _, out = tiny_twin
     report = json.loads((out / "report.json").read_text())

@@ -305,6 +305,7 @@ def test_a_read_only_output_folder_is_named(tiny, tmp_path, capsys, monkeypatch)
 
     real = tempfile.TemporaryFile
     out = tmp_path / "out"
+    out.mkdir()
 
     def read_only(*args, dir=None, **kwargs):
         if dir is not None and os.path.samefile(dir, out):

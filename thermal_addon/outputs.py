@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .colormaps import DEFAULT, false_colour
 from .errors import InputError
 
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
@@ -83,23 +84,8 @@ def _jsonable(value):
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-INFERNO = np.array([(0, 0, 4), (40, 11, 84), (101, 21, 110), (159, 42, 99), (212, 72, 66), (245, 125, 21),
-                    (250, 193, 39), (252, 255, 164)], np.float64) / 255.0
-
-
-def false_colour(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
-    """RGB in [0, 1] (inferno-like ramp); NaN becomes mid grey."""
-    t = np.clip((values - vmin) / max(vmax - vmin, 1e-12), 0, 1)
-    pos = t * (len(INFERNO) - 1)
-    i = np.minimum(np.floor(np.nan_to_num(pos)).astype(int), len(INFERNO) - 2)
-    f = (np.nan_to_num(pos) - i)[..., None]
-    rgb = INFERNO[i] * (1 - f) + INFERNO[i + 1] * f
-    rgb[np.isnan(values)] = 0.5
-    return rgb
-
-
-def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C") -> np.ndarray:
-    """A colour bar with five labelled ticks on the right of a float RGB image; returns BGR uint8."""
+def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C", cmap: str = DEFAULT) -> np.ndarray:
+    """A colour bar with five labelled ticks on the right of a float sRGB image; returns BGR uint8."""
     import cv2
 
     h, w = image_rgb.shape[:2]
@@ -107,8 +93,8 @@ def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C")
     canvas = np.full((h, w + bar_w + pad + 20, 3), 1.0)
     canvas[:, :w] = image_rgb
     ramp = np.linspace(vmax, vmin, h - 40)[:, None].repeat(bar_w, 1)
-    canvas[20:h - 20, w + 10:w + 10 + bar_w] = false_colour(ramp, vmin, vmax)
-    out = (np.clip(canvas, 0, 1) * 255).astype(np.uint8)[..., ::-1].copy()
+    canvas[20:h - 20, w + 10:w + 10 + bar_w] = false_colour(ramp, vmin, vmax, cmap)
+    out = np.rint(np.clip(canvas, 0, 1) * 255).astype(np.uint8)[..., ::-1].copy()
     for k in range(5):
         value = vmax - k * (vmax - vmin) / 4
         y = 20 + int(k * (h - 41) / 4)
@@ -133,13 +119,17 @@ OUTPUTS_MANIFEST = ".thermal_outputs.json"  # the files the last run wrote (the 
 
 
 def check_output_folder(out: Path):
-    """The output folder exists (made when missing) and takes files; else an InputError naming it."""
+    """The output folder is a folder that takes files, or can be made where a folder takes files;
+    else an InputError naming it. Nothing is made here: a run that fails later leaves no folder."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError("the output folder is a file", out)
+    probe = out
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError("the output folder is a file" if probe == out else
+                         f"the output folder cannot be made: {probe} is a file", out)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
+        with tempfile.TemporaryFile(dir=probe):
             pass
     except OSError as exc:
         raise InputError(f"the output folder cannot be written ({exc.strerror or exc})", out) from None
@@ -162,6 +152,7 @@ def staged_outputs(out: Path, replaces=(), whole_run: bool = True):
     a run killed then leaves the marker, and readers refuse the folder until a run completes."""
     out = Path(out)
     check_output_folder(out)
+    out.mkdir(parents=True, exist_ok=True)
     for leftover in out.glob(".staging.*"):  # of runs killed before their swap: never part of the outputs
         shutil.rmtree(leftover, ignore_errors=True)
     stage = Path(tempfile.mkdtemp(prefix=".staging.", dir=out))

@@ -15,6 +15,7 @@ from bpy.props import (
 )
 
 from ..cameras import MODELS
+from ..colormaps import NAMES as COLORMAPS
 from ..components import TYPES as COMPONENT_TYPES
 from ..fusion import MODE_INFO as FUSION_MODE_INFO
 
@@ -181,7 +182,20 @@ class ThermalAnomaly(bpy.types.PropertyGroup):
     marker: PointerProperty(type=bpy.types.Object, name="Marker")
 
 
+def _colormap_changed(self, context):
+    from .false_colour import set_colormap
+
+    set_colormap(context.scene)
+
+
 class ThermalSceneSettings(bpy.types.PropertyGroup):
+    colormap: EnumProperty(
+        name="Colour Map",
+        items=[(name, name.title(), f"{name.title()}: perceptually uniform, as in matplotlib") for name in COLORMAPS],
+        default="inferno",
+        update=_colormap_changed,
+        description="False colour of the review, the legend, preview.png and the GLB",
+    )
     survey_path: StringProperty(name="Survey", subtype="FILE_PATH", description="survey.toml of this scene")
     resolution: IntProperty(name="Resolution", default=2048, min=16, max=16384, description="Texture size in texels")
     fusion: EnumProperty(

@@ -8,6 +8,7 @@ removing the modifier removes the review without loss.
 import bpy
 import numpy as np
 
+from ..colormaps import linear_to_srgb
 from .false_colour import false_colour_ramp
 from .materials import emit, node_material, uv_texture
 
@@ -97,7 +98,8 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
     saved = (scene.render.engine, scene.camera, scene.render.resolution_x, scene.render.resolution_y,
              scene.render.resolution_percentage, scene.cycles.samples, scene.render.filepath,
              scene.render.image_settings.file_format, scene.world, scene.render.pixel_aspect_x,
-             scene.render.pixel_aspect_y)
+             scene.render.pixel_aspect_y, scene.render.image_settings.color_depth, scene.render.dither_intensity,
+             scene.cycles.use_denoising)
     fd, path = tempfile.mkstemp(suffix=".exr")
     os.close(fd)
     lights = {o.name: o.hide_render for o in scene.objects if o.type == "LIGHT"}
@@ -114,17 +116,21 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
         scene.cycles.samples = 4
         scene.world = None
         scene.render.image_settings.file_format = "OPEN_EXR"
+        scene.render.image_settings.color_depth = "32"  # half floats would cost up to 2/255 in sRGB
+        scene.render.dither_intensity = 0.0  # dither noise would blur the false colours by 1-2/255
+        scene.cycles.use_denoising = False  # the denoiser shifts flat emission colours by up to 2/255
         scene.render.filepath = path
         bpy.ops.render.render(write_still=True)
         import cv2
 
         img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-        return np.clip(img[..., 2::-1][..., :3], 0, 1) ** (1 / 2.2)
+        return linear_to_srgb(img[..., 2::-1][..., :3])  # the Standard view transform, exactly
     finally:
         (scene.render.engine, scene.camera, scene.render.resolution_x, scene.render.resolution_y,
          scene.render.resolution_percentage, scene.cycles.samples, scene.render.filepath,
          scene.render.image_settings.file_format, scene.world, scene.render.pixel_aspect_x,
-         scene.render.pixel_aspect_y) = saved
+         scene.render.pixel_aspect_y, scene.render.image_settings.color_depth, scene.render.dither_intensity,
+         scene.cycles.use_denoising) = saved
         for name, hidden in lights.items():
             scene.objects[name].hide_render = hidden
         if not had_result and "Render Result" in bpy.data.images:
@@ -135,6 +141,7 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
 def preview_image(target, centres, vmin, vmax, unit):
     """A false-colour render of the target from the mean viewing direction, with a legend."""
     from ..outputs import add_legend
+    from .false_colour import scene_colormap
 
     scene = bpy.context.scene
     cam_data = bpy.data.cameras.new("Thermal Preview")
@@ -146,7 +153,7 @@ def preview_image(target, centres, vmin, vmax, unit):
     finally:
         bpy.data.objects.remove(cam)
         bpy.data.cameras.remove(cam_data)
-    return add_legend(image, vmin, vmax, unit)
+    return add_legend(image, vmin, vmax, unit, scene_colormap())
 
 
 def _frame_camera(cam, target, centres):

@@ -11,14 +11,16 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..outputs import atomic_path, false_colour
+from ..colormaps import false_colour
+from ..outputs import atomic_path
+from .false_colour import scene_colormap
 from .materials import emit, node_material, uv_texture
 from .selection import select_only, selected_objects
 
 
 def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax: float, uv_name: str):
     """values: the temperature texture (Blender row order, NaN unseen, shown grey)."""
-    rgb = false_colour(values, vmin, vmax)
+    rgb = false_colour(values, vmin, vmax, scene_colormap())
     rgba = np.ones(values.shape + (4,), np.float32)
     rgba[..., :3] = rgb
     rgba[~np.isfinite(values), :3] = 0.5
