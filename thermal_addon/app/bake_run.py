@@ -16,7 +16,7 @@ from ..errors import InputError
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
 from .console import console
-from .survey_scene import SurveyScene, build_scene
+from .survey_scene import SurveyScene, load_survey_scene
 from .twin_outputs import write_outputs
 
 
@@ -99,7 +99,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
             raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
     started = time.perf_counter()
-    scene_data = build_scene(survey, shard, progress=lambda done, total, name: console.progress(
+    scene_data = load_survey_scene(survey, shard, progress=lambda done, total, name: console.progress(
         "projectors", done, total, time.perf_counter() - started))
     for r in scene_data.rejected:
         if r["kind"] == MISSING_THERMAL:

@@ -91,16 +91,19 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
     return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
 
 
-def load_survey_scene(survey: Survey, progress=None) -> SurveyScene:
-    """What "Add Thermal Projectors" does in Blender: COLMAP cameras and points, the mesh, the projectors."""
+def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None) -> SurveyScene:
+    """COLMAP cameras and points, the mesh, the projectors (each parented to its view's camera):
+    what "Add Thermal Projectors" does in Blender, and what a bake saves in its .blend."""
     from ..scene.colmap_import import import_colmap
+    from ..scene.registration import ensure_registered
     from ..scene.transaction import new_ids_since, remove_ids, snapshot_ids
 
+    ensure_registered()
     before = snapshot_ids()
     imported = import_colmap(survey.colmap, survey.rgb_images)
     parents = {o.data.thermal.image_name: o for o in imported.cameras}
     try:
-        return build_scene(survey, progress=progress, parents=parents)
+        return build_scene(survey, shard, progress=progress, parents=parents)
     except BaseException:
         remove_ids(new_ids_since(before))
         raise

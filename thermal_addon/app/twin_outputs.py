@@ -46,6 +46,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     from ..scene.bake_result import show_result
     from ..scene.deliverables import inspection_report, survey_date, write_deliverables
     from ..scene.review import preview_image
+    from ..scene.twin_view import prepare_for_review
 
     survey = scene_data.survey
     temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
@@ -67,9 +68,10 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     mesh_file = _write_mesh(out, scene_data)
     vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
                              units=radiometry["unit"])
-    preview = preview_image(scene_data.target, [v.thermal_from_world.centre for v, _ in scene_data.views],
-                            float(vmin), float(vmax), radiometry["unit"])
+    centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
+    preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
     outputs.write_png(out / "preview.png", preview)
+    prepare_for_review(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
     report = {
         "survey": str(survey.path),
         "name": survey.name,

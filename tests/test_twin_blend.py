@@ -1,0 +1,47 @@
+"""The thermal_twin.blend a batch bake saves opens ready to look at: the cameras with their
+projectors, the points, a scene camera framing the twin, the review on the mesh, a legend that
+renders, Cycles."""
+
+import cv2
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from thermal_twin.thermal_addon import colormaps
+from thermal_twin.thermal_addon.app.cli import main
+
+pytestmark = pytest.mark.blender
+
+
+def test_the_saved_twin_is_ready_to_review(blender, tmp_path):
+    survey = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+    out = tmp_path / "out"
+    assert main(["bake", str(survey), "--out", str(out), "--resolution", "64", "--no-cache"]) == 0
+    blender.ops.wm.open_mainfile(filepath=str(out / "thermal_twin.blend"))
+    scene = blender.context.scene
+    objects = scene.objects
+    cameras = [o for o in objects if o.type == "CAMERA" and o.name != "Thermal Twin View"]
+    projectors = [o for o in objects if o.type == "LIGHT" and o.data.thermal.is_projector]
+    assert len(cameras) == 8 and len(projectors) == 8
+    assert all(p.parent in cameras for p in projectors)
+    for p in projectors:  # each projector sits at its camera (pairing = "colmap": no rig)
+        assert np.allclose(np.array(p.matrix_world), np.array(p.parent.matrix_world), atol=1e-5)
+    points = [o for c in blender.data.collections if c.get("thermal_kind") == "Points" for o in c.all_objects]
+    assert points and all(o.hide_render and not o.hide_viewport for o in points)
+    assert scene.camera is not None and scene.camera.name == "Thermal Twin View"
+    assert scene.render.engine == "CYCLES" and scene.view_settings.view_transform == "Standard"
+    mesh = next(o for o in objects if o.type == "MESH" and "Thermal Review" in o.modifiers)
+    assert mesh.modifiers["Thermal Review"].show_render
+    legend = objects["Thermal Legend"]
+    assert legend.parent == scene.camera and not legend.hide_render
+    # a render from the scene camera shows the legend's bar: the map's top colour at its top end
+    scene.render.resolution_x, scene.render.resolution_y = 320, 200
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(tmp_path / "render.png")
+    blender.ops.render.render(write_still=True)
+    rendered = cv2.imread(str(tmp_path / "render.png"))[..., ::-1].astype(float)
+    top, bottom = colormaps.table()[-1] * 255, colormaps.table()[0] * 255
+    right = rendered[:, 240:]
+    assert np.abs(right - top).sum(axis=2).min() < 12 and np.abs(right - bottom).sum(axis=2).min() < 12

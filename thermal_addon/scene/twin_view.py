@@ -1,0 +1,92 @@
+"""Make a baked scene ready to look at when the .blend is opened (the batch run's hand-off to
+reviewers): the sparse points out of renders, a camera framing the twin as the scene camera, a legend in that camera's view (an
+image plane parented to it, so renders include it), Cycles with the Standard view transform (the
+projectors are Cycles lights; Standard shows the colour map's own colours)."""
+
+import bpy
+import numpy as np
+
+from ..colormaps import false_colour
+from .collections import kind_collection
+from .false_colour import scene_colormap
+from .materials import emit, node_material
+
+VIEW_CAMERA = "Thermal Twin View"
+LEGEND = "Thermal Legend"
+
+
+def legend_image(vmin: float, vmax: float, unit: str, cmap: str, height: int = 512) -> np.ndarray:
+    """A colour bar with five labelled ticks on white, sRGB float (h, w, 3), top row first."""
+    import cv2
+
+    bar_w, pad, width = 40, 16, 170
+    img = np.ones((height, width, 3))
+    ramp = np.linspace(vmax, vmin, height - 2 * pad)[:, None].repeat(bar_w, 1)
+    img[pad:height - pad, pad:pad + bar_w] = false_colour(ramp, vmin, vmax, cmap)
+    out = np.ascontiguousarray((img * 255).astype(np.uint8))
+    for k in range(5):
+        value = vmax - k * (vmax - vmin) / 4
+        y = pad + int(k * (height - 2 * pad - 1) / 4)
+        cv2.putText(out, f"{value:.1f} {unit}", (pad + bar_w + 8, y + 6), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
+                    (0, 0, 0), 1, cv2.LINE_AA)
+    return out.astype(np.float64) / 255.0
+
+
+def prepare_for_review(scene, target, centres, vmin: float, vmax: float, unit: str):
+    """Scene camera framing the twin, the legend in its view, Cycles for the projectors."""
+    from .review import _frame_camera
+
+    cam = bpy.data.objects.get(VIEW_CAMERA)
+    if cam is None:
+        cam = bpy.data.objects.new(VIEW_CAMERA, bpy.data.cameras.new(VIEW_CAMERA))
+        kind_collection("Review").objects.link(cam)
+    _frame_camera(cam, target, centres)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1600, 1000, 100
+    _place_legend(cam, scene, legend_image(vmin, vmax, unit, scene_colormap()))
+    for coll in bpy.data.collections:
+        if coll.get("thermal_kind") == "Points":
+            for obj in coll.all_objects:
+                obj.hide_render = True  # the sparse points stay in the viewport, out of the renders
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 16
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    return cam
+
+
+def _place_legend(cam, scene, rgb: np.ndarray):
+    """A plane just beyond the camera's near clip, in the right-hand fifth of its view."""
+    h, w = rgb.shape[:2]
+    image = bpy.data.images.get(LEGEND) or bpy.data.images.new(LEGEND, w, h, alpha=False)
+    image.scale(w, h)
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = rgb[::-1]  # Blender rows run bottom-up
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    mat = node_material(LEGEND, reuse=True)
+    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    emit(mat, tex.outputs["Color"])
+    obj = bpy.data.objects.get(LEGEND)
+    if obj is None:
+        mesh = bpy.data.meshes.new(LEGEND)
+        mesh.from_pydata([(-0.5, -0.5, 0), (0.5, -0.5, 0), (0.5, 0.5, 0), (-0.5, 0.5, 0)], [], [(0, 1, 2, 3)])
+        uv = mesh.uv_layers.new(name="UVMap")
+        uv.data.foreach_set("uv", [0, 0, 1, 0, 1, 1, 0, 1])
+        mesh.materials.append(mat)
+        obj = bpy.data.objects.new(LEGEND, mesh)
+        kind_collection("Review").objects.link(obj)
+    obj.parent = cam
+    obj.matrix_parent_inverse.identity()
+    data = cam.data
+    depth = data.clip_start * 2.0
+    aspect = scene.render.resolution_y / scene.render.resolution_x
+    half_w = depth * data.sensor_width / 2 / data.lens  # sensor fit AUTO on a landscape frame
+    half_h = half_w * aspect
+    height = 1.6 * half_h
+    width = height * w / h
+    obj.location = (half_w - width / 2 - 0.03 * half_w, 0.0, -depth)
+    obj.scale = (width, height, 1.0)
+    obj.hide_select = True
+    return obj
