@@ -1,14 +1,42 @@
-"""Run in a fresh process with BLENDER_USER_RESOURCES set: install the zip, enable, disable, enable.
+"""Run in a fresh process with BLENDER_USER_RESOURCES set: install the zip, enable, disable, enable,
+then use the installed extension as a Blender user would, with no venv package but bpy and numpy
+(which Blender ships) importable: an operator, a bake, the report, the IFC export, a DJI R-JPEG.
 
 Prints one JSON line with what it saw; test_extension_install.py asserts on it.
 """
 
+import importlib.abc
+import importlib.machinery
 import json
+import os
 import sys
+from pathlib import Path
 
 import bpy
 
 MODULE = "bl_ext.user_default.thermal_twin"
+# every package the project may import from the venv; the installed extension must bring its own
+HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
+          "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
+          "jsonschema", "dji_thermal_cli", "flyr"}
+
+
+class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):
+    """Imports of HIDDEN packages resolve inside the extension's unpacked wheels or fail."""
+
+    def __init__(self, site: Path):
+        self.site = str(site)
+
+    def find_spec(self, name, path=None, target=None):
+        if "." in name or name not in HIDDEN:
+            return None  # submodules follow their package's own __path__
+        # the search Python would make, over the path entries inside the extension's wheels only
+        # (OpenCV's loader puts its own folder on sys.path to import its binary as "cv2" again)
+        inside = [p for p in sys.path if p.startswith(self.site)] or [self.site]
+        spec = importlib.machinery.PathFinder.find_spec(name, inside)
+        if spec is None:
+            raise ModuleNotFoundError(f"No module named {name!r} in the extension's wheels", name=name)
+        return spec
 
 
 def registered(names):
@@ -20,10 +48,52 @@ def cli_registered():
     return bool(module and module.blender_command_registered())
 
 
+def use_the_installed_extension(tiny_survey: str, dji_image: str, work: Path) -> dict:
+    import importlib
+
+    cli = importlib.import_module(MODULE + ".thermal_addon.app.cli")
+    images = importlib.import_module(MODULE + ".thermal_addon.thermal_images")
+    errors = importlib.import_module(MODULE + ".thermal_addon.errors")
+    seen = {}
+    out = work / "twin"
+    seen["bake"] = cli.main(["bake", tiny_survey, "--out", str(out), "--resolution", "64", "--no-cache"])
+    seen["bake_files"] = sorted(p.name for p in out.iterdir())
+    seen["report"] = cli.main(["report", str(out)])
+    html = (out / "report.html").read_text()
+    seen["report_images"] = html.count("data:image/png;base64,")
+    seen["export_ifc"] = cli.main(["export", str(out), "--format", "ifc", "--out", str(work / "twin.ifc")])
+    import ifcopenshell
+
+    seen["ifcopenshell_from"] = ifcopenshell.__file__
+    seen["ifc_proxies"] = len(ifcopenshell.open(str(work / "twin.ifc")).by_type("IfcBuildingElementProxy"))
+    seen["dji_raw_shape"] = list(images.read_thermal(dji_image, "dji_rjpeg").shape)
+    try:
+        images.read_thermal(dji_image, "dji_rjpeg", rjpeg_celsius=True)
+        seen["dji_celsius"] = "converted"
+    except errors.InputError as exc:
+        seen["dji_celsius"] = str(exc)
+    import cv2
+    import pycolmap
+
+    seen["loaded_from"] = {"cv2": cv2.__file__, "pycolmap": pycolmap.__file__}
+    try:
+        import matplotlib  # noqa: F401
+
+        seen["matplotlib"] = "importable"
+    except ImportError:
+        seen["matplotlib"] = "hidden"
+    return seen
+
+
 def main():
     import addon_utils  # Blender's scripts/modules are on sys.path only once bpy is imported
 
-    zip_path, expected, castle = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+    zip_path, expected, castle, tiny_survey, dji_image = sys.argv[1:6]
+    expected = json.loads(expected)
+    user = Path(os.environ["BLENDER_USER_RESOURCES"])
+    python = f"python{sys.version_info[0]}.{sys.version_info[1]}"
+    site = user / "extensions" / ".local" / "lib" / python / "site-packages"
+    sys.meta_path.insert(0, OnlyTheExtensionsWheels(site))
     seen = {}
     result = bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
     seen["install"] = sorted(result)
@@ -38,6 +108,8 @@ def main():
     bpy.ops.wm.read_homefile(use_empty=True)
     seen["operator"] = sorted(bpy.ops.thermal.import_colmap(directory=castle))
     seen["cameras"] = len([o for o in bpy.data.objects if o.type == "CAMERA"])
+    seen.update(use_the_installed_extension(tiny_survey, dji_image, Path.cwd()))
+    seen["site"] = str(site)
     print("RESULT " + json.dumps(seen))
 
 

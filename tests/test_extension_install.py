@@ -27,8 +27,10 @@ def test_build_install_enable_disable_enable(tmp_path):
     names = expected_classes()
     assert "THERMAL_OT_import_colmap" in names and "VIEW3D_PT_thermal_survey" in names
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    dji = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[0]
     run = subprocess.run([sys.executable, str(ROOT / "tests" / "install_check.py"), str(zip_path), json.dumps(names),
-                          str(dataset("colmap_sceaux_castle", "bin"))],
+                          str(dataset("colmap_sceaux_castle", "bin")),
+                          str(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"), str(dji)],
                          capture_output=True, text=True, timeout=900, env=env, cwd=tmp_path)
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
     assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-3000:]
@@ -41,5 +43,15 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert seen["operator"] == ["FINISHED"] and seen["cameras"] == 11
     # the bundled wheels were unpacked into the isolated user folder (a user's Blender has no venv)
     site = tmp_path / "user" / "extensions" / ".local" / "lib" / "python3.11" / "site-packages"
-    for package in ("pycolmap", "cv2", "trimesh"):
+    for package in ("pycolmap", "cv2", "trimesh", "ifcopenshell", "shapely"):
         assert (site / package / "__init__.py").is_file(), package
+    # ... and the extension works from them alone: no venv package but bpy and numpy could be imported
+    assert all(path.startswith(str(site)) for path in seen["loaded_from"].values()), seen["loaded_from"]
+    assert seen["matplotlib"] == "hidden"
+    assert seen["bake"] == 0 and {"temperature.exr", "report.html", "twin.glb", "inspection.ifc",
+                                  "thermal_twin.blend"} <= set(seen["bake_files"])
+    assert seen["report"] == 0 and seen["report_images"] >= 2  # preview and charts, drawn without matplotlib
+    assert seen["export_ifc"] == 0 and seen["ifc_proxies"] >= 2 and seen["ifcopenshell_from"].startswith(str(site))
+    assert seen["dji_raw_shape"] == [512, 640]
+    # degrees C from DJI files need dji-thermal-cli, which the zip cannot bundle: said in Blender's terms
+    assert "does not bundle" in seen["dji_celsius"] and "pip install" not in seen["dji_celsius"]

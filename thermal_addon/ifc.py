@@ -1,4 +1,4 @@
-"""IFC hand-off through ifcopenshell (optional: `pip install ifcopenshell`).
+"""IFC hand-off through ifcopenshell (bundled in the extension zips; pinned in requirements.txt).
 
 Reading: one triangulated shape per IfcElement (world coordinates, metres), GlobalId and class
 kept, so components tagged from IFC can be written back to the same elements. Writing: a copy of
@@ -16,6 +16,7 @@ import numpy as np
 
 from .errors import InputError
 from .outputs import atomic_path
+from .packages import missing_package
 
 PSET = "Pset_ThermalInspection"
 CLASS_TYPES = {"IfcWall": "wall", "IfcWallStandardCase": "wall", "IfcCurtainWall": "wall", "IfcWindow": "window",
@@ -28,8 +29,7 @@ def require_ifcopenshell():
         import ifcopenshell.api  # noqa: F401
         import ifcopenshell.geom  # noqa: F401
     except ImportError:
-        raise InputError("IFC needs the optional package ifcopenshell (pip install ifcopenshell; in Blender, "
-                         "install it into Blender's Python or use the Bonsai extension's copy)") from None
+        raise InputError(missing_package("IFC", "ifcopenshell", "ifcopenshell", bundled=True)) from None
 
 
 @dataclass

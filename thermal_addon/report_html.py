@@ -2,8 +2,8 @@
 
 report.html embeds everything (plots as base64 PNG): the calibration plot, the temperature
 histogram per component, the views-per-texel map, the component table, the anomaly list and the
-preview render. Plots need matplotlib (optional: the CLI environment has it; without it the
-HTML report is skipped with a note in report.json and everything else is still written).
+preview render. The plots are drawn with OpenCV (charts.py), so the report needs no plotting
+library: the installed extension writes the same report as the command line.
 """
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ from __future__ import annotations
 import base64
 import csv
 import html
-import io
 from pathlib import Path
 
 import numpy as np
 
+from .charts import histogram_chart, png_base64, texture_chart
 from .outputs import atomic_path
 
 CSV_COLUMNS = ("component", "id", "type", "area_m2", "observed_fraction", "mean_c", "std_c", "min_c", "max_c",
@@ -54,95 +54,28 @@ def _cell(v):
     return f"{v:.6g}" if isinstance(v, float) else v
 
 
-def have_matplotlib() -> bool:
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)  # files only: never open a window, also inside Blender's GUI
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _figure(width=6.4, height=3.6):
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(width, height), dpi=110)
-    return plt, fig, ax
-
-
-def _png(plt, fig) -> str:
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
 def calibration_plot(radiometry: dict) -> str | None:
+    """The probe fit of the report (radiometry.plot_fit, drawn with OpenCV), as base64 PNG."""
+    from .radiometry import LineFit, plot_fit
+
     readings = radiometry.get("probe_readings")
     if not readings or "slope" not in radiometry:
         return None
-    plt = _pyplot()
-    fig, (ax, ax_res) = plt.subplots(1, 2, figsize=(8.4, 3.4), dpi=110, gridspec_kw={"width_ratios": [3, 2]})
-    raw = np.array([r["raw"] for r in readings], float)
-    t = np.array([r["temperature_c"] for r in readings], float)
-    ok = np.isfinite(raw)
-    xs = np.linspace(np.nanmin(raw), np.nanmax(raw), 50)
-    sign = "-" if radiometry["intercept"] < 0 else "+"
-    ax.plot(xs, radiometry["slope"] * xs + radiometry["intercept"], color="#c0392b",
-            label=f"T = {radiometry['slope']:.5g} raw {sign} {abs(radiometry['intercept']):.4g}")
-    ax.xaxis.set_major_locator(plt.MaxNLocator(5))
-    ax.scatter(raw[ok], t[ok], color="#2c3e50", zorder=3, label="probes")
-    ax.set_xlabel("fused raw value")
-    ax.set_ylabel("probe temperature (C)")
-    ax.legend(fontsize=8)
-    ax.set_title(f"R2 {radiometry.get('r2', float('nan')):.4f}, RMSE {radiometry.get('rmse_c', float('nan')):.3f} C, "
-                 f"LOO {radiometry.get('loo_rmse_c', float('nan')):.3f} C", fontsize=9)
-    residuals = np.asarray(radiometry.get("residuals_c", []), float)
-    ax_res.bar(np.arange(len(residuals)) + 1, residuals, color="#2980b9")
-    ax_res.axhline(0, color="k", lw=0.8)
-    ax_res.set_xlabel("probe")
-    ax_res.set_ylabel("residual (C)")
-    return _png(plt, fig)
+    fit = LineFit(radiometry["slope"], radiometry["intercept"], radiometry.get("r2", float("nan")),
+                  radiometry.get("rmse_c", float("nan")), radiometry.get("loo_rmse_c", float("nan")),
+                  list(radiometry.get("residuals_c", [])), list(radiometry.get("outliers", [])), len(readings))
+    raw = [r["raw"] for r in readings]
+    t = [r["temperature_c"] for r in readings]
+    return png_base64(plot_fit(raw, t, fit, 760, 460))
 
 
 def histogram_plot(components: dict, units: str) -> str | None:
-    plt, fig, ax = _figure()
-    drawn = False
-    for name, st in components.items():
-        h = st.get("histogram")
-        if not h:
-            continue
-        edges, area = np.array(h["edges_c"]), np.array(h["area_m2"])
-        ax.stairs(area, edges, label=name, lw=1.4)
-        drawn = True
-    if not drawn:
-        plt.close(fig)
-        return None
-    ax.set_xlabel(f"temperature ({units})")
-    ax.set_ylabel("area per bin (m2)")
-    ax.set_yscale("log")
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title("Temperature distribution by component (area weighted)", fontsize=9)
-    return _png(plt, fig)
+    return png_base64(histogram_chart(components, units))
 
 
 def texture_plot(texture: np.ndarray, title: str, label: str) -> str:
     """A count texture (Blender row order) shown upright; texels no view saw are blank."""
-    plt, fig, ax = _figure(5.0, 4.4)
-    shown = np.ma.masked_invalid(np.where(texture > 0, texture, np.nan))
-    im = ax.imshow(shown[::-1], cmap="viridis", interpolation="nearest")
-    fig.colorbar(im, ax=ax, label=label, shrink=0.85)
-    ax.set_title(title, fontsize=9)
-    ax.set_axis_off()
-    return _png(plt, fig)
+    return png_base64(texture_chart(texture, title, label))
 
 
 def _table(rows, columns) -> str:

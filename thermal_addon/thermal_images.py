@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .packages import missing_package
 
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # must precede the first `import cv2`
 
@@ -33,7 +34,9 @@ def _read_flir(path: Path) -> np.ndarray:
     try:
         import flyr
     except ImportError:
-        raise InputError("FLIR radiometric JPEGs need the optional package flyr (pip install flyr)", path) from None
+        raise InputError(missing_package("A FLIR radiometric JPEG", "flyr", "flyr", bundled=False,
+                                         instead="bake FLIR surveys with the command line where flyr is installed"),
+                         path) from None
     try:
         return np.asarray(flyr.unpack(str(path)).celsius, dtype=np.float32)
     except Exception as exc:  # flyr raises many kinds on files it cannot parse
@@ -45,9 +48,11 @@ def _read_dji_celsius(path: Path) -> np.ndarray:
     try:
         from dji_thermal_cli import api
     except ImportError:
-        raise InputError("degrees C from DJI R-JPEGs need the optional dji-thermal-cli "
-                         "(pip install --ignore-requires-python dji-thermal-cli pillow); "
-                         "or use values = \"raw\" and calibrate with probes", path) from None
+        raise InputError(missing_package(
+            "Degrees C from a DJI R-JPEG", "dji-thermal-cli", "--ignore-requires-python dji-thermal-cli pillow",
+            bundled=False, why_not="its AGPL licence asks more than the extension's GPL",
+            instead='use values = "raw" and calibrate with probes (Calibration panel), or bake with the command '
+            "line where dji-thermal-cli is installed"), path) from None
     try:
         m = api.measure(path, unit="C")
     except Exception as exc:  # the SDK's own error family

@@ -14,7 +14,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
-from ..report_html import have_matplotlib, write_components_csv, write_html
+from ..report_html import write_components_csv, write_html
 from .components import records
 from .mesh_arrays import component_meshes
 from .viewer_export import export_false_colour_glb
@@ -50,11 +50,8 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     files = {}
     write_components_csv(out / "components.csv", report)
     files["components.csv"] = "per-component statistics"
-    if have_matplotlib():
-        write_html(out / "report.html", report, out / "preview.png", views_img)
-        files["report.html"] = "self-contained report"
-    else:
-        files["report.html"] = "skipped: matplotlib is not installed"
+    write_html(out / "report.html", report, out / "preview.png", views_img)
+    files["report.html"] = "self-contained report"
     vmin, vmax = report["value_range_2_98"]
     export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name)
     files["twin.glb"] = "mesh with the false-colour texture (values in temperature.exr)"

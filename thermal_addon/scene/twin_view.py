@@ -1,7 +1,8 @@
 """Make a baked scene ready to look at when the .blend is opened (the batch run's hand-off to
-reviewers): the sparse points out of renders, a camera framing the twin as the scene camera, a legend in that camera's view (an
-image plane parented to it, so renders include it), Cycles with the Standard view transform (the
-projectors are Cycles lights; Standard shows the colour map's own colours)."""
+reviewers): the sparse points out of renders, a camera framing the twin as the scene camera, a
+legend in that camera's view (an image plane parented to it, so renders include it), Cycles with
+the Standard view transform (the projectors are Cycles lights; Standard shows the colour map's
+own colours)."""
 
 import bpy
 import numpy as np
