@@ -12,13 +12,17 @@ RESOLUTION = 1024  # texels of 2.4 cm: the 3 cm interior margin still excludes e
 HIGH_VIEWS = {f"IMG_{k:04d}_T" for k in range(27, 33)}  # from 9.5 m, above the balcony
 
 
-def _bake(survey_file, on_view=None):
+ENGINES = ["cameralight", "projection"]  # every facade acceptance holds for both engines
+
+
+def _bake(survey_file, on_view=None, engine="cameralight"):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
     from thermal_twin.thermal_addon.survey import load_survey
 
-    survey = load_survey(ROOT / "sample_scenes" / "facade" / survey_file).with_bake(resolution=RESOLUTION)
+    survey = load_survey(ROOT / "sample_scenes" / "facade" / survey_file).with_bake(resolution=RESOLUTION,
+                                                                                  engine=engine)
     bpy.ops.wm.read_homefile(use_empty=True)
     scene_data = survey_scene.build_scene(survey, progress=None)
     return scene_data, bake_run.bake_survey(scene_data, on_view=on_view)
@@ -29,15 +33,15 @@ def truth():
     return texel_truth(facade, RESOLUTION)
 
 
-@pytest.fixture(scope="module")
-def noisy(addon):
+@pytest.fixture(scope="module", params=ENGINES)
+def noisy(addon, request):
     seen = {}
 
     def keep(view, seen_cov, idx, value, weight):
         if view.name in HIGH_VIEWS:
             seen[view.name] = seen_cov.copy()
 
-    scene_data, result = _bake("survey_known_line.toml", keep)
+    scene_data, result = _bake("survey_known_line.toml", keep, request.param)
     return scene_data, result, seen
 
 
@@ -56,9 +60,9 @@ def inspected(noisy):
     return found, records(bpy.context.scene), result
 
 
-@pytest.fixture(scope="module")
-def clean(addon):
-    return _bake("survey_clean.toml")[1]
+@pytest.fixture(scope="module", params=ENGINES)
+def clean(addon, request):
+    return _bake("survey_clean.toml", engine=request.param)[1]
 
 
 def _errors(result, truth, mode, raw=True):

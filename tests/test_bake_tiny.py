@@ -11,24 +11,26 @@ from sample_scenes.tiny import generate as tiny
 pytestmark = pytest.mark.blender
 
 
-def bake_tiny(variant, survey_name, on_view=None):
+def bake_tiny(variant, survey_name, on_view=None, engine="cameralight"):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
     from thermal_twin.thermal_addon.survey import load_survey
 
-    survey = load_survey(ROOT / "sample_scenes" / "tiny" / variant / survey_name)
+    survey = load_survey(ROOT / "sample_scenes" / "tiny" / variant / survey_name).with_bake(engine=engine)
     bpy.ops.wm.read_homefile(use_empty=True)
     scene_data = survey_scene.build_scene(survey, progress=None)
     return survey, scene_data, bake_run.bake_survey(scene_data, on_view=on_view)
 
 
+@pytest.mark.parametrize("engine", ["cameralight", "projection"])
 @pytest.mark.parametrize("variant", ["pinhole", "fisheye"])
-def test_pixel_id_bake_matches_independent_reference(blender, variant):
+def test_pixel_id_bake_matches_independent_reference(blender, variant, engine):
     per_view = {}
     survey, scene_data, result = bake_tiny(
         variant, "survey_pixel_id.toml",
-        on_view=lambda view, seen, idx, value, weight: per_view.__setitem__(view.name, (seen.copy(), idx, value)))
+        on_view=lambda view, seen, idx, value, weight: per_view.__setitem__(view.name, (seen.copy(), idx, value)),
+        engine=engine)
     res = survey.bake.resolution
     ref = texel_truth(tiny, res)
     # the baker's coverage is the generator's chart coverage
@@ -59,8 +61,9 @@ def test_pixel_id_bake_matches_independent_reference(blender, variant):
     assert within_one == total
 
 
-def test_temperature_bake_on_tiny_scene(blender):
-    survey, scene_data, result = bake_tiny("pinhole", "survey.toml")
+@pytest.mark.parametrize("engine", ["cameralight", "projection"])
+def test_temperature_bake_on_tiny_scene(blender, engine):
+    survey, scene_data, result = bake_tiny("pinhole", "survey.toml", engine=engine)
     ref = texel_truth(tiny, survey.bake.resolution)
     fused = result.fusion.result("mean")
     t = result.texture(fused.value)

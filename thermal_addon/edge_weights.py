@@ -38,6 +38,15 @@ class SceneRays:
             from trimesh.ray.ray_triangle import RayMeshIntersector
         self.intersector = RayMeshIntersector(self.mesh)
 
+    def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Distance along each (unit) ray to the first surface, inf where it hits none."""
+        out = np.full(len(origins), np.inf)
+        if len(origins):
+            _, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False,
+                                                         return_locations=True)
+            out[ray] = np.linalg.norm(loc - origins[ray], axis=1)
+        return out
+
     def depth_map(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None) -> np.ndarray:
         """Distance along each pixel-centre ray to the first hit (inf where nothing is hit), (H, W)."""
         return self.depth_and_labels(camera, cam_from_world, rays_cam)[0]

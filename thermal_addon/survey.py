@@ -27,6 +27,7 @@ DEVICES = ("CPU", "GPU")
 LOOKUPS = ("linear", "nearest")
 COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
 MISSING_IMAGES = ("warn", "error")
+ENGINES = ("cameralight", "projection")
 MAX_MARGIN_PX = 1000.0  # an edge margin wider than any thermal sensor removes every sample
 
 NUMBER = (int, float)
@@ -121,6 +122,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               f"to 1 at twice the distance (0..{MAX_MARGIN_PX:g})", 2.0, unit="px"),
         "component_edge_px": Key(NUMBER, "Pixels on a change of component get weight 0 (0: off)", 0.5, unit="px"),
         "chunks": Key(int, "Spatial chunks of the mesh per view (0: automatic, 1: none)", 0),
+        "engine": Key(str, "cameralight: each view baked by Cycles through a CameraLight (the reference); "
+                      "projection: the same samples computed on the CPU (camera model, embree visibility rays)",
+                      "cameralight", ENGINES),
     },
     "components": {
         "source": Key(str, "Where the components come from", "materials", COMPONENT_SOURCES),
@@ -147,6 +151,7 @@ class BakeSettings:
     edge_margin_px: float = 2.0  # samples this close to a depth edge or the border get weight 0
     component_edge_px: float = 0.5  # pixels on a change of component get weight 0 (0: off)
     chunks: int = 0  # spatial chunks per target (0: automatic)
+    engine: str = "cameralight"  # cameralight: Cycles CameraLights | projection: projection.py on the CPU
 
     def validated(self, where: str = "[bake]") -> BakeSettings:
         if not 16 <= self.resolution <= 16384:
@@ -165,6 +170,8 @@ class BakeSettings:
             value = getattr(self, key)
             if not 0 <= value <= MAX_MARGIN_PX:  # NaN fails this too
                 raise InputError(f"{where} {key} must be a number from 0 to {MAX_MARGIN_PX} pixels, got {value}")
+        if self.engine not in ENGINES:
+            raise InputError(f"{where} engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         if self.chunks < 0:
             raise InputError(f"{where} chunks must be >= 0 (0: automatic), got {self.chunks}")
         return self

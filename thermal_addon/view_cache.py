@@ -47,6 +47,7 @@ def bake_key(survey, mesh_digest: str) -> str:
     b = survey.bake
     parts = {"format": FORMAT, "mesh": mesh_digest, "resolution": b.resolution, "max_incidence": b.max_incidence_deg,
              "edge_margin_px": b.edge_margin_px, "component_edge_px": b.component_edge_px, "lookup": b.lookup,
+             "engine": b.engine,
              "nodata": survey.nodata, "values": survey.values, "format_in": survey.format,
              "components": survey.component_source, "ifc": file_digest(survey.ifc) if survey.ifc else None}
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()

@@ -58,7 +58,7 @@ def survey_cache(survey, out: Path):
 
     b = survey.bake
     settings = {"resolution": b.resolution, "fusion": b.fusion, "max_incidence_deg": b.max_incidence_deg,
-                "device": b.device}
+                "device": b.device, "engine": b.engine}
     return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
 
 
@@ -74,7 +74,8 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     from ..outputs import check_output_folder
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
-                                                 max_incidence_deg=args.max_incidence_deg, device=args.device)
+                                                 max_incidence_deg=args.max_incidence_deg, device=args.device,
+                                                 engine=getattr(args, "engine", None))
     out = Path(args.out)
     check_output_folder(out)
     bpy.ops.wm.read_homefile(use_empty=True)

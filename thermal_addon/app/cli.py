@@ -16,6 +16,7 @@ import traceback
 from .. import __version__
 from ..errors import Cancelled, InputError
 from ..fusion import MODES as FUSION_MODES
+from ..survey import ENGINES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -82,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--max-incidence", type=float, dest="max_incidence_deg", metavar="DEG")
     bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
     bake.add_argument("--device", choices=("CPU", "GPU"))
+    bake.add_argument("--engine", choices=ENGINES,
+                      help="cameralight: Cycles bakes each view (the reference); projection: computed on the CPU")
     bake.add_argument("--no-cache", action="store_true", dest="no_cache",
                       help="do not read or write DIR/cache (per-view results that make a run resumable)")
     bake.add_argument("--cluster", metavar="ADDRESS",
@@ -300,7 +303,7 @@ def _cmd_bake(args) -> int:
 def _cmd_fuse(args) -> int:
     from .bake_run import run_fuse
 
-    for name in ("resolution", "max_incidence_deg", "device", "views"):
+    for name in ("resolution", "max_incidence_deg", "device", "views", "engine"):
         setattr(args, name, None)  # the shards' own settings (in their cache manifest) decide
     report = run_fuse(args)
     _emit(args, report, f"fused {len(report['views']['used'])} views into {report['out']}")

@@ -31,7 +31,7 @@ def shard_specs(n_views: int, shard_size: int) -> list[str]:
 def shard_command(python: str, survey: str, out: str, views: str, overrides: dict) -> list[str]:
     cmd = [python, "-m", "thermal_addon", "bake", survey, "--out", out, "--views", views, "--cache-only"]
     for flag, key in (("--resolution", "resolution"), ("--fusion", "fusion"), ("--max-incidence", "max_incidence_deg"),
-                      ("--device", "device")):
+                      ("--device", "device"), ("--engine", "engine")):
         if overrides.get(key) is not None:
             cmd += [flag, str(overrides[key])]
     return cmd
@@ -48,7 +48,7 @@ def bake_on_cluster(args) -> dict:
     from ..views import pair_views
     from .bake_run import run_fuse
 
-    overrides = {k: getattr(args, k) for k in ("resolution", "fusion", "max_incidence_deg", "device")}
+    overrides = {k: getattr(args, k, None) for k in ("resolution", "fusion", "max_incidence_deg", "device", "engine")}
     survey = load_survey(args.survey).with_bake(**overrides)
     n = len(pair_views(survey, read_model(survey.colmap))[0])
     out = Path(args.out).resolve()

@@ -76,6 +76,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         "survey": str(survey.path),
         "name": survey.name,
         "fusion": mode,
+        "engine": survey.bake.engine,
         "resolution": result.resolution,
         "radiometry": radiometry,
         **inspection_report(found, radiometry["unit"], bpy.context.scene),

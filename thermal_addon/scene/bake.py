@@ -23,6 +23,7 @@ import numpy as np
 from ..components import ATTRIBUTE
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
+from ..projection import project_view
 from ..survey import BakeSettings
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .materials import emit, node_material
@@ -46,6 +47,7 @@ class ViewRecord:
     chunks_baked: int = 1
     offset: float = 0.0  # radiometric harmonisation: removed from this view's values before fusion
     cached: bool = False  # taken from the view cache instead of baked
+    engine: str = "cameralight"  # cameralight (Cycles) or projection (projection.py)
 
 
 @dataclass
@@ -436,7 +438,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             covered, positions, normals = geometry.covered, geometry.positions, geometry.normals
             if cache is not None:
                 cache.prepare(covered)
-            n_chunks = chunk_count(len(target.data.polygons), settings.chunks)
+            projection = settings.engine == "projection"
+            rays = _occluder_rays(scene, target) if projection else None
+            n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
                 target.hide_render = True  # the chunks are the same surface, split up
@@ -456,19 +460,13 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     timings["fusion_s"] += time.perf_counter() - tv
                     yield k + 1, len(views), time.perf_counter() - t0
                     continue
-                baked = [target]
-                if chunks:
-                    key = view.camera
-                    if key not in extents:
-                        extents[key] = image_extent(view.camera)
-                    baked = [obj for obj, corners in chunks if chunk_in_view(corners, view, extents[key])]
-                if baked:
-                    proj.hide_render = False
-                    _bake(baked, "DIFFUSE", tex_node, image)
-                    proj.hide_render = True
-                tb = time.perf_counter()
-                px = _read(image)[covered] if baked else np.zeros((len(covered), 4), np.float32)
-                tr = time.perf_counter()
+                if projection:  # the same numbers as the Cycles bake, computed (projection.py)
+                    px = project_view(view.camera, view.thermal_from_world, positions, normals,
+                                      _prepared(proj), rays.first_hit_distance, settings.lookup)
+                    tb = tr = time.perf_counter()
+                    baked = []
+                else:
+                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered)
                 record, seen, idx, value, weight, cos = _decode_view(view, px, positions, normals, cos_min)
                 fusion.add(idx, value, weight, cos)
                 if on_view is not None:
@@ -479,6 +477,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 timings["fusion_s"] += tf - tr
                 record.seconds = tf - tv
                 record.chunks_baked = len(baked)
+                record.engine = settings.engine
                 if cache is not None:
                     cache.store(view, record, seen, idx, value, weight, cos)
                 records.append(record)
@@ -492,6 +491,49 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
     remove_ids(created)
     timings["total_s"] = time.perf_counter() - t0
     return BakeResult(res, covered, fusion, records, timings, positions, normals, geometry.component)
+
+
+def _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered):
+    """One view through Cycles: (pixels of the covered texels, time baked, time read, objects baked)."""
+    baked = [target]
+    if chunks:
+        key = view.camera
+        if key not in extents:
+            extents[key] = image_extent(view.camera)
+        baked = [obj for obj, corners in chunks if chunk_in_view(corners, view, extents[key])]
+    if baked:
+        proj.hide_render = False
+        _bake(baked, "DIFFUSE", tex_node, image)
+        proj.hide_render = True
+    tb = time.perf_counter()
+    px = _read(image)[covered] if baked else np.zeros((len(covered), 4), np.float32)
+    return px, tb, time.perf_counter(), baked
+
+
+def _prepared(proj):
+    """The projector's prepared thermal image (what its light shader samples), top-down R, G, B."""
+    from ..projection import prepared_from_blender
+    from .projectors import IMAGE_NODE
+
+    image = proj.data.node_tree.nodes[IMAGE_NODE].image
+    buf = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(buf)
+    return prepared_from_blender(buf, image.size[0], image.size[1])
+
+
+def _occluder_rays(scene, target):
+    """Every surface that takes part in a bake (the target and the meshes left visible by
+    _isolate), for the projection engine's visibility rays."""
+    from ..edge_weights import SceneRays
+    from .mesh_arrays import world_triangles
+
+    verts, faces, offset = [], [], 0
+    for obj in [target] + [o for o in scene.objects if o.type == "MESH" and o != target and not o.hide_render]:
+        v, f = world_triangles(obj)
+        verts.append(v)
+        faces.append(f + offset)
+        offset += len(v)
+    return SceneRays(np.concatenate(verts), np.concatenate(faces))
 
 
 def _decode_view(view, px, positions, normals, cos_min):

@@ -1,0 +1,106 @@
+"""The projection engine against the CameraLight bake it stands beside: the same texels seen,
+except within a pixel of an occlusion edge, and the same values within 0.002 C elsewhere."""
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+pytestmark = pytest.mark.blender
+
+
+def _per_view(survey_path, engine, resolution, shard=None):
+    import bpy
+
+    from thermal_twin.thermal_addon.app import bake_run, survey_scene
+    from thermal_twin.thermal_addon.survey import load_survey
+
+    survey = load_survey(survey_path).with_bake(resolution=resolution, engine=engine)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene_data = survey_scene.build_scene(survey, shard, progress=None)
+    views = {}
+    result = bake_run.bake_survey(scene_data, on_view=lambda view, seen, idx, value, weight: views.__setitem__(
+        view.name, (seen.copy(), idx.copy(), value.astype(np.float64))))
+    return scene_data, result, views
+
+
+def _near_occlusion_edge(view, positions, rays):
+    """Texels whose pixel lies within one pixel of an occlusion edge of this view: a depth
+    discontinuity, or a crease where one part starts to hide another (a wall's edge over a window
+    reveal seen edge-on: the depth is continuous there, the visible component changes)."""
+    import cv2
+
+    from thermal_twin.thermal_addon.edge_weights import discontinuities, label_changes
+
+    depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world)
+    edge = discontinuities(depth) | label_changes(labels)
+    near = cv2.dilate(edge.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    xy = view.camera.img_from_cam(view.thermal_from_world.apply(positions))
+    col = np.clip(np.nan_to_num(np.floor(xy[:, 0]), nan=-1), -1, view.camera.width).astype(int)
+    row = np.clip(np.nan_to_num(np.floor(xy[:, 1]), nan=-1), -1, view.camera.height).astype(int)
+    inside = (col >= 0) & (col < view.camera.width) & (row >= 0) & (row < view.camera.height)
+    out = np.zeros(len(positions), bool)
+    out[inside] = near[row[inside], col[inside]]
+    return out
+
+
+def _grazing(view, positions, normals, max_incidence_deg):
+    to_cam = view.thermal_from_world.centre - positions
+    cos = np.einsum("ij,ij->i", to_cam, normals) / np.linalg.norm(to_cam, axis=1)
+    return cos < np.cos(np.radians(max_incidence_deg))
+
+
+def _compare(survey_path, resolution, value_scale=1.0, shard=None):
+    from thermal_twin.thermal_addon.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.scene.mesh_arrays import triangle_components, world_triangles
+
+    scene_a, a, views_a = _per_view(survey_path, "cameralight", resolution, shard)
+    rays = SceneRays(*world_triangles(scene_a.target), labels=triangle_components(scene_a.target))
+    _, b, views_b = _per_view(survey_path, "projection", resolution, shard)
+    assert np.array_equal(a.covered, b.covered)
+    assert all(r.engine == "projection" for r in b.views) and all(r.engine == "cameralight" for r in a.views)
+    compared = 0
+    for view, _ in scene_a.views:
+        seen_a, idx_a, value_a = views_a[view.name]
+        seen_b, idx_b, value_b = views_b[view.name]
+        # seen beyond the incidence limit is rejected by both (a convex crease seen edge-on is lit by one
+        # engine and not the other): compare what can be fused
+        usable = ~_grazing(view, a.positions, a.normals, scene_a.survey.bake.max_incidence_deg)
+        differ = (seen_a != seen_b) & usable
+        if differ.any():
+            edge = _near_occlusion_edge(view, a.positions[differ], rays)
+            assert edge.all(), f"{view.name}: {int((~edge).sum())} texels seen by one engine only, away from edges"
+        both, ia, ib = np.intersect1d(idx_a, idx_b, return_indices=True)
+        d = np.abs(value_a[ia] - value_b[ib]) * value_scale
+        assert d.max() <= 0.002, f"{view.name}: values differ by up to {d.max():.4f} C"
+        compared += both.size
+    return compared
+
+
+@pytest.mark.parametrize("variant", ["pinhole", "fisheye"])
+def test_engines_agree_on_the_tiny_survey(addon, variant):
+    assert _compare(ROOT / "sample_scenes" / "tiny" / variant / "survey.toml", 256) > 150000
+
+
+@pytest.mark.slow
+def test_engines_agree_on_the_facade_views_above_the_balcony(addon):
+    """Views 25..32 (raw counts, 0.01 C each) look down past the balcony slab onto the wall: occlusion."""
+    from sample_scenes.facade import generate as facade
+
+    compared = _compare(ROOT / "sample_scenes" / "facade" / "survey_known_line.toml", 512, facade.SLOPE,
+                        slice(25, 33))
+    assert compared > 200000
+
+
+def test_engine_is_a_survey_setting_and_in_the_report(tmp_path):
+    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.survey import load_survey
+
+    text = (ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").read_text()
+    survey = tmp_path / "survey.toml"
+    for name in ("colmap/sparse/0", "mesh.obj", "thermal"):
+        text = text.replace(f'"{name}"', f'"{(ROOT / "sample_scenes/tiny/pinhole" / name).as_posix()}"')
+    survey.write_text(text + 'engine = "projection"\n')
+    assert load_survey(survey).bake.engine == "projection"
+    survey.write_text(text + 'engine = "raster"\n')
+    with pytest.raises(InputError, match="engine must be one of cameralight, projection"):
+        load_survey(survey)
