@@ -36,12 +36,14 @@ def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
     assert "nadir (mapping) flight" in text and "SfM registered" in text and "# raw sensor counts" in text
     assert summary["ok"] and summary["bake_command"].startswith("thermal bake ")
     assert main(["check", str(survey)]) == 0
-    # the twin: raw DJI counts on the terrain, most of the mesh seen
+    # the twin: raw DJI counts on the terrain, most of its surface seen (the terrain spans the
+    # flight's sparse points; its rim lies outside the 12 footprints)
+    report = json.loads((out / "twin" / "report.json").read_text())
+    assert report["coverage"]["fraction_seen"] > 0.8
     temperature = cv2.imread(str(out / "twin" / "temperature.exr"), cv2.IMREAD_UNCHANGED)
     finite = temperature[np.isfinite(temperature)]
-    assert finite.size > 0.3 * temperature.size
+    assert finite.size == report["coverage"]["texels_seen"]
     assert 1000 < np.median(finite) < 65535  # 16-bit counts
-    report = json.loads((out / "twin" / "report.json").read_text())
     assert len(report["views"]["used"]) == 12 and report["radiometry"]["unit"] == "raw"
 
 

@@ -6,9 +6,11 @@ blend of the prepared image (R = value * w, G = w, B = 1 where the sensor has da
 the image count as 0, Blender's CLIP extension) times Cycles' cosine factor; 0 where the light does
 not reach. This engine computes the same numbers directly, in float64: the exact camera model
 applied to the texel positions, the same blend of the same prepared image, and visibility from
-one ray per texel, cast with embree from the camera centre to the texel (the segment Cycles'
-shadow ray tests). Decoding (value = R/G, weight = G/B, seen = B > 0) is shared with the bake, so
-the cosine factor (1 here) never matters.
+the view's depth map: a texel is seen when it is no farther than the surface the depth map
+interpolates at its pixel; where the four pixels around it are not one smooth surface (a depth
+jump: an occlusion edge), one ray per texel is cast with embree from the camera centre to the
+texel, the segment Cycles' shadow ray tests. Decoding (value = R/G, weight = G/B, seen = B > 0)
+is shared with the bake, so the cosine factor (1 here) never matters.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from .conventions import Rigid3
 
 SELF_HIT = 1e-4  # a first hit this close to the texel (relative to its distance) is the texel itself
 SELF_HIT_M = 1e-5  # ... or this close in reconstruction units
+DEPTH_TOLERANCE = 1e-3  # a texel this much (relative) behind the interpolated depth still counts as on it
+SMOOTH_JUMP = 0.03  # four depths within 3 % of each other are one smooth surface (edge_weights.DEPTH_JUMP)
 
 
 def prepared_from_blender(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -28,34 +32,68 @@ def prepared_from_blender(pixels: np.ndarray, width: int, height: int) -> np.nda
     return np.ascontiguousarray(rgba[::-1, :, :3])
 
 
-def blend(prepared: np.ndarray, xy: np.ndarray, lookup: str = "linear") -> np.ndarray:
-    """(N, 3) bilinear (or nearest) samples of the prepared image at COLMAP pixel coordinates
-    (pixel centres at +0.5), taps outside the image counting as 0 (Blender's CLIP extension)."""
-    h, w = prepared.shape[:2]
-    x, y = xy[:, 0], xy[:, 1]
-    if lookup == "nearest":
-        i, j = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-        ok = (i >= 0) & (i < w) & (j >= 0) & (j < h)
-        out = np.zeros((len(xy), 3), np.float64)
-        out[ok] = prepared[j[ok], i[ok]]
-        return out
-    fx, fy = x - 0.5, y - 0.5  # continuous index of the pixel grid (centre of pixel k at k)
+def _taps(xy: np.ndarray, width: int):
+    """Flat indices into a 1-pixel zero-padded image of the four bilinear taps, and their weights."""
+    fx, fy = xy[:, 0] + 0.5, xy[:, 1] + 0.5  # padded grid: pixel k's centre at k + 1
     i0, j0 = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
     ax, ay = fx - i0, fy - j0
+    stride = width + 2
+    base = j0 * stride + i0
+    return ((base, (1 - ax) * (1 - ay)), (base + 1, ax * (1 - ay)), (base + stride, (1 - ax) * ay),
+            (base + stride + 1, ax * ay))
+
+
+def _padded(image: np.ndarray, fill) -> np.ndarray:
+    h, w = image.shape[:2]
+    out = np.full((h + 2, w + 2) + image.shape[2:], fill, image.dtype)
+    out[1:-1, 1:-1] = image
+    return out.reshape((h + 2) * (w + 2), *image.shape[2:])
+
+
+def blend(prepared: np.ndarray, xy: np.ndarray, lookup: str = "linear") -> np.ndarray:
+    """(N, 3) bilinear (or nearest) samples of the prepared image at COLMAP pixel coordinates
+    (pixel centres at +0.5) inside [0, W] x [0, H], taps outside the image counting as 0
+    (Blender's CLIP extension)."""
+    h, w = prepared.shape[:2]
+    flat = _padded(np.asarray(prepared, np.float64), 0.0)
+    if lookup == "nearest":
+        i = np.clip(np.floor(xy[:, 0]).astype(np.int64), -1, w) + 1
+        j = np.clip(np.floor(xy[:, 1]).astype(np.int64), -1, h) + 1
+        return flat[j * (w + 2) + i]
     out = np.zeros((len(xy), 3), np.float64)
-    for di, dj, wt in ((0, 0, (1 - ax) * (1 - ay)), (1, 0, ax * (1 - ay)), (0, 1, (1 - ax) * ay), (1, 1, ax * ay)):
-        i, j = i0 + di, j0 + dj
-        ok = (i >= 0) & (i < w) & (j >= 0) & (j < h)
-        out[ok] += wt[ok, None] * prepared[j[ok], i[ok]]
+    for index, weight in _taps(xy, w):
+        out += weight[:, None] * np.take(flat, index, axis=0)
+    return out
+
+
+def visible(depth: np.ndarray, xy: np.ndarray, dist: np.ndarray, exact) -> np.ndarray:
+    """Which texels (their COLMAP pixels xy, their distances from the camera) the view sees.
+
+    depth: the view's depth map (distance along each pixel-centre ray, inf: nothing); exact(rows)
+    -> first-hit distances of rays to those texels, for the ones not on one smooth surface."""
+    h, w = depth.shape
+    flat = _padded(depth.astype(np.float64), np.inf)
+    taps = _taps(xy, w)
+    near = np.stack([np.take(flat, index) for index, _ in taps])
+    lo, hi = near.min(axis=0), near.max(axis=0)
+    with np.errstate(invalid="ignore"):
+        smooth = np.isfinite(hi) & (hi - lo <= SMOOTH_JUMP * lo)
+    out = np.zeros(len(xy), bool)
+    surface = sum(weight * d for (_, weight), d in zip(taps, near))
+    out[smooth] = dist[smooth] <= surface[smooth] * (1 + DEPTH_TOLERANCE)
+    rough = np.flatnonzero(~smooth)
+    if rough.size:
+        out[rough] = exact(rough) >= dist[rough] - np.maximum(SELF_HIT * dist[rough], SELF_HIT_M)
     return out
 
 
 def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
-                 prepared: np.ndarray, first_hit, lookup: str = "linear") -> np.ndarray:
+                 prepared: np.ndarray, depth: np.ndarray, first_hit, lookup: str = "linear") -> np.ndarray:
     """(N, 4) what a CameraLight bake of this view writes per texel, up to its cosine factor:
     (R, G, B, 1) of the blend where the camera sees the texel's front inside the frame, else 0.
 
-    first_hit(origins, directions) -> distance to the first surface along each ray (inf: none)."""
+    depth: the view's depth map; first_hit(origins, directions) -> distance to the first surface
+    along each ray (inf: none), for texels at occlusion edges."""
     n = len(positions)
     px = np.zeros((n, 4), np.float64)
     px[:, 3] = 1.0
@@ -72,11 +110,15 @@ def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, 
     cand, xy = cand[inside], xy[inside]
     rgb = blend(prepared, xy, lookup)
     lit = np.flatnonzero(rgb[:, 2] > 0)
-    cand, rgb = cand[lit], rgb[lit]
+    cand, rgb, xy = cand[lit], rgb[lit], xy[lit]
     if cand.size == 0:
         return px
-    dist = np.linalg.norm(to_cam[cand], axis=1)
-    hit = first_hit(np.repeat(centre[None], len(cand), 0), -to_cam[cand] / dist[:, None])
-    visible = hit >= dist - np.maximum(SELF_HIT * dist, SELF_HIT_M)
-    px[cand[visible], :3] = rgb[visible]
+    rays = to_cam[cand]
+    dist = np.linalg.norm(rays, axis=1)
+
+    def exact(rows):
+        return first_hit(np.repeat(centre[None], len(rows), 0), -rays[rows] / dist[rows, None])
+
+    seen = visible(depth, xy, dist, exact)
+    px[cand[seen], :3] = rgb[seen]
     return px

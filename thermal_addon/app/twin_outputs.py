@@ -46,7 +46,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     from ..scene.bake_result import show_result
     from ..scene.deliverables import inspection_report, survey_date, write_deliverables
     from ..scene.review import preview_image
-    from ..scene.twin_view import prepare_for_review
+    from ..scene.twin_view import review_ready
 
     survey = scene_data.survey
     temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
@@ -71,7 +71,6 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
     preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
     outputs.write_png(out / "preview.png", preview)
-    prepare_for_review(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
     report = {
         "survey": str(survey.path),
         "name": survey.name,
@@ -92,7 +91,8 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     if started is not None:
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
-    _pack_and_save(out / "thermal_twin.blend")
+    with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"]):
+        _pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
     return report
 
 

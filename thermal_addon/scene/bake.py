@@ -21,6 +21,7 @@ import bpy
 import numpy as np
 
 from ..components import ATTRIBUTE
+from ..edge_weights import pixel_rays
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
 from ..projection import project_view
@@ -440,6 +441,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 cache.prepare(covered)
             projection = settings.engine == "projection"
             rays = _occluder_rays(scene, target) if projection else None
+            pixel_rays_of = {}
             n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
@@ -461,8 +463,11 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     yield k + 1, len(views), time.perf_counter() - t0
                     continue
                 if projection:  # the same numbers as the Cycles bake, computed (projection.py)
+                    if view.camera not in pixel_rays_of:  # the inverse camera model, once per camera
+                        pixel_rays_of[view.camera] = pixel_rays(view.camera)
+                    depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays_of[view.camera])
                     px = project_view(view.camera, view.thermal_from_world, positions, normals,
-                                      _prepared(proj), rays.first_hit_distance, settings.lookup)
+                                      _prepared(proj), depth, rays.first_hit_distance, settings.lookup)
                     tb = tr = time.perf_counter()
                     baked = []
                 else:

@@ -4,6 +4,8 @@ legend in that camera's view (an image plane parented to it, so renders include 
 the Standard view transform (the projectors are Cycles lights; Standard shows the colour map's
 own colours)."""
 
+import contextlib
+
 import bpy
 import numpy as np
 
@@ -31,6 +33,28 @@ def legend_image(vmin: float, vmax: float, unit: str, cmap: str, height: int = 5
         cv2.putText(out, f"{value:.1f} {unit}", (pad + bar_w + 8, y + 6), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
                     (0, 0, 0), 1, cv2.LINE_AA)
     return out.astype(np.float64) / 255.0
+
+
+@contextlib.contextmanager
+def review_ready(scene, target, centres, vmin: float, vmax: float, unit: str):
+    """The scene made ready for review during the block (to save a copy of it), then put back:
+    the settings, the camera, and the objects, images and materials made for it."""
+    from .transaction import new_ids_since, remove_ids, snapshot_ids
+
+    render, view = scene.render, scene.view_settings
+    saved = (scene.camera, render.engine, scene.cycles.samples, view.view_transform, view.look,
+             render.resolution_x, render.resolution_y, render.resolution_percentage,
+             {o.name: o.hide_render for o in scene.objects})
+    before = snapshot_ids()
+    try:
+        yield prepare_for_review(scene, target, centres, vmin, vmax, unit)
+    finally:
+        remove_ids(new_ids_since(before))
+        (scene.camera, render.engine, scene.cycles.samples, view.view_transform, view.look,
+         render.resolution_x, render.resolution_y, render.resolution_percentage, hidden) = saved
+        for name, value in hidden.items():
+            if name in scene.objects:
+                scene.objects[name].hide_render = value
 
 
 def prepare_for_review(scene, target, centres, vmin: float, vmax: float, unit: str):
