@@ -22,8 +22,9 @@ test: venv
 lint: venv
 	$(VENV)/bin/ruff check .
 
+# The demo uses the projection engine (the same samples as the CameraLight bake, computed on the CPU).
 demo: venv
-	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT) --resolution 1024
+	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT) --resolution 1024 --engine projection
 	@echo "Demo outputs: $(DEMO_OUT)/ (temperature.exr, views.exr, std.exr, raw.exr, report.json, preview.png, thermal_twin.blend)"
 
 # The real DJI survey: dji-thermal-cli (optional, AGPL; declares Python >= 3.12 but runs on 3.11)

@@ -1,5 +1,6 @@
 import bpy
 
+from ..thermal_addon.scene.review import REVIEW_MATERIAL, REVIEW_MODIFIER
 from ._base import ThermalPanel
 
 
@@ -10,14 +11,14 @@ class VIEW3D_PT_thermal_review(ThermalPanel, bpy.types.Panel):
     @classmethod
     def poll(cls, context):
         obj = context.active_object
-        return obj is not None and obj.type == "MESH" and "Thermal Review" in obj.modifiers
+        return obj is not None and obj.type == "MESH" and REVIEW_MODIFIER in obj.modifiers
 
     def draw(self, context):
         layout = self.layout
-        mod = context.active_object.modifiers["Thermal Review"]
+        mod = context.active_object.modifiers[REVIEW_MODIFIER]
         layout.prop(mod, "show_viewport", text="Show False Colour")
         layout.prop(context.scene.thermal, "colormap")
-        mat = bpy.data.materials.get("Thermal Review")
+        mat = bpy.data.materials.get(REVIEW_MATERIAL)
         if mat is not None and mat.node_tree and "Range" in mat.node_tree.nodes:
             rng = mat.node_tree.nodes["Range"]
             col = layout.column(align=True)

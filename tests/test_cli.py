@@ -89,7 +89,7 @@ def test_check_lists_every_problem_at_once(tmp_path, capsys):
     assert main(["check", str(src / "survey.toml")]) == 0
 
 
-OUR_LINES = (r"^(projectors|bake views): \d+/\d+, [\d.]+ s elapsed, ETA [\d.]+ s$", r"^outputs in \S+$",
+OUR_LINES = (r"^(projectors|bake views): \d+/\d+, [\d.]+ s elapsed, ETA [\d.]+ s$", r"^outputs in \S+ \(\d+ s\)$",
              r"^warning: ", r"^note: ")
 
 

@@ -296,7 +296,8 @@ def _cmd_bake(args) -> int:
         from .bake_run import run_bake
 
         report = run_bake(args)
-    _emit(args, report, f"outputs in {report['out']}")
+    wall = report.get("timings", {}).get("wall_s")
+    _emit(args, report, f"outputs in {report['out']}" + (f" ({wall:.0f} s)" if wall is not None else ""))
     return EXIT_OK
 
 

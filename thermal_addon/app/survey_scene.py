@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..colmap_io import read_model
-from ..edge_weights import SceneRays, weight_image
+from ..edge_weights import SceneRays, pixel_rays, weight_image
 from ..errors import InputError
 from ..survey import Survey
 from ..thermal_images import read_thermal
@@ -64,6 +64,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
+        rays_of = {}  # pixel rays through the inverse camera model: once per camera, not per view
         with atomic() as txn:
             coll = kind_collection("Projectors", txn)
             made = []
@@ -73,7 +74,9 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
                 if values.shape != (view.camera.height, view.camera.width):
                     raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
                                      f"{view.camera.width}x{view.camera.height}", view.image_path)
-                depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world)
+                if view.camera not in rays_of:
+                    rays_of[view.camera] = pixel_rays(view.camera)
+                depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, rays_of[view.camera])
                 weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
                 image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
                 parent = (parents or {}).get(view.colmap_image)

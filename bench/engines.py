@@ -1,0 +1,106 @@
+"""The two engines side by side on the sample facade, with the plain Cycles bake as the floor,
+all measured in this run; each cell in a process of its own.
+
+    .venv/bin/python bench/engines.py [--resolutions 1024,2048] [--views 42] [--device CPU]
+
+Per resolution: seconds per view of the CameraLight bake, of the projection engine and of a
+plain Cycles DIFFUSE bake of the same object (one point light), the ratios, one-off setup, and
+the accuracy of each engine against the facade's analytic truth (noisy survey, median fusion,
+interior texels fused from >= 3 views: RMSE and p99). With --meshlab, MeshLab's raster
+projection of the same views runs too (bench/meshlab_project.py, needs pymeshlab under xvfb).
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CELL = r"""
+import json, sys, time
+sys.path.insert(0, {root!r})
+import extension_package  # noqa: F401
+import bpy, numpy as np
+from sample_scenes.facade import generate as facade
+from sample_scenes.reference import texel_truth
+from thermal_twin.thermal_addon.app import bake_run, survey_scene
+from thermal_twin.thermal_addon.scene import bake as B
+from thermal_twin.thermal_addon.survey import load_survey
+
+survey = load_survey({survey!r}).with_bake(resolution={res}, engine={engine!r}, device={device!r})
+bpy.ops.wm.read_homefile(use_empty=True)
+t = time.perf_counter()
+sd = survey_scene.build_scene(survey, slice(0, {views}), progress=None)
+build_s = time.perf_counter() - t
+result = bake_run.bake_survey(sd)
+fused = result.fusion.result("median")
+truth = texel_truth(facade, {res})
+err = result.texture(fused.value * facade.SLOPE + facade.INTERCEPT) - truth["truth"]
+views = result.texture(fused.count.astype(np.float32), 0.0)
+interior = np.isfinite(err) & truth["interior"] & (views >= 3)
+e = err[interior]
+plain = None
+if {plain}:
+    scene = bpy.context.scene
+    for _, obj in sd.views:
+        obj.hide_render = True
+    lamp = bpy.data.objects.new("plain", bpy.data.lights.new("plain", "POINT"))
+    scene.collection.objects.link(lamp)
+    lamp.location = (6.0, -6.0, 4.0)
+    with B.preserved_scene(scene, [sd.target]):
+        B.configure_cycles(scene, {device!r})
+        mat, tex = B.bake_material()
+        img = bpy.data.images.new("plain", {res}, {res}, float_buffer=True)
+        B._swap_materials(sd.target, mat)
+        lamp.hide_render = False
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            B._bake([sd.target], "DIFFUSE", tex, img)
+            times.append(time.perf_counter() - t)
+    plain = float(np.median(times))
+print(json.dumps({{"views": len(result.views), "build_s": build_s, "timings": result.timings, "plain_s": plain,
+                   "rmse_c": float(np.sqrt(np.mean(e ** 2))), "p99_c": float(np.percentile(np.abs(e), 99)),
+                   "interior_texels": int(interior.sum())}}))
+"""
+
+
+def run(code: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    if out.returncode != 0:
+        raise SystemExit(out.stderr[-3000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--resolutions", default="1024,2048")
+    parser.add_argument("--views", type=int, default=42)
+    parser.add_argument("--device", choices=("CPU", "GPU"), default="CPU")
+    parser.add_argument("--meshlab", action="store_true")
+    args = parser.parse_args()
+    survey = ROOT / "sample_scenes" / "facade" / "survey_known_line.toml"
+    print(f"facade, noisy, median fusion, {args.views} views, device {args.device} ({sys.platform})")
+    for res in (int(r) for r in args.resolutions.split(",")):
+        cells = {engine: run(CELL.format(root=str(ROOT), survey=str(survey), res=res, engine=engine,
+                                         device=args.device, views=args.views, plain=engine == "cameralight"))
+                 for engine in ("cameralight", "projection")}
+        plain = cells["cameralight"]["plain_s"]
+        print(f"  {res}^2 texels (plain Cycles diffuse bake of the same object: {plain:.2f} s per bake)")
+        for engine, c in cells.items():
+            per_view = c["timings"]["bake_s"] / c["views"]
+            total = c["timings"]["total_s"] / c["views"]
+            print(f"    {engine:<12} {per_view:6.2f} s per view ({per_view / plain:4.2f}x plain Cycles), "
+                  f"{total:6.2f} s with decode and fusion; setup {c['timings']['setup_s']:.1f} s, scene "
+                  f"{c['build_s']:.1f} s; interior RMSE {c['rmse_c']:.4f} C, p99 {c['p99_c']:.4f} C "
+                  f"({c['interior_texels']} texels)")
+        speedup = cells["cameralight"]["timings"]["bake_s"] / max(cells["projection"]["timings"]["bake_s"], 1e-9)
+        print(f"    projection engine: {speedup:.1f}x faster per view than the CameraLight bake")
+    if args.meshlab:
+        subprocess.run([sys.executable, str(ROOT / "bench" / "meshlab_project.py")], check=True)
+
+
+if __name__ == "__main__":
+    main()
