@@ -26,10 +26,11 @@ TIMING = r"""
 import json, sys, time
 sys.path.insert(0, {root!r})
 import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
-import bpy, numpy as np
+sys.path.insert(0, {root!r} + "/bench")
+import bpy
+from plain_cycles import plain_bake_seconds
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
 from thermal_twin.thermal_addon.survey import load_survey
-from thermal_twin.thermal_addon.scene import bake as B
 from thermal_twin.thermal_addon.views import parse_shard
 survey = load_survey({survey!r}).with_bake(resolution={res})
 bpy.ops.wm.read_homefile(use_empty=True)
@@ -38,26 +39,9 @@ sd = survey_scene.build_scene(survey, parse_shard("0:{views}", 999), progress=No
 build_s = time.perf_counter() - t
 result = bake_run.bake_survey(sd)
 tm = result.timings
-# the floor: a plain diffuse bake of the same object, same resolution, one ordinary point light
-scene = bpy.context.scene
-for _, obj in sd.views:
-    obj.hide_render = True
-lamp = bpy.data.objects.new("plain", bpy.data.lights.new("plain", "POINT"))
-scene.collection.objects.link(lamp)
-lamp.location = (6.0, -6.0, 4.0)
-with B.preserved_scene(scene, [sd.target]):
-    B.configure_cycles(scene, "CPU")
-    mat, tex = B.bake_material()
-    img = bpy.data.images.new("plain", {res}, {res}, float_buffer=True)
-    B._swap_materials(sd.target, mat)
-    lamp.hide_render = False
-    times = []
-    for _ in range({plain}):
-        t = time.perf_counter()
-        B._bake([sd.target], "DIFFUSE", tex, img)
-        times.append(time.perf_counter() - t)
+plain = plain_bake_seconds(sd, {res}, "CPU", {plain})  # the floor (bench/plain_cycles.py)
 print(json.dumps({{"views": len(result.views), "build_s": build_s, "timings": tm,
-                   "plain_per_bake_s": float(np.median(times))}}))
+                   "plain_per_bake_s": plain}}))
 """
 
 MEMORY = r"""

@@ -22,11 +22,12 @@ CELL = r"""
 import json, sys, time
 sys.path.insert(0, {root!r})
 import extension_package  # noqa: F401
+sys.path.insert(0, {root!r} + "/bench")
 import bpy, numpy as np
+from plain_cycles import plain_bake_seconds
 from sample_scenes.facade import generate as facade
 from sample_scenes.reference import texel_truth
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
-from thermal_twin.thermal_addon.scene import bake as B
 from thermal_twin.thermal_addon.survey import load_survey
 
 survey = load_survey({survey!r}).with_bake(resolution={res}, engine={engine!r}, device={device!r})
@@ -41,26 +42,7 @@ err = result.texture(fused.value * facade.SLOPE + facade.INTERCEPT) - truth["tru
 views = result.texture(fused.count.astype(np.float32), 0.0)
 interior = np.isfinite(err) & truth["interior"] & (views >= 3)
 e = err[interior]
-plain = None
-if {plain}:
-    scene = bpy.context.scene
-    for _, obj in sd.views:
-        obj.hide_render = True
-    lamp = bpy.data.objects.new("plain", bpy.data.lights.new("plain", "POINT"))
-    scene.collection.objects.link(lamp)
-    lamp.location = (6.0, -6.0, 4.0)
-    with B.preserved_scene(scene, [sd.target]):
-        B.configure_cycles(scene, {device!r})
-        mat, tex = B.bake_material()
-        img = bpy.data.images.new("plain", {res}, {res}, float_buffer=True)
-        B._swap_materials(sd.target, mat)
-        lamp.hide_render = False
-        times = []
-        for _ in range(3):
-            t = time.perf_counter()
-            B._bake([sd.target], "DIFFUSE", tex, img)
-            times.append(time.perf_counter() - t)
-    plain = float(np.median(times))
+plain = plain_bake_seconds(sd, {res}, {device!r}) if {plain} else None  # bench/plain_cycles.py
 print(json.dumps({{"views": len(result.views), "build_s": build_s, "timings": result.timings, "plain_s": plain,
                    "rmse_c": float(np.sqrt(np.mean(e ** 2))), "p99_c": float(np.percentile(np.abs(e), 99)),
                    "interior_texels": int(interior.sum())}}))

@@ -1,4 +1,4 @@
-"""Shared operator plumbing: library errors become ERROR reports, never tracebacks."""
+"""Shared operator plumbing: library errors become ERROR reports, never tracebacks; modal jobs end alike."""
 
 from ..thermal_addon.errors import InputError, ThermalError
 
@@ -13,3 +13,16 @@ def run_job(operator, job):
     if message:
         operator.report({"INFO"}, message)
     return {"FINISHED"}
+
+
+def end_modal(operator, context):
+    """Every modal job's ending: the panel free again first (whatever fails below), then the timer,
+    the progress bar and the status text."""
+    context.scene.thermal.running = False
+    wm = context.window_manager
+    if operator._timer is not None:
+        wm.event_timer_remove(operator._timer)
+        operator._timer = None
+    wm.progress_end()
+    if context.workspace is not None:
+        context.workspace.status_text_set(None)

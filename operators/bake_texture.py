@@ -3,7 +3,7 @@
 import bpy
 
 from ..thermal_addon.scene.active import active_mesh
-from ._run_job import run_job
+from ._run_job import end_modal, run_job
 
 
 class THERMAL_OT_bake_texture(bpy.types.Operator):
@@ -111,14 +111,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         return {"FINISHED"}
 
     def _end(self, context):
-        context.scene.thermal.running = False  # first: whatever fails below, the panel is free again
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        end_modal(self, context)
 
 
 classes = (THERMAL_OT_bake_texture,)

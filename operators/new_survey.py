@@ -11,7 +11,7 @@ from pathlib import Path
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
-from ._run_job import run_job
+from ._run_job import end_modal, run_job
 
 _STAGES = 5  # inventory, features, matching, mapping, terrain
 
@@ -130,14 +130,7 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
         return run_job(self, lambda: self._finish(context, self._state["plan"], self._out))
 
     def _end(self, context):
-        context.scene.thermal.running = False
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        end_modal(self, context)
 
 
 classes = (THERMAL_OT_new_survey_from_images,)
