@@ -28,6 +28,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
             b = survey.bake
             settings.resolution, settings.fusion = b.resolution, b.fusion
             settings.max_incidence_deg, settings.min_views, settings.device = b.max_incidence_deg, b.min_views, b.device
+            settings.engine = b.engine
             for _, obj in data.views:
                 set_display(obj.data, settings.projector_review, settings.display_min, settings.display_max)
             view_layer = context.view_layer

@@ -30,7 +30,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
         s = context.scene.thermal
         settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg,
-                                min_views=s.min_views, device=s.device).validated("Bake panel:")
+                                min_views=s.min_views, device=s.device, engine=s.engine).validated("Bake panel:")
         self._views = views_from_projectors(context.scene)
         self._target_name = active_mesh(context).name
         self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings)

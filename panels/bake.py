@@ -19,7 +19,10 @@ class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
         col.prop(settings, "fusion")
         col.prop(settings, "max_incidence_deg")
         col.prop(settings, "min_views")
-        col.prop(settings, "device")
+        col.prop(settings, "engine")
+        row = col.row()
+        row.enabled = settings.engine == "cameralight"  # the projection engine runs on the CPU
+        row.prop(settings, "device")
         obj = context.active_object
         if obj is None or obj.type != "MESH":
             layout.label(text="Select the mesh to bake onto", icon="INFO")

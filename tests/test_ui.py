@@ -291,3 +291,25 @@ def test_tuned_rig_applies_to_all_projectors_and_is_written_to_the_survey(blende
     assert np.allclose(data["thermal"]["rig"]["translation"], tuned.translation, atol=1e-6)
     assert np.allclose(data["thermal"]["camera"]["params"], src.data.thermal.camera.to_camera().params)
     assert data["bake"]["resolution"] == tomllib.loads(TINY.read_text())["bake"]["resolution"]  # the rest kept
+
+
+def test_bake_operator_with_the_projection_engine(blender):
+    """The Bake panel's engine: the projection engine's texture equals the CameraLight one within
+    0.002 C wherever both fused the same number of views (at occlusion edges one engine may see
+    a texel from one view more: tests/test_projection_engine.py compares views one by one)."""
+    _load(blender)
+    settings = blender.context.scene.thermal
+    settings.resolution = 128
+    textures, counts = {}, {}
+    for engine in ("cameralight", "projection"):
+        settings.engine = engine
+        assert blender.ops.thermal.bake_texture() == {"FINISHED"}
+        for name, store in (("Thermal Temperature", textures), ("Thermal Views", counts)):
+            px = np.empty(128 * 128 * 4, np.float32)
+            blender.data.images[name].pixels.foreach_get(px)
+            store[engine] = px[0::4].copy()
+    a, b = textures["cameralight"], textures["projection"]
+    same = np.isfinite(a) & np.isfinite(b) & (counts["cameralight"] == counts["projection"])
+    assert same.sum() > 5000 and np.mean(np.isfinite(a) != np.isfinite(b)) < 0.01
+    assert np.mean(counts["cameralight"] != counts["projection"]) < 0.02
+    assert np.abs(a[same] - b[same]).max() <= 0.002

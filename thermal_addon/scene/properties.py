@@ -212,6 +212,15 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         description="Reject views that see a surface more obliquely than this angle",
     )
     min_views: IntProperty(name="Min Views", default=1, min=1, description="Texels seen by fewer views are no data")
+    engine: EnumProperty(
+        name="Engine",
+        items=[("cameralight", "CameraLight (Cycles)", "Each view baked by Cycles through its CameraLight (the "
+                "reference)"),
+               ("projection", "Projection (CPU)", "The same samples computed on the CPU: several times faster on "
+                "large textures")],
+        default="cameralight",
+        description="How each view's samples are made",
+    )
     device: EnumProperty(
         name="Device",
         items=[("CPU", "CPU", "Bake on the CPU"), ("GPU", "GPU", "Bake on the GPU Cycles finds")],
