@@ -23,11 +23,20 @@ def _images(folder, n):
 @pytest.mark.slow
 @pytest.mark.blender
 def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
+    """The command a user runs, in a process of its own, from nothing but the images."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
     images = _images(tmp_path / "flight" / "images", 12)
     out = tmp_path / "survey"
-    assert main(["init", str(images), "--out", str(out), "--bake", "--json"]) == 0
-    printed = capsys.readouterr().out.splitlines()  # in-process, Blender's own lines land here too
-    summary = json.loads("\n".join(printed[printed.index("{"):]))
+    run = subprocess.run([sys.executable, "-m", "thermal_addon", "init", str(images), "--out", str(out), "--bake",
+                          "--json"], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True,
+                         text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    summary = json.loads(run.stdout)
     survey = out / "survey.toml"
     text = survey.read_text()
     data = tomllib.loads(text)

@@ -24,6 +24,8 @@ SELF_HIT = 1e-4  # a first hit this close to the texel (relative to its distance
 SELF_HIT_M = 1e-5  # ... or this close in reconstruction units
 DEPTH_TOLERANCE = 1e-3  # a texel this much (relative) behind the interpolated depth still counts as on it
 SMOOTH_JUMP = 0.03  # four depths within 3 % of each other are one smooth surface (edge_weights.DEPTH_JUMP)
+HIDDEN = 0.03  # a texel this much (relative) behind the interpolated surface is hidden by it; between
+# DEPTH_TOLERANCE and HIDDEN (a crease: the four pixels see two faces of one corner) it gets an exact ray
 
 
 def prepared_from_blender(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -80,8 +82,11 @@ def visible(depth: np.ndarray, xy: np.ndarray, dist: np.ndarray, exact) -> np.nd
         smooth = np.isfinite(hi) & (hi - lo <= SMOOTH_JUMP * lo)
     out = np.zeros(len(xy), bool)
     surface = sum(weight * d for (_, weight), d in zip(taps, near))
-    out[smooth] = dist[smooth] <= surface[smooth] * (1 + DEPTH_TOLERANCE)
-    rough = np.flatnonzero(~smooth)
+    with np.errstate(invalid="ignore"):
+        on = smooth & (dist <= surface * (1 + DEPTH_TOLERANCE))
+        behind = smooth & (dist > surface * (1 + HIDDEN))
+    out[on] = True
+    rough = np.flatnonzero(~(on | behind))
     if rough.size:
         out[rough] = exact(rough) >= dist[rough] - np.maximum(SELF_HIT * dist[rough], SELF_HIT_M)
     return out
