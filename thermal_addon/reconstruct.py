@@ -44,10 +44,19 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     pycolmap.extract_features(db, images, image_names=names, camera_mode=mode, reader_options=reader)
     t["features"] = time.perf_counter()
     progress(f"reconstruct: {matcher} matching")
-    (pycolmap.match_exhaustive if matcher == "exhaustive" else pycolmap.match_sequential)(db)
+    # One thread and a fixed seed for matching and mapping: the same images give the same model
+    # on one machine (RANSAC draws at random per thread; threaded bundle adjustment sums in a
+    # different order each run). Feature extraction is per image and stays threaded.
+    pycolmap.set_random_seed(0)
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = 1
+    (pycolmap.match_exhaustive if matcher == "exhaustive" else pycolmap.match_sequential)(db, matching_options=matching)
     t["matching"] = time.perf_counter()
     progress("reconstruct: incremental mapping")
-    models = pycolmap.incremental_mapping(db, images, work / "sparse")
+    pycolmap.set_random_seed(0)
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = 1
+    models = pycolmap.incremental_mapping(db, images, work / "sparse", options=options)
     t["mapping"] = time.perf_counter()
     if not models:
         raise InputError("no model could be reconstructed (too little overlap or texture?)", images)
