@@ -9,7 +9,7 @@ import contextlib
 import bpy
 import numpy as np
 
-from ..colormaps import false_colour
+from ..outputs import add_legend
 from .collections import kind_collection
 from .false_colour import scene_colormap
 from .materials import emit, node_material
@@ -19,20 +19,9 @@ LEGEND = "Thermal Legend"
 
 
 def legend_image(vmin: float, vmax: float, unit: str, cmap: str, height: int = 512) -> np.ndarray:
-    """A colour bar with five labelled ticks on white, sRGB float (h, w, 3), top row first."""
-    import cv2
-
-    bar_w, pad, width = 40, 16, 170
-    img = np.ones((height, width, 3))
-    ramp = np.linspace(vmax, vmin, height - 2 * pad)[:, None].repeat(bar_w, 1)
-    img[pad:height - pad, pad:pad + bar_w] = false_colour(ramp, vmin, vmax, cmap)
-    out = np.ascontiguousarray((img * 255).astype(np.uint8))
-    for k in range(5):
-        value = vmax - k * (vmax - vmin) / 4
-        y = pad + int(k * (height - 2 * pad - 1) / 4)
-        cv2.putText(out, f"{value:.1f} {unit}", (pad + bar_w + 8, y + 6), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
-                    (0, 0, 0), 1, cv2.LINE_AA)
-    return out.astype(np.float64) / 255.0
+    """The legend of preview.png (outputs.add_legend) on its own: sRGB float (h, w, 3), top row first."""
+    bgr = add_legend(np.ones((height, 1, 3)), vmin, vmax, unit, cmap)
+    return bgr[:, 1:, ::-1].astype(np.float64) / 255.0
 
 
 @contextlib.contextmanager
