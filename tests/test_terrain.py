@@ -30,3 +30,19 @@ def test_terrain_from_the_real_survey(tmp_path):
     write_obj(tmp_path / "t.obj", vertices, faces, uv)
     text = (tmp_path / "t.obj").read_text()
     assert text.count("\nf ") == len(faces) and text.count("\nvt ") == len(uv)
+
+
+def test_terrain_faces_the_viewer_whatever_the_frame():
+    """The same ground seen from above, in the model's frame and mirrored in each axis: SVD hands
+    back left-handed axes for some of these, and the faces must still face the cameras (one of two
+    init runs on the real flight once made a terrain facing away, and the twin came out empty)."""
+    rng = np.random.default_rng(3)
+    ground = np.column_stack([rng.uniform(-5, 5, 400), rng.uniform(-3, 3, 400), rng.normal(0, 0.05, 400)])
+    viewer = np.array([0.5, -0.2, 30.0])
+    for mirror in ([1, 1, 1], [-1, 1, 1], [1, -1, 1], [1, 1, -1], [-1, -1, -1]):
+        m = np.array(mirror, float)
+        vertices, faces, _ = terrain_mesh(ground * m, viewer=viewer * m)
+        tri = vertices[faces]
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        to_viewer = viewer * m - tri.mean(axis=1)
+        assert np.all(np.einsum("ij,ij->i", normals, to_viewer) > 0), mirror

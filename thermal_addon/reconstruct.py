@@ -41,12 +41,17 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     reader.camera_model = camera_model
     mode = pycolmap.CameraMode.SINGLE if single_camera else pycolmap.CameraMode.AUTO
     progress(f"reconstruct: features of {len(names)} images")
-    pycolmap.extract_features(db, images, image_names=names, camera_mode=mode, reader_options=reader)
+    # one extraction thread: threads add the images to the database in the order they finish, and
+    # the image ids (which decide the mapper's initial pair) then differ from run to run
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = 1
+    pycolmap.extract_features(db, images, image_names=names, camera_mode=mode, reader_options=reader,
+                              extraction_options=extraction)
     t["features"] = time.perf_counter()
     progress(f"reconstruct: {matcher} matching")
     # One thread and a fixed seed for matching and mapping: the same images give the same model
     # on one machine (RANSAC draws at random per thread; threaded bundle adjustment sums in a
-    # different order each run). Feature extraction is per image and stays threaded.
+    # different order each run).
     pycolmap.set_random_seed(0)
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = 1

@@ -24,6 +24,9 @@ def plane_frame(points: np.ndarray, viewer=None):
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     axes = vt.copy()
+    # SVD's rows may form a left-handed frame; the faces are wound counter-clockwise in (u, v),
+    # which faces u x v: make that the normal, or half of all terrains face away from the cameras
+    axes[2] = np.cross(axes[0], axes[1])
     towards = (np.asarray(viewer, np.float64) - centre) if viewer is not None else np.array([0.0, 0.0, 1.0])
     if axes[2] @ towards < 0:
         axes[2] *= -1
