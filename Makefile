@@ -13,7 +13,7 @@ venv: $(STAMP)
 $(STAMP): requirements.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Thermal Twin needs Python 3.11 (the bpy module pins it), found " + sys.version' 
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VPY) -m pip install --quiet --disable-pip-version-check --ignore-requires-python -r requirements.txt
 	touch $@
 
 test: venv
@@ -27,10 +27,8 @@ demo: venv
 	$(VPY) -m thermal_addon bake sample_scenes/facade/survey.toml --out $(DEMO_OUT) --resolution 1024 --engine projection
 	@echo "Demo outputs: $(DEMO_OUT)/ (temperature.exr, views.exr, std.exr, raw.exr, report.json, preview.png, thermal_twin.blend)"
 
-# The real DJI survey: dji-thermal-cli (optional, AGPL; declares Python >= 3.12 but runs on 3.11)
-# converts its R-JPEGs to degrees C like DJI's SDK; it is installed here only, never bundled.
+# The real DJI survey (dji-thermal-cli converts its R-JPEGs to degrees C like DJI's SDK).
 demo-real: venv
-	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --ignore-requires-python dji-thermal-cli==1.4.0
 	$(VPY) tools/demo_real.py --out out/dji_real
 
 extension: venv

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 MODULE = "bl_ext.user_default.thermal_twin"
 # every package the project may import from the venv; the installed extension must bring its own
@@ -68,8 +69,11 @@ def use_the_installed_extension(tiny_survey: str, dji_image: str, work: Path) ->
     seen["ifc_proxies"] = len(ifcopenshell.open(str(work / "twin.ifc")).by_type("IfcBuildingElementProxy"))
     seen["dji_raw_shape"] = list(images.read_thermal(dji_image, "dji_rjpeg").shape)
     try:
-        images.read_thermal(dji_image, "dji_rjpeg", rjpeg_celsius=True)
-        seen["dji_celsius"] = "converted"
+        celsius = images.read_thermal(dji_image, "dji_rjpeg", rjpeg_celsius=True)
+        import dji_thermal_cli
+
+        seen["dji_celsius"] = {"from": dji_thermal_cli.__file__, "shape": list(celsius.shape),
+                               "median": float(np.median(celsius)), "max": float(celsius.max())}
     except errors.InputError as exc:
         seen["dji_celsius"] = str(exc)
     import cv2

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import ROOT, dataset
 
@@ -53,5 +54,11 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert seen["report"] == 0 and seen["report_images"] >= 2  # preview and charts, drawn without matplotlib
     assert seen["export_ifc"] == 0 and seen["ifc_proxies"] >= 2 and seen["ifcopenshell_from"].startswith(str(site))
     assert seen["dji_raw_shape"] == [512, 640]
-    # degrees C from DJI files need dji-thermal-cli, which the zip cannot bundle: said in Blender's terms
-    assert "does not bundle" in seen["dji_celsius"] and "pip install" not in seen["dji_celsius"]
+    # degrees C from the bundled dji-thermal-cli, the same numbers as the venv's copy gives
+    from dji_thermal_cli import api
+
+    venv = np.asarray(api.measure(dji, unit="C").temperature, np.float64)
+    assert seen["dji_celsius"]["from"].startswith(str(site)), seen["dji_celsius"]
+    assert seen["dji_celsius"]["shape"] == [512, 640]
+    assert seen["dji_celsius"]["median"] == pytest.approx(float(np.median(venv)), abs=1e-4)
+    assert seen["dji_celsius"]["max"] == pytest.approx(float(venv.max()), abs=1e-4)

@@ -42,18 +42,20 @@ def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
     data = tomllib.loads(text)
     assert data["name"] == "flight" and data["date"] == "2025-01-17"
     assert data["thermal"]["pairing"] == "colmap" and data["thermal"]["format"] == "dji_rjpeg"
-    assert "nadir (mapping) flight" in text and "SfM registered" in text and "# raw sensor counts" in text
+    assert "nadir (mapping) flight" in text and "SfM registered" in text
+    assert data["thermal"]["values"] == "celsius" and "DJI's conversion" in text
     assert summary["ok"] and summary["bake_command"].startswith("thermal bake ")
     assert main(["check", str(survey)]) == 0
-    # the twin: raw DJI counts on the terrain, most of its surface seen (the terrain spans the
+    # the twin: degrees C on the terrain, most of its surface seen (the terrain spans the
     # flight's sparse points; its rim lies outside the 12 footprints)
     report = json.loads((out / "twin" / "report.json").read_text())
     assert report["coverage"]["fraction_seen"] > 0.8
     temperature = cv2.imread(str(out / "twin" / "temperature.exr"), cv2.IMREAD_UNCHANGED)
     finite = temperature[np.isfinite(temperature)]
     assert finite.size == report["coverage"]["texels_seen"]
-    assert 1000 < np.median(finite) < 65535  # 16-bit counts
-    assert len(report["views"]["used"]) == 12 and report["radiometry"]["unit"] == "raw"
+    # dji-thermal-cli reads these 12 files at medians of 17.3 to 20.4 C and 99th percentiles below 35 C
+    assert 15 < np.median(finite) < 22 and np.percentile(finite, 99) < 36
+    assert len(report["views"]["used"]) == 12 and report["radiometry"]["unit"] == "C"
 
 
 def test_init_refuses_what_it_cannot_use(tmp_path, capsys):

@@ -4,7 +4,7 @@ We walk the JPEG markers ourselves (no decoder needed): the APP3 payloads before
 concatenated, are little-endian uint16 counts of the thermal sensor. The raw size is checked
 against the JPEG's frame size (some cameras store a 2x upscaled preview, so half of it is
 accepted too); anything else is an error that names the file. Counts are raw units: converting
-them to degrees C needs DJI's calibration (dji-thermal-cli, optional) or a probe fit.
+them to degrees C needs DJI's calibration (dji-thermal-cli, see thermal_images) or a probe fit.
 """
 
 from __future__ import annotations

@@ -213,7 +213,8 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
     fmt = {"dji_rjpeg": "dji_rjpeg", "counts": "auto", "float": "auto"}[inv.kind]
     if inv.kind == "dji_rjpeg":
         values = "celsius" if have_dji_celsius() else "raw"
-        notes.append("degrees C: dji-thermal-cli is installed" if values == "celsius" else
+        notes.append("degrees C through DJI's conversion with each file's own emissivity, distance and humidity"
+                     if values == "celsius" else
                      "raw counts: dji-thermal-cli (DJI's conversion to degrees C) is not installed here")
     else:
         values = "raw" if inv.kind == "counts" else "celsius"

@@ -44,15 +44,14 @@ def _read_flir(path: Path) -> np.ndarray:
 
 
 def _read_dji_celsius(path: Path) -> np.ndarray:
-    """DJI R-JPEG in degrees C through dji-thermal-cli (optional; DJI's SDK conversion)."""
+    """DJI R-JPEG in degrees C through dji-thermal-cli (bundled; a port of DJI's SDK conversion that uses the
+    file's own emissivity, distance, humidity and reflected temperature)."""
     try:
         from dji_thermal_cli import api
     except ImportError:
         raise InputError(missing_package(
             "Degrees C from a DJI R-JPEG", "dji-thermal-cli", "--ignore-requires-python dji-thermal-cli pillow",
-            bundled=False, why_not="its AGPL licence asks more than the extension's GPL",
-            instead='use values = "raw" and calibrate with probes (Calibration panel), or bake with the command '
-            "line where dji-thermal-cli is installed"), path) from None
+            bundled=True, instead='use values = "raw" and calibrate with probes (Calibration panel)'), path) from None
     try:
         m = api.measure(path, unit="C")
     except Exception as exc:  # the SDK's own error family

@@ -63,7 +63,9 @@ def download_wheels(manifest: dict, wheel_dir: Path, platforms: set[str]):
             continue
         dist, version = name.split("-")[:2]
         cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:",
-               "--python-version", "3.11", "-d", str(wheel_dir), f"{dist.replace('_', '-')}=={version}"]
+               # the manifest names each file exactly; dji-thermal-cli declares 3.12 but runs on 3.11
+               "--ignore-requires-python", "--python-version", "3.11", "-d", str(wheel_dir),
+               f"{dist.replace('_', '-')}=={version}"]
         for tag in pip_platforms(name):
             cmd += ["--platform", tag]
         subprocess.run(cmd, check=True)
