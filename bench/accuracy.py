@@ -65,7 +65,7 @@ def tiny_pixel_id():
         bpy.ops.wm.read_homefile(use_empty=True)
         per_view = {}
 
-        def keep(view, seen, idx, value, weight, store=per_view):
+        def keep(view, seen, idx, value, weight, cos, store=per_view):
             store[view.name] = (idx, value)
 
         sd = survey_scene.build_scene(survey, progress=None)

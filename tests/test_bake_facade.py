@@ -37,7 +37,7 @@ def truth():
 def noisy(addon, request):
     seen = {}
 
-    def keep(view, seen_cov, idx, value, weight):
+    def keep(view, seen_cov, idx, value, weight, cos):
         if view.name in HIGH_VIEWS:
             seen[view.name] = seen_cov.copy()
 

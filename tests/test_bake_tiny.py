@@ -29,7 +29,7 @@ def test_pixel_id_bake_matches_independent_reference(blender, variant, engine):
     per_view = {}
     survey, scene_data, result = bake_tiny(
         variant, "survey_pixel_id.toml",
-        on_view=lambda view, seen, idx, value, weight: per_view.__setitem__(view.name, (seen.copy(), idx, value)),
+        on_view=lambda view, seen, idx, value, weight, cos: per_view.__setitem__(view.name, (seen.copy(), idx, value)),
         engine=engine)
     res = survey.bake.resolution
     ref = texel_truth(tiny, res)

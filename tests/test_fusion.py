@@ -43,7 +43,7 @@ def test_view_offsets_recover_drift():
     samples = []
     for d in drift:
         idx = rng.choice(n, 3000, replace=False)
-        samples.append((idx, truth[idx] + d + rng.normal(0, 0.05, idx.size), np.ones(idx.size)))
+        samples.append((idx, truth[idx] + d + rng.normal(0, 0.05, idx.size), np.ones(idx.size), np.ones(idx.size)))
     offsets = view_offsets(samples, n)
     # the offsets are relative (their median is pinned at 0): compare differences
     assert np.allclose(offsets - offsets[0], drift - drift[0], atol=0.02)
@@ -67,7 +67,8 @@ def test_smooth_drift_in_capture_time():
     for k, d in enumerate(drift):
         idx = rng.choice(n, 1500, replace=False)
         own = 2.5 if k == odd else rng.normal(0, 0.15)  # the odd view, and shot-to-shot scatter
-        samples.append((idx, truth[idx] + d + own + rng.normal(0, 0.05, idx.size), np.ones(idx.size)))
+        value = truth[idx] + d + own + rng.normal(0, 0.05, idx.size)
+        samples.append((idx, value, np.ones(idx.size), np.ones(idx.size)))
     free = view_offsets(samples, n)
     smooth = smooth_offsets(free, t)
     rel = lambda o: o - np.median(o - drift) - drift  # noqa: E731 - error after removing the free level

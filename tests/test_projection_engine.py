@@ -18,7 +18,7 @@ def _per_view(survey_path, engine, resolution, shard=None):
     bpy.ops.wm.read_homefile(use_empty=True)
     scene_data = survey_scene.build_scene(survey, shard, progress=None)
     views = {}
-    result = bake_run.bake_survey(scene_data, on_view=lambda view, seen, idx, value, weight: views.__setitem__(
+    result = bake_run.bake_survey(scene_data, on_view=lambda view, seen, idx, value, weight, cos: views.__setitem__(
         view.name, (seen.copy(), idx.copy(), value.astype(np.float64))))
     return scene_data, result, views
 

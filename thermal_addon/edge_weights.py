@@ -47,6 +47,13 @@ class SceneRays:
             out[ray] = np.linalg.norm(loc - origins[ray], axis=1)
         return out
 
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray):
+        """(ray index, triangle, barycentric coordinates (k, 3)) of each ray's first hit."""
+        import trimesh
+
+        tri, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
+        return ray, tri, trimesh.triangles.points_to_barycentric(self.mesh.triangles[tri], loc)
+
     def depth_map(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None) -> np.ndarray:
         """Distance along each pixel-centre ray to the first hit (inf where nothing is hit), (H, W)."""
         return self.depth_and_labels(camera, cam_from_world, rays_cam)[0]

@@ -18,21 +18,36 @@ HARMONISE_MODES = ("none", "offset", "smooth")
 
 def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float = 1e-4,
                  min_shared: int = 100) -> np.ndarray:
-    """samples: per view (idx, value, weight). Returns one additive offset per view (value units).
+    """samples: per view (idx, value, weight, cos), as kept_samples makes them. Returns one
+    additive offset per view (value units).
 
     Alternating least squares: the consensus is the per-texel mean of the corrected values, a
     view's offset the median of its differences to it (robust to reflections); the passes repeat
     until no offset changes by more than `tolerance`. (A per-texel median consensus stalls with
     few views per texel: it sits on one of the views' own values.)"""
+    # the consensus is the mean fusion's, summed here with bincount over all views' samples at
+    # once: a Fusion per pass (its min/max/best-cos accumulators) made this minutes on a real flight
+    sizes = [len(s[0]) for s in samples]
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    idx = np.concatenate([np.asarray(s[0], np.int64) for s in samples]) if samples else np.zeros(0, np.int64)
+    value = np.concatenate([np.asarray(s[1], np.float64) for s in samples]) if samples else np.zeros(0)
+    weight = np.concatenate([np.asarray(s[2], np.float64) for s in samples]) if samples else np.zeros(0)
+    view = np.repeat(np.arange(len(samples)), sizes)
+    use = weight > 0  # as Fusion.add
+    sum_w = np.bincount(idx[use], weight[use], minlength=n_texels)
+    robust = np.isfinite(value) & (weight >= 0.5)
     offsets = np.zeros(len(samples))
     for _ in range(iterations):
-        consensus = fuse(samples, offsets, n_texels, ("mean",)).result("mean").value
+        corrected = value - offsets[view]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            consensus = np.bincount(idx[use], weight[use] * corrected[use], minlength=n_texels) / sum_w
+        d = corrected - consensus[idx]
+        ok = robust & np.isfinite(d)
         step = np.zeros(len(samples))
-        for k, (idx, value, weight) in enumerate(samples):
-            d = (value - offsets[k]) - consensus[idx]
-            ok = np.isfinite(d) & (weight >= 0.5)
-            if ok.sum() >= min_shared:
-                step[k] = float(np.median(d[ok]))
+        for k in range(len(samples)):
+            dk = d[bounds[k]:bounds[k + 1]][ok[bounds[k]:bounds[k + 1]]]
+            if dk.size >= min_shared:
+                step[k] = float(np.median(dk))
         offsets += step
         offsets -= np.median(offsets)
         if np.abs(step).max() < tolerance:
@@ -40,11 +55,18 @@ def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float 
     return offsets
 
 
+def kept_samples(idx, value, weight, cos):
+    """One view's decoded samples as harmonisation and validation keep them (compact dtypes)."""
+    return (np.asarray(idx, np.int32), np.asarray(value, np.float32), np.asarray(weight, np.float32),
+            np.asarray(cos, np.float32))
+
+
 def fuse(samples, offsets, n_texels: int, modes) -> Fusion:
-    """Fusion of the kept samples with each view's offset removed."""
+    """Fusion of the kept samples with each view's offset removed (incidence cosines kept, so
+    the weighted mode is the bake's own)."""
     fusion = Fusion(n_texels, modes)
-    for (idx, value, weight), offset in zip(samples, offsets):
-        fusion.add(idx, value - offset, weight, np.ones_like(value))
+    for (idx, value, weight, cos), offset in zip(samples, offsets):
+        fusion.add(idx, value - offset, weight, cos)
     return fusion
 
 
@@ -77,19 +99,36 @@ def capture_times(views) -> np.ndarray:
     return capture_seconds(stamps)
 
 
+def _drift(offsets, seconds, degree: int, iterations: int):
+    """The robust polynomial in time through the offsets: a function of seconds."""
+    offsets = np.asarray(offsets, np.float64)
+    t = np.asarray(seconds, np.float64)
+    t0, span = t.min(), max(t.max() - t.min(), 1e-9)
+    degree = int(min(degree, max(len(np.unique(t)) - 1, 0)))
+
+    def basis(s):
+        return np.vander((np.asarray(s, np.float64) - t0) / span * 2 - 1, degree + 1)
+
+    coef, _ = robust_fit(basis(t), offsets, iterations)
+    return lambda s: basis(s) @ coef
+
+
 def smooth_offsets(offsets, seconds, degree: int = 2, iterations: int = 20) -> np.ndarray:
     """A drift smooth in capture time through the free per-view offsets (sensor warm-up): a robust
     (Tukey-weighted) polynomial of `degree` in time, so one view with its own bias (a glint, a
     calibration shutter) does not bend the curve; the result's median is held at 0 as before."""
-    offsets = np.asarray(offsets, np.float64)
-    t = np.asarray(seconds, np.float64)
-    span = max(t.max() - t.min(), 1e-9)
-    x = (t - t.min()) / span * 2 - 1
-    degree = int(min(degree, max(len(np.unique(x)) - 1, 0)))
-    a = np.vander(x, degree + 1)
-    coef, _ = robust_fit(a, offsets, iterations)
-    fitted = a @ coef
+    fitted = _drift(offsets, seconds, degree, iterations)(seconds)
     return fitted - np.median(fitted)
+
+
+def predicted_offset(offsets, seconds, at_seconds: float, degree: int = 2, iterations: int = 20) -> float:
+    """The offset the drift fitted to these views predicts for a view taken at `at_seconds` (on the
+    same level as smooth_offsets: its median over the fitted views is 0). A time outside the fitted
+    views' span is held at the nearest end (a polynomial is not extrapolated)."""
+    seconds = np.asarray(seconds, np.float64)
+    drift = _drift(offsets, seconds, degree, iterations)
+    at = float(np.clip(at_seconds, seconds.min(), seconds.max()))
+    return float(drift([at])[0] - np.median(drift(seconds)))
 
 
 def robust_fit(a: np.ndarray, y: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:

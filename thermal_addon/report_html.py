@@ -17,6 +17,7 @@ import numpy as np
 
 from .charts import histogram_chart, png_base64, texture_chart
 from .outputs import atomic_path
+from .validation import residual_file
 
 CSV_COLUMNS = ("component", "id", "type", "area_m2", "observed_fraction", "mean_c", "std_c", "min_c", "max_c",
                "p5_c", "p50_c", "p95_c", "min_all_c", "max_all_c", "mean_views", "anomalies", "anomaly_area_m2")
@@ -76,6 +77,34 @@ def histogram_plot(components: dict, units: str) -> str | None:
 def texture_plot(texture: np.ndarray, title: str, label: str) -> str:
     """A count texture (Blender row order) shown upright; texels no view saw are blank."""
     return png_base64(texture_chart(texture, title, label))
+
+
+def validation_section(validation: dict | None, folder: Path) -> str:
+    """Held-out views (thermal validate): the error table and each view's residual picture."""
+    if not validation:
+        return ""
+    u = validation.get("units", "C")
+    keys = (("twin", "twin"), ("predicted", "with predicted offset"), ("own_offset_removed", "own offset removed"),
+            ("in_bake", "view in the bake"))
+
+    def row(name, figures):
+        errors = [figures[k].get("mean_abs", float("nan")) for k, _ in keys]
+        return [name, figures["predicted"].get("pixels", 0), *errors, figures["predicted"].get("rmse", float("nan")),
+                figures["twin"].get("offset", float("nan"))]
+
+    columns = ["view", "pixels"] + [f"mean |e| {u}: {label}" for _, label in keys] + [f"RMSE {u}", "offset"]
+    table = _table([row(r["view"], r) for r in validation["per_view"]] + [row("pooled", validation["pooled"])], columns)
+    pictures = []
+    for r in validation["per_view"]:
+        png = folder / residual_file(r["view"])
+        if png.is_file():
+            pictures.append(f"<figure>{_img(base64.b64encode(png.read_bytes()).decode(), r['view'])}"
+                            f"<figcaption>{html.escape(r['view'])}</figcaption></figure>")
+    limit = validation.get("residual_limit", 5)
+    return (f"<h2>Validation: held-out views</h2>{table}<p class=\"note\">Each held-out view against the twin fused "
+            f"from the other views (harmonise: {html.escape(str(validation.get('harmonise')))}), over the pixels both "
+            f"cover. Twin minus view: blue below, red above, saturating at &plusmn;{limit:g} {u}; grey: not covered."
+            f"</p><div class=\"grid\">{''.join(pictures)}</div>")
 
 
 def _table(rows, columns) -> str:
@@ -138,6 +167,7 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
 least {report.get("extremes_min_views", 1)} views and farther than {margin_cm:.1f} cm from another component.</p>
 <h2>Anomalies</h2>{anomaly_table}
 <h2>Calibration</h2>{calibration}
+{validation_section(report.get("validation"), Path(path).parent)}
 <h2>Distributions and coverage</h2>
 <div class="grid">{_img(histogram_plot(comps, units), "temperature histogram")}
 {_img(views_map, "views per texel")}</div>

@@ -1,21 +1,19 @@
-"""The real DJI survey (../shared/datasets/dji_m2ea_nadir): terrain, bake in degrees C, leave-one-out.
+"""The real DJI survey (../shared/datasets/dji_m2ea_nadir): terrain, survey, `thermal validate`.
 
     .venv/bin/python tools/demo_real.py [--out out/dji_real] [--resolution 1024] [--holdout 8]
+                                        [--harmonise none|offset|smooth]
 
 1. A 2.5D terrain mesh from the COLMAP points (thermal_addon/terrain.py).
 2. A survey.toml (pairing = "colmap": the thermal images are the COLMAP images; values in degrees
-   C through dji-thermal-cli, which `make demo-real` installs) and the full bake (CLI outputs).
-3. Leave-one-out: for each held-out view, bake the twin from all the others, project it into the
-   held-out view (one ray per pixel into the terrain, texture looked up at the hit) and compare
-   with that view's own temperatures over the pixels both cover: median/mean absolute error, RMSE.
+   C through dji-thermal-cli).
+3. `thermal validate`: the twin of all views, and each held-out view predicted by the twin of the
+   others (out/dji_real/twin/validation.json, report.html's Validation section).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -60,50 +58,16 @@ def make_terrain(out: Path):
     return len(vertices), len(faces)
 
 
-def project_twin(texture, renderer_mesh, uv, view):
-    """The twin seen from a view: per pixel, the texel at the first hit (NaN where none)."""
-    import trimesh
-
-    from thermal_twin.thermal_addon.edge_weights import pixel_rays
-
-    cam = view.camera
-    world_from_cam = view.thermal_from_world.inverse()
-    dirs = pixel_rays(cam) @ world_from_cam.rotation.T
-    origins = np.repeat(world_from_cam.translation[None], len(dirs), 0)
-    try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except ImportError:
-        from trimesh.ray.ray_triangle import RayMeshIntersector
-    tri, ray, loc = RayMeshIntersector(renderer_mesh).intersects_id(origins, dirs, multiple_hits=False,
-                                                                   return_locations=True)
-    bary = trimesh.triangles.points_to_barycentric(renderer_mesh.triangles[tri], loc)
-    hit_uv = np.einsum("ij,ijk->ik", bary, uv[renderer_mesh.faces[tri]])
-    res = texture.shape[0]
-    col = np.clip((hit_uv[:, 0] * res).astype(int), 0, res - 1)
-    row = np.clip((hit_uv[:, 1] * res).astype(int), 0, res - 1)
-    out = np.full(len(dirs), np.nan, np.float32)
-    out[ray] = texture[row, col]
-    return out.reshape(cam.height, cam.width)
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "dji_real")
     parser.add_argument("--resolution", type=int, default=1024)
-    parser.add_argument("--holdout", type=int, default=8, help="views left out one at a time")
-    parser.add_argument("--loo-resolution", type=int, default=512)
+    parser.add_argument("--holdout", type=int, default=8, help="views held out, spread over the flight")
+    parser.add_argument("--engine", choices=("cameralight", "projection"), default="projection")
     parser.add_argument("--harmonise", choices=("none", "offset", "smooth"), default="none",
                         help="per-view offsets against the consensus (uncooled sensors drift)")
     args = parser.parse_args()
-    import bpy
-    import trimesh
-
-    from thermal_twin.thermal_addon.app import bake_run, survey_scene
     from thermal_twin.thermal_addon.app.cli import main as cli
-    from thermal_twin.thermal_addon.colmap_io import read_model
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.thermal_images import read_thermal
-    from thermal_twin.thermal_addon.views import pair_views
 
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -112,43 +76,8 @@ def main():
     survey_path = out / "survey.toml"
     survey_path.write_text(SURVEY.format(colmap=DATA / "colmap_sparse", images=DATA / "images",
                                          resolution=args.resolution, harmonise=args.harmonise))
-    t = time.perf_counter()
-    if cli(["bake", str(survey_path), "--out", str(out / "twin")]) != 0:
-        raise SystemExit("the bake failed")
-    print(f"full bake: {time.perf_counter() - t:.0f} s, outputs in {out / 'twin'}")
-
-    survey = load_survey(survey_path).with_bake(resolution=args.loo_resolution)
-    lines = (out / "terrain.obj").read_text().splitlines()
-    vertices = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("v ")])
-    uv = np.array([[float(x) for x in ln.split()[1:]] for ln in lines if ln.startswith("vt ")])
-    faces = np.array([[int(c.split("/")[0]) - 1 for c in ln.split()[1:]] for ln in lines if ln.startswith("f ")])
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    all_views = pair_views(survey, read_model(survey.colmap))[0]
-    held = [all_views[i] for i in np.linspace(0, len(all_views) - 1, args.holdout).round().astype(int)]
-    results, errors = [], []
-    for view in held:
-        bpy.ops.wm.read_homefile(use_empty=True)
-        scene_data = survey_scene.build_scene(survey, progress=None, keep=lambda v, name=view.name: v.name != name)
-        result = bake_run.bake_survey(scene_data)
-        texture = result.texture(result.fusion.result("median").value)
-        seen = project_twin(texture, mesh, uv, view)
-        own = read_thermal(view.image_path, "dji_rjpeg", rjpeg_celsius=True)
-        both = np.isfinite(seen) & np.isfinite(own)
-        d = (seen - own)[both]
-        errors.append(d)
-        results.append({"view": view.name, "pixels": int(both.sum()), "median_abs_c": float(np.median(np.abs(d))),
-                        "mean_abs_c": float(np.mean(np.abs(d))), "rmse_c": float(np.sqrt(np.mean(d**2))),
-                        "mean_offset_c": float(np.mean(d))})
-        r = results[-1]
-        print(f"  held out {view.name}: {r['pixels']} px, median |e| {r['median_abs_c']:.2f} C, mean |e| "
-              f"{r['mean_abs_c']:.2f} C, RMSE {r['rmse_c']:.2f} C, offset {r['mean_offset_c']:+.2f} C")
-    d = np.concatenate(errors)
-    summary = {"views": len(held), "harmonise": args.harmonise, "pixels": int(d.size),
-               "median_abs_c": float(np.median(np.abs(d))),
-               "mean_abs_c": float(np.mean(np.abs(d))), "rmse_c": float(np.sqrt(np.mean(d**2))), "per_view": results}
-    (out / "leave_one_out.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"leave-one-out over {len(held)} views: median |e| {summary['median_abs_c']:.2f} C, "
-          f"mean |e| {summary['mean_abs_c']:.2f} C, RMSE {summary['rmse_c']:.2f} C  ({out / 'leave_one_out.json'})")
+    raise SystemExit(cli(["validate", str(survey_path), "--out", str(out / "twin"), "--holdout", str(args.holdout),
+                          "--engine", args.engine]))
 
 
 if __name__ == "__main__":

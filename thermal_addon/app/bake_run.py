@@ -9,8 +9,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..survey import load_survey
@@ -25,7 +23,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     estimated from the kept samples and removed before the final fusion (no second bake)."""
     import bpy
 
-    from ..harmonise import capture_times, fuse, smooth_offsets, view_offsets
+    from ..harmonise import capture_times, fuse, kept_samples, smooth_offsets, view_offsets
     from ..scene.bake import bake_views
 
     harmonise = scene_data.survey.harmonise in ("offset", "smooth")
@@ -33,11 +31,11 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     seconds = capture_times(views) if scene_data.survey.harmonise == "smooth" else None
     samples = []
 
-    def keep(view, seen, idx, value, weight):
+    def keep(view, seen, idx, value, weight, cos):
         if harmonise:
-            samples.append((idx.astype(np.int32), value.astype(np.float32), weight.astype(np.float32)))
+            samples.append(kept_samples(idx, value, weight, cos))
         if on_view is not None:
-            on_view(view, seen, idx, value, weight)
+            on_view(view, seen, idx, value, weight, cos)
 
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
                         progress=progress, cancelled=cancelled, on_view=keep, cache=cache)

@@ -96,6 +96,19 @@ def build_parser() -> argparse.ArgumentParser:
                       help="bake the views into DIR/cache only (a shard for fuse or a cluster)")
     bake.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    val = sub.add_parser("validate", help="hold views out, predict them from the twin of the others, report the error")
+    val.add_argument("survey", help="survey.toml")
+    val.add_argument("--out", required=True, help="output folder: the twin, validation.json, residual pictures")
+    pick = val.add_mutually_exclusive_group()
+    pick.add_argument("--holdout", type=int, metavar="N", help="hold out N views spread over the flight (default 8)")
+    pick.add_argument("--views", metavar="LIST", help="hold out these views: names or 0-based indices, comma-separated")
+    val.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
+    val.add_argument("--fusion", choices=FUSION_MODES)
+    val.add_argument("--device", choices=("CPU", "GPU"))
+    val.add_argument("--engine", choices=ENGINES)
+    val.add_argument("--no-cache", action="store_true", dest="no_cache", help="do not read or write DIR/cache")
+    val.add_argument("--json", action="store_true", help="machine-readable summary")
+
     fuse = sub.add_parser("fuse", help="fuse shards (bake --views A:B into several folders) into one result")
     fuse.add_argument("shards", nargs="+", help="output folders of the shard bakes")
     fuse.add_argument("--out", required=True, help="output folder of the fused result")
@@ -301,6 +314,25 @@ def _cmd_bake(args) -> int:
     return EXIT_OK
 
 
+def _cmd_validate(args) -> int:
+    from .validate_run import run_validate
+
+    report = run_validate(args)
+    v = report["validation"]
+    lines = [f"{'view':<32} {'pixels':>8} {'mean|e|':>8} {'median':>8} {'RMSE':>8} {'offset':>8}  ({v['units']}, "
+             f"twin of the other views{' + predicted offset' if v['harmonise'] == 'smooth' else ''})"]
+    for row in v["per_view"] + [{"view": "pooled", **v["pooled"]}]:
+        f = row["predicted"]
+        lines.append(f"{row['view']:<32} {f.get('pixels', 0):>8} " + " ".join(
+            f"{f.get(k, float('nan')):>8.2f}" for k in ("mean_abs", "median_abs", "rmse", "offset")))
+    pooled = v["pooled"]
+    lines.append(f"own offset removed: mean |e| {pooled['own_offset_removed'].get('mean_abs', float('nan')):.2f}; "
+                 f"views in the bake: mean |e| {pooled['in_bake'].get('mean_abs', float('nan')):.2f}")
+    lines.append(f"outputs in {report['out']}")
+    _emit(args, report, "\n".join(lines))
+    return EXIT_OK
+
+
 def _cmd_fuse(args) -> int:
     from .bake_run import run_fuse
 
@@ -341,7 +373,7 @@ def _emit(args, data: dict, text: str):
 
 _COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
-             "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}
+             "validate": _cmd_validate, "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}
 
 
 # --- `blender -b -c thermal ...`: registered by the extension's register() ------------------------

@@ -69,11 +69,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             coll = kind_collection("Projectors", txn)
             made = []
             for k, view in enumerate(views):
-                values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin",
-                                      rjpeg_celsius=survey.values == "celsius")
-                if values.shape != (view.camera.height, view.camera.width):
-                    raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
-                                     f"{view.camera.width}x{view.camera.height}", view.image_path)
+                values = view_values(survey, view)
                 if view.camera not in rays_of:
                     rays_of[view.camera] = pixel_rays(view.camera)
                 depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, rays_of[view.camera])
@@ -92,6 +88,16 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             rows.remove(len(rows) - 1)
         raise
     return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
+
+
+def view_values(survey: Survey, view):
+    """A view's thermal image in the survey's value units, checked against its camera's size."""
+    values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin",
+                          rjpeg_celsius=survey.values == "celsius")
+    if values.shape != (view.camera.height, view.camera.width):
+        raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
+                         f"{view.camera.width}x{view.camera.height}", view.image_path)
+    return values
 
 
 def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None) -> SurveyScene:

@@ -24,22 +24,23 @@ class EmptyTwin(InputError):
     """No texel was seen by enough views: nothing to write."""
 
 
-def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=None, started=None):
+def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=None, started=None, also=None):
     """The twin's files into `out`, all of one run: written into a staging folder inside it and
     swapped in at the end (outputs.staged_outputs), so `out` never mixes two runs.
 
-    extra: more report keys; started: perf_counter() at the start of the run (for timings.wall_s)."""
+    extra: more report keys; started: perf_counter() at the start of the run (for timings.wall_s);
+    also(folder) -> dict: writes a command's own files beside the twin's and returns report keys."""
     fused = result.fusion.result(mode, scene_data.survey.bake.min_views)
     if not np.isfinite(fused.value).any():
         raise EmptyTwin(f"no texel of the mesh was seen by at least {scene_data.survey.bake.min_views} view(s) "
                         f"([bake] min_views): every view's pose, camera or settings leave the twin empty",
                         scene_data.survey.path)
     with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage:
-        report = _write_files(stage, scene_data, result, mode, fused, extra, started)
+        report = _write_files(stage, scene_data, result, mode, fused, extra, started, also)
     return report
 
 
-def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started):
+def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None):
     """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend."""
     import bpy
 
@@ -86,8 +87,10 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         "value_range_2_98": [float(vmin), float(vmax)],
         **survey_date(survey.date),
     }
-    report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
     report.update(extra or {})
+    if also is not None:
+        report.update(also(out))
+    report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
     if started is not None:
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)

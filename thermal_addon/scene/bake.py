@@ -397,7 +397,7 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
                on_view=None, cache=None, modes=MODES) -> BakeResult:
     """Bake every projector of `views` (objects made by create_projector) onto `target`, blocking.
 
-    on_view(view, seen, idx, value, weight), when given, receives each view's decoded samples
+    on_view(view, seen, idx, value, weight, cos), when given, receives each view's decoded samples
     (covered-texel mask of what the light reached, and the indices/values/weights it fused).
     """
     steps = iter_bake_views(scene, target, views, settings, on_view, cache, modes)
@@ -457,7 +457,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     rec, seen, idx, value, weight, cos = hit
                     fusion.add(idx, value, weight, cos)
                     if on_view is not None:
-                        on_view(view, seen, idx, value, weight)
+                        on_view(view, seen, idx, value, weight, cos)
                     records.append(ViewRecord(**{**rec, "cached": True}))
                     timings["fusion_s"] += time.perf_counter() - tv
                     yield k + 1, len(views), time.perf_counter() - t0
@@ -475,7 +475,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 record, seen, idx, value, weight, cos = _decode_view(view, px, positions, normals, cos_min)
                 fusion.add(idx, value, weight, cos)
                 if on_view is not None:
-                    on_view(view, seen, idx, value, weight)
+                    on_view(view, seen, idx, value, weight, cos)
                 tf = time.perf_counter()
                 timings["bake_s"] += tb - tv
                 timings["readback_s"] += tr - tb

@@ -19,6 +19,17 @@ def world_triangles(obj):
     return verts, tris.reshape(-1, 3)
 
 
+def triangle_uvs(obj, uv_name: str) -> np.ndarray:
+    """(m, 3, 2) UVs of each loop triangle's corners, in the order world_triangles uses."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    loops = np.empty(len(mesh.loop_triangles) * 3, np.int64)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    mesh.uv_layers[uv_name].data.foreach_get("uv", uv)
+    return uv.reshape(-1, 2)[loops].reshape(-1, 3, 2).astype(np.float64)
+
+
 def triangle_components(obj):
     """Component id of each loop triangle, in the order world_triangles uses."""
     mesh = obj.data

@@ -1,0 +1,136 @@
+"""`thermal validate`: held-out views predicted by the twin of the others, checked against what the
+error must be (the facade's sensor noise), a planted offset on real DJI views, and the pure parts."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from conftest import ROOT, dataset
+
+from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.harmonise import predicted_offset, smooth_offsets
+from thermal_twin.thermal_addon.validation import chosen_views, holdout_indices, residual_picture, residual_summary
+
+
+def test_held_out_views_are_spread_and_named():
+    assert holdout_indices(33, 8) == [0, 5, 9, 14, 18, 23, 27, 32]
+    names = [f"IMG_{k:04d}" for k in range(5)]
+    assert chosen_views(names, None, "IMG_0003, 1") == [1, 3]
+    with pytest.raises(InputError, match="no view 'IMG_0009'"):
+        chosen_views(names, None, "IMG_0009")
+    with pytest.raises(InputError, match="needs others"):
+        chosen_views(names, 5, None)
+    with pytest.raises(InputError, match="every view"):
+        chosen_views(names, None, "0,1,2,3,4")
+
+
+def test_residual_figures_and_picture():
+    d = np.array([[1.0, -3.0], [np.nan, 2.0]])
+    s = residual_summary(d)
+    assert s["pixels"] == 3 and s["mean_abs"] == pytest.approx(2.0) and s["median_abs"] == pytest.approx(2.0)
+    assert s["rmse"] == pytest.approx(np.sqrt(14 / 3)) and s["offset"] == pytest.approx(0.0)
+    img = residual_picture(np.array([[0.0, 5.0, -5.0, np.nan]]), limit=5.0)
+    assert img[0, 0].tolist() == [255, 255, 255]  # white at zero (BGR)
+    assert img[0, 1].tolist() == [0, 0, 255] and img[0, 2].tolist() == [255, 0, 0]  # red above, blue below
+    assert img[0, 3].tolist() == [96, 96, 96]
+
+
+def test_drift_predicts_a_view_left_out_of_the_fit():
+    """A sensor warming up by 4 C over 90 s: the robust quadratic through the other views' free
+    offsets predicts a left-out view's offset on the same level as the smoothed ones."""
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 90, 20)
+    drift = 4 * (1 - np.exp(-t / 40))
+    free = drift - np.median(drift) + rng.normal(0, 0.03, t.size)
+    k = 9
+    others = np.delete(np.arange(t.size), k)
+    level = smooth_offsets(free[others], t[others])
+    predicted = predicted_offset(free[others], t[others], t[k])
+    # the level of the others' smoothed offsets is theirs; the truth on that level:
+    truth_on_level = drift[k] - np.median(drift[others]) - np.median(level - (drift[others] - np.median(drift[others])))
+    assert predicted == pytest.approx(truth_on_level, abs=0.08)
+    assert predicted_offset(free[others], t[others], 500.0) == pytest.approx(
+        predicted_offset(free[others], t[others], t[others].max()))  # held at the end, not extrapolated
+
+
+def _validate(args):
+    from thermal_twin.thermal_addon.app.cli import main
+
+    return main(["validate", *args])
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_facade_held_out_views_err_by_the_sensor_noise(tmp_path):
+    """The facade's geometry and camera model are exact, so a held-out view differs from the twin
+    of the others by its own noise: 0.05 C = 5 counts (slope 0.01 C per count), whose median
+    absolute value is 0.674 sigma = 3.37 counts."""
+    out = tmp_path / "val"
+    survey = ROOT / "sample_scenes" / "facade" / "survey.toml"
+    assert _validate([str(survey), "--out", str(out), "--views", "IMG_0005_T,IMG_0030_T", "--resolution", "1024",
+                      "--engine", "projection"]) == 0
+    v = json.loads((out / "validation.json").read_text())
+    sigma = json.loads((survey.parent / "truth.json").read_text())["noise_sigma_c"] / 0.01
+    assert v["units"] == "raw" and v["held_out"] == ["IMG_0005_T", "IMG_0030_T"]
+    for row in v["per_view"]:
+        assert 0.95 * 0.674 * sigma < row["twin"]["median_abs"] < 1.2 * 0.674 * sigma, row
+        assert abs(row["twin"]["offset"]) < 0.2 * sigma  # no bias
+        assert row["covered_fraction"] > 0.3
+    report = json.loads((out / "report.json").read_text())
+    assert report["validation"]["pooled"] == v["pooled"]
+    html = (out / "report.html").read_text()
+    assert "Validation: held-out views" in html and html.count("data:image/png;base64,") >= 4
+    picture = cv2.imread(str(out / "residual_IMG_0005_T.png"))
+    assert picture.shape == (512, 640, 3)
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_a_planted_offset_on_real_views_is_found(tmp_path):
+    """Ten real DJI views in degrees C (dji-thermal-cli), one of them made 3 C warmer: the offset
+    model finds +3 C in the bake, and the held-out twin reads 3 C below that view."""
+    from dji_thermal_cli import api
+
+    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    images = tmp_path / "celsius"
+    images.mkdir()
+    files = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[8:18]
+    planted = files[4].stem
+    for f in files:
+        t = np.asarray(api.measure(f, unit="C").temperature, np.float32)
+        np.save(images / f"{f.stem}.npy", t + (3.0 if f.stem == planted else 0.0))
+    terrain_from_model(sparse, tmp_path / "terrain.obj")
+    survey = tmp_path / "survey.toml"
+    survey.write_text(f"""name = "planted"
+[reconstruction]
+colmap = "{sparse}"
+mesh = "terrain.obj"
+[thermal]
+images = "celsius"
+pairing = "colmap"
+format = "npy"
+values = "celsius"
+harmonise = "offset"
+[bake]
+resolution = 512
+fusion = "median"
+max_incidence_deg = 70
+edge_margin_px = 2
+""")
+    out = tmp_path / "val"
+    assert _validate([str(survey), "--out", str(out), "--views", f"{planted},{files[1].stem}",
+                      "--engine", "projection"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    offsets = {r["name"]: r["offset"] for r in report["views"]["used"]}
+    assert len(offsets) == 10  # the 23 COLMAP images without a file here are left out, with warnings
+    others = np.median([o for name, o in offsets.items() if name != planted])
+    assert offsets[planted] - others == pytest.approx(3.0, abs=0.3)
+    rows = {r["view"]: r for r in report["validation"]["per_view"]}
+    # held out, the planted view reads as far above the twin of the others as the offset model put
+    # it above the consensus in the bake (two estimates of one offset, from different samples)
+    assert rows[planted]["twin"]["offset"] == pytest.approx(-offsets[planted], abs=0.5)
+    assert abs(rows[files[1].stem]["twin"]["offset"]) < 1.0
+    assert rows[planted]["own_offset_removed"]["mean_abs"] < rows[planted]["twin"]["mean_abs"]
