@@ -10,10 +10,11 @@ DEMO_OUT ?= out/facade
 venv: $(STAMP)
 
 # Re-run pip whenever the pins change; pip is a no-op when everything is already there.
-$(STAMP): requirements.txt
+$(STAMP): requirements.txt requirements-nodeps.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Thermal Twin needs Python 3.11 (the bpy module pins it), found " + sys.version' 
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	$(VPY) -m pip install --quiet --disable-pip-version-check --ignore-requires-python -r requirements.txt
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --ignore-requires-python -r requirements-nodeps.txt
 	touch $@
 
 test: venv
