@@ -15,6 +15,8 @@ is shared with the bake, so the cosine factor (1 here) never matters.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from .cameras import Camera
@@ -26,6 +28,52 @@ DEPTH_TOLERANCE = 1e-3  # a texel this much (relative) behind the interpolated d
 SMOOTH_JUMP = 0.03  # four depths within 3 % of each other are one smooth surface (edge_weights.DEPTH_JUMP)
 HIDDEN = 0.03  # a texel this much (relative) behind the interpolated surface is hidden by it; between
 # DEPTH_TOLERANCE and HIDDEN (a crease: the four pixels see two faces of one corner) it gets an exact ray
+MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
+
+
+@dataclass
+class ViewRecord:
+    name: str
+    seen_texels: int = 0
+    used_texels: int = 0
+    rejected: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    chunks_baked: int = 1
+    offset: float = 0.0  # radiometric harmonisation: removed from this view's values before fusion
+    cached: bool = False  # taken from the view cache instead of baked
+    engine: str = "cameralight"  # cameralight (Cycles) or projection (projection.py)
+
+
+def decode_samples(view, px, positions, normals, cos_min):
+    """(record, seen mask, idx, value, weight, cos) of one view's (R, G, B, 1) per sample point
+    (texels or cloud points), whichever engine made them: what fusion takes."""
+    r, g, b = px[:, 0], px[:, 1], px[:, 2]
+    seen = b > 0.0
+    centre = view.thermal_from_world.centre
+    to_cam = centre - positions
+    cos = np.einsum("ij,ij->i", to_cam, normals) / np.linalg.norm(to_cam, axis=1)
+    grazing = seen & (cos < cos_min)
+    edge = seen & ~grazing & (g < MIN_WEIGHT * b)
+    use = seen & ~grazing & ~edge
+    idx = np.flatnonzero(use)
+    # G carries the weight times Cycles' cosine/normalisation factor, B that factor alone
+    weight = g[idx] / b[idx]
+    value = r[idx] / g[idx]
+    record = ViewRecord(view.name, int(seen.sum()), int(idx.size),
+                        {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
+    return record, seen, idx, value, weight, cos[idx]
+
+
+def prepared_image(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """A view's prepared image, (H, W, 3) top-down: R = value * w, G = w, B = 1 where the sensor
+    has data (what a projector's Blender image holds, in float32 as there)."""
+    valid = np.isfinite(values)
+    w = np.where(valid, weights, 0.0).astype(np.float32)
+    out = np.zeros(values.shape + (3,), np.float32)
+    out[..., 0] = np.where(valid, values, 0.0) * w
+    out[..., 1] = w
+    out[..., 2] = valid
+    return out
 
 
 def prepared_from_blender(pixels: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -24,7 +24,7 @@ from ..components import ATTRIBUTE
 from ..edge_weights import pixel_rays
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
-from ..projection import project_view
+from ..projection import ViewRecord, decode_samples, project_view
 from ..survey import BakeSettings
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .materials import emit, node_material
@@ -35,20 +35,6 @@ from .transaction import remove_ids
 
 BAKE_MATERIAL = "Thermal Bake Target"
 SCRATCH_IMAGE = "Thermal Bake Scratch"
-MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
-
-
-@dataclass
-class ViewRecord:
-    name: str
-    seen_texels: int = 0
-    used_texels: int = 0
-    rejected: dict = field(default_factory=dict)
-    seconds: float = 0.0
-    chunks_baked: int = 1
-    offset: float = 0.0  # radiometric harmonisation: removed from this view's values before fusion
-    cached: bool = False  # taken from the view cache instead of baked
-    engine: str = "cameralight"  # cameralight (Cycles) or projection (projection.py)
 
 
 @dataclass
@@ -472,7 +458,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     baked = []
                 else:
                     px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered)
-                record, seen, idx, value, weight, cos = _decode_view(view, px, positions, normals, cos_min)
+                record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min)
                 fusion.add(idx, value, weight, cos)
                 if on_view is not None:
                     on_view(view, seen, idx, value, weight, cos)
@@ -541,20 +527,3 @@ def _occluder_rays(scene, target):
     return SceneRays(np.concatenate(verts), np.concatenate(faces))
 
 
-def _decode_view(view, px, positions, normals, cos_min):
-    """(record, seen mask, idx, value, weight, cos) of one baked view: what fusion takes."""
-    r, g, b = px[:, 0], px[:, 1], px[:, 2]
-    seen = b > 0.0
-    centre = view.thermal_from_world.centre
-    to_cam = centre - positions
-    cos = np.einsum("ij,ij->i", to_cam, normals) / np.linalg.norm(to_cam, axis=1)
-    grazing = seen & (cos < cos_min)
-    edge = seen & ~grazing & (g < MIN_WEIGHT * b)
-    use = seen & ~grazing & ~edge
-    idx = np.flatnonzero(use)
-    # G carries the weight times Cycles' cosine/normalisation factor, B that factor alone
-    weight = g[idx] / b[idx]
-    value = r[idx] / g[idx]
-    record = ViewRecord(view.name, int(seen.sum()), int(idx.size),
-                        {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
-    return record, seen, idx, value, weight, cos[idx]

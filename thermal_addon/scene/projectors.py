@@ -16,6 +16,7 @@ from mathutils import Matrix
 
 from ..conventions import blender_matrix_world, cam_from_world_of_blender
 from ..generic_model import generic_inputs
+from ..projection import prepared_image
 from ..views import ThermalView
 from .camera_model_nodes import camera_model_group
 
@@ -30,13 +31,9 @@ OPACITY_NODE = "Opacity"
 
 def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """RGBA float32 in Blender row order (row 0 at the bottom) from top-down value and weight arrays."""
-    valid = np.isfinite(values)
-    w = np.where(valid, weights, 0.0).astype(np.float32)
-    rgba = np.zeros(values.shape + (4,), np.float32)
-    rgba[..., 0] = np.where(valid, values, 0.0) * w
-    rgba[..., 1] = w
-    rgba[..., 2] = valid
-    rgba[..., 3] = 1.0
+    rgb = prepared_image(values, weights)
+    rgba = np.ones(values.shape + (4,), np.float32)
+    rgba[..., :3] = rgb
     return rgba[::-1]
 
 
