@@ -38,6 +38,7 @@ extension: venv
 samples: venv
 	$(VPY) -m sample_scenes.tiny.generate
 	$(VPY) -m sample_scenes.facade.generate
+	$(VPY) -m sample_scenes.facade_points.generate
 
 clean:
 	rm -rf dist wheels out .pytest_cache

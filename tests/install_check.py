@@ -19,7 +19,7 @@ MODULE = "bl_ext.user_default.thermal_twin"
 # every package the project may import from the venv; the installed extension must bring its own
 HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
           "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
-          "jsonschema", "dji_thermal_cli", "flyr"}
+          "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs"}
 
 
 class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):
@@ -76,6 +76,7 @@ def use_the_installed_extension(tiny_survey: str, dji_image: str, work: Path) ->
                                "median": float(np.median(celsius)), "max": float(celsius.max())}
     except errors.InputError as exc:
         seen["dji_celsius"] = str(exc)
+    seen.update(point_twins(cli, Path(tiny_survey).parent, work))
     import cv2
     import pycolmap
 
@@ -86,6 +87,43 @@ def use_the_installed_extension(tiny_survey: str, dji_image: str, work: Path) ->
         seen["matplotlib"] = "importable"
     except ImportError:
         seen["matplotlib"] = "hidden"
+    return seen
+
+
+def point_twins(cli, tiny: Path, work: Path) -> dict:
+    """A point twin of the tiny survey's COLMAP points (PLY out), then of the same points as a LAZ
+    (laspy and lazrs from the zip): LAZ out with the thermal fields as extra bytes."""
+    import laspy
+    import plyfile
+
+    seen = {}
+    text = f"""[reconstruction]
+colmap = "{tiny / 'colmap' / 'sparse' / '0'}"
+points = "POINTS"
+[thermal]
+images = "{tiny / 'thermal'}"
+pairing = "colmap"
+format = "exr"
+values = "celsius"
+[bake]
+target = "points"
+max_incidence_deg = 89
+"""
+    (work / "sparse.toml").write_text(text.replace('points = "POINTS"\n', ""))
+    seen["point_bake"] = cli.main(["bake", str(work / "sparse.toml"), "--out", str(work / "sparse_twin")])
+    ply = plyfile.PlyData.read(str(work / "sparse_twin" / "points.ply"))["vertex"].data
+    seen["point_fields"] = sorted(ply.dtype.names)
+    las = laspy.LasData(laspy.LasHeader(point_format=6, version="1.4"))
+    las.header.scales = [1e-5, 1e-5, 1e-5]
+    las.x, las.y, las.z = ply["x"], ply["y"], ply["z"]
+    las.write(str(work / "cloud.laz"), do_compress=True)
+    (work / "laz.toml").write_text(text.replace("POINTS", str(work / "cloud.laz")))
+    seen["laz_bake"] = cli.main(["bake", str(work / "laz.toml"), "--out", str(work / "laz_twin")])
+    laz = laspy.read(str(work / "laz_twin" / "points.laz"))
+    seen["laz_fields"] = sorted(laz.point_format.extra_dimension_names)
+    seen["laz_same"] = bool(np.allclose(np.asarray(laz["temperature_c"]), ply["temperature_c"], atol=1e-3,
+                                        equal_nan=True))
+    seen["point_libraries"] = [plyfile.__file__, laspy.__file__]
     return seen
 
 

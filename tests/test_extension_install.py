@@ -62,3 +62,7 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert seen["dji_celsius"]["shape"] == [512, 640]
     assert seen["dji_celsius"]["median"] == pytest.approx(float(np.median(venv)), abs=1e-4)
     assert seen["dji_celsius"]["max"] == pytest.approx(float(venv.max()), abs=1e-4)
+    # point twins from the zip: PLY out of the COLMAP points, LAZ in and out (lazrs' own wheel)
+    assert seen["point_bake"] == 0 and {"temperature_c", "views", "std_c"} <= set(seen["point_fields"])
+    assert seen["laz_bake"] == 0 and {"temperature_c", "views", "std_c"} <= set(seen["laz_fields"])
+    assert seen["laz_same"] and all(p.startswith(str(site)) for p in seen["point_libraries"])

@@ -28,6 +28,7 @@ LOOKUPS = ("linear", "nearest")
 COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
 MISSING_IMAGES = ("warn", "error")
 ENGINES = ("cameralight", "projection")
+TARGETS = ("auto", "mesh", "points")
 MAX_MARGIN_PX = 1000.0  # an edge margin wider than any thermal sensor removes every sample
 
 NUMBER = (int, float)
@@ -73,6 +74,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "reconstruction": {
         "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout)", required=True),
         "mesh": Key(str, "The mesh to bake onto (PLY, OBJ, GLB/GLTF, STL; its UVs are kept, else unwrapped)"),
+        "points": Key(str, "A point cloud to bake onto (PLY, LAS, LAZ): with no mesh, or with [bake] target = "
+                      "'points'; without it, target = 'points' uses the COLMAP model's sparse points"),
         "rgb_images": Key(str, "Folder of the RGB images (review backgrounds in Blender)"),
     },
     "thermal": {
@@ -122,6 +125,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               f"to 1 at twice the distance (0..{MAX_MARGIN_PX:g})", 2.0, unit="px"),
         "component_edge_px": Key(NUMBER, "Pixels on a change of component get weight 0 (0: off)", 0.5, unit="px"),
         "chunks": Key(int, "Spatial chunks of the mesh per view (0: automatic, 1: none)", 0),
+        "target": Key(str, "What the views are baked onto: 'auto' (the mesh, else [reconstruction] points), "
+                      "'mesh', or 'points' (a point twin: a value per point, no texture)", "auto", TARGETS),
         "engine": Key(str, "cameralight: each view baked by Cycles through a CameraLight (the reference); "
                       "projection: the same samples computed on the CPU (camera model, embree visibility rays)",
                       "cameralight", ENGINES),
@@ -152,6 +157,7 @@ class BakeSettings:
     component_edge_px: float = 0.5  # pixels on a change of component get weight 0 (0: off)
     chunks: int = 0  # spatial chunks per target (0: automatic)
     engine: str = "cameralight"  # cameralight: Cycles CameraLights | projection: projection.py on the CPU
+    target: str = "auto"  # auto: the mesh, else the points | mesh | points (point_twin.py)
 
     def validated(self, where: str = "[bake]") -> BakeSettings:
         if not 16 <= self.resolution <= 16384:
@@ -174,6 +180,8 @@ class BakeSettings:
             raise InputError(f"{where} engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         if self.chunks < 0:
             raise InputError(f"{where} chunks must be >= 0 (0: automatic), got {self.chunks}")
+        if self.target not in TARGETS:
+            raise InputError(f"{where} target must be one of {', '.join(TARGETS)}, got {self.target!r}")
         return self
 
 
@@ -208,6 +216,13 @@ class Survey:
     extremes_min_views: int = 3  # min/max from texels fused from at least this many views
 
     missing_images: str = "warn"  # a COLMAP image without its thermal image: warn (named) or error
+    points: Path | None = None  # [reconstruction] points: a point cloud (PLY, LAS, LAZ)
+
+    @property
+    def bakes_points(self) -> bool:
+        """A point twin: target = 'points', or 'auto' with a point cloud and no mesh."""
+        return self.bake.target == "points" or (self.bake.target == "auto" and self.mesh is None
+                                                 and self.points is not None)
 
     @property
     def root(self) -> Path:
@@ -345,6 +360,7 @@ def _build(data: dict, path: Path) -> Survey:
         name=data.get("name", path.parent.name),
         colmap=colmap,
         mesh=_path(root, recon.get("mesh"), "[reconstruction] mesh"),
+        points=_path(root, recon.get("points"), "[reconstruction] points"),
         rgb_images=_path(root, recon.get("rgb_images"), "[reconstruction] rgb_images"),
         thermal_images=images,
         pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
@@ -418,6 +434,7 @@ def _check_paths(survey: Survey):
     for label, p, want_dir in (
         ("[reconstruction] colmap", survey.colmap, True),
         ("[reconstruction] mesh", survey.mesh, False),
+        ("[reconstruction] points", survey.points, False),
         ("[thermal] images", survey.thermal_images, True),
         ("[radiometry] probes", survey.probes, False),
         ("[components] ifc", survey.ifc, False),

@@ -23,12 +23,11 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     estimated from the kept samples and removed before the final fusion (no second bake)."""
     import bpy
 
-    from ..harmonise import capture_times, fuse, kept_samples, smooth_offsets, view_offsets
+    from ..harmonise import kept_samples
     from ..scene.bake import bake_views
 
     harmonise = scene_data.survey.harmonise in ("offset", "smooth")
     views = [v for v, _ in scene_data.views]
-    seconds = capture_times(views) if scene_data.survey.harmonise == "smooth" else None
     samples = []
 
     def keep(view, seen, idx, value, weight, cos):
@@ -40,14 +39,22 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
                         progress=progress, cancelled=cancelled, on_view=keep, cache=cache)
     if harmonise:
-        offsets = view_offsets(samples, len(result.covered))
-        if seconds is not None:
-            offsets = smooth_offsets(offsets, seconds)
-        result.fusion = fuse(samples, offsets, len(result.covered), result.fusion.modes)
+        result.fusion, offsets = harmonised(scene_data.survey, views, samples, len(result.covered), result.fusion.modes)
         for record, (_, proj), offset in zip(result.views, scene_data.views, offsets):
             record.offset = float(offset)
             proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
     return result
+
+
+def harmonised(survey, views, samples, n: int, modes):
+    """(fusion, offsets): each view's offset against the consensus (free, or a drift smooth in
+    capture time) estimated from the kept samples and removed before the final fusion."""
+    from ..harmonise import capture_times, fuse, smooth_offsets, view_offsets
+
+    offsets = view_offsets(samples, n)
+    if survey.harmonise == "smooth":
+        offsets = smooth_offsets(offsets, capture_times(views))
+    return fuse(samples, offsets, n, modes), offsets
 
 
 def survey_cache(survey, out: Path):
@@ -78,7 +85,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     check_output_folder(out)
     bpy.ops.wm.read_homefile(use_empty=True)
     t0 = time.perf_counter()
-    model_views = pair_views(survey, read_model(survey.colmap))[0]
+    model_views, rejected = pair_views(survey, read_model(survey.colmap))
     shard = parse_shard(getattr(args, "views", None), len(model_views))
     if survey.bake.min_views > len(model_views):
         raise InputError(f"[bake] min_views = {survey.bake.min_views}, but the survey has {len(model_views)} views",
@@ -89,6 +96,17 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         warnings.append(message)
         console.warn(message)
 
+    if survey.bakes_points:
+        if require_cached or getattr(args, "cache_only", False):
+            raise InputError("point twins are baked in one run: shards (--cache-only, fuse, --cluster) are for "
+                             "mesh bakes so far", survey.path)
+        from .point_bake import run_point_bake
+
+        for r in rejected:
+            if r["kind"] == MISSING_THERMAL:
+                warn(f"{r['image']}: {r['reason']} (left out)")
+        return run_point_bake(survey, out, model_views[shard], rejected, warnings, warn,
+                              getattr(args, "no_cache", False))
     cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
     if cache is not None:
         cache.warn = warn

@@ -48,7 +48,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
 
     ensure_registered()
     if survey.mesh is None:
-        raise InputError("[reconstruction] mesh is required for a texture bake", survey.path)
+        raise InputError("[reconstruction] mesh is required for a texture bake (or give [reconstruction] points, "
+                         "or [bake] target = \"points\" for a point twin)", survey.path)
     model = read_model(survey.colmap)
     views, rejected = pair_views(survey, model)
     views = views[shard] if shard is not None else views

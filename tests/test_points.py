@@ -1,0 +1,223 @@
+"""Point twins: the facade as a cloud (no mesh, no normals) against its per-point truth, the balcony
+hiding the wall behind it (by the truth's own ray casting), LAS in and out, and clouds that are not."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from thermal_twin.thermal_addon.app.cli import main
+
+SPACING = 0.02  # the test's cloud: 2 cm on the wall (the sample's 1 cm takes four times as long)
+
+
+@pytest.fixture(scope="module")
+def facade_cloud(tmp_path_factory):
+    from sample_scenes.facade_points.generate import generate
+
+    out = tmp_path_factory.mktemp("facade_points")
+    generate(out, SPACING)
+    return out
+
+
+def _bake(survey, out, *extra):
+    return main(["bake", str(survey), "--out", str(out), *extra])
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path):
+    from plyfile import PlyData
+
+    out = tmp_path / "twin"
+    assert _bake(facade_cloud / "survey.toml", out) == 0
+    vertex = PlyData.read(str(out / "points.ply"))["vertex"].data
+    truth = np.load(facade_cloud / "truth.npz")
+    assert len(vertex) == len(truth["temperature_c"])
+    t, views, std = (np.asarray(vertex[k], np.float64) for k in ("temperature_c", "views", "std_c"))
+    assert {"raw", "x", "y", "z"} <= set(vertex.dtype.names)  # raw counts kept beside degrees C
+    ok = (views >= 3) & truth["interior"] & np.isfinite(t)
+    e = t[ok] - truth["temperature_c"][ok]
+    assert ok.sum() > 0.7 * len(t)
+    assert np.sqrt(np.mean(e**2)) <= 0.05  # measured 0.018 C at 1 cm (README)
+    assert np.isfinite(std[views >= 2]).all()
+    report = json.loads((out / "report.json").read_text())
+    assert report["target"] == "points" and report["points"]["normals"] == "estimated"
+    assert report["points"]["median_spacing"] == pytest.approx(SPACING, rel=0.05)
+    assert report["coverage"]["fraction_seen"] == pytest.approx(np.isfinite(t).mean())
+    assert report["radiometry"]["source"] == "probes"
+    assert (out / "preview.png").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_the_balcony_hides_the_wall_behind_it(facade_cloud):
+    """Per view, the wall points that the facade's ray-cast truth finds hidden behind the balcony
+    get no sample from that view (the splat buffer must cover the wall's pixels there)."""
+    from sample_scenes import kit
+    from sample_scenes.facade import generate as facade
+    from thermal_twin.thermal_addon.app.point_bake import bake_points
+    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.views import pair_views
+
+    survey = load_survey(facade_cloud / "survey.toml")
+    cloud = read_cloud(facade_cloud / "cloud.ply")
+    truth = np.load(facade_cloud / "truth.npz")
+    views = pair_views(survey, read_model(survey.colmap))[0]
+    x0, x1, z0, z1, _ = facade.BALCONY
+    xyz = cloud.xyz
+    behind = (truth["component"] == "wall") & (xyz[:, 0] > x0 - 1) & (xyz[:, 0] < x1 + 1) & (xyz[:, 2] < z1 + 1.5)
+    renderer = kit.Renderer(facade.charts(), facade.temperature, facade.SKY_C)
+    sampled = {}
+    bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: sampled.__setitem__(
+        view.name, idx[weight > 0]))
+    checked = 0
+    for view in views:
+        rows = np.flatnonzero(behind)
+        hidden = rows[~renderer.visible(xyz[rows], view.thermal_from_world.centre)]
+        if hidden.size < 200:
+            continue
+        checked += 1
+        wrong = np.intersect1d(hidden, sampled[view.name])
+        assert wrong.size <= 0.005 * hidden.size, (view.name, wrong.size, hidden.size)
+    assert checked >= 5  # the survey has views looking up and down past the balcony
+
+
+def _ply(path, names_types, rows):
+    from plyfile import PlyData, PlyElement
+
+    data = np.array(rows, dtype=names_types)
+    PlyData([PlyElement.describe(data, "vertex" if names_types[0][0] == "x" else "face_thing")]).write(str(path))
+
+
+@pytest.mark.blender
+def test_bad_clouds_are_named(tmp_path, capsys):
+    import laspy
+
+    facade = ROOT / "sample_scenes" / "facade"
+    cases = {}
+    _ply(tmp_path / "empty.ply", [("x", "f4"), ("y", "f4"), ("z", "f4")], [])
+    cases["empty.ply"] = "no points"
+    _ply(tmp_path / "nan.ply", [("x", "f4"), ("y", "f4"), ("z", "f4")], [(0, 0, 0), (np.nan, 1, 2)])
+    cases["nan.ply"] = "NaN or infinite"
+    _ply(tmp_path / "novertex.ply", [("a", "f4")], [(1.0,)])
+    cases["novertex.ply"] = "no vertex element"
+    (tmp_path / "garbage.las").write_bytes(b"LASF" + b"\x00" * 50)
+    cases["garbage.las"] = "not a readable LAS/LAZ"
+    las = laspy.LasData(laspy.LasHeader(point_format=3, version="1.2"))
+    las.x, las.y, las.z = np.zeros(3), np.ones(3), np.arange(3.0)
+    las.write(str(tmp_path / "odd.las"))
+    raw = bytearray((tmp_path / "odd.las").read_bytes())
+    raw[104] = 42  # point data format id: no such format
+    (tmp_path / "odd.las").write_bytes(bytes(raw))
+    cases["odd.las"] = "not a readable LAS/LAZ"
+    for name, message in cases.items():
+        survey = tmp_path / f"{name}.toml"
+        survey.write_text(f'''[reconstruction]
+colmap = "{facade / "colmap" / "sparse" / "0"}"
+points = "{tmp_path / name}"
+[thermal]
+images = "{facade / "thermal"}"
+pairing = "stem"
+stem_replace = ["_W", "_T"]
+format = "png"
+[thermal.camera]
+model = "PINHOLE"
+width = 640
+height = 512
+params = [500.0, 500.0, 320.0, 256.0]
+''')
+        assert _bake(survey, tmp_path / f"out_{name}") == 2, name
+        err = capsys.readouterr().err
+        assert name in err and message in err, (name, err)
+        assert "Traceback" not in err
+        assert not (tmp_path / f"out_{name}" / "report.json").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_las_in_las_out_keeps_the_input_fields(facade_cloud, tmp_path):
+    """A LAS cloud (intensity and classes, a few views): points.las is the input with the thermal
+    fields as extra bytes, the same numbers as points.ply."""
+    import laspy
+    from plyfile import PlyData
+
+    from sample_scenes.facade_points.generate import survey_text
+    from thermal_twin.thermal_addon.point_clouds import read_cloud
+
+    cloud = read_cloud(facade_cloud / "cloud.ply")
+    keep = np.arange(0, len(cloud), 7)
+    las = laspy.LasData(laspy.LasHeader(point_format=1, version="1.2"))
+    las.header.offsets, las.header.scales = [0, 0, 0], [0.0001, 0.0001, 0.0001]
+    las.x, las.y, las.z = cloud.xyz[keep].T
+    las.intensity = (keep % 1000).astype(np.uint16)
+    las.classification = np.full(len(keep), 6, np.uint8)  # building
+    las.write(str(tmp_path / "cloud.las"))
+    (tmp_path / "survey.toml").write_text(survey_text(str(ROOT / "sample_scenes" / "facade"),
+                                                      str(tmp_path / "cloud.las")))
+    out = tmp_path / "twin"
+    assert _bake(tmp_path / "survey.toml", out, "--views", "10:20") == 0
+    got = laspy.read(str(out / "points.las"))
+    assert {"temperature_c", "views", "std_c", "raw"} <= set(got.point_format.extra_dimension_names)
+    assert np.array_equal(got.intensity, las.intensity) and np.all(got.classification == 6)
+    assert np.allclose(got.x, las.x, atol=1e-4) and len(got.points) == len(keep)
+    ply = PlyData.read(str(out / "points.ply"))["vertex"].data
+    assert np.array_equal(np.asarray(got["temperature_c"]), np.asarray(ply["temperature_c"]), equal_nan=True)
+    assert np.array_equal(np.asarray(got["views"]), np.asarray(ply["views"]))
+    assert "intensity" in ply.dtype.names  # the PLY carries the input's own fields too
+    assert int(np.asarray(got["views"]).max()) <= 10
+
+
+@pytest.mark.blender
+def test_real_sparse_points_are_seen_by_the_images_that_observed_them():
+    """The real DJI survey's 10,075 COLMAP points as a point twin (no cloud given): COLMAP's own
+    tracks say which images observed each point; the splat visibility must agree."""
+    import pycolmap
+    from conftest import dataset
+
+    from thermal_twin.thermal_addon.app.point_bake import bake_points, load_points
+    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.views import pair_views
+
+    root = dataset("dji_m2ea_nadir")
+    text = f"""[reconstruction]
+colmap = "{root / 'colmap_sparse'}"
+[thermal]
+images = "{root / 'images'}"
+pairing = "colmap"
+format = "dji_rjpeg"
+values = "raw"
+[bake]
+target = "points"
+max_incidence_deg = 70
+"""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        survey_file = Path(tmp) / "survey.toml"
+        survey_file.write_text(text)
+        survey = load_survey(survey_file)
+        cloud = load_points(survey)
+        model = read_model(survey.colmap)
+        views = pair_views(survey, model)[0]
+        got = {}
+        result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: got.__setitem__(
+            view.colmap_image_id, (set(np.flatnonzero(seen)), set(idx[weight > 0]))))
+    index = {int(pid): k for k, pid in enumerate(cloud.attributes["colmap_point_id"])}
+    observations = reached = sampled = 0
+    for pid, point in pycolmap.Reconstruction(str(survey.colmap)).points3D.items():
+        for element in point.track.elements:
+            seen, used = got[element.image_id]
+            observations += 1
+            reached += index[pid] in seen
+            sampled += index[pid] in used
+    assert observations > 45000
+    assert reached / observations > 0.97  # measured 0.982
+    assert sampled / observations > 0.94  # 0.963: the rest sit on edge-weighted or grazing pixels
+    fused = result.fusion.result("mean")
+    assert np.isfinite(fused.value).mean() > 0.99

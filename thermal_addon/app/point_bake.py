@@ -1,0 +1,231 @@
+"""The point twin: a survey's views baked onto every point of a cloud (point_twin.py), fused,
+calibrated and written as the cloud with its thermal scalar fields. No Blender scene is made:
+everything a point twin needs is computed from the files.
+
+`thermal bake` comes here when [bake] target = "points" (or "auto" with points and no mesh).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import outputs
+from ..colmap_io import read_model
+from ..colormaps import false_colour
+from ..errors import InputError
+from ..fusion import MODES, Fusion
+from ..harmonise import kept_samples
+from ..point_clouds import (
+    RAW_FIELD,
+    STD_FIELD,
+    TEMPERATURE_FIELD,
+    VIEWS_FIELD,
+    PointCloud,
+    read_cloud,
+    write_las,
+    write_ply,
+)
+from ..point_twin import (
+    NEIGHBOURS,
+    local_spacing,
+    neighbours,
+    orient_normals,
+    plane_normals,
+    point_picture,
+    project_points,
+    view_votes,
+)
+from ..pose_hints import views_metadata
+from ..projection import decode_samples
+from ..radiometry import calibrate_fused
+from .console import console
+from .survey_scene import view_values
+
+# every file a point bake can write (a folder written before output manifests had these replaced)
+POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json")
+
+
+@dataclass
+class PointResult:
+    fusion: Fusion
+    views: list  # ViewRecord per view
+    positions: np.ndarray
+    normals: np.ndarray
+    spacing: np.ndarray
+    normals_from: str  # "file" or "estimated"
+    timings: dict
+
+
+def load_points(survey) -> PointCloud:
+    """[reconstruction] points, or the COLMAP model's sparse points when the survey gives none."""
+    if survey.points is not None:
+        return read_cloud(survey.points)
+    model = read_model(survey.colmap)
+    if not len(model.points.xyz):
+        raise InputError("[bake] target = 'points' with no [reconstruction] points, and the COLMAP model has no "
+                         "3D points either", survey.colmap)
+    return PointCloud(survey.colmap, np.asarray(model.points.xyz, np.float64), None,
+                      {"colmap_point_id": np.asarray(model.points.ids, np.int32),
+                       "red": model.points.rgb[:, 0], "green": model.points.rgb[:, 1], "blue": model.points.rgb[:, 2],
+                       "reprojection_error_px": np.asarray(model.points.error, np.float32),
+                       "track_length": np.asarray(model.points.track_lengths, np.int32)})
+
+
+def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, progress=None, cancelled=None,
+                modes=MODES) -> PointResult:
+    """Every view's samples at every point, streamed into the fusion (the per-view cache as a mesh
+    bake's). Normals: the file's, else estimated and oriented by the views that see each point."""
+    t0 = time.perf_counter()
+    positions = cloud.xyz
+    dist, idx = neighbours(positions, NEIGHBOURS)
+    spacing = local_spacing(dist)
+    timings = {"neighbours_s": time.perf_counter() - t0, "bake_s": 0.0, "fusion_s": 0.0}
+    if cloud.normals is not None:
+        normals, normals_from = cloud.normals, "file"
+    else:
+        normals, normals_from = plane_normals(positions, idx), "estimated"
+        t = time.perf_counter()
+        votes = np.zeros(len(positions), np.int32)
+        for view in views:
+            votes += view_votes(view.camera, view.thermal_from_world, positions, normals, spacing)
+        normals = orient_normals(normals, votes)
+        timings["orientation_s"] = time.perf_counter() - t
+    del dist, idx
+    if cache is not None:
+        cache.prepare(np.arange(len(positions)))
+    fusion = Fusion(len(positions), modes)
+    cos_min = math.cos(math.radians(survey.bake.max_incidence_deg))
+    records = []
+    for k, view in enumerate(views):
+        if cancelled is not None and cancelled():
+            from ..errors import Cancelled
+
+            raise Cancelled(f"bake cancelled after {k} of {len(views)} views")
+        tv = time.perf_counter()
+        hit = cache.load(view, len(positions)) if cache is not None else None
+        if hit is not None:
+            rec, seen, sidx, value, weight, cos = hit
+            from ..projection import ViewRecord
+
+            record = ViewRecord(**{**rec, "cached": True})
+        else:
+            px, _ = project_points(view.camera, view.thermal_from_world, positions, normals, spacing,
+                                   view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup)
+            record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min)
+            record.engine = "points"
+            record.seconds = time.perf_counter() - tv
+            if cache is not None:
+                cache.store(view, record, seen, sidx, value, weight, cos)
+        timings["bake_s"] += time.perf_counter() - tv
+        tf = time.perf_counter()
+        fusion.add(sidx, value, weight, cos)
+        if on_view is not None:
+            on_view(view, seen, sidx, value, weight, cos)
+        timings["fusion_s"] += time.perf_counter() - tf
+        records.append(record)
+        if progress is not None:
+            progress(k + 1, len(views), time.perf_counter() - t0)
+    timings["total_s"] = time.perf_counter() - t0
+    return PointResult(fusion, records, positions, normals, spacing, normals_from, timings)
+
+
+def bake_point_survey(survey, cloud, views, cache=None, progress=None) -> PointResult:
+    """bake_points with the survey's harmonisation (offsets estimated from the kept samples)."""
+    from .bake_run import harmonised
+
+    samples = []
+    keep = None
+    if survey.harmonise in ("offset", "smooth"):
+        def keep(view, seen, idx, value, weight, cos):
+            samples.append(kept_samples(idx, value, weight, cos))
+    result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress)
+    if samples:
+        result.fusion, offsets = harmonised(survey, views, samples, len(result.positions), result.fusion.modes)
+        for record, offset in zip(result.views, offsets):
+            record.offset = float(offset)
+    return result
+
+
+def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResult, views, rejected, extra=None,
+                        started=None) -> dict:
+    """points.ply (and points.las/.laz for a LAS/LAZ input), preview.png and report.json, all of one run."""
+    mode = survey.bake.fusion
+    fused = result.fusion.result(mode, survey.bake.min_views)
+    seen = np.isfinite(fused.value)
+    if not seen.any():
+        from .twin_outputs import EmptyTwin
+
+        raise EmptyTwin(f"no point was seen by at least {survey.bake.min_views} view(s) ([bake] min_views)",
+                        survey.path)
+    values, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
+    scale = abs(radiometry.get("slope", 1.0)) if survey.values == "raw" and radiometry["unit"] == "C" else 1.0
+    fields = {}
+    if radiometry["unit"] == "C":
+        fields[TEMPERATURE_FIELD] = values.astype(np.float32)
+        if survey.values == "raw":
+            fields[RAW_FIELD] = fused.value.astype(np.float32)
+    else:
+        fields[RAW_FIELD] = fused.value.astype(np.float32)
+    fields[VIEWS_FIELD] = fused.count.astype(np.int32)
+    fields[STD_FIELD] = (fused.std * scale).astype(np.float32)
+    shown = values[seen]
+    vmin, vmax = (float(v) for v in np.percentile(shown, [2, 98]))
+    best = int(np.argmax([r.used_texels for r in result.views]))
+    colours = (false_colour(values, vmin, vmax)[:, ::-1] * 255 + 0.5).astype(np.uint8)  # BGR
+    picture = point_picture(views[best].camera, views[best].thermal_from_world, result.positions, colours)
+    with outputs.staged_outputs(out, replaces=POINT_FILES) as stage:
+        files = {"points.ply": "the cloud with " + ", ".join(fields) + " per point"}
+        write_ply(stage / "points.ply", cloud, fields)
+        if cloud.path.suffix.lower() in (".las", ".laz"):
+            name = "points" + cloud.path.suffix.lower()
+            write_las(stage / name, cloud, fields)
+            files[name] = "the input LAS with the same fields as extra bytes"
+        outputs.write_png(stage / "preview.png", picture)
+        files["preview.png"] = f"the point twin from {views[best].name}"
+        report = {
+            "survey": str(survey.path), "name": survey.name, "target": "points", "engine": "points",
+            "fusion": mode, "radiometry": radiometry, "units": radiometry["unit"],
+            "points": {"file": str(cloud.path), "count": len(cloud), "crs": cloud.crs,
+                       "normals": result.normals_from,
+                       "median_spacing": float(np.median(result.spacing))},
+            "coverage": {"points": len(cloud), "points_seen": int(seen.sum()), "fraction_seen": float(seen.mean()),
+                         "mean_views": float(fused.count[seen].mean())},
+            "views": {"used": [asdict(r) for r in result.views], "rejected": rejected,
+                      "metadata": views_metadata(views)},
+            "timings": result.timings, "value_range_2_98": [vmin, vmax], "files": files, **(extra or {}),
+        }
+        if started is not None:
+            report["timings"]["wall_s"] = time.perf_counter() - started
+        outputs.write_json(stage / "report.json", report)
+    return report
+
+
+def run_point_bake(survey, out: Path, views, rejected, warnings: list, warn, no_cache: bool) -> dict:
+    """The CLI's point bake (bake_run.run_bake hands over here)."""
+    from ..view_cache import ViewCache, bake_key, file_digest
+
+    t0 = time.perf_counter()
+    cloud = load_points(survey)
+    console.line(f"point twin: {len(cloud)} points from {cloud.path.name}, {len(views)} views")
+    cache = None
+    if not no_cache:
+        digest = file_digest(cloud.path) if cloud.path.is_file() else file_digest(cloud.path / "points3D.bin") \
+            if (cloud.path / "points3D.bin").is_file() else "colmap-" + str(len(cloud))
+        settings = {"fusion": survey.bake.fusion, "max_incidence_deg": survey.bake.max_incidence_deg,
+                    "target": "points"}
+        cache = ViewCache(out / "cache", bake_key(survey, "points-" + digest), survey.path, settings)
+        cache.warn = warn
+    result = bake_point_survey(survey, cloud, views, cache=cache, progress=lambda done, total, elapsed: (
+        console.progress("bake views", done, total, elapsed)))
+    for record in result.views:
+        if record.used_texels == 0:
+            warn(f"view {record.name} sees none of the points ({record.seen_texels} reached, {record.rejected})")
+    extra = {"out": str(out), "warnings": warnings}
+    if cache is not None:
+        extra["cache"] = cache.summary()
+    return write_point_outputs(out, survey, cloud, result, views, rejected, extra=extra, started=t0)

@@ -1,0 +1,188 @@
+"""The projection engine on a point cloud: a view's samples at every point, without a mesh.
+
+The samples are the projection engine's: the exact camera model at each point, the blend of the
+view's prepared image (values times edge weights), decoded and fused by the same code as a mesh
+bake. What a mesh gave, a cloud has to give itself:
+- Visibility: the points are splatted into a per-view depth buffer, each as a disc of its local
+  spacing (the distance to its nearest neighbours) seen from that view, at the quantised pixel
+  radii SPLAT_RADII_PX (a min filter per radius; OpenCV's erode). A point is seen when it is no
+  farther than that buffer at its pixel, within the depth a disc of its size spans on a surface
+  seen at its incidence angle. A balcony in front of a wall covers the wall's pixels with nearer
+  depths, so the wall behind it is hidden. (A voxel ray march or a mesh reconstructed only for
+  occlusion were the alternatives; the splat buffer needs nothing the cloud does not have, and
+  its depth map also gives the edge weights, as a mesh's depth map does.)
+- Normals: from the file, else the smallest principal axis of each point's NEIGHBOURS nearest
+  points; their sign is voted by the views that see the point (a plane seen from one side).
+- Neighbours: OpenCV's FLANN k-d tree (exact search: checks = -1), so no SciPy in the extension.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cameras import Camera
+from .conventions import Rigid3
+from .edge_weights import weight_image
+from .projection import blend, prepared_image
+
+NEIGHBOURS = 12  # points of the local plane fit (normals) and of the spacing estimate (the first 4)
+SPLAT_RADII_PX = (0, 1, 2, 3, 5, 8)  # disc radii a point is splatted at, rounded up to one of these
+DEPTH_SLACK = 1e-3  # relative depth a point may lie behind the buffer (float32 depths, camera noise)
+MAX_SLOPE = 4.0  # tan of the steepest incidence the depth tolerance allows for (76 deg)
+
+
+def neighbours(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(distances (n, k), indices (n, k)) of each point's k nearest other points."""
+    import cv2
+
+    data = np.ascontiguousarray(points - points.mean(axis=0), np.float32)
+    k = int(min(k, len(points) - 1))
+    if k < 1:
+        return np.zeros((len(points), 0)), np.zeros((len(points), 0), np.int64)
+    index = cv2.flann_Index(data, {"algorithm": 1, "trees": 1})  # FLANN_INDEX_KDTREE
+    idx, dist2 = index.knnSearch(data, k + 1, params={"checks": -1})  # -1: exact search
+    return np.sqrt(np.maximum(dist2[:, 1:], 0)).astype(np.float64), idx[:, 1:].astype(np.int64)
+
+
+def local_spacing(dist: np.ndarray) -> np.ndarray:
+    """Each point's spacing: the mean distance to its 4 nearest neighbours (the disc it stands for)."""
+    return dist[:, :4].mean(axis=1)
+
+
+def plane_normals(points: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Unit normals (unsigned) of each point's neighbourhood: the smallest principal axis."""
+    hood = points[idx] - points[:, None, :]
+    cov = np.einsum("nki,nkj->nij", hood, hood)
+    _, vectors = np.linalg.eigh(cov)  # ascending eigenvalues
+    return vectors[:, :, 0]
+
+
+def splat_depth(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, spacing: np.ndarray):
+    """The view's depth buffer (H, W float64 distances, inf where no point), and per point its
+    pixel (flat index, -1 outside the frame), COLMAP pixel coordinates and distance."""
+    h, w = camera.height, camera.width
+    x_cam = cam_from_world.apply(positions)
+    n = len(positions)
+    pixel = np.full(n, -1, np.int64)
+    xy = np.full((n, 2), np.nan)
+    dist = np.linalg.norm(positions - cam_from_world.centre, axis=1)
+    front = np.flatnonzero(x_cam[:, 2] > 0)
+    if front.size:
+        xy[front] = camera.img_from_cam(x_cam[front])
+    inside = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
+    rows = np.flatnonzero(inside)
+    col, row = np.floor(xy[rows, 0]).astype(np.int64), np.floor(xy[rows, 1]).astype(np.int64)
+    pixel[rows] = row * w + col
+    depth = np.full(h * w, np.inf, np.float32)
+    if rows.size:
+        import cv2
+
+        f = float(np.mean(camera.focal))
+        radius = spacing[rows] * f / dist[rows]
+        level = np.searchsorted(np.asarray(SPLAT_RADII_PX, float), np.minimum(radius, SPLAT_RADII_PX[-1]) - 0.5)
+        for k, r in enumerate(SPLAT_RADII_PX):
+            sel = rows[level == k]
+            if not sel.size:
+                continue
+            order = sel[np.argsort(-dist[sel])]  # farthest first: the nearest is written last
+            layer = np.full(h * w, np.inf, np.float32)
+            layer[pixel[order]] = dist[order]
+            if r:
+                disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+                layer = cv2.erode(layer.reshape(h, w), disc, borderType=cv2.BORDER_CONSTANT,
+                                  borderValue=float("inf")).ravel()
+            np.minimum(depth, layer, out=depth)
+    return depth.reshape(h, w).astype(np.float64), pixel, xy, dist
+
+
+def fill_holes(depth: np.ndarray, radius: int = SPLAT_RADII_PX[-1]) -> np.ndarray:
+    """The depth buffer with gaps between splats (narrower than a disc of `radius` px) filled by the
+    nearest depth around them, and the cloud's outline kept (a morphological closing of the
+    covered pixels): the edge weights then see the cloud's real depth edges, not its sampling."""
+    import cv2
+
+    covered = np.isfinite(depth).astype(np.uint8)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    closed = cv2.morphologyEx(covered, cv2.MORPH_CLOSE, disc, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    gaps = (closed > 0) & (covered == 0)
+    if not gaps.any():
+        return depth
+    nearest = cv2.erode(depth.astype(np.float32), disc, borderType=cv2.BORDER_CONSTANT, borderValue=float("inf"))
+    out = depth.copy()
+    out[gaps] = nearest[gaps]
+    return out
+
+
+def seen_in_buffer(depth: np.ndarray, pixel: np.ndarray, dist: np.ndarray, spacing: np.ndarray, f: float,
+                   slope: np.ndarray | float = MAX_SLOPE) -> np.ndarray:
+    """Which points the buffer shows: no farther than it at their pixel, within the depth a disc
+    of (spacing + one pixel's footprint) spans at the given slope (tan of the incidence)."""
+    out = np.zeros(len(pixel), bool)
+    rows = np.flatnonzero(pixel >= 0)
+    footprint = spacing[rows] + dist[rows] / f
+    tolerance = footprint * (1.0 + np.minimum(np.asarray(slope, float)[rows] if np.ndim(slope) else slope,
+                                              MAX_SLOPE)) + DEPTH_SLACK * dist[rows]
+    out[rows] = dist[rows] <= depth.ravel()[pixel[rows]] + tolerance
+    return out
+
+
+def orient_normals(normals: np.ndarray, votes: np.ndarray) -> np.ndarray:
+    """Flip each normal whose views voted for its other side (votes: sum over the views that see
+    the point of sign(normal . towards the camera))."""
+    return np.where((votes < 0)[:, None], -normals, normals)
+
+
+def view_votes(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing) -> np.ndarray:
+    """+1 / -1 per point this view sees (before any normal is known: any incidence), 0 elsewhere."""
+    depth, pixel, _, dist = splat_depth(camera, cam_from_world, positions, spacing)
+    seen = seen_in_buffer(depth, pixel, dist, spacing, float(np.mean(camera.focal)))
+    towards = cam_from_world.centre - positions
+    side = np.sign(np.einsum("ij,ij->i", towards, normals))
+    return np.where(seen, side, 0).astype(np.int8)
+
+
+def project_points(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
+                   spacing: np.ndarray, values: np.ndarray, edge_margin_px: float, lookup: str = "linear"):
+    """(N, 4) what a CameraLight bake of this view would write per point (the projection
+    engine's layout: R, G, B of the prepared image's blend where the view sees the point's front
+    inside the frame, else 0), and the view's splat depth buffer."""
+    n = len(positions)
+    px = np.zeros((n, 4), np.float64)
+    px[:, 3] = 1.0
+    depth, pixel, xy, dist = splat_depth(camera, cam_from_world, positions, spacing)
+    f = float(np.mean(camera.focal))
+    towards = cam_from_world.centre - positions
+    cos = np.einsum("ij,ij->i", towards, normals) / np.maximum(dist, 1e-12)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-6)
+    seen = seen_in_buffer(depth, pixel, dist, spacing, f, slope) & (cos > 0)
+    cand = np.flatnonzero(seen)
+    if cand.size:
+        weights = weight_image(fill_holes(depth), edge_margin_px)
+        rgb = blend(prepared_image(values, weights), xy[cand], lookup)
+        lit = rgb[:, 2] > 0
+        px[cand[lit], :3] = rgb[lit]
+    return px, depth
+
+
+def point_picture(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, colours: np.ndarray,
+                  background: int = 255, gap_px: int = 3) -> np.ndarray:
+    """(H, W, 3) uint8 picture of the cloud from a camera: the nearest point at each pixel in its
+    colour (uint8 (n, 3)); gaps between points narrower than gap_px are painted in from around
+    them (OpenCV's inpainting), the background stays."""
+    import cv2
+
+    h, w = camera.height, camera.width
+    _, pixel, _, dist = splat_depth(camera, cam_from_world, positions, np.zeros(len(positions)))
+    rows = np.flatnonzero(pixel >= 0)
+    order = rows[np.argsort(-dist[rows])]  # far to near: the nearest is written last
+    img = np.full((h * w, 3), background, np.uint8)
+    covered = np.zeros(h * w, np.uint8)
+    img[pixel[order]] = colours[order]
+    covered[pixel[order]] = 1
+    img, covered = img.reshape(h, w, 3), covered.reshape(h, w)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
+    gaps = (cv2.morphologyEx(covered, cv2.MORPH_CLOSE, disc) > 0) & (covered == 0)
+    if gaps.any():
+        img = cv2.inpaint(img, gaps.astype(np.uint8), gap_px, cv2.INPAINT_TELEA)
+    return img
