@@ -55,6 +55,16 @@ def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float 
     return offsets
 
 
+def harmonised(mode: str, views, samples, n: int, modes):
+    """(fusion, offsets) for [thermal] harmonise = mode ("offset" or "smooth"): each view's offset
+    against the consensus (free, or a drift smooth in capture time) estimated from the kept
+    samples and removed before the final fusion."""
+    offsets = view_offsets(samples, n)
+    if mode == "smooth":
+        offsets = smooth_offsets(offsets, capture_times(views))
+    return fuse(samples, offsets, n, modes), offsets
+
+
 def kept_samples(idx, value, weight, cos):
     """One view's decoded samples as harmonisation and validation keep them (compact dtypes)."""
     return (np.asarray(idx, np.int32), np.asarray(value, np.float32), np.asarray(weight, np.float32),

@@ -23,7 +23,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     estimated from the kept samples and removed before the final fusion (no second bake)."""
     import bpy
 
-    from ..harmonise import kept_samples
+    from ..harmonise import harmonised, kept_samples
     from ..scene.bake import bake_views
 
     harmonise = scene_data.survey.harmonise in ("offset", "smooth")
@@ -39,22 +39,12 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
                         progress=progress, cancelled=cancelled, on_view=keep, cache=cache)
     if harmonise:
-        result.fusion, offsets = harmonised(scene_data.survey, views, samples, len(result.covered), result.fusion.modes)
+        result.fusion, offsets = harmonised(scene_data.survey.harmonise, views, samples, len(result.covered),
+                                            result.fusion.modes)
         for record, (_, proj), offset in zip(result.views, scene_data.views, offsets):
             record.offset = float(offset)
             proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
     return result
-
-
-def harmonised(survey, views, samples, n: int, modes):
-    """(fusion, offsets): each view's offset against the consensus (free, or a drift smooth in
-    capture time) estimated from the kept samples and removed before the final fusion."""
-    from ..harmonise import capture_times, fuse, smooth_offsets, view_offsets
-
-    offsets = view_offsets(samples, n)
-    if survey.harmonise == "smooth":
-        offsets = smooth_offsets(offsets, capture_times(views))
-    return fuse(samples, offsets, n, modes), offsets
 
 
 def survey_cache(survey, out: Path):

@@ -19,7 +19,7 @@ from ..colmap_io import read_model
 from ..colormaps import false_colour
 from ..errors import InputError
 from ..fusion import MODES, Fusion
-from ..harmonise import kept_samples
+from ..harmonise import harmonised, kept_samples
 from ..point_clouds import (
     RAW_FIELD,
     STD_FIELD,
@@ -136,8 +136,6 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
 
 def bake_point_survey(survey, cloud, views, cache=None, progress=None) -> PointResult:
     """bake_points with the survey's harmonisation (offsets estimated from the kept samples)."""
-    from .bake_run import harmonised
-
     samples = []
     keep = None
     if survey.harmonise in ("offset", "smooth"):
@@ -145,7 +143,8 @@ def bake_point_survey(survey, cloud, views, cache=None, progress=None) -> PointR
             samples.append(kept_samples(idx, value, weight, cos))
     result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress)
     if samples:
-        result.fusion, offsets = harmonised(survey, views, samples, len(result.positions), result.fusion.modes)
+        result.fusion, offsets = harmonised(survey.harmonise, views, samples, len(result.positions),
+                                            result.fusion.modes)
         for record, offset in zip(result.views, offsets):
             record.offset = float(offset)
     return result
