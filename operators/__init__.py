@@ -11,6 +11,7 @@ from . import (
     correspondences,
     import_colmap,
     import_mesh,
+    import_point_twin,
     inspect_components,
     new_survey,
     point_profile,
@@ -22,7 +23,8 @@ from . import (
     write_report,
 )
 
-_modules = (new_survey, import_colmap, import_mesh, set_active_camera, add_projectors, solo_projector, bake_texture,
+_modules = (new_survey, import_colmap, import_mesh, import_point_twin, set_active_camera, add_projectors,
+            solo_projector, bake_texture,
             probes, tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
             write_report)
 classes = tuple(cls for module in _modules for cls in module.classes)
@@ -31,6 +33,7 @@ classes = tuple(cls for module in _modules for cls in module.classes)
 def _menu_import(self, context):
     self.layout.operator(import_colmap.THERMAL_OT_import_colmap.bl_idname, text="COLMAP Model (Thermal Twin)")
     self.layout.operator(import_mesh.THERMAL_OT_import_mesh.bl_idname, text="Mesh for Thermal Twin")
+    self.layout.operator(import_point_twin.THERMAL_OT_import_point_twin.bl_idname, text="Point Twin (Thermal Twin)")
 
 
 def register():

@@ -16,6 +16,7 @@ class VIEW3D_PT_thermal_survey(ThermalPanel, bpy.types.Panel):
         col.operator("thermal.add_projectors", icon="LIGHT_SPOT")
         col.operator("thermal.import_colmap", icon="IMPORT")
         col.operator("thermal.import_mesh", icon="MESH_DATA")
+        col.operator("thermal.import_point_twin", icon="POINTCLOUD_DATA")
         col.operator("thermal.set_active_camera", icon="CAMERA_DATA")
         if settings.last_result:
             layout.label(text=settings.last_result, icon="INFO")

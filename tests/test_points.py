@@ -27,7 +27,7 @@ def _bake(survey, out, *extra):
 
 @pytest.mark.slow
 @pytest.mark.blender
-def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path):
+def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blender):
     from plyfile import PlyData
 
     out = tmp_path / "twin"
@@ -47,7 +47,18 @@ def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path):
     assert report["points"]["median_spacing"] == pytest.approx(SPACING, rel=0.05)
     assert report["coverage"]["fraction_seen"] == pytest.approx(np.isfinite(t).mean())
     assert report["radiometry"]["source"] == "probes"
-    assert (out / "preview.png").is_file()
+    assert (out / "preview.png").is_file() and (out / "thermal_twin.blend").is_file()
+    # in Blender: points in false colour, the fields as point attributes
+    blender.ops.wm.read_homefile(use_empty=True)  # the in-process bake worked in this session
+    assert blender.ops.thermal.import_point_twin(filepath=str(out / "points.ply")) == {"FINISHED"}
+    (obj,) = [o for o in blender.data.objects if o.get("thermal_point_twin")]
+    got = np.empty(len(obj.data.vertices), np.float32)
+    obj.data.attributes["temperature_c"].data.foreach_get("value", got)
+    assert np.array_equal(got, np.asarray(vertex["temperature_c"]), equal_nan=True)
+    material = obj.modifiers["Points"].node_group.nodes["Set Material"].inputs["Material"].default_value
+    assert tuple(material["thermal_range"]) == pytest.approx(tuple(report["value_range_2_98"]))
+    with pytest.raises(RuntimeError, match="not a point twin folder"):
+        blender.ops.thermal.import_point_twin(filepath=str(facade_cloud / "cloud.ply"))
 
 
 @pytest.mark.slow

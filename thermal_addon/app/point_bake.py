@@ -47,7 +47,7 @@ from .console import console
 from .survey_scene import view_values
 
 # every file a point bake can write (a folder written before output manifests had these replaced)
-POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json")
+POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json", "thermal_twin.blend")
 
 
 @dataclass
@@ -200,8 +200,22 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
         }
         if started is not None:
             report["timings"]["wall_s"] = time.perf_counter() - started
+        files["thermal_twin.blend"] = "the point twin as points in false colour (Blender)"
         outputs.write_json(stage / "report.json", report)
+        _save_blend(stage, report)
     return report
+
+
+def _save_blend(folder: Path, report: dict):
+    """thermal_twin.blend: what Add Point Twin makes of this folder, in a file of its own."""
+    import bpy
+
+    from ..scene.point_twin import import_point_twin
+    from .twin_outputs import pack_and_save
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    import_point_twin(folder)
+    pack_and_save(folder / "thermal_twin.blend")
 
 
 def run_point_bake(survey, out: Path, views, rejected, warnings: list, warn, no_cache: bool) -> dict:

@@ -95,7 +95,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
     with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"]):
-        _pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
+        pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
     return report
 
 
@@ -130,7 +130,7 @@ def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
     return dst.name
 
 
-def _pack_and_save(path: Path):
+def pack_and_save(path: Path):
     import bpy
 
     for image in bpy.data.images:

@@ -1,0 +1,100 @@
+"""A point twin in Blender: the cloud as one mesh of vertices drawn as points (geometry nodes), its
+thermal fields (temperature_c, views, std_c, raw) as point attributes, in false colour through
+the same colour-map table as the mesh review (the scene's colour map, the report's 2-98 % range)."""
+
+import bpy
+import numpy as np
+
+from .collections import kind_collection
+from .false_colour import false_colour_ramp
+from .materials import emit, node_material
+from .transaction import atomic
+
+POINT_TWIN_MATERIAL = "Thermal Point Twin"
+POINT_TWIN_GROUP = "Thermal Point Twin Points"
+COLLECTION = "Point Twins"
+
+
+def point_twin_material(field: str, vmin: float, vmax: float):
+    mat = node_material(POINT_TWIN_MATERIAL, reuse=True)
+    attr = mat.node_tree.nodes.new("ShaderNodeAttribute")
+    attr.attribute_type = "GEOMETRY"
+    attr.attribute_name = field
+    remap, ramp = false_colour_ramp(mat.node_tree, attr.outputs["Fac"], "Range")
+    remap.inputs["From Min"].default_value = vmin
+    remap.inputs["From Max"].default_value = vmax
+    emit(mat, ramp.outputs["Color"])
+    mat["thermal_range"] = (float(vmin), float(vmax))
+    mat["thermal_field"] = field
+    return mat
+
+
+def _points_group(material, txn):
+    group = bpy.data.node_groups.get(POINT_TWIN_GROUP)
+    if group is None:
+        group = txn.track(bpy.data.node_groups.new(POINT_TWIN_GROUP, "GeometryNodeTree"))
+        group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+        radius = group.interface.new_socket("Radius", in_out="INPUT", socket_type="NodeSocketFloat")
+        radius.default_value = 0.01
+        radius.min_value = 0.0
+        group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+        nodes, links = group.nodes, group.links
+        gin, gout = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
+        to_points = nodes.new("GeometryNodeMeshToPoints")
+        setmat = nodes.new("GeometryNodeSetMaterial")
+        setmat.name = "Set Material"
+        links.new(gin.outputs["Geometry"], to_points.inputs["Mesh"])
+        links.new(gin.outputs["Radius"], to_points.inputs["Radius"])
+        links.new(to_points.outputs["Points"], setmat.inputs["Geometry"])
+        links.new(setmat.outputs["Geometry"], gout.inputs["Geometry"])
+    group.nodes["Set Material"].inputs["Material"].default_value = material
+    return group
+
+
+def create_point_twin(name: str, xyz: np.ndarray, fields: dict, vmin: float, vmax: float, radius: float):
+    """The object (all or nothing), in the Point Twins collection, coloured by temperature_c (or
+    raw when the twin is uncalibrated)."""
+    shown = "temperature_c" if "temperature_c" in fields else "raw"
+    with atomic() as txn:
+        mesh = txn.track(bpy.data.meshes.new(name))
+        mesh.vertices.add(len(xyz))
+        mesh.vertices.foreach_set("co", np.asarray(xyz, np.float32).ravel())
+        for field, values in fields.items():
+            values = np.asarray(values)
+            kind = "INT" if values.dtype.kind in "iu" else "FLOAT"
+            attr = mesh.attributes.new(field, kind, "POINT")
+            attr.data.foreach_set("value", values.astype(np.int32 if kind == "INT" else np.float32))
+        mesh.update()
+        obj = txn.track(bpy.data.objects.new(name, mesh))
+        kind_collection(COLLECTION, txn).objects.link(obj)
+        mod = obj.modifiers.new("Points", "NODES")
+        mod.node_group = _points_group(point_twin_material(shown, vmin, vmax), txn)
+        mod[mod.node_group.interface.items_tree["Radius"].identifier] = float(radius)
+        obj["thermal_point_twin"] = True
+        obj["thermal_range"] = (float(vmin), float(vmax))
+    return obj
+
+
+def import_point_twin(folder):
+    """A point twin folder (points.ply and report.json, as `thermal bake` writes them) as an object."""
+    import json
+    from pathlib import Path
+
+    from ..errors import InputError
+    from ..outputs import require_complete
+    from ..point_clouds import read_cloud
+
+    folder = Path(folder)
+    if folder.is_file():
+        folder = folder.parent
+    require_complete(folder)
+    ply, report_path = folder / "points.ply", folder / "report.json"
+    if not ply.is_file() or not report_path.is_file():
+        raise InputError("not a point twin folder (points.ply and report.json, from thermal bake with "
+                         "[bake] target = 'points')", folder)
+    report = json.loads(report_path.read_text())
+    cloud = read_cloud(ply)
+    fields = {k: cloud.attributes[k] for k in ("temperature_c", "raw", "views", "std_c") if k in cloud.attributes}
+    vmin, vmax = report.get("value_range_2_98", [0.0, 1.0])
+    spacing = float(report.get("points", {}).get("median_spacing", 0.01))
+    return create_point_twin(report.get("name") or folder.name, cloud.xyz, fields, vmin, vmax, 0.5 * spacing)
