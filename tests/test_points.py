@@ -59,6 +59,67 @@ def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blen
     assert tuple(material["thermal_range"]) == pytest.approx(tuple(report["value_range_2_98"]))
     with pytest.raises(RuntimeError, match="not a point twin folder"):
         blender.ops.thermal.import_point_twin(filepath=str(facade_cloud / "cloud.ply"))
+    _profile_above_the_balcony(out, facade_cloud)
+
+
+def _profile_above_the_balcony(out, facade_cloud):
+    """thermal profile on the point twin: a wall point just above the balcony. The views the
+    facade's ray-cast truth says the balcony hides it from are the ones called occluded, and the
+    used views read the truth (raw counts: 0.01 C per count, -100 C at 0)."""
+    from sample_scenes import kit
+    from sample_scenes.facade import generate as facade
+
+    report = _profile_json([str(out), "--at", "6,0,3.5", "--radius", "0.05"])
+    point = np.array(report["point"])
+    truth = facade.temperature(point[None], np.array(["wall"]))[0]
+    assert report["median"] * facade.SLOPE + facade.INTERCEPT == pytest.approx(truth, abs=0.05)
+    assert report["around"]["points"] > 10 and report["around"]["mean"] == pytest.approx(truth, abs=0.3)
+    renderer = kit.Renderer(facade.charts(), facade.temperature, facade.SKY_C)
+    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.views import pair_views
+
+    survey = load_survey(facade_cloud / "survey.toml")
+    centres = {v.name: v.thermal_from_world.centre for v in pair_views(survey, read_model(survey.colmap))[0]}
+    lifted = point + np.array([0.0, -1e-3, 0.0])  # just in front of the wall, towards the cameras
+    occluded = {e["view"] for e in report["entries"] if e["reason"] == "occluded"}
+    used = {e["view"] for e in report["entries"] if not e["reason"]}
+    assert len(occluded) >= 5 and len(used) >= 10
+    # no view reads the point through the balcony; the views called occluded are hidden by the
+    # truth too, but for rays that graze the balcony's edge within the cloud's spacing
+    assert all(renderer.visible(lifted[None], centres[name])[0] for name in used)
+    hidden = [not renderer.visible(lifted[None], centres[name])[0] for name in occluded]
+    assert np.mean(hidden) >= 0.6, dict(zip(sorted(occluded), hidden))
+
+
+def _profile_json(args):
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["profile", *args, "--json"]) == 0
+    return json.loads(buf.getvalue())
+
+
+@pytest.mark.blender
+def test_profile_of_a_mesh_twin_reads_the_truth(tmp_path):
+    """The tiny cube (analytic temperatures, exact pinhole views): at a point on its front face,
+    every view that sees it reads the truth there."""
+    from sample_scenes.tiny import generate as tiny
+
+    out = tmp_path / "twin"
+    assert _bake(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml", out, "--resolution", "64",
+                 "--engine", "projection") == 0
+    report = _profile_json([str(out), "--at", "0.1,-0.6,0.5"])
+    point = np.array(report["point"])
+    assert point == pytest.approx([0.1, -0.5, 0.5], abs=1e-9)  # the closest point of the front face
+    truth = tiny.temperature(point[None], np.array(["cube"]))[0]
+    used = [e["value"] for e in report["entries"] if not e["reason"]]
+    assert len(used) >= 2 and np.allclose(used, truth, atol=0.02)
+    assert {e["reason"] for e in report["entries"]} - {""} <= {
+        "sees the back of the surface", "outside the image", "occluded", "behind the camera",
+        "on a depth or component edge, or the image border"}
 
 
 @pytest.mark.slow

@@ -49,9 +49,11 @@ def local_spacing(dist: np.ndarray) -> np.ndarray:
     return dist[:, :4].mean(axis=1)
 
 
-def plane_normals(points: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Unit normals (unsigned) of each point's neighbourhood: the smallest principal axis."""
-    hood = points[idx] - points[:, None, :]
+def plane_normals(points: np.ndarray, idx: np.ndarray, rows=None) -> np.ndarray:
+    """Unit normals (unsigned) of the neighbourhoods idx (one row of neighbour indices per point,
+    of every point, or of the points `rows`): the smallest principal axis."""
+    centre = points if rows is None else points[np.asarray(rows)]
+    hood = points[idx] - centre[:, None, :]
     cov = np.einsum("nki,nkj->nij", hood, hood)
     _, vectors = np.linalg.eigh(cov)  # ascending eigenvalues
     return vectors[:, :, 0]

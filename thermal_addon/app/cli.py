@@ -123,6 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", help="output folder (default: the twin's folder)")
     report.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    prof = sub.add_parser("profile", help="every view's reading at a 3D point of a baked twin (mesh or points)")
+    prof.add_argument("twin", help="folder a bake wrote")
+    prof.add_argument("--at", required=True, metavar="X,Y,Z", help="the point, in the twin's frame")
+    prof.add_argument("--radius", type=float, metavar="R", help="point twins: also the fused values within R")
+    prof.add_argument("--survey", help="survey.toml (default: the one the twin was baked from)")
+    prof.add_argument("--json", action="store_true", help="machine-readable summary")
+
     export = sub.add_parser("export", help="one deliverable of a baked twin: glb (viewers), ifc (BIM), csv")
     export.add_argument("twin", help="folder a bake wrote")
     export.add_argument("--format", required=True, choices=("glb", "ifc", "csv"))
@@ -333,6 +340,27 @@ def _cmd_validate(args) -> int:
     return EXIT_OK
 
 
+def _cmd_profile(args) -> int:
+    from .profile_run import run_profile
+
+    r = run_profile(args)
+    u = r["units"]
+    lines = [f"point {', '.join(f'{c:.3f}' for c in r['point'])} ({r['target']} twin, {r['distance']:.3f} from --at)"]
+    around = r.get("around")
+    if around:
+        stats = (f": mean {around['mean']:.2f}, min {around['min']:.2f}, max {around['max']:.2f}"
+                 if around.get("fused_points") else "")
+        lines.append(f"within {around['radius']:g}: {around['points']} points, {around['fused_points']} fused{stats}")
+    for e in r["entries"]:
+        reading = f"{e['value']:10.2f} {u}" if e["value"] is not None else f"{'-':>10}   "
+        inc = f"{e['incidence_deg']:5.1f} deg" if e["incidence_deg"] is not None else ""
+        lines.append(f"  {e['view']:<28} {reading} {inc:>9}  {e['reason'] or 'used'}")
+    median = f"median {r['median']:.2f} {u}" if r["median"] is not None else "no view reads this point"
+    lines.append(f"{r['views_used']} of {len(r['entries'])} views used; {median}")
+    _emit(args, r, "\n".join(lines))
+    return EXIT_OK
+
+
 def _cmd_fuse(args) -> int:
     from .bake_run import run_fuse
 
@@ -373,7 +401,8 @@ def _emit(args, data: dict, text: str):
 
 _COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
-             "validate": _cmd_validate, "fuse": _cmd_fuse, "report": _cmd_report, "export": _cmd_export}
+             "validate": _cmd_validate, "profile": _cmd_profile, "fuse": _cmd_fuse, "report": _cmd_report,
+             "export": _cmd_export}
 
 
 # --- `blender -b -c thermal ...`: registered by the extension's register() ------------------------

@@ -1,0 +1,174 @@
+"""`thermal profile TWIN --at x,y,z [--radius R]`: every view's reading at a 3D point of a baked twin
+(mesh or points), with the reason for each view left out: the Point Profile of Blender, headless.
+
+The point is the surface point nearest to x,y,z: on the twin's mesh (closest point on its
+triangles), or the nearest point of a point twin. Each view is tested as the bake tests it
+(profile.point_profile); occlusion is a ray against the mesh, or for a cloud, any other point
+within half its spacing of the segment from the camera to the point.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ..colmap_io import read_model
+from ..edge_weights import SceneRays, weight_image
+from ..errors import InputError
+from ..outputs import require_complete
+from ..point_clouds import TEMPERATURE_FIELD, read_cloud
+from ..point_twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
+from ..profile import point_profile
+from ..survey import load_survey
+from ..views import pair_views
+from .survey_scene import view_values
+
+SELF_M = 1e-6  # a hit this close before the point (reconstruction units, relative) is the point itself
+
+
+def parse_point(text: str) -> np.ndarray:
+    try:
+        xyz = np.array([float(v) for v in text.split(",")], np.float64)
+    except ValueError:
+        xyz = np.zeros(0)
+    if xyz.shape != (3,) or not np.all(np.isfinite(xyz)):
+        raise InputError(f"--at takes x,y,z (three numbers in the twin's frame), got {text!r}")
+    return xyz
+
+
+def closest_on_triangles(vertices: np.ndarray, faces: np.ndarray, p: np.ndarray):
+    """(closest point, its triangle) over all triangles, vectorised (Ericson's region tests): one
+    query, so no spatial index is worth building."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        v, w = vb * denom, vc * denom
+        out = a + ab * v[:, None] + ac * w[:, None]  # inside the face
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    regions = [
+        ((d1 <= 0) & (d2 <= 0), a),
+        ((d3 >= 0) & (d4 <= d3), b),
+        ((d6 >= 0) & (d5 <= d6), c),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * t_ab[:, None]),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * t_ac[:, None]),
+        ((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), b + (c - b) * t_bc[:, None]),
+    ]
+    for mask, point in reversed(regions):  # the first region that applies wins, as in the scalar test
+        out = np.where(mask[:, None], point, out)
+    k = int(np.nanargmin(np.linalg.norm(out - p, axis=1)))
+    return out[k], k
+
+
+def _mesh_twin(folder: Path, report: dict, survey):
+    import trimesh
+
+    mesh_file = folder / str(report.get("mesh", "mesh.obj"))
+    if not mesh_file.is_file():
+        raise InputError("the twin's mesh file is missing (bake into this folder again)", mesh_file)
+    mesh = trimesh.load(str(mesh_file), force="mesh", process=False)
+    rays = SceneRays(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+
+    def locate(at):
+        point, tri = closest_on_triangles(np.asarray(mesh.vertices), np.asarray(mesh.faces), at)
+        return point, mesh.face_normals[tri], {}
+
+    def occluded(centre, point):
+        d = point - centre
+        dist = float(np.linalg.norm(d))
+        hit = rays.first_hit_distance(centre[None], (d / dist)[None])[0]
+        return hit < dist * (1 - 1e-4) - SELF_M
+
+    def depth(view):
+        return rays.depth_map(view.camera, view.thermal_from_world)
+
+    return locate, occluded, depth
+
+
+def _point_twin(folder: Path, report: dict, radius: float | None):
+    cloud = read_cloud(folder / "points.ply")
+    spacing = float(report.get("points", {}).get("median_spacing", 0.0)) or 0.01
+    xyz = cloud.xyz
+    fused = cloud.attributes.get(TEMPERATURE_FIELD, cloud.attributes.get("raw"))
+    located = {}
+
+    def locate(at):
+        d = np.linalg.norm(xyz - at, axis=1)
+        k = int(np.argmin(d))
+        hood = np.argsort(d)[:NEIGHBOURS + 1]
+        normal = cloud.normals[k] if cloud.normals is not None else plane_normals(xyz, hood[None, 1:], rows=[k])[0]
+        around = {}
+        if radius is not None and fused is not None:
+            inside = d <= radius
+            values = np.asarray(fused, np.float64)[inside]
+            values = values[np.isfinite(values)]
+            around = {"radius": radius, "points": int(inside.sum()), "fused_points": int(values.size)}
+            if values.size:
+                around.update(mean=float(values.mean()), min=float(values.min()), max=float(values.max()))
+        located["normal"] = normal / max(np.linalg.norm(normal), 1e-12)
+        return xyz[k], normal, around
+
+    def occluded(centre, point):
+        seg = point - centre
+        length = float(np.linalg.norm(seg))
+        u = seg / length
+        rel = xyz - centre
+        along = rel @ u
+        # not the point's own surface: seen at incidence theta, its neighbours within `spacing` of
+        # the segment reach spacing / cos(theta) along it
+        cos = max(abs(float(u @ located["normal"])), 0.1)
+        between = (along > 0) & (along < length - spacing * (2 + 1 / cos))
+        off = np.linalg.norm(rel[between] - along[between, None] * u, axis=1)
+        return bool(np.any(off < 0.5 * spacing))  # each point stands for a disc of half its spacing
+
+    def depth(view):
+        buffer = splat_depth(view.camera, view.thermal_from_world, xyz, np.full(len(xyz), spacing))[0]
+        return fill_holes(buffer)
+
+    return locate, occluded, depth
+
+
+def run_profile(args) -> dict:
+    folder = Path(args.twin)
+    require_complete(folder)
+    report_path = folder / "report.json"
+    if not report_path.is_file():
+        raise InputError("no report.json here: profile reads a folder that thermal bake wrote", folder)
+    report = json.loads(report_path.read_text())
+    survey = load_survey(args.survey or report.get("survey", ""))
+    at = parse_point(args.at)
+    if args.radius is not None and not args.radius > 0:
+        raise InputError(f"--radius must be a positive distance, got {args.radius}")
+    views = pair_views(survey, read_model(survey.colmap))[0]
+    points = report.get("target") == "points"
+    locate, occluded, depth = (_point_twin(folder, report, args.radius) if points
+                               else _mesh_twin(folder, report, survey))
+    point, normal, around = locate(at)
+    # the normal's side: the one most views are on (a cloud's estimated normals have no sign)
+    sides = [np.sign((v.thermal_from_world.centre - point) @ normal) for v in views]
+    if sum(sides) < 0:
+        normal = -normal
+
+    def images(view):
+        values = view_values(survey, view).astype(np.float64)
+        weights = weight_image(depth(view), survey.bake.edge_margin_px).astype(np.float64)
+        valid = np.isfinite(values)
+        return np.where(weights > 0, values, np.nan), weights, valid
+
+    entries = point_profile(point, normal, views, images, occluded, survey.bake.max_incidence_deg)
+    used = [e.value for e in entries if e.used]
+    return {"twin": str(folder), "target": "points" if points else "mesh", "at": at.tolist(),
+            "point": point.tolist(), "distance": float(np.linalg.norm(point - at)), "normal": normal.tolist(),
+            "units": "raw" if survey.values == "raw" else "C", **({"around": around} if around else {}),
+            "views_used": len(used), "median": float(np.median(used)) if used else None,
+            "entries": [asdict(e) for e in entries]}
