@@ -48,6 +48,18 @@ def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blen
     assert report["coverage"]["fraction_seen"] == pytest.approx(np.isfinite(t).mean())
     assert report["radiometry"]["source"] == "probes"
     assert (out / "preview.png").is_file() and (out / "thermal_twin.blend").is_file()
+    # components from the cloud's classification; the planted anomalies at their truth centroids
+    assert set(report["components"]) >= {"wall", "balcony", "door", "window_3", "ground", "roof"}
+    assert np.array_equal(np.unique(np.asarray(vertex["component"])), np.arange(1, 12))
+    planted = json.loads((ROOT / "sample_scenes" / "facade" / "truth.json").read_text())["anomalies"]
+    wall = [a for a in report["anomalies"] if a["component"] == "wall"]
+    assert len(wall) == 3
+    for name, truth_anomaly in planted.items():
+        nearest = min(wall, key=lambda a: np.linalg.norm(np.subtract(a["centroid"], truth_anomaly["centroid"])))
+        assert np.linalg.norm(np.subtract(nearest["centroid"], truth_anomaly["centroid"])) < 0.1, name
+        assert nearest["kind"] == truth_anomaly["kind"]
+        assert nearest["area_m2"] == pytest.approx(truth_anomaly["area_m2"], rel=0.1), name
+    assert (out / "components.csv").read_text().count("\n") >= 12
     # in Blender: points in false colour, the fields as point attributes
     blender.ops.wm.read_homefile(use_empty=True)  # the in-process bake worked in this session
     assert blender.ops.thermal.import_point_twin(filepath=str(out / "points.ply")) == {"FINISHED"}
@@ -217,16 +229,17 @@ def test_las_in_las_out_keeps_the_input_fields(facade_cloud, tmp_path):
     import laspy
     from plyfile import PlyData
 
-    from sample_scenes.facade_points.generate import survey_text
+    from sample_scenes.facade_points.generate import CLASSES, survey_text
     from thermal_twin.thermal_addon.point_clouds import read_cloud
 
     cloud = read_cloud(facade_cloud / "cloud.ply")
     keep = np.arange(0, len(cloud), 7)
-    las = laspy.LasData(laspy.LasHeader(point_format=1, version="1.2"))
+    las = laspy.LasData(laspy.LasHeader(point_format=6, version="1.4"))  # 8-bit classes (user codes >= 64)
     las.header.offsets, las.header.scales = [0, 0, 0], [0.0001, 0.0001, 0.0001]
     las.x, las.y, las.z = cloud.xyz[keep].T
     las.intensity = (keep % 1000).astype(np.uint16)
-    las.classification = np.full(len(keep), 6, np.uint8)  # building
+    comps = np.load(facade_cloud / "truth.npz")["component"][keep]
+    las.classification = np.array([CLASSES[c] for c in comps], np.uint8)  # the classes the survey names
     las.write(str(tmp_path / "cloud.las"))
     (tmp_path / "survey.toml").write_text(survey_text(str(ROOT / "sample_scenes" / "facade"),
                                                       str(tmp_path / "cloud.las")))
@@ -234,7 +247,7 @@ def test_las_in_las_out_keeps_the_input_fields(facade_cloud, tmp_path):
     assert _bake(tmp_path / "survey.toml", out, "--views", "10:20") == 0
     got = laspy.read(str(out / "points.las"))
     assert {"temperature_c", "views", "std_c", "raw"} <= set(got.point_format.extra_dimension_names)
-    assert np.array_equal(got.intensity, las.intensity) and np.all(got.classification == 6)
+    assert np.array_equal(got.intensity, las.intensity) and np.array_equal(got.classification, las.classification)
     assert np.allclose(got.x, las.x, atol=1e-4) and len(got.points) == len(keep)
     ply = PlyData.read(str(out / "points.ply"))["vertex"].data
     assert np.array_equal(np.asarray(got["temperature_c"]), np.asarray(ply["temperature_c"]), equal_nan=True)
@@ -293,3 +306,34 @@ max_incidence_deg = 70
     assert sampled / observations > 0.94  # 0.963: the rest sit on edge-weighted or grazing pixels
     fused = result.fusion.result("mean")
     assert np.isfinite(fused.value).mean() > 0.99
+
+
+def test_components_from_boxes_and_classes(tmp_path):
+    """Boxes: the first that holds a point names it; classes: ASPRS names unless the survey names
+    the code; a [components.NAME] that names nothing is an error, as on a mesh."""
+    from types import SimpleNamespace
+
+    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.point_clouds import PointCloud
+    from thermal_twin.thermal_addon.point_components import point_components
+
+    xyz = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [5.0, 5.0, 5.0], [0.9, 0.5, 0.5]])
+    cloud = PointCloud(tmp_path / "c.ply", xyz, None, {"classification": np.array([6, 2, 6, 70], np.uint8)})
+    boxes = tmp_path / "boxes.csv"
+    boxes.write_text("name,xmin,ymin,zmin,xmax,ymax,zmax\nleft,0,0,0,1,1,1\nright,0.8,0,0,2,1,1\n")
+
+    def survey(source, settings=None, path=boxes):
+        return SimpleNamespace(component_source=source, component_boxes=path, component_settings=settings or {},
+                               component_defaults={}, path=tmp_path / "survey.toml")
+
+    ids, comps = point_components(cloud, survey("boxes"))
+    assert [c.name for c in comps] == ["left", "right"] and ids.tolist() == [1, 2, 0, 1]
+    ids, comps = point_components(cloud, survey("classification", {"plant_room": {"class": 70}}))
+    assert [c.name for c in comps] == ["ground", "building", "plant_room"] and ids.tolist() == [2, 1, 2, 3]
+    with pytest.raises(InputError, match=r"\[components.roof\] names no component"):
+        point_components(cloud, survey("classification", {"roof": {"warm_delta_c": 2.0}}))
+    boxes.write_text("name,xmin,ymin,zmin,xmax,ymax,zmax\nbad,0,0,0,-1,1,1\n")
+    with pytest.raises(InputError, match="line 2"):
+        point_components(cloud, survey("boxes"))
+    with pytest.raises(InputError, match="no classification field"):
+        point_components(PointCloud(tmp_path / "c.ply", xyz), survey("classification"))

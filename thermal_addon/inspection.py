@@ -32,7 +32,13 @@ def inspect(resolution, covered, positions, ids, apparent, views_count, componen
     """Emissivity correction per component (degrees C only), statistics and anomalies.
 
     surface_m2: {component id: exact surface area from the mesh faces}."""
-    area = texel_area_m2(resolution, covered, positions)
+    return inspect_samples(positions, ids, apparent, texel_area_m2(resolution, covered, positions), views_count,
+                           components, boundary_margin_m, min_anomaly_area_m2, units, surface_m2, extremes_min_views)
+
+
+def inspect_samples(positions, ids, apparent, area, views_count, components, boundary_margin_m=0.0,
+                    min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3) -> Inspection:
+    """inspect() on any surface samples (texels, or a cloud's points) with the area each stands for."""
     temperature = np.asarray(apparent, np.float64)
     emissivity = {"applied": False, "reason": "values are not degrees C" if units != "C" else ""}
     if units == "C" and components:

@@ -23,6 +23,8 @@ TEMPERATURE_FIELD = "temperature_c"
 VIEWS_FIELD = "views"
 STD_FIELD = "std_c"
 RAW_FIELD = "raw"
+APPARENT_FIELD = "apparent_c"  # before the emissivity correction, when one was applied
+COMPONENT_FIELD = "component"  # the component id (report.json's component_table)
 
 
 @dataclass

@@ -25,7 +25,7 @@ FORMATS = ("auto", "tiff", "png", "exr", "npy", "dji_rjpeg", "flir_rjpeg")
 VALUES = ("raw", "celsius", "kelvin")
 DEVICES = ("CPU", "GPU")
 LOOKUPS = ("linear", "nearest")
-COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc")
+COMPONENT_SOURCES = ("materials", "objects", "face_attribute", "ifc", "classification", "boxes")
 MISSING_IMAGES = ("warn", "error")
 ENGINES = ("cameralight", "projection")
 TARGETS = ("auto", "mesh", "points")
@@ -134,6 +134,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "components": {
         "source": Key(str, "Where the components come from", "materials", COMPONENT_SOURCES),
         "ifc": Key(str, "IFC file (source = 'ifc': each face takes the nearest IfcElement)"),
+        "boxes": Key(str, "Point twins, source = 'boxes': CSV of name,xmin,ymin,zmin,xmax,ymax,zmax (the first box "
+                     "holding a point names its component)"),
         "min_anomaly_area_m2": Key(NUMBER, "Smaller anomalies are not reported", 0.01, unit="m^2"),
         "boundary_margin_m": Key(NUMBER, "Statistics skip texels this close to another component (0: half a texel)",
                                  0.0, unit="m"),
@@ -141,7 +143,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         **_COMPONENT_SETTINGS,
         "*": Key(None, "[components.NAME]: the settings below for one component, by name"),
     },
-    "components.*": _COMPONENT_SETTINGS,
+    "components.*": {**_COMPONENT_SETTINGS,
+                     "class": Key(int, "Point twins, source = 'classification': the class code of this component "
+                                  "(default names: the ASPRS LAS classes, e.g. 6 = building)")},
 }
 
 
@@ -217,6 +221,7 @@ class Survey:
 
     missing_images: str = "warn"  # a COLMAP image without its thermal image: warn (named) or error
     points: Path | None = None  # [reconstruction] points: a point cloud (PLY, LAS, LAZ)
+    component_boxes: Path | None = None  # [components] boxes: CSV of named boxes (point twins)
 
     @property
     def bakes_points(self) -> bool:
@@ -361,6 +366,7 @@ def _build(data: dict, path: Path) -> Survey:
         colmap=colmap,
         mesh=_path(root, recon.get("mesh"), "[reconstruction] mesh"),
         points=_path(root, recon.get("points"), "[reconstruction] points"),
+        component_boxes=_path(root, components.get("boxes"), "[components] boxes"),
         rgb_images=_path(root, recon.get("rgb_images"), "[reconstruction] rgb_images"),
         thermal_images=images,
         pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
@@ -438,6 +444,7 @@ def _check_paths(survey: Survey):
         ("[thermal] images", survey.thermal_images, True),
         ("[radiometry] probes", survey.probes, False),
         ("[components] ifc", survey.ifc, False),
+        ("[components] boxes", survey.component_boxes, False),
     ):
         if p is None:
             continue

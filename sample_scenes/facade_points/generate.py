@@ -4,7 +4,8 @@
 
 The surface of the facade mesh sampled on a regular grid: `spacing` (1 cm) on the wall, its
 openings and the balcony, four times that on the ground and the roof; no normals (as most
-scanners and photogrammetry clouds). Writes DIR/cloud.ply (binary, x y z as float32 like a
+scanners and photogrammetry clouds), and a `classification` field: each point's
+component. Writes DIR/cloud.ply (binary, x y z as float32 like a
 scanner's export), DIR/truth.npz (per point: temperature_c, component, interior: at least 3 cm from
 any component boundary or crease, the facade mesh test's rule) and DIR/survey.toml (the facade's COLMAP model, thermal
 images, camera, rig and probes; [reconstruction] points = "cloud.ply", [bake] target = "points").
@@ -78,14 +79,27 @@ target = "points"
 fusion = "median"
 max_incidence_deg = 75
 min_views = 1
+
+[components]
+source = "classification"
+emissivity = 1.0  # the synthetic surfaces are black bodies
+min_anomaly_area_m2 = 0.05
+{classes}
 """
 
 
-def write_ply(path: Path, points: np.ndarray):
+# the cloud's classification: ASPRS codes for ground (2) and building (6, the wall), user classes
+# (64 and up) for the other components, named in the survey's [components.NAME] class = K
+CLASSES = {"ground": 2, "wall": 6, "door": 64, "balcony": 65, "roof": 66,
+           **{f"window_{k}": 66 + k for k in range(1, 7)}}
+
+
+def write_ply(path: Path, points: np.ndarray, comps: np.ndarray):
     from plyfile import PlyData, PlyElement
 
-    data = np.empty(len(points), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+    data = np.empty(len(points), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("classification", "u1")])
     data["x"], data["y"], data["z"] = points.T
+    data["classification"] = [CLASSES[c] for c in comps]
     PlyData([PlyElement.describe(data, "vertex")], text=False, byte_order="<").write(str(path))
 
 
@@ -97,7 +111,7 @@ def generate(out: Path, spacing: float = 0.01):
     truth = facade.temperature(points, comps)
     # the facade's own interior rule: 3 cm from any component boundary or crease (its mesh test's)
     interior = kit.interior_mask(charts, chart, s, t, facade.INTERIOR_MARGIN_M)
-    write_ply(out / "cloud.ply", points)
+    write_ply(out / "cloud.ply", points, comps)
     np.savez_compressed(out / "truth.npz", temperature_c=truth, component=comps, interior=interior,
                         spacing_m=np.float64(spacing))
     (out / "survey.toml").write_text(survey_text(Path(os.path.relpath(facade.HERE, out)).as_posix(), "cloud.ply"))
@@ -107,8 +121,11 @@ def generate(out: Path, spacing: float = 0.01):
 def survey_text(facade_folder: str, points: str) -> str:
     """The point survey over the facade's files in facade_folder (relative to the survey, or absolute)."""
     cam = facade.THERMAL_CAMERA
+    wall = "\nwarm_delta_c = 1.0\ncold_delta_c = 1.0"  # the facade survey's wall thresholds
+    classes = "\n".join(f"[components.{name}]\nclass = {code}" + (wall if name == "wall" else "")
+                        for name, code in CLASSES.items())
     return SURVEY.format(facade=facade_folder, points=points, params=list(cam.params), rotation=list(facade.RIG_Q),
-                         translation=list(facade.RIG_T))
+                         translation=list(facade.RIG_T), classes=classes)
 
 
 def main(argv=None):

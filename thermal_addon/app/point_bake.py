@@ -20,7 +20,10 @@ from ..colormaps import false_colour
 from ..errors import InputError
 from ..fusion import MODES, Fusion
 from ..harmonise import harmonised, kept_samples
+from ..inspection import inspect_samples
 from ..point_clouds import (
+    APPARENT_FIELD,
+    COMPONENT_FIELD,
     RAW_FIELD,
     STD_FIELD,
     TEMPERATURE_FIELD,
@@ -30,6 +33,7 @@ from ..point_clouds import (
     write_las,
     write_ply,
 )
+from ..point_components import point_components
 from ..point_twin import (
     NEIGHBOURS,
     local_spacing,
@@ -43,11 +47,13 @@ from ..point_twin import (
 from ..pose_hints import views_metadata
 from ..projection import decode_samples
 from ..radiometry import calibrate_fused
+from ..report_html import write_components_csv
 from .console import console
 from .survey_scene import view_values
 
 # every file a point bake can write (a folder written before output manifests had these replaced)
-POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json", "thermal_twin.blend")
+POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json", "components.csv",
+               "thermal_twin.blend")
 
 
 @dataclass
@@ -163,8 +169,16 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
                         survey.path)
     values, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
     scale = abs(radiometry.get("slope", 1.0)) if survey.values == "raw" and radiometry["unit"] == "C" else 1.0
+    ids, components = point_components(cloud, survey)
+    # each point stands for the patch of surface its spacing spans (a texel's area, on a mesh)
+    found = inspect_samples(result.positions, ids, values, result.spacing ** 2, fused.count, components,
+                            survey.boundary_margin_m, survey.min_anomaly_area_m2, radiometry["unit"],
+                            extremes_min_views=survey.extremes_min_views)
     fields = {}
     if radiometry["unit"] == "C":
+        if found.emissivity["applied"]:
+            fields[APPARENT_FIELD] = values.astype(np.float32)
+            values = found.temperature
         fields[TEMPERATURE_FIELD] = values.astype(np.float32)
         if survey.values == "raw":
             fields[RAW_FIELD] = fused.value.astype(np.float32)
@@ -172,6 +186,8 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
         fields[RAW_FIELD] = fused.value.astype(np.float32)
     fields[VIEWS_FIELD] = fused.count.astype(np.int32)
     fields[STD_FIELD] = (fused.std * scale).astype(np.float32)
+    if components:
+        fields[COMPONENT_FIELD] = ids.astype(np.int32)
     shown = values[seen]
     vmin, vmax = (float(v) for v in np.percentile(shown, [2, 98]))
     best = int(np.argmax([r.used_texels for r in result.views]))
@@ -196,8 +212,14 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
                          "mean_views": float(fused.count[seen].mean())},
             "views": {"used": [asdict(r) for r in result.views], "rejected": rejected,
                       "metadata": views_metadata(views)},
-            "timings": result.timings, "value_range_2_98": [vmin, vmax], "files": files, **(extra or {}),
+            "timings": result.timings, "value_range_2_98": [vmin, vmax], "files": files,
+            "components": found.statistics, "component_table": [c.to_dict() for c in components],
+            "anomalies": [a.to_dict() for a in found.anomalies], "emissivity": found.emissivity,
+            "boundary_margin_m": found.boundary_margin_m, "extremes_min_views": found.extremes_min_views,
+            **(extra or {}),
         }
+        write_components_csv(stage / "components.csv", report)
+        files["components.csv"] = "per-component statistics (area from the points' spacing)"
         if started is not None:
             report["timings"]["wall_s"] = time.perf_counter() - started
         files["thermal_twin.blend"] = "the point twin as points in false colour (Blender)"

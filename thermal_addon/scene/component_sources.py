@@ -33,6 +33,9 @@ def tag_after_join(scene, survey, target):
             raise InputError("[components] source = 'ifc' needs [components] ifc = \"model.ifc\"", survey.path)
         tag_by_nearest_element(scene, target, import_ifc(survey.ifc))
         scene.thermal.ifc_path = str(survey.ifc)
+    elif source in ("classification", "boxes"):
+        raise InputError(f"[components] source = '{source}' tags the points of a point twin, not a mesh "
+                         "([bake] target = 'points')", survey.path)
     apply_survey_settings(scene, survey)
 
 
