@@ -19,7 +19,7 @@ MODULE = "bl_ext.user_default.thermal_twin"
 # every package the project may import from the venv; the installed extension must bring its own
 HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
           "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
-          "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs"}
+          "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs", "pyproj"}
 
 
 class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):
@@ -125,6 +125,13 @@ max_incidence_deg = 89
     seen["laz_agree"] = float(np.isclose(np.asarray(laz["temperature_c"]), ply["temperature_c"], atol=1e-3,
                                          equal_nan=True).mean())
     seen["point_libraries"] = [plyfile.__file__, laspy.__file__]
+    # a fixed georeference through pyproj (CRS names, from the zip's PROJ data)
+    (work / "geo.toml").write_text(text.replace('points = "POINTS"\n', "") + '[georeference]\ncrs = "EPSG:32633"\n'
+                                   "transform = [[1, 0, 0, 500000], [0, 1, 0, 5400000], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
+    seen["georeference"] = cli.main(["georeference", str(work / "geo.toml")])
+    import pyproj
+
+    seen["pyproj_from"] = pyproj.__file__
     return seen
 
 

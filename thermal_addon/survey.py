@@ -70,6 +70,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "radiometry": Key(None, "From sensor values to degrees C"),
         "bake": Key(None, "How the views are baked and fused"),
         "components": Key(None, "Building components: tagging, corrections, anomaly limits"),
+        "georeference": Key(None, "From the reconstruction's frame to a projected CRS (thermal georeference)"),
     },
     "reconstruction": {
         "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout)", required=True),
@@ -142,6 +143,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "extremes_min_views": Key(int, "min/max come from texels fused from at least this many views", 3),
         **_COMPONENT_SETTINGS,
         "*": Key(None, "[components.NAME]: the settings below for one component, by name"),
+    },
+    "georeference": {
+        "crs": Key(str, "The projected CRS: 'EPSG:32633', a WKT, or 'auto-utm' (the UTM zone of the images' GPS)",
+                   required=True),
+        "gcps": Key(str, "CSV of ground control points: name,easting,northing,height and x,y,z (reconstruction "
+                    "frame) or image,px,py (one row per image); optional role = control | check"),
+        "gps": Key(str, "'exif': the cameras' GPS positions join the fit (each image's EXIF/XMP)", "none",
+                   ("none", "exif")),
+        "transform": Key(list, "A fixed 4x4 similarity (rows) from the reconstruction frame to the CRS, instead of "
+                         "a fit"),
     },
     "components.*": {**_COMPONENT_SETTINGS,
                      "class": Key(int, "Point twins, source = 'classification': the class code of this component "
@@ -222,6 +233,7 @@ class Survey:
     missing_images: str = "warn"  # a COLMAP image without its thermal image: warn (named) or error
     points: Path | None = None  # [reconstruction] points: a point cloud (PLY, LAS, LAZ)
     component_boxes: Path | None = None  # [components] boxes: CSV of named boxes (point twins)
+    georeference: dict | None = None  # [georeference]: crs, gcps (a resolved Path), gps, transform
 
     @property
     def bakes_points(self) -> bool:
@@ -367,6 +379,7 @@ def _build(data: dict, path: Path) -> Survey:
         mesh=_path(root, recon.get("mesh"), "[reconstruction] mesh"),
         points=_path(root, recon.get("points"), "[reconstruction] points"),
         component_boxes=_path(root, components.get("boxes"), "[components] boxes"),
+        georeference=_georeference(data.get("georeference"), root, path),
         rgb_images=_path(root, recon.get("rgb_images"), "[reconstruction] rgb_images"),
         thermal_images=images,
         pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
@@ -436,6 +449,20 @@ def _rig(table, pairing, path) -> Rigid3:
     return Rigid3.from_quaternion([float(v) / norm for v in q], t)
 
 
+def _georeference(table, root: Path, path: Path) -> dict | None:
+    if table is None:
+        return None
+    if "crs" not in table:
+        raise InputError("[georeference] crs is required (e.g. 'EPSG:32633' or 'auto-utm')", path)
+    out = {"crs": table["crs"], "gps": table.get("gps", "none"), "transform": table.get("transform"),
+           "gcps": _path(root, table.get("gcps"), "[georeference] gcps")}
+    if out["gps"] not in ("none", "exif"):
+        raise InputError(f"[georeference] gps must be 'none' or 'exif', got {out['gps']!r}", path)
+    if out["transform"] is None and out["gcps"] is None and out["gps"] == "none":
+        raise InputError("[georeference] needs gcps, gps = 'exif' or a transform", path)
+    return out
+
+
 def _check_paths(survey: Survey):
     for label, p, want_dir in (
         ("[reconstruction] colmap", survey.colmap, True),
@@ -445,6 +472,7 @@ def _check_paths(survey: Survey):
         ("[radiometry] probes", survey.probes, False),
         ("[components] ifc", survey.ifc, False),
         ("[components] boxes", survey.component_boxes, False),
+        ("[georeference] gcps", (survey.georeference or {}).get("gcps"), False),
     ):
         if p is None:
             continue

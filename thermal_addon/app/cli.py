@@ -123,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", help="output folder (default: the twin's folder)")
     report.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    geo = sub.add_parser("georeference", help="the survey's [georeference] fit and residuals, without baking")
+    geo.add_argument("survey", help="survey.toml")
+    geo.add_argument("--json", action="store_true", help="machine-readable summary")
+
     prof = sub.add_parser("profile", help="every view's reading at a 3D point of a baked twin (mesh or points)")
     prof.add_argument("twin", help="folder a bake wrote")
     prof.add_argument("--at", required=True, metavar="X,Y,Z", help="the point, in the twin's frame")
@@ -340,6 +344,31 @@ def _cmd_validate(args) -> int:
     return EXIT_OK
 
 
+def _cmd_georeference(args) -> int:
+    import math
+
+    from .georeference_run import run_georeference
+
+    r = run_georeference(args)
+    rot = r["rotation"]
+    yaw = math.degrees(math.atan2(rot[1][0], rot[0][0]))
+    lines = [f"{r['crs_name']} ({r['crs']}); from {', '.join(r['sources'])}",
+             f"scale {r['scale']:.6f}, rotation about up {yaw:.3f} deg, translation "
+             + ", ".join(f"{v:.3f}" for v in r["translation"]),
+             "local offset (float32 consumers subtract it): " + ", ".join(f"{v:.0f}" for v in r["local_offset"])]
+    for title, rows in (("control", r["residuals"]), ("check", r["check_errors"])):
+        for name, e in rows.items():
+            lines.append(f"  {title:<7} {name:<24} dE {e['east_m']:+.3f}  dN {e['north_m']:+.3f}  dH {e['up_m']:+.3f}"
+                         f"  |e| {e['error_m']:.3f} m")
+    for o in r["outliers"]:
+        lines.append(f"  outlier {o['name']:<24} |e| {o['error_m']:.3f} m (left out of the fit)")
+    if r["rms_m"] is not None:
+        lines.append(f"RMS {r['rms_m']:.3f} m over the control points"
+                     + (f"; check points RMS {r['check_rms_m']:.3f} m" if r["check_rms_m"] is not None else ""))
+    _emit(args, r, "\n".join(lines))
+    return EXIT_OK
+
+
 def _cmd_profile(args) -> int:
     from .profile_run import run_profile
 
@@ -401,7 +430,8 @@ def _emit(args, data: dict, text: str):
 
 _COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
-             "validate": _cmd_validate, "profile": _cmd_profile, "fuse": _cmd_fuse, "report": _cmd_report,
+             "validate": _cmd_validate, "profile": _cmd_profile, "georeference": _cmd_georeference,
+             "fuse": _cmd_fuse, "report": _cmd_report,
              "export": _cmd_export}
 
 
