@@ -216,7 +216,7 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
             "components": found.statistics, "component_table": [c.to_dict() for c in components],
             "anomalies": [a.to_dict() for a in found.anomalies], "emissivity": found.emissivity,
             "boundary_margin_m": found.boundary_margin_m, "extremes_min_views": found.extremes_min_views,
-            **(extra or {}),
+            "versions": _versions(), **(extra or {}),
         }
         write_components_csv(stage / "components.csv", report)
         files["components.csv"] = "per-component statistics (area from the points' spacing)"
@@ -226,6 +226,18 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
         outputs.write_json(stage / "report.json", report)
         _save_blend(stage, report)
     return report
+
+
+def _versions() -> dict:
+    import platform
+    import sys
+
+    import bpy
+
+    from .. import __version__
+
+    return {"thermal_twin": __version__, "blender": bpy.app.version_string, "python": sys.version.split()[0],
+            "numpy": np.__version__, "platform": platform.platform()}
 
 
 def _save_blend(folder: Path, report: dict):
