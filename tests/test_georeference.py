@@ -125,3 +125,21 @@ def test_umeyama_is_exact_and_bad_inputs_are_named(tmp_path, capsys):
     fixed = TRUTH.matrix().tolist()
     code, r = _georeference(_survey(tmp_path, crs="EPSG:32633", transform=fixed))
     assert code == 0 and r["scale"] == pytest.approx(TRUTH.scale) and r["sources"] == ["transform"]
+
+
+@pytest.mark.blender
+def test_a_bake_reports_its_georeference(tmp_path):
+    """The twin of a georeferenced survey says its CRS and the map into it (the files stay in the
+    reconstruction frame)."""
+    tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
+    text = (tiny / "survey.toml").read_text()
+    for key in ("colmap/sparse/0", "mesh.obj", "thermal"):
+        text = text.replace(f'"{key}"', f'"{tiny / key}"')
+    fixed = TRUTH.matrix().tolist()
+    (tmp_path / "survey.toml").write_text(text + f'\n[georeference]\ncrs = "EPSG:25832"\ntransform = {fixed}\n')
+    out = tmp_path / "twin"
+    assert main(["bake", str(tmp_path / "survey.toml"), "--out", str(out), "--resolution", "32",
+                 "--engine", "projection"]) == 0
+    geo = json.loads((out / "report.json").read_text())["georeference"]
+    assert geo["crs"] == "EPSG:25832" and np.allclose(geo["matrix"], fixed)
+    assert np.all(np.array(geo["local_offset"]) % 1000 == 0)

@@ -47,6 +47,18 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     return result
 
 
+def georeference_section(survey) -> dict:
+    """report.json's "georeference" (the fit, its CRS and local offset) when the survey has one.
+    The outputs stay in the reconstruction frame; this is the map from it into the CRS."""
+    if survey.georeference is None:
+        return {}
+    from .georeference_run import survey_fit
+
+    result, crs = survey_fit(survey)
+    return {"georeference": {**result.summary(), "crs": crs.to_string(), "crs_name": crs.name,
+                             "frame": "the outputs are in the reconstruction frame: world = matrix @ local"}}
+
+
 def survey_cache(survey, out: Path):
     """The view cache of this survey's bake settings under out/cache."""
     from ..view_cache import ViewCache, bake_key, file_digest
@@ -81,6 +93,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         raise InputError(f"[bake] min_views = {survey.bake.min_views}, but the survey has {len(model_views)} views",
                          survey.path)
     warnings = []
+    georeference = georeference_section(survey)
 
     def warn(message):
         warnings.append(message)
@@ -96,7 +109,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
             if r["kind"] == MISSING_THERMAL:
                 warn(f"{r['image']}: {r['reason']} (left out)")
         return run_point_bake(survey, out, model_views[shard], rejected, warnings, warn,
-                              getattr(args, "no_cache", False))
+                              getattr(args, "no_cache", False), georeference)
     cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
     if cache is not None:
         cache.warn = warn
@@ -118,7 +131,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         if record.used_texels == 0:
             warn(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
                  f"{record.rejected}): check its pose, camera and the bake settings")
-    extra = {**(extra or {}), "out": str(out), "warnings": warnings}
+    extra = {**(extra or {}), "out": str(out), "warnings": warnings, **georeference}
     if cache is not None:
         extra["cache"] = cache.summary()
     if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs

@@ -252,7 +252,8 @@ def _save_blend(folder: Path, report: dict):
     pack_and_save(folder / "thermal_twin.blend")
 
 
-def run_point_bake(survey, out: Path, views, rejected, warnings: list, warn, no_cache: bool) -> dict:
+def run_point_bake(survey, out: Path, views, rejected, warnings: list, warn, no_cache: bool,
+                   georeference: dict | None = None) -> dict:
     """The CLI's point bake (bake_run.run_bake hands over here)."""
     from ..view_cache import ViewCache, bake_key, file_digest
 
@@ -272,7 +273,7 @@ def run_point_bake(survey, out: Path, views, rejected, warnings: list, warn, no_
     for record in result.views:
         if record.used_texels == 0:
             warn(f"view {record.name} sees none of the points ({record.seen_texels} reached, {record.rejected})")
-    extra = {"out": str(out), "warnings": warnings}
+    extra = {"out": str(out), "warnings": warnings, **(georeference or {})}
     if cache is not None:
         extra["cache"] = cache.summary()
     return write_point_outputs(out, survey, cloud, result, views, rejected, extra=extra, started=t0)
