@@ -86,8 +86,7 @@ class ViewCache:
     def prepare(self, covered: np.ndarray):
         """Make the folder, drop leftovers of killed writers, record the manifest (checked: a cache
         of another texel layout is an error, never silently mixed in)."""
-        if self.folder.exists() and not self.folder.is_dir():
-            raise InputError("the view cache folder is a file (remove it, or bake with --no-cache)", self.folder)
+        self._check_folder()
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -106,6 +105,10 @@ class ViewCache:
                 raise InputError("the cached views were baked on another texel layout (delete the cache)", manifest)
         _write_atomic(manifest, json.dumps({"base": self.base, "layout": layout, "survey": self.survey_path,
                                             "settings": self.settings, "format": FORMAT}, indent=2).encode())
+
+    def _check_folder(self):
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError("the view cache folder is a file (remove it, or bake with --no-cache)", self.folder)
 
     def path(self, view) -> Path:
         return self.folder / f"{view_key(self.base, view)}.npz"
@@ -144,6 +147,38 @@ class ViewCache:
         np.savez(buf, checksum=np.frombuffer(_checksum(arrays).encode("ascii"), np.uint8), **arrays)
         _write_atomic(self.path(view), buf.getvalue())
         self.stored += 1
+
+
+    # A view's edge weights (its depth map's work, the bulk of building the scene) beside its
+    # samples: a rerun makes its projectors from them. Same key, so the same dependencies; not
+    # *.npz, which names the samples (fuse gathers those, and counts them as baked views).
+    def weights_path(self, view) -> Path:
+        return self.folder / f"{view_key(self.base, view)}.weights"
+
+    def load_weights(self, view, shape) -> np.ndarray | None:
+        self._check_folder()
+        path = self.weights_path(view)
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                weights, stored = z["weights"], bytes(z["checksum"]).decode("ascii")
+            if stored != hashlib.sha256(weights.tobytes()).hexdigest() or weights.shape != tuple(shape):
+                raise ValueError("its checksum or shape does not match")
+        except Exception as exc:  # a damaged zip raises anything from EOFError to KeyError
+            self._drop(path, f"{type(exc).__name__}: {exc}")
+            return None
+        return weights
+
+    def store_weights(self, view, weights: np.ndarray):
+        import io
+
+        weights = np.ascontiguousarray(weights, np.float32)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, weights=weights,
+                            checksum=np.frombuffer(hashlib.sha256(weights.tobytes()).hexdigest().encode(), np.uint8))
+        _write_atomic(self.weights_path(view), buf.getvalue())
 
 
 _ARRAYS = ("record", "seen", "idx", "value", "weight", "cos")

@@ -6,7 +6,8 @@ of it is made or, when anything fails, nothing is left behind.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays, weight_image
@@ -24,16 +25,18 @@ class SurveyScene:
     rejected: list
     uv_name: str
     mesh_had_uv: bool
+    timings: dict = field(default_factory=dict)  # seconds of the scene building: decode_s, weights_s, scene_s
 
 
 def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
-                keep=None) -> SurveyScene:
+                keep=None, cache=None) -> SurveyScene:
     """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
 
     parents maps COLMAP image names to camera objects: each projector is parented to the RGB
     camera of its view, so moving that camera moves its projector (and the rig stays fixed).
     keep(view) -> bool, when given, picks views (e.g. leave-one-out: every view but one).
-    progress(done, total, view name) after each projector.
+    progress(done, total, view name) after each projector. cache (a ViewCache): each view's edge
+    weights are taken from it when there, and stored in it when made.
     """
     import bpy
 
@@ -57,6 +60,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         views = [v for v in views if keep(v)]
     before = snapshot_ids()
     rows_before = len(bpy.context.scene.thermal.components)
+    t0 = time.perf_counter()
+    timings = {"decode_s": 0.0, "weights_s": 0.0}
     try:
         meshes = import_mesh(survey.mesh, split=survey.component_source == "objects")
         tag_before_join(bpy.context.scene, survey, meshes)
@@ -70,11 +75,19 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             coll = kind_collection("Projectors", txn)
             made = []
             for k, view in enumerate(views):
+                tv = time.perf_counter()
                 values = view_values(survey, view)
-                if view.camera not in rays_of:
-                    rays_of[view.camera] = pixel_rays(view.camera)
-                depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, rays_of[view.camera])
-                weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
+                tw = time.perf_counter()
+                weights = cache.load_weights(view, values.shape) if cache is not None else None
+                if weights is None:
+                    if view.camera not in rays_of:
+                        rays_of[view.camera] = pixel_rays(view.camera)
+                    depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, rays_of[view.camera])
+                    weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
+                    if cache is not None:
+                        cache.store_weights(view, weights)
+                timings["decode_s"] += tw - tv
+                timings["weights_s"] += time.perf_counter() - tw
                 image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
                 parent = (parents or {}).get(view.colmap_image)
                 obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
@@ -88,7 +101,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         while len(rows) > rows_before:
             rows.remove(len(rows) - 1)
         raise
-    return SurveyScene(survey, target, made, rejected, uv_name, had_uv)
+    timings["scene_s"] = time.perf_counter() - t0  # all of it: mesh import, decoding, weights, projectors
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings)
 
 
 def view_values(survey: Survey, view):
@@ -101,7 +115,7 @@ def view_values(survey: Survey, view):
     return values
 
 
-def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None) -> SurveyScene:
+def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None, cache=None) -> SurveyScene:
     """COLMAP cameras and points, the mesh, the projectors (each parented to its view's camera):
     what "Add Thermal Projectors" does in Blender, and what a bake saves in its .blend."""
     from ..scene.colmap_import import import_colmap
@@ -113,7 +127,7 @@ def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None)
     imported = import_colmap(survey.colmap, survey.rgb_images)
     parents = {o.data.thermal.image_name: o for o in imported.cameras}
     try:
-        return build_scene(survey, shard, progress=progress, parents=parents)
+        return build_scene(survey, shard, progress=progress, parents=parents, cache=cache)
     except BaseException:
         remove_ids(new_ids_since(before))
         raise

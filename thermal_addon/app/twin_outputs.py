@@ -50,6 +50,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     from ..scene.twin_view import review_ready
 
     survey = scene_data.survey
+    t_outputs = time.perf_counter()
     temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
     temperature = temperature.astype(np.float32)
     std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
@@ -82,7 +83,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         **inspection_report(found, radiometry["unit"], bpy.context.scene),
         "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected,
                   "metadata": views_metadata([v for v, _ in scene_data.views])},
-        "timings": result.timings,
+        "timings": {**scene_data.timings, **result.timings},
         "mesh": mesh_file,
         "value_range_2_98": [float(vmin), float(vmax)],
         **survey_date(survey.date),
@@ -92,6 +93,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         report.update(also(out))
     report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
     if started is not None:
+        report["timings"]["outputs_s"] = time.perf_counter() - t_outputs
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
     with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"]):
