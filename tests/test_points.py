@@ -337,3 +337,38 @@ def test_components_from_boxes_and_classes(tmp_path):
         point_components(cloud, survey("boxes"))
     with pytest.raises(InputError, match="no classification field"):
         point_components(PointCloud(tmp_path / "c.ply", xyz), survey("classification"))
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, tmp_path):
+    from plyfile import PlyData
+
+    survey = facade_cloud / "survey.toml"
+    assert _bake(survey, tmp_path / "a", "--views", "0:12", "--cache-only") == 0
+    assert _bake(survey, tmp_path / "b", "--views", "12:30", "--cache-only") == 0
+    assert not (tmp_path / "a" / "points.ply").exists()  # a shard writes its cache only
+    assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "c"),
+                 "--survey", str(survey)]) == 2  # views 30:42 are in neither shard: named, not baked
+    assert _bake(survey, tmp_path / "d", "--views", "30:42", "--cache-only") == 0
+    assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "d"), "--out",
+                 str(tmp_path / "c")]) == 0
+    assert _bake(survey, tmp_path / "all") == 0
+    fused = PlyData.read(str(tmp_path / "c" / "points.ply"))["vertex"].data
+    whole = PlyData.read(str(tmp_path / "all" / "points.ply"))["vertex"].data
+    for field in ("temperature_c", "raw", "views", "std_c", "component"):
+        assert np.array_equal(np.asarray(fused[field]), np.asarray(whole[field]), equal_nan=True), field
+    report = json.loads((tmp_path / "c" / "report.json").read_text())
+    assert report["cache"]["views_from_cache"] == 42 and report["cache"]["views_baked"] == 0
+
+
+def test_neighbours_are_exact_and_repeat():
+    """FLANN's single k-d tree with unlimited checks against brute force (distances), twice alike."""
+    from thermal_twin.thermal_addon.point_twin import neighbours
+
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(2000, 3)) * [5.0, 1.0, 0.2] + [3e2, -4e2, 10.0]
+    dist, idx = neighbours(points, 12)
+    brute = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)[:, 1:13]
+    assert np.allclose(dist, brute, rtol=1e-5, atol=1e-6)  # float32 search coordinates
+    assert np.array_equal(idx, neighbours(points, 12)[1])

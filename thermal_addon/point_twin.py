@@ -13,7 +13,7 @@ bake. What a mesh gave, a cloud has to give itself:
   its depth map also gives the edge weights, as a mesh's depth map does.)
 - Normals: from the file, else the smallest principal axis of each point's NEIGHBOURS nearest
   points; their sign is voted by the views that see the point (a plane seen from one side).
-- Neighbours: OpenCV's FLANN k-d tree (exact search: checks = -1), so no SciPy in the extension.
+- Neighbours: OpenCV's FLANN single k-d tree (exact, deterministic), so no SciPy in the extension.
 """
 
 from __future__ import annotations
@@ -39,7 +39,9 @@ def neighbours(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     k = int(min(k, len(points) - 1))
     if k < 1:
         return np.zeros((len(points), 0)), np.zeros((len(points), 0), np.int64)
-    index = cv2.flann_Index(data, {"algorithm": 1, "trees": 1})  # FLANN_INDEX_KDTREE
+    # FLANN's single k-d tree (KDTREE_SINGLE): exact with unlimited checks, and deterministic; the
+    # randomised forest (KDTREE) picks other neighbours among equidistant ones from run to run
+    index = cv2.flann_Index(data, {"algorithm": 4, "leaf_max_size": 10})
     idx, dist2 = index.knnSearch(data, k + 1, params={"checks": -1})  # -1: exact search
     return np.sqrt(np.maximum(dist2[:, 1:], 0)).astype(np.float64), idx[:, 1:].astype(np.int64)
 

@@ -100,16 +100,14 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         console.warn(message)
 
     if survey.bakes_points:
-        if require_cached or getattr(args, "cache_only", False):
-            raise InputError("point twins are baked in one run: shards (--cache-only, fuse, --cluster) are for "
-                             "mesh bakes so far", survey.path)
         from .point_bake import run_point_bake
 
         for r in rejected:
             if r["kind"] == MISSING_THERMAL:
                 warn(f"{r['image']}: {r['reason']} (left out)")
-        return run_point_bake(survey, out, model_views[shard], rejected, warnings, warn,
-                              getattr(args, "no_cache", False), georeference)
+        return run_point_bake(survey, out, model_views, shard, rejected, warnings, warn,
+                              getattr(args, "no_cache", False), {**(extra or {}), **georeference},
+                              require_cached=require_cached, cache_only=getattr(args, "cache_only", False))
     cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
     if cache is not None:
         cache.warn = warn

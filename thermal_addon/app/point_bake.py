@@ -83,25 +83,29 @@ def load_points(survey) -> PointCloud:
 
 
 def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, progress=None, cancelled=None,
-                modes=MODES) -> PointResult:
+                modes=MODES, orient_views=None) -> PointResult:
     """Every view's samples at every point, streamed into the fusion (the per-view cache as a mesh
-    bake's). Normals: the file's, else estimated and oriented by the views that see each point."""
+    bake's). Normals: the file's, else estimated and oriented by the views that see each point
+    (orient_views, default views; made only when a view is not in the cache)."""
     t0 = time.perf_counter()
     positions = cloud.xyz
     dist, idx = neighbours(positions, NEIGHBOURS)
     spacing = local_spacing(dist)
+    del dist
     timings = {"neighbours_s": time.perf_counter() - t0, "bake_s": 0.0, "fusion_s": 0.0}
-    if cloud.normals is not None:
-        normals, normals_from = cloud.normals, "file"
-    else:
-        normals, normals_from = plane_normals(positions, idx), "estimated"
-        t = time.perf_counter()
-        votes = np.zeros(len(positions), np.int32)
-        for view in views:
-            votes += view_votes(view.camera, view.thermal_from_world, positions, normals, spacing)
-        normals = orient_normals(normals, votes)
-        timings["orientation_s"] = time.perf_counter() - t
-    del dist, idx
+    state = {"normals": cloud.normals, "from": "file" if cloud.normals is not None else "estimated"}
+
+    def normals():
+        if state["normals"] is None:  # the first view not in the cache needs them
+            t = time.perf_counter()
+            estimate = plane_normals(positions, idx)
+            votes = np.zeros(len(positions), np.int32)
+            for view in orient_views or views:
+                votes += view_votes(view.camera, view.thermal_from_world, positions, estimate, spacing)
+            state["normals"] = orient_normals(estimate, votes)
+            timings["orientation_s"] = time.perf_counter() - t
+        return state["normals"]
+
     if cache is not None:
         cache.prepare(np.arange(len(positions)))
     fusion = Fusion(len(positions), modes)
@@ -120,9 +124,9 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
 
             record = ViewRecord(**{**rec, "cached": True})
         else:
-            px, _ = project_points(view.camera, view.thermal_from_world, positions, normals, spacing,
+            px, _ = project_points(view.camera, view.thermal_from_world, positions, normals(), spacing,
                                    view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup)
-            record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min)
+            record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, normals(), cos_min)
             record.engine = "points"
             record.seconds = time.perf_counter() - tv
             if cache is not None:
@@ -137,17 +141,17 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
         if progress is not None:
             progress(k + 1, len(views), time.perf_counter() - t0)
     timings["total_s"] = time.perf_counter() - t0
-    return PointResult(fusion, records, positions, normals, spacing, normals_from, timings)
+    return PointResult(fusion, records, positions, state["normals"], spacing, state["from"], timings)
 
 
-def bake_point_survey(survey, cloud, views, cache=None, progress=None) -> PointResult:
+def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_views=None) -> PointResult:
     """bake_points with the survey's harmonisation (offsets estimated from the kept samples)."""
     samples = []
     keep = None
     if survey.harmonise in ("offset", "smooth"):
         def keep(view, seen, idx, value, weight, cos):
             samples.append(kept_samples(idx, value, weight, cos))
-    result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress)
+    result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress, orient_views=orient_views)
     if samples:
         result.fusion, offsets = harmonised(survey.harmonise, views, samples, len(result.positions),
                                             result.fusion.modes)
@@ -252,28 +256,38 @@ def _save_blend(folder: Path, report: dict):
     pack_and_save(folder / "thermal_twin.blend")
 
 
-def run_point_bake(survey, out: Path, views, rejected, warnings: list, warn, no_cache: bool,
-                   georeference: dict | None = None) -> dict:
-    """The CLI's point bake (bake_run.run_bake hands over here)."""
+def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: list, warn, no_cache: bool,
+                   extra: dict | None = None, require_cached: bool = False, cache_only: bool = False) -> dict:
+    """The CLI's point bake (bake_run.run_bake hands over here): views `shard` of the survey's
+    views; with cache_only, into DIR/cache only (a shard); with require_cached (fuse), every view
+    from the cache. Normals are oriented by all the survey's views, so shards sample as one run."""
     from ..view_cache import ViewCache, bake_key, file_digest
 
     t0 = time.perf_counter()
     cloud = load_points(survey)
+    views = model_views[shard]
     console.line(f"point twin: {len(cloud)} points from {cloud.path.name}, {len(views)} views")
     cache = None
     if not no_cache:
-        digest = file_digest(cloud.path) if cloud.path.is_file() else file_digest(cloud.path / "points3D.bin") \
-            if (cloud.path / "points3D.bin").is_file() else "colmap-" + str(len(cloud))
-        settings = {"fusion": survey.bake.fusion, "max_incidence_deg": survey.bake.max_incidence_deg,
-                    "target": "points"}
+        source = cloud.path if cloud.path.is_file() else cloud.path / "points3D.bin"
+        digest = file_digest(source) if source.is_file() else "colmap-" + str(len(cloud))
+        settings = {"fusion": survey.bake.fusion, "max_incidence_deg": survey.bake.max_incidence_deg}
         cache = ViewCache(out / "cache", bake_key(survey, "points-" + digest), survey.path, settings)
         cache.warn = warn
-    result = bake_point_survey(survey, cloud, views, cache=cache, progress=lambda done, total, elapsed: (
-        console.progress("bake views", done, total, elapsed)))
+    if require_cached:
+        missing = [v.name for v in views if cache is None or not cache.path(v).is_file()]
+        if missing:
+            raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
+                             f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
+    result = bake_point_survey(survey, cloud, views, cache=cache, orient_views=model_views,
+                               progress=lambda done, total, elapsed: console.progress("bake views", done, total,
+                                                                                      elapsed))
     for record in result.views:
         if record.used_texels == 0:
             warn(f"view {record.name} sees none of the points ({record.seen_texels} reached, {record.rejected})")
-    extra = {"out": str(out), "warnings": warnings, **(georeference or {})}
+    extra = {**(extra or {}), "out": str(out), "warnings": warnings}
     if cache is not None:
         extra["cache"] = cache.summary()
+    if cache_only:
+        return extra
     return write_point_outputs(out, survey, cloud, result, views, rejected, extra=extra, started=t0)
