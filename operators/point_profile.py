@@ -29,10 +29,15 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
         return self.execute(context)
 
     def execute(self, context):
+        from ..thermal_addon.app.profile_run import point_twin_profile
         from ..thermal_addon.scene.point_profile import CHART_IMAGE, profile_at
 
         def job():
-            entries = profile_at(context.scene, active_mesh(context), tuple(self.location))
+            obj = active_mesh(context)
+            if obj.get("thermal_point_twin"):  # a point twin: its folder's survey and points
+                entries = point_twin_profile(context.scene, obj, tuple(self.location))
+            else:
+                entries = profile_at(context.scene, obj, tuple(self.location))
             used = [e for e in entries if e.used]
             values = ", ".join(f"{e.value:.2f}" for e in used[:8]) + (" ..." if len(used) > 8 else "")
             return f"{len(used)} views see this point ({values}); {len(entries) - len(used)} rejected. " \

@@ -71,7 +71,14 @@ def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blen
     assert tuple(material["thermal_range"]) == pytest.approx(tuple(report["value_range_2_98"]))
     with pytest.raises(RuntimeError, match="not a point twin folder"):
         blender.ops.thermal.import_point_twin(filepath=str(facade_cloud / "cloud.ply"))
-    _profile_above_the_balcony(out, facade_cloud)
+    cli = _profile_above_the_balcony(out, facade_cloud)
+    # Blender's Point Profile on the point twin: the same entries as the command line's
+    blender.context.view_layer.objects.active = obj
+    assert blender.ops.thermal.point_profile(location=(6.0, 0.0, 3.5)) == {"FINISHED"}
+    shown = json.loads(blender.context.scene.thermal["profile_json"])
+    assert [(e["view"], e["reason"], e["value"]) for e in shown] == [
+        (e["view"], e["reason"], e["value"]) for e in cli["entries"]]
+    assert "Thermal Point Profile" in blender.data.images
 
 
 def _profile_above_the_balcony(out, facade_cloud):
@@ -102,6 +109,7 @@ def _profile_above_the_balcony(out, facade_cloud):
     assert all(renderer.visible(lifted[None], centres[name])[0] for name in used)
     hidden = [not renderer.visible(lifted[None], centres[name])[0] for name in occluded]
     assert np.mean(hidden) >= 0.6, dict(zip(sorted(occluded), hidden))
+    return report
 
 
 def _profile_json(args):

@@ -172,3 +172,23 @@ def run_profile(args) -> dict:
             "units": "raw" if survey.values == "raw" else "C", **({"around": around} if around else {}),
             "views_used": len(used), "median": float(np.median(used)) if used else None,
             "entries": [asdict(e) for e in entries]}
+
+
+def point_twin_profile(scene, obj, point):
+    """Blender's Point Profile on a point twin object: run_profile on the folder it came from, at the
+    point nearest to `point`; the chart image and the scene's JSON copy as for a mesh."""
+    from types import SimpleNamespace
+
+    from ..profile import ProfileEntry, profile_chart
+    from ..scene.point_profile import CHART_IMAGE
+    from ..scene.review import chart_image
+
+    folder = obj.get("thermal_twin_folder")
+    if not folder:
+        raise InputError(f"{obj.name!r} does not say which point twin folder it came from (Add Point Twin again)")
+    result = run_profile(SimpleNamespace(twin=folder, at=",".join(repr(float(c)) for c in point), radius=None,
+                                         survey=None))
+    entries = [ProfileEntry(**{**e, "pixel": tuple(e["pixel"]) if e["pixel"] else None}) for e in result["entries"]]
+    chart_image(CHART_IMAGE, profile_chart(entries, unit=result["units"]))
+    scene.thermal["profile_json"] = json.dumps([vars(e) for e in entries])
+    return entries

@@ -63,3 +63,4 @@ def profile_at(scene, target, point, unit="C"):
     chart_image(CHART_IMAGE, profile_chart(entries, unit=unit))
     scene.thermal["profile_json"] = json.dumps([vars(e) for e in entries])
     return entries
+

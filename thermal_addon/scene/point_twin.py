@@ -97,4 +97,6 @@ def import_point_twin(folder):
     fields = {k: cloud.attributes[k] for k in ("temperature_c", "raw", "views", "std_c") if k in cloud.attributes}
     vmin, vmax = report.get("value_range_2_98", [0.0, 1.0])
     spacing = float(report.get("points", {}).get("median_spacing", 0.01))
-    return create_point_twin(report.get("name") or folder.name, cloud.xyz, fields, vmin, vmax, 0.5 * spacing)
+    obj = create_point_twin(report.get("name") or folder.name, cloud.xyz, fields, vmin, vmax, 0.5 * spacing)
+    obj["thermal_twin_folder"] = str(folder.resolve())  # Point Profile reads the twin's survey and views
+    return obj
