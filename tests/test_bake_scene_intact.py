@@ -166,7 +166,7 @@ def test_modal_bake_failure_ends_the_job_and_reports(blender, monkeypatch, where
         raise ValueError("injected failure")
 
     if where == "during a view":
-        monkeypatch.setattr(bake, "_decode_view", explode)
+        monkeypatch.setattr(bake, "decode_samples", explode)  # the bake decodes each view with it
     else:
         monkeypatch.setattr(bake_result, "apply_result", explode)
     driver = _ModalDriver(blender)
