@@ -134,3 +134,24 @@ edge_margin_px = 2
     assert rows[planted]["twin"]["offset"] == pytest.approx(-offsets[planted], abs=0.5)
     assert abs(rows[files[1].stem]["twin"]["offset"]) < 1.0
     assert rows[planted]["own_offset_removed"]["mean_abs"] < rows[planted]["twin"]["mean_abs"]
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_point_twin_held_out_views_err_by_the_sensor_noise(tmp_path):
+    """validate on a point twin (the facade cloud at 2 cm): the held-out view against the points
+    of the other views' twin it sees, per pixel; the median error is the view's own noise."""
+    from sample_scenes.facade_points.generate import generate
+
+    generate(tmp_path / "cloud", 0.02)
+    out = tmp_path / "val"
+    assert _validate([str(tmp_path / "cloud" / "survey.toml"), "--out", str(out), "--views",
+                      "IMG_0005_T,IMG_0030_T"]) == 0
+    v = json.loads((out / "validation.json").read_text())
+    sigma = 0.05 / 0.01  # counts
+    assert v["target"] == "points" and v["held_out"] == ["IMG_0005_T", "IMG_0030_T"]
+    for row in v["per_view"]:
+        assert 0.95 * 0.674 * sigma < row["twin"]["median_abs"] < 1.2 * 0.674 * sigma, row
+        assert row["twin"]["pixels"] > 100000
+    assert (out / "points.ply").is_file() and (out / "residual_IMG_0030_T.png").is_file()
+    assert json.loads((out / "report.json").read_text())["validation"]["pooled"] == v["pooled"]

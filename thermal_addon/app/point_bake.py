@@ -161,7 +161,7 @@ def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_vi
 
 
 def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResult, views, rejected, extra=None,
-                        started=None) -> dict:
+                        started=None, also=None) -> dict:
     """points.ply (and points.las/.laz for a LAS/LAZ input), preview.png and report.json, all of one run."""
     mode = survey.bake.fusion
     fused = result.fusion.result(mode, survey.bake.min_views)
@@ -224,6 +224,8 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
         }
         write_components_csv(stage / "components.csv", report)
         files["components.csv"] = "per-component statistics (area from the points' spacing)"
+        if also is not None:  # a command's own files beside the twin's (validate), and its report keys
+            report.update(also(stage))
         if started is not None:
             report["timings"]["wall_s"] = time.perf_counter() - started
         files["thermal_twin.blend"] = "the point twin as points in false colour (Blender)"

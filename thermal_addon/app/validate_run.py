@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import outputs
+from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
 from ..harmonise import capture_times, fuse, kept_samples, predicted_offset, smooth_offsets, view_offsets
 from ..survey import load_survey
@@ -51,6 +52,8 @@ def run_validate(args) -> dict:
                                                  engine=getattr(args, "engine", None), device=args.device)
     out = Path(args.out)
     outputs.check_output_folder(out)
+    if survey.bakes_points:
+        return validate_points(args, survey, out)
     bpy.ops.wm.read_homefile(use_empty=True)
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
@@ -70,9 +73,8 @@ def run_validate(args) -> dict:
     everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
     rays = SceneRays(*world_triangles(scene_data.target))
     tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
-    rows, residuals, pooled = [], {}, {"twin": [], "predicted": [], "own_offset_removed": [], "in_bake": []}
-    t_val = time.perf_counter()
-    for done, k in enumerate(held):
+    held_out = HeldOut()
+    for k in held:
         view = views[k]
         value, predicted = held_out_twin(samples, k, n, mode, min_views, harmonise, seconds)
         world_from_cam = view.thermal_from_world.inverse()
@@ -87,41 +89,96 @@ def run_validate(args) -> dict:
             return flat.reshape(shape)
 
         own = view_values(survey, view).astype(np.float64)
-        residual = render(value) - own
-        in_bake = render(everyone) + result.views[k].offset - own
-        both = np.isfinite(residual)
-        own_median = float(np.median(residual[both])) if both.any() else 0.0
-        figures = {"twin": residual_summary(residual), "predicted": residual_summary(residual + predicted),
-                   "own_offset_removed": residual_summary(residual - own_median), "in_bake": residual_summary(in_bake)}
-        for key, d in (("twin", residual), ("predicted", residual + predicted),
-                       ("own_offset_removed", residual - own_median), ("in_bake", in_bake)):
-            pooled[key].append(d[np.isfinite(d)])
-        rows.append({"view": view.name, "index": k, "predicted_offset": float(predicted),
-                     "covered_fraction": float(both.mean()), **figures})
-        residuals[view.name] = residual + predicted
-        console.progress("held-out views", done + 1, len(held), time.perf_counter() - t_val)
-        f = figures["predicted"]
-        if f["pixels"]:
-            console.line(f"  {view.name}: {f['pixels']} px, mean |e| {f['mean_abs']:.2f}, median |e| "
-                         f"{f['median_abs']:.2f}, RMSE {f['rmse']:.2f}, offset {f['offset']:+.2f}")
-        else:
-            console.warn(f"held-out view {view.name}: the twin covers none of its pixels")
-    units = "C" if survey.values in ("celsius", "kelvin") else "raw"
-    summary = {"units": units, "fusion": mode, "harmonise": harmonise, "engine": survey.bake.engine,
-               "resolution": result.resolution, "held_out": [r["view"] for r in rows],
-               "pooled": {key: residual_summary(np.concatenate(parts) if parts else np.zeros(0))
-                          for key, parts in pooled.items()},
-               "per_view": rows, "residual_limit": RESIDUAL_LIMIT_C,
-               "seconds": {"bake": t_val - t_bake, "validation": time.perf_counter() - t_val}}
-
-    def write_validation(stage: Path) -> dict:
-        for name, residual in residuals.items():
-            outputs.write_png(stage / residual_file(name), residual_picture(residual))
-        outputs.write_json(stage / VALIDATION_FILE, summary)
-        return {"validation": summary}
+        held_out.add(view, k, render(value) - own, render(everyone) + result.views[k].offset - own, predicted,
+                     len(held))
+    summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
+                               resolution=result.resolution)
+    write_validation = held_out.writer(summary)
 
     extra = {"out": str(out), "warnings": []}
     if cache is not None:
         extra["cache"] = cache.summary()
     report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
     return report
+
+
+class HeldOut:
+    """The held-out views' figures as they come (per view, pooled) and the files they make."""
+
+    KEYS = ("twin", "predicted", "own_offset_removed", "in_bake")
+
+    def __init__(self):
+        self.rows, self.residuals = [], {}
+        self.pooled = {key: [] for key in self.KEYS}
+        self.started = time.perf_counter()
+
+    def add(self, view, k: int, residual, in_bake, predicted: float, total: int):
+        both = np.isfinite(residual)
+        own_median = float(np.median(residual[both])) if both.any() else 0.0
+        sets = dict(zip(self.KEYS, (residual, residual + predicted, residual - own_median, in_bake)))
+        row = {"view": view.name, "index": k, "predicted_offset": float(predicted),
+               "covered_fraction": float(both.mean()), **{key: residual_summary(d) for key, d in sets.items()}}
+        self.rows.append(row)
+        for key, d in sets.items():
+            self.pooled[key].append(d[np.isfinite(d)])
+        self.residuals[view.name] = residual + predicted
+        console.progress("held-out views", len(self.rows), total, time.perf_counter() - self.started)
+        f = row["predicted"]
+        if f["pixels"]:
+            console.line(f"  {view.name}: {f['pixels']} px, mean |e| {f['mean_abs']:.2f}, median |e| "
+                         f"{f['median_abs']:.2f}, RMSE {f['rmse']:.2f}, offset {f['offset']:+.2f}")
+        else:
+            console.warn(f"held-out view {view.name}: the twin covers none of its pixels")
+
+    def summary(self, survey, bake_seconds: float, **meta) -> dict:
+        return {"units": "C" if survey.values in ("celsius", "kelvin") else "raw", "fusion": survey.bake.fusion,
+                "harmonise": survey.harmonise, **meta, "held_out": [r["view"] for r in self.rows],
+                "pooled": {key: residual_summary(np.concatenate(parts) if parts else np.zeros(0))
+                           for key, parts in self.pooled.items()},
+                "per_view": self.rows, "residual_limit": RESIDUAL_LIMIT_C,
+                "seconds": {"bake": bake_seconds, "validation": time.perf_counter() - self.started}}
+
+    def writer(self, summary: dict):
+        def write_validation(stage: Path) -> dict:
+            for name, residual in self.residuals.items():
+                outputs.write_png(stage / residual_file(name), residual_picture(residual))
+            outputs.write_json(stage / VALIDATION_FILE, summary)
+            return {"validation": summary}
+
+        return write_validation
+
+
+def validate_points(args, survey, out: Path) -> dict:
+    """validate for a point twin: the held-out view against the points of the other views' twin
+    that it sees, averaged per pixel (point_twin.points_in_view)."""
+    from ..point_twin import points_in_view
+    from ..views import pair_views
+    from .point_bake import bake_points, load_points, write_point_outputs
+
+    t0 = time.perf_counter()
+    cloud = load_points(survey)
+    views, rejected = pair_views(survey, read_model(survey.colmap))
+    held = chosen_views([v.name for v in views], args.holdout, args.views)
+    samples = []
+    result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
+        kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
+    mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
+    seconds = capture_times(views) if harmonise == "smooth" else None
+    n = len(result.positions)
+    everyone = result.fusion.result(mode, min_views).value
+    held_out = HeldOut()
+    for k in held:
+        view = views[k]
+        value, predicted = held_out_twin(samples, k, n, mode, min_views, harmonise, seconds)
+        own = view_values(survey, view).astype(np.float64)
+
+        def render(point_values, view=view):
+            return points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing, point_values)
+
+        held_out.add(view, k, render(value) - own, render(everyone) + result.views[k].offset - own, predicted,
+                     len(held))
+    summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
+    write_validation = held_out.writer(summary)
+
+    return write_point_outputs(out, survey, cloud, result, views, rejected, extra={"out": str(out), "warnings": []},
+                               started=t0, also=write_validation)
