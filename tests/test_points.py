@@ -60,6 +60,10 @@ def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blen
         assert nearest["kind"] == truth_anomaly["kind"]
         assert nearest["area_m2"] == pytest.approx(truth_anomaly["area_m2"], rel=0.1), name
     assert (out / "components.csv").read_text().count("\n") >= 12
+    # the saved twin: the points, framed by the review camera with the legend in view
+    blender.ops.wm.open_mainfile(filepath=str(out / "thermal_twin.blend"))
+    assert {"Thermal Twin View", "Thermal Legend"} <= set(blender.data.objects.keys())
+    assert any(o.get("thermal_point_twin") for o in blender.data.objects)
     # in Blender: points in false colour, the fields as point attributes
     blender.ops.wm.read_homefile(use_empty=True)  # the in-process bake worked in this session
     assert blender.ops.thermal.import_point_twin(filepath=str(out / "points.ply")) == {"FINISHED"}

@@ -230,7 +230,7 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
             report["timings"]["wall_s"] = time.perf_counter() - started
         files["thermal_twin.blend"] = "the point twin as points in false colour (Blender)"
         outputs.write_json(stage / "report.json", report)
-        _save_blend(stage, report)
+        _save_blend(stage, report, views)
     return report
 
 
@@ -246,16 +246,21 @@ def _versions() -> dict:
             "numpy": np.__version__, "platform": platform.platform()}
 
 
-def _save_blend(folder: Path, report: dict):
-    """thermal_twin.blend: what Add Point Twin makes of this folder, in a file of its own."""
+def _save_blend(folder: Path, report: dict, views):
+    """thermal_twin.blend: what Add Point Twin makes of this folder, framed by the review camera
+    with the legend in its view (as a mesh twin's), in a file of its own."""
     import bpy
 
     from ..scene.point_twin import import_point_twin
+    from ..scene.twin_view import review_ready
     from .twin_outputs import pack_and_save
 
     bpy.ops.wm.read_homefile(use_empty=True)
-    import_point_twin(folder)
-    pack_and_save(folder / "thermal_twin.blend")
+    obj = import_point_twin(folder)
+    vmin, vmax = report["value_range_2_98"]
+    centres = [v.thermal_from_world.centre for v in views]
+    with review_ready(bpy.context.scene, obj, centres, float(vmin), float(vmax), report["units"]):
+        pack_and_save(folder / "thermal_twin.blend")
 
 
 def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: list, warn, no_cache: bool,
