@@ -64,6 +64,8 @@ def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blen
     blender.ops.wm.open_mainfile(filepath=str(out / "thermal_twin.blend"))
     assert {"Thermal Twin View", "Thermal Legend"} <= set(blender.data.objects.keys())
     assert any(o.get("thermal_point_twin") for o in blender.data.objects)
+    assert len(blender.context.scene.thermal.anomalies) == len(report["anomalies"])
+    assert sum(1 for o in blender.data.objects if o.get("thermal_anomaly")) == len(report["anomalies"])
     # in Blender: points in false colour, the fields as point attributes
     blender.ops.wm.read_homefile(use_empty=True)  # the in-process bake worked in this session
     assert blender.ops.thermal.import_point_twin(filepath=str(out / "points.ply")) == {"FINISHED"}

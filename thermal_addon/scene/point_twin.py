@@ -99,4 +99,9 @@ def import_point_twin(folder):
     spacing = float(report.get("points", {}).get("median_spacing", 0.01))
     obj = create_point_twin(report.get("name") or folder.name, cloud.xyz, fields, vmin, vmax, 0.5 * spacing)
     obj["thermal_twin_folder"] = str(folder.resolve())  # Point Profile reads the twin's survey and views
+    if report.get("anomalies"):  # the list and a marker at each centroid, as for a mesh twin
+        from ..anomalies import Anomaly
+        from .anomaly_markers import show_anomalies
+
+        show_anomalies(bpy.context.scene, [Anomaly(**a) for a in report["anomalies"]])
     return obj
