@@ -19,7 +19,8 @@ MODULE = "bl_ext.user_default.thermal_twin"
 # every package the project may import from the venv; the installed extension must bring its own
 HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
           "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
-          "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs", "pyproj"}
+          "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs", "pyproj", "pye57",
+          "pyquaternion"}
 
 
 class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):
@@ -124,7 +125,15 @@ max_incidence_deg = 89
     # the LAZ holds the positions to 10 um: a point on a visibility threshold may flip, the rest agree
     seen["laz_agree"] = float(np.isclose(np.asarray(laz["temperature_c"]), ply["temperature_c"], atol=1e-3,
                                          equal_nan=True).mean())
-    seen["point_libraries"] = [plyfile.__file__, laspy.__file__]
+    import pye57
+
+    e57 = pye57.E57(str(work / "cloud.e57"), mode="w")
+    e57.write_scan_raw({"cartesianX": np.asarray(ply["x"], float), "cartesianY": np.asarray(ply["y"], float),
+                        "cartesianZ": np.asarray(ply["z"], float)})
+    e57.close()
+    (work / "e57.toml").write_text(text.replace("POINTS", str(work / "cloud.e57")))
+    seen["e57_bake"] = cli.main(["bake", str(work / "e57.toml"), "--out", str(work / "e57_twin")])
+    seen["point_libraries"] = [plyfile.__file__, laspy.__file__, pye57.__file__]
     # a fixed georeference through pyproj (CRS names, from the zip's PROJ data)
     (work / "geo.toml").write_text(text.replace('points = "POINTS"\n', "") + '[georeference]\ncrs = "EPSG:32633"\n'
                                    "transform = [[1, 0, 0, 500000], [0, 1, 0, 5400000], [0, 0, 1, 0], [0, 0, 0, 1]]\n")

@@ -65,5 +65,6 @@ def test_build_install_enable_disable_enable(tmp_path):
     # point twins from the zip: PLY out of the COLMAP points, LAZ in and out (lazrs' own wheel)
     assert seen["point_bake"] == 0 and {"temperature_c", "views", "std_c"} <= set(seen["point_fields"])
     assert seen["laz_bake"] == 0 and {"temperature_c", "views", "std_c"} <= set(seen["laz_fields"])
+    assert seen["e57_bake"] == 0
     assert seen["georeference"] == 0 and seen["pyproj_from"].startswith(str(site))
     assert seen["laz_agree"] > 0.98 and all(p.startswith(str(site)) for p in seen["point_libraries"])

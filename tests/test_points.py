@@ -386,3 +386,34 @@ def test_neighbours_are_exact_and_repeat():
     brute = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)[:, 1:13]
     assert np.allclose(dist, brute, rtol=1e-5, atol=1e-6)  # float32 search coordinates
     assert np.array_equal(idx, neighbours(points, 12)[1])
+
+
+@pytest.mark.blender
+def test_an_e57_with_two_posed_scans_is_one_cloud(tmp_path, capsys):
+    """Two scans of one E57, each with its own pose (pye57 writes them, a quaternion and a
+    translation), come back as one cloud in the file's frame with their intensity; a damaged
+    E57 is named."""
+    import pye57
+
+    from thermal_twin.thermal_addon.point_clouds import read_cloud
+
+    rng = np.random.default_rng(2)
+    local = [rng.uniform(-1, 1, (500, 3)), rng.uniform(-1, 1, (300, 3))]
+    angle = np.radians(30.0)
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    shift = np.array([10.0, -4.0, 2.0])
+    e57 = pye57.E57(str(tmp_path / "scans.e57"), mode="w")
+    e57.write_scan_raw({"cartesianX": local[0][:, 0], "cartesianY": local[0][:, 1], "cartesianZ": local[0][:, 2],
+                        "intensity": np.full(500, 0.25)})
+    e57.write_scan_raw({"cartesianX": local[1][:, 0], "cartesianY": local[1][:, 1], "cartesianZ": local[1][:, 2],
+                        "intensity": np.full(300, 0.75)},
+                       rotation=[np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)], translation=shift)
+    e57.close()
+    cloud = read_cloud(tmp_path / "scans.e57")
+    assert len(cloud) == 800 and np.allclose(cloud.xyz[:500], local[0])
+    assert np.allclose(cloud.xyz[500:], local[1] @ rotation.T + shift, atol=1e-9)
+    assert np.array_equal(cloud.attributes["scan"], np.repeat([0, 1], [500, 300]))
+    assert np.allclose(cloud.attributes["intensity"], np.repeat([0.25, 0.75], [500, 300]))
+    (tmp_path / "bad.e57").write_bytes(b"ASTM-E57" + b"\0" * 100)
+    with pytest.raises(Exception, match="not a readable E57"):
+        read_cloud(tmp_path / "bad.e57")

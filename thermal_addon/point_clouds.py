@@ -1,5 +1,6 @@
 """Point-cloud files: PLY (plyfile) and LAS/LAZ (laspy, LAZ through lazrs), read and written with
-every attribute of the input kept, and the thermal scalar fields added.
+every attribute of the input kept, and the thermal scalar fields added; E57 scans (pye57) read,
+every scan moved by its own pose into the file's frame.
 
 A cloud is positions (float64: LAS coordinates are scaled integers around large offsets, which
 float32 would round to centimetres), optional normals, the input's own per-point attributes,
@@ -16,7 +17,8 @@ import numpy as np
 from .errors import InputError
 from .packages import missing_package
 
-CLOUD_SUFFIXES = (".ply", ".las", ".laz")
+CLOUD_SUFFIXES = (".ply", ".las", ".laz", ".e57")
+E57_FIELDS = {"intensity": "intensity", "colorRed": "red", "colorGreen": "green", "colorBlue": "blue"}
 NORMAL_NAMES = (("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"))
 # the scalar fields a point twin adds (CloudCompare shows PLY vertex properties under these names)
 TEMPERATURE_FIELD = "temperature_c"
@@ -58,6 +60,8 @@ def read_cloud(path) -> PointCloud:
         cloud = _read_ply(path)
     elif suffix in (".las", ".laz"):
         cloud = _read_las(path)
+    elif suffix == ".e57":
+        cloud = _read_e57(path)
     else:
         raise InputError(f"unknown point-cloud format {suffix!r} (use {', '.join(CLOUD_SUFFIXES)})", path)
     if not len(cloud.xyz):
@@ -126,6 +130,31 @@ def _read_las(path: Path) -> PointCloud:
     except Exception:  # parse_crs needs pyproj; without it (or with odd VLRs) the CRS stays in the VLRs we copy
         crs = None
     return PointCloud(path, xyz, normals, attributes, crs, las)
+
+
+def _read_e57(path: Path) -> PointCloud:
+    pye57 = _require("pye57", "Reading E57 point clouds", "pye57")
+    try:
+        e57 = pye57.E57(str(path))
+        xyz, attributes = [], {}
+        for k in range(e57.scan_count):
+            present = set(e57.get_header(k).point_fields)
+            if not {"cartesianX", "cartesianY", "cartesianZ"} <= present:
+                raise ValueError(f"scan {k} has no Cartesian coordinates (spherical-only scans are not read)")
+            scan = e57.read_scan(k, ignore_missing_fields=True, intensity="intensity" in present,
+                                 colors="colorRed" in present, transform=True)
+            xyz.append(np.column_stack([scan["cartesianX"], scan["cartesianY"], scan["cartesianZ"]]))
+            for key, name in E57_FIELDS.items():
+                if key in scan:
+                    attributes.setdefault(name, []).append(np.asarray(scan[key]))
+            attributes.setdefault("scan", []).append(np.full(len(xyz[-1]), k, np.int32))
+    except Exception as exc:  # libE57's exceptions carry their own types
+        raise InputError(f"not a readable E57 file ({exc})", path) from None
+    if not xyz:
+        return PointCloud(path, np.zeros((0, 3)))
+    n = sum(len(x) for x in xyz)
+    kept = {name: np.concatenate(parts) for name, parts in attributes.items() if sum(map(len, parts)) == n}
+    return PointCloud(path, np.concatenate(xyz).astype(np.float64), None, kept)
 
 
 def write_ply(path, cloud: PointCloud, fields: dict):

@@ -75,7 +75,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "reconstruction": {
         "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout)", required=True),
         "mesh": Key(str, "The mesh to bake onto (PLY, OBJ, GLB/GLTF, STL; its UVs are kept, else unwrapped)"),
-        "points": Key(str, "A point cloud to bake onto (PLY, LAS, LAZ): with no mesh, or with [bake] target = "
+        "points": Key(str, "A point cloud to bake onto (PLY, LAS, LAZ, E57): with no mesh, or with [bake] target = "
                       "'points'; without it, target = 'points' uses the COLMAP model's sparse points"),
         "rgb_images": Key(str, "Folder of the RGB images (review backgrounds in Blender)"),
     },
