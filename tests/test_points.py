@@ -417,3 +417,38 @@ def test_an_e57_with_two_posed_scans_is_one_cloud(tmp_path, capsys):
     (tmp_path / "bad.e57").write_bytes(b"ASTM-E57" + b"\0" * 100)
     with pytest.raises(Exception, match="not a readable E57"):
         read_cloud(tmp_path / "bad.e57")
+
+
+def _labels_match(facade_cloud, source, **extra):
+    from types import SimpleNamespace
+
+    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.point_components import point_components
+
+    cloud = read_cloud(facade_cloud / "cloud.ply")
+    truth = np.load(facade_cloud / "truth.npz")
+    survey = SimpleNamespace(**{"component_source": source, "component_settings": {}, "component_defaults": {},
+                                "path": facade_cloud / "survey.toml", "mesh": None, "ifc": None, **extra})
+    ids, components = point_components(cloud, survey)
+    names = np.array(["untagged"] + [c.name for c in components])[ids]
+    interior = truth["interior"]
+    return np.mean(names[interior] == truth["component"][interior]), components
+
+
+@pytest.mark.blender
+def test_components_from_the_nearest_mesh_material_or_ifc_element(facade_cloud, tmp_path, blender):
+    """The facade cloud tagged by the facade mesh's materials, and by an IFC of it (one element per
+    group), against the truth component of every interior point."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_components_blender import _facade_ifc
+
+    agree, _ = _labels_match(facade_cloud, "materials", mesh=ROOT / "sample_scenes" / "facade" / "mesh.obj")
+    assert agree > 0.999
+    guids = _facade_ifc(tmp_path / "facade.ifc", blender)
+    agree, components = _labels_match(facade_cloud, "ifc", ifc=tmp_path / "facade.ifc")
+    assert agree > 0.999
+    by_name = {c.name: c for c in components}
+    assert by_name["wall"].ifc_guid == guids["wall"] and by_name["wall"].ifc_class == "IfcWall"
+    assert by_name["wall"].type == "wall"

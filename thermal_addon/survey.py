@@ -133,7 +133,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "cameralight", ENGINES),
     },
     "components": {
-        "source": Key(str, "Where the components come from", "materials", COMPONENT_SOURCES),
+        "source": Key(str, "Where the components come from (point twins: classification, boxes, or the nearest "
+                      "material of [reconstruction] mesh or element of the IFC)", "materials", COMPONENT_SOURCES),
         "ifc": Key(str, "IFC file (source = 'ifc': each face takes the nearest IfcElement)"),
         "boxes": Key(str, "Point twins, source = 'boxes': CSV of name,xmin,ymin,zmin,xmax,ymax,zmax (the first box "
                      "holding a point names its component)"),
