@@ -6,6 +6,7 @@ import bpy
 
 from . import (
     add_projectors,
+    bake_point_twin,
     bake_texture,
     components,
     correspondences,
@@ -24,7 +25,7 @@ from . import (
 )
 
 _modules = (new_survey, import_colmap, import_mesh, import_point_twin, set_active_camera, add_projectors,
-            solo_projector, bake_texture,
+            solo_projector, bake_texture, bake_point_twin,
             probes, tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
             write_report)
 classes = tuple(cls for module in _modules for cls in module.classes)

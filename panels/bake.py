@@ -30,6 +30,7 @@ class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
             layout.prop(settings, "progress", text="Baking (Esc cancels)", slider=True)
         else:
             layout.operator("thermal.bake_texture", icon="RENDER_STILL")
+            layout.operator("thermal.bake_point_twin", icon="POINTCLOUD_DATA")
 
 
 classes = (VIEW3D_PT_thermal_bake,)

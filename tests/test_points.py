@@ -452,3 +452,35 @@ def test_components_from_the_nearest_mesh_material_or_ifc_element(facade_cloud, 
     by_name = {c.name: c for c in components}
     assert by_name["wall"].ifc_guid == guids["wall"] and by_name["wall"].ifc_class == "IfcWall"
     assert by_name["wall"].type == "wall"
+
+
+
+@pytest.mark.blender
+def test_bake_point_twin_in_blender_leaves_the_scene_and_adds_the_twin(blender, tmp_path):
+    """The Bake panel's Bake Point Twin: the tiny survey's COLMAP points, baked into a folder; the
+    user's objects stay, the point twin joins them, and no .blend replaces the open file."""
+    tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
+    survey = tmp_path / "survey.toml"
+    survey.write_text(f"""[reconstruction]
+colmap = "{tiny / 'colmap' / 'sparse' / '0'}"
+[thermal]
+images = "{tiny / 'thermal'}"
+pairing = "colmap"
+format = "exr"
+values = "celsius"
+[bake]
+target = "points"
+max_incidence_deg = 89
+""")
+    blender.ops.mesh.primitive_cube_add()
+    mine = sorted(o.name for o in blender.data.objects)
+    blender.context.scene.thermal.survey_path = str(survey)
+    assert blender.ops.thermal.bake_point_twin(out=str(tmp_path / "twin")) == {"FINISHED"}
+    twins = [o for o in blender.data.objects if o.get("thermal_point_twin")]
+    assert len(twins) == 1 and set(mine) <= {o.name for o in blender.data.objects}
+    report = json.loads((tmp_path / "twin" / "report.json").read_text())
+    assert report["files"]["thermal_twin.blend"].startswith("skipped") and report["coverage"]["fraction_seen"] > 0.8
+    assert not (tmp_path / "twin" / "thermal_twin.blend").exists()
+    blender.context.scene.thermal.survey_path = str(tiny / "survey.toml")  # a mesh survey: said so
+    with pytest.raises(RuntimeError, match="bakes a mesh"):
+        blender.ops.thermal.bake_point_twin(out=str(tmp_path / "twin2"))

@@ -161,7 +161,7 @@ def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_vi
 
 
 def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResult, views, rejected, extra=None,
-                        started=None, also=None) -> dict:
+                        started=None, also=None, write_blend: bool = True) -> dict:
     """points.ply (and points.las/.laz for a LAS/LAZ input), preview.png and report.json, all of one run."""
     mode = survey.bake.fusion
     fused = result.fusion.result(mode, survey.bake.min_views)
@@ -228,9 +228,11 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
             report.update(also(stage))
         if started is not None:
             report["timings"]["wall_s"] = time.perf_counter() - started
-        files["thermal_twin.blend"] = "the point twin as points in false colour (Blender)"
+        files["thermal_twin.blend"] = ("the point twin as points in false colour (Blender)" if write_blend else
+                                       "skipped: baked in Blender, the point twin was added to the open scene")
         outputs.write_json(stage / "report.json", report)
-        _save_blend(stage, report, views)
+        if write_blend:
+            _save_blend(stage, report, views)
     return report
 
 
@@ -264,7 +266,8 @@ def _save_blend(folder: Path, report: dict, views):
 
 
 def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: list, warn, no_cache: bool,
-                   extra: dict | None = None, require_cached: bool = False, cache_only: bool = False) -> dict:
+                   extra: dict | None = None, require_cached: bool = False, cache_only: bool = False,
+                   write_blend: bool = True, progress=None) -> dict:
     """The CLI's point bake (bake_run.run_bake hands over here): views `shard` of the survey's
     views; with cache_only, into DIR/cache only (a shard); with require_cached (fuse), every view
     from the cache. Normals are oriented by all the survey's views, so shards sample as one run."""
@@ -287,8 +290,8 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
             raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
     result = bake_point_survey(survey, cloud, views, cache=cache, orient_views=model_views,
-                               progress=lambda done, total, elapsed: console.progress("bake views", done, total,
-                                                                                      elapsed))
+                               progress=progress or (lambda done, total, elapsed: console.progress(
+                                   "bake views", done, total, elapsed)))
     for record in result.views:
         if record.used_texels == 0:
             warn(f"view {record.name} sees none of the points ({record.seen_texels} reached, {record.rejected})")
@@ -297,4 +300,26 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
         extra["cache"] = cache.summary()
     if cache_only:
         return extra
-    return write_point_outputs(out, survey, cloud, result, views, rejected, extra=extra, started=t0)
+    return write_point_outputs(out, survey, cloud, result, views, rejected, extra=extra, started=t0,
+                               write_blend=write_blend)
+
+
+def bake_point_twin_here(survey_path, out, progress=None):
+    """Blender's Bake Point Twin: the command line's point bake into `out` (its cache, its files but
+    the .blend), then the point twin added to the open scene (nothing else in it changes)."""
+    from ..outputs import check_output_folder
+    from ..scene.point_twin import import_point_twin
+    from ..survey import load_survey
+    from ..views import MISSING_THERMAL, pair_views
+
+    survey = load_survey(survey_path)
+    if not survey.bakes_points:
+        raise InputError("this survey bakes a mesh (Bake Thermal Texture); a point twin needs [reconstruction] "
+                         "points or [bake] target = 'points'", survey.path)
+    out = Path(out)
+    check_output_folder(out)
+    model_views, rejected = pair_views(survey, read_model(survey.colmap))
+    warnings = [f"{r['image']}: {r['reason']} (left out)" for r in rejected if r["kind"] == MISSING_THERMAL]
+    report = run_point_bake(survey, out, model_views, slice(None), rejected, warnings, warnings.append, False,
+                            write_blend=False, progress=progress)
+    return report, import_point_twin(out)
