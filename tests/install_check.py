@@ -98,19 +98,9 @@ def point_twins(cli, tiny: Path, work: Path) -> dict:
     import plyfile
 
     seen = {}
-    text = f"""[reconstruction]
-colmap = "{tiny / 'colmap' / 'sparse' / '0'}"
-points = "POINTS"
-[thermal]
-images = "{tiny / 'thermal'}"
-pairing = "colmap"
-format = "exr"
-values = "celsius"
-[bake]
-target = "points"
-max_incidence_deg = 89
-"""
-    (work / "sparse.toml").write_text(text.replace('points = "POINTS"\n', ""))
+    from point_surveys import tiny_point_survey  # tests/, this script's folder
+
+    (work / "sparse.toml").write_text(tiny_point_survey(tiny))
     seen["point_bake"] = cli.main(["bake", str(work / "sparse.toml"), "--out", str(work / "sparse_twin")])
     ply = plyfile.PlyData.read(str(work / "sparse_twin" / "points.ply"))["vertex"].data
     seen["point_fields"] = sorted(ply.dtype.names)
@@ -118,7 +108,7 @@ max_incidence_deg = 89
     las.header.scales = [1e-5, 1e-5, 1e-5]
     las.x, las.y, las.z = ply["x"], ply["y"], ply["z"]
     las.write(str(work / "cloud.laz"), do_compress=True)
-    (work / "laz.toml").write_text(text.replace("POINTS", str(work / "cloud.laz")))
+    (work / "laz.toml").write_text(tiny_point_survey(tiny, work / "cloud.laz"))
     seen["laz_bake"] = cli.main(["bake", str(work / "laz.toml"), "--out", str(work / "laz_twin")])
     laz = laspy.read(str(work / "laz_twin" / "points.laz"))
     seen["laz_fields"] = sorted(laz.point_format.extra_dimension_names)
@@ -131,11 +121,11 @@ max_incidence_deg = 89
     e57.write_scan_raw({"cartesianX": np.asarray(ply["x"], float), "cartesianY": np.asarray(ply["y"], float),
                         "cartesianZ": np.asarray(ply["z"], float)})
     e57.close()
-    (work / "e57.toml").write_text(text.replace("POINTS", str(work / "cloud.e57")))
+    (work / "e57.toml").write_text(tiny_point_survey(tiny, work / "cloud.e57"))
     seen["e57_bake"] = cli.main(["bake", str(work / "e57.toml"), "--out", str(work / "e57_twin")])
     seen["point_libraries"] = [plyfile.__file__, laspy.__file__, pye57.__file__]
     # a fixed georeference through pyproj (CRS names, from the zip's PROJ data)
-    (work / "geo.toml").write_text(text.replace('points = "POINTS"\n', "") + '[georeference]\ncrs = "EPSG:32633"\n'
+    (work / "geo.toml").write_text(tiny_point_survey(tiny) + '[georeference]\ncrs = "EPSG:32633"\n'
                                    "transform = [[1, 0, 0, 500000], [0, 1, 0, 5400000], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
     seen["georeference"] = cli.main(["georeference", str(work / "geo.toml")])
     import pyproj

@@ -459,19 +459,11 @@ def test_components_from_the_nearest_mesh_material_or_ifc_element(facade_cloud, 
 def test_bake_point_twin_in_blender_leaves_the_scene_and_adds_the_twin(blender, tmp_path):
     """The Bake panel's Bake Point Twin: the tiny survey's COLMAP points, baked into a folder; the
     user's objects stay, the point twin joins them, and no .blend replaces the open file."""
+    from point_surveys import tiny_point_survey
+
     tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
     survey = tmp_path / "survey.toml"
-    survey.write_text(f"""[reconstruction]
-colmap = "{tiny / 'colmap' / 'sparse' / '0'}"
-[thermal]
-images = "{tiny / 'thermal'}"
-pairing = "colmap"
-format = "exr"
-values = "celsius"
-[bake]
-target = "points"
-max_incidence_deg = 89
-""")
+    survey.write_text(tiny_point_survey(tiny))
     blender.ops.mesh.primitive_cube_add()
     mine = sorted(o.name for o in blender.data.objects)
     blender.context.scene.thermal.survey_path = str(survey)
