@@ -83,6 +83,13 @@ def test_facade_held_out_views_err_by_the_sensor_noise(tmp_path):
     assert "Validation: held-out views" in html and html.count("data:image/png;base64,") >= 4
     picture = cv2.imread(str(out / "residual_IMG_0005_T.png"))
     assert picture.shape == (512, 640, 3)
+    # `thermal report` on the folder (new thresholds, say) keeps the held-out views' section
+    from thermal_twin.thermal_addon.app.cli import main
+
+    assert main(["report", str(out)]) == 0
+    assert json.loads((out / "report.json").read_text())["validation"]["pooled"] == v["pooled"]
+    html = (out / "report.html").read_text()
+    assert "Validation: held-out views" in html and html.count("data:image/png;base64,") >= 4
 
 
 @pytest.mark.slow

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 from .. import outputs
 from ..errors import InputError
+from ..validation import residual_file
 
 EXPORT_FORMATS = ("glb", "ifc", "csv")
 
@@ -47,10 +49,24 @@ def run_report(args) -> dict:
 
         apply_survey_settings(scene, load_survey(args.survey))
     out = Path(args.out or args.twin)
+    keep = _validation_of(Path(args.twin))
     with outputs.staged_outputs(out, whole_run=out.resolve() != Path(args.twin).resolve()) as stage:
-        report = write_scene_report(scene, target, stage)
+        for name in keep.get("validation", {}).get("held_out", []):  # its pictures, for report.html
+            picture = Path(args.twin) / residual_file(name)
+            if picture.is_file():
+                shutil.copyfile(picture, stage / picture.name)
+        report = write_scene_report(scene, target, stage, keep)
     report["out"] = str(out)
     return report
+
+
+def _validation_of(twin: Path) -> dict:
+    """The `validation` section of a validate run's report.json, kept by `report` (it cannot redo it)."""
+    try:
+        old = json.loads((twin / "report.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return {"validation": old["validation"]} if isinstance(old, dict) and "validation" in old else {}
 
 
 def run_export(args) -> dict:

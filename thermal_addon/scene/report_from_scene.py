@@ -28,9 +28,10 @@ def _radiometry(settings) -> dict:
             "residuals_c": [p.residual_c for p in settings.probes if np.isfinite(p.raw)], "probe_readings": probes}
 
 
-def write_scene_report(scene, target, out) -> dict:
+def write_scene_report(scene, target, out, keep: dict | None = None) -> dict:
     """report.json, components.csv, report.html, preview.png, temperature.exr, views.exr, twin.glb and
-    an IFC into `out`, from the temperature texture baked (and calibrated) in this scene."""
+    an IFC into `out`, from the temperature texture baked (and calibrated) in this scene; keep: report
+    keys of an earlier run that this one cannot make again (a validate run's `validation`)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError("not a folder", out)
@@ -59,6 +60,7 @@ def write_scene_report(scene, target, out) -> dict:
         "views": {"used": [{"name": o.name} for o in lights], "rejected": []},
         "value_range_2_98": [float(vmin), float(vmax)],
         **survey_date(None),
+        **(keep or {}),
     }
     report["files"] = write_deliverables(out, target, target.data.uv_layers.active.name, report, temp_img, views_img)
     report["timings"] = {"total_s": time.perf_counter() - t0}
