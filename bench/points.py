@@ -11,13 +11,14 @@ survey and views (seconds per view at --resolution, its interior RMSE).
 """
 
 import argparse
-import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+from engines import CELL, run  # noqa: E402  (the engines bench's mesh cell, and its process runner)
 
 POINTS = r"""
 import json, resource, sys, time
@@ -50,37 +51,6 @@ print(json.dumps({{"points": len(cloud), "views": len(views), "timings": result.
                    "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
 """
 
-MESH = r"""
-import json, sys, time
-sys.path.insert(0, {root!r})
-import extension_package  # noqa: F401
-import bpy, numpy as np
-from sample_scenes.facade import generate as facade
-from sample_scenes.reference import texel_truth
-from thermal_twin.thermal_addon.app import bake_run, survey_scene
-from thermal_twin.thermal_addon.survey import load_survey
-
-survey = load_survey({survey!r}).with_bake(resolution={res}, engine="projection")
-bpy.ops.wm.read_homefile(use_empty=True)
-sd = survey_scene.build_scene(survey, slice(0, {views}), progress=None)
-result = bake_run.bake_survey(sd)
-fused = result.fusion.result("median")
-truth = texel_truth(facade, {res})
-err = result.texture(fused.value * facade.SLOPE + facade.INTERCEPT) - truth["truth"]
-count = result.texture(fused.count.astype(np.float32), 0.0)
-ok = np.isfinite(err) & truth["interior"] & (count >= 3)
-print(json.dumps({{"views": len(result.views), "timings": result.timings, "texels": len(result.covered),
-                   "rmse_c": float(np.sqrt(np.mean(err[ok] ** 2)))}}))
-"""
-
-
-def run(code: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    if out.returncode != 0:
-        raise SystemExit(out.stderr[-3000:])
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--spacings", default="0.02,0.01")
@@ -88,9 +58,10 @@ def main():
     parser.add_argument("--resolution", type=int, default=1024)
     args = parser.parse_args()
     survey = str(ROOT / "sample_scenes" / "facade" / "survey.toml")
-    mesh = run(MESH.format(root=str(ROOT), survey=survey, res=args.resolution, views=args.views))
+    mesh = run(CELL.format(root=str(ROOT), survey=survey, res=args.resolution, engine="projection", device="CPU",
+                           views=args.views, plain=False))
     mesh_per_view = mesh["timings"]["total_s"] / mesh["views"]
-    print(f"mesh bake (projection engine, {args.resolution}^2, {mesh['texels']} texels): "
+    print(f"mesh bake (projection engine, {args.resolution}^2): "
           f"{mesh_per_view:.2f} s/view, interior RMSE {mesh['rmse_c']:.4f} C")
     print(f"{'spacing':>8} {'points':>9} {'setup s':>8} {'s/view':>7} {'s/view/Mpt':>10} {'x mesh':>7} "
           f"{'RMSE C':>7} {'peak MB':>8}")

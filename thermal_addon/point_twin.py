@@ -193,14 +193,18 @@ def point_picture(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray,
 
 
 def points_in_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, spacing: np.ndarray,
-                   values: np.ndarray) -> np.ndarray:
-    """(H, W) float64: the mean value of the points the view sees at each pixel (the splat buffer's
-    visibility, at any incidence: no normals needed), NaN where it sees none with a value."""
+                   *values: np.ndarray) -> list[np.ndarray]:
+    """Per array of point values, an (H, W) float64 image: the mean value of the points the view
+    sees at each pixel (the splat buffer's visibility, at any incidence: no normals needed), NaN
+    where it sees none with a value. One splat buffer serves every array."""
     h, w = camera.height, camera.width
     depth, pixel, _, dist = splat_depth(camera, cam_from_world, positions, spacing)
-    seen = seen_in_buffer(depth, pixel, dist, spacing, float(np.mean(camera.focal))) & np.isfinite(values)
-    px = pixel[seen]
-    total = np.bincount(px, np.asarray(values, np.float64)[seen], minlength=h * w)
-    count = np.bincount(px, minlength=h * w)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, total / count, np.nan).reshape(h, w)
+    seen = seen_in_buffer(depth, pixel, dist, spacing, float(np.mean(camera.focal)))
+    images = []
+    for v in values:
+        use = seen & np.isfinite(v)
+        total = np.bincount(pixel[use], np.asarray(v, np.float64)[use], minlength=h * w)
+        count = np.bincount(pixel[use], minlength=h * w)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            images.append(np.where(count > 0, total / count, np.nan).reshape(h, w))
+    return images

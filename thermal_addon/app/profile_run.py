@@ -70,7 +70,7 @@ def closest_on_triangles(vertices: np.ndarray, faces: np.ndarray, p: np.ndarray)
     return out[k], k
 
 
-def _mesh_twin(folder: Path, report: dict, survey):
+def _mesh_twin(folder: Path, report: dict):
     import trimesh
 
     mesh_file = folder / str(report.get("mesh", "mesh.obj"))
@@ -152,7 +152,7 @@ def run_profile(args) -> dict:
     views = pair_views(survey, read_model(survey.colmap))[0]
     points = report.get("target") == "points"
     locate, occluded, depth = (_point_twin(folder, report, args.radius) if points
-                               else _mesh_twin(folder, report, survey))
+                               else _mesh_twin(folder, report))
     point, normal, around = locate(at)
     # the normal's side: the one most views are on (a cloud's estimated normals have no sign)
     sides = [np.sign((v.thermal_from_world.centre - point) @ normal) for v in views]

@@ -171,12 +171,9 @@ def validate_points(args, survey, out: Path) -> dict:
         view = views[k]
         value, predicted = held_out_twin(samples, k, n, mode, min_views, harmonise, seconds)
         own = view_values(survey, view).astype(np.float64)
-
-        def render(point_values, view=view):
-            return points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing, point_values)
-
-        held_out.add(view, k, render(value) - own, render(everyone) + result.views[k].offset - own, predicted,
-                     len(held))
+        twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
+                                         value, everyone)
+        held_out.add(view, k, twin - own, all_views + result.views[k].offset - own, predicted, len(held))
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
     write_validation = held_out.writer(summary)
 

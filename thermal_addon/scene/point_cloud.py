@@ -32,27 +32,33 @@ def point_material(txn):
     return mat
 
 
-def point_node_group(txn):
-    group = bpy.data.node_groups.get(NODE_GROUP)
-    if group is not None:
-        return group
-    group = txn.track(bpy.data.node_groups.new(NODE_GROUP, "GeometryNodeTree"))
-    group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    radius = group.interface.new_socket("Radius", in_out="INPUT", socket_type="NodeSocketFloat")
-    radius.default_value = 0.01
-    radius.min_value = 0.0
-    group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
-    nodes, links = group.nodes, group.links
-    gin = nodes.new("NodeGroupInput")
-    gout = nodes.new("NodeGroupOutput")
-    to_points = nodes.new("GeometryNodeMeshToPoints")
-    set_material = nodes.new("GeometryNodeSetMaterial")
-    set_material.inputs["Material"].default_value = point_material(txn)
-    links.new(gin.outputs["Geometry"], to_points.inputs["Mesh"])
-    links.new(gin.outputs["Radius"], to_points.inputs["Radius"])
-    links.new(to_points.outputs["Points"], set_material.inputs["Geometry"])
-    links.new(set_material.outputs["Geometry"], gout.inputs["Geometry"])
+def points_node_group(name: str, material, txn):
+    """A geometry-nodes group drawing a mesh's vertices as points of a Radius input, in `material`
+    (set on the group's "Set Material" node, also when the group is already there)."""
+    group = bpy.data.node_groups.get(name)
+    if group is None:
+        group = txn.track(bpy.data.node_groups.new(name, "GeometryNodeTree"))
+        group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+        radius = group.interface.new_socket("Radius", in_out="INPUT", socket_type="NodeSocketFloat")
+        radius.default_value = 0.01
+        radius.min_value = 0.0
+        group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+        nodes, links = group.nodes, group.links
+        gin = nodes.new("NodeGroupInput")
+        gout = nodes.new("NodeGroupOutput")
+        to_points = nodes.new("GeometryNodeMeshToPoints")
+        set_material = nodes.new("GeometryNodeSetMaterial")
+        set_material.name = "Set Material"
+        links.new(gin.outputs["Geometry"], to_points.inputs["Mesh"])
+        links.new(gin.outputs["Radius"], to_points.inputs["Radius"])
+        links.new(to_points.outputs["Points"], set_material.inputs["Geometry"])
+        links.new(set_material.outputs["Geometry"], gout.inputs["Geometry"])
+    group.nodes["Set Material"].inputs["Material"].default_value = material
     return group
+
+
+def point_node_group(txn):
+    return points_node_group(NODE_GROUP, point_material(txn), txn)
 
 
 def srgb_to_linear(rgb8: np.ndarray) -> np.ndarray:

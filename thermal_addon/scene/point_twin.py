@@ -8,6 +8,7 @@ import numpy as np
 from .collections import kind_collection
 from .false_colour import false_colour_ramp
 from .materials import emit, node_material
+from .point_cloud import points_node_group
 from .transaction import atomic
 
 POINT_TWIN_MATERIAL = "Thermal Point Twin"
@@ -29,28 +30,6 @@ def point_twin_material(field: str, vmin: float, vmax: float):
     return mat
 
 
-def _points_group(material, txn):
-    group = bpy.data.node_groups.get(POINT_TWIN_GROUP)
-    if group is None:
-        group = txn.track(bpy.data.node_groups.new(POINT_TWIN_GROUP, "GeometryNodeTree"))
-        group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-        radius = group.interface.new_socket("Radius", in_out="INPUT", socket_type="NodeSocketFloat")
-        radius.default_value = 0.01
-        radius.min_value = 0.0
-        group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
-        nodes, links = group.nodes, group.links
-        gin, gout = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
-        to_points = nodes.new("GeometryNodeMeshToPoints")
-        setmat = nodes.new("GeometryNodeSetMaterial")
-        setmat.name = "Set Material"
-        links.new(gin.outputs["Geometry"], to_points.inputs["Mesh"])
-        links.new(gin.outputs["Radius"], to_points.inputs["Radius"])
-        links.new(to_points.outputs["Points"], setmat.inputs["Geometry"])
-        links.new(setmat.outputs["Geometry"], gout.inputs["Geometry"])
-    group.nodes["Set Material"].inputs["Material"].default_value = material
-    return group
-
-
 def create_point_twin(name: str, xyz: np.ndarray, fields: dict, vmin: float, vmax: float, radius: float):
     """The object (all or nothing), in the Point Twins collection, coloured by temperature_c (or
     raw when the twin is uncalibrated)."""
@@ -68,7 +47,7 @@ def create_point_twin(name: str, xyz: np.ndarray, fields: dict, vmin: float, vma
         obj = txn.track(bpy.data.objects.new(name, mesh))
         kind_collection(COLLECTION, txn).objects.link(obj)
         mod = obj.modifiers.new("Points", "NODES")
-        mod.node_group = _points_group(point_twin_material(shown, vmin, vmax), txn)
+        mod.node_group = points_node_group(POINT_TWIN_GROUP, point_twin_material(shown, vmin, vmax), txn)
         mod[mod.node_group.interface.items_tree["Radius"].identifier] = float(radius)
         obj["thermal_point_twin"] = True
         obj["thermal_range"] = (float(vmin), float(vmax))
