@@ -127,6 +127,14 @@ def build_parser() -> argparse.ArgumentParser:
     geo.add_argument("survey", help="survey.toml")
     geo.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    ortho = sub.add_parser("ortho", help="true orthophoto of a georeferenced twin: a temperature GeoTIFF (COG)")
+    ortho.add_argument("twin", help="folder a bake of a survey with [georeference] wrote")
+    ortho.add_argument("--gsd", required=True, type=float, help="ground sample distance, in the CRS's units (metres)")
+    ortho.add_argument("--bounds", metavar="W,S,E,N", help="area in the CRS (default: the whole twin)")
+    ortho.add_argument("--out", required=True, help="the GeoTIFF to write (ortho.png, .pgw, .prj and _legend.png "
+                                                 "beside it)")
+    ortho.add_argument("--json", action="store_true", help="machine-readable summary")
+
     prof = sub.add_parser("profile", help="every view's reading at a 3D point of a baked twin (mesh or points)")
     prof.add_argument("twin", help="folder a bake wrote")
     prof.add_argument("--at", required=True, metavar="X,Y,Z", help="the point, in the twin's frame")
@@ -369,6 +377,18 @@ def _cmd_georeference(args) -> int:
     return EXIT_OK
 
 
+def _cmd_ortho(args) -> int:
+    from .ortho_run import run_ortho
+
+    r = run_ortho(args)
+    w, s, e, n = r["bounds"]
+    _emit(args, r, f"{r['width']} x {r['height']} pixels at {r['gsd']:g} in {r['crs']}, {100 * r['coverage']:.1f} % "
+                   f"with a temperature ({r['value_range'][0]:.2f} to {r['value_range'][1]:.2f} {r['units']})\n"
+                   f"bounds W {w:.2f} S {s:.2f} E {e:.2f} N {n:.2f}\nwrote {r['out']} and "
+                   + ", ".join(r["files"][1:]))
+    return EXIT_OK
+
+
 def _cmd_profile(args) -> int:
     from .profile_run import run_profile
 
@@ -431,6 +451,7 @@ def _emit(args, data: dict, text: str):
 _COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
              "validate": _cmd_validate, "profile": _cmd_profile, "georeference": _cmd_georeference,
+             "ortho": _cmd_ortho,
              "fuse": _cmd_fuse, "report": _cmd_report,
              "export": _cmd_export}
 

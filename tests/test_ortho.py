@@ -1,0 +1,197 @@
+"""thermal ortho: the tiny survey (a 1 m cube on a 4 m ground plate) georeferenced into UTM by a known
+similarity (large coordinates, tilted), baked, and mosaicked straight down. The mosaic is checked
+against the twin's own texels at each pixel's ground point (found with the scene's analytic
+geometry, not the mosaic's ray caster), and the flat ground against an independent projection of
+the thermal images through pycolmap's camera model."""
+
+import contextlib
+import io
+import json
+
+import cv2
+import numpy as np
+import pytest
+import rasterio
+import rasterio.transform
+import trimesh
+from conftest import ROOT
+from test_georeference import TRUTH
+
+from thermal_twin.thermal_addon import outputs  # noqa: F401  (lets OpenCV read EXR)
+from thermal_twin.thermal_addon.app.cli import main
+from thermal_twin.thermal_addon.app.profile_run import closest_on_triangles
+
+TINY = ROOT / "sample_scenes" / "tiny" / "pinhole"
+GSD = 0.02
+CUBE = (np.array([-0.5, -0.5, 0.0]), np.array([0.5, 0.5, 1.0]))  # sample_scenes/tiny/generate.py
+
+
+def _slab(origin, direction, lo, hi):
+    """(t_near, t_far) of a ray against the box, t_near > t_far when it misses (Kay and Kajiya)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - origin) / direction, (hi - origin) / direction
+    return np.max(np.minimum(t1, t2), axis=-1), np.min(np.maximum(t1, t2), axis=-1)
+
+
+def _cli(args):
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(args + ["--json"])
+    return code, (json.loads(buf.getvalue()) if code == 0 else None)
+
+
+@pytest.fixture(scope="module")
+def ortho(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ortho")
+    text = (TINY / "survey.toml").read_text()
+    for key in ("colmap/sparse/0", "mesh.obj", "thermal"):
+        text = text.replace(f'"{key}"', f'"{TINY / key}"')
+    (tmp / "survey.toml").write_text(text + f'\n[georeference]\ncrs = "EPSG:32633"\ntransform = '
+                                            f'{TRUTH.matrix().tolist()}\n')
+    assert main(["bake", str(tmp / "survey.toml"), "--out", str(tmp / "twin"), "--engine", "projection"]) == 0
+    code, summary = _cli(["ortho", str(tmp / "twin"), "--gsd", str(GSD), "--out", str(tmp / "mosaic" / "ortho.tif")])
+    assert code == 0
+    return tmp, summary
+
+
+def _obj(path):
+    """v, vt and f (v/vt) of a triangle OBJ, read line by line: (vertices, faces (n, 3, 2), uv)."""
+    v, vt, f = [], [], []
+    for line in path.read_text().splitlines():
+        kind, *rest = line.split() or [""]
+        if kind == "v":
+            v.append([float(x) for x in rest[:3]])
+        elif kind == "vt":
+            vt.append([float(x) for x in rest[:2]])
+        elif kind == "f":
+            f.append([[int(i) - 1 for i in corner.split("/")[:2]] for corner in rest])
+    return np.array(v), np.array(f), np.array(vt)
+
+
+def _ground_points(ds, rows, cols):
+    """Each pixel centre's first surface straight down, in the reconstruction frame (float64), from
+    the analytic scene: the cube's box, else the ground plate z = 0."""
+    e, n = rasterio.transform.xy(ds.transform, rows, cols, offset="center")
+    world = np.column_stack([e, n, np.full(len(rows), 1000.0)])
+    origin = (world - TRUTH.translation) @ TRUTH.rotation / TRUTH.scale  # R^T (w - t) / s, row-wise
+    down = TRUTH.rotation.T @ [0.0, 0.0, -1.0]
+    near, far = _slab(origin, down, *CUBE)
+    on_cube = (near <= far) & (far > 0)
+    t = np.where(on_cube, near, -origin[:, 2] / down[2])
+    return origin + t[:, None] * down, on_cube
+
+
+@pytest.mark.blender
+def test_the_mosaic_is_the_twin_in_the_crs(ortho):
+    tmp, summary = ortho
+    twin = tmp / "twin"
+    with rasterio.open(tmp / "mosaic" / "ortho.tif") as ds:
+        assert ds.crs.to_epsg() == 32633 and ds.count == 2 and ds.dtypes == ("float32", "float32")
+        assert np.isnan(ds.nodata) and ds.descriptions == ("temperature_C", "views")
+        assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+        assert ds.res == (GSD, GSD) and ds.transform.b == 0 and ds.transform.d == 0  # north up
+        # the default bounds hold the whole twin: every corner of the ground plate
+        corners = TRUTH.apply(np.array([[x, y, 0.0] for x in (-2, 2) for y in (-2, 2)]))
+        b = ds.bounds
+        assert np.all((corners[:, 0] > b.left) & (corners[:, 0] < b.right))
+        assert np.all((corners[:, 1] > b.bottom) & (corners[:, 1] < b.top))
+        temp, views = ds.read(1), ds.read(2)
+    rows, cols = np.nonzero(np.isfinite(temp))
+    assert len(rows) > 0.4 * temp.size  # the plate, rotated 37 degrees, fills half its bounding box
+    pick = np.random.default_rng(3).choice(len(rows), 2000, replace=False)
+    rows, cols = rows[pick], cols[pick]
+    with rasterio.open(tmp / "mosaic" / "ortho.tif") as ds:
+        local, on_cube = _ground_points(ds, rows, cols)
+    # the texel under each point: the UV of the closest point of the twin's mesh (a brute-force
+    # query over all triangles, not a ray)
+    vertices, faces, uv_of = _obj(twin / "mesh.obj")
+    found = [closest_on_triangles(vertices, faces[:, :, 0], p) for p in local]
+    closest, tri = np.array([f[0] for f in found]), np.array([f[1] for f in found])
+    assert np.max(np.linalg.norm(closest - local, axis=1)) < 1e-6
+    # pixels within 2 mm of a cube edge can fall on either side of it: leave them out
+    inside = np.min(np.abs(np.abs(local[:, :2]) - 0.5), axis=1) > 0.002
+    bary = trimesh.triangles.points_to_barycentric(vertices[faces[tri, :, 0]], closest)
+    uv = np.einsum("kj,kjc->kc", bary, uv_of[faces[tri, :, 1]])
+    texture = outputs.read_exr(twin / "temperature.exr")
+    count = outputs.read_exr(twin / "views.exr")
+    h, w = texture.shape
+    r = np.clip(np.floor(uv[:, 1] * h), 0, h - 1).astype(int)
+    c = np.clip(np.floor(uv[:, 0] * w), 0, w - 1).astype(int)
+    assert np.array_equal(temp[rows, cols][inside], texture[r, c][inside])
+    assert np.array_equal(views[rows, cols][inside], count[r, c][inside])
+    assert on_cube[inside].sum() > 100 and (~on_cube[inside]).sum() > 1000  # both surfaces were checked
+    assert summary["crs"] == "EPSG:32633" and summary["local_offset"] == [512000.0, 5401000.0, 0.0]
+    png = cv2.imread(str(tmp / "mosaic" / "ortho.png"), cv2.IMREAD_UNCHANGED)
+    assert png.shape == temp.shape + (4,) and np.array_equal(png[..., 3] > 0, np.isfinite(temp))
+    world_file = [float(v) for v in (tmp / "mosaic" / "ortho.pgw").read_text().split()]
+    assert world_file[0] == pytest.approx(GSD) and world_file[4] == pytest.approx(b.left + GSD / 2)
+
+
+@pytest.mark.blender
+def test_flat_ground_matches_an_independent_projection(ortho):
+    """Ground pixels against the mean of the thermal images at the ground point, projected with
+    pycolmap's cameras, occlusion by the cube from its box: within 0.05 C."""
+    import pycolmap
+
+    tmp, _ = ortho
+    with rasterio.open(tmp / "mosaic" / "ortho.tif") as ds:
+        temp = ds.read(1)
+        rows, cols = np.nonzero(np.isfinite(temp))
+        pick = np.random.default_rng(5).choice(len(rows), 1500, replace=False)
+        rows, cols = rows[pick], cols[pick]
+        local, on_cube = _ground_points(ds, rows, cols)
+    # away from the cube's foot (the bake's texels there straddle two surfaces) and the plate's rim
+    # (a bilinear sample of an image there mixes in the sky behind the rim; a footprint at grazing
+    # incidence is long)
+    keep = ~on_cube & (np.max(np.abs(local[:, :2]), axis=1) < 1.8) & (np.max(np.abs(local[:, :2]), axis=1) > 0.55)
+    rows, cols, local = rows[keep], cols[keep], local[keep]
+    rec = pycolmap.Reconstruction(str(TINY / "colmap" / "sparse" / "0"))
+    total, weight = np.zeros(len(local)), np.zeros(len(local))
+    for image in rec.images.values():
+        pose = image.cam_from_world() if callable(image.cam_from_world) else image.cam_from_world
+        camera = rec.cameras[image.camera_id]
+        cam = local @ pose.rotation.matrix().T + pose.translation
+        xy = np.asarray(camera.img_from_cam(cam))
+        centre = -pose.rotation.matrix().T @ pose.translation
+        # the box grown by two pixels' footprint (2.5 cm at 3.5 m): a bilinear sample next to the
+        # cube's silhouette mixes it in (the bake's edge weights leave those pixels out)
+        near, far = _slab(np.broadcast_to(centre, local.shape), local - centre, CUBE[0] - 0.05, CUBE[1] + 0.05)
+        hidden = (near <= far) & (far > 0) & (near < 1)
+        ok = (cam[:, 2] > 0) & ~hidden & (xy[:, 0] > 2) & (xy[:, 1] > 2) & (xy[:, 0] < camera.width - 2) & (
+            xy[:, 1] < camera.height - 2)
+        img = cv2.imread(str(TINY / "thermal" / (image.name.rsplit(".", 1)[0] + ".exr")), cv2.IMREAD_UNCHANGED)
+        # COLMAP pixel centres are at +0.5: remap's are at integers
+        value = cv2.remap(img, (xy[:, 0] - 0.5).astype(np.float32)[None], (xy[:, 1] - 0.5).astype(np.float32)[None],
+                          cv2.INTER_LINEAR)[0]
+        total += np.where(ok, value, 0.0)
+        weight += ok
+    seen = weight > 0
+    assert seen.mean() > 0.95
+    error = temp[rows, cols][seen] - total[seen] / weight[seen]
+    assert np.max(np.abs(error)) < 0.05, np.max(np.abs(error))  # here: 1099 pixels, max 0.033 C, RMSE 0.007 C
+
+
+@pytest.mark.blender
+def test_bad_ortho_requests_are_named(ortho, tmp_path, capsys):
+    tmp, _ = ortho
+    twin = str(tmp / "twin")
+    assert _cli(["ortho", twin, "--gsd", "0", "--out", str(tmp_path / "o.tif")])[0] == 2
+    assert "--gsd" in capsys.readouterr().err
+    assert _cli(["ortho", twin, "--gsd", "0.1", "--out", str(tmp_path / "o.png")])[0] == 2
+    assert "must end in .tif" in capsys.readouterr().err
+    assert _cli(["ortho", twin, "--gsd", "0.1", "--bounds", "0,0,10,10", "--out", str(tmp_path / "o.tif")])[0] == 2
+    assert "no pixel" in capsys.readouterr().err
+    assert _cli(["ortho", twin, "--gsd", "0.00001", "--out", str(tmp_path / "o.tif")])[0] == 2
+    assert "too large" in capsys.readouterr().err
+    report = json.loads((tmp / "twin" / "report.json").read_text())
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    for f in (tmp / "twin").iterdir():
+        if f.is_file():
+            (plain / f.name).write_bytes(f.read_bytes())
+    del report["georeference"]
+    (plain / "report.json").write_text(json.dumps(report))
+    assert _cli(["ortho", str(plain), "--gsd", "0.1", "--out", str(tmp_path / "o.tif")])[0] == 2
+    err = capsys.readouterr().err
+    assert "not georeferenced" in err and "report.json" in err
+    assert not list(tmp_path.glob("o*"))  # nothing half written

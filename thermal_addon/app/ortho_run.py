@@ -1,0 +1,136 @@
+"""`thermal ortho TWIN --gsd G --out ortho.tif`: the true orthophoto of a georeferenced twin.
+
+Writes, all or nothing: ortho.tif (a Cloud-Optimised GeoTIFF through GDAL's COG driver: band 1
+the fused temperature, float32, NaN as no-data; band 2 the views per pixel; the CRS and the
+geotransform; overviews), ortho.png (false colour in the twin's own range) with its world file
+ortho.pgw and ortho.prj, and ortho_legend.png.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+import numpy as np
+
+from ..colormaps import DEFAULT, false_colour
+from ..edge_weights import SceneRays
+from ..errors import InputError
+from ..georeference import Similarity
+from ..ortho import Ortho, grid_for, mesh_bounds, orthophoto, parse_bounds, read_uv_mesh, world_file
+from ..outputs import add_legend, atomic_path, display_range, read_exr, require_complete, write_png
+from ..packages import missing_package
+from .console import console
+
+TIFF_SUFFIXES = (".tif", ".tiff")
+BLOCK = 512  # COG tile size (GDAL's default)
+
+
+def _read_twin(folder: Path) -> tuple:
+    """report.json, the mesh's vertices, faces and UVs, temperature.exr and views.exr of a mesh twin."""
+    require_complete(folder)
+    report_path = folder / "report.json"
+    if not report_path.is_file():
+        raise InputError("no report.json here: ortho reads a folder that thermal bake wrote", folder)
+    report = json.loads(report_path.read_text())
+    if report.get("target") == "points":
+        raise InputError("this is a point twin: an orthomosaic is made from a mesh twin (bake the survey with a "
+                         "mesh, e.g. the terrain thermal init makes)", folder)
+    if not report.get("georeference"):
+        raise InputError("the twin is not georeferenced: add a [georeference] section to its survey (thermal "
+                         "georeference checks the fit) and bake again", report_path)
+    mesh_file = folder / str(report.get("mesh", "mesh.obj"))
+    for f in (mesh_file, folder / "temperature.exr", folder / "views.exr"):
+        if not f.is_file():
+            raise InputError("a file of the twin is missing (bake into this folder again)", f)
+    vertices, faces, uv = read_uv_mesh(mesh_file)
+    if uv is None or not len(faces):
+        raise InputError("the twin's mesh has no UV map, so its texels cannot be placed", mesh_file)
+    try:
+        temperature, views = read_exr(folder / "temperature.exr"), read_exr(folder / "views.exr")
+    except OSError as exc:
+        raise InputError(f"cannot read the twin's textures ({exc})", folder) from None
+    return report, vertices, faces, uv, temperature, views
+
+
+def _crs(spec: str, where):
+    try:
+        from rasterio.crs import CRS
+    except ImportError:
+        raise InputError(missing_package("Orthomosaics", "rasterio", "rasterio", bundled=True), where) from None
+    try:
+        return CRS.from_user_input(spec)
+    except Exception as exc:  # rasterio's CRSError
+        raise InputError(f"the twin's CRS {spec!r} is not one GDAL knows ({exc})", where) from None
+
+
+def write_cog(path: Path, ortho: Ortho, crs, units: str):
+    """Both bands into a tiled GeoTIFF in memory, then GDAL's COG driver copies it out (the COG
+    driver creates by copy only): tiles, DEFLATE with the floating-point predictor, overviews."""
+    import rasterio
+    import rasterio.shutil
+    from rasterio.io import MemoryFile
+    from rasterio.transform import Affine
+
+    g = ortho.grid
+    profile = {"driver": "GTiff", "width": g.width, "height": g.height, "count": 2, "dtype": "float32",
+               "crs": crs, "transform": Affine.from_gdal(*g.geotransform()), "nodata": float("nan")}
+    with MemoryFile() as memory:
+        with memory.open(**profile) as ds:
+            ds.write(ortho.temperature, 1)
+            ds.write(ortho.views, 2)
+            ds.set_band_description(1, f"temperature_{units}")
+            ds.set_band_description(2, "views")
+            ds.update_tags(1, units=units)
+            ds.update_tags(source="Thermal Twin true orthophoto (texel of the highest surface per pixel)")
+        with memory.open() as src:
+            rasterio.shutil.copy(src, str(path), driver="COG", COMPRESS="DEFLATE", PREDICTOR="3",
+                                 BLOCKSIZE=str(BLOCK), OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER")
+
+
+def run_ortho(args) -> dict:
+    started = time.perf_counter()
+    folder = Path(args.twin)
+    out = Path(args.out)
+    if out.suffix.lower() not in TIFF_SUFFIXES:
+        raise InputError("the orthomosaic is a GeoTIFF: --out must end in .tif", out)
+    if out.is_dir():
+        raise InputError("--out is a folder: give the GeoTIFF's file name", out)
+    report, vertices, faces, uv, temperature, views = _read_twin(folder)
+    geo = report["georeference"]
+    transform = Similarity.from_matrix(geo["matrix"])
+    crs = _crs(geo["crs"], folder / "report.json")
+    bounds = parse_bounds(args.bounds) if args.bounds else mesh_bounds(vertices, transform)
+    grid = grid_for(bounds, args.gsd)
+    rays = SceneRays(vertices, faces)
+    ortho = orthophoto(rays, uv, transform, grid, temperature, views,
+                       progress=lambda done, total: console.progress("ortho rows", done, total,
+                                                                     time.perf_counter() - started))
+    seen = np.isfinite(ortho.temperature)
+    if not seen.any():
+        raise InputError("no pixel of the orthomosaic has a temperature: the bounds miss the twin, or no view saw "
+                         "what lies in them", folder)
+    units = report.get("radiometry", {}).get("unit", "C")
+    vmin, vmax = report.get("value_range_2_98") or display_range(ortho.temperature)
+    picture = false_colour(ortho.temperature, vmin, vmax, DEFAULT)
+    # BGRA: no-data is transparent, so the mosaic lies over a base map in a GIS
+    rgba = np.dstack([np.rint(picture[..., ::-1] * 255), np.where(seen, 255, 0)]).astype(np.uint8)
+    legend = add_legend(np.ones((256, 1, 3)), vmin, vmax, units)[:, 1:]
+    png, pgw, prj = (out.with_suffix(s) for s in (".png", ".pgw", ".prj"))
+    legend_png = out.with_name(out.stem + "_legend.png")
+    with ExitStack() as stack:  # every file into a temporary name; all are renamed only if all were written
+        tmp = {p: stack.enter_context(atomic_path(p)) for p in (out, png, pgw, prj, legend_png)}
+        write_cog(tmp[out], ortho, crs, units)
+        write_png(tmp[png], rgba)
+        tmp[pgw].write_text(world_file(grid))
+        tmp[prj].write_text(crs.to_wkt() + "\n")
+        write_png(tmp[legend_png], legend)
+    w, s, e, n = grid.bounds
+    return {"twin": str(folder), "out": str(out), "crs": crs.to_string(), "gsd": grid.gsd,
+            "width": grid.width, "height": grid.height, "bounds": [w, s, e, n], "units": units,
+            "coverage": float(seen.mean()), "surface_coverage": float(np.isfinite(ortho.surface).mean()),
+            "value_range": [float(np.nanmin(ortho.temperature)), float(np.nanmax(ortho.temperature))],
+            "local_offset": geo.get("local_offset"),
+            "files": [p.name for p in (out, png, pgw, prj, legend_png)], "seconds": time.perf_counter() - started}

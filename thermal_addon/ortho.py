@@ -1,0 +1,163 @@
+"""True orthophotos of a twin: each ground pixel of a north-up grid in the projected CRS takes the
+texel of the highest surface above it (a vertical ray, cast with embree through the mesh in its
+own reconstruction frame), so buildings stand where their footprint is, with no lean.
+
+The grid is GDAL's: pixel (row, col) covers [west + col gsd, west + (col + 1) gsd) in easting and
+(north - (row + 1) gsd, north - row gsd] in northing; its value is the surface at the pixel centre.
+Coordinates stay in float64 until the rays are in the reconstruction frame (metres to kilometres
+there), so a 5e6 m northing loses nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .georeference import Similarity
+
+MAX_PIXELS = 400_000_000  # 20,000 x 20,000: beyond this a --gsd is most likely a typo (cm for m)
+RAY_CHUNK = 1 << 20  # rays per embree call: bounds the memory of a large mosaic
+ABOVE_M = 1.0  # the rays start this far above the highest vertex
+
+
+@dataclass(frozen=True)
+class Grid:
+    west: float
+    north: float
+    gsd: float
+    width: int
+    height: int
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(west, south, east, north)."""
+        return (self.west, self.north - self.height * self.gsd, self.west + self.width * self.gsd, self.north)
+
+    def geotransform(self) -> tuple[float, ...]:
+        """GDAL's six coefficients: x = c0 + col c1 + row c2, y = c3 + col c4 + row c5 (pixel corners)."""
+        return (self.west, self.gsd, 0.0, self.north, 0.0, -self.gsd)
+
+    def centres(self, rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        """Easting and northing of the pixel centres of `rows`, each (n_rows, width)."""
+        r = np.arange(self.height)[rows]
+        e = self.west + (np.arange(self.width) + 0.5) * self.gsd
+        n = self.north - (r + 0.5) * self.gsd
+        return np.broadcast_to(e, (len(r), self.width)), np.broadcast_to(n[:, None], (len(r), self.width))
+
+
+def grid_for(bounds, gsd: float, path=None) -> Grid:
+    """The grid covering bounds (west, south, east, north) at gsd, its corners on whole multiples of
+    gsd (so mosaics of one site at one gsd line up pixel for pixel)."""
+    if not (isinstance(gsd, (int, float)) and math.isfinite(gsd) and gsd > 0):
+        raise InputError(f"--gsd must be a positive ground distance in the CRS's units, got {gsd!r}", path)
+    west, south, east, north = (float(v) for v in bounds)
+    if not all(math.isfinite(v) for v in (west, south, east, north)) or not (east > west and north > south):
+        raise InputError(f"the bounds must be west,south,east,north with east > west and north > south, got "
+                         f"{west},{south},{east},{north}", path)
+    w0, n0 = math.floor(west / gsd) * gsd, math.ceil(north / gsd) * gsd
+    width, height = math.ceil((east - w0) / gsd - 1e-9), math.ceil((n0 - south) / gsd - 1e-9)
+    if width * height > MAX_PIXELS:
+        raise InputError(f"an orthomosaic of {width} x {height} pixels at gsd {gsd} is too large (at most "
+                         f"{MAX_PIXELS:,} pixels): give a larger --gsd or smaller --bounds", path)
+    return Grid(w0, n0, float(gsd), int(width), int(height))
+
+
+def parse_bounds(text: str) -> tuple[float, float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise InputError(f"--bounds takes west,south,east,north (four numbers in the CRS), got {text!r}")
+    return values
+
+
+def read_uv_mesh(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(vertices, faces, uv per vertex or None) of a mesh file, its parts concatenated as they are.
+    Not trimesh's force="mesh": that merges the parts' materials into one new atlas and moves the
+    UVs into it, and the twin's textures are laid out on the file's own UVs."""
+    import trimesh
+
+    scene = trimesh.load(str(path), force="scene", process=False)
+    vertices, faces, uvs = [], [], []
+    offset = 0
+    for part in scene.dump(concatenate=False):
+        if not isinstance(part, trimesh.Trimesh) or not len(part.faces):
+            continue
+        uv = getattr(part.visual, "uv", None)
+        vertices.append(np.asarray(part.vertices, np.float64))
+        faces.append(np.asarray(part.faces, np.int64) + offset)
+        uvs.append(None if uv is None or len(uv) != len(part.vertices) else np.asarray(uv, np.float64))
+        offset += len(part.vertices)
+    if not vertices:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), None
+    uv = None if any(u is None for u in uvs) else np.concatenate(uvs)
+    return np.concatenate(vertices), np.concatenate(faces), uv
+
+
+def mesh_bounds(vertices: np.ndarray, transform: Similarity) -> tuple[float, float, float, float]:
+    world = transform.apply(vertices)
+    return (float(world[:, 0].min()), float(world[:, 1].min()), float(world[:, 0].max()), float(world[:, 1].max()))
+
+
+@dataclass
+class Ortho:
+    grid: Grid
+    temperature: np.ndarray  # (height, width) float32, NaN: no surface, or a texel no view saw
+    views: np.ndarray  # (height, width) float32 views per pixel, 0 where no data
+    surface: np.ndarray  # (height, width) float64 height of the surface hit (CRS units), NaN where none
+
+
+def texel_of(uv: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) in Blender row order (row 0 at v = 0) of the texel whose square holds each uv."""
+    h, w = size
+    col = np.clip(np.floor(uv[:, 0] * w), 0, w - 1).astype(np.int64)
+    row = np.clip(np.floor(uv[:, 1] * h), 0, h - 1).astype(np.int64)
+    return row, col
+
+
+def orthophoto(rays, uv_per_vertex: np.ndarray, transform: Similarity, grid: Grid,
+               temperature: np.ndarray, views: np.ndarray, progress=None) -> Ortho:
+    """Sample the twin's textures (Blender row order) straight down over the grid.
+
+    rays: an edge_weights.SceneRays of the mesh (reconstruction frame); uv_per_vertex (n, 2) for
+    its vertices;
+    transform: reconstruction -> CRS. The texel is the one the hit's UV falls in (no filtering:
+    the mosaic holds the twin's own values, a texel of the twin larger than the gsd shows as a
+    block, and texels no view saw stay no-data rather than being blended into their neighbours)."""
+    inverse_r = transform.rotation.T
+    down_local = inverse_r @ np.array([0.0, 0.0, -1.0])
+    top = float(np.max(transform.apply(rays.mesh.vertices)[:, 2])) + ABOVE_M
+    out_t = np.full((grid.height, grid.width), np.nan, np.float32)
+    out_v = np.zeros((grid.height, grid.width), np.float32)
+    out_z = np.full((grid.height, grid.width), np.nan, np.float64)
+    rows_per_chunk = max(1, RAY_CHUNK // grid.width)
+    for start in range(0, grid.height, rows_per_chunk):
+        rows = slice(start, min(start + rows_per_chunk, grid.height))
+        e, n = grid.centres(rows)
+        world = np.stack([e.ravel(), n.ravel(), np.full(e.size, top)], axis=1)
+        # local = R^T (world - t) / s, the centre subtracted in float64 before anything is rounded
+        origins = (world - transform.translation) @ inverse_r.T / transform.scale
+        hit, tri, bary = rays.first_hits(origins, np.broadcast_to(down_local, origins.shape).copy())
+        corners = rays.mesh.faces[tri]
+        r, c = texel_of(np.einsum("kj,kjc->kc", bary, uv_per_vertex[corners]), temperature.shape)
+        value = temperature[r, c]
+        t_rows = np.full(e.size, np.nan, np.float32)
+        v_rows = np.zeros(e.size, np.float32)
+        z_rows = np.full(e.size, np.nan)
+        t_rows[hit] = value
+        v_rows[hit] = np.where(np.isfinite(value), views[r, c], 0.0)
+        z_rows[hit] = transform.apply(np.einsum("kj,kjc->kc", bary, rays.mesh.vertices[corners]))[:, 2]
+        out_t[rows], out_v[rows], out_z[rows] = (a.reshape(-1, grid.width) for a in (t_rows, v_rows, z_rows))
+        if progress is not None:
+            progress(rows.stop, grid.height)
+    return Ortho(grid, out_t, out_v, out_z)
+
+
+def world_file(grid: Grid) -> str:
+    """An ESRI world file (.pgw): pixel size, rotations, the centre of the top-left pixel."""
+    g = grid.gsd
+    return "\n".join(f"{v:.10f}" for v in (g, 0.0, 0.0, -g, grid.west + g / 2, grid.north - g / 2)) + "\n"
