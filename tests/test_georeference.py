@@ -128,9 +128,13 @@ def test_umeyama_is_exact_and_bad_inputs_are_named(tmp_path, capsys):
 
 
 @pytest.mark.blender
-def test_a_bake_reports_its_georeference(tmp_path):
-    """The twin of a georeferenced survey says its CRS and the map into it (the files stay in the
-    reconstruction frame)."""
+def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
+    """The tiny survey moved by TRUTH (coordinates of 5e6 m): report.json says the CRS and the map;
+    the GLB, the IFC and the saved .blend hold the twin in the CRS less the local offset (stated in
+    each), and nothing in the .blend is more than 1 mm from the float64 truth."""
+    import bpy
+    import ifcopenshell
+
     tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
     text = (tiny / "survey.toml").read_text()
     for key in ("colmap/sparse/0", "mesh.obj", "thermal"):
@@ -142,4 +146,107 @@ def test_a_bake_reports_its_georeference(tmp_path):
                  "--engine", "projection"]) == 0
     geo = json.loads((out / "report.json").read_text())["georeference"]
     assert geo["crs"] == "EPSG:25832" and np.allclose(geo["matrix"], fixed)
-    assert np.all(np.array(geo["local_offset"]) % 1000 == 0)
+    offset = np.array(geo["local_offset"])
+    assert np.all(offset % 1000 == 0) and list(offset) == [512000.0, 5401000.0, 0.0]
+    # the cube's top corner (reconstruction frame) and where it is on Earth
+    local = np.array([[0.5, 0.5, 1.0], [-2.0, -2.0, 0.0]])
+    truth = TRUTH.apply(local)
+    # the .blend: placed, every vertex of the twin within 1 mm of the float64 truth
+    bpy.ops.wm.open_mainfile(filepath=str(out / "thermal_twin.blend"))
+    scene = bpy.context.scene
+    assert scene.thermal.georeference_crs == "EPSG:25832" and list(scene.thermal.georeference_offset) == list(offset)
+    twin = next(o for o in scene.objects if o.type == "MESH" and o.data.uv_layers and o.parent is not None)
+    assert twin.parent.name.startswith("Georeference")
+    world = np.array(twin.matrix_world)
+    co = np.array([v.co for v in twin.data.vertices], np.float64)
+    blender_world = co @ world[:3, :3].T + world[:3, 3]  # float32 matrices, as Blender holds them
+    recon = co @ np.array(twin.matrix_basis)[:3, :3].T + np.array(twin.matrix_basis)[:3, 3]
+    assert np.max(np.abs(blender_world + offset - TRUTH.apply(recon))) < 1e-3
+    assert np.max(np.abs(blender_world)) < 2000  # what float32 holds to a tenth of a millimetre
+    # back to the reconstruction frame: every object exactly where it was
+    from thermal_twin.thermal_addon.scene import georeference as scene_geo
+
+    before = {o.name: np.array(o.matrix_basis) for o in scene_geo.root(scene).children}
+    clip = {o.name: o.data.clip_end / o.data[scene_geo.CLIP_KEY] for o in scene.objects if o.type == "CAMERA"}
+    scene_geo.back_to_reconstruction(scene)
+    assert not scene_geo.placed(scene)
+    assert len(before) > 3 and all(np.array_equal(np.array(scene.objects[n].matrix_world), m)
+                                   for n, m in before.items())
+    assert clip and all(scene.objects[n].data.clip_end == pytest.approx(c) for n, c in clip.items())
+    # the GLB: the node's extras name the CRS and offset; glTF is Y up (x = E, y = H, z = -N)
+    import struct
+
+    import trimesh
+
+    data = (out / "twin.glb").read_bytes()
+    (node,) = json.loads(data[20:20 + struct.unpack("<I", data[12:16])[0]])["nodes"]  # the GLB's JSON chunk
+    assert node["extras"] == {"thermal_crs": "EPSG:25832", "thermal_local_offset": list(offset)}
+    glb = trimesh.load(str(out / "twin.glb"), process=False)
+    vertices = glb.dump(concatenate=True).vertices
+    enu = np.column_stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]]) + offset
+    for p in truth:
+        assert np.min(np.linalg.norm(enu - p, axis=1)) < 1e-3
+    # the IFC: geometry less the offset, and the map conversion that adds it back
+    model = ifcopenshell.open(str(out / "inspection.ifc"))
+    conversion = model.by_type("IfcMapConversion")[0]
+    assert (conversion.Eastings, conversion.Northings, conversion.OrthogonalHeight) == tuple(offset)
+    assert conversion.TargetCRS.Name == "EPSG:25832"
+
+
+def test_a_gps_lag_along_the_flight_is_estimated():
+    """A lawnmower flight whose GPS fixes lie 2.5 m ahead of the shutter (latency at a steady
+    speed), with 0.3 m of noise: the along-track offset is found, and the similarity with it."""
+    from thermal_twin.thermal_addon.georeference import fit_along_track, flight_directions
+
+    rng = np.random.default_rng(4)
+    # four legs of 12 shots, 90 m long and 20 m apart in the CRS (the fit's precision is the GPS
+    # noise over the flight's size)
+    legs = [np.column_stack([np.arange(12) * 6.0 * (1 if k % 2 == 0 else -1) + (0 if k % 2 == 0 else 66.0),
+                             np.full(12, 15.0 * k), np.full(12, 80.0)]) for k in range(4)]
+    local = np.vstack(legs)  # reconstruction frame, capture order
+    world_true = TRUTH.apply(local)
+    # the drone flies each leg straight (+E, -E, ... turned into the CRS), the leg ends included
+    legs_dir = np.repeat([[1.0, 0, 0], [-1.0, 0, 0]] * 2, 12, axis=0) @ TRUTH.rotation.T * [1, 1, 0]
+    ahead = legs_dir / np.linalg.norm(legs_dir, axis=1, keepdims=True)
+    gps = world_true + 2.5 * ahead + rng.normal(0, 0.3, world_true.shape)
+    names = [f"img_{k:03d}" for k in range(len(local))]
+    pairs = [(n, c, g, "control") for n, c, g in zip(names, local, gps)]
+    result = fit_along_track(lambda p: fit(p, ["gps"]), pairs, names)
+    s = result.summary()
+    assert s["gps_along_track"]["offset_m"] == pytest.approx(2.5, abs=0.15)
+    assert s["rms_m"] < 0.6 < s["gps_along_track"]["rms_without_m"]
+    # the precision a fit of 48 fixes of 0.3 m noise over a 90 m x 45 m flight can have
+    # (0.3 / sqrt(48) / ~35 m: ~0.05 deg and ~0.1 % of scale, one sigma)
+    assert result.transform.angle_to(TRUTH) < 0.15
+    assert result.transform.scale == pytest.approx(TRUTH.scale, rel=3.5e-3)
+    # the cameras where they were: within 0.25 m (here 0.19 m); without the term, a metre off (here 1.02 m)
+    assert np.linalg.norm(result.transform.apply(local) - world_true, axis=1).max() < 0.25
+    # the cameras either side of a turn take their own leg's direction
+    assert np.allclose(flight_directions(TRUTH.apply(local)), ahead, atol=1e-9)
+    plain = fit(pairs, ["gps"])
+    assert np.linalg.norm(plain.transform.apply(local) - world_true, axis=1).max() > 0.5
+
+
+@pytest.mark.blender
+def test_a_georeferenced_point_twin_writes_las_in_the_crs(blender, tmp_path):
+    """The tiny survey's COLMAP points as a point twin, georeferenced by TRUTH: points.laz holds
+    every point at its float64 CRS position (LAS keeps 1 mm) with the CRS in its header."""
+    import laspy
+    from point_surveys import tiny_point_survey
+
+    from thermal_twin.thermal_addon.point_clouds import read_cloud
+
+    tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
+    survey = tmp_path / "survey.toml"
+    survey.write_text(tiny_point_survey(tiny) + f'[georeference]\ncrs = "EPSG:32633"\ntransform = '
+                                                f'{TRUTH.matrix().tolist()}\n')
+    out = tmp_path / "points"
+    assert main(["bake", str(survey), "--out", str(out)]) == 0
+    local = read_cloud(out / "points.ply")  # the reconstruction frame
+    las = laspy.read(str(out / "points.laz"))
+    assert las.header.parse_crs().to_epsg() == 32633
+    xyz = np.column_stack([las.x, las.y, las.z])
+    assert np.max(np.abs(xyz - TRUTH.apply(local.xyz))) < 0.001
+    assert np.allclose(np.asarray(las["temperature_c"]), local.attributes["temperature_c"], equal_nan=True)
+    report = json.loads((out / "report.json").read_text())
+    assert "points.laz" in report["files"] and "EPSG:32633" in report["files"]["points.laz"]

@@ -195,3 +195,68 @@ def test_bad_ortho_requests_are_named(ortho, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not georeferenced" in err and "report.json" in err
     assert not list(tmp_path.glob("o*"))  # nothing half written
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_the_real_dji_flight_from_gps_alone(tmp_path):
+    """The real M2EA survey georeferenced from its images' GPS (no GCP): the camera centres fit
+    within the drone's GPS accuracy, and the mosaic is in the right UTM zone and holds every
+    view's ground footprint."""
+    import pycolmap
+    from conftest import dataset
+
+    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    terrain_from_model(sparse, tmp_path / "terrain.obj")
+    survey = tmp_path / "survey.toml"
+    survey.write_text(f"""name = "real flight"
+[reconstruction]
+colmap = "{sparse}"
+mesh = "terrain.obj"
+[thermal]
+images = "{dataset("dji_m2ea_nadir", "images")}"
+pairing = "colmap"
+format = "dji_rjpeg"
+values = "celsius"
+[bake]
+resolution = 256
+fusion = "median"
+max_incidence_deg = 70
+edge_margin_px = 2
+[georeference]
+crs = "auto-utm"
+gps = "exif"
+""")
+    code, geo = _cli(["georeference", str(survey)])
+    assert code == 0 and geo["crs"] == "EPSG:32649"  # 113.33 deg E, 23.06 deg N: UTM zone 49 north
+    # horizontal GNSS accuracy of the Mavic 2 Enterprise Advanced: +-1.5 m (here 0.77 m RMS, 3D)
+    assert geo["rms_m"] < 1.5 and len(geo["residuals"]) == 33 and geo["warnings"] == []
+    lag = geo["gps_along_track"]  # without it: 2.79 m RMS, +-3 m alternating with the legs
+    assert lag["rms_without_m"] > 2 * geo["rms_m"] and 1.0 < lag["offset_m"] < 5.0
+    assert main(["bake", str(survey), "--out", str(tmp_path / "twin"), "--engine", "projection"]) == 0
+    code, summary = _cli(["ortho", str(tmp_path / "twin"), "--gsd", "0.5", "--out", str(tmp_path / "ortho.tif")])
+    assert code == 0 and summary["coverage"] > 0.3
+    with rasterio.open(tmp_path / "ortho.tif") as ds:
+        assert ds.crs.to_epsg() == 32649
+        b, temp = ds.bounds, ds.read(1)
+    assert 0.0 < np.nanmedian(temp) < 30.0  # a January afternoon in Guangzhou, degrees C
+    # every view's footprint: its image corners through pycolmap's camera onto the ground plane
+    # (the terrain's median height in the CRS)
+    from thermal_twin.thermal_addon.georeference import Similarity
+
+    transform = Similarity.from_matrix(geo["matrix"])
+    vertices = _obj(tmp_path / "twin" / "mesh.obj")[0]
+    ground = np.median(transform.apply(vertices)[:, 2])
+    rec = pycolmap.Reconstruction(str(sparse))
+    for image in rec.images.values():
+        pose = image.cam_from_world()
+        camera = rec.cameras[image.camera_id]
+        corners = np.array([[0, 0], [camera.width, 0], [camera.width, camera.height], [0, camera.height]], float)
+        rays = np.column_stack([camera.cam_from_img(corners), np.ones(4)]) @ pose.rotation.matrix()
+        origin = transform.apply((-pose.rotation.matrix().T @ pose.translation)[None])[0]
+        rays = rays @ transform.rotation.T
+        feet = origin[:2] + ((ground - origin[2]) / rays[:, 2])[:, None] * rays[:, :2]
+        assert np.all((feet[:, 0] >= b.left) & (feet[:, 0] <= b.right)), image.name
+        assert np.all((feet[:, 1] >= b.bottom) & (feet[:, 1] <= b.top)), image.name

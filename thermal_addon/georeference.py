@@ -176,6 +176,8 @@ class GeoFit:
     outliers: list  # names left out of the fit as outliers, with their residual
     offset: np.ndarray  # the local offset (whole km) of the projected coordinates
     sources: list  # what went into the fit: "gcps", "gps"
+    warnings: list = field(default_factory=list)  # e.g. images without GPS, named
+    along_track: dict | None = None  # the GPS along-track offset, when estimated
 
     def summary(self) -> dict:
         def rows(d):
@@ -189,7 +191,8 @@ class GeoFit:
         return {"scale": t.scale, "rotation": t.rotation.tolist(), "translation": t.translation.tolist(),
                 "matrix": t.matrix().tolist(), "rms_m": rms(self.residuals), "check_rms_m": rms(self.check_errors),
                 "residuals": rows(self.residuals), "check_errors": rows(self.check_errors),
-                "outliers": self.outliers, "local_offset": self.offset.tolist(), "sources": self.sources}
+                "outliers": self.outliers, "local_offset": self.offset.tolist(), "sources": self.sources,
+                "warnings": self.warnings, **({"gps_along_track": self.along_track} if self.along_track else {})}
 
 
 def _rotation_vector(v: np.ndarray) -> np.ndarray:
@@ -306,3 +309,63 @@ def resolve_crs(spec: str, lonlat=None, path=None):
         return CRS.from_user_input(spec)
     except Exception as exc:  # pyproj's CRSError and friends
         raise InputError(f"[georeference] crs {spec!r} is not a CRS pyproj knows ({exc})", path) from None
+
+
+ALONG_TRACK_MIN_CAMERAS = 8  # fewer GPS cameras leave one more parameter poorly determined
+ALONG_TRACK_ITERATIONS = 100
+TURN_DEG = 45.0  # a camera between two legs: its direction of travel is unknown
+
+
+def flight_directions(positions: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Horizontal unit direction of travel at each of a flight's camera positions (capture order),
+    from the neighbours on either side, one side at the ends. At a turn (the two sides more than
+    TURN_DEG apart) each of the two cameras about it takes its own leg's direction; where that is
+    ambiguous the direction is zero (unknown). No times: the EXIF capture times of many
+    drones are whole seconds, too coarse for a speed, and a steady speed needs none."""
+    p = np.asarray(positions, np.float64)
+    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+    seg = np.diff(p, axis=0)
+    seg = seg - np.outer(seg @ up, up)
+    seg = seg / np.maximum(np.linalg.norm(seg, axis=1, keepdims=True), 1e-12)
+    behind = np.vstack([seg[:1], seg])
+    ahead = np.vstack([seg, seg[-1:]])
+    d = behind + ahead
+    straight = np.einsum("ij,ij->i", behind, ahead) > math.cos(math.radians(TURN_DEG))
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    out = np.where(straight[:, None] & (norm > 1e-9), d / np.maximum(norm, 1e-12), 0.0)
+    # the two cameras either side of a turn: the segment between them is the transit to the next
+    # leg, each one's other side is its own leg (a lone camera at a corner stays unknown)
+    n = len(p)
+    for i in np.flatnonzero(~straight):
+        before_ok = i > 0 and straight[i - 1]
+        after_ok = i < n - 1 and straight[i + 1]
+        if before_ok != after_ok:
+            out[i] = behind[i] if before_ok else ahead[i]
+    return out
+
+
+def fit_along_track(fit_pairs, pairs: list, flight: list) -> GeoFit:
+    """The fit with one more parameter: a distance d such that each GPS position lies d metres
+    ahead (along its flight direction) of where the camera was: what a latency between the shutter
+    and the GPS fix does at a steady speed, and what an antenna's lever arm along the body does on
+    straight legs (both flip sign with the leg, which no similarity can absorb).
+
+    fit_pairs(pairs) -> GeoFit; flight: the GPS cameras' names in capture order. The directions
+    come from the reconstruction's camera centres turned by the current fit (far less noisy than
+    the GPS track, whose noise would shrink d). Alternates the similarity and the linear
+    least-squares d until d settles."""
+    local = {n: c for n, c, _, _ in pairs}
+    d, directions, first = 0.0, {}, None
+    for _ in range(ALONG_TRACK_ITERATIONS):
+        result = fit_pairs([(n, c, w - d * directions[n] if n in directions else w, role) for n, c, w, role in pairs])
+        first = first or result
+        turned = np.array([local[n] for n in flight]) @ result.transform.rotation.T
+        directions = dict(zip(flight, flight_directions(turned)))
+        used = [n for n in flight if n in result.residuals and np.any(directions[n])]
+        # the residuals of this fit are against the positions shifted by the d it was made with
+        step = -float(np.sum([directions[n] @ result.residuals[n] for n in used])) / max(len(used), 1)
+        d += step
+        if abs(step) < 1e-4:
+            break
+    result.along_track = {"offset_m": d, "rms_without_m": first.summary()["rms_m"], "cameras": len(used)}
+    return result

@@ -100,8 +100,13 @@ def write_with_psets(source, dst, psets_by_guid: dict):
     _write(model, dst)
 
 
-def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: dict, name: str = "Thermal Twin"):
-    """IFC4 with one IfcBuildingElementProxy per component (geometry_by_name: (vertices, triangles))."""
+def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: dict, name: str = "Thermal Twin",
+                  georeference: dict | None = None):
+    """IFC4 with one IfcBuildingElementProxy per component (geometry_by_name: (vertices, triangles)).
+
+    georeference: {"crs": "EPSG:n" or a name, "crs_name", "local_offset": (E, N, H)} when the
+    geometry is in the CRS less that offset: an IfcProjectedCRS and an IfcMapConversion that adds
+    it back (no rotation, scale 1: the similarity is already in the vertices)."""
     require_ifcopenshell()
     import ifcopenshell.api
 
@@ -128,6 +133,13 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
         run("spatial.assign_container", model, products=[proxy], relating_structure=building)
         if comp.name in psets_by_name:
             _set_pset(ifcopenshell.api, model, proxy, psets_by_name[comp.name])
+    if georeference is not None:
+        e, n, h = (float(v) for v in georeference["local_offset"])
+        run("georeference.add_georeferencing", model, name=georeference["crs"])
+        run("georeference.edit_georeferencing", model,
+            projected_crs={"Name": georeference["crs"], "Description": georeference.get("crs_name", "")},
+            coordinate_operation={"Eastings": e, "Northings": n, "OrthogonalHeight": h, "XAxisAbscissa": 1.0,
+                                  "XAxisOrdinate": 0.0, "Scale": 1.0})
     _write(model, dst)
 
 

@@ -103,6 +103,30 @@ def mesh_bounds(vertices: np.ndarray, transform: Similarity) -> tuple[float, flo
     return (float(world[:, 0].min()), float(world[:, 1].min()), float(world[:, 0].max()), float(world[:, 1].max()))
 
 
+DOWN_MIN = math.sin(math.radians(10.0))  # a corner ray this close to the horizon has no footprint
+
+
+def footprint_corners(views, transform: Similarity, ground_height: float) -> np.ndarray:
+    """Where the image corners of each view meet the horizontal plane at ground_height (CRS), (k, 2):
+    the views' ground footprints (for a nadir or oblique flight; rays at or above the horizon
+    have none)."""
+    out = []
+    for camera, thermal_from_world in views:
+        xy = np.array([[0, 0], [camera.width, 0], [camera.width, camera.height], [0, camera.height]], np.float64)
+        world_from_cam = thermal_from_world.inverse()
+        d = camera.ray_from_img(xy) @ world_from_cam.rotation.T @ transform.rotation.T
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        origin = transform.apply(world_from_cam.translation[None])[0]
+        down = np.isfinite(d).all(axis=1) & (d[:, 2] < -DOWN_MIN) & (origin[2] > ground_height)
+        t = (ground_height - origin[2]) / d[down, 2]
+        out.append(origin[:2] + t[:, None] * d[down, :2])
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+def union_bounds(a, b) -> tuple[float, float, float, float]:
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
 @dataclass
 class Ortho:
     grid: Grid

@@ -189,20 +189,31 @@ def _ply_dtype(dtype: np.dtype) -> str:
     raise ValueError(f"no PLY type for {dtype}")
 
 
-def write_las(path, cloud: PointCloud, fields: dict):
+def write_las(path, cloud: PointCloud, fields: dict, georeference=None):
     """LAS/LAZ (by the suffix): the input LAS (its points, header, VLRs and CRS) with `fields` as
     extra-bytes dimensions (float32 or int32), or a new LAS 1.4 (point format 6, 1 mm scale) offset
-    to the cloud's corner."""
+    to the cloud's corner.
+
+    georeference: (transform, crs) with transform a georeference.Similarity into the pyproj crs:
+    a new LAS in the CRS (full coordinates: LAS keeps them as 1 mm integers about a whole-metre
+    offset), its CRS in the WKT VLR, with the input's classification, intensity and colours."""
     laspy = _require("laspy", "Writing LAS/LAZ point clouds", "laspy")
     from .outputs import atomic_path
 
-    las = cloud.source if isinstance(cloud.source, laspy.LasData) else None
+    las = cloud.source if isinstance(cloud.source, laspy.LasData) and georeference is None else None
     if las is None:
-        header = laspy.LasHeader(point_format=6, version="1.4")
-        header.offsets = np.floor(cloud.xyz.min(axis=0))
+        xyz = cloud.xyz if georeference is None else georeference[0].apply(cloud.xyz)
+        header = laspy.LasHeader(point_format=7 if {"red", "green", "blue"} <= set(cloud.attributes) else 6,
+                                 version="1.4")
+        header.offsets = np.floor(xyz.min(axis=0))
         header.scales = np.array([0.001, 0.001, 0.001])
+        if georeference is not None:
+            header.add_crs(georeference[1])
         las = laspy.LasData(header)
-        las.x, las.y, las.z = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
+        las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+        for name in ("classification", "intensity", "red", "green", "blue"):
+            if name in cloud.attributes and name in las.point_format.dimension_names:
+                las[name] = np.asarray(cloud.attributes[name]).astype(las[name].dtype)
     existing = set(las.point_format.dimension_names)
     las.add_extra_dims([laspy.ExtraBytesParams(name=name, type=np.asarray(values).dtype.str.lstrip("<|"))
                         for name, values in fields.items() if name not in existing])

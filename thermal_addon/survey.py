@@ -152,6 +152,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "frame) or image,px,py (one row per image); optional role = control | check"),
         "gps": Key(str, "'exif': the cameras' GPS positions join the fit (each image's EXIF/XMP)", "none",
                    ("none", "exif")),
+        "gps_along_track": Key(str, "'estimate': with gps = 'exif', also fit one offset of the GPS along the flight "
+                               "direction (trigger latency at a steady speed, or the antenna's lever arm); 'none': "
+                               "take the positions as they are", "estimate", ("estimate", "none")),
         "transform": Key(list, "A fixed 4x4 similarity (rows) from the reconstruction frame to the CRS, instead of "
                          "a fit"),
     },
@@ -456,7 +459,11 @@ def _georeference(table, root: Path, path: Path) -> dict | None:
     if "crs" not in table:
         raise InputError("[georeference] crs is required (e.g. 'EPSG:32633' or 'auto-utm')", path)
     out = {"crs": table["crs"], "gps": table.get("gps", "none"), "transform": table.get("transform"),
-           "gcps": _path(root, table.get("gcps"), "[georeference] gcps")}
+           "gcps": _path(root, table.get("gcps"), "[georeference] gcps"),
+           "gps_along_track": table.get("gps_along_track", "estimate")}
+    if out["gps_along_track"] not in ("estimate", "none"):
+        raise InputError(f"[georeference] gps_along_track must be 'estimate' or 'none', got "
+                         f"{out['gps_along_track']!r}", path)
     if out["gps"] not in ("none", "exif"):
         raise InputError(f"[georeference] gps must be 'none' or 'exif', got {out['gps']!r}", path)
     if out["transform"] is None and out["gcps"] is None and out["gps"] == "none":

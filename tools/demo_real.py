@@ -8,6 +8,8 @@
    C through dji-thermal-cli).
 3. `thermal validate`: the twin of all views, and each held-out view predicted by the twin of the
    others (out/dji_real/twin/validation.json, report.html's Validation section).
+4. `thermal ortho`: the twin georeferenced from the images' GPS ([georeference] gps = "exif", the
+   UTM zone picked from it) as a temperature orthomosaic (out/dji_real/ortho/ortho.tif, a COG).
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ fusion = "median"
 max_incidence_deg = 70
 min_views = 1
 edge_margin_px = 2
+
+[georeference]
+crs = "auto-utm"
+gps = "exif"
 """
 
 
@@ -66,6 +72,7 @@ def main():
     parser.add_argument("--engine", choices=("cameralight", "projection"), default="projection")
     parser.add_argument("--harmonise", choices=("none", "offset", "smooth"), default="none",
                         help="per-view offsets against the consensus (uncooled sensors drift)")
+    parser.add_argument("--gsd", type=float, default=0.25, help="orthomosaic ground sample distance, metres")
     args = parser.parse_args()
     from thermal_twin.thermal_addon.app.cli import main as cli
 
@@ -76,8 +83,11 @@ def main():
     survey_path = out / "survey.toml"
     survey_path.write_text(SURVEY.format(colmap=DATA / "colmap_sparse", images=DATA / "images",
                                          resolution=args.resolution, harmonise=args.harmonise))
-    raise SystemExit(cli(["validate", str(survey_path), "--out", str(out / "twin"), "--holdout", str(args.holdout),
-                          "--engine", args.engine]))
+    code = cli(["validate", str(survey_path), "--out", str(out / "twin"), "--holdout", str(args.holdout),
+                "--engine", args.engine])
+    if code == 0:
+        code = cli(["ortho", str(out / "twin"), "--gsd", str(args.gsd), "--out", str(out / "ortho" / "ortho.tif")])
+    raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -47,16 +47,23 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     return result
 
 
+GEOREFERENCED_FRAMES = (
+    "twin.glb, inspection.ifc, points.las/.laz and thermal_twin.blend are in the CRS: the GLB and the .blend "
+    "less local_offset (glTF's Y up is the height; the node extras name the CRS and offset), the IFC through "
+    "its IfcMapConversion, LAS in full coordinates; mesh.*, points.ply and the textures stay in the "
+    "reconstruction frame: CRS = matrix @ local")
+
+
 def georeference_section(survey) -> dict:
-    """report.json's "georeference" (the fit, its CRS and local offset) when the survey has one.
-    The outputs stay in the reconstruction frame; this is the map from it into the CRS."""
+    """report.json's "georeference" (the fit, its CRS and local offset) when the survey has one,
+    and which files are in which frame."""
     if survey.georeference is None:
         return {}
     from .georeference_run import survey_fit
 
     result, crs = survey_fit(survey)
     return {"georeference": {**result.summary(), "crs": crs.to_string(), "crs_name": crs.name,
-                             "frame": "the outputs are in the reconstruction frame: world = matrix @ local"}}
+                             "frame": GEOREFERENCED_FRAMES}}
 
 
 def survey_cache(survey, out: Path):

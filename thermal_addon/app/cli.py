@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     ortho = sub.add_parser("ortho", help="true orthophoto of a georeferenced twin: a temperature GeoTIFF (COG)")
     ortho.add_argument("twin", help="folder a bake of a survey with [georeference] wrote")
     ortho.add_argument("--gsd", required=True, type=float, help="ground sample distance, in the CRS's units (metres)")
-    ortho.add_argument("--bounds", metavar="W,S,E,N", help="area in the CRS (default: the whole twin)")
+    ortho.add_argument("--bounds", metavar="W,S,E,N", help="area in the CRS (default: the twin and "
+                       "the views' ground footprints)")
     ortho.add_argument("--out", required=True, help="the GeoTIFF to write (ortho.png, .pgw, .prj and _legend.png "
                                                  "beside it)")
     ortho.add_argument("--json", action="store_true", help="machine-readable summary")
@@ -373,6 +374,12 @@ def _cmd_georeference(args) -> int:
     if r["rms_m"] is not None:
         lines.append(f"RMS {r['rms_m']:.3f} m over the control points"
                      + (f"; check points RMS {r['check_rms_m']:.3f} m" if r["check_rms_m"] is not None else ""))
+    lag = r.get("gps_along_track")
+    if lag:
+        lines.append(f"GPS {lag['offset_m']:+.2f} m along the flight direction (shutter-to-fix latency or lever arm), "
+                     f"estimated from {lag['cameras']} cameras; RMS without it {lag['rms_without_m']:.3f} m")
+    for w in r.get("warnings", []):
+        lines.append(f"warning: {w}")
     _emit(args, r, "\n".join(lines))
     return EXIT_OK
 

@@ -6,26 +6,38 @@ import numpy as np
 
 from ..colmap_io import read_model
 from ..errors import InputError
-from ..georeference import GeoFit, Similarity, fit, local_offset, locate_gcps, read_gcps, refine_on_pixels, resolve_crs
+from ..georeference import (
+    ALONG_TRACK_MIN_CAMERAS,
+    GeoFit,
+    Similarity,
+    fit,
+    fit_along_track,
+    local_offset,
+    locate_gcps,
+    read_gcps,
+    refine_on_pixels,
+    resolve_crs,
+)
 from ..survey import load_survey
+from ..views import pair_views
 
 
-def gps_pairs(survey, model) -> list:
-    """(image name, camera centre in the reconstruction, GPS in lon/lat/height) of every image
-    whose metadata has a position (EXIF GPS, DJI XMP absolute altitude preferred)."""
+def gps_pairs(survey, model) -> tuple[list, list]:
+    """(view name, thermal camera centre in the reconstruction, GPS lon/lat/height, capture time) of every view
+    whose image carries a position (EXIF GPS; DJI's XMP absolute altitude preferred), and the names
+    of the views whose image has none (used where present, the rest named)."""
     from ..pose_hints import read_pose_hints
 
-    out = []
-    for image in model.images.values():
-        path = survey.thermal_images / image.name
-        if not path.is_file():
-            continue
-        hints = read_pose_hints(path)
+    out, without = [], []
+    for view in pair_views(survey, model)[0]:
+        hints = read_pose_hints(view.image_path)
         height = hints.absolute_altitude_m if hints.absolute_altitude_m is not None else hints.gps_altitude_m
         if hints.latitude_deg is None or hints.longitude_deg is None or height is None:
+            without.append(view.image_path.name)
             continue
-        out.append((image.name, image.cam_from_world.centre, (hints.longitude_deg, hints.latitude_deg, height)))
-    return out
+        out.append((view.name, view.thermal_from_world.centre, (hints.longitude_deg, hints.latitude_deg, height),
+                    hints.captured_at or ""))
+    return out, without
 
 
 def survey_fit(survey) -> tuple[GeoFit, object]:
@@ -34,14 +46,16 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
     if geo is None:
         raise InputError("the survey has no [georeference] section", survey.path)
     model = read_model(survey.colmap)
-    gps = gps_pairs(survey, model) if geo["gps"] == "exif" else []
+    gps, without = gps_pairs(survey, model) if geo["gps"] == "exif" else ([], [])
     if geo["gps"] == "exif" and len(gps) < 3:
         raise InputError(f"[georeference] gps = 'exif': only {len(gps)} images carry a GPS position", survey.path)
+    warnings = [f"no GPS position in {len(without)} image(s), fitted without them: "
+                + ", ".join(without[:5]) + (", ..." if len(without) > 5 else "")] if without else []
     lonlat = tuple(np.mean([g[2][:2] for g in gps], axis=0)) if gps else None
     crs = resolve_crs(geo["crs"], lonlat, survey.path)
     if geo["transform"] is not None:
         transform = Similarity.from_matrix(geo["transform"])
-        return GeoFit(transform, {}, {}, [], local_offset(transform.translation[None]), ["transform"]), crs
+        return GeoFit(transform, {}, {}, [], local_offset(transform.translation[None]), ["transform"], warnings), crs
     pairs, sources, gcps = [], [], []
     if geo["gcps"] is not None:
         gcps = read_gcps(geo["gcps"])
@@ -52,7 +66,7 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
         from pyproj import Transformer
 
         to_crs = Transformer.from_crs("EPSG:4979", crs, always_xy=True)  # WGS 84 lon, lat, ellipsoidal height
-        for name, centre, (lon, lat, h) in gps:
+        for name, centre, (lon, lat, h), _ in gps:
             pairs.append((name, centre, np.array(to_crs.transform(lon, lat, h), np.float64), "control"))
         sources.append("gps")
     by_name = {g.name: g for g in gcps}
@@ -63,7 +77,16 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
             return transform
         return refine_on_pixels(transform, [by_name[name] for name in sorted(kept)], model)
 
-    return fit(pairs, sources, survey.path, refine), crs
+    def fit_pairs(pairs):
+        return fit(pairs, sources, survey.path, refine)
+
+    if gps and geo["gps_along_track"] == "estimate" and len(gps) >= ALONG_TRACK_MIN_CAMERAS:
+        order = [g[0] for g in sorted(gps, key=lambda g: (g[3], g[0]))]  # capture order (then name: DJI counts up)
+        result = fit_along_track(fit_pairs, pairs, order)
+    else:
+        result = fit_pairs(pairs)
+    result.warnings = warnings
+    return result, crs
 
 
 def run_georeference(args) -> dict:

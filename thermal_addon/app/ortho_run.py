@@ -19,7 +19,17 @@ from ..colormaps import DEFAULT, false_colour
 from ..edge_weights import SceneRays
 from ..errors import InputError
 from ..georeference import Similarity
-from ..ortho import Ortho, grid_for, mesh_bounds, orthophoto, parse_bounds, read_uv_mesh, world_file
+from ..ortho import (
+    Ortho,
+    footprint_corners,
+    grid_for,
+    mesh_bounds,
+    orthophoto,
+    parse_bounds,
+    read_uv_mesh,
+    union_bounds,
+    world_file,
+)
 from ..outputs import add_legend, atomic_path, display_range, read_exr, require_complete, write_png
 from ..packages import missing_package
 from .console import console
@@ -66,6 +76,24 @@ def _crs(spec: str, where):
         raise InputError(f"the twin's CRS {spec!r} is not one GDAL knows ({exc})", where) from None
 
 
+def _footprints(report: dict, vertices: np.ndarray, transform: Similarity):
+    """The used views' ground footprints on the plane at the twin's median height, and why not
+    when the survey it was baked from cannot be read (the mosaic then spans the mesh alone)."""
+    from ..colmap_io import read_model
+    from ..survey import load_survey
+    from ..views import pair_views
+
+    try:
+        survey = load_survey(report.get("survey", ""))
+        views = pair_views(survey, read_model(survey.colmap))[0]
+    except (InputError, OSError) as exc:
+        return np.zeros((0, 2)), f"the views' footprints are not in the bounds (cannot read the survey: {exc})"
+    used = {v["name"] for v in report.get("views", {}).get("used", [])}
+    ground = float(np.median(transform.apply(vertices)[:, 2]))
+    pairs = [(v.camera, v.thermal_from_world) for v in views if not used or v.name in used]
+    return footprint_corners(pairs, transform, ground), None
+
+
 def write_cog(path: Path, ortho: Ortho, crs, units: str):
     """Both bands into a tiled GeoTIFF in memory, then GDAL's COG driver copies it out (the COG
     driver creates by copy only): tiles, DEFLATE with the floating-point predictor, overviews."""
@@ -102,7 +130,16 @@ def run_ortho(args) -> dict:
     geo = report["georeference"]
     transform = Similarity.from_matrix(geo["matrix"])
     crs = _crs(geo["crs"], folder / "report.json")
-    bounds = parse_bounds(args.bounds) if args.bounds else mesh_bounds(vertices, transform)
+    warnings = []
+    if args.bounds:
+        bounds = parse_bounds(args.bounds)
+    else:
+        bounds = mesh_bounds(vertices, transform)
+        footprints, why = _footprints(report, vertices, transform)
+        if len(footprints):
+            bounds = union_bounds(bounds, (*footprints.min(axis=0), *footprints.max(axis=0)))
+        elif why:
+            warnings.append(why)
     grid = grid_for(bounds, args.gsd)
     rays = SceneRays(vertices, faces)
     ortho = orthophoto(rays, uv, transform, grid, temperature, views,
@@ -132,5 +169,5 @@ def run_ortho(args) -> dict:
             "width": grid.width, "height": grid.height, "bounds": [w, s, e, n], "units": units,
             "coverage": float(seen.mean()), "surface_coverage": float(np.isfinite(ortho.surface).mean()),
             "value_range": [float(np.nanmin(ortho.temperature)), float(np.nanmax(ortho.temperature))],
-            "local_offset": geo.get("local_offset"),
+            "local_offset": geo.get("local_offset"), "warnings": warnings,
             "files": [p.name for p in (out, png, pgw, prj, legend_png)], "seconds": time.perf_counter() - started}

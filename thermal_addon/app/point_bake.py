@@ -19,6 +19,7 @@ from ..colmap_io import read_model
 from ..colormaps import false_colour
 from ..errors import InputError
 from ..fusion import MODES, Fusion
+from ..georeference import Similarity, resolve_crs
 from ..harmonise import harmonised, kept_samples
 from ..inspection import inspect_samples
 from ..point_clouds import (
@@ -200,7 +201,12 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
     with outputs.staged_outputs(out, replaces=POINT_FILES) as stage:
         files = {"points.ply": "the cloud with " + ", ".join(fields) + " per point"}
         write_ply(stage / "points.ply", cloud, fields)
-        if cloud.path.suffix.lower() in (".las", ".laz"):
+        geo = (extra or {}).get("georeference")
+        if geo is not None:  # the GIS copy, in the CRS (points.ply stays in the reconstruction frame)
+            name = "points" + (cloud.path.suffix.lower() if cloud.path.suffix.lower() in (".las", ".laz") else ".laz")
+            write_las(stage / name, cloud, fields, (Similarity.from_matrix(geo["matrix"]), resolve_crs(geo["crs"])))
+            files[name] = f"the cloud in {geo['crs']} with the same fields as extra bytes"
+        elif cloud.path.suffix.lower() in (".las", ".laz"):
             name = "points" + cloud.path.suffix.lower()
             write_las(stage / name, cloud, fields)
             files[name] = "the input LAS with the same fields as extra bytes"
@@ -253,6 +259,7 @@ def _save_blend(folder: Path, report: dict, views):
     with the legend in its view (as a mesh twin's), in a file of its own."""
     import bpy
 
+    from ..scene.georeference import placed_in_crs
     from ..scene.point_twin import import_point_twin
     from ..scene.twin_view import review_ready
     from .twin_outputs import pack_and_save
@@ -262,7 +269,8 @@ def _save_blend(folder: Path, report: dict, views):
     vmin, vmax = report["value_range_2_98"]
     centres = [v.thermal_from_world.centre for v in views]
     with review_ready(bpy.context.scene, obj, centres, float(vmin), float(vmax), report["units"]):
-        pack_and_save(folder / "thermal_twin.blend")
+        with placed_in_crs(bpy.context.scene, report.get("georeference")):
+            pack_and_save(folder / "thermal_twin.blend")
 
 
 def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: list, warn, no_cache: bool,

@@ -46,6 +46,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
 
     from ..scene.bake_result import show_result
     from ..scene.deliverables import inspection_report, survey_date, write_deliverables
+    from ..scene.georeference import placed_in_crs
     from ..scene.review import preview_image
     from ..scene.twin_view import review_ready
 
@@ -91,13 +92,16 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     report.update(extra or {})
     if also is not None:
         report.update(also(out))
-    report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
+    geo = report.get("georeference")  # deliverables with geometry (GLB, IFC, the .blend) go into the CRS
+    with placed_in_crs(bpy.context.scene, geo):
+        report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
     if started is not None:
         report["timings"]["outputs_s"] = time.perf_counter() - t_outputs
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
     with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"]):
-        pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
+        with placed_in_crs(bpy.context.scene, geo):
+            pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
     return report
 
 

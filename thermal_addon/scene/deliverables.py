@@ -15,6 +15,7 @@ from .. import __version__
 from ..errors import InputError
 from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
 from ..report_html import write_components_csv, write_html
+from . import georeference
 from .components import records
 from .mesh_arrays import component_meshes
 from .viewer_export import export_false_colour_glb
@@ -53,7 +54,9 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     write_html(out / "report.html", report, out / "preview.png", views_img)
     files["report.html"] = "self-contained report"
     vmin, vmax = report["value_range_2_98"]
-    export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name)
+    geo = report.get("georeference") if georeference.placed(bpy.context.scene) else None
+    extras = {"thermal_crs": geo["crs"], "thermal_local_offset": list(geo["local_offset"])} if geo else None
+    export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name, extras)
     files["twin.glb"] = "mesh with the false-colour texture (values in temperature.exr)"
     try:
         require_ifcopenshell()
@@ -77,5 +80,6 @@ def write_inspection_ifc(path: Path, target, report: dict) -> str:
     if source and by_guid:
         write_with_psets(source, path, by_guid)
         return f"copy of {Path(source).name} with Pset_ThermalInspection on {len(by_guid)} elements"
-    write_minimal(path, comps, psets, component_meshes(target, comps), report.get("name") or "Thermal Twin")
+    geo = report.get("georeference") if georeference.placed(scene) else None
+    write_minimal(path, comps, psets, component_meshes(target, comps), report.get("name") or "Thermal Twin", geo)
     return f"minimal IFC4, one IfcBuildingElementProxy per component ({len(comps)})"

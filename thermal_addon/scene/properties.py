@@ -10,6 +10,7 @@ from bpy.props import (
     FloatProperty,
     FloatVectorProperty,
     IntProperty,
+    IntVectorProperty,
     PointerProperty,
     StringProperty,
 )
@@ -262,6 +263,16 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
                                      description="Reflected apparent temperature for components without their "
                                                  "own (NaN: no emissivity correction)")
     statistics_json: StringProperty(name="Statistics", description="Last per-component statistics (JSON)")
+    georeference_json: StringProperty(
+        name="Georeference",
+        description="The fit into a projected CRS (thermal georeference), float64, JSON: CRS, matrix, local offset")
+    georeference_crs: StringProperty(name="CRS", description="Projected CRS the scene is placed in")
+    georeference_offset: IntVectorProperty(
+        name="Local Offset", size=3,
+        description="Whole metres subtracted from the CRS coordinates so that Blender's float32 keeps millimetres: "
+                    "a point's CRS coordinates are its Blender location plus this")
+    ortho_gsd: FloatProperty(name="GSD", default=0.25, min=0.001, subtype="DISTANCE",
+                             description="Ground sample distance of the orthomosaic (CRS units)")
     ifc_path: StringProperty(name="IFC", subtype="FILE_PATH",
                              description="IFC file the components were tagged from (reports write a copy of it "
                                          "with Pset_ThermalInspection)")

@@ -18,8 +18,10 @@ from .materials import emit, node_material, uv_texture
 from .selection import select_only, selected_objects
 
 
-def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax: float, uv_name: str):
-    """values: the temperature texture (Blender row order, NaN unseen, shown grey)."""
+def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax: float, uv_name: str,
+                            extras: dict | None = None):
+    """values: the temperature texture (Blender row order, NaN unseen, shown grey); extras: the
+    node's glTF extras (a georeferenced twin: its CRS and the local offset its coordinates lack)."""
     rgb = false_colour(values, vmin, vmax, scene_colormap())
     rgba = np.ones(values.shape + (4,), np.float32)
     rgba[..., :3] = rgb
@@ -43,11 +45,13 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
         obj = bpy.data.objects.new(f"{target.name} thermal", mesh)
         made.insert(0, obj)
         obj.matrix_world = target.matrix_world
+        for key, value in (extras or {}).items():
+            obj[key] = value
         bpy.context.scene.collection.objects.link(obj)
         select_only([obj])
         with atomic_path(Path(path)) as tmp:
             bpy.ops.export_scene.gltf(filepath=str(tmp), export_format="GLB", use_selection=True,
-                                      export_materials="EXPORT", export_apply=False)
+                                      export_materials="EXPORT", export_apply=False, export_extras=bool(extras))
     finally:
         for idblock in made:
             collection = {bpy.types.Object: bpy.data.objects, bpy.types.Mesh: bpy.data.meshes,
