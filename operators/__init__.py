@@ -10,6 +10,7 @@ from . import (
     bake_texture,
     components,
     correspondences,
+    georeference,
     import_colmap,
     import_mesh,
     import_point_twin,
@@ -27,7 +28,7 @@ from . import (
 _modules = (new_survey, import_colmap, import_mesh, import_point_twin, set_active_camera, add_projectors,
             solo_projector, bake_texture, bake_point_twin,
             probes, tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
-            write_report)
+            write_report, georeference)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

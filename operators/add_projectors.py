@@ -1,5 +1,6 @@
 import bpy
 
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -12,6 +13,8 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return bool(context.scene.thermal.survey_path)
 
     def execute(self, context):

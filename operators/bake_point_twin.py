@@ -3,6 +3,7 @@
 import bpy
 from bpy.props import StringProperty
 
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -19,6 +20,8 @@ class THERMAL_OT_bake_point_twin(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         s = context.scene.thermal
         return not s.running and bool(s.survey_path)
 

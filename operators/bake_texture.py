@@ -3,6 +3,7 @@
 import bpy
 
 from ..thermal_addon.scene.active import active_mesh
+from ._frame import reconstruction_frame
 from ._run_job import end_modal, run_job
 
 
@@ -18,6 +19,8 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         from ..thermal_addon.scene.projectors import projectors
 
         idle = not context.scene.thermal.running

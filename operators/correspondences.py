@@ -5,6 +5,7 @@ import bpy
 from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
 
 from ..thermal_addon.scene.active import active_projector
+from ._frame import reconstruction_frame
 from ._pick import take_mouse_location
 from ._run_job import run_job
 
@@ -33,6 +34,8 @@ class THERMAL_OT_add_correspondence_point(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return active_projector(context) is not None or bool(context.scene.thermal.correspondences)
 
     def invoke(self, context, event):
@@ -63,6 +66,10 @@ class THERMAL_OT_pick_correspondence_pixel(bpy.types.Operator):
 
     pixel: FloatVectorProperty(name="Pixel", size=2, description="COLMAP pixel (pixel centre at +0.5)")
     image: StringProperty(name="Image", description="Thermal image (default: the one shown, or the active projector's)")
+
+    @classmethod
+    def poll(cls, context):
+        return reconstruction_frame(cls, context)
 
     def invoke(self, context, event):
         space = context.space_data
@@ -102,6 +109,8 @@ class THERMAL_OT_solve_thermal_pose(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return active_projector(context) is not None
 
     def execute(self, context):
@@ -123,6 +132,8 @@ class THERMAL_OT_refine_thermal_camera(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return len(context.scene.thermal.correspondences) >= 6
 
     def execute(self, context):
@@ -148,6 +159,8 @@ class THERMAL_OT_solve_thermal_rig(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return len(context.scene.thermal.correspondences) >= 6
 
     def execute(self, context):

@@ -3,6 +3,7 @@ from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from ..thermal_addon.scene.registration import ensure_registered
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -25,6 +26,10 @@ class THERMAL_OT_import_colmap(bpy.types.Operator, ImportHelper):
     point_radius: FloatProperty(
         name="Point Radius", default=0.0, min=0.0, description="Render radius of the points (0: from camera spacing)"
     )
+
+    @classmethod
+    def poll(cls, context):
+        return reconstruction_frame(cls, context)
 
     def execute(self, context):
         from ..thermal_addon.scene.colmap_import import import_colmap

@@ -2,6 +2,7 @@ import bpy
 from bpy.props import StringProperty
 from bpy_extras.io_utils import ImportHelper
 
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -13,6 +14,10 @@ class THERMAL_OT_import_mesh(bpy.types.Operator, ImportHelper):
     bl_options = {"REGISTER", "UNDO"}
 
     filter_glob: StringProperty(default="*.obj;*.ply;*.stl;*.glb;*.gltf", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return reconstruction_frame(cls, context)
 
     def execute(self, context):
         from ..thermal_addon.scene.mesh_import import import_mesh

@@ -2,6 +2,7 @@ import bpy
 from bpy.props import StringProperty
 from bpy_extras.io_utils import ImportHelper
 
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -14,6 +15,10 @@ class THERMAL_OT_import_point_twin(bpy.types.Operator, ImportHelper):
 
     filename_ext = ".ply"
     filter_glob: StringProperty(default="points.ply;*.ply", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return reconstruction_frame(cls, context)
 
     def execute(self, context):
         from ..thermal_addon.scene.point_twin import import_point_twin

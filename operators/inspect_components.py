@@ -4,6 +4,7 @@ import bpy
 
 from ..thermal_addon.scene.active import active_mesh
 from ..thermal_addon.scene.bake_result import BAKED_IMAGE
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -17,6 +18,8 @@ class THERMAL_OT_inspect_components(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return active_mesh(context) is not None and BAKED_IMAGE in bpy.data.images
 
     def execute(self, context):

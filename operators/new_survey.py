@@ -11,6 +11,7 @@ from pathlib import Path
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
+from ._frame import reconstruction_frame
 from ._run_job import end_modal, run_job
 
 _STAGES = 5  # inventory, features, matching, mapping, terrain
@@ -33,6 +34,8 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return not context.scene.thermal.running
 
     def _folders(self):

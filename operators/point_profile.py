@@ -4,6 +4,7 @@ import bpy
 from bpy.props import FloatVectorProperty
 
 from ..thermal_addon.scene.active import active_mesh
+from ._frame import reconstruction_frame
 from ._pick import take_mouse_location
 from ._run_job import run_job
 
@@ -21,6 +22,8 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return active_mesh(context) is not None
 
     def invoke(self, context, event):

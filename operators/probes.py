@@ -4,6 +4,7 @@ import bpy
 from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 
 from ..thermal_addon.scene.active import active_mesh
+from ._frame import reconstruction_frame
 from ._pick import take_mouse_location
 from ._run_job import run_job
 
@@ -17,6 +18,10 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
 
     location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION")
     temperature_c: FloatProperty(name="Temperature (C)", default=20.0, description="What the contact probe read")
+
+    @classmethod
+    def poll(cls, context):
+        return reconstruction_frame(cls, context)
 
     def invoke(self, context, event):
         if not take_mouse_location(self, context, event):

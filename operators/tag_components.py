@@ -4,6 +4,7 @@ import bpy
 from bpy.props import FloatProperty, StringProperty
 
 from ..thermal_addon.scene.active import active_mesh
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -128,6 +129,8 @@ class THERMAL_OT_tag_from_ifc(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return active_mesh(context) is not None
 
     def invoke(self, context, event):

@@ -4,6 +4,7 @@ every projector, and into the survey."""
 import bpy
 
 from ..thermal_addon.scene.active import active_projector
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -17,6 +18,8 @@ class THERMAL_OT_apply_rig_to_all(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         obj = active_projector(context)
         return obj is not None and obj.parent is not None
 

@@ -20,6 +20,24 @@ class VIEW3D_PT_thermal_survey(ThermalPanel, bpy.types.Panel):
         col.operator("thermal.set_active_camera", icon="CAMERA_DATA")
         if settings.last_result:
             layout.label(text=settings.last_result, icon="INFO")
+        _draw_georeference(context, layout.box())
+
+
+def _draw_georeference(context, box):
+    """The scene's CRS: place it or take it back, and the orthomosaic of its baked twin."""
+    from ..thermal_addon.scene.georeference import placed
+
+    settings = context.scene.thermal
+    box.label(text="Georeference", icon="WORLD")
+    if placed(context.scene):
+        box.label(text=f"In {settings.georeference_crs}")
+        box.label(text="Origin at " + ", ".join(str(v) for v in settings.georeference_offset))
+        box.operator("thermal.back_to_reconstruction", icon="LOOP_BACK")
+    else:
+        box.operator("thermal.place_in_crs", icon="ORIENTATION_GLOBAL")
+    row = box.row(align=True)
+    row.prop(settings, "ortho_gsd")
+    row.operator("thermal.write_ortho", text="Orthomosaic", icon="IMAGE_DATA")
 
 
 classes = (VIEW3D_PT_thermal_survey,)

@@ -20,7 +20,7 @@ MODULE = "bl_ext.user_default.thermal_twin"
 HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
           "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
           "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs", "pyproj", "pye57",
-          "pyquaternion"}
+          "pyquaternion", "rasterio", "affine", "attr", "attrs", "certifi", "click", "cligj", "click_plugins"}
 
 
 class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):
@@ -134,6 +134,34 @@ def point_twins(cli, tiny: Path, work: Path) -> dict:
     return seen
 
 
+def orthomosaic(cli, tiny_survey: str, work: Path) -> dict:
+    """A georeferenced bake of the tiny survey and its orthomosaic (rasterio and GDAL from the zip),
+    by the command line and by the Blender operator on the saved .blend (placed in its CRS)."""
+    import bpy
+    import rasterio
+
+    tiny = Path(tiny_survey).parent
+    text = Path(tiny_survey).read_text()
+    for key in ("colmap/sparse/0", "mesh.obj", "thermal"):
+        text = text.replace(f'"{key}"', f'"{tiny / key}"')
+    (work / "geo_mesh.toml").write_text(text + '\n[georeference]\ncrs = "EPSG:32633"\ntransform = [[1, 0, 0, 500000], '
+                                        '[0, 1, 0, 5400000], [0, 0, 1, 0], [0, 0, 0, 1]]\n')
+    seen = {"geo_bake": cli.main(["bake", str(work / "geo_mesh.toml"), "--out", str(work / "geo_twin"),
+                                  "--resolution", "64", "--no-cache"])}
+    seen["ortho"] = cli.main(["ortho", str(work / "geo_twin"), "--gsd", "0.05", "--out", str(work / "ortho.tif")])
+    with rasterio.open(str(work / "ortho.tif")) as ds:
+        seen["ortho_crs"] = ds.crs.to_epsg()
+        seen["ortho_layout"] = ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT")
+        seen["ortho_seen"] = float(np.isfinite(ds.read(1)).mean())
+    seen["rasterio_from"] = rasterio.__file__
+    bpy.ops.wm.open_mainfile(filepath=str(work / "geo_twin" / "thermal_twin.blend"))
+    twin = next(o for o in bpy.context.scene.objects if o.type == "MESH" and o.data.uv_layers and o.parent)
+    bpy.context.view_layer.objects.active = twin
+    bpy.context.scene.thermal.ortho_gsd = 0.05
+    seen["ortho_operator"] = sorted(bpy.ops.thermal.write_ortho(filepath=str(work / "blender_ortho.tif")))
+    return seen
+
+
 def main():
     import addon_utils  # Blender's scripts/modules are on sys.path only once bpy is imported
 
@@ -158,6 +186,9 @@ def main():
     seen["operator"] = sorted(bpy.ops.thermal.import_colmap(directory=castle))
     seen["cameras"] = len([o for o in bpy.data.objects if o.type == "CAMERA"])
     seen.update(use_the_installed_extension(tiny_survey, dji_image, Path.cwd()))
+    import importlib
+
+    seen.update(orthomosaic(importlib.import_module(MODULE + ".thermal_addon.app.cli"), tiny_survey, Path.cwd()))
     seen["site"] = str(site)
     print("RESULT " + json.dumps(seen))
 

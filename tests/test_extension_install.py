@@ -68,3 +68,8 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert seen["e57_bake"] == 0
     assert seen["georeference"] == 0 and seen["pyproj_from"].startswith(str(site))
     assert seen["laz_agree"] > 0.98 and all(p.startswith(str(site)) for p in seen["point_libraries"])
+    # a georeferenced bake and its orthomosaic: a COG through the zip's rasterio (GDAL inside), from the
+    # command line and from the Blender operator on the saved, placed .blend
+    assert seen["geo_bake"] == 0 and seen["ortho"] == 0 and seen["rasterio_from"].startswith(str(site))
+    assert seen["ortho_crs"] == 32633 and seen["ortho_layout"] == "COG" and seen["ortho_seen"] > 0.2
+    assert seen["ortho_operator"] == ["FINISHED"]

@@ -96,8 +96,13 @@ def test_the_mosaic_is_the_twin_in_the_crs(ortho):
         assert np.all((corners[:, 0] > b.left) & (corners[:, 0] < b.right))
         assert np.all((corners[:, 1] > b.bottom) & (corners[:, 1] < b.top))
         temp, views = ds.read(1), ds.read(2)
+    # every pixel over the plate's inner 3 m x 3 m has a temperature (the views all see it)
+    with rasterio.open(tmp / "mosaic" / "ortho.tif") as ds:
+        all_rows, all_cols = np.indices(temp.shape).reshape(2, -1)
+        ground, _ = _ground_points(ds, all_rows, all_cols)
+    inner = np.max(np.abs(ground[:, :2]), axis=1) < 1.5
+    assert inner.sum() > 20000 and np.isfinite(temp.ravel()[inner]).all()
     rows, cols = np.nonzero(np.isfinite(temp))
-    assert len(rows) > 0.4 * temp.size  # the plate, rotated 37 degrees, fills half its bounding box
     pick = np.random.default_rng(3).choice(len(rows), 2000, replace=False)
     rows, cols = rows[pick], cols[pick]
     with rasterio.open(tmp / "mosaic" / "ortho.tif") as ds:
@@ -117,8 +122,15 @@ def test_the_mosaic_is_the_twin_in_the_crs(ortho):
     h, w = texture.shape
     r = np.clip(np.floor(uv[:, 1] * h), 0, h - 1).astype(int)
     c = np.clip(np.floor(uv[:, 0] * w), 0, w - 1).astype(int)
-    assert np.array_equal(temp[rows, cols][inside], texture[r, c][inside])
-    assert np.array_equal(views[rows, cols][inside], count[r, c][inside])
+    own = inside & np.isfinite(texture[r, c])
+    assert np.array_equal(temp[rows, cols][own], texture[r, c][own])
+    assert np.array_equal(views[rows, cols][own], count[r, c][own])
+    # texels along a chart's edge whose centre is off the chart hold nothing: their nearest seen
+    # neighbour stands in
+    edge = inside & ~own
+    for k in np.flatnonzero(edge):
+        around = texture[max(r[k] - 1, 0):r[k] + 2, max(c[k] - 1, 0):c[k] + 2]
+        assert np.isfinite(temp[rows[k], cols[k]]) and temp[rows[k], cols[k]] in around
     assert on_cube[inside].sum() > 100 and (~on_cube[inside]).sum() > 1000  # both surfaces were checked
     assert summary["crs"] == "EPSG:32633" and summary["local_offset"] == [512000.0, 5401000.0, 0.0]
     png = cv2.imread(str(tmp / "mosaic" / "ortho.png"), cv2.IMREAD_UNCHANGED)
@@ -260,3 +272,38 @@ gps = "exif"
         feet = origin[:2] + ((ground - origin[2]) / rays[:, 2])[:, None] * rays[:, :2]
         assert np.all((feet[:, 0] >= b.left) & (feet[:, 0] <= b.right)), image.name
         assert np.all((feet[:, 1] >= b.bottom) & (feet[:, 1] <= b.top)), image.name
+
+
+@pytest.mark.blender
+def test_blender_writes_the_mosaic_of_a_placed_twin(ortho, blender, tmp_path):
+    """The saved .blend of a georeferenced bake opens placed in its CRS: Write Thermal Orthomosaic
+    makes the same mosaic as `thermal ortho` on the folder; the tools that compute in the
+    reconstruction frame refuse the placed scene until it is taken back."""
+    import bpy
+
+    tmp, _ = ortho
+    bpy.ops.wm.open_mainfile(filepath=str(tmp / "twin" / "thermal_twin.blend"))
+    scene = bpy.context.scene
+    twin = next(o for o in scene.objects if o.type == "MESH" and o.data.uv_layers and o.parent is not None)
+    bpy.context.view_layer.objects.active = twin
+    assert not bpy.ops.thermal.bake_texture.poll() and not bpy.ops.thermal.import_mesh.poll()
+    assert bpy.ops.thermal.write_ortho.poll()
+    scene.thermal.ortho_gsd = GSD
+    out = tmp_path / "blender_ortho.tif"
+    assert bpy.ops.thermal.write_ortho(filepath=str(out)) == {"FINISHED"}
+    with rasterio.open(out) as a, rasterio.open(tmp / "mosaic" / "ortho.tif") as b:
+        mine, theirs = a.read(1), b.read(1)
+        # the scene's mosaic spans the mesh (a placed scene's views are not in the reconstruction
+        # frame): compare where the grids overlap, pixel for pixel on the same whole-gsd lattice
+        assert a.crs == b.crs and a.res == b.res
+        col0 = round((a.bounds.left - b.bounds.left) / GSD)
+        row0 = round((b.bounds.top - a.bounds.top) / GSD)
+        theirs = theirs[row0:row0 + mine.shape[0], col0:col0 + mine.shape[1]]
+    assert theirs.shape == mine.shape
+    both = np.isfinite(mine) & np.isfinite(theirs)
+    # float32 Blender coordinates (a few metres from the offset) against float64: a pixel centre
+    # within 1e-4 m of a texel edge may pick the neighbour texel
+    assert both.sum() > 0.99 * np.isfinite(theirs).sum()
+    assert np.mean(mine[both] == theirs[both]) > 0.999
+    assert bpy.ops.thermal.back_to_reconstruction() == {"FINISHED"}
+    assert bpy.ops.thermal.import_mesh.poll()

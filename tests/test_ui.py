@@ -159,6 +159,8 @@ def test_panels_draw_only_existing_properties_and_operators(blender):
     assert ("operator", "thermal.inspect_components") in components and ("prop", "emissivity") in components
     assert any(kind == "label" and text.startswith("Mean ") for kind, text in components)  # the statistics
     assert ("operator", "thermal.add_projectors") in drawn["VIEW3D_PT_thermal_survey"]
+    assert ("operator", "thermal.place_in_crs") in drawn["VIEW3D_PT_thermal_survey"]
+    assert ("operator", "thermal.write_ortho") in drawn["VIEW3D_PT_thermal_survey"]
     assert ("prop", "params") in drawn["projector selected"]
     assert ("prop", "From Max") not in drawn["VIEW3D_PT_thermal_review"]  # shown through default_value
     assert ("prop", "default_value") in drawn["VIEW3D_PT_thermal_review"]

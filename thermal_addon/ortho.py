@@ -143,15 +143,40 @@ def texel_of(uv: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndar
     return row, col
 
 
-def orthophoto(rays, uv_per_vertex: np.ndarray, transform: Similarity, grid: Grid,
+def seen_texel_of(uv: np.ndarray, texture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """texel_of, but where that texel holds no value, the nearest texel of the 3 x 3 around it that
+    does (by the distance from uv to its centre). A bake samples a texel at its centre, so the
+    texels along a UV chart's edge whose centre falls outside the chart hold nothing, while the
+    surface under them is seen: without this every chart edge would be a line of no-data."""
+    h, w = texture.shape
+    row, col = texel_of(uv, texture.shape)
+    empty = np.flatnonzero(~np.isfinite(texture[row, col]))
+    if not len(empty):
+        return row, col
+    best = np.full(len(empty), np.inf)
+    best_r, best_c = row[empty].copy(), col[empty].copy()
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            r = np.clip(row[empty] + dr, 0, h - 1)
+            c = np.clip(col[empty] + dc, 0, w - 1)
+            d = (uv[empty, 0] * w - (c + 0.5)) ** 2 + (uv[empty, 1] * h - (r + 0.5)) ** 2
+            better = np.isfinite(texture[r, c]) & (d < best)
+            best[better], best_r[better], best_c[better] = d[better], r[better], c[better]
+    row, col = row.copy(), col.copy()
+    row[empty], col[empty] = best_r, best_c
+    return row, col
+
+
+def orthophoto(rays, corner_uv: np.ndarray, transform: Similarity, grid: Grid,
                temperature: np.ndarray, views: np.ndarray, progress=None) -> Ortho:
     """Sample the twin's textures (Blender row order) straight down over the grid.
 
-    rays: an edge_weights.SceneRays of the mesh (reconstruction frame); uv_per_vertex (n, 2) for
-    its vertices;
+    rays: an edge_weights.SceneRays of the mesh (reconstruction frame); corner_uv (m, 3, 2): the UV
+    of each corner of its triangles;
     transform: reconstruction -> CRS. The texel is the one the hit's UV falls in (no filtering:
     the mosaic holds the twin's own values, a texel of the twin larger than the gsd shows as a
-    block, and texels no view saw stay no-data rather than being blended into their neighbours)."""
+    block, and texels no view saw stay no-data rather than being blended into their neighbours),
+    or at a chart's edge its nearest seen neighbour (seen_texel_of)."""
     inverse_r = transform.rotation.T
     down_local = inverse_r @ np.array([0.0, 0.0, -1.0])
     top = float(np.max(transform.apply(rays.mesh.vertices)[:, 2])) + ABOVE_M
@@ -167,7 +192,7 @@ def orthophoto(rays, uv_per_vertex: np.ndarray, transform: Similarity, grid: Gri
         origins = (world - transform.translation) @ inverse_r.T / transform.scale
         hit, tri, bary = rays.first_hits(origins, np.broadcast_to(down_local, origins.shape).copy())
         corners = rays.mesh.faces[tri]
-        r, c = texel_of(np.einsum("kj,kjc->kc", bary, uv_per_vertex[corners]), temperature.shape)
+        r, c = seen_texel_of(np.einsum("kj,kjc->kc", bary, corner_uv[tri]), temperature)
         value = temperature[r, c]
         t_rows = np.full(e.size, np.nan, np.float32)
         v_rows = np.zeros(e.size, np.float32)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import time
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -118,56 +119,115 @@ def write_cog(path: Path, ortho: Ortho, crs, units: str):
                                  BLOCKSIZE=str(BLOCK), OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER")
 
 
-def run_ortho(args) -> dict:
-    started = time.perf_counter()
-    folder = Path(args.twin)
-    out = Path(args.out)
+@dataclass
+class TwinSurface:
+    """What a mosaic is made from: the twin's triangles (in the frame `transform` maps into the
+    CRS), the UV of each triangle corner, and its textures (Blender row order)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    corner_uv: np.ndarray
+    temperature: np.ndarray
+    views: np.ndarray
+    transform: Similarity
+    units: str
+    value_range: tuple | None = None  # the twin's own false-colour range
+
+
+def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=None, footprints=None,
+                started: float | None = None) -> dict:
+    """The mosaic of `surface` over bounds (default: the twin and the footprints (k, 2)) into `out`
+    and the files beside it, all or nothing. geo: report.json's georeference (crs, local_offset)."""
+    started = time.perf_counter() if started is None else started
+    out = Path(out)
     if out.suffix.lower() not in TIFF_SUFFIXES:
-        raise InputError("the orthomosaic is a GeoTIFF: --out must end in .tif", out)
+        raise InputError("the orthomosaic is a GeoTIFF: its file name must end in .tif", out)
     if out.is_dir():
-        raise InputError("--out is a folder: give the GeoTIFF's file name", out)
-    report, vertices, faces, uv, temperature, views = _read_twin(folder)
-    geo = report["georeference"]
-    transform = Similarity.from_matrix(geo["matrix"])
-    crs = _crs(geo["crs"], folder / "report.json")
-    warnings = []
-    if args.bounds:
-        bounds = parse_bounds(args.bounds)
-    else:
-        bounds = mesh_bounds(vertices, transform)
-        footprints, why = _footprints(report, vertices, transform)
-        if len(footprints):
+        raise InputError("this is a folder: give the GeoTIFF's file name", out)
+    crs = _crs(geo["crs"], out)
+    if bounds is None:
+        bounds = mesh_bounds(surface.vertices, surface.transform)
+        if footprints is not None and len(footprints):
             bounds = union_bounds(bounds, (*footprints.min(axis=0), *footprints.max(axis=0)))
-        elif why:
-            warnings.append(why)
-    grid = grid_for(bounds, args.gsd)
-    rays = SceneRays(vertices, faces)
-    ortho = orthophoto(rays, uv, transform, grid, temperature, views,
+    grid = grid_for(bounds, gsd)
+    rays = SceneRays(surface.vertices, surface.faces)
+    ortho = orthophoto(rays, surface.corner_uv, surface.transform, grid, surface.temperature, surface.views,
                        progress=lambda done, total: console.progress("ortho rows", done, total,
                                                                      time.perf_counter() - started))
     seen = np.isfinite(ortho.temperature)
     if not seen.any():
         raise InputError("no pixel of the orthomosaic has a temperature: the bounds miss the twin, or no view saw "
-                         "what lies in them", folder)
-    units = report.get("radiometry", {}).get("unit", "C")
-    vmin, vmax = report.get("value_range_2_98") or display_range(ortho.temperature)
+                         "what lies in them", out)
+    vmin, vmax = surface.value_range or display_range(ortho.temperature)
     picture = false_colour(ortho.temperature, vmin, vmax, DEFAULT)
     # BGRA: no-data is transparent, so the mosaic lies over a base map in a GIS
     rgba = np.dstack([np.rint(picture[..., ::-1] * 255), np.where(seen, 255, 0)]).astype(np.uint8)
-    legend = add_legend(np.ones((256, 1, 3)), vmin, vmax, units)[:, 1:]
+    legend = add_legend(np.ones((256, 1, 3)), vmin, vmax, surface.units)[:, 1:]
     png, pgw, prj = (out.with_suffix(s) for s in (".png", ".pgw", ".prj"))
     legend_png = out.with_name(out.stem + "_legend.png")
     with ExitStack() as stack:  # every file into a temporary name; all are renamed only if all were written
         tmp = {p: stack.enter_context(atomic_path(p)) for p in (out, png, pgw, prj, legend_png)}
-        write_cog(tmp[out], ortho, crs, units)
+        write_cog(tmp[out], ortho, crs, surface.units)
         write_png(tmp[png], rgba)
         tmp[pgw].write_text(world_file(grid))
         tmp[prj].write_text(crs.to_wkt() + "\n")
         write_png(tmp[legend_png], legend)
     w, s, e, n = grid.bounds
-    return {"twin": str(folder), "out": str(out), "crs": crs.to_string(), "gsd": grid.gsd,
-            "width": grid.width, "height": grid.height, "bounds": [w, s, e, n], "units": units,
-            "coverage": float(seen.mean()), "surface_coverage": float(np.isfinite(ortho.surface).mean()),
+    return {"out": str(out), "crs": crs.to_string(), "gsd": grid.gsd, "width": grid.width, "height": grid.height,
+            "bounds": [w, s, e, n], "units": surface.units, "coverage": float(seen.mean()),
+            "surface_coverage": float(np.isfinite(ortho.surface).mean()),
             "value_range": [float(np.nanmin(ortho.temperature)), float(np.nanmax(ortho.temperature))],
-            "local_offset": geo.get("local_offset"), "warnings": warnings,
+            "local_offset": geo.get("local_offset"),
             "files": [p.name for p in (out, png, pgw, prj, legend_png)], "seconds": time.perf_counter() - started}
+
+
+def run_ortho(args) -> dict:
+    """`thermal ortho TWIN`: the mosaic of a twin folder."""
+    started = time.perf_counter()
+    folder = Path(args.twin)
+    report, vertices, faces, uv, temperature, views = _read_twin(folder)
+    geo = report["georeference"]
+    transform = Similarity.from_matrix(geo["matrix"])
+    surface = TwinSurface(vertices, faces, uv[faces], temperature, views, transform,
+                          report.get("radiometry", {}).get("unit", "C"), report.get("value_range_2_98"))
+    footprints, why = (None, None) if args.bounds else _footprints(report, vertices, transform)
+    summary = write_ortho(surface, geo, Path(args.out), args.gsd, parse_bounds(args.bounds) if args.bounds else None,
+                          footprints, started)
+    return {"twin": str(folder), **summary, "warnings": [why] if why else []}
+
+
+def scene_ortho(scene, target, out: Path, gsd: float) -> dict:
+    """Blender's Write Thermal Orthomosaic: the mosaic of the scene's baked twin (its temperature
+    image on its active UV map) in the scene's georeference. A scene placed in its CRS is mapped
+    from Blender's frame (the offset added back), else from the reconstruction frame by the fit;
+    the views' footprints join the bounds only in the reconstruction frame (the projectors' poses)."""
+    import bpy
+
+    from ..scene import georeference as scene_geo
+    from ..scene.bake_result import VIEWS_IMAGE, image_units, temperature_image
+    from ..scene.mesh_arrays import triangle_uvs, world_triangles
+    from ..scene.projectors import views_from_projectors
+    from ..scene.surface_sampling import image_values
+
+    if not scene.thermal.georeference_json:
+        raise InputError("the scene is not georeferenced: Place in CRS (Survey panel) from a survey with a "
+                         "[georeference] section first")
+    geo = json.loads(scene.thermal.georeference_json)
+    image = temperature_image()
+    if image is None or VIEWS_IMAGE not in bpy.data.images:
+        raise InputError("no baked twin in this scene: bake it first (Bake panel)")
+    vertices, faces = world_triangles(target)
+    placed = scene_geo.placed(scene)
+    transform = (Similarity(1.0, np.eye(3), np.asarray(geo["local_offset"], np.float64)) if placed
+                 else Similarity.from_matrix(geo["matrix"]))
+    surface = TwinSurface(vertices, faces, triangle_uvs(target, target.data.uv_layers.active.name),
+                          image_values(image), image_values(bpy.data.images[VIEWS_IMAGE]), transform,
+                          image_units(image))
+    footprints = None
+    if not placed:
+        views = views_from_projectors(scene)
+        ground = float(np.median(transform.apply(vertices)[:, 2]))
+        footprints = footprint_corners([(v.camera, v.thermal_from_world) for v, _ in views], transform, ground)
+    summary = write_ortho(surface, geo, Path(out), gsd, footprints=footprints)
+    return {**summary, "warnings": [] if footprints is not None else
+            ["the views' footprints are not in the bounds (the scene is placed in its CRS): the mosaic spans the mesh"]}
