@@ -122,6 +122,13 @@ def test_umeyama_is_exact_and_bad_inputs_are_named(tmp_path, capsys):
     _gcp_csv(tmp_path / "gcps.csv")
     assert _georeference(_survey(tmp_path, crs="EPSG:999999", gcps=str(tmp_path / "gcps.csv")))[0] == 2
     assert "not a CRS" in capsys.readouterr().err
+    text = (tmp_path / "gcps.csv").read_text().splitlines()
+    name, *rest = text[1].split(",")
+    rest[-3] = "9999.0"  # px far outside the image
+    (tmp_path / "gcps.csv").write_text("\n".join([text[0], ",".join([name, *rest])] + text[2:]) + "\n")
+    assert _georeference(_survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv")))[0] == 2
+    err = capsys.readouterr().err
+    assert f"GCP {name!r}" in err and "outside" in err and "gcps.csv" in err
     fixed = TRUTH.matrix().tolist()
     code, r = _georeference(_survey(tmp_path, crs="EPSG:32633", transform=fixed))
     assert code == 0 and r["scale"] == pytest.approx(TRUTH.scale) and r["sources"] == ["transform"]
@@ -182,7 +189,7 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
     (node,) = json.loads(data[20:20 + struct.unpack("<I", data[12:16])[0]])["nodes"]  # the GLB's JSON chunk
     assert node["extras"] == {"thermal_crs": "EPSG:25832", "thermal_local_offset": list(offset)}
     glb = trimesh.load(str(out / "twin.glb"), process=False)
-    vertices = glb.dump(concatenate=True).vertices
+    vertices = glb.to_geometry().vertices
     enu = np.column_stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]]) + offset
     for p in truth:
         assert np.min(np.linalg.norm(enu - p, axis=1)) < 1e-3
@@ -250,3 +257,37 @@ def test_a_georeferenced_point_twin_writes_las_in_the_crs(blender, tmp_path):
     assert np.allclose(np.asarray(las["temperature_c"]), local.attributes["temperature_c"], equal_nan=True)
     report = json.loads((out / "report.json").read_text())
     assert "points.laz" in report["files"] and "EPSG:32633" in report["files"]["points.laz"]
+
+
+def test_images_without_gps_are_named_and_the_rest_fit(tmp_path, monkeypatch):
+    """The real flight with two images' GPS taken away: fitted from the other 31, the two named."""
+    from conftest import dataset
+
+    from thermal_twin.thermal_addon import pose_hints
+
+    real = pose_hints.read_pose_hints
+    files = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))
+    gone = {files[3].name, files[20].name}
+
+    def hints(path):
+        h = real(path)
+        if path.name in gone:
+            h.latitude_deg = h.longitude_deg = None
+        return h
+
+    monkeypatch.setattr(pose_hints, "read_pose_hints", hints)
+    survey = tmp_path / "survey.toml"
+    survey.write_text(f"""[reconstruction]
+colmap = "{dataset("dji_m2ea_nadir", "colmap_sparse")}"
+[thermal]
+images = "{dataset("dji_m2ea_nadir", "images")}"
+pairing = "colmap"
+format = "dji_rjpeg"
+[georeference]
+crs = "auto-utm"
+gps = "exif"
+""")
+    code, r = _georeference(survey)
+    assert code == 0 and len(r["residuals"]) == 31 and r["rms_m"] < 1.5
+    (warning,) = r["warnings"]
+    assert "2 image(s)" in warning and all(name in warning for name in gone)

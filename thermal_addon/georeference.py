@@ -154,6 +154,9 @@ def locate_gcps(gcps: list[ControlPoint], model, path=None) -> None:
             if image is None:
                 raise InputError(f"GCP {g.name!r}: no image {image_name!r} in the COLMAP model", path)
             camera = model.cameras[image.camera_id]
+            if not (0 <= px <= camera.width and 0 <= py <= camera.height):
+                raise InputError(f"GCP {g.name!r}: pixel ({px}, {py}) is outside {image_name} "
+                                 f"({camera.width} x {camera.height})", path)
             ray = camera.ray_from_img([[px, py]])[0]
             if not np.all(np.isfinite(ray)):
                 raise InputError(f"GCP {g.name!r}: pixel ({px}, {py}) is outside {image_name}'s camera model", path)
