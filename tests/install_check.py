@@ -20,7 +20,7 @@ MODULE = "bl_ext.user_default.thermal_twin"
 HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
           "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
           "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs", "pyproj", "pye57",
-          "pyquaternion", "rasterio", "affine", "attr", "attrs", "certifi", "click", "cligj", "click_plugins"}
+          "pyquaternion", "rasterio", "affine", "attr", "attrs", "certifi", "click", "cligj", "click_plugins", "h5py"}
 
 
 class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):

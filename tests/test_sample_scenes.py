@@ -24,6 +24,17 @@ def _run(module, *args):
     subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env, check=True, timeout=900)
 
 
+def test_plate_generator_is_deterministic_and_matches_the_committed_files(tmp_path):
+    """The plate's committed files (all but the frame stacks) against a regeneration, by tolerance."""
+    _run("sample_scenes.plate.generate", "--out", str(tmp_path / "a"), "--no-frames")
+    _run("sample_scenes.plate.generate", "--out", str(tmp_path / "b"), "--no-frames")
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert len(files) > 10
+    for rel in files:
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+    assert_same_outputs(ROOT / "sample_scenes" / "plate", tmp_path / "a", files)
+
+
 def test_tiny_generator_is_deterministic_and_matches_the_committed_files(tmp_path):
     """Two runs here give the same bytes; the committed files (made on another CPU) agree with a
     regeneration to the stated tolerances (same_files.py: doubles to 1e-9, float32 images to 1e-6,

@@ -140,6 +140,32 @@ def visible(depth: np.ndarray, xy: np.ndarray, dist: np.ndarray, exact) -> np.nd
     return out
 
 
+def _in_frame(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray):
+    """(candidate texels, their COLMAP pixels, texel-to-camera vectors) of the texels whose front
+    the camera faces, in front of it and inside its frame."""
+    x_cam = cam_from_world.apply(positions)
+    to_cam = cam_from_world.centre - positions
+    facing = np.einsum("ij,ij->i", to_cam, normals) > 0
+    cand = np.flatnonzero(facing & (x_cam[:, 2] > 0))
+    if cand.size == 0:
+        return cand, np.zeros((0, 2)), to_cam[cand]
+    xy = camera.img_from_cam(x_cam[cand])
+    inside = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] <= camera.width) & (
+        xy[:, 1] >= 0) & (xy[:, 1] <= camera.height)
+    cand = cand[inside]
+    return cand, xy[inside], to_cam[cand]
+
+
+def _seen(depth: np.ndarray, centre: np.ndarray, xy: np.ndarray, rays: np.ndarray, first_hit) -> np.ndarray:
+    """Which of the candidates (their pixels xy, texel-to-camera vectors rays) the view sees."""
+    dist = np.linalg.norm(rays, axis=1)
+
+    def exact(rows):
+        return first_hit(np.repeat(centre[None], len(rows), 0), -rays[rows] / dist[rows, None])
+
+    return visible(depth, xy, dist, exact)
+
+
 def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
                  prepared: np.ndarray, depth: np.ndarray, first_hit, lookup: str = "linear") -> np.ndarray:
     """(N, 4) what a CameraLight bake of this view writes per texel, up to its cosine factor:
@@ -147,31 +173,80 @@ def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, 
 
     depth: the view's depth map; first_hit(origins, directions) -> distance to the first surface
     along each ray (inf: none), for texels at occlusion edges."""
-    n = len(positions)
-    px = np.zeros((n, 4), np.float64)
+    px = np.zeros((len(positions), 4), np.float64)
     px[:, 3] = 1.0
-    x_cam = cam_from_world.apply(positions)
-    centre = cam_from_world.centre
-    to_cam = centre - positions
-    facing = np.einsum("ij,ij->i", to_cam, normals) > 0
-    cand = np.flatnonzero(facing & (x_cam[:, 2] > 0))
+    cand, xy, rays = _in_frame(camera, cam_from_world, positions, normals)
     if cand.size == 0:
         return px
-    xy = camera.img_from_cam(x_cam[cand])
-    inside = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] <= camera.width) & (
-        xy[:, 1] >= 0) & (xy[:, 1] <= camera.height)
-    cand, xy = cand[inside], xy[inside]
     rgb = blend(prepared, xy, lookup)
     lit = np.flatnonzero(rgb[:, 2] > 0)
-    cand, rgb, xy = cand[lit], rgb[lit], xy[lit]
+    cand, rgb, xy, rays = cand[lit], rgb[lit], xy[lit], rays[lit]
     if cand.size == 0:
         return px
-    rays = to_cam[cand]
-    dist = np.linalg.norm(rays, axis=1)
-
-    def exact(rows):
-        return first_hit(np.repeat(centre[None], len(rows), 0), -rays[rows] / dist[rows, None])
-
-    seen = visible(depth, xy, dist, exact)
+    seen = _seen(depth, cam_from_world.centre, xy, rays, first_hit)
     px[cand[seen], :3] = rgb[seen]
     return px
+
+
+@dataclass
+class TexelTaps:
+    """One camera position mapped onto the texels once, for any number of frames: the texels it
+    samples (indices into the positions), the flat indices of each one's pixel taps into a
+    1-pixel zero-padded frame, the taps' coefficients (summing to 1), and the sample's weight and
+    incidence cosine, as decode_samples gives them for a bake of any one frame."""
+
+    texels: np.ndarray  # (n,) int64
+    index: np.ndarray  # (n, k) int64
+    coefficient: np.ndarray  # (n, k) float64
+    weight: np.ndarray  # (n,) float64
+    cos: np.ndarray  # (n,)
+    shape: tuple  # the frames' (height, width)
+
+    def apply(self, frames: np.ndarray) -> np.ndarray:
+        """(n, F) values of frames (F, H, W) at the texels (NaN where a tap with weight has none)."""
+        frames = np.asarray(frames, np.float64)
+        f, h, w = frames.shape
+        padded = np.zeros((f, h + 2, w + 2))
+        padded[:, 1:-1, 1:-1] = frames
+        flat = padded.reshape(f, -1)
+        out = np.zeros((len(self.texels), f))
+        for k in range(self.index.shape[1]):
+            out += self.coefficient[:, k, None] * flat[:, self.index[:, k]].T
+        return out
+
+
+def view_taps(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
+              weights: np.ndarray, valid: np.ndarray, depth: np.ndarray, first_hit, cos_min: float,
+              lookup: str = "linear") -> TexelTaps:
+    """The mapping of one camera position: the samples a bake of a frame makes (project_view and
+    decode_samples: the same texels, visibility, edge weights and incidence limit), kept as pixel
+    taps. A bake's value is R / G = sum(tap * w * value) / sum(tap * w), linear in the frame, so
+    a frame's samples are its pixels times these coefficients: exactly the bake of that frame.
+
+    weights: the position's edge-weight image; valid: where the sensor has data (H, W)."""
+    h, w = valid.shape
+    cand, xy, rays = _in_frame(camera, cam_from_world, positions, normals)
+    empty = TexelTaps(np.zeros(0, np.int64), np.zeros((0, 4), np.int64), np.zeros((0, 4)), np.zeros(0),
+                      np.zeros(0), (h, w))
+    if cand.size == 0:
+        return empty
+    flat_w = _padded(np.where(valid, weights, 0.0).astype(np.float64), 0.0)
+    flat_v = _padded(valid.astype(np.float64), 0.0)
+    if lookup == "nearest":
+        i = np.clip(np.floor(xy[:, 0]).astype(np.int64), -1, w) + 1
+        j = np.clip(np.floor(xy[:, 1]).astype(np.int64), -1, h) + 1
+        taps = [(j * (w + 2) + i, np.ones(len(xy)))]
+    else:
+        taps = _taps(xy, w)
+    index = np.stack([ix for ix, _ in taps], axis=1)
+    c = np.stack([tw * flat_w[ix] for ix, tw in taps], axis=1)
+    g = c.sum(axis=1)
+    b = sum(tw * flat_v[ix] for ix, tw in taps)
+    lit = np.flatnonzero(b > 0)
+    cand, xy, rays, index, c, g, b = cand[lit], xy[lit], rays[lit], index[lit], c[lit], g[lit], b[lit]
+    if cand.size == 0:
+        return empty
+    seen = _seen(depth, cam_from_world.centre, xy, rays, first_hit)
+    cos = np.einsum("ij,ij->i", rays, normals[cand]) / np.linalg.norm(rays, axis=1)
+    use = seen & (cos >= cos_min) & (g >= MIN_WEIGHT * b)  # decode_samples' grazing and edge rules
+    return TexelTaps(cand[use], index[use], c[use] / g[use, None], g[use] / b[use], cos[use], (h, w))

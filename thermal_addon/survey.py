@@ -32,6 +32,7 @@ TARGETS = ("auto", "mesh", "points")
 MAX_MARGIN_PX = 1000.0  # an edge margin wider than any thermal sensor removes every sample
 
 NUMBER = (int, float)
+ARRAY_TABLES = ("sequence",)  # top-level keys that are arrays of tables ([[sequence]])
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "bake": Key(None, "How the views are baked and fused"),
         "components": Key(None, "Building components: tagging, corrections, anomaly limits"),
         "georeference": Key(None, "From the reconstruction's frame to a projected CRS (thermal georeference)"),
+        "sequence": Key(list, "[[sequence]]: one camera position of active thermography and its frames (thermal "
+                        "sequence); one [[sequence]] table per position"),
+        "thermography": Key(None, "How sequences are processed (thermal sequence)"),
     },
     "reconstruction": {
         "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout)", required=True),
@@ -158,6 +162,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "transform": Key(list, "A fixed 4x4 similarity (rows) from the reconstruction frame to the CRS, instead of "
                          "a fit"),
     },
+    "sequence": {
+        "name": Key(str, "Name of the position (outputs, Blender)", required=True),
+        "image": Key(str, "The COLMAP image whose pose (and, with pairing = 'colmap', camera) the position has"),
+        "pose": Key(list, "Or an explicit pose: cam_from_world as qw, qx, qy, qz, tx, ty, tz (COLMAP's "
+                    "convention), with [thermal.camera]"),
+        "frames": Key(str, "The frames: a folder of images (name order), a multi-page TIFF or an NPY stack "
+                      "(frames x height x width)", required=True),
+        "frame_rate_hz": Key(NUMBER, "Frames per second (frame k at k / rate)", unit="Hz"),
+        "timestamps": Key(str, "Or a CSV of one time per frame, seconds (increasing)"),
+        "flash_time_s": Key(NUMBER, "When the flash fired (or the heating began), on the frames' clock", 0.0,
+                            unit="s"),
+        "cold_frame": Key(str, "An image of the part before heating, subtracted from every frame; without it, the "
+                          "mean of the frames before flash_time_s"),
+    },
+    "thermography": {
+        "process": Key(list, "What thermal sequence computes: 'tsr', 'ppt', 'contrast'", ["tsr", "ppt", "contrast"]),
+        "tsr_order": Key(int, "Order of the TSR polynomial in log t", 5),
+        "ppt_frequencies_hz": Key(list, "PPT: the frequencies whose phase and amplitude are mapped (nearest FFT bins)",
+                                  "the first three bins above zero", unit="Hz"),
+        "defect_z": Key(NUMBER, "A defect: texels beyond this many robust sigmas of a map's median", 6.0),
+        "min_defect_area_m2": Key(NUMBER, "Smaller defect regions are not reported", 0.0005, unit="m^2"),
+    },
     "components.*": {**_COMPONENT_SETTINGS,
                      "class": Key(int, "Point twins, source = 'classification': the class code of this component "
                                   "(default names: the ASPRS LAS classes, e.g. 6 = building)")},
@@ -238,6 +264,8 @@ class Survey:
     points: Path | None = None  # [reconstruction] points: a point cloud (PLY, LAS, LAZ)
     component_boxes: Path | None = None  # [components] boxes: CSV of named boxes (point twins)
     georeference: dict | None = None  # [georeference]: crs, gcps (a resolved Path), gps, transform
+    sequences: list = field(default_factory=list)  # [[sequence]]: sequences.SequenceSpec per position
+    thermography: dict = field(default_factory=dict)  # [thermography] settings, defaults filled in
 
     @property
     def bakes_points(self) -> bool:
@@ -271,7 +299,7 @@ def load_survey(path) -> Survey:
         raise InputError(f"not valid TOML: {exc}", path) from None
     _check_keys(data, "", text, path)
     try:
-        return _build(data, path)
+        return _build(data, path, text)
     except InputError as exc:
         if exc.path is None:  # value checks deep inside know the key, not the file
             raise InputError(str(exc), path) from None
@@ -299,6 +327,10 @@ def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str 
             allowed = ", ".join(k if k != "*" else "[NAME] tables" for k in schema)
             raise InputError(f"line {line}: unknown key {full!r} (allowed here: {allowed})", path)
         expected = schema["*" if wildcard else key].type
+        if key in ARRAY_TABLES and not name:  # [[sequence]]: a list of tables, each checked where it is read
+            if not isinstance(value, list):
+                raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be [[{key}]] tables", path)
+            continue
         if expected is None:
             if not isinstance(value, dict):
                 raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a table", path)
@@ -335,7 +367,7 @@ def _require(table: dict, key: str, where: str, path: Path):
     return table[key]
 
 
-def _build(data: dict, path: Path) -> Survey:
+def _build(data: dict, path: Path, text: str = "") -> Survey:
     root = path.parent
     recon = data.get("reconstruction", {})
     thermal = data.get("thermal", {})
@@ -384,6 +416,8 @@ def _build(data: dict, path: Path) -> Survey:
         points=_path(root, recon.get("points"), "[reconstruction] points"),
         component_boxes=_path(root, components.get("boxes"), "[components] boxes"),
         georeference=_georeference(data.get("georeference"), root, path),
+        sequences=_sequences(data.get("sequence", []), root, path, text),
+        thermography=_thermography(data.get("thermography", {}), path),
         rgb_images=_path(root, recon.get("rgb_images"), "[reconstruction] rgb_images"),
         thermal_images=images,
         pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
@@ -468,6 +502,58 @@ def _georeference(table, root: Path, path: Path) -> dict | None:
         raise InputError(f"[georeference] gps must be 'none' or 'exif', got {out['gps']!r}", path)
     if out["transform"] is None and out["gcps"] is None and out["gps"] == "none":
         raise InputError("[georeference] needs gcps, gps = 'exif' or a transform", path)
+    return out
+
+
+def _sequences(entries, root: Path, path: Path, text: str) -> list:
+    from .sequences import SequenceSpec
+
+    out = []
+    for k, entry in enumerate(entries, start=1):
+        if not isinstance(entry, dict):
+            raise InputError("sequence must be [[sequence]] tables", path)
+        _check_keys(entry, "sequence", text, path)
+        where = f"[[sequence]] {entry.get('name', k)!r}"
+        for key in ("name", "frames"):
+            if key not in entry:
+                raise InputError(f"{where}: {key} is required", path)
+        if entry.get("image") is None and entry.get("pose") is None:
+            raise InputError(f"{where} has no pose: give image (a COLMAP image) or pose", path)
+        pose = entry.get("pose")
+        if pose is not None and (len(pose) != 7 or not all(isinstance(v, NUMBER) and not isinstance(v, bool)
+                                                           for v in pose)):
+            raise InputError(f"{where}: pose is seven numbers, qw, qx, qy, qz, tx, ty, tz", path)
+        rate = entry.get("frame_rate_hz")
+        if rate is not None and not rate > 0:
+            raise InputError(f"{where}: frame_rate_hz must be positive, got {rate}", path)
+        if (rate is None) == (entry.get("timestamps") is None):
+            raise InputError(f"{where}: give frame_rate_hz or timestamps (one of them)", path)
+        if entry["name"] in {s.name for s in out}:
+            raise InputError(f"{where}: two sequences have this name", path)
+        out.append(SequenceSpec(
+            entry["name"], _path(root, entry["frames"], f"{where} frames"), entry.get("image"),
+            tuple(float(v) for v in pose) if pose is not None else None, float(rate) if rate is not None else None,
+            _path(root, entry.get("timestamps"), f"{where} timestamps"), float(entry.get("flash_time_s", 0.0)),
+            _path(root, entry.get("cold_frame"), f"{where} cold_frame")))
+    return out
+
+
+def _thermography(table: dict, path: Path) -> dict:
+    from .thermography import PROCESSES
+
+    keys = SCHEMA["thermography"]
+    out = {k: table.get(k, key.default) for k, key in keys.items()}
+    out["ppt_frequencies_hz"] = table.get("ppt_frequencies_hz")
+    bad = [p for p in out["process"] if p not in PROCESSES]
+    if bad or not out["process"]:
+        raise InputError(f"[thermography] process takes {', '.join(PROCESSES)}, got {out['process']}", path)
+    if not 1 <= out["tsr_order"] <= 9:
+        raise InputError(f"[thermography] tsr_order must be 1 to 9, got {out['tsr_order']}", path)
+    freqs = out["ppt_frequencies_hz"]
+    if freqs is not None and (not freqs or not all(isinstance(f, NUMBER) and f > 0 for f in freqs)):
+        raise InputError("[thermography] ppt_frequencies_hz must be positive numbers", path)
+    if not out["defect_z"] > 0 or not out["min_defect_area_m2"] >= 0:
+        raise InputError("[thermography] defect_z must be positive and min_defect_area_m2 not negative", path)
     return out
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import datetime
 import json
 
-from .survey import SCHEMA, Key
+from .survey import ARRAY_TABLES, SCHEMA, Key
 
 _JSON_TYPES = {str: "string", int: "integer", float: "number", list: "array", bool: "boolean",
                datetime.date: "string"}
@@ -40,6 +40,8 @@ def _default(key: Key) -> str:
 def _table_title(name: str) -> str:
     if name == "":
         return "Top level"
+    if name in ARRAY_TABLES:
+        return f"[[{name}]]"
     return "[components.NAME]" if name == "components.*" else f"[{name}]"
 
 
@@ -94,7 +96,9 @@ def _json_table(name: str) -> dict:
     for k, key in keys.items():
         if k == "*":
             continue
-        if key.type is None:
+        if not name and k in ARRAY_TABLES:
+            props[k] = {"description": key.text, "type": "array", "items": _json_table(k)}
+        elif key.type is None:
             props[k] = {"description": key.text, **_json_table(f"{name}.{k}" if name else k)}
         else:
             props[k] = _json_key(key)

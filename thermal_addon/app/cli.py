@@ -127,6 +127,14 @@ def build_parser() -> argparse.ArgumentParser:
     geo.add_argument("survey", help="survey.toml")
     geo.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    seq = sub.add_parser("sequence", help="active thermography: each [[sequence]] mapped onto the twin, processed")
+    seq.add_argument("survey", help="survey.toml with [[sequence]] tables")
+    seq.add_argument("--out", required=True, help="output folder: <map>.exr, <position>.h5, report.json")
+    seq.add_argument("--process", metavar="LIST", help="tsr,ppt,contrast (default: [thermography] process)")
+    seq.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
+    seq.add_argument("--no-cache", action="store_true", dest="no_cache", help="map every position again")
+    seq.add_argument("--json", action="store_true", help="machine-readable summary")
+
     ortho = sub.add_parser("ortho", help="true orthophoto of a georeferenced twin: a temperature GeoTIFF (COG)")
     ortho.add_argument("twin", help="folder a bake of a survey with [georeference] wrote")
     ortho.add_argument("--gsd", required=True, type=float, help="ground sample distance, in the CRS's units (metres)")
@@ -384,6 +392,21 @@ def _cmd_georeference(args) -> int:
     return EXIT_OK
 
 
+def _cmd_sequence(args) -> int:
+    from .sequence_run import run_sequence
+
+    r = run_sequence(args)
+    lines = [f"{p['name']}: {p['frames']} frames, {p['seen_texels']} texels"
+             + (" (from the cache)" if p["cached"] else f", mapped in {p['map_s']:.1f} s") for p in r["positions"]]
+    for name, found in r["defects"].items():
+        lines.append(f"{name}: {len(found)} defect(s)" + "".join(
+            f"\n  at {', '.join(f'{c:.3f}' for c in d['centroid'])}, {d['area_m2'] * 1e4:.1f} cm2, z {d['peak_z']:+.1f}"
+            + (f", TSR peak {d['tsr_d2_time_s']:.2f} s" if "tsr_d2_time_s" in d else "") for d in found))
+    lines.append(f"outputs in {r['out']}")
+    _emit(args, r, "\n".join(lines))
+    return EXIT_OK
+
+
 def _cmd_ortho(args) -> int:
     from .ortho_run import run_ortho
 
@@ -458,7 +481,7 @@ def _emit(args, data: dict, text: str):
 _COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
              "reconstruct": _cmd_reconstruct,
              "validate": _cmd_validate, "profile": _cmd_profile, "georeference": _cmd_georeference,
-             "ortho": _cmd_ortho,
+             "ortho": _cmd_ortho, "sequence": _cmd_sequence,
              "fuse": _cmd_fuse, "report": _cmd_report,
              "export": _cmd_export}
 

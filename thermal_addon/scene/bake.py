@@ -426,7 +426,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if cache is not None:
                 cache.prepare(covered)
             projection = settings.engine == "projection"
-            rays = _occluder_rays(scene, target) if projection else None
+            rays = occluder_rays(scene, target) if projection else None
             pixel_rays_of = {}
             n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
@@ -512,7 +512,7 @@ def _prepared(proj):
     return prepared_from_blender(buf, image.size[0], image.size[1])
 
 
-def _occluder_rays(scene, target):
+def occluder_rays(scene, target):
     """Every surface that takes part in a bake (the target and the meshes left visible by
     _isolate), for the projection engine's visibility rays."""
     from ..edge_weights import SceneRays
