@@ -99,13 +99,24 @@ def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: Te
                  progress):
     """Gather every frame through the mapping into an HDF5 stack, written under a temporary name
     and renamed when complete (a killed run leaves no half stack)."""
-    import h5py
 
     n = len(taps.texels)
     step = max(1, min(source.count, GATHER_VALUES // max(n, 1)))
     reference = np.zeros(source.count)
     tmp = h5_path.with_name(h5_path.name + ".partial")
     t0 = time.perf_counter()
+    try:
+        _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, h5_path)
+
+
+def _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0):
+    import h5py
+
+    n = len(taps.texels)
     with h5py.File(tmp, "w") as f:
         f.attrs.update({"format": FORMAT, "name": spec.name, "frames": str(spec.frames),
                         "flash_time_s": spec.flash_time_s, "resolution": resolution})
@@ -123,7 +134,6 @@ def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: Te
             reference[start:start + len(frames)] = np.nanmedian(gathered - cold_texels[:, None], axis=0) if n else 0
             progress(start + len(frames), source.count, time.perf_counter() - t0)
         f["reference"] = reference  # the sound-area reference: the median rise over the position's texels
-    os.replace(tmp, h5_path)
 
 
 def process_position(h5_path: Path, processes, order: int, frequencies, progress=None) -> dict:
@@ -187,6 +197,17 @@ def run_sequence(args) -> dict:
     b = survey.bake
     geometry = bake_texel_geometry(scene, scene_data.target, b.resolution, b.device)
     rays = SceneRays(*world_triangles(scene_data.target))  # the survey's mesh is all the geometry there is
+    made_out = not out.exists()
+    try:
+        return _run(args, survey, processes, positions, scene_data, geometry, rays, out, started)
+    except BaseException:
+        if made_out:  # a first run that failed leaves no folder behind
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Path, started: float) -> dict:
+    b = survey.bake
     cos_min = math.cos(math.radians(b.max_incidence_deg))
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,190 @@
+"""thermal sequence on the plate sample (sample_scenes/plate): frames mapped onto the twin against
+the analytic truth, the four delaminations found by TSR and PPT where they are, ordered by depth,
+the stack kept for a rerun, and bad sequences named."""
+
+import contextlib
+import io
+import json
+
+import h5py
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from sample_scenes.plate import generate as plate
+from thermal_twin.thermal_addon import outputs
+from thermal_twin.thermal_addon.app.cli import main
+from thermal_twin.thermal_addon.cameras import Camera
+from thermal_twin.thermal_addon.conventions import Rigid3
+from thermal_twin.thermal_addon.projection import decode_samples, prepared_image, project_view, view_taps
+
+
+def _cli(args):
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(args + ["--json"])
+    text = buf.getvalue()
+    # in-process, Blender's own reports of the texel bake reach this buffer before the summary
+    return code, (json.loads(text[text.index("{\n"):]) if code == 0 else None)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("plate")
+    plate.generate(folder)
+    code, report = _cli(["sequence", str(folder / "survey.toml"), "--out", str(folder / "out")])
+    assert code == 0
+    return folder, report
+
+
+def _surface_coordinates(xyz):
+    """(s, z) on the panel of points of the twin (the generator's parametrisation, inverted)."""
+    return plate.RADIUS * np.arctan2(xyz[:, 0], xyz[:, 1]), xyz[:, 2]
+
+
+def test_taps_give_exactly_the_bake_of_each_frame():
+    """A position's mapping applied to a frame equals the projection engine's bake of that frame
+    (prepared image, visibility, edge weights, decode): the linearity the mapping rests on."""
+    rng = np.random.default_rng(2)
+    camera = Camera("OPENCV", 64, 48, (50.0, 51.0, 32.2, 23.9, -0.2, 0.05, 0.001, -0.002))
+    pose = Rigid3(np.eye(3), np.array([0.0, 0.0, 2.0]))
+    xy = rng.uniform(-0.8, 0.8, (3000, 2))
+    positions = np.column_stack([xy, np.zeros(len(xy))])
+    normals = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
+    depth = np.full((48, 64), 2.0)  # a flat wall 2 m ahead fills the frame (visibility is all on)
+    weights = rng.uniform(0.2, 1.0, (48, 64))
+    weights[:, :3] = 0.0  # an edge-weight band, as an occlusion edge makes
+    valid = np.ones((48, 64), bool)
+    taps = view_taps(camera, pose, positions, normals, weights, valid, depth, lambda o, d: np.full(len(o), np.inf),
+                     0.1)
+    frames = rng.normal(20.0, 2.0, (3, 48, 64))
+    mapped = taps.apply(frames)
+    for k, frame in enumerate(frames):
+        px = project_view(camera, pose, positions, normals, prepared_image(frame, weights), depth,
+                          lambda o, d: np.full(len(o), np.inf))
+
+        class View:
+            thermal_from_world = pose
+            name = "v"
+
+        _, _, idx, value, weight, _ = decode_samples(View, px, positions, normals, 0.1)
+        assert np.array_equal(idx, taps.texels)
+        assert np.max(np.abs(mapped[:, k] - value)) < 1e-5  # the prepared image is float32, as Blender's
+        assert np.max(np.abs(taps.weight - weight)) < 1e-6
+
+
+@pytest.mark.blender
+def test_mapped_frames_match_the_truth(run):
+    """Every position's texel-by-time stack against the analytic temperature of each texel at each
+    frame time: RMSE <= 0.03 C over interior texels (2 cm from a defect's edge and the rim)."""
+    folder, report = run
+    assert [p["frames"] for p in report["positions"]] == [plate.FRAMES] * 4
+    tex = outputs.read_exr(folder / "out" / "tsr_d2_max.exr")  # any map: its texels are the twin's
+    for name in plate.POSITIONS:
+        with h5py.File(folder / "out" / f"{name}.h5", "r") as f:
+            texels, values, times = f["texels"][...], f["values"][...], f["times"][...]
+        assert values.shape == (len(texels), plate.FRAMES) and values.dtype == np.float32
+        assert np.allclose(times, np.arange(plate.FRAMES) / plate.RATE_HZ - plate.FLASH_S)
+        xyz = _texel_positions(folder, texels, tex.shape[0])
+        s, z = _surface_coordinates(xyz)
+        edge = np.full(len(s), np.inf)
+        for ds, dz, r, _ in plate.DEFECTS.values():
+            edge = np.minimum(edge, np.abs(np.hypot(s - ds, z - dz) - r))
+        interior = (edge > 0.02) & (np.abs(s) < plate.HALF_ARC - 0.03) & (z > 0.03) & (z < plate.HEIGHT - 0.03)
+        truth = plate.truth_frames(s[interior], z[interior], times + plate.FLASH_S).T
+        rmse = float(np.sqrt(np.mean((values[interior] - truth) ** 2)))
+        assert interior.sum() > 10000 and rmse <= 0.03, (name, rmse)  # here about 0.013 C
+
+
+def _texel_positions(folder, texels, resolution):
+    """The 3D point of each texel (Blender row order index) from the mesh's UV chart, inverted
+    analytically: u along the arc, v up (sample_scenes/plate/generate.write_mesh)."""
+    margin = 4 / plate.TEXTURE
+    span = 1 - 2 * margin
+    col, row = texels % resolution, texels // resolution
+    u, v = (col + 0.5) / resolution, (row + 0.5) / resolution
+    s = (u - margin) / span * 2 * plate.HALF_ARC - plate.HALF_ARC
+    z = (v - margin) / (span * plate.HEIGHT / (2 * plate.HALF_ARC)) * plate.HEIGHT
+    # the mesh is a polygon of 80 segments along the arc: the texel lies on its chord, not the circle
+    theta = s / plate.RADIUS
+    step = 2 * plate.HALF_ARC / plate.RADIUS / plate.GRID[0]
+    k = np.clip(np.floor((theta + plate.HALF_ARC / plate.RADIUS) / step), 0, plate.GRID[0] - 1)
+    t0 = -plate.HALF_ARC / plate.RADIUS + k * step
+    a = (theta - t0) / step
+    p0 = np.column_stack([np.sin(t0), np.cos(t0)]) * plate.RADIUS
+    p1 = np.column_stack([np.sin(t0 + step), np.cos(t0 + step)]) * plate.RADIUS
+    xy = p0 + a[:, None] * (p1 - p0)
+    return np.column_stack([xy, z])
+
+
+@pytest.mark.blender
+def test_every_defect_is_found_where_it_is_and_ordered_by_depth(run):
+    folder, report = run
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    phase = min((m for m in report["defects"] if m.startswith("ppt_phase_")), key=lambda m: float(m[10:-2]))
+    for name in ("tsr_d2_max", phase):
+        found = report["defects"][name]
+        assert len(found) == len(truth), (name, [d["centroid"] for d in found])  # no false detections
+        for defect in truth.values():
+            # the centroid of the region on the twin's (faceted) surface, within one defect radius
+            dist = [np.linalg.norm(np.array(d["centroid"]) - defect["centre"]) for d in found]
+            assert min(dist) < defect["radius_m"], (name, defect, min(dist))
+    found = report["defects"]["tsr_d2_max"]
+    by_depth = sorted(truth.values(), key=lambda d: d["depth_m"])
+    times = [min(found, key=lambda d: np.linalg.norm(np.array(d["centroid"]) - t["centre"]))["tsr_d2_time_s"]
+             for t in by_depth]
+    # the TSR peak time grows with the depth (as its square, for the exact curve: 0.36 : 1 : 2.25 : 4;
+    # here 0.18, 0.58, 1.98 and 3.87 s, an order-5 fit's bias on top)
+    assert times == sorted(times) and times[0] < times[-1] / 5
+
+
+@pytest.mark.blender
+def test_a_rerun_maps_nothing_again(run):
+    folder, first = run
+    before = {p.name: p.read_bytes() for p in (folder / "out").glob("*.h5")}
+    code, again = _cli(["sequence", str(folder / "survey.toml"), "--out", str(folder / "out")])
+    assert code == 0 and all(p["cached"] for p in again["positions"])
+    assert {p.name: p.read_bytes() for p in (folder / "out").glob("*.h5")} == before
+    assert again["defects"] == first["defects"]
+
+
+@pytest.mark.blender
+def test_bad_sequences_are_named(run, tmp_path, capsys):
+    folder, _ = run
+    text = (folder / "survey.toml").read_text()
+    for key in ("colmap/sparse/0", "mesh.obj", "cold"):
+        text = text.replace(f'"{key}"', f'"{folder / key}"')
+    text = text.replace('"sequences/', f'"{folder}/sequences/').replace('"cold/', f'"{folder}/cold/')
+    # frames of different sizes: a folder whose third frame is smaller
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    stack = np.load(folder / "sequences" / "pos_1.npy", mmap_mode="r")
+    for k in range(12):
+        np.save(frames / f"f{k:03d}.npy", np.asarray(stack[k])[: (100 if k == 2 else None)])
+    bad = text.replace(f'"{folder}/sequences/pos_1.npy"', f'"{frames}"', 1)
+    (tmp_path / "sizes.toml").write_text(bad)
+    assert _cli(["sequence", str(tmp_path / "sizes.toml"), "--out", str(tmp_path / "o1")])[0] == 2
+    err = capsys.readouterr().err
+    assert "f002.npy" in err and "frame 2" in err and "one size" in err
+    # timestamps that go backwards
+    (tmp_path / "times.csv").write_text("t\n" + "\n".join(str(v) for v in [0.0, 0.04, 0.08, 0.06] +
+                                                          [0.1 + 0.04 * k for k in range(296)]) + "\n")
+    bad = text.replace("frame_rate_hz = 25.0", f'timestamps = "{tmp_path / "times.csv"}"', 1)
+    (tmp_path / "times.toml").write_text(bad)
+    assert _cli(["sequence", str(tmp_path / "times.toml"), "--out", str(tmp_path / "o2")])[0] == 2
+    err = capsys.readouterr().err
+    assert "times.csv" in err and "backwards" in err and "frame 3" in err
+    # a sequence without a pose
+    bad = text.replace('image = "pos_2.png"\n', "", 1)
+    (tmp_path / "pose.toml").write_text(bad)
+    assert _cli(["sequence", str(tmp_path / "pose.toml"), "--out", str(tmp_path / "o3")])[0] == 2
+    err = capsys.readouterr().err
+    assert "pose.toml" in err and "'pos_2' has no pose" in err
+    assert not any((tmp_path / o).exists() for o in ("o1", "o2", "o3"))  # nothing half made
+
+
+def test_the_plate_survey_is_committed_without_its_frames():
+    """The plate's small files are in the repository; its frame stacks are written on demand."""
+    here = ROOT / "sample_scenes" / "plate"
+    assert (here / "survey.toml").is_file() and (here / "cold" / "pos_1.exr").is_file()
+    assert len(json.loads((here / "truth.json").read_text())["defects"]) == 4
