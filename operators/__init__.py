@@ -18,6 +18,7 @@ from . import (
     new_survey,
     point_profile,
     probes,
+    sequence,
     set_active_camera,
     solo_projector,
     tag_components,
@@ -28,7 +29,7 @@ from . import (
 _modules = (new_survey, import_colmap, import_mesh, import_point_twin, set_active_camera, add_projectors,
             solo_projector, bake_texture, bake_point_twin,
             probes, tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
-            write_report, georeference)
+            write_report, georeference, sequence)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 
@@ -36,6 +37,7 @@ def _menu_import(self, context):
     self.layout.operator(import_colmap.THERMAL_OT_import_colmap.bl_idname, text="COLMAP Model (Thermal Twin)")
     self.layout.operator(import_mesh.THERMAL_OT_import_mesh.bl_idname, text="Mesh for Thermal Twin")
     self.layout.operator(import_point_twin.THERMAL_OT_import_point_twin.bl_idname, text="Point Twin (Thermal Twin)")
+    self.layout.operator(sequence.THERMAL_OT_add_sequence_twin.bl_idname, text="Sequence Twin (Thermal Twin)")
 
 
 def register():

@@ -34,9 +34,13 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
     def execute(self, context):
         from ..thermal_addon.app.profile_run import point_twin_profile
         from ..thermal_addon.scene.point_profile import CHART_IMAGE, profile_at
+        from ..thermal_addon.scene.sequence_view import FOLDER_KEY, profile_sequence
 
         def job():
             obj = active_mesh(context)
+            if obj.get(FOLDER_KEY):  # a sequence twin: the texel's curves T(t)
+                curves = profile_sequence(context.scene, obj, tuple(self.location))
+                return f"Curves of {len(curves)} position(s) at this point. Chart: image '{CHART_IMAGE}'"
             if obj.get("thermal_point_twin"):  # a point twin: its folder's survey and points
                 entries = point_twin_profile(context.scene, obj, tuple(self.location))
             else:

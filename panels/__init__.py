@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import bake, calibration, components, projectors, review, survey
+from . import bake, calibration, components, projectors, review, sequence, survey
 
-_modules = (survey, projectors, calibration, bake, components, review)
+_modules = (survey, projectors, calibration, bake, components, review, sequence)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

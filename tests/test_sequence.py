@@ -188,3 +188,54 @@ def test_the_plate_survey_is_committed_without_its_frames():
     here = ROOT / "sample_scenes" / "plate"
     assert (here / "survey.toml").is_file() and (here / "cold" / "pos_1.exr").is_file()
     assert len(json.loads((here / "truth.json").read_text())["defects"]) == 4
+
+
+@pytest.mark.blender
+def test_blender_scrubs_the_frames_on_the_twin(run, blender):
+    """Add Sequence Twin, then the timeline: the review image holds the frame's rise (or the frame,
+    or a map) at every texel the position sees; Snapshot keeps it; the Point Profile of a defect
+    draws its curves."""
+    bpy = blender
+    folder, report = run
+    out = folder / "out"
+    assert bpy.ops.thermal.add_sequence_twin(directory=str(out)) == {"FINISHED"}
+    scene = bpy.context.scene
+    s = scene.thermal
+    assert [p.name for p in s.sequence_positions] == list(plate.POSITIONS)
+    assert scene.frame_end == plate.FRAMES - 1 and scene.render.fps == int(plate.RATE_HZ)
+    from thermal_twin.thermal_addon.scene.sequence_view import SEQUENCE_IMAGE
+
+    def shown():
+        image = bpy.data.images[SEQUENCE_IMAGE]
+        w, h = image.size
+        px = np.empty(w * h * 4, np.float32)
+        image.pixels.foreach_get(px)
+        return px.reshape(-1, 4)[:, 0]
+
+    with h5py.File(out / "pos_2.h5", "r") as f:
+        texels, values, cold = f["texels"][...], f["values"][:, 100], f["cold"][...]
+    s.sequence_position = 1
+    scene.frame_set(100)
+    assert np.allclose(shown()[texels], values - cold, atol=1e-5)  # the rise (the default)
+    s.sequence_display = "FRAME"
+    assert np.allclose(shown()[texels], values, atol=1e-4)
+    assert "pos_2 frame 100" in s.last_result
+    s.sequence_display = "MAP"
+    s.sequence_map = "tsr_d2_max"
+    texture = outputs.read_exr(out / "tsr_d2_max.exr").ravel()
+    assert np.allclose(shown(), np.nan_to_num(texture, nan=np.nan), atol=1e-6, equal_nan=True)
+    assert bpy.ops.thermal.sequence_snapshot() == {"FINISHED"}
+    snap = next(i for i in bpy.data.images if i.name.startswith("Snapshot tsr_d2_max"))
+    assert snap.packed_file is not None and tuple(snap.size) == (256, 256)
+    # the curve at the shallow defect's centre: every position that sees it, rising above the reference
+    bpy.context.view_layer.objects.active = next(o for o in scene.objects if o.get("thermal_sequence_folder"))
+    centre = json.loads((folder / "truth.json").read_text())["defects"]["shallow"]["centre"]
+    assert bpy.ops.thermal.point_profile(location=centre) == {"FINISHED"}
+    from thermal_twin.thermal_addon.scene.point_profile import CHART_IMAGE
+    from thermal_twin.thermal_addon.scene.sequence_view import profile_sequence
+
+    assert CHART_IMAGE in bpy.data.images
+    curves = profile_sequence(scene, bpy.context.view_layer.objects.active, centre)
+    for c in curves.values():
+        late = c["times"] > 2.0
+        assert np.median(c["rise"][late] - c["reference"][late]) > 0.5  # the defect holds its heat

@@ -189,6 +189,28 @@ def _colormap_changed(self, context):
     set_colormap(context.scene)
 
 
+class ThermalSequencePosition(bpy.types.PropertyGroup):
+    """One camera position of a sequence twin (thermal sequence's <position>.h5)."""
+
+    frames: IntProperty(name="Frames", min=0)
+    rate_hz: FloatProperty(name="Rate", description="Frames per second of the record")
+    display_min: FloatProperty(name="Min", description="Coldest colour of this position's frames")
+    display_max: FloatProperty(name="Max", description="Hottest colour of this position's frames")
+
+
+def _sequence_display_changed(self, context):
+    from .sequence_view import show_sequence
+
+    show_sequence(context.scene)
+
+
+def _sequence_maps(self, context):
+    import json as _json
+
+    items = [(m, m, f"The fused {m} map") for m in _json.loads(self.sequence_maps_json or "[]")]
+    return items or [("NONE", "None", "No processed map")]
+
+
 class ThermalSceneSettings(bpy.types.PropertyGroup):
     colormap: EnumProperty(
         name="Colour Map",
@@ -271,6 +293,21 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         name="Local Offset", size=3,
         description="Whole metres subtracted from the CRS coordinates so that Blender's float32 keeps millimetres: "
                     "a point's CRS coordinates are its Blender location plus this")
+    sequence_folder: StringProperty(name="Sequence", subtype="DIR_PATH",
+                                    description="Folder thermal sequence wrote (its report.json, stacks and maps)")
+    sequence_positions: CollectionProperty(type=ThermalSequencePosition)
+    sequence_position: IntProperty(name="Position", default=0, min=0, update=_sequence_display_changed,
+                                   description="The camera position whose frames are shown")
+    sequence_display: EnumProperty(
+        name="Show",
+        items=[("FRAME", "Frame", "The position's temperature at the timeline's frame"),
+               ("RISE", "Rise", "The frame less the cold image (the heating's response)"),
+               ("MAP", "Map", "A processed map, fused over the positions")],
+        default="RISE", update=_sequence_display_changed,
+        description="What the twin shows: the frame under the timeline cursor, its rise, or a processed map")
+    sequence_maps_json: StringProperty(name="Maps", description="The processed maps of the sequence (JSON list)")
+    sequence_map: EnumProperty(name="Map", items=_sequence_maps, update=_sequence_display_changed,
+                               description="The processed map shown (TSR, PPT, contrast)")
     ortho_gsd: FloatProperty(name="GSD", default=0.25, min=0.001, subtype="DISTANCE",
                              description="Ground sample distance of the orthomosaic (CRS units)")
     ifc_path: StringProperty(name="IFC", subtype="FILE_PATH",
@@ -290,7 +327,7 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
 
 
 classes = (ThermalCameraModel, ThermalProbe, ThermalCorrespondence, ThermalComponent, ThermalAnomaly,
-           ThermalSceneSettings, ThermalProjectorSettings)
+           ThermalSequencePosition, ThermalSceneSettings, ThermalProjectorSettings)
 
 
 def register():

@@ -1,4 +1,4 @@
-"""Registration of what the scene layer needs: its PropertyGroups.
+"""Registration of what the scene layer needs: its PropertyGroups and the sequence twin's handlers.
 
 The extension's register() calls register(); headless entry points (the CLI, the bpy module)
 call ensure_registered(), because they run without the extension's register().
@@ -6,7 +6,7 @@ call ensure_registered(), because they run without the extension's register().
 
 import bpy
 
-from . import properties
+from . import properties, sequence_view
 
 _state = {"registered": False}
 
@@ -15,12 +15,14 @@ def register():
     if _state["registered"]:
         return
     properties.register()
+    sequence_view.register_handlers()
     _state["registered"] = True
 
 
 def unregister():
     if not _state["registered"]:
         return
+    sequence_view.unregister_handlers()
     properties.unregister()
     _state["registered"] = False
 

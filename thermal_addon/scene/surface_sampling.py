@@ -10,7 +10,7 @@ from mathutils import Vector
 from mathutils.interpolate import poly_3d_calc
 
 
-def _uv_at(obj, point_local, face_index, uv_layer):
+def uv_at(obj, point_local, face_index, uv_layer):
     mesh = obj.data
     poly = mesh.polygons[face_index]
     corners = [mesh.vertices[i].co for i in poly.vertices]
@@ -51,7 +51,7 @@ def sample_disk(obj, values: np.ndarray, point_world, radius=0.03, steps=5):
             ok, q, _, f = obj.closest_point_on_mesh(p)
             if not ok:
                 continue
-            uv = _uv_at(obj, q, f, uv_layer)
+            uv = uv_at(obj, q, f, uv_layer)
             col, row = int(uv.x * w), int(uv.y * h)
             if 0 <= col < w and 0 <= row < h:
                 seen[(row, col)] = values[row, col]
