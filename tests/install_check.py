@@ -162,10 +162,28 @@ def orthomosaic(cli, tiny_survey: str, work: Path) -> dict:
     return seen
 
 
+def sequence(cli, plate_survey: str, work: Path) -> dict:
+    """thermal sequence on the plate sample (h5py from the zip), then its twin scrubbed in Blender."""
+    import bpy
+    import h5py
+
+    seen = {"sequence": cli.main(["sequence", plate_survey, "--out", str(work / "plate_out")])}
+    seen["h5py_from"] = h5py.__file__
+    with h5py.File(str(work / "plate_out" / "pos_1.h5"), "r") as f:
+        seen["stack_shape"] = list(f["values"].shape)
+    seen["sequence_defects"] = len(json.loads((work / "plate_out" / "report.json").read_text())["defects"]
+                                   .get("tsr_d2_max", []))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    seen["sequence_twin"] = sorted(bpy.ops.thermal.add_sequence_twin(directory=str(work / "plate_out")))
+    bpy.context.scene.frame_set(50)
+    seen["sequence_shown"] = bpy.context.scene.thermal.last_result
+    return seen
+
+
 def main():
     import addon_utils  # Blender's scripts/modules are on sys.path only once bpy is imported
 
-    zip_path, expected, castle, tiny_survey, dji_image = sys.argv[1:6]
+    zip_path, expected, castle, tiny_survey, dji_image, plate_survey = sys.argv[1:7]
     expected = json.loads(expected)
     user = Path(os.environ["BLENDER_USER_RESOURCES"])
     python = f"python{sys.version_info[0]}.{sys.version_info[1]}"
@@ -188,7 +206,9 @@ def main():
     seen.update(use_the_installed_extension(tiny_survey, dji_image, Path.cwd()))
     import importlib
 
-    seen.update(orthomosaic(importlib.import_module(MODULE + ".thermal_addon.app.cli"), tiny_survey, Path.cwd()))
+    cli = importlib.import_module(MODULE + ".thermal_addon.app.cli")
+    seen.update(orthomosaic(cli, tiny_survey, Path.cwd()))
+    seen.update(sequence(cli, plate_survey, Path.cwd()))
     seen["site"] = str(site)
     print("RESULT " + json.dumps(seen))
 

@@ -29,9 +29,13 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert "THERMAL_OT_import_colmap" in names and "VIEW3D_PT_thermal_survey" in names
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     dji = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[0]
+    from sample_scenes.plate import generate as plate
+
+    plate.generate(tmp_path / "plate")
     run = subprocess.run([sys.executable, str(ROOT / "tests" / "install_check.py"), str(zip_path), json.dumps(names),
                           str(dataset("colmap_sceaux_castle", "bin")),
-                          str(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"), str(dji)],
+                          str(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"), str(dji),
+                          str(tmp_path / "plate" / "survey.toml")],
                          capture_output=True, text=True, timeout=900, env=env, cwd=tmp_path)
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
     assert run.returncode == 0 and lines, run.stdout[-2000:] + run.stderr[-3000:]
@@ -73,3 +77,8 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert seen["geo_bake"] == 0 and seen["ortho"] == 0 and seen["rasterio_from"].startswith(str(site))
     assert seen["ortho_crs"] == 32633 and seen["ortho_layout"] == "COG" and seen["ortho_seen"] > 0.2
     assert seen["ortho_operator"] == ["FINISHED"]
+    # active thermography from the zip: the plate's four positions mapped into HDF5 (the zip's h5py),
+    # its four defects found, and the sequence twin scrubbed in Blender
+    assert seen["sequence"] == 0 and seen["h5py_from"].startswith(str(site))
+    assert seen["stack_shape"][0] == 300 and seen["sequence_defects"] == 4
+    assert seen["sequence_twin"] == ["FINISHED"] and "frame 50" in seen["sequence_shown"]

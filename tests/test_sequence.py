@@ -58,7 +58,7 @@ def test_taps_give_exactly_the_bake_of_each_frame():
     taps = view_taps(camera, pose, positions, normals, weights, valid, depth, lambda o, d: np.full(len(o), np.inf),
                      0.1)
     frames = rng.normal(20.0, 2.0, (3, 48, 64))
-    mapped = taps.apply(frames)
+    mapped = taps.apply(frames).T
     for k, frame in enumerate(frames):
         px = project_view(camera, pose, positions, normals, prepared_image(frame, weights), depth,
                           lambda o, d: np.full(len(o), np.inf))
@@ -83,7 +83,8 @@ def test_mapped_frames_match_the_truth(run):
     for name in plate.POSITIONS:
         with h5py.File(folder / "out" / f"{name}.h5", "r") as f:
             texels, values, times = f["texels"][...], f["values"][...], f["times"][...]
-        assert values.shape == (len(texels), plate.FRAMES) and values.dtype == np.float32
+        assert values.shape == (plate.FRAMES, len(texels)) and values.dtype == np.float32
+        values = values.T
         assert np.allclose(times, np.arange(plate.FRAMES) / plate.RATE_HZ - plate.FLASH_S)
         xyz = _texel_positions(folder, texels, tex.shape[0])
         s, z = _surface_coordinates(xyz)
@@ -145,7 +146,13 @@ def test_a_rerun_maps_nothing_again(run):
     code, again = _cli(["sequence", str(folder / "survey.toml"), "--out", str(folder / "out")])
     assert code == 0 and all(p["cached"] for p in again["positions"])
     assert {p.name: p.read_bytes() for p in (folder / "out").glob("*.h5")} == before
-    assert again["defects"] == first["defects"]
+    # the maps are processed again from the same stacks: the same regions (BLAS may sum in another
+    # order from one run to the next, so floats are compared to 1e-9, not bit for bit)
+    assert again["defects"].keys() == first["defects"].keys()
+    for name, regions in first["defects"].items():
+        assert [r["texels"] for r in again["defects"][name]] == [r["texels"] for r in regions]
+        for a, b in zip(again["defects"][name], regions):
+            assert np.allclose(a["centroid"], b["centroid"], rtol=1e-9) and a["peak_z"] == pytest.approx(b["peak_z"])
 
 
 @pytest.mark.blender
@@ -213,7 +220,7 @@ def test_blender_scrubs_the_frames_on_the_twin(run, blender):
         return px.reshape(-1, 4)[:, 0]
 
     with h5py.File(out / "pos_2.h5", "r") as f:
-        texels, values, cold = f["texels"][...], f["values"][:, 100], f["cold"][...]
+        texels, values, cold = f["texels"][...], f["values"][100], f["cold"][...]
     s.sequence_position = 1
     scene.frame_set(100)
     assert np.allclose(shown()[texels], values - cold, atol=1e-5)  # the rise (the default)

@@ -203,15 +203,27 @@ class TexelTaps:
     shape: tuple  # the frames' (height, width)
 
     def apply(self, frames: np.ndarray) -> np.ndarray:
-        """(n, F) values of frames (F, H, W) at the texels (NaN where a tap with weight has none)."""
-        frames = np.asarray(frames, np.float64)
+        """(F, n) float32 values of frames (F, H, W) at the texels (NaN where a tap with weight has
+        none). Frame by frame: one frame (a few hundred kB) stays in the cache while every texel's
+        taps gather from it; in float32, the stack's own type (a sum of four products: a few 1e-6
+        C off the float64 sum at 20 C), which halves the memory traffic this is bound by."""
+        frames = np.asarray(frames, np.float32)
         f, h, w = frames.shape
-        padded = np.zeros((f, h + 2, w + 2))
-        padded[:, 1:-1, 1:-1] = frames
-        flat = padded.reshape(f, -1)
-        out = np.zeros((len(self.texels), f))
-        for k in range(self.index.shape[1]):
-            out += self.coefficient[:, k, None] * flat[:, self.index[:, k]].T
+        padded = np.zeros((h + 2, w + 2), np.float32)
+        index = np.ascontiguousarray(self.index.T)
+        coefficient = np.ascontiguousarray(self.coefficient.T, dtype=np.float32)
+        out = np.empty((f, len(self.texels)), np.float32)
+        tap = np.empty(len(self.texels), np.float32)
+        for j in range(f):
+            padded[1:-1, 1:-1] = frames[j]
+            flat = padded.ravel()
+            row = out[j]
+            flat.take(index[0], out=row)
+            row *= coefficient[0]
+            for k in range(1, len(index)):
+                flat.take(index[k], out=tap)
+                tap *= coefficient[k]
+                row += tap
         return out
 
 

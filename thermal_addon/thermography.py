@@ -24,6 +24,7 @@ from .errors import InputError
 PROCESSES = ("tsr", "ppt", "contrast")
 MIN_RISE = 1e-3  # dT is clipped to this before its log (C): noise can take a late sound texel below 0
 DEFAULT_TSR_ORDER = 5
+EVAL_POINTS = 256  # the fitted curves are smooth: their peaks are looked for at this many frames, log-spaced
 TSR_EDGE = 0.1  # the second derivative's peak is looked for inside this fraction of log t from either
 # end: a polynomial's derivatives swing at the ends of its fit (Runge), where no peak is real
 
@@ -51,35 +52,40 @@ class TSR:
         y = np.log(np.maximum(np.asarray(rise, np.float64), MIN_RISE))
         return y @ self.solve.T
 
-    def curves(self, coefficients: np.ndarray, derivative: int = 0) -> np.ndarray:
+    def curves(self, coefficients: np.ndarray, derivative: int = 0, rows=slice(None)) -> np.ndarray:
         """log dT (derivative 0), d log dT / d log t (1) or d2 log dT / d (log t)^2 (2) at the fitted
-        frames, (texels, frames)."""
+        frames (or those `rows` picks), (texels, frames)."""
         c = np.asarray(coefficients, np.float64)
         for _ in range(derivative):
             c = c[:, 1:] * np.arange(1, c.shape[1])[None] / self.span
-        return c @ self.design[:, :c.shape[1]].T
+        return c @ self.design[rows, :c.shape[1]].T
 
-    def reconstructed(self, coefficients: np.ndarray) -> np.ndarray:
+    def reconstructed(self, coefficients: np.ndarray, rows=slice(None)) -> np.ndarray:
         """dT of the fit, (texels, frames)."""
-        return np.exp(self.curves(coefficients))
+        return np.exp(self.curves(coefficients, 0, rows))
 
 
 def ppt(rise: np.ndarray, times: np.ndarray, frequencies_hz) -> dict:
-    """{f: (phase rad, amplitude)} per texel at the FFT bins nearest to the frequencies. The
-    frames must be evenly spaced (the FFT's premise): else an InputError."""
+    """{f: (phase rad, amplitude, the bin's frequency)} per texel at the DFT bins nearest to the
+    frequencies. The frames must be evenly spaced (the transform's premise): else an InputError.
+    Only the chosen bins are computed (a matrix product with their complex exponentials): the same
+    numbers as numpy's rfft at those bins, without the rest of the spectrum."""
     t = np.asarray(times, np.float64)
     dt = np.diff(t)
     if len(t) < 4 or np.ptp(dt) > 1e-6 * max(dt.mean(), 1e-12):
         raise InputError("pulsed phase thermography needs evenly spaced frames (a frame rate)")
-    spectrum = np.fft.rfft(np.asarray(rise, np.float64), axis=1)
-    bins = np.fft.rfftfreq(len(t), dt.mean())
-    out = {}
+    n = len(t)
+    bins = np.fft.rfftfreq(n, dt.mean())
+    ks = []
     for f in frequencies_hz:
         k = int(np.argmin(np.abs(bins - f)))
         if k == 0:
             raise InputError(f"PPT frequency {f} Hz is below the record's resolution ({bins[1]:.3g} Hz)")
-        out[float(f)] = (np.angle(spectrum[:, k]), np.abs(spectrum[:, k]), float(bins[k]))
-    return out
+        ks.append(k)
+    basis = np.exp(-2j * np.pi * np.outer(np.arange(n), ks) / n)  # (frames, bins)
+    spectrum = np.asarray(rise, np.float64) @ basis
+    return {float(f): (np.angle(spectrum[:, j]), np.abs(spectrum[:, j]), float(bins[k]))
+            for j, (f, k) in enumerate(zip(frequencies_hz, ks))}
 
 
 def contrast(reconstructed: np.ndarray, reference: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,27 +99,36 @@ def process(rise: np.ndarray, times: np.ndarray, reference: np.ndarray, processe
             frequencies_hz) -> dict:
     """The maps (name -> (texels,) float64) of one chunk of texels' post-flash rise."""
     out = {}
+    times = np.asarray(times, np.float64)
     tsr = TSR(times, order)
     coefficients = tsr.fit(rise)
+    grid = evaluation_frames(len(times))
     if "tsr" in processes:
-        d1, d2 = tsr.curves(coefficients, 1), tsr.curves(coefficients, 2)
-        inner = (tsr.x >= tsr.x.min() + TSR_EDGE * tsr.span) & (tsr.x <= tsr.x.max() - TSR_EDGE * tsr.span)
+        d2 = tsr.curves(coefficients, 2, grid)
+        x = tsr.x[grid]
+        inner = (x >= tsr.x.min() + TSR_EDGE * tsr.span) & (x <= tsr.x.max() - TSR_EDGE * tsr.span)
         k = np.argmax(np.where(inner[None], d2, -np.inf), axis=1)
-        rows = np.arange(len(d2))
-        out["tsr_d2_max"] = d2[rows, k]
-        out["tsr_d2_time_s"] = np.asarray(times)[k]
-        out["tsr_d1_end"] = d1[:, -1]  # -1/2 over sound material, above over a defect (late times)
+        out["tsr_d2_max"] = d2[np.arange(len(d2)), k]
+        out["tsr_d2_time_s"] = times[grid][k]
+        # the late slope: -1/2 over sound material, above it over a defect
+        out["tsr_d1_end"] = tsr.curves(coefficients, 1, [len(times) - 1])[:, 0]
     if "ppt" in processes:
         for phase, amplitude, actual in ppt(rise, times, frequencies_hz).values():
             out[f"ppt_phase_{actual:.3g}hz"] = phase
             out[f"ppt_amplitude_{actual:.3g}hz"] = amplitude
     if "contrast" in processes:
-        ref = TSR(times, order)
-        ref_curve = ref.reconstructed(ref.fit(np.asarray(reference)[None]))[0]
-        peak, when = contrast(tsr.reconstructed(coefficients), ref_curve, times)
+        ref_curve = tsr.reconstructed(tsr.fit(np.asarray(reference)[None]), grid)[0]
+        peak, when = contrast(tsr.reconstructed(coefficients, grid), ref_curve, times[grid])
         out["peak_contrast_c"] = peak
         out["peak_contrast_time_s"] = when
     return out
+
+
+def evaluation_frames(count: int) -> np.ndarray:
+    """Indices of at most EVAL_POINTS frames, log-spaced in time order (first and last included)."""
+    if count <= EVAL_POINTS:
+        return np.arange(count)
+    return np.unique(np.rint(np.geomspace(1, count, EVAL_POINTS)).astype(np.int64) - 1)
 
 
 def robust_z(values: np.ndarray) -> np.ndarray:

@@ -3,7 +3,8 @@
 Each [[sequence]] position is mapped onto the texels once (projection.view_taps: the bake's own
 texels, visibility, edge weights and incidence limit, kept as pixel taps), then every frame is
 gathered through that mapping: 1,000 frames are 1,000 sparse gathers, not 1,000 bakes. The
-texel-by-time stack of a position goes to an HDF5 file (h5py: chunked, float32, with its times),
+texel-by-time stack of a position goes to an HDF5 file (h5py: `values`, frames x texels, chunked
+64 x 4096, float32, with its times),
 written into DIR/cache under a key of everything it depends on and linked into DIR as
 <position>.h5; a rerun finds it there and maps nothing again. The processing (TSR, PPT,
 contrast: thermography.py) runs over chunks of texels; each map is fused over the positions
@@ -39,8 +40,10 @@ from ..view_cache import file_digest
 from .console import console
 
 FORMAT = "thermal-twin-sequence-1"  # bump when the stored stack's layout or meaning changes
-GATHER_VALUES = 1 << 23  # texels x frames gathered at once (64 MB of float64): memory flat in frames
-TEXEL_CHUNK = 1 << 14  # texels processed at once
+GATHER_VALUES = 1 << 24  # texels x frames gathered at once (128 MB of float64): memory flat in frames
+PROCESS_VALUES = 1 << 22  # texels x frames processed at once (each process holds a few such arrays)
+TIME_CHUNK = 64  # frames per HDF5 chunk: frames are gathered in whole chunks (no chunk is written twice)
+REFERENCE_STRIDE = 7  # the sound reference is the median over every 7th texel (a median of many thousands)
 SEQUENCE_FILES = ("report.json", "preview.png")  # plus <map>.exr and <position>.h5, listed in the manifest
 
 
@@ -101,7 +104,7 @@ def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: Te
     and renamed when complete (a killed run leaves no half stack)."""
 
     n = len(taps.texels)
-    step = max(1, min(source.count, GATHER_VALUES // max(n, 1)))
+    step = TIME_CHUNK * max(1, GATHER_VALUES // max(n, 1) // TIME_CHUNK)
     reference = np.zeros(source.count)
     tmp = h5_path.with_name(h5_path.name + ".partial")
     t0 = time.perf_counter()
@@ -124,14 +127,16 @@ def _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, ste
         f["sample"] = taps.texels  # index into the covered texels
         f["weight"] = taps.weight.astype(np.float32)
         f["times"] = times
-        cold_texels = taps.apply(cold[None])[:, 0]
+        cold_texels = taps.apply(cold[None])[0].astype(np.float64)
         f["cold"] = cold_texels.astype(np.float32)
-        values = f.create_dataset("values", (n, source.count), np.float32,
-                                  chunks=(max(1, min(n, 4096)), max(1, min(source.count, 64))))
+        # frames x texels: a block of frames is written as whole rows, a frame read back as one
+        values = f.create_dataset("values", (source.count, n), np.float32,
+                                  chunks=(max(1, min(source.count, TIME_CHUNK)), max(1, min(n, 4096))))
         for start, frames in source.chunks(step):
             gathered = taps.apply(frames)
-            values[:, start:start + len(frames)] = gathered.astype(np.float32)
-            reference[start:start + len(frames)] = np.nanmedian(gathered - cold_texels[:, None], axis=0) if n else 0
+            values[start:start + len(frames)] = gathered
+            sample = gathered[:, ::REFERENCE_STRIDE] - cold_texels[None, ::REFERENCE_STRIDE]
+            reference[start:start + len(frames)] = np.nanmedian(sample, axis=1)
             progress(start + len(frames), source.count, time.perf_counter() - t0)
         f["reference"] = reference  # the sound-area reference: the median rise over the position's texels
 
@@ -153,9 +158,10 @@ def process_position(h5_path: Path, processes, order: int, frequencies, progress
         if freqs is None:  # the first three bins above zero
             dt = float(np.mean(np.diff(times[keep])))
             freqs = [k / (len(keep) * dt) for k in (1, 2, 3)]
-        for start in range(0, n, TEXEL_CHUNK):
-            stop = min(start + TEXEL_CHUNK, n)
-            rise = f["values"][start:stop][:, keep].astype(np.float64) - cold[start:stop, None]
+        chunk = max(256, PROCESS_VALUES // max(len(times), 1))  # texels: memory flat in the frames
+        for start in range(0, n, chunk):
+            stop = min(start + chunk, n)
+            rise = f["values"][:, start:stop][keep].T.astype(np.float64) - cold[start:stop, None]
             for name, v in process(rise, times[keep], reference, processes, order, freqs).items():
                 maps.setdefault(name, np.empty(n))[start:stop] = v
             if progress is not None:

@@ -85,8 +85,8 @@ def add_sequence_twin(scene, folder) -> object:
             times = f["times"][...]
             item.frames = len(times)
             item.rate_hz = float(1.0 / np.mean(np.diff(times))) if len(times) > 1 else 1.0
-            sample = f["values"][:, :: max(1, len(times) // 16)]
-            rise = sample - f["cold"][...][:, None]
+            sample = f["values"][:: max(1, len(times) // 16)]
+            rise = sample - f["cold"][...][None]
             item.display_min, item.display_max = (float(v) for v in np.nanpercentile(sample, [2, 98]))
             item["rise_max"] = float(np.nanpercentile(rise, 98))
             longest = max(longest, len(times))
@@ -120,7 +120,7 @@ def shown_values(scene) -> tuple[np.ndarray, float, float, str]:
     pos = s.sequence_positions[min(s.sequence_position, len(s.sequence_positions) - 1)]
     f = _stack(folder, pos.name)
     frame = int(np.clip(scene.frame_current, 0, pos.frames - 1))
-    values = f["values"][:, frame].astype(np.float32)
+    values = f["values"][frame].astype(np.float32)
     vmin, vmax = pos.display_min, pos.display_max
     if s.sequence_display == "RISE":
         values = values - f["cold"][...]
@@ -183,7 +183,7 @@ def texel_curve(scene, texel: int, order: int) -> dict:
             continue
         times = f["times"][...]
         keep = post_flash(times)
-        rise = f["values"][int(row[0]), :].astype(np.float64) - float(f["cold"][int(row[0])])
+        rise = f["values"][:, int(row[0])].astype(np.float64) - float(f["cold"][int(row[0])])
         tsr = TSR(times[keep], order)
         fitted = tsr.reconstructed(tsr.fit(rise[keep][None]))[0]
         out[pos.name] = {"times": times, "rise": rise, "fitted_times": times[keep], "fitted": fitted,
