@@ -166,7 +166,7 @@ def curve_chart(curves: dict, title: str, units: str = "C", width: int = 760, he
         y = top + 16 * k
         cv2.line(img, (right + 10, y + 10), (right + 30, y + 10), colour, 2)
         _text(img, name, (right + 36, y + 14))
-    _text(img, "dots: rise; line: TSR fit; dashes: sound reference", (right - 340, height - 12), 0.38)
+    _text(img, "dots: rise; line: TSR fit; dashes: sound reference", (left, height - 8), 0.38)
     _text(img, title, (left, 20), 0.45)
     _text(img, f"rise ({units})", (8, top - 10))
     _text(img, "t after the flash (s)", (right - 130, bottom + 34))

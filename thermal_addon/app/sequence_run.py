@@ -39,7 +39,7 @@ from ..thermography import PROCESSES, find_defects, post_flash, process
 from ..view_cache import file_digest
 from .console import console
 
-FORMAT = "thermal-twin-sequence-1"  # bump when the stored stack's layout or meaning changes
+FORMAT = "thermal-twin-sequence-2"  # bump when the stored stack's layout or meaning changes
 GATHER_VALUES = 1 << 24  # texels x frames gathered at once (128 MB of float64): memory flat in frames
 PROCESS_VALUES = 1 << 22  # texels x frames processed at once (each process holds a few such arrays)
 TIME_CHUNK = 64  # frames per HDF5 chunk: frames are gathered in whole chunks (no chunk is written twice)

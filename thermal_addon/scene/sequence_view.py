@@ -86,9 +86,7 @@ def add_sequence_twin(scene, folder) -> object:
             item.frames = len(times)
             item.rate_hz = float(1.0 / np.mean(np.diff(times))) if len(times) > 1 else 1.0
             sample = f["values"][:: max(1, len(times) // 16)]
-            rise = sample - f["cold"][...][None]
             item.display_min, item.display_max = (float(v) for v in np.nanpercentile(sample, [2, 98]))
-            item["rise_max"] = float(np.nanpercentile(rise, 98))
             longest = max(longest, len(times))
         s.sequence_folder = str(folder.resolve())
         s.sequence_maps_json = json.dumps(sorted(report.get("maps", {})))
@@ -121,10 +119,12 @@ def shown_values(scene) -> tuple[np.ndarray, float, float, str]:
     f = _stack(folder, pos.name)
     frame = int(np.clip(scene.frame_current, 0, pos.frames - 1))
     values = f["values"][frame].astype(np.float32)
-    vmin, vmax = pos.display_min, pos.display_max
-    if s.sequence_display == "RISE":
+    vmin, vmax = pos.display_min, pos.display_max  # frames: one range for the record (it cools down)
+    if s.sequence_display == "RISE":  # the rise: this frame's own range (the contrast, at any time)
         values = values - f["cold"][...]
-        vmin, vmax = 0.0, max(float(pos.get("rise_max", 1.0)), 1e-6)
+        finite = values[np.isfinite(values)]
+        vmin, vmax = (float(v) for v in np.percentile(finite, [2, 99.8])) if finite.size else (0.0, 1.0)
+        vmax = max(vmax, vmin + 0.05)  # a defect covers a few per cent of the surface: keep it in range
     texture = np.full(res * res, np.nan, np.float32)
     texture[f["texels"][...]] = values
     t = float(f["times"][frame])
