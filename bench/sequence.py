@@ -89,14 +89,16 @@ def main():
                                    res, "--no-cache")
             p = r["positions"][0]
             cells[frames] = {"wall_s": wall, "map_s": p["map_s"], "process_s": r["timings"]["process_s"],
-                             "rss_gb": rss, "texels": p["seen_texels"]}
+                             "rss_gb": rss, "texels": p["seen_texels"], "read_s": p["read_s"],
+                             "gather_s": p["gather_s"], "write_s": p["write_s"]}
         big = cells[args.frames]
         print(f"plate position pos_1 at {res}^2, {big['texels']} texels seen")
         for engine, b in bakes.items():
             print(f"one bake, {engine:<11}: {b['view_s']:.2f} s for the view ({b['wall_s']:.1f} s wall, "
                   f"{b['rss_gb']:.2f} GB peak)")
         for frames, c in cells.items():
-            print(f"sequence, {frames:>5} frames: mapping {c['map_s']:.2f} s, processing {c['process_s']:.2f} s, "
+            print(f"sequence, {frames:>5} frames: mapping {c['map_s']:.2f} s (reading frames {c['read_s']:.2f}, "
+                  f"gathering {c['gather_s']:.2f}, writing {c['write_s']:.2f}), processing {c['process_s']:.2f} s, "
                   f"{c['wall_s']:.1f} s wall, {c['rss_gb']:.2f} GB peak")
         for engine, b in bakes.items():
             print(f"{args.frames} frames mapped = {big['map_s'] / b['view_s']:.2f} bakes ({engine})")

@@ -17,6 +17,7 @@ class VIEW3D_PT_thermal_sequence(ThermalPanel, bpy.types.Panel):
         if not len(s.sequence_positions):
             layout.label(text="No sequence twin in this scene")
             return
+        layout.label(text=s.sequence_processing, icon="MODIFIER")
         layout.prop(s, "sequence_display", expand=True)
         if s.sequence_display == "MAP":
             layout.prop(s, "sequence_map")

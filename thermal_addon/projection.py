@@ -15,6 +15,7 @@ is shared with the bake, so the cosine factor (1 here) never matters.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,7 @@ SMOOTH_JUMP = 0.03  # four depths within 3 % of each other are one smooth surfac
 HIDDEN = 0.03  # a texel this much (relative) behind the interpolated surface is hidden by it; between
 # DEPTH_TOLERANCE and HIDDEN (a crease: the four pixels see two faces of one corner) it gets an exact ray
 MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
+GATHER_THREADS = max(1, min(4, os.cpu_count() or 1))  # frames gathered in parallel (TexelTaps.apply)
 
 
 @dataclass
@@ -202,28 +204,42 @@ class TexelTaps:
     cos: np.ndarray  # (n,)
     shape: tuple  # the frames' (height, width)
 
-    def apply(self, frames: np.ndarray) -> np.ndarray:
+    def apply(self, frames: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """(F, n) float32 values of frames (F, H, W) at the texels (NaN where a tap with weight has
-        none). Frame by frame: one frame (a few hundred kB) stays in the cache while every texel's
-        taps gather from it; in float32, the stack's own type (a sum of four products: a few 1e-6
-        C off the float64 sum at 20 C), which halves the memory traffic this is bound by."""
+        none), into `out` when given (a buffer reused from chunk to chunk: a fresh 100 MB array's
+        first touch costs as much as the gather). Frame by frame: one frame (a few hundred kB)
+        stays in the cache while every texel's taps gather from it; in float32, the stack's own
+        type (a sum of four products: a few 1e-6 C off the float64 sum at 20 C), which halves the
+        memory traffic this is bound by; frames split over threads (numpy's take and in-place
+        arithmetic run without the GIL)."""
         frames = np.asarray(frames, np.float32)
         f, h, w = frames.shape
-        padded = np.zeros((h + 2, w + 2), np.float32)
         index = np.ascontiguousarray(self.index.T)
         coefficient = np.ascontiguousarray(self.coefficient.T, dtype=np.float32)
-        out = np.empty((f, len(self.texels)), np.float32)
-        tap = np.empty(len(self.texels), np.float32)
-        for j in range(f):
-            padded[1:-1, 1:-1] = frames[j]
-            flat = padded.ravel()
-            row = out[j]
-            flat.take(index[0], out=row)
-            row *= coefficient[0]
-            for k in range(1, len(index)):
-                flat.take(index[k], out=tap)
-                tap *= coefficient[k]
-                row += tap
+        out = np.empty((f, len(self.texels)), np.float32) if out is None else out[:f]
+
+        def gather(rows):
+            padded = np.zeros((h + 2, w + 2), np.float32)
+            tap = np.empty(len(self.texels), np.float32)
+            for j in rows:
+                padded[1:-1, 1:-1] = frames[j]
+                flat = padded.ravel()
+                row = out[j]
+                flat.take(index[0], out=row)
+                row *= coefficient[0]
+                for k in range(1, len(index)):
+                    flat.take(index[k], out=tap)
+                    tap *= coefficient[k]
+                    row += tap
+
+        workers = min(GATHER_THREADS, f)
+        if workers <= 1:
+            gather(range(f))
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(gather, [range(k, f, workers) for k in range(workers)]))
         return out
 
 

@@ -101,7 +101,8 @@ def _cold(survey, spec, source: FrameSource, times: np.ndarray) -> np.ndarray:
 def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: TexelTaps, geometry, resolution: int,
                  progress):
     """Gather every frame through the mapping into an HDF5 stack, written under a temporary name
-    and renamed when complete (a killed run leaves no half stack)."""
+    and renamed when complete (a killed run leaves no half stack); the seconds spent reading the
+    frames, gathering them and writing the stack."""
 
     n = len(taps.texels)
     step = TIME_CHUNK * max(1, GATHER_VALUES // max(n, 1) // TIME_CHUNK)
@@ -109,11 +110,12 @@ def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: Te
     tmp = h5_path.with_name(h5_path.name + ".partial")
     t0 = time.perf_counter()
     try:
-        _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0)
+        spent = _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     os.replace(tmp, h5_path)
+    return spent
 
 
 def _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0):
@@ -132,13 +134,24 @@ def _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, ste
         # frames x texels: a block of frames is written as whole rows, a frame read back as one
         values = f.create_dataset("values", (source.count, n), np.float32,
                                   chunks=(max(1, min(source.count, TIME_CHUNK)), max(1, min(n, 4096))))
+        buffer = np.empty((step, n), np.float32)
+        spent = {"read_s": 0.0, "gather_s": 0.0, "write_s": 0.0}
+        tick = time.perf_counter()
         for start, frames in source.chunks(step):
-            gathered = taps.apply(frames)
+            t1 = time.perf_counter()
+            gathered = taps.apply(frames, buffer)
+            t2 = time.perf_counter()
             values[start:start + len(frames)] = gathered
             sample = gathered[:, ::REFERENCE_STRIDE] - cold_texels[None, ::REFERENCE_STRIDE]
             reference[start:start + len(frames)] = np.nanmedian(sample, axis=1)
+            t3 = time.perf_counter()
+            spent["read_s"] += t1 - tick
+            spent["gather_s"] += t2 - t1
+            spent["write_s"] += t3 - t2
+            tick = t3
             progress(start + len(frames), source.count, time.perf_counter() - t0)
         f["reference"] = reference  # the sound-area reference: the median rise over the position's texels
+    return spent
 
 
 def process_position(h5_path: Path, processes, order: int, frequencies, progress=None) -> dict:
@@ -223,6 +236,7 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
         t0 = time.perf_counter()
         h5 = cache / f"sequence_{_key(survey, spec, camera, pose, mesh_digest)}.h5"
         cached = h5.is_file() and not getattr(args, "no_cache", False)
+        spent = {}
         if not cached:
             depth = rays.depth_map(camera, pose, pixel_rays(camera))
             weights = weight_image(depth, b.edge_margin_px)
@@ -231,11 +245,11 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
                              rays.first_hit_distance, cos_min, b.lookup)
             if not len(taps.texels):
                 raise InputError(f"[[sequence]] {spec.name!r} sees none of the mesh from its pose", survey.path)
-            map_position(h5, spec, source, times, cold, taps, geometry, b.resolution,
-                         lambda d, n, e, name=spec.name: console.progress(f"frames {name}", d, n, e))
+            spent = map_position(h5, spec, source, times, cold, taps, geometry, b.resolution,
+                                 lambda d, n, e, name=spec.name: console.progress(f"frames {name}", d, n, e))
         stacks[spec.name] = h5
         records.append({"name": spec.name, "frames": source.count, "first_s": float(times[0]),
-                        "last_s": float(times[-1]), "cached": cached, "map_s": time.perf_counter() - t0,
+                        "last_s": float(times[-1]), "cached": cached, "map_s": time.perf_counter() - t0, **spent,
                         "image": spec.image, "source": str(spec.frames)})
     area = texel_area_m2(b.resolution, geometry.covered, geometry.positions)
     fused, weight_sum, per_position = {}, np.zeros(len(geometry.covered)), {}

@@ -306,6 +306,7 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         default="RISE", update=_sequence_display_changed,
         description="What the twin shows: the frame under the timeline cursor, its rise, or a processed map")
     sequence_maps_json: StringProperty(name="Maps", description="The processed maps of the sequence (JSON list)")
+    sequence_processing: StringProperty(name="Processing", description="What thermal sequence computed, and how")
     sequence_map: EnumProperty(name="Map", items=_sequence_maps, update=_sequence_display_changed,
                                description="The processed map shown (TSR, PPT, contrast)")
     ortho_gsd: FloatProperty(name="GSD", default=0.25, min=0.001, subtype="DISTANCE",

@@ -90,6 +90,11 @@ def add_sequence_twin(scene, folder) -> object:
             longest = max(longest, len(times))
         s.sequence_folder = str(folder.resolve())
         s.sequence_maps_json = json.dumps(sorted(report.get("maps", {})))
+        th = report.get("thermography", {})
+        freqs = sorted({m.split("_")[-1] for m in report.get("maps", {}) if m.startswith("ppt_phase_")})
+        s.sequence_processing = (", ".join(report.get("processes", [])) + f"; TSR order {th.get('tsr_order')}"
+                                 + (f"; PPT at {', '.join(freqs)}" if freqs else "")
+                                 + f"; defects beyond {th.get('defect_z')} robust sigmas")
         s.sequence_position = 0
         scene.frame_start, scene.frame_end = 0, max(longest - 1, 0)
         first = s.sequence_positions[0]
