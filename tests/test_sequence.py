@@ -140,6 +140,22 @@ def test_every_defect_is_found_where_it_is_and_ordered_by_depth(run):
 
 
 @pytest.mark.blender
+def test_a_coarser_texture_finds_the_same_four(run):
+    """At 128^2 (texels of 1.6 cm): the same four defects and nothing else. Texels one position
+    sees are noisier than those four average; each group is judged by its own sigma."""
+    folder, _ = run
+    code, coarse = _cli(["sequence", str(folder / "survey.toml"), "--out", str(folder / "coarse"),
+                         "--resolution", "128"])
+    assert code == 0
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    for name, found in coarse["defects"].items():
+        assert len(found) == 4, name
+    for defect in truth.values():
+        dist = [np.linalg.norm(np.array(d["centroid"]) - defect["centre"]) for d in coarse["defects"]["tsr_d2_max"]]
+        assert min(dist) < defect["radius_m"]
+
+
+@pytest.mark.blender
 def test_a_rerun_maps_nothing_again(run):
     folder, first = run
     before = {p.name: p.read_bytes() for p in (folder / "out").glob("*.h5")}

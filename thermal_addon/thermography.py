@@ -131,6 +131,9 @@ def evaluation_frames(count: int) -> np.ndarray:
     return np.unique(np.rint(np.geomspace(1, count, EVAL_POINTS)).astype(np.int64) - 1)
 
 
+MIN_GROUP = 1000  # texels a robust sigma of their own needs (find_defects)
+
+
 def robust_z(values: np.ndarray) -> np.ndarray:
     """(v - median) / (1.4826 MAD) over the finite values."""
     v = np.asarray(values, np.float64)
@@ -143,13 +146,24 @@ def robust_z(values: np.ndarray) -> np.ndarray:
 
 
 def find_defects(values: np.ndarray, covered: np.ndarray, resolution: int, positions: np.ndarray,
-                 area: np.ndarray, z_threshold: float, min_area_m2: float) -> list[dict]:
+                 area: np.ndarray, z_threshold: float, min_area_m2: float, seen_by=None) -> list[dict]:
     """Regions of a map (values per covered texel, NaN unseen) beyond z_threshold robust sigmas of
     its median: connected texels in the texture (8-neighbours; a region crossing a UV seam is
-    two), each with its centroid (area-weighted, the twin's frame), area, peak z and sign."""
+    two), each with its centroid (area-weighted, the twin's frame), area, peak z and sign.
+
+    seen_by: how many positions fused each texel. A texel one position sees is noisier than one
+    four positions average, so each such group's sigma is its own (a group too small to have a
+    robust sigma of its own takes the whole map's)."""
     import cv2
 
     z = robust_z(values)
+    if seen_by is not None:
+        median = np.nanmedian(values)
+        for k in np.unique(seen_by[np.isfinite(values)]):
+            group = np.flatnonzero((seen_by == k) & np.isfinite(values))
+            if len(group) >= MIN_GROUP:
+                mad = 1.4826 * np.median(np.abs(values[group] - median))
+                z[group] = (values[group] - median) / max(mad, 1e-12)
     out = []
     for sign in (1, -1):
         mask = np.zeros(resolution * resolution, np.uint8)

@@ -253,6 +253,7 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
                         "image": spec.image, "source": str(spec.frames)})
     area = texel_area_m2(b.resolution, geometry.covered, geometry.positions)
     fused, weight_sum, per_position = {}, np.zeros(len(geometry.covered)), {}
+    seen_by = np.zeros(len(geometry.covered), np.int64)
     th = survey.thermography
     t_proc = time.perf_counter()
     for rec in records:
@@ -262,6 +263,7 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
         samples, w = result["samples"], result["weight"]
         rec["seen_texels"] = int(len(samples))
         weight_sum[samples] += w
+        seen_by[samples] += 1
         for name, values in result["maps"].items():
             acc = fused.setdefault(name, np.zeros(len(geometry.covered)))
             acc[samples] += w * values
@@ -270,7 +272,7 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
     with np.errstate(invalid="ignore", divide="ignore"):
         fused = {name: np.where(seen, acc / weight_sum, np.nan) for name, acc in fused.items()}
     defects = {name: find_defects(values, geometry.covered, b.resolution, geometry.positions, area,
-                                  th["defect_z"], th["min_defect_area_m2"])
+                                  th["defect_z"], th["min_defect_area_m2"], seen_by)
                for name, values in fused.items() if not name.endswith("_time_s")}
     for found in defects.values():  # the depth indicator of each region: its TSR peak time
         for d in found:
