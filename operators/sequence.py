@@ -1,4 +1,4 @@
-"""Sequence twins: add a `thermal sequence` folder, Snapshot what it shows."""
+"""Sequence twins: map the survey's sequences, add a `thermal sequence` folder, Snapshot what it shows."""
 
 import bpy
 from bpy.props import StringProperty
@@ -63,4 +63,56 @@ class THERMAL_OT_sequence_snapshot(bpy.types.Operator):
         return run_job(self, job)
 
 
-classes = (THERMAL_OT_add_sequence_twin, THERMAL_OT_sequence_snapshot)
+class THERMAL_OT_map_sequences(bpy.types.Operator):
+    """Map the survey's [[sequence]] positions onto the twin and process them (TSR, PPT, contrast)
+    into a folder, as thermal sequence does, then add the sequence twin to the scene"""
+
+    bl_idname = "thermal.map_sequences"
+    bl_label = "Map Thermography Sequences"
+    bl_options = {"REGISTER"}  # the folder is written whatever undo does; the twin can be deleted
+
+    out: StringProperty(name="Output Folder", subtype="DIR_PATH",
+                        description="Where the maps, the stacks (<position>.h5) and report.json go")
+
+    @classmethod
+    def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
+        s = context.scene.thermal
+        if s.running or not s.survey_path:
+            cls.poll_message_set("Needs the scene's survey (Survey panel) with [[sequence]] tables")
+            return False
+        return True
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        from types import SimpleNamespace
+
+        from ..thermal_addon.app.sequence_run import run_sequence
+        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.scene.sequence_view import add_sequence_twin
+
+        wm = context.window_manager
+
+        def job():
+            if not self.out:
+                raise InputError("Map Thermography Sequences needs an output folder")
+            out = bpy.path.abspath(self.out)
+            args = SimpleNamespace(survey=bpy.path.abspath(context.scene.thermal.survey_path), out=out, process=None,
+                                   resolution=None, no_cache=False)
+            wm.progress_begin(0, 100)
+            try:
+                report = run_sequence(args, progress=lambda d, n: wm.progress_update(int(100 * d / max(n, 1))))
+            finally:
+                wm.progress_end()
+            obj = add_sequence_twin(context.scene, out)
+            context.view_layer.objects.active = obj
+            found = len(report["defects"].get("tsr_d2_max", []))
+            return f"{len(report['positions'])} positions mapped into {out}; TSR finds {found} defect(s)"
+
+        return run_job(self, job)
+
+
+classes = (THERMAL_OT_add_sequence_twin, THERMAL_OT_sequence_snapshot, THERMAL_OT_map_sequences)

@@ -13,7 +13,9 @@ class VIEW3D_PT_thermal_sequence(ThermalPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         s = context.scene.thermal
-        layout.operator("thermal.add_sequence_twin", icon="SEQUENCE")
+        col = layout.column(align=True)
+        col.operator("thermal.map_sequences", icon="RENDER_ANIMATION")
+        col.operator("thermal.add_sequence_twin", icon="SEQUENCE")
         if not len(s.sequence_positions):
             layout.label(text="No sequence twin in this scene")
             return

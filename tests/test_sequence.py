@@ -262,3 +262,20 @@ def test_blender_scrubs_the_frames_on_the_twin(run, blender):
     for c in curves.values():
         late = c["times"] > 2.0
         assert np.median(c["rise"][late] - c["reference"][late]) > 0.5  # the defect holds its heat
+
+
+@pytest.mark.blender
+def test_blender_maps_the_survey_sequences_and_leaves_the_scene_alone(run, blender, tmp_path):
+    """Map Thermography Sequences: the command line's job from the Sequence panel; the survey's
+    scaffolding (COLMAP cameras, projectors, the mesh it maps onto) does not stay in the scene."""
+    bpy = blender
+    folder, report = run
+    scene = bpy.context.scene
+    scene.thermal.survey_path = str(folder / "survey.toml")
+    before = {o.name for o in bpy.data.objects}
+    assert bpy.ops.thermal.map_sequences(out=str(tmp_path / "mapped")) == {"FINISHED"}
+    added = {o.name for o in bpy.data.objects} - before
+    assert len(added) == 1 and bpy.data.objects[next(iter(added))].get("thermal_sequence_folder")
+    assert len(scene.thermal.sequence_positions) == 4
+    mapped = json.loads((tmp_path / "mapped" / "report.json").read_text())
+    assert {k: len(v) for k, v in mapped["defects"].items()} == {k: len(v) for k, v in report["defects"].items()}

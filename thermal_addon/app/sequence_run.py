@@ -182,7 +182,8 @@ def process_position(h5_path: Path, processes, order: int, frequencies, progress
         return {"samples": f["sample"][...], "weight": f["weight"][...].astype(np.float64), "maps": maps}
 
 
-def run_sequence(args) -> dict:
+def run_sequence(args, progress=None) -> dict:
+    """progress(done, total), when given, after each position is mapped and each is processed."""
     from ..scene.bake import bake_texel_geometry
     from ..scene.mesh_arrays import world_triangles
     from .survey_scene import load_survey_scene
@@ -211,21 +212,26 @@ def run_sequence(args) -> dict:
     console.line(f"sequence: {len(positions)} positions, {sum(p[3].count for p in positions)} frames")
     import bpy
 
-    scene_data = load_survey_scene(survey)
-    scene = bpy.context.scene
-    b = survey.bake
-    geometry = bake_texel_geometry(scene, scene_data.target, b.resolution, b.device)
-    rays = SceneRays(*world_triangles(scene_data.target))  # the survey's mesh is all the geometry there is
+    from ..scene.transaction import new_ids_since, remove_ids, snapshot_ids
+
+    before = snapshot_ids()  # the survey's scene is scaffolding: the open scene is left as it was
     made_out = not out.exists()
     try:
-        return _run(args, survey, processes, positions, scene_data, geometry, rays, out, started)
+        scene_data = load_survey_scene(survey)
+        b = survey.bake
+        geometry = bake_texel_geometry(bpy.context.scene, scene_data.target, b.resolution, b.device)
+        rays = SceneRays(*world_triangles(scene_data.target))  # the survey's mesh is all the geometry there is
+        return _run(args, survey, processes, positions, scene_data, geometry, rays, out, started, progress)
     except BaseException:
         if made_out:  # a first run that failed leaves no folder behind
             shutil.rmtree(out, ignore_errors=True)
         raise
+    finally:
+        remove_ids(new_ids_since(before))
 
 
-def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Path, started: float) -> dict:
+def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Path, started: float,
+         progress=None) -> dict:
     b = survey.bake
     cos_min = math.cos(math.radians(b.max_incidence_deg))
     cache = out / "cache"
@@ -248,15 +254,17 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
             spent = map_position(h5, spec, source, times, cold, taps, geometry, b.resolution,
                                  lambda d, n, e, name=spec.name: console.progress(f"frames {name}", d, n, e))
         stacks[spec.name] = h5
+        if progress is not None:
+            progress(len(stacks), 2 * len(positions))
         records.append({"name": spec.name, "frames": source.count, "first_s": float(times[0]),
                         "last_s": float(times[-1]), "cached": cached, "map_s": time.perf_counter() - t0, **spent,
                         "image": spec.image, "source": str(spec.frames)})
     area = texel_area_m2(b.resolution, geometry.covered, geometry.positions)
-    fused, weight_sum, per_position = {}, np.zeros(len(geometry.covered)), {}
+    fused, weight_sum = {}, np.zeros(len(geometry.covered))
     seen_by = np.zeros(len(geometry.covered), np.int64)
     th = survey.thermography
     t_proc = time.perf_counter()
-    for rec in records:
+    for k, rec in enumerate(records, start=1):
         result = process_position(stacks[rec["name"]], processes, th["tsr_order"], th["ppt_frequencies_hz"],
                                   lambda d, n, name=rec["name"]: console.progress(f"process {name}", d, n,
                                                                                    time.perf_counter() - t_proc))
@@ -267,7 +275,8 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
         for name, values in result["maps"].items():
             acc = fused.setdefault(name, np.zeros(len(geometry.covered)))
             acc[samples] += w * values
-        per_position[rec["name"]] = {name: values for name, values in result["maps"].items()}
+        if progress is not None:
+            progress(len(positions) + k, 2 * len(positions))
     seen = weight_sum > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         fused = {name: np.where(seen, acc / weight_sum, np.nan) for name, acc in fused.items()}
