@@ -5,6 +5,7 @@ from bpy.props import StringProperty
 
 from ..thermal_addon.scene.active import active_mesh
 from ..thermal_addon.scene.bake_result import BAKED_IMAGE
+from ._frame import reconstruction_frame
 from ._run_job import run_job
 
 
@@ -20,6 +21,8 @@ class THERMAL_OT_write_report(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if not reconstruction_frame(cls, context):
+            return False
         return active_mesh(context) is not None and BAKED_IMAGE in bpy.data.images
 
     def invoke(self, context, event):

@@ -155,6 +155,18 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
     assert geo["crs"] == "EPSG:25832" and np.allclose(geo["matrix"], fixed)
     offset = np.array(geo["local_offset"])
     assert np.all(offset % 1000 == 0) and list(offset) == [512000.0, 5401000.0, 0.0]
+    # areas are square metres of the CRS (the fit's scale), centroids stay in the reconstruction frame
+    (tmp_path / "plain.toml").write_text(text)
+    assert main(["bake", str(tmp_path / "plain.toml"), "--out", str(tmp_path / "plain"), "--resolution", "32",
+                 "--engine", "projection"]) == 0
+    plain = json.loads((tmp_path / "plain" / "report.json").read_text())
+    metric = json.loads((out / "report.json").read_text())
+    for name, comp in plain["components"].items():
+        assert metric["components"][name]["area_m2"] == pytest.approx(comp["area_m2"] * TRUTH.scale ** 2, rel=1e-6)
+    assert len(plain["anomalies"]) == len(metric["anomalies"]) > 0
+    for a, b in zip(plain["anomalies"], metric["anomalies"]):
+        assert b["area_m2"] == pytest.approx(a["area_m2"] * TRUTH.scale ** 2, rel=1e-6)
+        assert np.allclose(a["centroid"], b["centroid"], atol=1e-9)
     # the cube's top corner (reconstruction frame) and where it is on Earth
     local = np.array([[0.5, 0.5, 1.0], [-2.0, -2.0, 0.0]])
     truth = TRUTH.apply(local)

@@ -28,17 +28,29 @@ class Inspection:
 
 
 def inspect(resolution, covered, positions, ids, apparent, views_count, components, boundary_margin_m=0.0,
-            min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3) -> Inspection:
+            min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3,
+            length_scale: float = 1.0) -> Inspection:
     """Emissivity correction per component (degrees C only), statistics and anomalies.
 
-    surface_m2: {component id: exact surface area from the mesh faces}."""
-    return inspect_samples(positions, ids, apparent, texel_area_m2(resolution, covered, positions), views_count,
-                           components, boundary_margin_m, min_anomaly_area_m2, units, surface_m2, extremes_min_views)
+    surface_m2: {component id: exact surface area from the mesh faces}; length_scale: metres per
+    unit of the positions (a georeferenced survey's scale; areas, margins and limits are metric)."""
+    area = texel_area_m2(resolution, covered, positions)
+    return inspect_samples(positions, ids, apparent, area, views_count, components, boundary_margin_m,
+                           min_anomaly_area_m2, units, surface_m2, extremes_min_views, length_scale)
 
 
 def inspect_samples(positions, ids, apparent, area, views_count, components, boundary_margin_m=0.0,
-                    min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3) -> Inspection:
-    """inspect() on any surface samples (texels, or a cloud's points) with the area each stands for."""
+                    min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3,
+                    length_scale: float = 1.0) -> Inspection:
+    """inspect() on any surface samples (texels, or a cloud's points) with the area each stands for
+    (in units of the positions, squared). With length_scale (metres per unit) everything is done
+    on the positions scaled to metres, and the anomalies' centroids are given back in the
+    positions' own frame."""
+    s = float(length_scale)
+    positions = np.asarray(positions, np.float64) * s
+    area = np.asarray(area, np.float64) * s * s
+    if surface_m2 is not None:
+        surface_m2 = {k: v * s * s for k, v in surface_m2.items()}
     temperature = np.asarray(apparent, np.float64)
     emissivity = {"applied": False, "reason": "values are not degrees C" if units != "C" else ""}
     if units == "C" and components:
@@ -55,4 +67,7 @@ def inspect_samples(positions, ids, apparent, area, views_count, components, bou
     stats = component_statistics(ids, temperature, area, views_count, components, interior, surface_m2,
                                  extremes_min_views)
     found = find_anomalies(positions, ids, temperature, area, components, min_area_m2=min_anomaly_area_m2)
+    if s != 1.0:
+        for a in found:
+            a.centroid = [float(c) / s for c in a.centroid]
     return Inspection(temperature, area, stats, found, emissivity, float(margin), int(extremes_min_views))

@@ -176,9 +176,11 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
     scale = abs(radiometry.get("slope", 1.0)) if survey.values == "raw" and radiometry["unit"] == "C" else 1.0
     ids, components = point_components(cloud, survey)
     # each point stands for the patch of surface its spacing spans (a texel's area, on a mesh)
+    geo = (extra or {}).get("georeference")
     found = inspect_samples(result.positions, ids, values, result.spacing ** 2, fused.count, components,
                             survey.boundary_margin_m, survey.min_anomaly_area_m2, radiometry["unit"],
-                            extremes_min_views=survey.extremes_min_views)
+                            extremes_min_views=survey.extremes_min_views,
+                            length_scale=Similarity.from_matrix(geo["matrix"]).scale if geo else 1.0)
     fields = {}
     if radiometry["unit"] == "C":
         if found.emissivity["applied"]:
@@ -201,7 +203,6 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
     with outputs.staged_outputs(out, replaces=POINT_FILES) as stage:
         files = {"points.ply": "the cloud with " + ", ".join(fields) + " per point"}
         write_ply(stage / "points.ply", cloud, fields)
-        geo = (extra or {}).get("georeference")
         if geo is not None:  # the GIS copy, in the CRS (points.ply stays in the reconstruction frame)
             name = "points" + (cloud.path.suffix.lower() if cloud.path.suffix.lower() in (".las", ".laz") else ".laz")
             write_las(stage / name, cloud, fields, (Similarity.from_matrix(geo["matrix"]), resolve_crs(geo["crs"])))

@@ -31,6 +31,9 @@ def open_twin(folder) -> tuple:
     except RuntimeError as exc:
         raise InputError(f"could not be opened: {exc}", blend) from None
     scene = bpy.context.scene
+    from ..scene.georeference import back_to_reconstruction
+
+    back_to_reconstruction(scene)  # a georeferenced twin opens placed: its statistics are made as the bake's were
     targets = [o for o in scene.objects if o.type == "MESH" and REVIEW_MODIFIER in o.modifiers]
     if len(targets) != 1:
         raise InputError(f"expected one baked mesh (with the {REVIEW_MODIFIER!r} modifier), found {len(targets)}",
@@ -72,7 +75,8 @@ def _validation_of(twin: Path) -> dict:
 def run_export(args) -> dict:
     from ..report_html import write_components_csv
     from ..scene.bake_result import temperature_image
-    from ..scene.deliverables import write_inspection_ifc
+    from ..scene.deliverables import crs_extras, write_inspection_ifc
+    from ..scene.georeference import placed_in_crs
     from ..scene.surface_sampling import image_values
     from ..scene.viewer_export import export_false_colour_glb
 
@@ -89,11 +93,14 @@ def run_export(args) -> dict:
         return {"out": str(out), "format": "csv"}
 
     scene, target = open_twin(args.twin)
-    if args.format == "glb":
-        image = temperature_image()
-        if image is None:
-            raise InputError("the twin has no temperature texture", Path(args.twin) / "thermal_twin.blend")
-        vmin, vmax = report.get("value_range_2_98", (0.0, 1.0))
-        export_false_colour_glb(out, target, image_values(image), vmin, vmax, target.data.uv_layers.active.name)
-        return {"out": str(out), "format": "glb"}
-    return {"out": str(out), "format": "ifc", "what": write_inspection_ifc(out, target, report)}
+    geo = report.get("georeference")
+    with placed_in_crs(scene, geo):  # a georeferenced twin's GLB and IFC are in its CRS, as the bake's
+        if args.format == "glb":
+            image = temperature_image()
+            if image is None:
+                raise InputError("the twin has no temperature texture", Path(args.twin) / "thermal_twin.blend")
+            vmin, vmax = report.get("value_range_2_98", (0.0, 1.0))
+            export_false_colour_glb(out, target, image_values(image), vmin, vmax, target.data.uv_layers.active.name,
+                                    crs_extras(geo))
+            return {"out": str(out), "format": "glb"}
+        return {"out": str(out), "format": "ifc", "what": write_inspection_ifc(out, target, report)}

@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import outputs
 from ..errors import InputError
+from ..georeference import Similarity
 from ..pose_hints import views_metadata
 from ..radiometry import calibrate_fused
 from .survey_scene import SurveyScene
@@ -57,7 +58,9 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
     if radiometry.get("source") == "probes":
         std = fused.std * abs(radiometry["slope"])
-    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"])
+    geo = (extra or {}).get("georeference")
+    scale = Similarity.from_matrix(geo["matrix"]).scale if geo else 1.0  # areas in metres of the CRS
+    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"], scale)
     if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
         outputs.write_exr(out / "apparent.exr", result.texture(temperature))
         temperature = found.temperature.astype(np.float32)
@@ -92,7 +95,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     report.update(extra or {})
     if also is not None:
         report.update(also(out))
-    geo = report.get("georeference")  # deliverables with geometry (GLB, IFC, the .blend) go into the CRS
+    # deliverables with geometry (GLB, IFC, the .blend) go into the CRS
     with placed_in_crs(bpy.context.scene, geo):
         report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
     if started is not None:
@@ -105,14 +108,14 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     return report
 
 
-def inspect_result(scene_data: SurveyScene, result, apparent, counts, units):
+def inspect_result(scene_data: SurveyScene, result, apparent, counts, units, length_scale: float = 1.0):
     """Emissivity, statistics and anomalies of a bake; anomalies also go to the scene (list, markers)."""
     import bpy
 
     from ..scene.inspect_scene import inspect_texels
 
     return inspect_texels(bpy.context.scene, scene_data.target, result.resolution, result.covered, result.positions,
-                          result.component, apparent, counts, units)
+                          result.component, apparent, counts, units, length_scale)
 
 
 def _write_mesh(out: Path, scene_data: SurveyScene) -> str:

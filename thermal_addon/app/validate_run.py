@@ -19,7 +19,7 @@ from ..edge_weights import SceneRays, pixel_rays
 from ..harmonise import capture_times, fuse, kept_samples, predicted_offset, smooth_offsets, view_offsets
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
-from .bake_run import bake_survey, survey_cache
+from .bake_run import bake_survey, georeference_section, survey_cache
 from .console import console
 from .survey_scene import load_survey_scene, view_values
 from .twin_outputs import write_outputs
@@ -95,7 +95,7 @@ def run_validate(args) -> dict:
                                resolution=result.resolution)
     write_validation = held_out.writer(summary)
 
-    extra = {"out": str(out), "warnings": []}
+    extra = {"out": str(out), "warnings": [], **georeference_section(survey)}
     if cache is not None:
         extra["cache"] = cache.summary()
     report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
@@ -177,5 +177,6 @@ def validate_points(args, survey, out: Path) -> dict:
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
     write_validation = held_out.writer(summary)
 
-    return write_point_outputs(out, survey, cloud, result, views, rejected, extra={"out": str(out), "warnings": []},
+    return write_point_outputs(out, survey, cloud, result, views, rejected,
+                               extra={"out": str(out), "warnings": [], **georeference_section(survey)},
                                started=t0, also=write_validation)

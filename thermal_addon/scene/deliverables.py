@@ -45,6 +45,11 @@ def survey_date(date: str | None) -> dict:
             "survey_date_source": "survey file" if date else 'processing date (set date = "YYYY-MM-DD")'}
 
 
+def crs_extras(geo: dict | None) -> dict | None:
+    """The glTF node extras of a georeferenced twin (its CRS and the offset its coordinates lack)."""
+    return {"thermal_crs": geo["crs"], "thermal_local_offset": list(geo["local_offset"])} if geo else None
+
+
 def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, views_img) -> dict:
     """{file name: what it holds, or why it was skipped}."""
     out = Path(out)
@@ -55,8 +60,7 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     files["report.html"] = "self-contained report"
     vmin, vmax = report["value_range_2_98"]
     geo = report.get("georeference") if georeference.placed(bpy.context.scene) else None
-    extras = {"thermal_crs": geo["crs"], "thermal_local_offset": list(geo["local_offset"])} if geo else None
-    export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name, extras)
+    export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name, crs_extras(geo))
     files["twin.glb"] = "mesh with the false-colour texture (values in temperature.exr)"
     try:
         require_ifcopenshell()

@@ -20,15 +20,28 @@ def summary(statistics: dict) -> dict:
     return {name: {k: v for k, v in st.items() if k != "histogram"} for name, st in statistics.items()}
 
 
-def inspect_texels(scene, target, resolution, covered, positions, component, values, counts, units):
+def inspect_texels(scene, target, resolution, covered, positions, component, values, counts, units,
+                   length_scale: float | None = None):
     """Emissivity, statistics and anomalies with the scene's component table and settings; the
-    anomalies go to the scene (list and markers)."""
+    anomalies go to the scene (list and markers). length_scale: metres per scene unit (default:
+    the scale of the scene's georeference, else 1: a survey not georeferenced is taken as metric)."""
     settings = scene.thermal
+    if length_scale is None:
+        length_scale = georeference_scale(scene)
     found = inspect(resolution, covered, positions, component, values, counts, records(scene),
                     settings.boundary_margin, settings.min_anomaly_area, units, component_areas(target),
-                    settings.extremes_min_views)
+                    settings.extremes_min_views, length_scale)
     show_anomalies(scene, found.anomalies)
     return found
+
+
+def georeference_scale(scene) -> float:
+    """Metres per reconstruction unit: the scale of the scene's georeference, else 1."""
+    if not scene.thermal.georeference_json:
+        return 1.0
+    from ..georeference import Similarity
+
+    return Similarity.from_matrix(json.loads(scene.thermal.georeference_json)["matrix"]).scale
 
 
 def inspect_scene(scene, target):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy as np
 
 from .. import outputs
 from ..errors import InputError
+from . import georeference
 from .bake_result import VIEWS_IMAGE
 from .deliverables import inspection_report, survey_date, write_deliverables
 from .inspect_scene import inspect_scene
@@ -62,7 +64,12 @@ def write_scene_report(scene, target, out, keep: dict | None = None) -> dict:
         **survey_date(None),
         **(keep or {}),
     }
-    report["files"] = write_deliverables(out, target, target.data.uv_layers.active.name, report, temp_img, views_img)
+    geo = json.loads(settings.georeference_json) if settings.georeference_json else None
+    if geo is not None:
+        report["georeference"] = geo
+    with georeference.placed_in_crs(scene, geo):  # GLB and IFC in the CRS, as a bake's (no-op if placed)
+        report["files"] = write_deliverables(out, target, target.data.uv_layers.active.name, report, temp_img,
+                                             views_img)
     report["timings"] = {"total_s": time.perf_counter() - t0}
     outputs.write_json(out / "report.json", report)
     return report
