@@ -15,6 +15,21 @@ def run_job(operator, job):
     return {"FINISHED"}
 
 
+def run_with_progress(operator, context, job):
+    """run_job for a blocking job(progress) that reports progress(done, total): the window's
+    progress bar runs meanwhile and is ended however the job ends."""
+    wm = context.window_manager
+
+    def framed():
+        wm.progress_begin(0, 100)
+        try:
+            return job(lambda done, total, *_: wm.progress_update(int(100 * done / max(total, 1))))
+        finally:
+            wm.progress_end()
+
+    return run_job(operator, framed)
+
+
 def end_modal(operator, context):
     """Every modal job's ending: the panel free again first (whatever fails below), then the timer,
     the progress bar and the status text."""

@@ -4,7 +4,7 @@ import bpy
 from bpy.props import StringProperty
 
 from ._frame import reconstruction_frame
-from ._run_job import run_job
+from ._run_job import run_with_progress
 
 
 class THERMAL_OT_bake_point_twin(bpy.types.Operator):
@@ -34,21 +34,14 @@ class THERMAL_OT_bake_point_twin(bpy.types.Operator):
         if not self.out:
             self.report({"ERROR"}, "Bake Point Twin needs an output folder")
             return {"CANCELLED"}
-        wm = context.window_manager
-
-        def job():
-            wm.progress_begin(0, 100)
-            try:
-                report, obj = bake_point_twin_here(
-                    bpy.path.abspath(context.scene.thermal.survey_path), bpy.path.abspath(self.out),
-                    progress=lambda done, total, elapsed: wm.progress_update(int(100 * done / max(total, 1))))
-            finally:
-                wm.progress_end()
+        def job(progress):
+            report, obj = bake_point_twin_here(bpy.path.abspath(context.scene.thermal.survey_path),
+                                               bpy.path.abspath(self.out), progress=progress)
             cov = report["coverage"]
             return (f"Point twin {obj.name}: {cov['points_seen']} of {cov['points']} points seen by "
                     f"{len(report['views']['used'])} views, in {report['out']}")
 
-        return run_job(self, job)
+        return run_with_progress(self, context, job)
 
 
 classes = (THERMAL_OT_bake_point_twin,)

@@ -5,7 +5,7 @@ from bpy.props import StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from ._frame import reconstruction_frame
-from ._run_job import run_job
+from ._run_job import run_job, run_with_progress
 
 
 class THERMAL_OT_add_sequence_twin(bpy.types.Operator, ImportHelper):
@@ -94,25 +94,19 @@ class THERMAL_OT_map_sequences(bpy.types.Operator):
         from ..thermal_addon.errors import InputError
         from ..thermal_addon.scene.sequence_view import add_sequence_twin
 
-        wm = context.window_manager
-
-        def job():
+        def job(progress):
             if not self.out:
                 raise InputError("Map Thermography Sequences needs an output folder")
             out = bpy.path.abspath(self.out)
             args = SimpleNamespace(survey=bpy.path.abspath(context.scene.thermal.survey_path), out=out, process=None,
                                    resolution=None, no_cache=False)
-            wm.progress_begin(0, 100)
-            try:
-                report = run_sequence(args, progress=lambda d, n: wm.progress_update(int(100 * d / max(n, 1))))
-            finally:
-                wm.progress_end()
+            report = run_sequence(args, progress=progress)
             obj = add_sequence_twin(context.scene, out)
             context.view_layer.objects.active = obj
             found = len(report["defects"].get("tsr_d2_max", []))
             return f"{len(report['positions'])} positions mapped into {out}; TSR finds {found} defect(s)"
 
-        return run_job(self, job)
+        return run_with_progress(self, context, job)
 
 
 classes = (THERMAL_OT_add_sequence_twin, THERMAL_OT_sequence_snapshot, THERMAL_OT_map_sequences)

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, tiny_survey_copy
 
 from thermal_twin.thermal_addon.app.cli import main
 from thermal_twin.thermal_addon.errors import InputError
@@ -142,22 +142,19 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
     import bpy
     import ifcopenshell
 
-    tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
-    text = (tiny / "survey.toml").read_text()
-    for key in ("colmap/sparse/0", "mesh.obj", "thermal"):
-        text = text.replace(f'"{key}"', f'"{tiny / key}"')
     fixed = TRUTH.matrix().tolist()
-    (tmp_path / "survey.toml").write_text(text + f'\n[georeference]\ncrs = "EPSG:25832"\ntransform = {fixed}\n')
+    survey = tiny_survey_copy(tmp_path, f'\n[georeference]\ncrs = "EPSG:25832"\ntransform = {fixed}\n')
     out = tmp_path / "twin"
-    assert main(["bake", str(tmp_path / "survey.toml"), "--out", str(out), "--resolution", "32",
+    assert main(["bake", str(survey), "--out", str(out), "--resolution", "32",
                  "--engine", "projection"]) == 0
     geo = json.loads((out / "report.json").read_text())["georeference"]
     assert geo["crs"] == "EPSG:25832" and np.allclose(geo["matrix"], fixed)
     offset = np.array(geo["local_offset"])
     assert np.all(offset % 1000 == 0) and list(offset) == [512000.0, 5401000.0, 0.0]
     # areas are square metres of the CRS (the fit's scale), centroids stay in the reconstruction frame
-    (tmp_path / "plain.toml").write_text(text)
-    assert main(["bake", str(tmp_path / "plain.toml"), "--out", str(tmp_path / "plain"), "--resolution", "32",
+    (tmp_path / "plain_survey").mkdir()
+    plain_survey = tiny_survey_copy(tmp_path / "plain_survey")
+    assert main(["bake", str(plain_survey), "--out", str(tmp_path / "plain"), "--resolution", "32",
                  "--engine", "projection"]) == 0
     plain = json.loads((tmp_path / "plain" / "report.json").read_text())
     metric = json.loads((out / "report.json").read_text())

@@ -14,7 +14,7 @@ import pytest
 import rasterio
 import rasterio.transform
 import trimesh
-from conftest import ROOT
+from conftest import ROOT, tiny_survey_copy
 from test_georeference import TRUTH
 
 from thermal_twin.thermal_addon import outputs  # noqa: F401  (lets OpenCV read EXR)
@@ -43,11 +43,7 @@ def _cli(args):
 @pytest.fixture(scope="module")
 def ortho(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ortho")
-    text = (TINY / "survey.toml").read_text()
-    for key in ("colmap/sparse/0", "mesh.obj", "thermal"):
-        text = text.replace(f'"{key}"', f'"{TINY / key}"')
-    (tmp / "survey.toml").write_text(text + f'\n[georeference]\ncrs = "EPSG:32633"\ntransform = '
-                                            f'{TRUTH.matrix().tolist()}\n')
+    tiny_survey_copy(tmp, f'\n[georeference]\ncrs = "EPSG:32633"\ntransform = {TRUTH.matrix().tolist()}\n')
     assert main(["bake", str(tmp / "survey.toml"), "--out", str(tmp / "twin"), "--engine", "projection"]) == 0
     code, summary = _cli(["ortho", str(tmp / "twin"), "--gsd", str(GSD), "--out", str(tmp / "mosaic" / "ortho.tif")])
     assert code == 0

@@ -65,6 +65,12 @@ class Similarity:
         return math.degrees(math.acos(float(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0))))
 
 
+def scale_of(geo: dict | None) -> float:
+    """Metres per reconstruction unit of a report's georeference section (1 without one: a survey
+    not georeferenced is taken as metric)."""
+    return Similarity.from_matrix(geo["matrix"]).scale if geo else 1.0
+
+
 def umeyama(src: np.ndarray, dst: np.ndarray, weights=None) -> Similarity:
     """The least-squares similarity taking src (n, 3) onto dst (n, 3) (Umeyama 1991)."""
     src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)

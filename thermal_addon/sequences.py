@@ -68,7 +68,7 @@ class FrameSource:
         else:
             raise InputError("sequence frames are a folder of images, a multi-page TIFF or an NPY stack", path)
 
-    def _frame(self, k: int) -> np.ndarray:
+    def frame(self, k: int) -> np.ndarray:
         if self._files is not None:
             data = read_thermal(self._files[k], nodata=self.nodata, kelvin=self.kelvin)
             where = self._files[k]
@@ -86,14 +86,11 @@ class FrameSource:
                 data = data - np.float32(273.15)
         return data
 
-    def frame(self, k: int) -> np.ndarray:
-        return self._frame(k)
-
     def chunks(self, size: int = FRAME_CHUNK):
         """(first frame index, frames (n, H, W) float32) in order."""
         for start in range(0, self.count, size):
             stop = min(start + size, self.count)
-            yield start, np.stack([self._frame(k) for k in range(start, stop)])
+            yield start, np.stack([self.frame(k) for k in range(start, stop)])
 
     def times(self) -> np.ndarray:
         """Seconds since the flash of every frame (float64), checked to increase."""

@@ -539,14 +539,12 @@ def _sequences(entries, root: Path, path: Path, text: str) -> list:
 
 
 def _thermography(table: dict, path: Path) -> dict:
-    from .thermography import PROCESSES
+    from .thermography import checked_processes
 
     keys = SCHEMA["thermography"]
     out = {k: table.get(k, key.default) for k, key in keys.items()}
     out["ppt_frequencies_hz"] = table.get("ppt_frequencies_hz")
-    bad = [p for p in out["process"] if p not in PROCESSES]
-    if bad or not out["process"]:
-        raise InputError(f"[thermography] process takes {', '.join(PROCESSES)}, got {out['process']}", path)
+    out["process"] = checked_processes(out["process"], "[thermography] process", path)
     if not 1 <= out["tsr_order"] <= 9:
         raise InputError(f"[thermography] tsr_order must be 1 to 9, got {out['tsr_order']}", path)
     freqs = out["ppt_frequencies_hz"]

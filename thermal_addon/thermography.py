@@ -29,6 +29,15 @@ TSR_EDGE = 0.1  # the second derivative's peak is looked for inside this fractio
 # end: a polynomial's derivatives swing at the ends of its fit (Runge), where no peak is real
 
 
+def checked_processes(names, where: str, path=None) -> list:
+    """The process names, each one of PROCESSES, at least one: else an InputError saying where."""
+    names = list(names or [])
+    bad = [p for p in names if p not in PROCESSES]
+    if bad or not names:
+        raise InputError(f"{where} takes {', '.join(PROCESSES)}, got {names}", path)
+    return names
+
+
 def post_flash(times: np.ndarray) -> np.ndarray:
     """Indices of the frames after the flash (t > 0)."""
     return np.flatnonzero(np.asarray(times) > 0)
@@ -134,13 +143,13 @@ def evaluation_frames(count: int) -> np.ndarray:
 MIN_GROUP = 1000  # texels a robust sigma of their own needs (find_defects)
 
 
-def robust_z(values: np.ndarray) -> np.ndarray:
-    """(v - median) / (1.4826 MAD) over the finite values."""
+def robust_z(values: np.ndarray, centre: float | None = None) -> np.ndarray:
+    """(v - centre) / (1.4826 MAD about it) over the finite values; centre: their median by default."""
     v = np.asarray(values, np.float64)
     finite = v[np.isfinite(v)]
     if not finite.size:
         return np.full(v.shape, np.nan)
-    med = np.median(finite)
+    med = np.median(finite) if centre is None else centre
     mad = 1.4826 * np.median(np.abs(finite - med))
     return (v - med) / max(mad, 1e-12)
 
@@ -162,8 +171,7 @@ def find_defects(values: np.ndarray, covered: np.ndarray, resolution: int, posit
         for k in np.unique(seen_by[np.isfinite(values)]):
             group = np.flatnonzero((seen_by == k) & np.isfinite(values))
             if len(group) >= MIN_GROUP:
-                mad = 1.4826 * np.median(np.abs(values[group] - median))
-                z[group] = (values[group] - median) / max(mad, 1e-12)
+                z[group] = robust_z(values[group], median)
     out = []
     for sign in (1, -1):
         mask = np.zeros(resolution * resolution, np.uint8)

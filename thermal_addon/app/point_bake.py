@@ -19,7 +19,7 @@ from ..colmap_io import read_model
 from ..colormaps import false_colour
 from ..errors import InputError
 from ..fusion import MODES, Fusion
-from ..georeference import Similarity, resolve_crs
+from ..georeference import Similarity, resolve_crs, scale_of
 from ..harmonise import harmonised, kept_samples
 from ..inspection import inspect_samples
 from ..point_clouds import (
@@ -180,7 +180,7 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
     found = inspect_samples(result.positions, ids, values, result.spacing ** 2, fused.count, components,
                             survey.boundary_margin_m, survey.min_anomaly_area_m2, radiometry["unit"],
                             extremes_min_views=survey.extremes_min_views,
-                            length_scale=Similarity.from_matrix(geo["matrix"]).scale if geo else 1.0)
+                            length_scale=scale_of(geo))
     fields = {}
     if radiometry["unit"] == "C":
         if found.emissivity["applied"]:

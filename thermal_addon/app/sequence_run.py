@@ -35,7 +35,7 @@ from ..sequences import FrameSource
 from ..statistics import texel_area_m2
 from ..survey import load_survey
 from ..thermal_images import read_thermal
-from ..thermography import PROCESSES, find_defects, post_flash, process
+from ..thermography import checked_processes, find_defects, post_flash, process
 from ..view_cache import file_digest
 from .console import console
 
@@ -194,10 +194,8 @@ def run_sequence(args, progress=None) -> dict:
         survey = survey.with_bake(resolution=args.resolution)
     if not survey.sequences:
         raise InputError("the survey has no [[sequence]] tables (camera positions with their frames)", survey.path)
-    processes = [p.strip() for p in args.process.split(",")] if args.process else list(survey.thermography["process"])
-    bad = [p for p in processes if p not in PROCESSES]
-    if bad or not processes:
-        raise InputError(f"--process takes {', '.join(PROCESSES)} (comma-separated), got {args.process!r}")
+    processes = (checked_processes([p.strip() for p in args.process.split(",")], "--process (comma-separated)")
+                 if args.process else list(survey.thermography["process"]))
     out = Path(args.out)
     outputs.check_output_folder(out)
     model = read_model(survey.colmap)

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import outputs
 from ..errors import InputError
-from ..georeference import Similarity
+from ..georeference import scale_of
 from ..pose_hints import views_metadata
 from ..radiometry import calibrate_fused
 from .survey_scene import SurveyScene
@@ -59,8 +59,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     if radiometry.get("source") == "probes":
         std = fused.std * abs(radiometry["slope"])
     geo = (extra or {}).get("georeference")
-    scale = Similarity.from_matrix(geo["matrix"]).scale if geo else 1.0  # areas in metres of the CRS
-    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"], scale)
+    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"], scale_of(geo))
     if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
         outputs.write_exr(out / "apparent.exr", result.texture(temperature))
         temperature = found.temperature.astype(np.float32)

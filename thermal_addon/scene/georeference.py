@@ -118,8 +118,3 @@ def placed_in_crs(scene, geo: dict | None):
         back_to_reconstruction(scene)
         s = scene.thermal
         s.georeference_json, s.georeference_crs, s.georeference_offset = previous
-
-
-def crs_coordinates(scene, blender_points) -> np.ndarray:
-    """CRS coordinates (float64) of points given in Blender's frame of a placed scene."""
-    return np.asarray(blender_points, np.float64) + np.asarray(scene.thermal.georeference_offset, np.float64)

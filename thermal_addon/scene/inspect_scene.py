@@ -7,6 +7,7 @@ import json
 import bpy
 
 from ..errors import InputError
+from ..georeference import scale_of
 from ..inspection import inspect
 from .anomaly_markers import show_anomalies
 from .bake_result import BAKED_IMAGE, VIEWS_IMAGE, image_units, temperature_image
@@ -37,11 +38,7 @@ def inspect_texels(scene, target, resolution, covered, positions, component, val
 
 def georeference_scale(scene) -> float:
     """Metres per reconstruction unit: the scale of the scene's georeference, else 1."""
-    if not scene.thermal.georeference_json:
-        return 1.0
-    from ..georeference import Similarity
-
-    return Similarity.from_matrix(json.loads(scene.thermal.georeference_json)["matrix"]).scale
+    return scale_of(json.loads(scene.thermal.georeference_json) if scene.thermal.georeference_json else None)
 
 
 def inspect_scene(scene, target):

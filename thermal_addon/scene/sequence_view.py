@@ -22,6 +22,7 @@ SEQUENCE_IMAGE = "Thermal Sequence"
 FOLDER_KEY = "thermal_sequence_folder"
 CHUNK_CACHE_BYTES = 256 << 20  # h5py's chunk cache per open stack: scrubbing re-reads the same chunks
 _open = {}  # path -> h5py.File kept open while the twin is shown (reopened after a file load)
+_fixed = {}  # path -> (texels, cold, times, resolution): what every frame of a stack shares, read once
 
 
 def read_sequence_report(folder: Path) -> dict:
@@ -46,11 +47,22 @@ def _stack(folder: Path, name: str):
     return f
 
 
+def _stack_fixed(folder: Path, name: str):
+    """(texels, cold, times, resolution) of a position's stack, read once (the timeline reads a
+    frame per step; these do not change)."""
+    f = _stack(folder, name)
+    key = f.filename
+    if key not in _fixed:
+        _fixed[key] = (f["texels"][...], f["cold"][...], f["times"][...], int(f.attrs["resolution"]))
+    return _fixed[key]
+
+
 def close_stacks():
     for f in _open.values():
         if f.id.valid:
             f.close()
     _open.clear()
+    _fixed.clear()
 
 
 def sequence_target(scene):
@@ -111,8 +123,6 @@ def shown_values(scene) -> tuple[np.ndarray, float, float, str]:
     """(texture in Blender rows, vmin, vmax, label) of what the sequence twin shows now."""
     s = scene.thermal
     folder = Path(s.sequence_folder)
-    report = read_sequence_report(folder)
-    res = int(report["resolution"])
     if s.sequence_display == "MAP":
         name = s.sequence_map
         if name == "NONE":
@@ -121,19 +131,18 @@ def shown_values(scene) -> tuple[np.ndarray, float, float, str]:
         vmin, vmax = display_range(texture)
         return texture, vmin, vmax, name
     pos = s.sequence_positions[min(s.sequence_position, len(s.sequence_positions) - 1)]
-    f = _stack(folder, pos.name)
+    texels, cold, times, res = _stack_fixed(folder, pos.name)
     frame = int(np.clip(scene.frame_current, 0, pos.frames - 1))
-    values = f["values"][frame].astype(np.float32)
+    values = _stack(folder, pos.name)["values"][frame].astype(np.float32)
     vmin, vmax = pos.display_min, pos.display_max  # frames: one range for the record (it cools down)
     if s.sequence_display == "RISE":  # the rise: this frame's own range (the contrast, at any time)
-        values = values - f["cold"][...]
+        values = values - cold
         finite = values[np.isfinite(values)]
         vmin, vmax = (float(v) for v in np.percentile(finite, [2, 99.8])) if finite.size else (0.0, 1.0)
         vmax = max(vmax, vmin + 0.05)  # a defect covers a few per cent of the surface: keep it in range
     texture = np.full(res * res, np.nan, np.float32)
-    texture[f["texels"][...]] = values
-    t = float(f["times"][frame])
-    return texture.reshape(res, res), vmin, vmax, f"{pos.name} frame {frame} (t = {t:+.2f} s)"
+    texture[texels] = values
+    return texture.reshape(res, res), vmin, vmax, f"{pos.name} frame {frame} (t = {times[frame]:+.2f} s)"
 
 
 def show_sequence(scene):
