@@ -39,6 +39,7 @@ samples: venv
 	$(VPY) -m sample_scenes.tiny.generate
 	$(VPY) -m sample_scenes.facade.generate
 	$(VPY) -m sample_scenes.facade_points.generate
+	$(VPY) -m sample_scenes.facade_pairs.generate
 	$(VPY) -m sample_scenes.plate.generate
 
 clean:

@@ -180,6 +180,15 @@ class Renderer:
         except ImportError:  # embreex missing: trimesh's own (slower) intersector
             from trimesh.ray.ray_triangle import RayMeshIntersector
         self.intersector = RayMeshIntersector(self.mesh)
+        self._rays = {}  # (camera, dx, dy): camera-frame rays of every pixel (undistortion is the slow part)
+
+    def camera_rays(self, camera, dx: float, dy: float) -> np.ndarray:
+        """(H*W, 3) rays through the pixel points (col + dx, row + dy), COLMAP pixels, row-major."""
+        key = (camera.model, camera.width, camera.height, tuple(camera.params), dx, dy)
+        if key not in self._rays:
+            cols, rows = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
+            self._rays[key] = camera.ray_from_img(np.column_stack([cols.ravel() + dx, rows.ravel() + dy]))
+        return self._rays[key]
 
     def cast(self, origins, directions):
         """First hits: (hit mask, locations (N, 3), face index)."""
@@ -201,14 +210,11 @@ class Renderer:
         acc = np.zeros(h * w)
         world_from_cam = thermal_from_world.inverse()
         centre = world_from_cam.translation
-        cols, rows = np.meshgrid(np.arange(w), np.arange(h))
         for dy in offsets:
             for dx in offsets:
-                xy = np.column_stack([cols.ravel() + dx, rows.ravel() + dy])
-                rays_cam = camera.ray_from_img(xy)
-                dirs = rays_cam @ world_from_cam.rotation.T
+                dirs = self.camera_rays(camera, dx, dy) @ world_from_cam.rotation.T
                 valid = np.all(np.isfinite(dirs), axis=1)
-                values = np.full(len(xy), self.sky_c)
+                values = np.full(len(dirs), self.sky_c)
                 hit, loc, face = self.cast(np.repeat(centre[None], valid.sum(), 0), dirs[valid])
                 idx = np.flatnonzero(valid)[hit]
                 values[idx] = self.temperature(loc[hit], self.face_component[face[hit]])
@@ -364,4 +370,7 @@ def sha256_of(paths) -> dict:
 
 
 def dump_json(path: Path, data):
-    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    """Written whole or not at all (generators of one scene may run in parallel, by views)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)

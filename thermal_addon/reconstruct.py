@@ -13,6 +13,8 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .errors import InputError
 from .thermal_images import EXTENSIONS
 
@@ -20,13 +22,17 @@ MATCHERS = ("exhaustive", "sequential")
 
 
 def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "OPENCV", single_camera: bool = True,
-                mesh: str = "terrain", progress=print) -> dict:
+                mesh: str = "terrain", progress=print, names=None, refine_principal_point: bool = False) -> dict:
+    """names: only these files of the folder (default: every image in it). refine_principal_point:
+    let the bundle adjustment move it (COLMAP keeps it at the image centre by default, right for
+    most RGB lenses; a thermal core is often mounted a few pixels off)."""
     import pycolmap
 
     images, out = Path(images), Path(out)
     if not images.is_dir():
         raise InputError("image folder not found", images)
-    names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in EXTENSIONS)
+    names = sorted(names if names is not None else
+                   (p.name for p in images.iterdir() if p.suffix.lower() in EXTENSIONS))
     if len(names) < 3:
         raise InputError(f"structure from motion needs at least 3 images, found {len(names)}", images)
     if matcher not in MATCHERS:
@@ -61,6 +67,7 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     pycolmap.set_random_seed(0)
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = 1
+    options.ba_refine_principal_point = refine_principal_point
     models = pycolmap.incremental_mapping(db, images, work / "sparse", options=options)
     t["mapping"] = time.perf_counter()
     if not models:
@@ -83,8 +90,6 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
 
 def terrain_from_model(sparse: Path, path: Path) -> Path:
     """A 2.5D terrain mesh (OBJ with UVs) over the reliable points of a COLMAP model."""
-    import numpy as np
-
     from .colmap_io import read_model
     from .terrain import reliable_points, terrain_mesh, write_obj
 
@@ -94,3 +99,14 @@ def terrain_from_model(sparse: Path, path: Path) -> Path:
     vertices, faces, uv = terrain_mesh(points, viewer=centres.mean(axis=0))
     write_obj(path, vertices, faces, uv)
     return path
+
+
+def equalised_for_features(values: np.ndarray) -> np.ndarray:
+    """An 8-bit image of a thermal frame for feature extraction: each value replaced by its rank
+    (histogram equalisation over the frame, NaN as the coldest). A linear stretch leaves a wall's
+    fraction of a degree of texture in one or two grey levels next to a -20 C sky; the ranks spread
+    it over the whole range, and SIFT only needs the order of the values locally."""
+    flat = np.nan_to_num(np.asarray(values, dtype=np.float64).ravel(), nan=-np.inf)
+    rank = np.empty(flat.size, dtype=np.int64)
+    rank[np.argsort(flat, kind="stable")] = np.arange(flat.size)
+    return (rank * 256 // flat.size).astype(np.uint8).reshape(np.shape(values))

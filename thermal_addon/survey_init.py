@@ -23,6 +23,7 @@ from .thermal_images import EXTENSIONS
 # DJI names a shot's thermal image *_T and its visible twin *_W (wide), *_V (visible) or *_Z (zoom)
 _PAIR = re.compile(r"^(?P<base>.+)_(?P<kind>[TWVZ])$", re.IGNORECASE)
 NADIR_PITCH_DEG = -75.0  # a gimbal pitched further down than this is a nadir (mapping) shot
+MIN_PAIRS_FOR_RGB = 3  # RGB twins needed to reconstruct from them (and to solve a rig)
 
 
 @dataclass
@@ -148,6 +149,21 @@ class Plan:
     fusion: str
     notes: list[str] = field(default_factory=list)  # lines for the person, also the survey's header
     reconstruction: dict | None = None
+    pairs: PairSetup | None = None  # RGB-first: the RGB model is `colmap`, the thermal camera and rig estimated
+
+
+@dataclass
+class PairSetup:
+    """RGB + thermal pairs: the thermal camera and the rig, and how they were found."""
+
+    rgb_suffix: str  # "_W": the RGB image of a shot is <base>_W, its thermal image <base>_T
+    thermal_suffix: str
+    camera: object  # cameras.Camera of the thermal images (refined with the rig)
+    rig: object  # conventions.Rigid3 thermal_from_rgb, RGB reconstruction units
+    solution: object  # rig_pairs.RigSolution: the hand-eye solve the refinement started from
+    refinement: object  # rig_pairs.RigRefinement
+    thermal_registered: int
+    source: str  # how the rig was found, for the survey's comment
 
 
 def _toml_path(path: Path, base: Path) -> str:
@@ -167,21 +183,43 @@ def survey_text(plan: Plan, out: Path) -> str:
     lines += ["", f'name = "{inv.folder.parent.name if generic else inv.folder.name}"']
     if inv.first:
         lines.append(f'date = "{inv.first[:10].replace(":", "-")}"  # the first capture time in the EXIF')
+    pairs = plan.pairs
     lines += ["", "[reconstruction]",
               f'colmap = "{_toml_path(plan.colmap, out)}"'
-              + ("  # made by init: pycolmap SfM on these images" if plan.reconstruction else "  # given to init"),
+              + ("  # given to init" if not plan.reconstruction else
+                 f"  # made by init: pycolmap SfM on the {len(inv.visible)} RGB images ({pairs.rgb_suffix})"
+                 if pairs else "  # made by init: pycolmap SfM on these images"),
               f'mesh = "{_toml_path(plan.mesh, out)}"'
               + ("  # made by init: a 2.5D terrain over the sparse points" if plan.reconstruction or
-                 plan.mesh.name == "terrain.obj" else "  # given to init"),
-              "", "[thermal]",
-              f'images = "{_toml_path(inv.folder, out)}"  # {n} thermal images ({inv.kind})',
-              'pairing = "colmap"  # the thermal images are the COLMAP images (the model was built from them)',
-              f'format = "{plan.format}"',
+                 plan.mesh.name == "terrain.obj" else "  # given to init")]
+    if pairs:
+        lines.append(f'rgb_images = "{_toml_path(inv.folder, out)}"  # the RGB twins: review backgrounds')
+    lines += ["", "[thermal]", f'images = "{_toml_path(inv.folder, out)}"  # {n} thermal images ({inv.kind})']
+    if pairs:
+        lines += ['pairing = "stem"  # each thermal image takes the pose of its RGB twin through the rig',
+                  f'stem_replace = ["{pairs.rgb_suffix}", "{pairs.thermal_suffix}"]  # <base>{pairs.rgb_suffix} '
+                  f'(RGB) pairs with <base>{pairs.thermal_suffix} (thermal)']
+    else:
+        lines.append('pairing = "colmap"  # the thermal images are the COLMAP images (the model was built from them)')
+    lines += [f'format = "{plan.format}"',
               f'values = "{plan.values}"  # '
               + ("degrees C through DJI's conversion (dji-thermal-cli)" if plan.values == "celsius" and
                  plan.format == "dji_rjpeg" else "degrees C" if plan.values == "celsius" else
-                 "raw sensor counts: add [radiometry] probes or slope/intercept for degrees C"),
-              "", "[bake]",
+                 "raw sensor counts: add [radiometry] probes or slope/intercept for degrees C")]
+    if pairs:
+        cam, sol, ref = pairs.camera, pairs.solution, pairs.refinement
+        t = pairs.rig.translation
+        angle = np.degrees(np.arccos(np.clip((np.trace(pairs.rig.rotation) - 1) / 2, -1.0, 1.0)))
+        lines += ["", f"[thermal.camera]  # estimated by init from the {pairs.thermal_registered} registered thermal "
+                  "images, refined with the rig",
+                  f'model = "{cam.model}"', f"width = {cam.width}", f"height = {cam.height}",
+                  "params = [" + ", ".join(f"{v:.9g}" for v in cam.params) + "]",
+                  "", f"[thermal.rig]  # thermal_from_rgb, {pairs.source}: {np.linalg.norm(t):.4g} units between the "
+                  f"optical centres, {angle:.3f} deg; {len(sol.pairs)} pairs, thermal reprojection "
+                  f"{ref.rms_px:.2f} px RMS over {ref.observations} observations",
+                  "rotation_wxyz = [" + ", ".join(f"{v:.12g}" for v in pairs.rig.quaternion_wxyz) + "]",
+                  "translation = [" + ", ".join(f"{v:.9g}" for v in t) + "]  # reconstruction units"]
+    lines += ["", "[bake]",
               f"resolution = {plan.resolution}  # texels per side of the temperature texture",
               f'fusion = "{plan.fusion}"  # robust to reflections and single odd shots',
               "max_incidence_deg = 75  # samples seen more obliquely than this are dropped", ""]
@@ -204,9 +242,12 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
     if inv.with_pitch:
         notes.append(f"gimbal pointing down (pitch <= {NADIR_PITCH_DEG:g} deg) in {inv.nadir} of {inv.with_pitch}: "
                      + ("a nadir (mapping) flight" if inv.nadir_flight else "oblique views"))
+    rgb_first = len(inv.visible) >= MIN_PAIRS_FOR_RGB
     if inv.visible:
-        notes.append(f"{len(inv.visible)} RGB twins of the thermal shots found by their names (_W/_V/_Z); init "
-                     "reconstructs from the thermal images: RGB-first reconstruction with a rig is not built yet")
+        notes.append(f"{len(inv.visible)} RGB twins of the thermal shots found by their names (_W/_V/_Z): "
+                     + ("the geometry comes from the RGB images (more pixels, more texture) and the thermal camera "
+                        "and rig from the pairs" if rgb_first else
+                        f"fewer than {MIN_PAIRS_FOR_RGB}, so init reconstructs from the thermal images"))
     if inv.kind == "flir_rjpeg":
         raise InputError("FLIR radiometric JPEGs: thermal init does not set these up yet; write the survey by hand "
                          "(docs/survey.md) with format = \"flir_rjpeg\"", inv.folder)
@@ -230,15 +271,23 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
                         "(every pair: fine up to a few hundred images)"))
         t = time.perf_counter()
         reconstruction = reconstruct(inv.folder, out / "reconstruction", chosen, "OPENCV", True,
-                                     "terrain" if mesh is None else "none", progress=say)
+                                     "terrain" if mesh is None else "none", progress=say,
+                                     names=[p.name for p in inv.visible] if rgb_first else None)
         reconstruction["seconds_total"] = time.perf_counter() - t
-        notes.append(f"SfM registered {reconstruction['registered']} of {reconstruction['images']} images, "
+        notes.append(f"SfM registered {reconstruction['registered']} of {reconstruction['images']} "
+                     f"{'RGB ' if rgb_first else ''}images, "
                      f"{reconstruction['points']} points, "
                      f"{reconstruction['mean_reprojection_error_px']:.2f} px mean reprojection error")
         colmap = Path(reconstruction["sparse"])
         if mesh is None:
             mesh = Path(reconstruction["mesh"])
     colmap = Path(colmap)
+    pairs = None
+    if rgb_first and (reconstruction is not None or _model_holds(colmap, inv.visible)):
+        pairs = pair_setup(inv, colmap, out / "reconstruction" / "thermal", matcher, say)
+        notes.append(f"thermal camera: {pairs.camera.model} from {pairs.thermal_registered} thermal images; rig "
+                     f"{pairs.source} ({len(pairs.solution.pairs)} pairs)"
+                     + (f"; left out: {', '.join(sorted(pairs.solution.left_out))}" if pairs.solution.left_out else ""))
     if mesh is None:
         mesh = terrain_from_model(colmap, out / "terrain.obj")
     if reconstruction is not None or Path(mesh).name == "terrain.obj":
@@ -246,5 +295,76 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
             "(right for a nadir flight)" if inv.nadir_flight else
             "(poor for facades and oblique views: give --mesh, e.g. a photogrammetry mesh)"))
     return Plan(inv, colmap, Path(mesh), values, fmt, 1024 if len(inv.thermal) <= 100 else 2048, "median",
-                notes, reconstruction)
+                notes, reconstruction, pairs)
 
+
+def _model_holds(colmap: Path, visible: list[Path]) -> bool:
+    """Whether a given COLMAP model is of the RGB twins (then it is the RGB-first geometry)."""
+    from .colmap_io import read_model
+
+    names = {im.name for im in read_model(colmap).images.values()}
+    return sum(p.name in names for p in visible) >= MIN_PAIRS_FOR_RGB
+
+
+def _base(name: str) -> tuple[str, str] | None:
+    m = _PAIR.match(Path(name).stem)
+    return (m["base"], "_" + m["kind"]) if m else None
+
+
+def pair_setup(inv: Inventory, rgb_model: Path, work: Path, matcher: str | None, say) -> PairSetup:
+    """The thermal camera and the rig of RGB + thermal pairs. No DJI file we know of carries the
+    infrared-to-visible extrinsics (their calibration tags describe each image alone), so the rig
+    comes from the pairs: a second structure from motion of the thermal images alone (its bundle
+    adjustment also gives the thermal intrinsics), then the hand-eye solve of rig_pairs against
+    the RGB model's poses."""
+    import shutil
+
+    import cv2
+
+    from .colmap_io import read_model
+    from .reconstruct import equalised_for_features, reconstruct
+    from .rig_pairs import refine_rig, rig_from_pairs
+    from .thermal_images import read_thermal
+
+    rgb = read_model(rgb_model)
+    rgb_poses, rgb_suffixes = {}, []
+    for im in rgb.images.values():
+        if (b := _base(im.name)) is not None:
+            rgb_poses[b[0]] = im.cam_from_world
+            rgb_suffixes.append(b[1])
+    images8 = work / "images8"
+    shutil.rmtree(work, ignore_errors=True)
+    images8.mkdir(parents=True)
+    say(f"init: thermal images for features ({len(inv.thermal)})")
+    thermal_suffix = {}
+    for p in inv.thermal:
+        values = read_thermal(p, "dji_rjpeg" if inv.kind == "dji_rjpeg" else "auto")
+        cv2.imwrite(str(images8 / f"{p.stem}.png"), equalised_for_features(values))
+        if (b := _base(p.name)) is not None:
+            thermal_suffix[b[0]] = b[1]
+    chosen = matcher or ("sequential" if len(inv.thermal) > 60 else "exhaustive")
+    summary = reconstruct(images8, work, chosen, "OPENCV", True, "none", progress=say, refine_principal_point=True)
+    shutil.rmtree(images8)
+    thermal = read_model(Path(summary["sparse"]))
+    thermal_poses = {b[0]: im.cam_from_world for im in thermal.images.values() if (b := _base(im.name))}
+    # a typical viewing distance in RGB units: a rotation error is weighed by what it moves there
+    xyz = rgb.points.xyz[:: max(1, len(rgb.points.xyz) // 4000)]
+    depth = float(np.median([np.median(np.linalg.norm(xyz - pose.centre, axis=1)) for pose in rgb_poses.values()]))
+    solution = rig_from_pairs(rgb_poses, thermal_poses, depth)
+    say(f"init: rig bundle adjustment over {len(solution.pairs)} pairs")
+    image, track, xy = [], [], []
+    for im in thermal.images.values():
+        if (b := _base(im.name)) is not None and b[0] in solution.pairs:
+            image.append(np.full(len(im.points2d), solution.pairs.index(b[0])))
+            track.append(im.point3d_ids)
+            xy.append(im.points2d)
+    _, track = np.unique(np.concatenate(track), return_inverse=True)
+    refinement = refine_rig(solution.rig, next(iter(thermal.cameras.values())),
+                            [rgb_poses[b] for b in solution.pairs], np.concatenate(image), track, np.concatenate(xy),
+                            depth)
+    rgb_suffix = max(set(rgb_suffixes), key=rgb_suffixes.count)
+    t_suffix = [thermal_suffix[b] for b in solution.pairs if b in thermal_suffix]
+    return PairSetup(rgb_suffix, max(set(t_suffix), key=t_suffix.count) if t_suffix else "_T", refinement.camera,
+                     refinement.rig, solution, refinement, summary["registered"],
+                     "estimated by init from the pairs (a thermal-only reconstruction, a hand-eye solve against "
+                     "the RGB poses, then a rig bundle adjustment)")

@@ -88,8 +88,11 @@ def pair_views(survey, model: ColmapModel) -> tuple[list[ThermalView], list[dict
                                 "kind": MISSING_THERMAL})
     else:
         pairs = _pairs_from_csv(Path(survey.pairing), files, model)
+    # with pairing = "stem" the RGB images may lie beside the thermal ones (a DJI folder holds both):
+    # a file that is itself a COLMAP image is not a thermal image without a pose
+    beside = set(by_stem) if survey.pairing == "stem" and survey.stem_replace else set()
     rejected = [{"image": files[stem].name, "reason": "no COLMAP pose for this thermal image", "kind": NO_POSE}
-                for stem in sorted(set(files) - {p[0] for p in pairs})]
+                for stem in sorted(set(files) - {p[0] for p in pairs} - beside)]
     missing.sort(key=lambda r: r["image"])
     if missing and getattr(survey, "missing_images", "warn") == "error":
         names = ", ".join(r["image"] for r in missing[:5]) + (", ..." if len(missing) > 5 else "")
