@@ -1,6 +1,8 @@
-"""The real DJI survey (../shared/datasets/dji_m2ea_nadir) baked end to end twice into one folder,
-a first run and an unchanged rerun (the per-view cache holds every view), each as the `thermal
-bake` command in a process of its own: where the seconds go, and the rerun's ratio to the first.
+"""The real DJI survey (../shared/datasets/dji_m2ea_nadir) baked end to end three times into one
+folder, each as the `thermal bake` command in a process of its own: a first run, an unchanged
+rerun (the folder is up to date: nothing is done), and a forced rerun (`--force`: every view from
+the per-view cache, the outputs made again): where the seconds go, and each rerun's ratio to the
+first.
 
     .venv/bin/python bench/real.py [--engine projection] [--resolution 1024]
 
@@ -26,13 +28,15 @@ from demo_real import DATA, SURVEY, make_terrain  # noqa: E402  (the demo's terr
 COLUMNS = ("decode_s", "weights_s", "scene_s", "setup_s", "bake_s", "readback_s", "fusion_s", "outputs_s")
 
 
-def bake(survey: Path, out: Path, engine: str) -> dict:
+def bake(survey: Path, out: Path, engine: str, *more) -> dict:
     t = time.perf_counter()
     run = subprocess.run([sys.executable, "-m", "thermal_addon", "bake", str(survey), "--out", str(out),
-                          "--engine", engine], cwd=ROOT, capture_output=True, text=True)
+                          "--engine", engine, "--json", *more], cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t
     if run.returncode != 0:
         raise SystemExit(run.stderr[-3000:])
+    if json.loads(run.stdout).get("up_to_date"):
+        return {"process_s": wall, "cache": {}, "note": "up to date: nothing done"}
     report = json.loads((out / "report.json").read_text())
     return {**report["timings"], "process_s": wall, "cache": report.get("cache", {})}
 
@@ -50,13 +54,15 @@ def main():
                                         resolution=args.resolution, harmonise="none"))
         first = bake(survey, tmp / "twin", args.engine)
         again = bake(survey, tmp / "twin", args.engine)
+        forced = bake(survey, tmp / "twin", args.engine, "--force")
     print(f"real DJI survey, 33 views, {args.resolution}^2, {args.engine} engine (seconds)")
     print(f"{'run':<8}" + "".join(f"{c[:-2]:>10}" for c in COLUMNS) + f"{'process':>10}  cache")
-    for name, r in (("first", first), ("rerun", again)):
+    for name, r in (("first", first), ("rerun", again), ("--force", forced)):
         cache = r["cache"]
         print(f"{name:<8}" + "".join(f"{r.get(c, 0.0):>10.2f}" for c in COLUMNS) + f"{r['process_s']:>10.2f}  "
-              f"{cache.get('views_from_cache', 0)} cached, {cache.get('views_baked', 0)} baked")
-    print(f"rerun / first: {again['process_s'] / first['process_s']:.2f}")
+              + (r.get("note") or f"{cache.get('views_from_cache', 0)} cached, {cache.get('views_baked', 0)} baked"))
+    print(f"rerun / first: {again['process_s'] / first['process_s']:.3f}; "
+          f"--force / first: {forced['process_s'] / first['process_s']:.2f}")
 
 
 if __name__ == "__main__":

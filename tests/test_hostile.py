@@ -234,7 +234,7 @@ def test_a_damaged_cache_entry_is_named_dropped_and_baked_again(baked, capsys, d
         data = bytearray(entry.read_bytes())
         data[len(data) // 2] ^= 0x10
         entry.write_bytes(bytes(data))
-    code, err = _bake(capsys, survey, out)
+    code, err = _bake(capsys, survey, out, "--force")  # unchanged inputs: without --force the folder is up to date
     assert code == 0 and entry.name in err and "damaged cache entry" in err
     report = json.loads((out / "report.json").read_text())
     assert [d["file"] for d in report["cache"]["damaged"]] == [str(entry)]
@@ -246,7 +246,7 @@ def test_a_damaged_cache_entry_is_named_dropped_and_baked_again(baked, capsys, d
 def test_a_garbage_cache_manifest_drops_the_cache_and_bakes_again(baked, capsys):
     survey, out, first = baked
     (out / "cache" / "manifest.json").write_text("{ not json")
-    code, err = _bake(capsys, survey, out)
+    code, err = _bake(capsys, survey, out, "--force")
     assert code == 0 and "manifest.json" in err
     report = json.loads((out / "report.json").read_text())
     assert report["cache"]["views_baked"] == 8 and len(report["cache"]["damaged"]) == 8
@@ -645,3 +645,35 @@ def test_colmap_readers_survive_truncation_and_random_bytes(tmp_path):
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["outcomes"]["error"] >= 5 * 24  # every truncation and every whole-file garbage is refused
     print(result)
+
+
+@pytest.mark.blender
+def test_an_unchanged_rerun_is_up_to_date_and_any_change_bakes_again(baked, capsys):
+    """The second run of the same survey into its folder stops at once and touches nothing; an
+    edited input image, a changed setting, a missing output file or --force bake again."""
+    survey, out, first = baked
+    before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.iterdir() if p.is_file()}
+    code, stdout, _ = run(capsys, "bake", survey, "--out", out)
+    assert code == 0 and "up to date" in stdout
+    assert {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.iterdir() if p.is_file()} == before
+
+    def baked_again(*more):
+        code, stdout, err = run(capsys, "bake", survey, "--out", out, *more)
+        assert code == 0, err
+        return "up to date" not in stdout
+
+    assert baked_again("--force")
+    import cv2
+
+    image = survey.parent / "thermal" / "view_02.exr"
+    shutil.copy(image, out.parent / "view_02.exr")
+    shutil.copy(out.parent / "view_02.exr", image)  # the same bytes again, a new time: still up to date
+    assert not baked_again()
+    cv2.imwrite(str(image), cv2.imread(str(image), cv2.IMREAD_UNCHANGED) + np.float32(0.5))
+    assert baked_again()
+    assert not baked_again()
+    set_bake(survey, resolution=32)
+    assert baked_again()
+    (out / "preview.png").unlink()
+    assert baked_again()
+    assert not baked_again()

@@ -83,15 +83,22 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     with require_cached, a view missing from the cache is an error instead (fuse never bakes).
     Warnings (views left out or seeing nothing, damaged cache entries) go to stderr at once and
     into report.json's "warnings"."""
-    import bpy
-
     from ..outputs import check_output_folder
+    from .run_key import run_key, up_to_date
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  max_incidence_deg=args.max_incidence_deg, device=args.device,
                                                  engine=getattr(args, "engine", None))
     out = Path(args.out)
     check_output_folder(out)
+    if getattr(args, "views", None) is None and not getattr(args, "cache_only", False):  # a whole run
+        key = run_key(survey, {"command": "bake", **(extra or {})}, out)
+        extra = {**(extra or {}), "run_key": key}
+        report = None if getattr(args, "force", False) or getattr(args, "no_cache", False) else up_to_date(out, key)
+        if report is not None:  # decided before Blender is even imported
+            return {**report, "up_to_date": True}
+    import bpy
+
     bpy.ops.wm.read_homefile(use_empty=True)
     t0 = time.perf_counter()
     model_views, rejected = pair_views(survey, read_model(survey.colmap))

@@ -87,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="cameralight: Cycles bakes each view (the reference); projection: computed on the CPU")
     bake.add_argument("--no-cache", action="store_true", dest="no_cache",
                       help="do not read or write DIR/cache (per-view results that make a run resumable)")
+    bake.add_argument("--force", action="store_true",
+                      help="bake even when DIR already holds this very run (the view cache is still used)")
     bake.add_argument("--cluster", metavar="ADDRESS",
                       help="spread view shards over this Dask scheduler (tcp://host:8786), then fuse here")
     bake.add_argument("--shard-size", type=int, default=8, dest="shard_size", help="views per cluster task")
@@ -337,6 +339,10 @@ def _cmd_bake(args) -> int:
         from .bake_run import run_bake
 
         report = run_bake(args)
+    if report.get("up_to_date"):
+        _emit(args, report, f"{report['out']}: up to date (the survey, its inputs, the settings and the code are those of "
+                            "its last run): nothing to do; --force bakes it again")
+        return EXIT_OK
     wall = report.get("timings", {}).get("wall_s")
     _emit(args, report, f"outputs in {report['out']}" + (f" ({wall:.0f} s)" if wall is not None else ""))
     return EXIT_OK
