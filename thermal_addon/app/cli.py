@@ -340,8 +340,8 @@ def _cmd_bake(args) -> int:
 
         report = run_bake(args)
     if report.get("up_to_date"):
-        _emit(args, report, f"{report['out']}: up to date (the survey, its inputs, the settings and the code are those of "
-                            "its last run): nothing to do; --force bakes it again")
+        _emit(args, report, f"{report['out']}: up to date (the survey, its inputs, the settings and the code are "
+                            "those of its last run): nothing to do; --force bakes it again")
         return EXIT_OK
     wall = report.get("timings", {}).get("wall_s")
     _emit(args, report, f"outputs in {report['out']}" + (f" ({wall:.0f} s)" if wall is not None else ""))
