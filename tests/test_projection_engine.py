@@ -104,3 +104,63 @@ def test_engine_is_a_survey_setting_and_in_the_report(tmp_path):
     survey.write_text(text + 'engine = "raster"\n')
     with pytest.raises(InputError, match="engine must be one of cameralight, projection"):
         load_survey(survey)
+
+
+@pytest.mark.parametrize("name", sorted(set(__import__("test_cameras").MODELS) - {"EQUIRECTANGULAR"}))
+def test_the_camera_field_holds_every_point_that_lands_in_the_frame(name):
+    """CameraField (the engine's culling) against the model itself: of a million directions in
+    front of the camera, every one whose projection lands in the frame lies inside the field's
+    angle and box, so culling never drops a texel the camera model would see."""
+    from test_cameras import H, W, params_for
+
+    from thermal_twin.thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.projection import CameraField
+
+    camera = Camera(name, W, H, tuple(params_for(name)))
+    field = CameraField.of(camera)
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(1_000_000, 3))
+    d[:, 2] = np.abs(d[:, 2])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    with np.errstate(all="ignore"):
+        xy = camera.img_from_cam(d)
+    lands = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] <= W) & (xy[:, 1] >= 0) & (xy[:, 1] <= H)
+    assert lands.sum() > 1000
+    angle = np.arctan2(np.hypot(d[:, 0], d[:, 1]), d[:, 2])
+    assert angle[lands].max() <= field.angle
+    assert field.angle < np.pi / 2 or field.box is None
+    if field.box is not None:
+        umin, umax, vmin, vmax = field.box
+        u, v = d[lands, 0] / d[lands, 2], d[lands, 1] / d[lands, 2]
+        assert u.min() >= umin and u.max() <= umax and v.min() >= vmin and v.max() <= vmax
+        # and it is not the whole half-space: culling has something to cull
+        assert angle[~lands].max() > field.angle
+
+
+def test_tiles_in_the_field_hold_every_texel_in_the_frame():
+    """TexelTiles.rows_in_field against a brute force over every texel of the facade's atlas at
+    256^2 and every view: no texel in the frame is left out, and most of the others are."""
+    from sample_scenes import kit
+    from sample_scenes.facade import generate as facade
+    from thermal_twin.thermal_addon.projection import CameraField, TexelTiles
+
+    res = 256
+    charts = facade.charts()
+    kit.pack_atlas(charts, 8, facade.TEXTURE)
+    chart, _, _, points = kit.texel_positions(charts, res)
+    covered = np.flatnonzero(chart.ravel() >= 0)
+    positions = points.reshape(-1, 3)[covered]
+    tiles = TexelTiles.of(covered, res, positions)
+    camera = facade.THERMAL_CAMERA
+    field = CameraField.of(camera)
+    culled = []
+    for _, rgb in facade.rgb_poses():
+        pose = facade.THERMAL_FROM_RGB @ rgb
+        xy = camera.img_from_cam(pose.apply(positions))
+        lands = np.flatnonzero(np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] <= camera.width)
+                               & (xy[:, 1] >= 0) & (xy[:, 1] <= camera.height) & (pose.apply(positions)[:, 2] > 0))
+        rows = tiles.rows_in_field(pose, field)
+        assert np.all(np.diff(rows) > 0)
+        assert np.isin(lands, rows).all()
+        culled.append(1 - len(rows) / len(positions))
+    assert np.mean(culled) > 0.3

@@ -46,24 +46,27 @@ class ViewRecord:
     engine: str = "cameralight"  # cameralight (Cycles) or projection (projection.py)
 
 
-def decode_samples(view, px, positions, normals, cos_min):
+def decode_samples(view, px, positions, normals, cos_min, rows=None):
     """(record, seen mask, idx, value, weight, cos) of one view's (R, G, B, 1) per sample point
-    (texels or cloud points), whichever engine made them: what fusion takes."""
+    (texels or cloud points), whichever engine made them: what fusion takes. rows: px holds
+    only these sample points (project_rows), the others are unseen."""
     r, g, b = px[:, 0], px[:, 1], px[:, 2]
-    seen = b > 0.0
+    lit = b > 0.0
+    at = np.arange(len(px)) if rows is None else np.asarray(rows)
     centre = view.thermal_from_world.centre
-    to_cam = centre - positions
-    cos = np.einsum("ij,ij->i", to_cam, normals) / np.linalg.norm(to_cam, axis=1)
-    grazing = seen & (cos < cos_min)
-    edge = seen & ~grazing & (g < MIN_WEIGHT * b)
-    use = seen & ~grazing & ~edge
-    idx = np.flatnonzero(use)
+    to_cam = centre - positions[at]
+    cos = np.einsum("ij,ij->i", to_cam, normals[at]) / np.linalg.norm(to_cam, axis=1)
+    grazing = lit & (cos < cos_min)
+    edge = lit & ~grazing & (g < MIN_WEIGHT * b)
+    use = np.flatnonzero(lit & ~grazing & ~edge)
     # G carries the weight times Cycles' cosine/normalisation factor, B that factor alone
-    weight = g[idx] / b[idx]
-    value = r[idx] / g[idx]
-    record = ViewRecord(view.name, int(seen.sum()), int(idx.size),
+    weight = g[use] / b[use]
+    value = r[use] / g[use]
+    seen = np.zeros(len(positions), bool)
+    seen[at[lit]] = True
+    record = ViewRecord(view.name, int(lit.sum()), int(use.size),
                         {"grazing": int(grazing.sum()), "edge_or_border": int(edge.sum())})
-    return record, seen, idx, value, weight, cos[idx]
+    return record, seen, at[use], value, weight, cos[use]
 
 
 def prepared_image(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -142,13 +145,106 @@ def visible(depth: np.ndarray, xy: np.ndarray, dist: np.ndarray, exact) -> np.nd
     return out
 
 
-def _in_frame(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray):
+TILE = 32  # texels per side of a culling tile
+FIELD_MARGIN = 1.02  # a camera's field is grown by this much beyond its sampled extent
+
+
+@dataclass(frozen=True)
+class CameraField:
+    """Where in front of a camera a point can land in its frame: within `angle` of the optical axis,
+    and (when the frame does not reach the horizon) inside `box`, the bounds of x/z and y/z."""
+
+    angle: float  # radians
+    box: tuple[float, float, float, float] | None  # umin, umax, vmin, vmax of normalised coordinates
+
+    @staticmethod
+    def of(camera: Camera) -> CameraField:
+        """Rays at 2,048 angles up to 89.95 deg on 256 azimuths through the full model, and the
+        extent of those landing in the frame with 2 px of margin, grown by 2 % and a step: a
+        distortion that folds back (a polynomial past its turning point) is found as the model
+        itself projects it."""
+        theta = np.radians(np.linspace(0.0, 89.95, 2048))
+        phi = np.linspace(0.0, 2 * np.pi, 256, endpoint=False)
+        r = np.tan(theta)[:, None]
+        uv = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1).reshape(-1, 2)
+        with np.errstate(all="ignore"):
+            xy = camera.img_from_normalized(uv)
+        inside = (np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= -2) & (xy[:, 0] <= camera.width + 2)
+                  & (xy[:, 1] >= -2) & (xy[:, 1] <= camera.height + 2)).reshape(len(theta), len(phi))
+        rows = np.flatnonzero(inside.any(axis=1))
+        if rows.size == 0:
+            return CameraField(0.0, (0.0, 0.0, 0.0, 0.0))
+        if rows[-1] >= len(theta) - 2:  # the frame reaches the horizon (a fisheye)
+            return CameraField(np.pi / 2, None)
+        # The next sample out, and 2 % more: a frame's corner can fall between two azimuths (the
+        # tests project a million random directions and find none outside).
+        angle = min(float(theta[rows[-1] + 1]) * FIELD_MARGIN, np.pi / 2)
+        pts = uv.reshape(len(theta), len(phi), 2)[inside]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        grow = (hi - lo) * (FIELD_MARGIN - 1) + np.tan(angle) * (2 * np.pi / len(phi))
+        return CameraField(angle, (float(lo[0] - grow[0]), float(hi[0] + grow[0]), float(lo[1] - grow[1]),
+                                   float(hi[1] + grow[1])))
+
+    def planes(self) -> np.ndarray:
+        """(4, 3) unit normals of the box's side planes through the centre (outside: n . x > 0)."""
+        umin, umax, vmin, vmax = self.box
+        n = np.array([[1.0, 0.0, -umax], [-1.0, 0.0, umin], [0.0, 1.0, -vmax], [0.0, -1.0, vmin]])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+@dataclass
+class TexelTiles:
+    """The texels in TILE x TILE tiles of the texture, each with a bounding sphere, so that a view
+    projects only the tiles that reach into its field instead of every texel of the atlas."""
+
+    order: np.ndarray  # texel rows sorted by tile
+    starts: np.ndarray  # (T + 1,) each tile's first position in `order`
+    centre: np.ndarray  # (T, 3)
+    radius: np.ndarray  # (T,)
+
+    @staticmethod
+    def of(covered: np.ndarray, resolution: int, positions: np.ndarray) -> TexelTiles:
+        per_side = -(-resolution // TILE)
+        tile = (covered // resolution // TILE) * per_side + (covered % resolution) // TILE
+        order = np.argsort(tile, kind="stable")
+        ids, starts = np.unique(tile[order], return_index=True)
+        starts = np.append(starts, len(order))
+        counts = np.diff(starts)
+        sums = np.add.reduceat(positions[order], starts[:-1], axis=0)
+        centre = sums / counts[:, None]
+        d = np.linalg.norm(positions[order] - np.repeat(centre, counts, axis=0), axis=1)
+        radius = np.maximum.reduceat(d, starts[:-1]) * (1 + 1e-9) + 1e-12
+        return TexelTiles(order, starts, centre, radius)
+
+    def rows_in_field(self, cam_from_world: Rigid3, field: CameraField) -> np.ndarray:
+        """Ascending texel rows of the tiles whose sphere reaches into the camera's field."""
+        c = cam_from_world.apply(self.centre)
+        d = np.linalg.norm(c, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            off_axis = np.arctan2(np.hypot(c[:, 0], c[:, 1]), c[:, 2])
+            half = np.arcsin(np.clip(self.radius / d, 0.0, 1.0))
+        keep = (d <= self.radius) | (off_axis - half <= field.angle)
+        if field.box is not None:
+            keep &= np.all(c @ field.planes().T <= self.radius[:, None], axis=1)
+        counts = np.diff(self.starts)
+        return np.sort(self.order[np.repeat(keep, counts)])
+
+
+def _in_frame(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
+              field: CameraField | None = None):
     """(candidate texels, their COLMAP pixels, texel-to-camera vectors) of the texels whose front
-    the camera faces, in front of it and inside its frame."""
+    the camera faces, in front of it and inside its frame. field: only texels inside it go through
+    the camera model (the others cannot land in the frame)."""
     x_cam = cam_from_world.apply(positions)
     to_cam = cam_from_world.centre - positions
     facing = np.einsum("ij,ij->i", to_cam, normals) > 0
-    cand = np.flatnonzero(facing & (x_cam[:, 2] > 0))
+    ahead = facing & (x_cam[:, 2] > 0)
+    if field is not None and field.box is not None:
+        umin, umax, vmin, vmax = field.box
+        z = x_cam[:, 2]
+        ahead &= (x_cam[:, 0] >= umin * z) & (x_cam[:, 0] <= umax * z) & (x_cam[:, 1] >= vmin * z) & (
+            x_cam[:, 1] <= vmax * z)
+    cand = np.flatnonzero(ahead)
     if cand.size == 0:
         return cand, np.zeros((0, 2)), to_cam[cand]
     xy = camera.img_from_cam(x_cam[cand])
@@ -175,19 +271,33 @@ def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, 
 
     depth: the view's depth map; first_hit(origins, directions) -> distance to the first surface
     along each ray (inf: none), for texels at occlusion edges."""
+    rows, rgb = project_rows(camera, cam_from_world, positions, normals, prepared, depth, first_hit, lookup)
     px = np.zeros((len(positions), 4), np.float64)
     px[:, 3] = 1.0
-    cand, xy, rays = _in_frame(camera, cam_from_world, positions, normals)
+    px[rows, :3] = rgb
+    return px
+
+
+def project_rows(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
+                 prepared: np.ndarray, depth: np.ndarray, first_hit, lookup: str = "linear",
+                 rows: np.ndarray | None = None, field: CameraField | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """project_view's nonzero rows only: (ascending texel rows the view sees, their (R, G, B)).
+    rows: the texels to consider (TexelTiles.rows_in_field), all by default; field: the camera's
+    CameraField (texels outside it skip the camera model)."""
+    subset = rows is not None
+    cand, xy, rays = _in_frame(camera, cam_from_world, positions[rows] if subset else positions,
+                               normals[rows] if subset else normals, field)
+    if subset:
+        cand = rows[cand]
     if cand.size == 0:
-        return px
+        return cand, np.zeros((0, 3))
     rgb = blend(prepared, xy, lookup)
     lit = np.flatnonzero(rgb[:, 2] > 0)
     cand, rgb, xy, rays = cand[lit], rgb[lit], xy[lit], rays[lit]
     if cand.size == 0:
-        return px
+        return cand, rgb
     seen = _seen(depth, cam_from_world.centre, xy, rays, first_hit)
-    px[cand[seen], :3] = rgb[seen]
-    return px
+    return cand[seen], rgb[seen]
 
 
 @dataclass

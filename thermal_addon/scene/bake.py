@@ -24,7 +24,7 @@ from ..components import ATTRIBUTE
 from ..edge_weights import pixel_rays
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
-from ..projection import ViewRecord, decode_samples, project_view
+from ..projection import CameraField, TexelTiles, ViewRecord, decode_samples, project_rows
 from ..survey import BakeSettings
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .materials import emit, node_material
@@ -427,7 +427,8 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 cache.prepare(covered)
             projection = settings.engine == "projection"
             rays = occluder_rays(scene, target) if projection else None
-            pixel_rays_of = {}
+            tiles = TexelTiles.of(covered, res, positions) if projection else None
+            pixel_rays_of, field_of = {}, {}
             n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
@@ -451,14 +452,19 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 if projection:  # the same numbers as the Cycles bake, computed (projection.py)
                     if view.camera not in pixel_rays_of:  # the inverse camera model, once per camera
                         pixel_rays_of[view.camera] = pixel_rays(view.camera)
+                        field_of[view.camera] = CameraField.of(view.camera)
                     depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays_of[view.camera])
-                    px = project_view(view.camera, view.thermal_from_world, positions, normals,
-                                      _prepared(proj), depth, rays.first_hit_distance, settings.lookup)
+                    field = field_of[view.camera]
+                    rows, px = project_rows(view.camera, view.thermal_from_world, positions, normals,
+                                            _prepared(proj), depth, rays.first_hit_distance, settings.lookup,
+                                            tiles.rows_in_field(view.thermal_from_world, field), field)
+                    px = np.column_stack([px, np.ones(len(px))])
                     tb = tr = time.perf_counter()
                     baked = []
                 else:
+                    rows = None
                     px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered)
-                record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min)
+                record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min, rows)
                 fusion.add(idx, value, weight, cos)
                 if on_view is not None:
                     on_view(view, seen, idx, value, weight, cos)
