@@ -1,6 +1,7 @@
 """Bake time and peak memory against the number of views and the texture size, with the fit.
 
     .venv/bin/python bench/scale.py [--views 10 30 100] [--sizes 512 1024 2048 4096]
+                                    [--engine cameralight|projection]
 
 Each cell is its own process (peak RSS from getrusage), baking the first N views of the facade
 (views cycled beyond its 42). Prints the table, then a least-squares fit of the bake time
@@ -26,7 +27,7 @@ import extension_package  # noqa: F401,E402  (the library as thermal_twin.therma
 import bpy
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
 from thermal_twin.thermal_addon.survey import load_survey
-survey = load_survey({survey!r}).with_bake(resolution={res}, fusion="mean")
+survey = load_survey({survey!r}).with_bake(resolution={res}, fusion="mean", engine={engine!r})
 bpy.ops.wm.read_homefile(use_empty=True)
 sd = survey_scene.build_scene(survey, None, progress=None)
 views = sd.views
@@ -38,8 +39,8 @@ print(json.dumps({{"bake_s": time.perf_counter() - t, "per_view_s": result.timin
 """
 
 
-def cell(views, res):
-    code = CELL.format(root=str(ROOT), survey=str(SURVEY), res=res, views=views)
+def cell(views, res, engine):
+    code = CELL.format(root=str(ROOT), survey=str(SURVEY), res=res, views=views, engine=engine)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     if out.returncode != 0:
         raise RuntimeError(out.stderr[-2000:])
@@ -50,12 +51,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--views", type=int, nargs="+", default=[10, 30, 100])
     parser.add_argument("--sizes", type=int, nargs="+", default=[512, 1024, 2048, 4096])
+    parser.add_argument("--engine", choices=("cameralight", "projection"), default="cameralight")
     args = parser.parse_args(argv)
     rows = []
+    print(f"{args.engine} engine, facade, mean fusion")
     print(f"{'views':>6} {'texture':>8} {'bake s':>9} {'s/view':>8} {'peak MB':>9}")
     for res in args.sizes:
         for n in args.views:
-            r = cell(n, res)
+            r = cell(n, res, args.engine)
             rows.append((n, res, r["bake_s"], r["peak_mb"]))
             print(f"{n:>6} {res:>7}^2 {r['bake_s']:>9.1f} {r['per_view_s']:>8.2f} {r['peak_mb']:>9.0f}", flush=True)
     n, res, t, mem = (np.array(c, float) for c in zip(*rows))
