@@ -343,14 +343,25 @@ def pair_setup(inv: Inventory, rgb_model: Path, work: Path, matcher: str | None,
         if (b := _base(p.name)) is not None:
             thermal_suffix[b[0]] = b[1]
     chosen = matcher or ("sequential" if len(inv.thermal) > 60 else "exhaustive")
-    summary = reconstruct(images8, work, chosen, "OPENCV", True, "none", progress=say, refine_principal_point=True)
-    shutil.rmtree(images8)
+    by_hand = ("the thermal camera and the rig cannot be found from the pairs: write [thermal.camera] and "
+               "[thermal.rig] into the survey by hand (docs/survey.md)")
+    try:
+        summary = reconstruct(images8, work, chosen, "OPENCV", True, "none", progress=say,
+                              refine_principal_point=True)
+    except InputError as exc:
+        raise InputError(f"the thermal images alone give no reconstruction ({str(exc).split(': ', 1)[-1]}); "
+                         + by_hand, inv.folder) from None
+    finally:
+        shutil.rmtree(images8, ignore_errors=True)
     thermal = read_model(Path(summary["sparse"]))
     thermal_poses = {b[0]: im.cam_from_world for im in thermal.images.values() if (b := _base(im.name))}
     # a typical viewing distance in RGB units: a rotation error is weighed by what it moves there
     xyz = rgb.points.xyz[:: max(1, len(rgb.points.xyz) // 4000)]
     depth = float(np.median([np.median(np.linalg.norm(xyz - pose.centre, axis=1)) for pose in rgb_poses.values()]))
-    solution = rig_from_pairs(rgb_poses, thermal_poses, depth)
+    try:
+        solution = rig_from_pairs(rgb_poses, thermal_poses, depth)
+    except InputError as exc:
+        raise InputError(f"{exc}; {by_hand}", inv.folder) from None
     say(f"init: rig bundle adjustment over {len(solution.pairs)} pairs")
     image, track, xy = [], [], []
     for im in thermal.images.values():
