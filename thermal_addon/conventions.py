@@ -107,6 +107,11 @@ class Rigid3:
         return -self.rotation.T @ self.translation
 
 
+def rotation_angle_deg(rotation) -> float:
+    """The angle of a rotation matrix, degrees."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0))))
+
+
 def blender_matrix_world(cam_from_world: Rigid3) -> np.ndarray:
     """The matrix_world of a Blender camera (or spot light) that looks like this COLMAP camera."""
     m = cam_from_world.inverse().matrix()

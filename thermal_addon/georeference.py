@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .conventions import rotation_angle_deg
 from .errors import InputError
 
 OUTLIER_SIGMAS = 3.0  # a residual beyond this many robust sigmas (1.4826 MAD) is an outlier ...
@@ -61,8 +62,7 @@ class Similarity:
 
     def angle_to(self, other: Similarity) -> float:
         """Rotation between two similarities, degrees."""
-        r = self.rotation.T @ other.rotation
-        return math.degrees(math.acos(float(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0))))
+        return rotation_angle_deg(self.rotation.T @ other.rotation)
 
 
 def scale_of(geo: dict | None) -> float:

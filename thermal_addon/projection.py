@@ -197,24 +197,21 @@ class TexelTiles:
     """The texels in TILE x TILE tiles of the texture, each with a bounding sphere, so that a view
     projects only the tiles that reach into its field instead of every texel of the atlas."""
 
-    order: np.ndarray  # texel rows sorted by tile
-    starts: np.ndarray  # (T + 1,) each tile's first position in `order`
+    tile: np.ndarray  # (N,) each texel's tile, 0..T-1
     centre: np.ndarray  # (T, 3)
     radius: np.ndarray  # (T,)
 
     @staticmethod
     def of(covered: np.ndarray, resolution: int, positions: np.ndarray) -> TexelTiles:
         per_side = -(-resolution // TILE)
-        tile = (covered // resolution // TILE) * per_side + (covered % resolution) // TILE
-        order = np.argsort(tile, kind="stable")
-        ids, starts = np.unique(tile[order], return_index=True)
-        starts = np.append(starts, len(order))
-        counts = np.diff(starts)
-        sums = np.add.reduceat(positions[order], starts[:-1], axis=0)
-        centre = sums / counts[:, None]
-        d = np.linalg.norm(positions[order] - np.repeat(centre, counts, axis=0), axis=1)
-        radius = np.maximum.reduceat(d, starts[:-1]) * (1 + 1e-9) + 1e-12
-        return TexelTiles(order, starts, centre, radius)
+        _, tile = np.unique((covered // resolution // TILE) * per_side + (covered % resolution) // TILE,
+                            return_inverse=True)
+        counts = np.bincount(tile)
+        centre = np.stack([np.bincount(tile, positions[:, k]) for k in range(3)], axis=1) / counts[:, None]
+        d = np.linalg.norm(positions - centre[tile], axis=1)
+        radius = np.zeros(len(counts))
+        np.maximum.at(radius, tile, d)
+        return TexelTiles(tile, centre, radius * (1 + 1e-9) + 1e-12)
 
     def rows_in_field(self, cam_from_world: Rigid3, field: CameraField) -> np.ndarray:
         """Ascending texel rows of the tiles whose sphere reaches into the camera's field."""
@@ -226,8 +223,7 @@ class TexelTiles:
         keep = (d <= self.radius) | (off_axis - half <= field.angle)
         if field.box is not None:
             keep &= np.all(c @ field.planes().T <= self.radius[:, None], axis=1)
-        counts = np.diff(self.starts)
-        return np.sort(self.order[np.repeat(keep, counts)])
+        return np.flatnonzero(keep[self.tile])
 
 
 def _in_frame(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conventions import Rigid3
+from .conventions import Rigid3, rotation_angle_deg
 from .errors import InputError
 from .georeference import Similarity, umeyama
 
@@ -39,7 +39,7 @@ class RigSolution:
 
     @property
     def angle_deg(self) -> float:
-        return float(np.degrees(np.arccos(np.clip((np.trace(self.rig.rotation) - 1) / 2, -1.0, 1.0))))
+        return rotation_angle_deg(self.rig.rotation)
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .conventions import rotation_angle_deg
 from .errors import InputError
 from .pose_hints import read_pose_hints
 from .thermal_images import EXTENSIONS
@@ -158,12 +159,18 @@ class PairSetup:
 
     rgb_suffix: str  # "_W": the RGB image of a shot is <base>_W, its thermal image <base>_T
     thermal_suffix: str
-    camera: object  # cameras.Camera of the thermal images (refined with the rig)
-    rig: object  # conventions.Rigid3 thermal_from_rgb, RGB reconstruction units
     solution: object  # rig_pairs.RigSolution: the hand-eye solve the refinement started from
-    refinement: object  # rig_pairs.RigRefinement
+    refinement: object  # rig_pairs.RigRefinement: the thermal camera and the rig (RGB reconstruction units)
     thermal_registered: int
     source: str  # how the rig was found, for the survey's comment
+
+    @property
+    def camera(self):
+        return self.refinement.camera
+
+    @property
+    def rig(self):
+        return self.refinement.rig
 
 
 def _toml_path(path: Path, base: Path) -> str:
@@ -209,7 +216,7 @@ def survey_text(plan: Plan, out: Path) -> str:
     if pairs:
         cam, sol, ref = pairs.camera, pairs.solution, pairs.refinement
         t = pairs.rig.translation
-        angle = np.degrees(np.arccos(np.clip((np.trace(pairs.rig.rotation) - 1) / 2, -1.0, 1.0)))
+        angle = rotation_angle_deg(pairs.rig.rotation)
         lines += ["", f"[thermal.camera]  # estimated by init from the {pairs.thermal_registered} registered thermal "
                   "images, refined with the rig",
                   f'model = "{cam.model}"', f"width = {cam.width}", f"height = {cam.height}",
@@ -375,7 +382,7 @@ def pair_setup(inv: Inventory, rgb_model: Path, work: Path, matcher: str | None,
                             depth)
     rgb_suffix = max(set(rgb_suffixes), key=rgb_suffixes.count)
     t_suffix = [thermal_suffix[b] for b in solution.pairs if b in thermal_suffix]
-    return PairSetup(rgb_suffix, max(set(t_suffix), key=t_suffix.count) if t_suffix else "_T", refinement.camera,
-                     refinement.rig, solution, refinement, summary["registered"],
+    return PairSetup(rgb_suffix, max(set(t_suffix), key=t_suffix.count) if t_suffix else "_T", solution,
+                     refinement, summary["registered"],
                      "estimated by init from the pairs (a thermal-only reconstruction, a hand-eye solve against "
                      "the RGB poses, then a rig bundle adjustment)")

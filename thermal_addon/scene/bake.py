@@ -458,7 +458,6 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     rows, px = project_rows(view.camera, view.thermal_from_world, positions, normals,
                                             _prepared(proj), depth, rays.first_hit_distance, settings.lookup,
                                             tiles.rows_in_field(view.thermal_from_world, field), field)
-                    px = np.column_stack([px, np.ones(len(px))])
                     tb = tr = time.perf_counter()
                     baked = []
                 else:
