@@ -37,15 +37,39 @@ class SceneRays:
         except ImportError:
             from trimesh.ray.ray_triangle import RayMeshIntersector
         self.intersector = RayMeshIntersector(self.mesh)
+        self._embree = self._origin = None
+        try:  # first hits straight from embree: trimesh's wrapper around it costs 10x embree's own time
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+        except ImportError:
+            return
+        if len(self.mesh.faces):
+            # embree is float32: the scene relative to its corner keeps georeferenced coordinates exact
+            self._origin = self.mesh.vertices.min(axis=0)
+            self._embree = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene=self._embree, vertices=(self.mesh.vertices - self._origin).astype(np.float32),
+                         indices=self.mesh.faces.astype(np.int32))
+
+    def _first(self, origins: np.ndarray, directions: np.ndarray):
+        """(triangle or -1, distance or inf) of each ray's first hit."""
+        if self._embree is not None:
+            hit = self._embree.run((origins - self._origin).astype(np.float32), directions.astype(np.float32),
+                                   output=1)
+            tri = hit["primID"].astype(np.int64)
+            length = np.linalg.norm(directions, axis=1)  # tfar is in units of the direction's length
+            return tri, np.where(tri >= 0, hit["tfar"] * length, np.inf)
+        tri = np.full(len(origins), -1, np.int64)
+        dist = np.full(len(origins), np.inf)
+        t, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
+        tri[ray] = t
+        dist[ray] = np.linalg.norm(loc - origins[ray], axis=1)
+        return tri, dist
 
     def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Distance along each (unit) ray to the first surface, inf where it hits none."""
-        out = np.full(len(origins), np.inf)
-        if len(origins):
-            _, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False,
-                                                         return_locations=True)
-            out[ray] = np.linalg.norm(loc - origins[ray], axis=1)
-        return out
+        if not len(origins):
+            return np.full(0, np.inf)
+        return self._first(np.asarray(origins, np.float64), np.asarray(directions, np.float64))[1]
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray):
         """(ray index, triangle, barycentric coordinates (k, 3)) of each ray's first hit."""
@@ -64,15 +88,14 @@ class SceneRays:
             rays_cam = pixel_rays(camera)
         world_from_cam = cam_from_world.inverse()
         dirs = rays_cam @ world_from_cam.rotation.T
-        ok = np.all(np.isfinite(dirs), axis=1)
+        ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
         depth = np.full(len(dirs), np.inf)
-        origins = np.repeat(world_from_cam.translation[None], int(ok.sum()), 0)
-        tri, ray, loc = self.intersector.intersects_id(origins, dirs[ok], multiple_hits=False, return_locations=True)
-        idx = np.flatnonzero(ok)[ray]
-        depth[idx] = np.linalg.norm(loc - world_from_cam.translation, axis=1)
         labels = np.full(len(dirs), -1, np.int64)
-        if self.labels is not None:
-            labels[idx] = self.labels[tri]
+        if ok.size:
+            tri, dist = self._first(np.repeat(world_from_cam.translation[None], ok.size, 0), dirs[ok])
+            depth[ok] = dist
+            if self.labels is not None:
+                labels[ok[tri >= 0]] = self.labels[tri[tri >= 0]]
         shape = (camera.height, camera.width)
         return depth.reshape(shape), labels.reshape(shape)
 

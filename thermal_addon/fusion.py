@@ -25,6 +25,7 @@ MODE_INFO = {
 }
 MODES = tuple(MODE_INFO)
 MEDIAN_EXACT_VIEWS = 64
+MEDIAN_BLOCK = 8  # median slots allocated at a time (MEDIAN_EXACT_VIEWS is a multiple)
 ROBUST_MIN_WEIGHT = 0.5  # median/min/max use samples whose edge weight is at least this
 
 
@@ -53,10 +54,15 @@ class Fusion:
         self.best_cos = np.zeros(n_texels, np.float32)
         self.vmin = np.full(n_texels, np.inf, np.float32)
         self.vmax = np.full(n_texels, -np.inf, np.float32)
-        self.stack = np.zeros((n_texels, 0), np.float32) if "median" in modes else None
+        # the median's values, MEDIAN_BLOCK slots at a time: (slots, texels) blocks, added as the
+        # most-seen texel needs them, so that nothing is ever copied to grow, and one view's values
+        # (mostly the same slot for neighbouring texels) land in neighbouring memory
+        self.blocks = [] if "median" in modes else None
         self.rng = np.random.default_rng(seed)
 
     def add(self, idx, values, weights, cosines):
+        """One view's samples: idx its distinct texels (a view samples a texel once), and each one's
+        value, edge weight and incidence cosine."""
         idx = np.asarray(idx, dtype=np.int64)
         v = np.asarray(values, np.float64)
         w = np.asarray(weights, np.float64)
@@ -69,30 +75,42 @@ class Fusion:
         self.sum_wv2[idx] += w * v * v
         self.sum_wc[idx] += w * c
         self.sum_wcv[idx] += w * c * v
-        np.maximum.at(self.best_cos, idx, c.astype(np.float32))
+        # a view holds one sample per texel (the += above rely on it too), so plain indexing does
+        # what np.maximum.at would, at a fraction of its time
+        self.best_cos[idx] = np.maximum(self.best_cos[idx], c.astype(np.float32))
         robust = w >= ROBUST_MIN_WEIGHT
         ridx, rv = idx[robust], v[robust].astype(np.float32)
-        np.minimum.at(self.vmin, ridx, rv)
-        np.maximum.at(self.vmax, ridx, rv)
-        if self.stack is not None:
+        self.vmin[ridx] = np.minimum(self.vmin[ridx], rv)
+        self.vmax[ridx] = np.maximum(self.vmax[ridx], rv)
+        if self.blocks is not None:
             self._push_median(ridx, rv)
         self.robust_count[ridx] += 1
 
+    @property
+    def stack(self) -> np.ndarray | None:
+        """(texels, slots) float32: each texel's median values so far (NaN: empty slots)."""
+        if self.blocks is None:
+            return None
+        return np.concatenate(self.blocks).T if self.blocks else np.zeros((self.n, 0), np.float32)
+
+    def _put(self, idx, slot, v):
+        for block in np.unique(slot // MEDIAN_BLOCK):
+            at = np.flatnonzero(slot // MEDIAN_BLOCK == block)
+            self.blocks[block][slot[at] % MEDIAN_BLOCK, idx[at]] = v[at]
+
     def _push_median(self, idx, v):
         slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
-        depth = self.stack.shape[1]
-        need = int(slot.max(initial=-1)) + 1
-        if need > depth and depth < MEDIAN_EXACT_VIEWS:
-            grow = min(max(need, depth + 8), MEDIAN_EXACT_VIEWS) - depth
-            self.stack = np.concatenate([self.stack, np.full((self.n, grow), np.nan, np.float32)], axis=1)
+        need = min(int(slot.max(initial=-1)) + 1, MEDIAN_EXACT_VIEWS)
+        while len(self.blocks) * MEDIAN_BLOCK < need:
+            self.blocks.append(np.full((MEDIAN_BLOCK, self.n), np.nan, np.float32))
         room = slot < MEDIAN_EXACT_VIEWS
-        self.stack[idx[room], slot[room]] = v[room]
+        self._put(idx[room], slot[room], v[room])
         # reservoir sampling for texels beyond the budget: keep the new value with p = K / (n + 1)
         full = ~room
         if full.any():
             j = (self.rng.random(int(full.sum())) * (slot[full] + 1)).astype(np.int64)
             keep = j < MEDIAN_EXACT_VIEWS
-            self.stack[idx[full][keep], j[keep]] = v[full][keep]
+            self._put(idx[full][keep], j[keep], v[full][keep])
 
     def result(self, mode: str, min_views: int = 1) -> FusedTexels:
         if mode not in self.modes:
@@ -111,7 +129,8 @@ class Fusion:
             else:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: texels no view saw
-                    value = np.nanmedian(self.stack, axis=1) if self.stack.shape[1] else np.full(self.n, np.nan)
+                    value = (np.nanmedian(np.concatenate(self.blocks), axis=0) if self.blocks
+                             else np.full(self.n, np.nan))
                 n = self.robust_count
         ok = n >= min_views
         value = np.where(ok, value, np.nan).astype(np.float32)
@@ -122,4 +141,4 @@ class Fusion:
     def nbytes(self) -> int:
         arrays = [self.count, self.robust_count, self.sum_w, self.sum_wv, self.sum_wv2, self.sum_wc, self.sum_wcv,
                   self.best_cos, self.vmin, self.vmax]
-        return sum(a.nbytes for a in arrays) + (self.stack.nbytes if self.stack is not None else 0)
+        return sum(a.nbytes for a in arrays) + sum(b.nbytes for b in self.blocks or [])

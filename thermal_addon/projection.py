@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -31,6 +32,7 @@ HIDDEN = 0.03  # a texel this much (relative) behind the interpolated surface is
 # DEPTH_TOLERANCE and HIDDEN (a crease: the four pixels see two faces of one corner) it gets an exact ray
 MIN_WEIGHT = 1e-4  # G below this: the sample sits on an edge or the border (weight 0)
 GATHER_THREADS = max(1, min(4, os.cpu_count() or 1))  # frames gathered in parallel (TexelTaps.apply)
+PROJECT_THREADS = GATHER_THREADS  # blocks of texels projected in parallel (project_rows)
 
 
 @dataclass
@@ -46,16 +48,17 @@ class ViewRecord:
     engine: str = "cameralight"  # cameralight (Cycles) or projection (projection.py)
 
 
-def decode_samples(view, px, positions, normals, cos_min, rows=None):
+def decode_samples(view, px, positions, normals, cos_min, rows=None, cos=None):
     """(record, seen mask, idx, value, weight, cos) of one view's (R, G, B, 1) per sample point
     (texels or cloud points), whichever engine made them: what fusion takes. rows: px holds
-    only these sample points (project_rows), the others are unseen."""
+    only these sample points (project_rows), the others are unseen; cos: their incidence
+    cosines, when the engine has them already."""
     r, g, b = px[:, 0], px[:, 1], px[:, 2]
     lit = b > 0.0
     at = np.arange(len(px)) if rows is None else np.asarray(rows)
-    centre = view.thermal_from_world.centre
-    to_cam = centre - positions[at]
-    cos = np.einsum("ij,ij->i", to_cam, normals[at]) / np.linalg.norm(to_cam, axis=1)
+    if cos is None:
+        to_cam = view.thermal_from_world.centre - positions[at]
+        cos = np.einsum("ij,ij->i", to_cam, normals[at]) / np.linalg.norm(to_cam, axis=1)
     grazing = lit & (cos < cos_min)
     edge = lit & ~grazing & (g < MIN_WEIGHT * b)
     use = np.flatnonzero(lit & ~grazing & ~edge)
@@ -121,28 +124,51 @@ def blend(prepared: np.ndarray, xy: np.ndarray, lookup: str = "linear") -> np.nd
     return out
 
 
-def visible(depth: np.ndarray, xy: np.ndarray, dist: np.ndarray, exact) -> np.ndarray:
-    """Which texels (their COLMAP pixels xy, their distances from the camera) the view sees.
+def visible(near: np.ndarray, surface: np.ndarray, dist: np.ndarray, exact) -> np.ndarray:
+    """Which texels the view sees, from the depth map at each texel's four bilinear taps.
 
-    depth: the view's depth map (distance along each pixel-centre ray, inf: nothing); exact(rows)
-    -> first-hit distances of rays to those texels, for the ones not on one smooth surface."""
-    h, w = depth.shape
-    flat = _padded(depth.astype(np.float64), np.inf)
-    taps = _taps(xy, w)
-    near = np.stack([np.take(flat, index) for index, _ in taps])
+    near: (4, N) depth-map distances at the taps (inf: nothing, or outside the frame); surface:
+    their bilinear blend (the depth the map interpolates at the texel's pixel); dist: the texels'
+    distances from the camera; exact(rows) -> first-hit distances of rays to those texels, for the
+    ones not on one smooth surface."""
     lo, hi = near.min(axis=0), near.max(axis=0)
     with np.errstate(invalid="ignore"):
         smooth = np.isfinite(hi) & (hi - lo <= SMOOTH_JUMP * lo)
-    out = np.zeros(len(xy), bool)
-    surface = sum(weight * d for (_, weight), d in zip(taps, near))
-    with np.errstate(invalid="ignore"):
         on = smooth & (dist <= surface * (1 + DEPTH_TOLERANCE))
         behind = smooth & (dist > surface * (1 + HIDDEN))
-    out[on] = True
+    out = on.copy()
     rough = np.flatnonzero(~(on | behind))
     if rough.size:
         out[rough] = exact(rough) >= dist[rough] - np.maximum(SELF_HIT * dist[rough], SELF_HIT_M)
     return out
+
+
+def _with_depth(prepared: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """((H + 2) * (W + 2), 4) float64: the prepared image (padded with 0) and the depth map (padded
+    with inf: nothing beyond the frame) side by side, so that one gather per tap reads both."""
+    h, w = depth.shape
+    both = np.empty((h + 2, w + 2, 4), np.float32)
+    both[..., :3] = 0.0
+    both[..., 3] = np.inf
+    both[1:-1, 1:-1, :3] = prepared
+    both[1:-1, 1:-1, 3] = depth
+    return both.reshape(-1, 4)
+
+
+def _sample(both: np.ndarray, width: int, prepared: np.ndarray, xy: np.ndarray, lookup: str):
+    """(rgb (N, 3), the depth map at the four bilinear taps (4, N), their blend (N,)) at COLMAP
+    pixels xy: blend()'s samples of the prepared image and what visible() reads of the depth map,
+    from _with_depth's image (both) in one weighted sum over the taps."""
+    near = np.empty((4, len(xy)), np.float32)
+    blended = np.zeros((len(xy), 4), np.float32)
+    with np.errstate(invalid="ignore"):  # 0 x inf past the frame: a depth visible() does not read
+        for k, (index, weight) in enumerate(_taps(xy, width)):
+            tap = np.take(both, index, axis=0)
+            near[k] = tap[:, 3]
+            tap *= weight.astype(np.float32)[:, None]
+            blended += tap
+    rgb = blend(prepared, xy, "nearest") if lookup == "nearest" else blended[:, :3]
+    return rgb, near, blended[:, 3]
 
 
 TILE = 32  # texels per side of a culling tile
@@ -226,38 +252,73 @@ class TexelTiles:
         return np.flatnonzero(keep[self.tile])
 
 
-def _in_frame(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
-              field: CameraField | None = None):
-    """(candidate texels, their COLMAP pixels, texel-to-camera vectors) of the texels whose front
-    the camera faces, in front of it and inside its frame. field: only texels inside it go through
-    the camera model (the others cannot land in the frame)."""
-    x_cam = cam_from_world.apply(positions)
-    to_cam = cam_from_world.centre - positions
-    facing = np.einsum("ij,ij->i", to_cam, normals) > 0
-    ahead = facing & (x_cam[:, 2] > 0)
+def texel_rows(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(7, N) float64: each texel's x, y, z, normal x, y, z and normal . position, one contiguous row
+    each. A view's work on them is then a (3, 3) x (3, N) matrix product and row arithmetic; numpy
+    runs products of (N, 3) arrays an order of magnitude slower."""
+    positions, normals = np.asarray(positions, np.float64), np.asarray(normals, np.float64)
+    out = np.empty((7, len(positions)))
+    out[:3] = positions.T
+    out[3:6] = normals.T
+    out[6] = np.einsum("ij,ij->i", positions, normals)
+    return out
+
+
+@lru_cache(maxsize=64)
+def _compiled_camera(camera: Camera):
+    """pycolmap's camera of the same model and parameters, or None where pycolmap lacks the model."""
+    try:
+        import pycolmap
+
+        return pycolmap.Camera(model=camera.model, width=camera.width, height=camera.height,
+                               params=list(camera.params))
+    except (ImportError, ValueError, TypeError, AttributeError):
+        return None
+
+
+def img_from_cam(camera: Camera, points_cam: np.ndarray) -> np.ndarray:
+    """camera.img_from_cam, computed by pycolmap's compiled model where it has the model: the same
+    functions (tests/test_cameras.py holds them to each other over every model), 10x faster on the
+    million points a view projects. NaN where the model cannot project, as cameras.py."""
+    compiled = _compiled_camera(camera)
+    if compiled is None:
+        return camera.img_from_cam(points_cam)
+    return np.asarray(compiled.img_from_cam(np.ascontiguousarray(points_cam, np.float64)), np.float64)
+
+
+def _in_frame(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, field: CameraField | None = None):
+    """(candidates, their COLMAP pixels, distances from the camera, incidence cosines) of the texels
+    (texel_rows) whose front the camera faces, in front of it and inside its frame. field: only
+    texels inside it go through the camera model (the others cannot land in the frame)."""
+    x = cam_from_world.rotation @ texels[:3]
+    x += cam_from_world.translation[:, None]
+    front = cam_from_world.centre @ texels[3:6] - texels[6]  # n . (centre - x): > 0 faces the camera
+    z = x[2]
+    ahead = (front > 0) & (z > 0)
     if field is not None and field.box is not None:
         umin, umax, vmin, vmax = field.box
-        z = x_cam[:, 2]
-        ahead &= (x_cam[:, 0] >= umin * z) & (x_cam[:, 0] <= umax * z) & (x_cam[:, 1] >= vmin * z) & (
-            x_cam[:, 1] <= vmax * z)
+        ahead &= (x[0] >= umin * z) & (x[0] <= umax * z) & (x[1] >= vmin * z) & (x[1] <= vmax * z)
     cand = np.flatnonzero(ahead)
     if cand.size == 0:
-        return cand, np.zeros((0, 2)), to_cam[cand]
-    xy = camera.img_from_cam(x_cam[cand])
-    inside = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] <= camera.width) & (
-        xy[:, 1] >= 0) & (xy[:, 1] <= camera.height)
-    cand = cand[inside]
-    return cand, xy[inside], to_cam[cand]
+        return cand, np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    x_cam = np.take(x, cand, axis=1)
+    xy = img_from_cam(camera, x_cam.T)
+    inside = (xy[:, 0] >= 0) & (xy[:, 0] <= camera.width) & (xy[:, 1] >= 0) & (xy[:, 1] <= camera.height)
+    keep = np.flatnonzero(inside)  # (NaN, where the model cannot project, compares false)
+    x_cam = np.take(x_cam, keep, axis=1)
+    dist = np.sqrt(x_cam[0] * x_cam[0] + x_cam[1] * x_cam[1] + x_cam[2] * x_cam[2])  # the rotation keeps lengths
+    cand = cand[keep]
+    return cand, xy[keep], dist, front[cand] / dist
 
 
-def _seen(depth: np.ndarray, centre: np.ndarray, xy: np.ndarray, rays: np.ndarray, first_hit) -> np.ndarray:
-    """Which of the candidates (their pixels xy, texel-to-camera vectors rays) the view sees."""
-    dist = np.linalg.norm(rays, axis=1)
+def _exact_rays(texels: np.ndarray, cand: np.ndarray, centre: np.ndarray, dist: np.ndarray, first_hit):
+    """exact(rows) for visible(): first hits of the rays from the camera centre to those candidates."""
 
     def exact(rows):
-        return first_hit(np.repeat(centre[None], len(rows), 0), -rays[rows] / dist[rows, None])
+        to_texel = np.take(texels[:3], cand[rows], axis=1).T - centre
+        return first_hit(np.repeat(centre[None], len(rows), 0), to_texel / dist[rows, None])
 
-    return visible(depth, xy, dist, exact)
+    return exact
 
 
 def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
@@ -267,33 +328,51 @@ def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, 
 
     depth: the view's depth map; first_hit(origins, directions) -> distance to the first surface
     along each ray (inf: none), for texels at occlusion edges."""
-    rows, rgb = project_rows(camera, cam_from_world, positions, normals, prepared, depth, first_hit, lookup)
+    rows, rgb, _ = project_rows(camera, cam_from_world, texel_rows(positions, normals), prepared, depth,
+                                first_hit, lookup)
     px = np.zeros((len(positions), 4), np.float64)
     px[:, 3] = 1.0
     px[rows, :3] = rgb
     return px
 
 
-def project_rows(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
-                 prepared: np.ndarray, depth: np.ndarray, first_hit, lookup: str = "linear",
-                 rows: np.ndarray | None = None, field: CameraField | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """project_view's nonzero rows only: (ascending texel rows the view sees, their (R, G, B)).
-    rows: the texels to consider (TexelTiles.rows_in_field), all by default; field: the camera's
-    CameraField (texels outside it skip the camera model)."""
-    subset = rows is not None
-    cand, xy, rays = _in_frame(camera, cam_from_world, positions[rows] if subset else positions,
-                               normals[rows] if subset else normals, field)
-    if subset:
-        cand = rows[cand]
-    if cand.size == 0:
-        return cand, np.zeros((0, 3))
-    rgb = blend(prepared, xy, lookup)
-    lit = np.flatnonzero(rgb[:, 2] > 0)
-    cand, rgb, xy, rays = cand[lit], rgb[lit], xy[lit], rays[lit]
-    if cand.size == 0:
-        return cand, rgb
-    seen = _seen(depth, cam_from_world.centre, xy, rays, first_hit)
-    return cand[seen], rgb[seen]
+BLOCK = 1 << 16  # texels projected at a time: a block's temporaries stay in the cache, and reused
+# memory is not paged in anew per view (fresh memory's first touch costs as much as the arithmetic)
+
+
+def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, prepared: np.ndarray,
+                 depth: np.ndarray, first_hit, lookup: str = "linear", rows: np.ndarray | None = None,
+                 field: CameraField | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """project_view's nonzero rows only: (ascending texel rows the view sees, their (R, G, B), their
+    incidence cosines). texels: texel_rows of the bake's texels; rows: the texels to consider
+    (TexelTiles.rows_in_field), all by default; field: the camera's CameraField (texels outside it
+    skip the camera model)."""
+    both = _with_depth(prepared, depth)
+    n = texels.shape[1] if rows is None else len(rows)
+
+    def project_block(start):
+        at = np.arange(start, min(start + BLOCK, n)) if rows is None else np.asarray(rows[start:start + BLOCK])
+        block = np.take(texels, at, axis=1)
+        cand, xy, dist, cos = _in_frame(camera, cam_from_world, block, field)
+        if cand.size == 0:
+            return None
+        rgb, near, surface = _sample(both, depth.shape[1], prepared, xy, lookup)
+        lit = np.flatnonzero(rgb[:, 2] > 0)
+        cand, rgb, dist, cos, near, surface = cand[lit], rgb[lit], dist[lit], cos[lit], near[:, lit], surface[lit]
+        seen = visible(near, surface, dist, _exact_rays(block, cand, cam_from_world.centre, dist, first_hit))
+        return at[cand[seen]], rgb[seen], cos[seen]
+
+    starts = range(0, n, BLOCK)
+    if PROJECT_THREADS > 1 and len(starts) > 1:  # numpy's arithmetic and gathers run without the GIL
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(PROJECT_THREADS) as pool:
+            parts = [p for p in pool.map(project_block, starts) if p is not None]
+    else:
+        parts = [p for p in map(project_block, starts) if p is not None]
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+    return tuple(np.concatenate(p) for p in zip(*parts))
 
 
 @dataclass
@@ -359,28 +438,34 @@ def view_taps(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, nor
 
     weights: the position's edge-weight image; valid: where the sensor has data (H, W)."""
     h, w = valid.shape
-    cand, xy, rays = _in_frame(camera, cam_from_world, positions, normals)
+    texels = texel_rows(positions, normals)
+    cand, xy, dist, cos = _in_frame(camera, cam_from_world, texels)
     empty = TexelTaps(np.zeros(0, np.int64), np.zeros((0, 4), np.int64), np.zeros((0, 4)), np.zeros(0),
                       np.zeros(0), (h, w))
     if cand.size == 0:
         return empty
     flat_w = _padded(np.where(valid, weights, 0.0).astype(np.float64), 0.0)
     flat_v = _padded(valid.astype(np.float64), 0.0)
+    bilinear = _taps(xy, w)
     if lookup == "nearest":
         i = np.clip(np.floor(xy[:, 0]).astype(np.int64), -1, w) + 1
         j = np.clip(np.floor(xy[:, 1]).astype(np.int64), -1, h) + 1
         taps = [(j * (w + 2) + i, np.ones(len(xy)))]
     else:
-        taps = _taps(xy, w)
+        taps = bilinear
     index = np.stack([ix for ix, _ in taps], axis=1)
     c = np.stack([tw * flat_w[ix] for ix, tw in taps], axis=1)
     g = c.sum(axis=1)
     b = sum(tw * flat_v[ix] for ix, tw in taps)
     lit = np.flatnonzero(b > 0)
-    cand, xy, rays, index, c, g, b = cand[lit], xy[lit], rays[lit], index[lit], c[lit], g[lit], b[lit]
+    cand, dist, cos, index, c, g, b = cand[lit], dist[lit], cos[lit], index[lit], c[lit], g[lit], b[lit]
     if cand.size == 0:
         return empty
-    seen = _seen(depth, cam_from_world.centre, xy, rays, first_hit)
-    cos = np.einsum("ij,ij->i", rays, normals[cand]) / np.linalg.norm(rays, axis=1)
+    flat_d = _padded(depth.astype(np.float64), np.inf)
+    near = np.stack([np.take(flat_d, ix[lit]) for ix, _ in bilinear])
+    with np.errstate(invalid="ignore"):
+        surface = sum(tw[lit] * d for (_, tw), d in zip(bilinear, near))
+    seen = visible(near, surface, dist,
+                   _exact_rays(texels, cand, cam_from_world.centre, dist, first_hit))
     use = seen & (cos >= cos_min) & (g >= MIN_WEIGHT * b)  # decode_samples' grazing and edge rules
     return TexelTaps(cand[use], index[use], c[use] / g[use, None], g[use] / b[use], cos[use], (h, w))

@@ -24,7 +24,7 @@ from ..components import ATTRIBUTE
 from ..edge_weights import pixel_rays
 from ..errors import Cancelled, InputError
 from ..fusion import MODES, Fusion
-from ..projection import CameraField, TexelTiles, ViewRecord, decode_samples, project_rows
+from ..projection import CameraField, TexelTiles, ViewRecord, decode_samples, project_rows, texel_rows
 from ..survey import BakeSettings
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .materials import emit, node_material
@@ -428,6 +428,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             projection = settings.engine == "projection"
             rays = occluder_rays(scene, target) if projection else None
             tiles = TexelTiles.of(covered, res, positions) if projection else None
+            texels = texel_rows(positions, normals) if projection else None
             pixel_rays_of, field_of = {}, {}
             n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
@@ -455,15 +456,16 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                         field_of[view.camera] = CameraField.of(view.camera)
                     depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays_of[view.camera])
                     field = field_of[view.camera]
-                    rows, px = project_rows(view.camera, view.thermal_from_world, positions, normals,
-                                            _prepared(proj), depth, rays.first_hit_distance, settings.lookup,
-                                            tiles.rows_in_field(view.thermal_from_world, field), field)
+                    rows, px, cos = project_rows(view.camera, view.thermal_from_world, texels, _prepared(proj),
+                                                 depth, rays.first_hit_distance, settings.lookup,
+                                                 tiles.rows_in_field(view.thermal_from_world, field), field)
                     tb = tr = time.perf_counter()
                     baked = []
                 else:
-                    rows = None
+                    rows = cos = None
                     px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered)
-                record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min, rows)
+                record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min, rows,
+                                                                       cos)
                 fusion.add(idx, value, weight, cos)
                 if on_view is not None:
                     on_view(view, seen, idx, value, weight, cos)
