@@ -3,8 +3,10 @@ all measured in this run; each cell in a process of its own.
 
     .venv/bin/python bench/engines.py [--resolutions 1024,2048] [--views 42] [--device CPU]
 
-Per resolution: seconds per view of the CameraLight bake, of the projection engine and of a
-plain Cycles DIFFUSE bake of the same object (one point light), the ratios, one-off setup, and
+Per resolution: seconds per view (the mean over the views, and the median view with its decode
+and fusion: on a machine whose memory is slow to page in, the first views of a process cost more)
+of the CameraLight bake, of the projection engine and of a plain Cycles DIFFUSE bake of the same
+object (one point light), the ratios, one-off setup, and
 the accuracy of each engine against the facade's analytic truth (noisy survey, median fusion,
 interior texels fused from >= 3 views: RMSE and p99). With --meshlab, MeshLab's raster
 projection of the same views runs too (bench/meshlab_project.py, needs pymeshlab under xvfb).
@@ -28,6 +30,7 @@ from plain_cycles import plain_bake_seconds
 from sample_scenes.facade import generate as facade
 from sample_scenes.reference import texel_truth
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
+from thermal_twin.thermal_addon.projection import kernels_in_use
 from thermal_twin.thermal_addon.survey import load_survey
 
 survey = load_survey({survey!r}).with_bake(resolution={res}, engine={engine!r}, device={device!r})
@@ -43,7 +46,9 @@ views = result.texture(fused.count.astype(np.float32), 0.0)
 interior = np.isfinite(err) & truth["interior"] & (views >= 3)
 e = err[interior]
 plain = plain_bake_seconds(sd, {res}, {device!r}) if {plain} else None  # bench/plain_cycles.py
-print(json.dumps({{"views": len(result.views), "build_s": build_s, "timings": result.timings, "plain_s": plain,
+print(json.dumps({{"views": len(result.views), "build_s": build_s,
+                   "median_view_s": float(np.median([r.seconds for r in result.views])),
+                   "kernels": kernels_in_use(), "timings": result.timings, "plain_s": plain,
                    "rmse_c": float(np.sqrt(np.mean(e ** 2))), "p99_c": float(np.percentile(np.abs(e), 99)),
                    "interior_texels": int(interior.sum())}}))
 """
@@ -74,8 +79,10 @@ def main():
         for engine, c in cells.items():
             per_view = c["timings"]["bake_s"] / c["views"]
             total = c["timings"]["total_s"] / c["views"]
-            print(f"    {engine:<12} {per_view:6.2f} s per view ({per_view / plain:4.2f}x plain Cycles), "
-                  f"{total:6.2f} s with decode and fusion; setup {c['timings']['setup_s']:.1f} s, scene "
+            kernels = f" [{c['kernels']}]" if engine == "projection" else ""
+            print(f"    {engine:<12} {per_view:6.2f} s per view ({per_view / plain:4.2f}x plain Cycles){kernels}, "
+                  f"{total:6.2f} s with decode and fusion (median view {c['median_view_s']:.2f} s); "
+                  f"setup {c['timings']['setup_s']:.1f} s, scene "
                   f"{c['build_s']:.1f} s; interior RMSE {c['rmse_c']:.4f} C, p99 {c['p99_c']:.4f} C "
                   f"({c['interior_texels']} texels)")
         speedup = cells["cameralight"]["timings"]["bake_s"] / max(cells["projection"]["timings"]["bake_s"], 1e-9)

@@ -20,7 +20,8 @@ MODULE = "bl_ext.user_default.thermal_twin"
 HIDDEN = {"pycolmap", "cv2", "trimesh", "embreex", "scipy", "matplotlib", "ifcopenshell", "shapely", "lark",
           "isodate", "pyparsing", "dateutil", "tzdata", "typing_extensions", "PIL", "dask", "distributed",
           "jsonschema", "dji_thermal_cli", "flyr", "plyfile", "laspy", "lazrs", "pyproj", "pye57",
-          "pyquaternion", "rasterio", "affine", "attr", "attrs", "certifi", "click", "cligj", "click_plugins", "h5py"}
+          "pyquaternion", "rasterio", "affine", "attr", "attrs", "certifi", "click", "cligj", "click_plugins", "h5py",
+          "numba", "llvmlite"}
 
 
 class OnlyTheExtensionsWheels(importlib.abc.MetaPathFinder):
@@ -60,6 +61,14 @@ def use_the_installed_extension(tiny_survey: str, dji_image: str, work: Path) ->
     out = work / "twin"
     seen["bake"] = cli.main(["bake", tiny_survey, "--out", str(out), "--resolution", "64", "--no-cache"])
     seen["bake_files"] = sorted(p.name for p in out.iterdir())
+    # the projection engine's compiled loops: numba and llvmlite from the zip
+    fast = work / "twin_projection"
+    seen["projection_bake"] = cli.main(["bake", tiny_survey, "--out", str(fast), "--resolution", "64", "--no-cache",
+                                        "--engine", "projection"])
+    seen["projection_kernels"] = json.loads((fast / "report.json").read_text()).get("kernels")
+    import numba
+
+    seen["numba_from"] = numba.__file__
     seen["report"] = cli.main(["report", str(out)])
     html = (out / "report.html").read_text()
     seen["report_images"] = html.count("data:image/png;base64,")

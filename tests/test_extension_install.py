@@ -55,6 +55,8 @@ def test_build_install_enable_disable_enable(tmp_path):
     assert seen["matplotlib"] == "hidden"
     assert seen["bake"] == 0 and {"temperature.exr", "report.html", "twin.glb", "inspection.ifc",
                                   "thermal_twin.blend"} <= set(seen["bake_files"])
+    assert seen["projection_bake"] == 0 and seen["projection_kernels"] == "numba 0.60.0"
+    assert seen["numba_from"].startswith(str(site))
     assert seen["report"] == 0 and seen["report_images"] >= 2  # preview and charts, drawn without matplotlib
     assert seen["export_ifc"] == 0 and seen["ifc_proxies"] >= 2 and seen["ifcopenshell_from"].startswith(str(site))
     assert seen["dji_raw_shape"] == [512, 640]

@@ -4,18 +4,23 @@ The CameraLight bake lights each texel (its centre, from the POSITION bake) thro
 camera model and reads what arrived: for a texel the light reaches inside the frame, the bilinear
 blend of the prepared image (R = value * w, G = w, B = 1 where the sensor has data; texels outside
 the image count as 0, Blender's CLIP extension) times Cycles' cosine factor; 0 where the light does
-not reach. This engine computes the same numbers directly, in float64: the exact camera model
-applied to the texel positions, the same blend of the same prepared image, and visibility from
+not reach. This engine computes the same numbers directly: the exact camera model applied to the
+texel positions (float64, pycolmap's compiled model), the same blend of the same prepared image
+(float32 like Blender's image in the numpy passes, float64 in the compiled loops), and visibility from
 the view's depth map: a texel is seen when it is no farther than the surface the depth map
 interpolates at its pixel; where the four pixels around it are not one smooth surface (a depth
 jump: an occlusion edge), one ray per texel is cast with embree from the camera centre to the
 texel, the segment Cycles' shadow ray tests. Decoding (value = R/G, weight = G/B, seen = B > 0)
 is shared with the bake, so the cosine factor (1 here) never matters.
+
+The per-texel loops run compiled (projection_kernels, numba) where numba imports, else as numpy
+passes over blocks of texels; both give the same texels and values (tests/test_projection_kernels.py).
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -139,8 +144,13 @@ def visible(near: np.ndarray, surface: np.ndarray, dist: np.ndarray, exact) -> n
     out = on.copy()
     rough = np.flatnonzero(~(on | behind))
     if rough.size:
-        out[rough] = exact(rough) >= dist[rough] - np.maximum(SELF_HIT * dist[rough], SELF_HIT_M)
+        out[rough] = _unblocked(exact(rough), dist[rough])
     return out
+
+
+def _unblocked(hit: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Whether a ray's first hit (hit) is the texel at dist itself, not a surface before it."""
+    return hit >= dist - np.maximum(SELF_HIT * dist, SELF_HIT_M)
 
 
 def _with_depth(prepared: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -348,6 +358,9 @@ def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, pre
     (TexelTiles.rows_in_field), all by default; field: the camera's CameraField (texels outside it
     skip the camera model)."""
     both = _with_depth(prepared, depth)
+    kernels = compiled_kernels()
+    if kernels is not None and lookup != "nearest":
+        return _project_compiled(kernels, camera, cam_from_world, texels, both, depth.shape, first_hit, rows, field)
     n = texels.shape[1] if rows is None else len(rows)
 
     def project_block(start):
@@ -373,6 +386,68 @@ def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, pre
     if not parts:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
     return tuple(np.concatenate(p) for p in zip(*parts))
+
+
+_KERNEL_LOCK = threading.Lock()  # numba's default thread pool takes one parallel call at a time
+
+
+@lru_cache(maxsize=1)
+def compiled_kernels():
+    """projection_kernels (numba), or None where numba cannot be imported: the numpy passes then."""
+    try:
+        from . import projection_kernels
+    except ImportError:
+        return None
+    return projection_kernels
+
+
+def kernels_in_use() -> str:
+    """What runs the projection engine's per-texel loops here: "numba <version>" or "numpy"."""
+    kernels = compiled_kernels()
+    return f"numba {kernels.numba.__version__}" if kernels is not None else "numpy"
+
+
+_SCRATCH: dict = {}  # name -> buffer reused from view to view (under _KERNEL_LOCK): fresh memory's
+# first touch costs as much as the loops that fill it
+
+
+def _scratch(name: str, n: int, dtype, columns: int = 0) -> np.ndarray:
+    """A (n,) or (n, columns) array of the named scratch buffer, grown when too small."""
+    size = n * max(columns, 1)
+    buffer = _SCRATCH.get(name)
+    if buffer is None or buffer.size < size or buffer.dtype != np.dtype(dtype):
+        buffer = _SCRATCH[name] = np.empty(max(size, 1 << 16), dtype)
+    out = buffer[:size]
+    return out.reshape(n, columns) if columns else out
+
+
+def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, first_hit, rows, field):
+    """project_rows through projection_kernels: the same tests in the same order, each texel once."""
+    rows = np.arange(texels.shape[1]) if rows is None else np.asarray(rows, np.int64)
+    n = len(rows)
+    has_box = field is not None and field.box is not None
+    box = np.asarray(field.box if has_box else (0.0, 0.0, 0.0, 0.0), np.float64)
+    with _KERNEL_LOCK:
+        x, front, ok = _scratch("x", n, np.float64, 3), _scratch("front", n, np.float64), _scratch("ok", n, np.bool_)
+        kernels.frame_pass(texels, rows, np.ascontiguousarray(cam_from_world.rotation, np.float64),
+                           np.asarray(cam_from_world.translation, np.float64), cam_from_world.centre, box, has_box,
+                           x, front, ok)
+        x_cam, front_c = _scratch("x_cam", n, np.float64, 3), _scratch("front_c", n, np.float64)
+        cand = _scratch("cand", n, np.int64)
+        k = kernels.compact(ok, x, front, x_cam, front_c, cand)
+        x_cam, front_c, cand = x_cam[:k], front_c[:k], cand[:k]
+        xy = np.ascontiguousarray(img_from_cam(camera, x_cam))
+        rgb, dist = _scratch("rgb", k, np.float64, 3), _scratch("dist", k, np.float64)
+        cos, code = _scratch("cos", k, np.float64), _scratch("code", k, np.int8)
+        kernels.sample_pass(xy, x_cam, front_c, both, shape[1], shape[0], SMOOTH_JUMP, DEPTH_TOLERANCE, HIDDEN,
+                            rgb, dist, cos, code)
+        seen = code == kernels.SEEN
+        rough = np.flatnonzero(code == kernels.ROUGH)
+        if rough.size:
+            exact = _exact_rays(texels, rows[cand[rough]], cam_from_world.centre, dist[rough], first_hit)
+            seen[rough] = _unblocked(exact(np.arange(rough.size)), dist[rough])
+        use = np.flatnonzero(seen)
+        return rows[cand[use]], rgb[use], cos[use]
 
 
 @dataclass

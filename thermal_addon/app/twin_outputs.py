@@ -12,6 +12,7 @@ from .. import outputs
 from ..errors import InputError
 from ..georeference import scale_of
 from ..pose_hints import views_metadata
+from ..projection import kernels_in_use
 from ..radiometry import calibrate_fused
 from .survey_scene import SurveyScene
 
@@ -81,6 +82,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         "name": survey.name,
         "fusion": mode,
         "engine": survey.bake.engine,
+        **({"kernels": kernels_in_use()} if survey.bake.engine == "projection" else {}),
         "resolution": result.resolution,
         "radiometry": radiometry,
         **inspection_report(found, radiometry["unit"], bpy.context.scene),

@@ -1,0 +1,73 @@
+"""The projection engine's compiled loops (projection_kernels, numba) against its numpy passes: the
+same texels seen, the same values and cosines, on a wall behind an occluding box, through a
+distorted pinhole (the field's box culls) and a fisheye (no box)."""
+
+import numpy as np
+import pytest
+
+from thermal_twin.thermal_addon import projection
+from thermal_twin.thermal_addon.cameras import Camera
+from thermal_twin.thermal_addon.conventions import Rigid3
+from thermal_twin.thermal_addon.edge_weights import SceneRays
+
+
+def _scene():
+    """A wall (y = 5, facing -y) and a box in front of it, as triangles, and texels on both."""
+    import trimesh
+
+    wall = trimesh.creation.box(extents=(8.0, 0.2, 4.0), transform=trimesh.transformations.translation_matrix(
+        (0.0, 5.1, 2.0)))
+    box = trimesh.creation.box(extents=(1.5, 1.0, 1.5), transform=trimesh.transformations.translation_matrix(
+        (0.3, 3.0, 1.6)))
+    mesh = trimesh.util.concatenate([wall, box])
+    points, faces = trimesh.sample.sample_surface_even(mesh, 60000, seed=3)
+    return mesh, np.asarray(points), mesh.face_normals[faces]
+
+
+def _view(camera):
+    centre = np.array([0.2, -3.0, 2.1])
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # looks along +y, z up
+    tilt = np.radians(4.0)
+    rotation = np.array([[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]]) @ rotation
+    pose = Rigid3(rotation, -rotation @ centre)
+    rng = np.random.default_rng(5)
+    values = rng.normal(20.0, 3.0, (camera.height, camera.width))
+    values[:10, :20] = np.nan  # no sensor data there
+    weights = rng.uniform(0.0, 1.0, values.shape)
+    return pose, projection.prepared_image(values, weights)
+
+
+@pytest.mark.parametrize("camera", [
+    Camera("OPENCV", 160, 120, (120.0, 121.0, 80.5, 59.5, -0.25, 0.06, 0.001, -0.002)),
+    Camera("OPENCV_FISHEYE", 160, 120, (60.0, 60.0, 80.0, 60.0, 0.05, -0.01, 0.002, 0.0)),
+], ids=["opencv", "fisheye"])
+def test_compiled_loops_equal_the_numpy_passes(camera, monkeypatch):
+    kernels = projection.compiled_kernels()
+    assert kernels is not None, "numba is a requirement (requirements.txt, the extension's wheels)"
+    assert projection.kernels_in_use().startswith("numba ")
+    mesh, points, normals = _scene()
+    rays = SceneRays(mesh.vertices, mesh.faces)
+    pose, prepared = _view(camera)
+    depth = rays.depth_map(camera, pose)
+    texels = projection.texel_rows(points, normals)
+    field = projection.CameraField.of(camera)
+    subset = np.flatnonzero(np.random.default_rng(1).uniform(size=len(points)) < 0.7)
+    for rows in (None, subset):
+        fast = projection.project_rows(camera, pose, texels, prepared, depth, rays.first_hit_distance,
+                                       rows=rows, field=field)
+        monkeypatch.setattr(projection, "compiled_kernels", lambda: None)
+        slow = projection.project_rows(camera, pose, texels, prepared, depth, rays.first_hit_distance,
+                                       rows=rows, field=field)
+        monkeypatch.undo()
+        assert np.array_equal(fast[0], slow[0])
+        # the numpy passes blend the float32 image in float32 (as Blender does), the loops in float64
+        assert np.allclose(fast[1], slow[1], rtol=1e-5, atol=1e-5)
+        assert np.max(np.abs(fast[2] - slow[2])) < 1e-12
+    # the scene does what it is for: the box hides part of the wall, and the frame cuts the rest
+    on_wall = points[fast[0], 1] > 4.9
+    assert 2000 < on_wall.sum() and (~on_wall).sum() > 500
+    xy = camera.img_from_cam(pose.apply(points[subset]))
+    in_frame = subset[(xy[:, 0] >= 0) & (xy[:, 0] <= camera.width) & (xy[:, 1] >= 0) & (xy[:, 1] <= camera.height)
+                      & np.isclose(points[subset, 1], 5.0)]  # the wall's front, in the frame
+    hidden = np.setdiff1d(in_frame, fast[0])
+    assert len(hidden) > 300  # behind the box (and under the image's no-data corner)

@@ -1,0 +1,118 @@
+"""The projection engine's per-texel loops, compiled with numba: projection.project_rows' numpy
+passes fused into two loops over the texels, run on every core.
+
+numpy makes some fifty passes over a view's million texels, each through main memory; these loops
+touch each texel once. The camera model between the two loops stays pycolmap's (projection.
+img_from_cam), so this module repeats no camera model: only the frame test before it and the
+bilinear blend and depth test after it, with projection.py's constants. tests/test_projection_
+kernels.py holds the two paths to each other. Importing this module imports numba; projection.py
+falls back to its numpy passes where numba is missing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numba
+import numpy as np
+
+# what sample_pass says of each candidate
+OUTSIDE = 0  # outside the frame, or no sensor data under it (B = 0)
+SEEN = 1  # on the smooth surface the depth map interpolates
+HIDDEN_BEHIND = 2  # behind that surface
+ROUGH = 3  # not one smooth surface around it (an occlusion edge, a crease): an exact ray decides
+
+
+def _compiled(function=None, parallel=True):
+    """numba.njit(parallel=parallel, cache=True), with the compiled code cached apart for each name this
+    file is imported under: numba's cache rebuilds a function's globals by importing the module it
+    was compiled in, so a cache written as thermal_twin.thermal_addon.* (the tests) fails to load as
+    thermal_addon.* (the CLI) or bl_ext.*.thermal_twin.* (Blender). numba picks the cache's place
+    when it decorates, so its CACHE_DIR is set for that moment only (a folder numba cannot write
+    falls through to its next place, or to compiling in each process)."""
+    if function is None:
+        return lambda f: _compiled(f, parallel)
+    before = numba.config.CACHE_DIR
+    base = Path(before) if before else Path(__file__).parent / "__pycache__"
+    numba.config.CACHE_DIR = str(base / f"numba-{__name__}")
+    try:
+        return numba.njit(parallel=parallel, cache=True)(function)
+    finally:
+        numba.config.CACHE_DIR = before
+
+
+@_compiled
+def frame_pass(texels, rows, rotation, translation, centre, box, has_box, x_out, front_out, ok_out):
+    """Per row of texels (projection.texel_rows): its camera-frame point, n . (centre - x), and
+    whether the camera faces its front with it ahead and (has_box) inside the field's box."""
+    for i in numba.prange(rows.size):
+        r = rows[i]
+        px, py, pz = texels[0, r], texels[1, r], texels[2, r]
+        front = centre[0] * texels[3, r] + centre[1] * texels[4, r] + centre[2] * texels[5, r] - texels[6, r]
+        x = rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0]
+        y = rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1]
+        z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
+        ok = front > 0 and z > 0
+        if ok and has_box:
+            ok = box[0] * z <= x <= box[1] * z and box[2] * z <= y <= box[3] * z
+        x_out[i, 0] = x
+        x_out[i, 1] = y
+        x_out[i, 2] = z
+        front_out[i] = front
+        ok_out[i] = ok
+
+
+@_compiled(parallel=False)
+def compact(ok, x, front, x_out, front_out, index_out):
+    """The rows frame_pass kept, in order: their camera-frame points, fronts and indices; how many."""
+    k = 0
+    for i in range(ok.size):
+        if ok[i]:
+            x_out[k, 0] = x[i, 0]
+            x_out[k, 1] = x[i, 1]
+            x_out[k, 2] = x[i, 2]
+            front_out[k] = front[i]
+            index_out[k] = i
+            k += 1
+    return k
+
+
+@_compiled
+def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolerance, hidden,
+                rgb, dist, cos, code):
+    """Per candidate at COLMAP pixel xy: the bilinear blend of the prepared image (both[:, :3], a
+    1-pixel padded image of _with_depth) into rgb, its distance and incidence cosine, and code:
+    OUTSIDE, SEEN, HIDDEN_BEHIND or ROUGH, from the depth map (both[:, 3]) at the same four taps,
+    as projection.visible decides."""
+    stride = width + 2
+    for i in numba.prange(xy.shape[0]):
+        u, v = xy[i, 0], xy[i, 1]
+        if not (0 <= u <= width and 0 <= v <= height):  # NaN (no projection) compares false
+            code[i] = OUTSIDE
+            continue
+        fx, fy = u + 0.5, v + 0.5  # padded grid: pixel k's centre at k + 1
+        i0, j0 = np.floor(fx), np.floor(fy)
+        ax, ay = fx - i0, fy - j0
+        t00 = int(j0) * stride + int(i0)
+        t10, t01, t11 = t00 + 1, t00 + stride, t00 + stride + 1
+        w00, w10, w01, w11 = (1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay
+        b = w00 * both[t00, 2] + w10 * both[t10, 2] + w01 * both[t01, 2] + w11 * both[t11, 2]
+        if not b > 0:
+            code[i] = OUTSIDE
+            continue
+        rgb[i, 0] = w00 * both[t00, 0] + w10 * both[t10, 0] + w01 * both[t01, 0] + w11 * both[t11, 0]
+        rgb[i, 1] = w00 * both[t00, 1] + w10 * both[t10, 1] + w01 * both[t01, 1] + w11 * both[t11, 1]
+        rgb[i, 2] = b
+        d = np.sqrt(x_cam[i, 0] ** 2 + x_cam[i, 1] ** 2 + x_cam[i, 2] ** 2)
+        dist[i] = d
+        cos[i] = front[i] / d
+        d00, d10, d01, d11 = both[t00, 3], both[t10, 3], both[t01, 3], both[t11, 3]
+        lo = min(min(d00, d10), min(d01, d11))
+        hi = max(max(d00, d10), max(d01, d11))
+        code[i] = ROUGH
+        if np.isfinite(hi) and hi - lo <= smooth_jump * lo:
+            surface = w00 * d00 + w10 * d10 + w01 * d01 + w11 * d11
+            if d <= surface * (1 + depth_tolerance):
+                code[i] = SEEN
+            elif d > surface * (1 + hidden):
+                code[i] = HIDDEN_BEHIND
