@@ -5,7 +5,8 @@
 
 Each cell is its own process (peak RSS from getrusage), baking the first N views of the facade
 (views cycled beyond its 42). Prints the table, then a least-squares fit of the bake time
-t = a + b * views * texels (the expected growth: every view bakes every texel once) with its
+t = a + b * views + c * texels + d * views * texels (a view's own cost, the texture's setup, and
+every view over every texel: the expected growth) with its
 residuals, and of the memory against texels (the accumulators; views should not add).
 """
 
@@ -63,11 +64,14 @@ def main(argv=None):
             print(f"{n:>6} {res:>7}^2 {r['bake_s']:>9.1f} {r['per_view_s']:>8.2f} {r['peak_mb']:>9.0f}", flush=True)
     n, res, t, mem = (np.array(c, float) for c in zip(*rows))
     work = n * res**2
-    a = np.column_stack([np.ones_like(work), work])
-    (t0, per), *_ = np.linalg.lstsq(a, t, rcond=None)
-    fit = t0 + per * work
-    print(f"\nbake time ~ {t0:.1f} s + {per * 1e9:.2f} s per 1e9 view-texels; "
-          f"max residual {np.max(np.abs(t - fit) / t) * 100:.0f} % (linear in views x texels)")
+    # a process's fixed cost, a view's own (its depth map: a ray per pixel, whatever the texture),
+    # the texture's setup (POSITION/NORMAL bakes, tiles) and every view over every texel; fitted to
+    # relative residuals, so that the small cells count as much as the large
+    a = np.column_stack([np.ones_like(work), n, res**2, work])
+    (t0, per_view, per_texel, per), *_ = np.linalg.lstsq(a / t[:, None], np.ones_like(t), rcond=None)
+    fit = a @ np.array([t0, per_view, per_texel, per])
+    print(f"\nbake time ~ {t0:.1f} s + {per_view:.3f} s per view + {per_texel * 1e6:.2f} s per megatexel + "
+          f"{per * 1e9:.1f} s per 1e9 view-texels; max residual {np.max(np.abs(t - fit) / t) * 100:.0f} %")
     b = np.column_stack([np.ones_like(res), res**2, n])
     (m0, m_tex, m_view), *_ = np.linalg.lstsq(b, mem, rcond=None)
     print(f"peak memory ~ {m0:.0f} MB + {m_tex * 1e6:.1f} MB per megatexel + {m_view:.2f} MB per view")
