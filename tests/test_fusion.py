@@ -97,3 +97,32 @@ def test_robust_fit_solves_the_weighted_normal_equations():
     # and the weights are Tukey's of the final residuals (a fixed point)
     scale = 4.685 * 1.4826 * np.median(np.abs(r - np.median(r)))
     assert np.allclose(w, np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0), atol=1e-6)
+
+
+def test_compiled_accumulation_equals_the_numpy_passes(monkeypatch):
+    """kernels.accumulate (numba) against Fusion's numpy passes over views with weights of 0, NaN,
+    below and above the robust threshold: every accumulator the same, bit for bit."""
+    import thermal_twin.thermal_addon.fusion as fusion
+    from thermal_twin.thermal_addon.compiled import compiled_kernels
+
+    assert compiled_kernels() is not None
+    rng = np.random.default_rng(7)
+    views = []
+    for _ in range(12):
+        idx = np.sort(rng.choice(5000, 3000, replace=False))
+        w = rng.choice([0.0, np.nan, 0.3, 0.7, 1.0], idx.size)
+        views.append((idx, rng.normal(20, 2, idx.size), w, rng.uniform(0.1, 1.0, idx.size)))
+    fused = []
+    for compiled in (True, False):
+        if not compiled:
+            monkeypatch.setattr(fusion, "compiled_kernels", lambda: None)
+        f = Fusion(5000)
+        for view in views:
+            f.add(*view)
+        fused.append(f)
+    a, b = fused
+    for name in ("count", "robust_count", "sum_w", "sum_wv", "sum_wv2", "sum_wc", "sum_wcv", "best_cos", "vmin",
+                 "vmax"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.stack, b.stack, equal_nan=True)
+    assert a.count.max() > 3 and (a.robust_count < a.count).any()

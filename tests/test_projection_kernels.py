@@ -1,4 +1,4 @@
-"""The projection engine's compiled loops (projection_kernels, numba) against its numpy passes: the
+"""The projection engine's compiled loops (kernels.py, numba) against its numpy passes: the
 same texels seen, the same values and cosines, on a wall behind an occluding box, through a
 distorted pinhole (the field's box culls) and a fisheye (no box)."""
 
@@ -7,6 +7,7 @@ import pytest
 
 from thermal_twin.thermal_addon import projection
 from thermal_twin.thermal_addon.cameras import Camera
+from thermal_twin.thermal_addon.compiled import kernels_in_use
 from thermal_twin.thermal_addon.conventions import Rigid3
 from thermal_twin.thermal_addon.edge_weights import SceneRays
 
@@ -44,7 +45,7 @@ def _view(camera):
 def test_compiled_loops_equal_the_numpy_passes(camera, monkeypatch):
     kernels = projection.compiled_kernels()
     assert kernels is not None, "numba is a requirement (requirements.txt, the extension's wheels)"
-    assert projection.kernels_in_use().startswith("numba ")
+    assert kernels_in_use().startswith("numba ")
     mesh, points, normals = _scene()
     rays = SceneRays(mesh.vertices, mesh.faces)
     pose, prepared = _view(camera)

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import compiled_kernels
+
 # The fusion modes (survey, CLI, Blender enum): label and description of each.
 MODE_INFO = {
     "mean": ("Mean", "Average of all views"),
@@ -67,6 +69,20 @@ class Fusion:
         v = np.asarray(values, np.float64)
         w = np.asarray(weights, np.float64)
         c = np.asarray(cosines, np.float64)
+        kernels = compiled_kernels()
+        if kernels is not None:  # the same sums in one compiled loop (kernels.accumulate)
+            robust = np.empty(len(idx), np.bool_)
+            kernels.accumulate(idx, v, w, c, ROBUST_MIN_WEIGHT, self.count, self.sum_w, self.sum_wv, self.sum_wv2,
+                               self.sum_wc, self.sum_wcv, self.best_cos, self.vmin, self.vmax, robust)
+            ridx, rv = idx[robust], v[robust].astype(np.float32)
+        else:
+            ridx, rv = self._accumulate(idx, v, w, c)
+        if self.blocks is not None:
+            self._push_median(ridx, rv)
+        self.robust_count[ridx] += 1
+
+    def _accumulate(self, idx, v, w, c):
+        """kernels.accumulate as numpy passes: (texels, float32 values) of the robust samples."""
         use = w > 0
         idx, v, w, c = idx[use], v[use], w[use], c[use]
         self.count[idx] += 1
@@ -82,9 +98,7 @@ class Fusion:
         ridx, rv = idx[robust], v[robust].astype(np.float32)
         self.vmin[ridx] = np.minimum(self.vmin[ridx], rv)
         self.vmax[ridx] = np.maximum(self.vmax[ridx], rv)
-        if self.blocks is not None:
-            self._push_median(ridx, rv)
-        self.robust_count[ridx] += 1
+        return ridx, rv
 
     @property
     def stack(self) -> np.ndarray | None:

@@ -13,8 +13,8 @@ jump: an occlusion edge), one ray per texel is cast with embree from the camera 
 texel, the segment Cycles' shadow ray tests. Decoding (value = R/G, weight = G/B, seen = B > 0)
 is shared with the bake, so the cosine factor (1 here) never matters.
 
-The per-texel loops run compiled (projection_kernels, numba) where numba imports, else as numpy
-passes over blocks of texels; both give the same texels and values (tests/test_projection_kernels.py).
+The per-texel loops run compiled (kernels.py, numba) where numba imports, else as numpy
+passes over blocks of texels; both give the same texels and values (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from .cameras import Camera
+from .compiled import compiled_kernels
 from .conventions import Rigid3
 
 SELF_HIT = 1e-4  # a first hit this close to the texel (relative to its distance) is the texel itself
@@ -391,22 +392,6 @@ def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, pre
 _KERNEL_LOCK = threading.Lock()  # numba's default thread pool takes one parallel call at a time
 
 
-@lru_cache(maxsize=1)
-def compiled_kernels():
-    """projection_kernels (numba), or None where numba cannot be imported: the numpy passes then."""
-    try:
-        from . import projection_kernels
-    except ImportError:
-        return None
-    return projection_kernels
-
-
-def kernels_in_use() -> str:
-    """What runs the projection engine's per-texel loops here: "numba <version>" or "numpy"."""
-    kernels = compiled_kernels()
-    return f"numba {kernels.numba.__version__}" if kernels is not None else "numpy"
-
-
 _SCRATCH: dict = {}  # name -> buffer reused from view to view (under _KERNEL_LOCK): fresh memory's
 # first touch costs as much as the loops that fill it
 
@@ -422,7 +407,7 @@ def _scratch(name: str, n: int, dtype, columns: int = 0) -> np.ndarray:
 
 
 def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, first_hit, rows, field):
-    """project_rows through projection_kernels: the same tests in the same order, each texel once."""
+    """project_rows through kernels: the same tests in the same order, each texel once."""
     rows = np.arange(texels.shape[1]) if rows is None else np.asarray(rows, np.int64)
     n = len(rows)
     has_box = field is not None and field.box is not None

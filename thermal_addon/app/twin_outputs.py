@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import outputs
+from ..compiled import kernels_in_use
 from ..errors import InputError
 from ..georeference import scale_of
 from ..pose_hints import views_metadata
-from ..projection import kernels_in_use
 from ..radiometry import calibrate_fused
 from .survey_scene import SurveyScene
 

@@ -1,12 +1,13 @@
-"""The projection engine's per-texel loops, compiled with numba: projection.project_rows' numpy
-passes fused into two loops over the texels, run on every core.
+"""The per-texel loops compiled with numba: the projection engine's (projection.project_rows'
+numpy passes fused into two loops over the texels) and fusion's (Fusion.add), run on every core.
 
 numpy makes some fifty passes over a view's million texels, each through main memory; these loops
 touch each texel once. The camera model between the two loops stays pycolmap's (projection.
 img_from_cam), so this module repeats no camera model: only the frame test before it and the
 bilinear blend and depth test after it, with projection.py's constants. tests/test_projection_
-kernels.py holds the two paths to each other. Importing this module imports numba; projection.py
-falls back to its numpy passes where numba is missing.
+kernels.py and tests/test_fusion.py hold each loop to its numpy passes. Importing this module
+imports numba; compiled.py says whether it can, and the callers fall back to their numpy passes
+where it cannot.
 """
 
 from __future__ import annotations
@@ -116,3 +117,28 @@ def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolera
                 code[i] = SEEN
             elif d > surface * (1 + hidden):
                 code[i] = HIDDEN_BEHIND
+
+
+@_compiled
+def accumulate(idx, v, w, c, robust_min_weight, count, sum_w, sum_wv, sum_wv2, sum_wc, sum_wcv, best_cos,
+               vmin, vmax, robust):
+    """Fusion.add's accumulators for one view's samples (idx distinct texels, so the loop's
+    iterations never share one): the same sums in the same order as its numpy passes; robust says
+    which samples the median, min and max take."""
+    for i in numba.prange(idx.size):
+        weight = w[i]
+        if not weight > 0:
+            robust[i] = False
+            continue
+        t, value, cosine = idx[i], v[i], c[i]
+        count[t] += 1
+        sum_w[t] += weight
+        sum_wv[t] += weight * value
+        sum_wv2[t] += weight * value * value
+        sum_wc[t] += weight * cosine
+        sum_wcv[t] += weight * cosine * value
+        best_cos[t] = max(best_cos[t], np.float32(cosine))
+        robust[i] = weight >= robust_min_weight
+        if robust[i]:
+            vmin[t] = min(vmin[t], np.float32(value))
+            vmax[t] = max(vmax[t], np.float32(value))

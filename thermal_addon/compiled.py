@@ -1,0 +1,22 @@
+"""Whether this process has the compiled per-texel loops (kernels.py, numba): the projection engine
+and fusion use them where numba imports, and their numpy passes (the same numbers) where not."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+
+@lru_cache(maxsize=1)
+def compiled_kernels():
+    """The kernels module, or None where numba cannot be imported."""
+    try:
+        from . import kernels
+    except ImportError:
+        return None
+    return kernels
+
+
+def kernels_in_use() -> str:
+    """What runs the per-texel loops here: "numba <version>" or "numpy"."""
+    kernels = compiled_kernels()
+    return f"numba {kernels.numba.__version__}" if kernels is not None else "numpy"
