@@ -3,7 +3,11 @@ and fusion use them where numba imports, and their numpy passes (the same number
 
 from __future__ import annotations
 
+import threading
 from functools import lru_cache
+
+# numba's default thread pool (workqueue) takes one parallel call at a time: every call holds this
+KERNEL_LOCK = threading.Lock()
 
 
 @lru_cache(maxsize=1)

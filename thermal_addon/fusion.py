@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import compiled_kernels
+from .compiled import KERNEL_LOCK, compiled_kernels
 
 # The fusion modes (survey, CLI, Blender enum): label and description of each.
 MODE_INFO = {
@@ -72,8 +72,9 @@ class Fusion:
         kernels = compiled_kernels()
         if kernels is not None:  # the same sums in one compiled loop (kernels.accumulate)
             robust = np.empty(len(idx), np.bool_)
-            kernels.accumulate(idx, v, w, c, ROBUST_MIN_WEIGHT, self.count, self.sum_w, self.sum_wv, self.sum_wv2,
-                               self.sum_wc, self.sum_wcv, self.best_cos, self.vmin, self.vmax, robust)
+            with KERNEL_LOCK:
+                kernels.accumulate(idx, v, w, c, ROBUST_MIN_WEIGHT, self.count, self.sum_w, self.sum_wv,
+                                   self.sum_wv2, self.sum_wc, self.sum_wcv, self.best_cos, self.vmin, self.vmax, robust)
             ridx, rv = idx[robust], v[robust].astype(np.float32)
         else:
             ridx, rv = self._accumulate(idx, v, w, c)

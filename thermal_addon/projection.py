@@ -20,14 +20,13 @@ passes over blocks of texels; both give the same texels and values (tests/test_k
 from __future__ import annotations
 
 import os
-import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
 from .cameras import Camera
-from .compiled import compiled_kernels
+from .compiled import KERNEL_LOCK, compiled_kernels
 from .conventions import Rigid3
 
 SELF_HIT = 1e-4  # a first hit this close to the texel (relative to its distance) is the texel itself
@@ -389,10 +388,7 @@ def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, pre
     return tuple(np.concatenate(p) for p in zip(*parts))
 
 
-_KERNEL_LOCK = threading.Lock()  # numba's default thread pool takes one parallel call at a time
-
-
-_SCRATCH: dict = {}  # name -> buffer reused from view to view (under _KERNEL_LOCK): fresh memory's
+_SCRATCH: dict = {}  # name -> buffer reused from view to view (under KERNEL_LOCK): fresh memory's
 # first touch costs as much as the loops that fill it
 
 
@@ -412,7 +408,7 @@ def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, firs
     n = len(rows)
     has_box = field is not None and field.box is not None
     box = np.asarray(field.box if has_box else (0.0, 0.0, 0.0, 0.0), np.float64)
-    with _KERNEL_LOCK:
+    with KERNEL_LOCK:
         x, front, ok = _scratch("x", n, np.float64, 3), _scratch("front", n, np.float64), _scratch("ok", n, np.bool_)
         kernels.frame_pass(texels, rows, np.ascontiguousarray(cam_from_world.rotation, np.float64),
                            np.asarray(cam_from_world.translation, np.float64), cam_from_world.centre, box, has_box,
