@@ -50,14 +50,14 @@ class SceneRays:
             TriangleMesh(scene=self._embree, vertices=(self.mesh.vertices - self._origin).astype(np.float32),
                          indices=self.mesh.faces.astype(np.int32))
 
-    def _first(self, origins: np.ndarray, directions: np.ndarray):
-        """(triangle or -1, distance or inf) of each ray's first hit."""
+    def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False):
+        """(triangle or -1, distance or inf) of each ray's first hit (unit: the directions are)."""
         if self._embree is not None:
-            hit = self._embree.run((origins - self._origin).astype(np.float32), directions.astype(np.float32),
-                                   output=1)
+            hit = self._embree.run(np.ascontiguousarray(origins - self._origin, np.float32),
+                                   np.ascontiguousarray(directions, np.float32), output=1)
             tri = hit["primID"].astype(np.int64)
-            length = np.linalg.norm(directions, axis=1)  # tfar is in units of the direction's length
-            return tri, np.where(tri >= 0, hit["tfar"] * length, np.inf)
+            far = hit["tfar"] if unit else hit["tfar"] * np.linalg.norm(directions, axis=1)  # in direction lengths
+            return tri, np.where(tri >= 0, far, np.inf)
         tri = np.full(len(origins), -1, np.int64)
         dist = np.full(len(origins), np.inf)
         t, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
@@ -83,16 +83,19 @@ class SceneRays:
         return self.depth_and_labels(camera, cam_from_world, rays_cam)[0]
 
     def depth_and_labels(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None):
-        """Depth map and the label (component id) of the first hit per pixel (-1: none or no labels)."""
+        """Depth map and the label (component id) of the first hit per pixel (-1: none or no labels).
+        rays_cam: unit rays per pixel in the camera frame (pixel_rays), made here when not given."""
         if rays_cam is None:
             rays_cam = pixel_rays(camera)
         world_from_cam = cam_from_world.inverse()
         dirs = rays_cam @ world_from_cam.rotation.T
-        ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
+        finite = np.isfinite(dirs).all(axis=1)
+        ok = np.flatnonzero(finite)
         depth = np.full(len(dirs), np.inf)
         labels = np.full(len(dirs), -1, np.int64)
         if ok.size:
-            tri, dist = self._first(np.repeat(world_from_cam.translation[None], ok.size, 0), dirs[ok])
+            tri, dist = self._first(np.broadcast_to(world_from_cam.translation, (ok.size, 3)),
+                                    dirs if ok.size == len(dirs) else dirs[ok], unit=True)
             depth[ok] = dist
             if self.labels is not None:
                 labels[ok[tri >= 0]] = self.labels[tri[tri >= 0]]
