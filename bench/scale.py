@@ -63,6 +63,9 @@ def main(argv=None):
             rows.append((n, res, r["bake_s"], r["peak_mb"]))
             print(f"{n:>6} {res:>7}^2 {r['bake_s']:>9.1f} {r['per_view_s']:>8.2f} {r['peak_mb']:>9.0f}", flush=True)
     n, res, t, mem = (np.array(c, float) for c in zip(*rows))
+    if len(set(n)) < 2 or len(set(res)) < 2 or len(rows) < 5:
+        print("\n(fewer cells than the fits' terms need: no fit)")
+        return
     work = n * res**2
     # a process's fixed cost, a view's own (its depth map: a ray per pixel, whatever the texture),
     # the texture's setup (POSITION/NORMAL bakes, tiles) and every view over every texel; fitted to
