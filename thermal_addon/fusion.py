@@ -144,8 +144,7 @@ class Fusion:
             else:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: texels no view saw
-                    value = (np.nanmedian(np.concatenate(self.blocks), axis=0) if self.blocks
-                             else np.full(self.n, np.nan))
+                    value = np.nanmedian(self.stack, axis=1) if self.blocks else np.full(self.n, np.nan)
                 n = self.robust_count
         ok = n >= min_views
         value = np.where(ok, value, np.nan).astype(np.float32)

@@ -14,7 +14,7 @@ texel, the segment Cycles' shadow ray tests. Decoding (value = R/G, weight = G/B
 is shared with the bake, so the cosine factor (1 here) never matters.
 
 The per-texel loops run compiled (kernels.py, numba) where numba imports, else as numpy
-passes over blocks of texels; both give the same texels and values (tests/test_kernels.py).
+passes over blocks of texels; both give the same texels and values (tests/test_projection_kernels.py).
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def _unblocked(hit: np.ndarray, dist: np.ndarray) -> np.ndarray:
 
 
 def _with_depth(prepared: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """((H + 2) * (W + 2), 4) float64: the prepared image (padded with 0) and the depth map (padded
+    """((H + 2) * (W + 2), 4) float32: the prepared image (padded with 0) and the depth map (padded
     with inf: nothing beyond the frame) side by side, so that one gather per tap reads both."""
     h, w = depth.shape
     both = np.empty((h + 2, w + 2, 4), np.float32)
@@ -321,14 +321,16 @@ def _in_frame(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, field:
     return cand, xy[keep], dist, front[cand] / dist
 
 
+def _hits_towards(texels: np.ndarray, at: np.ndarray, centre: np.ndarray, dist: np.ndarray, first_hit):
+    """First-hit distances of the rays from the camera centre towards the texels at (columns of
+    texels), dist away."""
+    to_texel = np.take(texels[:3], at, axis=1).T - centre
+    return first_hit(np.repeat(centre[None], len(at), 0), to_texel / dist[:, None])
+
+
 def _exact_rays(texels: np.ndarray, cand: np.ndarray, centre: np.ndarray, dist: np.ndarray, first_hit):
     """exact(rows) for visible(): first hits of the rays from the camera centre to those candidates."""
-
-    def exact(rows):
-        to_texel = np.take(texels[:3], cand[rows], axis=1).T - centre
-        return first_hit(np.repeat(centre[None], len(rows), 0), to_texel / dist[rows, None])
-
-    return exact
+    return lambda rows: _hits_towards(texels, cand[rows], centre, dist[rows], first_hit)
 
 
 def project_view(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
@@ -359,7 +361,7 @@ def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, pre
     skip the camera model)."""
     both = _with_depth(prepared, depth)
     kernels = compiled_kernels()
-    if kernels is not None and lookup != "nearest":
+    if kernels is not None and lookup != "nearest":  # the loops blend bilinearly; nearest (pixel-ID tests) stays numpy
         return _project_compiled(kernels, camera, cam_from_world, texels, both, depth.shape, first_hit, rows, field)
     n = texels.shape[1] if rows is None else len(rows)
 
@@ -425,8 +427,8 @@ def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, firs
         seen = code == kernels.SEEN
         rough = np.flatnonzero(code == kernels.ROUGH)
         if rough.size:
-            exact = _exact_rays(texels, rows[cand[rough]], cam_from_world.centre, dist[rough], first_hit)
-            seen[rough] = _unblocked(exact(np.arange(rough.size)), dist[rough])
+            hits = _hits_towards(texels, rows[cand[rough]], cam_from_world.centre, dist[rough], first_hit)
+            seen[rough] = _unblocked(hits, dist[rough])
         use = np.flatnonzero(seen)
         return rows[cand[use]], rgb[use], cos[use]
 
