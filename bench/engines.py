@@ -6,7 +6,8 @@ all measured in this run; each cell in a process of its own.
 Per resolution: seconds per view (the mean over the views, and the median view with its decode
 and fusion: on a machine whose memory is slow to page in, the first views of a process cost more)
 of the CameraLight bake, of the projection engine and of a plain Cycles DIFFUSE bake of the same
-object (one point light), the ratios, one-off setup, and
+object (one point light), the ratios, one-off setup ("with decode and fusion" includes the texels'
+medians taken at the end, shared out over the views), and
 the accuracy of each engine against the facade's analytic truth (noisy survey, median fusion,
 interior texels fused from >= 3 views: RMSE and p99). With --meshlab, MeshLab's raster
 projection of the same views runs too (bench/meshlab_project.py, needs pymeshlab under xvfb).
@@ -39,7 +40,9 @@ t = time.perf_counter()
 sd = survey_scene.build_scene(survey, slice(0, {views}), progress=None)
 build_s = time.perf_counter() - t
 result = bake_run.bake_survey(sd)
+t = time.perf_counter()
 fused = result.fusion.result("median")
+median_s = time.perf_counter() - t
 truth = texel_truth(facade, {res})
 err = result.texture(fused.value * facade.SLOPE + facade.INTERCEPT) - truth["truth"]
 views = result.texture(fused.count.astype(np.float32), 0.0)
@@ -48,7 +51,7 @@ e = err[interior]
 plain = plain_bake_seconds(sd, {res}, {device!r}) if {plain} else None  # bench/plain_cycles.py
 print(json.dumps({{"views": len(result.views), "build_s": build_s,
                    "median_view_s": float(np.median([r.seconds for r in result.views])),
-                   "kernels": kernels_in_use(), "timings": result.timings, "plain_s": plain,
+                   "kernels": kernels_in_use(), "timings": result.timings, "plain_s": plain, "median_s": median_s,
                    "rmse_c": float(np.sqrt(np.mean(e ** 2))), "p99_c": float(np.percentile(np.abs(e), 99)),
                    "interior_texels": int(interior.sum())}}))
 """
@@ -78,10 +81,11 @@ def main():
         print(f"  {res}^2 texels (plain Cycles diffuse bake of the same object: {plain:.2f} s per bake)")
         for engine, c in cells.items():
             per_view = c["timings"]["bake_s"] / c["views"]
-            total = c["timings"]["total_s"] / c["views"]
+            total = (c["timings"]["total_s"] + c["median_s"]) / c["views"]
             kernels = f" [{c['kernels']}]" if engine == "projection" else ""
             print(f"    {engine:<12} {per_view:6.2f} s per view ({per_view / plain:4.2f}x plain Cycles){kernels}, "
-                  f"{total:6.2f} s with decode and fusion (median view {c['median_view_s']:.2f} s); "
+                  f"{total:6.2f} s with decode and fusion (median view {c['median_view_s']:.2f} s; the medians "
+                  f"at the end {c['median_s']:.2f} s); "
                   f"setup {c['timings']['setup_s']:.1f} s, scene "
                   f"{c['build_s']:.1f} s; interior RMSE {c['rmse_c']:.4f} C, p99 {c['p99_c']:.4f} C "
                   f"({c['interior_texels']} texels)")

@@ -35,6 +35,39 @@ def test_median_exact_then_reservoir():
     assert abs(f.result("median").value[0] - 49.5) < 12
 
 
+def test_median_is_numpys_nanmedian(monkeypatch):
+    """The median read from the stack's held slots (compiled, and numpy's sort without numba)
+    against np.nanmedian of the same values: texels seen 0 to 70 times (odd and even counts, the
+    reservoir beyond 64), a few NaN values, more texels than one MEDIAN_CHUNK."""
+    import warnings
+
+    import thermal_twin.thermal_addon.fusion as fusion
+    from thermal_twin.thermal_addon.compiled import compiled_kernels
+
+    assert compiled_kernels() is not None
+    rng = np.random.default_rng(3)
+    n = fusion.MEDIAN_CHUNK + 5000
+    f = Fusion(n, ("median",), seed=2)
+    for k in range(70):
+        idx = np.sort(rng.choice(n - 100, int(rng.integers(10, n - 100)), replace=False))  # the last 100: never seen
+        idx = np.union1d(idx, np.arange(1000))  # and the first 1000 in every view: the reservoir
+        v = rng.normal(20, 3, idx.size)
+        v[rng.random(idx.size) < 0.002] = np.nan
+        f.add(idx, v, np.ones(idx.size), np.ones(idx.size))
+    held = np.minimum(f.robust_count, MEDIAN_EXACT_VIEWS)
+    assert held.min() == 0 and held.max() == MEDIAN_EXACT_VIEWS and (held % 2 == 0).any() and (held % 2 == 1).any()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: the texels no view saw
+        truth = np.nanmedian(f.stack, axis=1)
+    assert np.isnan(truth[-100:]).all() and np.isfinite(truth[:-100]).all()
+    compiled = f.result("median").value
+    monkeypatch.setattr(fusion, "compiled_kernels", lambda: None)
+    plain = f.result("median").value
+    # the same float32 values, sorted and the middle two averaged: exact
+    assert np.array_equal(compiled, truth.astype(np.float32), equal_nan=True)
+    assert np.array_equal(plain, truth.astype(np.float32), equal_nan=True)
+
+
 def test_view_offsets_recover_drift():
     rng = np.random.default_rng(0)
     n = 5000

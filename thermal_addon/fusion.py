@@ -2,7 +2,9 @@
 
 Views arrive one at a time as (texel indices, values, edge weights, incidence cosines), so memory
 holds the accumulators, not the views. The exact median keeps each texel's values in a dense
-float32 stack that grows only as deep as the most-seen texel needs, up to MEDIAN_EXACT_VIEWS;
+float32 stack that grows only as deep as the most-seen texel needs, up to MEDIAN_EXACT_VIEWS (a
+texel's first min(robust_count, MEDIAN_EXACT_VIEWS) slots hold its values, the rest were never
+written);
 beyond that, each texel keeps a uniform random sample of MEDIAN_EXACT_VIEWS of its values
 (reservoir sampling, seeded), so the median becomes the median of a 64-value sample: a
 documented approximation whose error shrinks like 1/sqrt(64) of the spread of that texel's values.
@@ -10,7 +12,6 @@ documented approximation whose error shrinks like 1/sqrt(64) of the spread of th
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,7 @@ MODE_INFO = {
 MODES = tuple(MODE_INFO)
 MEDIAN_EXACT_VIEWS = 64
 MEDIAN_BLOCK = 8  # median slots allocated at a time (MEDIAN_EXACT_VIEWS is a multiple)
+MEDIAN_CHUNK = 1 << 16  # texels whose medians are taken together (a few MB of the stack at a time)
 ROBUST_MIN_WEIGHT = 0.5  # median/min/max use samples whose edge weight is at least this
 
 
@@ -58,7 +60,10 @@ class Fusion:
         self.vmax = np.full(n_texels, -np.inf, np.float32)
         # the median's values, MEDIAN_BLOCK slots at a time: (slots, texels) blocks, added as the
         # most-seen texel needs them, so that nothing is ever copied to grow, and one view's values
-        # (mostly the same slot for neighbouring texels) land in neighbouring memory
+        # (mostly the same slot for neighbouring texels) land in neighbouring memory. The blocks are
+        # left unwritten (np.empty): robust_count says which slots hold values, so the memory that
+        # is paged in is the memory that holds values (on a machine that pages fresh memory in
+        # slowly, filling a 2048^2 block with NaN cost as much as ten views' projection)
         self.blocks = [] if "median" in modes else None
         self.rng = np.random.default_rng(seed)
 
@@ -106,7 +111,35 @@ class Fusion:
         """(texels, slots) float32: each texel's median values so far (NaN: empty slots)."""
         if self.blocks is None:
             return None
-        return np.concatenate(self.blocks).T if self.blocks else np.zeros((self.n, 0), np.float32)
+        if not self.blocks:
+            return np.zeros((self.n, 0), np.float32)
+        stack = np.concatenate(self.blocks).T
+        return np.where(np.arange(stack.shape[1]) < self._held()[:, None], stack, np.float32(np.nan))
+
+    def _held(self) -> np.ndarray:
+        """How many of each texel's median slots hold values."""
+        return np.minimum(self.robust_count, MEDIAN_EXACT_VIEWS)
+
+    def _median(self) -> np.ndarray:
+        """The median of each texel's held values (NaN where none), MEDIAN_CHUNK texels at a time:
+        compiled (kernels.median_columns) or numpy's sort; both are nanmedian's numbers."""
+        out = np.full(self.n, np.nan, np.float32)
+        if not self.blocks:
+            return out
+        held = self._held()
+        depth = len(self.blocks) * MEDIAN_BLOCK
+        kernels = compiled_kernels()
+        buffer = np.empty((depth, min(self.n, MEDIAN_CHUNK)), np.float32)
+        for lo in range(0, self.n, MEDIAN_CHUNK):
+            hi = min(lo + MEDIAN_CHUNK, self.n)
+            values = buffer[:, :hi - lo]
+            np.concatenate([b[:, lo:hi] for b in self.blocks], out=values)
+            if kernels is not None:
+                with KERNEL_LOCK:
+                    kernels.median_columns(values, held[lo:hi], out[lo:hi])
+            else:
+                out[lo:hi] = _median_of_held(values, held[lo:hi])
+        return out
 
     def _put(self, idx, slot, v):
         for block in np.unique(slot // MEDIAN_BLOCK):
@@ -117,7 +150,7 @@ class Fusion:
         slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
         need = min(int(slot.max(initial=-1)) + 1, MEDIAN_EXACT_VIEWS)
         while len(self.blocks) * MEDIAN_BLOCK < need:
-            self.blocks.append(np.full((MEDIAN_BLOCK, self.n), np.nan, np.float32))
+            self.blocks.append(np.empty((MEDIAN_BLOCK, self.n), np.float32))
         room = slot < MEDIAN_EXACT_VIEWS
         self._put(idx[room], slot[room], v[room])
         # reservoir sampling for texels beyond the budget: keep the new value with p = K / (n + 1)
@@ -142,10 +175,7 @@ class Fusion:
             elif mode == "max":
                 value, n = self.vmax.astype(np.float64), self.robust_count
             else:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: texels no view saw
-                    value = np.nanmedian(self.stack, axis=1) if self.blocks else np.full(self.n, np.nan)
-                n = self.robust_count
+                value, n = self._median(), self.robust_count
         ok = n >= min_views
         value = np.where(ok, value, np.nan).astype(np.float32)
         std = np.where(ok, np.sqrt(var), np.nan).astype(np.float32)
@@ -156,3 +186,15 @@ class Fusion:
         arrays = [self.count, self.robust_count, self.sum_w, self.sum_wv, self.sum_wv2, self.sum_wc, self.sum_wcv,
                   self.best_cos, self.vmin, self.vmax]
         return sum(a.nbytes for a in arrays) + sum(b.nbytes for b in self.blocks or [])
+
+
+def _median_of_held(values: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """kernels.median_columns as numpy passes: per column of values (slots, texels), the median of
+    its first held slots without their NaN ones (NaN sorts last), NaN where none is left."""
+    rows = values.T.copy()
+    rows[np.arange(rows.shape[1]) >= held[:, None]] = np.nan
+    rows.sort(axis=1)
+    c = np.count_nonzero(~np.isnan(rows), axis=1)
+    lo = np.take_along_axis(rows, np.maximum(c - 1, 0)[:, None] // 2, axis=1)[:, 0]
+    hi = np.take_along_axis(rows, np.minimum(c // 2, rows.shape[1] - 1)[:, None], axis=1)[:, 0]
+    return np.where(c > 0, (lo + hi) / np.float32(2), np.float32(np.nan))

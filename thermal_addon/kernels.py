@@ -142,3 +142,35 @@ def accumulate(idx, v, w, c, robust_min_weight, count, sum_w, sum_wv, sum_wv2, s
         if robust[i]:
             vmin[t] = min(vmin[t], np.float32(value))
             vmax[t] = max(vmax[t], np.float32(value))
+
+
+MEDIAN_COLUMNS = 1024  # columns per parallel step of median_columns (one sort buffer each)
+
+
+@_compiled
+def median_columns(values, held, out):
+    """Per column j of values (slots, texels): the median of its first held[j] slots, NaN ones
+    left out (numpy's nanmedian: the mean of the two middle values for an even count, in float32),
+    NaN where none is left. Each column is sorted by insertion: it holds at most
+    fusion.MEDIAN_EXACT_VIEWS values, where insertion beats any general sort."""
+    n = held.size
+    for step in numba.prange((n + MEDIAN_COLUMNS - 1) // MEDIAN_COLUMNS):
+        buf = np.empty(max(values.shape[0], 1), np.float32)
+        for j in range(step * MEDIAN_COLUMNS, min(n, (step + 1) * MEDIAN_COLUMNS)):
+            c = 0
+            for k in range(held[j]):
+                x = values[k, j]
+                if x != x:  # NaN
+                    continue
+                m = c - 1
+                while m >= 0 and buf[m] > x:
+                    buf[m + 1] = buf[m]
+                    m -= 1
+                buf[m + 1] = x
+                c += 1
+            if c == 0:
+                out[j] = np.nan
+            elif c % 2:
+                out[j] = buf[c // 2]
+            else:
+                out[j] = (buf[c // 2 - 1] + buf[c // 2]) / np.float32(2)
