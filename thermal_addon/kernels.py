@@ -78,6 +78,22 @@ def compact(ok, x, front, x_out, front_out, index_out):
     return k
 
 
+@_compiled(parallel=False)
+def pick(seen, rows, cand, rgb, cos, rows_out, rgb_out, cos_out):
+    """The seen candidates' texel rows (rows[cand]), blends and cosines, in order: one pass where
+    numpy's four fancy gathers take 5x the time."""
+    k = 0
+    for i in range(seen.size):
+        if seen[i]:
+            rows_out[k] = rows[cand[i]]
+            rgb_out[k, 0] = rgb[i, 0]
+            rgb_out[k, 1] = rgb[i, 1]
+            rgb_out[k, 2] = rgb[i, 2]
+            cos_out[k] = cos[i]
+            k += 1
+    return k
+
+
 @_compiled
 def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolerance, hidden,
                 rgb, dist, cos, code):

@@ -429,8 +429,10 @@ def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, firs
         if rough.size:
             hits = _hits_towards(texels, rows[cand[rough]], cam_from_world.centre, dist[rough], first_hit)
             seen[rough] = _unblocked(hits, dist[rough])
-        use = np.flatnonzero(seen)
-        return rows[cand[use]], rgb[use], cos[use]
+        m = int(np.count_nonzero(seen))
+        out = np.empty(m, np.int64), np.empty((m, 3), np.float64), np.empty(m, np.float64)  # the caller keeps these
+        kernels.pick(seen, rows, cand, rgb, cos, *out)
+        return out
 
 
 @dataclass
