@@ -15,12 +15,19 @@ only the pure pixels around its sample point; a texel right on the edge is seen 
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .cameras import Camera
 from .conventions import Rigid3
 
 DEPTH_JUMP = 0.03  # neighbours whose depths differ by more than 3 % are a discontinuity
+# embree's queries run without the GIL: a view's rays split over threads (a 640x512 depth map:
+# 35 ms on one thread, 22 ms on two); below RAY_SPLIT rays a thread's start costs more than it saves
+RAY_THREADS = min(os.cpu_count() or 1, 8)
+RAY_SPLIT = 1 << 15
 
 
 class SceneRays:
@@ -51,19 +58,35 @@ class SceneRays:
                          indices=self.mesh.faces.astype(np.int32))
 
     def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False):
-        """(triangle or -1, distance or inf) of each ray's first hit (unit: the directions are)."""
+        """(triangle or -1, distance or inf) of each ray's first hit (unit: the directions are).
+        origins: (n, 3), or one (3,) origin for all the rays."""
         if self._embree is not None:
-            hit = self._embree.run(np.ascontiguousarray(origins - self._origin, np.float32),
-                                   np.ascontiguousarray(directions, np.float32), output=1)
-            tri = hit["primID"].astype(np.int64)
-            far = hit["tfar"] if unit else hit["tfar"] * np.linalg.norm(directions, axis=1)  # in direction lengths
+            relative = np.asarray(origins, np.float64) - self._origin
+            tri, far = self._cast(np.ascontiguousarray(np.broadcast_to(relative.astype(np.float32), directions.shape)),
+                                  np.ascontiguousarray(directions, np.float32))
+            if not unit:
+                far = far * np.linalg.norm(directions, axis=1)  # in direction lengths
             return tri, np.where(tri >= 0, far, np.inf)
+        origins = np.broadcast_to(origins, directions.shape)
         tri = np.full(len(origins), -1, np.int64)
         dist = np.full(len(origins), np.inf)
         t, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
         tri[ray] = t
         dist[ray] = np.linalg.norm(loc - origins[ray], axis=1)
         return tri, dist
+
+    def _cast(self, origins: np.ndarray, directions: np.ndarray):
+        """embree's (primID, tfar) of float32 rays relative to the scene's corner, over RAY_THREADS."""
+        n = len(directions)
+        if RAY_THREADS < 2 or n < 2 * RAY_SPLIT:
+            hit = self._embree.run(origins, directions, output=1)
+            return hit["primID"], hit["tfar"]
+        bounds = np.linspace(0, n, RAY_THREADS + 1).astype(np.int64)
+        with ThreadPoolExecutor(RAY_THREADS) as pool:
+            hits = list(pool.map(lambda k: self._embree.run(origins[bounds[k]:bounds[k + 1]],
+                                                            directions[bounds[k]:bounds[k + 1]], output=1),
+                                 range(RAY_THREADS)))
+        return np.concatenate([h["primID"] for h in hits]), np.concatenate([h["tfar"] for h in hits])
 
     def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Distance along each (unit) ray to the first surface, inf where it hits none."""
@@ -89,13 +112,13 @@ class SceneRays:
             rays_cam = pixel_rays(camera)
         world_from_cam = cam_from_world.inverse()
         dirs = rays_cam @ world_from_cam.rotation.T
-        finite = np.isfinite(dirs).all(axis=1)
-        ok = np.flatnonzero(finite)
+        # a pixel the inverse model cannot map has a NaN ray, and a rotation spreads a NaN to every
+        # component: one column says which rays exist (all three: 3x the time, same answer)
+        ok = np.flatnonzero(np.isfinite(dirs[:, 0]))
         depth = np.full(len(dirs), np.inf)
         labels = np.full(len(dirs), -1, np.int64)
         if ok.size:
-            tri, dist = self._first(np.broadcast_to(world_from_cam.translation, (ok.size, 3)),
-                                    dirs if ok.size == len(dirs) else dirs[ok], unit=True)
+            tri, dist = self._first(world_from_cam.translation, dirs if ok.size == len(dirs) else dirs[ok], unit=True)
             depth[ok] = dist
             if self.labels is not None:
                 labels[ok[tri >= 0]] = self.labels[tri[tri >= 0]]
