@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..colmap_io import read_model
 from ..errors import InputError
+from ..fusion import MODES
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
 from .console import console
@@ -18,9 +19,11 @@ from .survey_scene import SurveyScene, load_survey_scene
 from .twin_outputs import write_outputs
 
 
-def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None):
+def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None, modes=MODES):
     """The bake; with [thermal] harmonise = "offset", each view's offset against the consensus is
-    estimated from the kept samples and removed before the final fusion (no second bake)."""
+    estimated from the kept samples and removed before the final fusion (no second bake).
+    modes: the fusion modes the result can give (a command that writes one passes that one: the
+    median's stack is most of a bake's memory, and of its fusion time)."""
     import bpy
 
     from ..harmonise import harmonised, kept_samples
@@ -37,7 +40,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
             on_view(view, seen, idx, value, weight, cos)
 
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
-                        progress=progress, cancelled=cancelled, on_view=keep, cache=cache)
+                        progress=progress, cancelled=cancelled, on_view=keep, cache=cache, modes=modes)
     if harmonise:
         result.fusion, offsets = harmonised(scene_data.survey.harmonise, views, samples, len(result.covered),
                                             result.fusion.modes)
@@ -137,7 +140,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         if r["kind"] == MISSING_THERMAL:
             warn(f"{r['image']}: {r['reason']} (left out)")
 
-    result = bake_survey(scene_data, cache=cache,
+    result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
     for record in result.views:
         if record.used_texels == 0:

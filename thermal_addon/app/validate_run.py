@@ -63,7 +63,7 @@ def run_validate(args) -> dict:
     cache = None if args.no_cache else survey_cache(survey, out)
     samples = []
     t_bake = time.perf_counter()
-    result = bake_survey(scene_data, cache=cache,
+    result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
                          on_view=lambda view, seen, idx, value, weight, cos: samples.append(
                              kept_samples(idx, value, weight, cos)),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
