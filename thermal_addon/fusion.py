@@ -65,6 +65,7 @@ class Fusion:
         # is paged in is the memory that holds values (on a machine that pages fresh memory in
         # slowly, filling a 2048^2 block with NaN cost as much as ten views' projection)
         self.blocks = [] if "median" in modes else None
+        self._deepest = 0  # the most values any texel's slots hold
         self.rng = np.random.default_rng(seed)
 
     def add(self, idx, values, weights, cosines):
@@ -147,16 +148,30 @@ class Fusion:
             self.blocks[block][slot[at] % MEDIAN_BLOCK, idx[at]] = v[at]
 
     def _push_median(self, idx, v):
-        slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
-        need = min(int(slot.max(initial=-1)) + 1, MEDIAN_EXACT_VIEWS)
+        # a view adds one value per texel: no texel needs more slots than the deepest one had, plus one
+        need = min(self._deepest + 1, MEDIAN_EXACT_VIEWS)
         while len(self.blocks) * MEDIAN_BLOCK < need:
             self.blocks.append(np.empty((MEDIAN_BLOCK, self.n), np.float32))
-        room = slot < MEDIAN_EXACT_VIEWS
-        self._put(idx[room], slot[room], v[room])
+        kernels = compiled_kernels()
+        if kernels is not None:  # the same slots, in one compiled pass (kernels.push_median)
+            from numba.typed import List
+
+            full = np.empty(len(idx), np.bool_)
+            with KERNEL_LOCK:
+                deepest = kernels.push_median(idx, v, self.robust_count, List(self.blocks), MEDIAN_BLOCK,
+                                              MEDIAN_EXACT_VIEWS, full)
+            slot = self.robust_count[idx[full]].astype(np.int64)
+        else:
+            slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
+            room = slot < MEDIAN_EXACT_VIEWS
+            self._put(idx[room], slot[room], v[room])
+            deepest = int(slot[room].max(initial=-1)) + 1
+            full = ~room
+            slot = slot[full]
+        self._deepest = max(self._deepest, deepest)
         # reservoir sampling for texels beyond the budget: keep the new value with p = K / (n + 1)
-        full = ~room
-        if full.any():
-            j = (self.rng.random(int(full.sum())) * (slot[full] + 1)).astype(np.int64)
+        if slot.size:
+            j = (self.rng.random(slot.size) * (slot + 1)).astype(np.int64)
             keep = j < MEDIAN_EXACT_VIEWS
             self._put(idx[full][keep], j[keep], v[full][keep])
 

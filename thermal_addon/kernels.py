@@ -94,6 +94,32 @@ def pick(seen, rows, cand, rgb, cos, rows_out, rgb_out, cos_out):
     return k
 
 
+@_compiled(parallel=False)
+def decode(px, at, cos, cos_min, min_weight, seen, idx_out, value_out, weight_out, cos_out):
+    """projection.decode_samples' passes in one: per sample point at[i] with pixel px[i] = (R, G, B),
+    lit where B > 0 (marked in seen), grazing below cos_min, an edge where G < min_weight * B; the
+    others used: their point, R / G, G / B and cosine written in order. Returns (lit, grazing,
+    edge, used) counts."""
+    lit = grazing = edge = k = 0
+    for i in range(at.size):
+        r, g, b = px[i, 0], px[i, 1], px[i, 2]
+        if not b > 0.0:
+            continue
+        lit += 1
+        seen[at[i]] = True
+        if cos[i] < cos_min:
+            grazing += 1
+        elif g < min_weight * b:
+            edge += 1
+        else:
+            idx_out[k] = at[i]
+            value_out[k] = r / g
+            weight_out[k] = g / b
+            cos_out[k] = cos[i]
+            k += 1
+    return lit, grazing, edge, k
+
+
 @_compiled
 def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolerance, hidden,
                 rgb, dist, cos, code):
