@@ -72,3 +72,30 @@ def test_compiled_loops_equal_the_numpy_passes(camera, monkeypatch):
                       & np.isclose(points[subset, 1], 5.0)]  # the wall's front, in the frame
     hidden = np.setdiff1d(in_frame, fast[0])
     assert len(hidden) > 300  # behind the box (and under the image's no-data corner)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])  # Cycles' read-back, the engine's blend
+def test_compiled_decode_equals_the_numpy_passes(dtype, monkeypatch):
+    """kernels.decode against decode_samples' numpy passes: samples unlit (B = 0), grazing, on an
+    edge (G < MIN_WEIGHT * B, and exactly at it) and used; the same record, mask and samples, bit
+    for bit, in the pixels' own type."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(9)
+    n, m = 5000, 3000
+    rows = np.sort(rng.choice(n, m, replace=False))
+    b = rng.choice([0.0, 0.5, 1.0], m)
+    g = b * rng.choice([0.0, projection.MIN_WEIGHT, 0.3, 1.0], m)
+    px = np.column_stack([g * rng.normal(20, 3, m), g, b]).astype(dtype)
+    cos = rng.uniform(0.0, 1.0, m)
+    view = SimpleNamespace(name="v")
+    positions, normals = np.zeros((n, 3)), np.zeros((n, 3))
+    assert kernels_in_use() != "numpy"
+    compiled = projection.decode_samples(view, px, positions, normals, 0.2, rows, cos)
+    monkeypatch.setattr(projection, "compiled_kernels", lambda: None)
+    plain = projection.decode_samples(view, px, positions, normals, 0.2, rows, cos)
+    assert compiled[0] == plain[0]
+    rejected = plain[0].rejected
+    assert min(rejected["grazing"], rejected["edge_or_border"], plain[0].used_texels) > 100
+    for a, p in zip(compiled[1:], plain[1:]):
+        assert a.dtype == p.dtype and np.array_equal(a, p)

@@ -58,12 +58,21 @@ def decode_samples(view, px, positions, normals, cos_min, rows=None, cos=None):
     (texels or cloud points), whichever engine made them: what fusion takes. rows: px holds
     only these sample points (project_rows), the others are unseen; cos: their incidence
     cosines, when the engine has them already."""
-    r, g, b = px[:, 0], px[:, 1], px[:, 2]
-    lit = b > 0.0
-    at = np.arange(len(px)) if rows is None else np.asarray(rows)
+    at = np.arange(len(px)) if rows is None else np.asarray(rows, np.int64)
     if cos is None:
         to_cam = view.thermal_from_world.centre - positions[at]
         cos = np.einsum("ij,ij->i", to_cam, normals[at]) / np.linalg.norm(to_cam, axis=1)
+    kernels = compiled_kernels()
+    if kernels is not None:  # the same tests in one compiled pass (kernels.decode), in px's own type
+        seen = np.zeros(len(positions), bool)
+        n = len(px)
+        out = np.empty(n, np.int64), np.empty(n, px.dtype), np.empty(n, px.dtype), np.empty(n, cos.dtype)
+        with KERNEL_LOCK:
+            n_lit, n_grazing, n_edge, k = kernels.decode(px, at, cos, cos_min, px.dtype.type(MIN_WEIGHT), seen, *out)
+        return (ViewRecord(view.name, n_lit, k, {"grazing": n_grazing, "edge_or_border": n_edge}), seen,
+                *(a[:k] for a in out))
+    r, g, b = px[:, 0], px[:, 1], px[:, 2]
+    lit = b > 0.0
     grazing = lit & (cos < cos_min)
     edge = lit & ~grazing & (g < MIN_WEIGHT * b)
     use = np.flatnonzero(lit & ~grazing & ~edge)
