@@ -153,14 +153,12 @@ class Fusion:
         while len(self.blocks) * MEDIAN_BLOCK < need:
             self.blocks.append(np.empty((MEDIAN_BLOCK, self.n), np.float32))
         kernels = compiled_kernels()
-        if kernels is not None:  # the same slots, in one compiled pass (kernels.push_median)
-            from numba.typed import List
-
-            full = np.empty(len(idx), np.bool_)
+        if kernels is not None:  # the same slots, in compiled passes (kernels.push_block)
             with KERNEL_LOCK:
-                deepest = kernels.push_median(idx, v, self.robust_count, List(self.blocks), MEDIAN_BLOCK,
-                                              MEDIAN_EXACT_VIEWS, full)
-            slot = self.robust_count[idx[full]].astype(np.int64)
+                deepest = max(kernels.push_block(idx, v, self.robust_count, k * MEDIAN_BLOCK, block)
+                              for k, block in enumerate(self.blocks))
+            full = self.robust_count[idx] >= MEDIAN_EXACT_VIEWS if self._deepest >= MEDIAN_EXACT_VIEWS else None
+            slot = np.zeros(0, np.int64) if full is None else self.robust_count[idx[full]].astype(np.int64)
         else:
             slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
             room = slot < MEDIAN_EXACT_VIEWS

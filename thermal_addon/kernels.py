@@ -187,20 +187,20 @@ def accumulate(idx, v, w, c, robust_min_weight, count, sum_w, sum_wv, sum_wv2, s
 
 
 @_compiled(parallel=False)
-def push_median(idx, v, robust_count, blocks, block, exact, full):
-    """Fusion._push_median's exact part: each value v[i] of texel idx[i] into the texel's next
-    slot (robust_count[idx[i]], in blocks[slot // block] row slot % block) while it has fewer than
-    `exact`; full[i] says which texels had `exact` already (the reservoir's, left to the caller).
-    Returns the deepest slot count after the push (0 for none). One serial pass: the writes
-    scatter over the blocks, so the loop is bound by memory, not by the core."""
+def push_block(idx, v, robust_count, first, block):
+    """Fusion._push_median's exact part for one block of slots (first .. first + rows): each value
+    v[i] of texel idx[i] whose next slot (robust_count[idx[i]]) falls in the block goes into its
+    row. Returns the deepest slot count after the push among them (0 for none). Called once per
+    block (a typed list of the blocks costs 60 ns an access, more than a pass over the samples);
+    serial: the writes scatter, so the loop is bound by memory, not by the core."""
     deepest = 0
+    rows = block.shape[0]
     for i in range(idx.size):
         t = idx[i]
-        slot = robust_count[t]
-        full[i] = slot >= exact
-        if not full[i]:
-            blocks[slot // block][slot % block, t] = v[i]
-            deepest = max(deepest, slot + 1)
+        slot = robust_count[t] - first
+        if 0 <= slot < rows:
+            block[slot, t] = v[i]
+            deepest = max(deepest, first + slot + 1)
     return deepest
 
 
