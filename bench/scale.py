@@ -4,7 +4,8 @@
                                     [--engine cameralight|projection]
 
 Each cell is its own process (peak RSS from getrusage), baking the first N views of the facade
-(views cycled beyond its 42). Prints the table, then a least-squares fit of the bake time
+(views cycled beyond its 42), mean fusion with only the mean accumulated, as `thermal bake` does
+for a mean-fused survey. Prints the table, then a least-squares fit of the bake time
 t = a + b * views + c * texels + d * views * texels (a view's own cost, the texture's setup, and
 every view over every texel: the expected growth) with its
 residuals, and of the memory against texels (the accumulators; views should not add).
@@ -34,7 +35,7 @@ sd = survey_scene.build_scene(survey, None, progress=None)
 views = sd.views
 sd.views = [views[k % len(views)] for k in range({views})]
 t = time.perf_counter()
-result = bake_run.bake_survey(sd)
+result = bake_run.bake_survey(sd, modes=("mean",))  # what `thermal bake` keeps for a mean-fused survey
 print(json.dumps({{"bake_s": time.perf_counter() - t, "per_view_s": result.timings["bake_s"] / {views},
                    "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
 """
