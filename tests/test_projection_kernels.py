@@ -99,3 +99,21 @@ def test_compiled_decode_equals_the_numpy_passes(dtype, monkeypatch):
     assert min(rejected["grazing"], rejected["edge_or_border"], plain[0].used_texels) > 100
     for a, p in zip(compiled[1:], plain[1:]):
         assert a.dtype == p.dtype and np.array_equal(a, p)
+
+
+def test_numba_that_cannot_compile_falls_back_to_numpy(monkeypatch):
+    """numba imports but its probe loop fails (as where llvmlite has no JIT for the CPU): the
+    process runs the numpy passes and says so, instead of the first bake failing in numba."""
+    from thermal_twin.thermal_addon import compiled, kernels
+
+    def broken(out):
+        raise RuntimeError("LLVM ERROR: no JIT for this target")
+
+    monkeypatch.setattr(kernels, "probe", broken)
+    compiled.compiled_kernels.cache_clear()
+    try:
+        assert compiled.compiled_kernels() is None and compiled.kernels_in_use() == "numpy"
+    finally:
+        compiled.compiled_kernels.cache_clear()
+    monkeypatch.undo()
+    assert compiled.kernels_in_use().startswith("numba ")

@@ -6,16 +6,26 @@ from __future__ import annotations
 import threading
 from functools import lru_cache
 
+import numpy as np
+
 # numba's default thread pool (workqueue) takes one parallel call at a time: every call holds this
 KERNEL_LOCK = threading.Lock()
 
 
 @lru_cache(maxsize=1)
 def compiled_kernels():
-    """The kernels module, or None where numba cannot be imported."""
+    """The kernels module, or None where numba cannot be imported or cannot compile and run a
+    parallel loop here (llvmlite without a JIT for this CPU, no threading layer): then the numpy
+    passes run instead of the first bake failing inside numba."""
     try:
         from . import kernels
-    except ImportError:
+
+        out = np.zeros(4, np.int64)
+        with KERNEL_LOCK:
+            kernels.probe(out)
+        if out.tolist() != [0, 1, 2, 3]:
+            return None
+    except Exception:  # noqa: BLE001 - numba's failures have no common type; any of them means numpy
         return None
     return kernels
 

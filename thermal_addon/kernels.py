@@ -43,6 +43,13 @@ def _compiled(function=None, parallel=True):
 
 
 @_compiled
+def probe(out):
+    """A parallel loop that proves numba can compile and run here (compiled.compiled_kernels)."""
+    for i in numba.prange(out.size):
+        out[i] = i
+
+
+@_compiled
 def frame_pass(texels, rows, rotation, translation, centre, box, has_box, x_out, front_out, ok_out):
     """Per row of texels (projection.texel_rows): its camera-frame point, n . (centre - x), and
     whether the camera faces its front with it ahead and (has_box) inside the field's box."""
