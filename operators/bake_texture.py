@@ -36,14 +36,16 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
                                 min_views=s.min_views, device=s.device, engine=s.engine).validated("Bake panel:")
         self._views = views_from_projectors(context.scene)
         self._target_name = active_mesh(context).name
-        self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings)
+        self._fusion = s.fusion  # the mode chosen when the bake started: the only one accumulated
+        self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings,
+                                      modes=(self._fusion,))
 
     def _finish(self, context, result):
         from ..thermal_addon.scene.bake_result import apply_result
 
         s = context.scene.thermal
         target = bpy.data.objects[self._target_name]
-        summary = apply_result(context.scene, target, result, s.fusion, s.min_views)
+        summary = apply_result(context.scene, target, result, self._fusion, s.min_views)
         s.last_result = summary
         return summary
 
