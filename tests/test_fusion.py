@@ -48,7 +48,7 @@ def test_median_is_numpys_nanmedian(monkeypatch):
     rng = np.random.default_rng(3)
     n = fusion.MEDIAN_CHUNK + 5000
     f = Fusion(n, ("median",), seed=2)
-    for k in range(70):
+    for _ in range(70):
         idx = np.sort(rng.choice(n - 100, int(rng.integers(10, n - 100)), replace=False))  # the last 100: never seen
         idx = np.union1d(idx, np.arange(1000))  # and the first 1000 in every view: the reservoir
         v = rng.normal(20, 3, idx.size)
