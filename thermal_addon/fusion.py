@@ -157,8 +157,11 @@ class Fusion:
             with KERNEL_LOCK:
                 deepest = max(kernels.push_block(idx, v, self.robust_count, k * MEDIAN_BLOCK, block)
                               for k, block in enumerate(self.blocks))
-            full = self.robust_count[idx] >= MEDIAN_EXACT_VIEWS if self._deepest >= MEDIAN_EXACT_VIEWS else None
-            slot = np.zeros(0, np.int64) if full is None else self.robust_count[idx[full]].astype(np.int64)
+            full, slot = None, np.zeros(0, np.int64)
+            if self._deepest >= MEDIAN_EXACT_VIEWS:  # some texels may be full: the reservoir's
+                held = self.robust_count[idx]
+                full = held >= MEDIAN_EXACT_VIEWS
+                slot = held[full].astype(np.int64)
         else:
             slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
             room = slot < MEDIAN_EXACT_VIEWS
