@@ -32,7 +32,7 @@ def main():
 
     import thermal_twin
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.harmonise import fuse, kept_samples, view_offsets
+    from thermal_twin.thermal_addon.harmonise import fill_offsets, fuse, kept_samples, view_offsets
     from thermal_twin.thermal_addon.survey import load_survey
 
     thermal_twin.register()
@@ -50,7 +50,7 @@ def main():
     views = [v for v, _ in scene_data.views]
     n = len(result.covered)
     twin = fuse(samples, np.zeros(len(samples)), n, ("median",)).result("median", 1).value
-    offsets = view_offsets(samples, n)
+    offsets = fill_offsets("offset", view_offsets(samples, n))
     radius, residual = [], []
     for view, (idx, value, _, _), offset in zip(views, samples, offsets):
         cam = view.camera

@@ -82,54 +82,94 @@ def test_view_offsets_recover_drift():
     assert np.allclose(offsets - offsets[0], drift - drift[0], atol=0.02)
 
 
-def test_smooth_drift_in_capture_time():
-    """A warm-up drift climbing 4 C over 90 s (the issue's second flight) plus per-view scatter and
-    one view with a bias of its own: the robust time model follows the drift, not the odd view,
-    and is closer to the drift than the free offsets are."""
-    from thermal_twin.thermal_addon.harmonise import capture_seconds, smooth_offsets
+def test_view_offsets_use_only_the_texels_views_share():
+    """Two views that overlap on a fifth of what each sees, 2 C apart: the texels each sees alone
+    say nothing about the offset (a consensus with the sample's own view in it agreed with them
+    exactly, and their zeros outvoted the overlap: 0 C apart). A third view that shares fewer than
+    min_shared samples is not estimated (NaN)."""
+    rng = np.random.default_rng(7)
+    n = 2000
+    truth = rng.uniform(10, 20, n)
+    views = [np.arange(0, 1000), np.arange(800, 1800), np.r_[np.arange(1800, 2000), np.arange(0, 50)]]
+    drift = (0.0, 2.0, -1.0)
+    samples = [(i, truth[i] + d + rng.normal(0, 0.05, i.size), np.ones(i.size), np.ones(i.size))
+               for i, d in zip(views, drift)]
+    offsets = view_offsets(samples, n)
+    assert offsets[1] - offsets[0] == pytest.approx(2.0, abs=0.02)
+    assert np.isnan(offsets[2])  # 50 shared samples < min_shared = 100
+    three = view_offsets(samples, n, min_shared=50)
+    assert three[1] - three[0] == pytest.approx(2.0, abs=0.02)
+    assert three[2] - three[0] == pytest.approx(-1.0, abs=0.05)
+
+
+def test_view_offsets_reach_the_fixed_point_along_a_chain():
+    """Forty views in a strip, each overlapping only its neighbours (a flight line), offsets a
+    random walk: at the returned offsets every view's median difference to the other views' mean
+    is 0 (the estimator's definition), reached in the passes given, with reflections (a tenth
+    of one view's samples 8 C warm) not moving its offset."""
+    rng = np.random.default_rng(3)
+    n_views, step = 40, 500
+    n = step * (n_views + 1)
+    truth = rng.uniform(5, 25, n)
+    drift = np.cumsum(rng.normal(0, 0.5, n_views))
+    samples = []
+    for k, d in enumerate(drift):
+        idx = np.arange(k * step, k * step + 2 * step)
+        value = truth[idx] + d + rng.normal(0, 0.05, idx.size)
+        if k == 17:
+            value[rng.choice(idx.size, idx.size // 10, replace=False)] += 8.0
+        samples.append((idx, value, np.ones(idx.size), np.ones(idx.size)))
+    offsets = view_offsets(samples, n)
+    rel = (offsets - offsets[0]) - (drift - drift[0])
+    assert np.abs(rel).max() < 0.05, rel
+    # the fixed point: each view's median difference to the mean of the others' corrected values
+    total = np.zeros(n)
+    count = np.zeros(n)
+    for (idx, value, _, _), o in zip(samples, offsets):
+        total[idx] += value - o
+        count[idx] += 1
+    for (idx, value, _, _), o in zip(samples, offsets):
+        shared = count[idx] > 1
+        others = (total[idx] - (value - o))[shared] / (count[idx] - 1)[shared]
+        assert abs(np.median((value - o)[shared] - others)) < 2e-3
+
+
+def _sawtooth(t):
+    """An uncooled core between shutter corrections: it falls 0.12 C per second and each
+    correction, every 30 s, puts it back 3.6 C (the real DJI survey falls 3.4 C in 24 s)."""
+    return 1.8 - 0.12 * (t % 30.0)
+
+
+def test_smooth_offsets_follow_a_drift_with_shutter_resets():
+    """harmonise = "smooth": every view that shares enough samples keeps its own offset; one that
+    does not (here a view overlapping the others on 60 texels) takes the drift at its capture time,
+    linear between the shots before and after it, where "offset" gives it the survey's level."""
+    from thermal_twin.thermal_addon.harmonise import capture_seconds, fill_offsets
 
     rng = np.random.default_rng(4)
     stamps = [f"2025:01:17 11:{13 + (s // 60):02d}:{s % 60:02d}" for s in range(0, 92, 3)]
     t = capture_seconds(stamps)
     assert t[0] == 0 and t[-1] == 90
-    drift = 4.0 * (1 - np.exp(-t / 60)) / (1 - np.exp(-1.5))  # warm-up: fast first, then levelling
+    drift = _sawtooth(t)
     n = 3000
     truth = rng.uniform(10, 20, n)
+    lonely = 14  # at 42 s, between the shots at 39 and 45 s, on one ramp
     samples = []
-    odd = 12
     for k, d in enumerate(drift):
-        idx = rng.choice(n, 1500, replace=False)
-        own = 2.5 if k == odd else rng.normal(0, 0.15)  # the odd view, and shot-to-shot scatter
-        value = truth[idx] + d + own + rng.normal(0, 0.05, idx.size)
+        idx = rng.choice(n, 60 if k == lonely else 1500, replace=False)
+        value = truth[idx] + d + rng.normal(0, 0.05, idx.size)
         samples.append((idx, value, np.ones(idx.size), np.ones(idx.size)))
     free = view_offsets(samples, n)
-    smooth = smooth_offsets(free, t)
-    rel = lambda o: o - np.median(o - drift) - drift  # noqa: E731 - error after removing the free level
-    assert np.sqrt(np.mean(rel(smooth) ** 2)) < 0.15
-    assert np.sqrt(np.mean(rel(smooth) ** 2)) < 0.6 * np.sqrt(np.mean(rel(free) ** 2))
-    assert abs(rel(smooth)[odd]) < 0.3 < abs(rel(free)[odd])
-    assert np.median(smooth) == 0
-
-
-def test_robust_fit_solves_the_weighted_normal_equations():
-    """IRLS: at its fixed point the coefficients solve A^T W (y - A c) = 0 for the final Tukey
-    weights W (rows scaled by sqrt(w)); scaling rows by w would solve A^T W^2 r = 0 instead,
-    which differs wherever a weight lies strictly between 0 and 1."""
-    from thermal_twin.thermal_addon.harmonise import robust_fit
-
-    rng = np.random.default_rng(11)
-    x = np.linspace(-1, 1, 40)
-    a = np.vander(x, 3)
-    y = 0.3 * x**2 - 1.2 * x + 0.5 + rng.normal(0, 0.1, x.size)
-    y[[5, 17, 30]] += (0.25, -0.3, 2.0)  # two moderate outliers (partial weights) and one far one
-    coef, w = robust_fit(a, y, iterations=200)
-    r = y - a @ coef
-    assert np.sum((w > 0.05) & (w < 0.95)) >= 3 and w[30] == 0.0
-    assert np.abs(a.T @ (w * r)).max() < 1e-6
-    assert np.abs(a.T @ (w**2 * r)).max() > 1e-3  # the other equations really are other ones
-    # and the weights are Tukey's of the final residuals (a fixed point)
-    scale = 4.685 * 1.4826 * np.median(np.abs(r - np.median(r)))
-    assert np.allclose(w, np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0), atol=1e-6)
+    assert np.isnan(free[lonely]) and np.isfinite(np.delete(free, lonely)).all()
+    assert np.nanmedian(free) == pytest.approx(0.0, abs=1e-9)
+    level = np.nanmedian(free - drift)  # the offsets are relative: the truth on their level
+    known = np.delete(np.arange(t.size), lonely)
+    assert np.abs(free[known] - (drift[known] + level)).max() < 0.02
+    smooth = fill_offsets("smooth", free, t)
+    assert smooth[lonely] == pytest.approx(drift[lonely] + level, abs=0.03)
+    assert np.array_equal(smooth[known], free[known])
+    assert fill_offsets("offset", free)[lonely] == 0.0
+    assert np.array_equal(fill_offsets("offset", free)[known], free[known])
 
 
 def test_compiled_accumulation_equals_the_numpy_passes(monkeypatch):

@@ -9,7 +9,7 @@ import pytest
 from conftest import ROOT, dataset
 
 from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.harmonise import predicted_offset, smooth_offsets
+from thermal_twin.thermal_addon.harmonise import predicted_offset
 from thermal_twin.thermal_addon.validation import chosen_views, holdout_indices, residual_picture, residual_summary
 
 
@@ -37,21 +37,25 @@ def test_residual_figures_and_picture():
 
 
 def test_drift_predicts_a_view_left_out_of_the_fit():
-    """A sensor warming up by 4 C over 90 s: the robust quadratic through the other views' free
-    offsets predicts a left-out view's offset on the same level as the smoothed ones."""
-    rng = np.random.default_rng(0)
-    t = np.linspace(0, 90, 20)
-    drift = 4 * (1 - np.exp(-t / 40))
-    free = drift - np.median(drift) + rng.normal(0, 0.03, t.size)
-    k = 9
+    """The drift of the other views at a left-out view's capture time: exact on a ramp between
+    shutter corrections (linear there), half the reset's jump for the shot next to one, the
+    mean of shots in the same second, and held at the first and last shot outside them."""
+    t = np.arange(0.0, 91.0, 3.0)
+    drift = 1.8 - 0.12 * (t % 30.0)  # a ramp reset every 30 s: 1.8 C at 0, 30, 60, 90 s
+    k = 5  # 15 s, inside the first ramp
     others = np.delete(np.arange(t.size), k)
-    level = smooth_offsets(free[others], t[others])
-    predicted = predicted_offset(free[others], t[others], t[k])
-    # the level of the others' smoothed offsets is theirs; the truth on that level:
-    truth_on_level = drift[k] - np.median(drift[others]) - np.median(level - (drift[others] - np.median(drift[others])))
-    assert predicted == pytest.approx(truth_on_level, abs=0.08)
-    assert predicted_offset(free[others], t[others], 500.0) == pytest.approx(
-        predicted_offset(free[others], t[others], t[others].max()))  # held at the end, not extrapolated
+    assert predicted_offset(drift[others], t[others], t[k]) == pytest.approx(drift[k], abs=1e-12)
+    k = 10  # 30 s, the reset: its neighbours are 27 s (-1.44, the ramp's end) and 33 s (1.44)
+    others = np.delete(np.arange(t.size), k)
+    assert drift[k] == pytest.approx(1.8) and predicted_offset(drift[others], t[others], t[k]) == pytest.approx(0.0)
+    # not estimated views (NaN) are not part of the drift; nothing known predicts the level
+    with_gap = drift.copy()
+    with_gap[8] = np.nan
+    assert predicted_offset(with_gap, t, 24.0) == pytest.approx(drift[8], abs=1e-12)  # the ramp's line
+    assert predicted_offset(np.full(3, np.nan), t[:3], 1.0) == 0.0
+    assert predicted_offset([1.0, 3.0, 5.0], [0.0, 0.0, 10.0], 5.0) == pytest.approx(3.5)  # 0 s: mean 2
+    assert predicted_offset(drift, t, 500.0) == pytest.approx(drift[-1])  # held, not extrapolated
+    assert predicted_offset(drift, t, -5.0) == pytest.approx(drift[0])
 
 
 def _validate(args):

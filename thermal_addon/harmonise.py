@@ -1,9 +1,10 @@
-"""Radiometric harmonisation of views: each view's offset against the consensus of the others.
+"""Radiometric harmonisation of views: each view's offset against the other views, and the drift.
 
 Uncooled cameras drift between shots; a fused texture inherits the drift as seams and bias. With
 every view's fused samples kept (texel indices, values, weights), each view's offset is
-estimated against the consensus of all views on the texels they share, iterated with the
-corrected values; the offsets' median is held at 0 (the survey's overall level is kept).
+estimated against the other views on the texels they share (view_offsets); the offsets' median
+is held at 0 (the survey's overall level is kept). Between shots the offset drifts in capture
+time (drift_at), which predicts the offset of a view outside the fit.
 """
 
 from __future__ import annotations
@@ -16,52 +17,114 @@ from .fusion import Fusion
 HARMONISE_MODES = ("none", "offset", "smooth")
 
 
-def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float = 1e-4,
+PAIR_CHUNK = 4_000_000  # texel-sharing sample pairs per pass of the normal equations (memory bound)
+
+
+def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float = 1e-3,
                  min_shared: int = 100) -> np.ndarray:
     """samples: per view (idx, value, weight, cos), as kept_samples makes them. Returns one
-    additive offset per view (value units).
+    additive offset per view (value units); NaN for a view that shares fewer than `min_shared`
+    robust samples (weight >= 0.5) with other views (its offset cannot be told: fill_offsets
+    says what it gets). The estimated offsets' median is 0, so the survey's overall level is kept.
 
-    Alternating least squares: the consensus is the per-texel mean of the corrected values, a
-    view's offset the median of its differences to it (robust to reflections); the passes repeat
-    until no offset changes by more than `tolerance`. (A per-texel median consensus stalls with
-    few views per texel: it sits on one of the views' own values.)"""
-    # the consensus is the mean fusion's, summed here with bincount over all views' samples at
-    # once: a Fusion per pass (its min/max/best-cos accumulators) made this minutes on a real flight
-    sizes = [len(s[0]) for s in samples]
-    bounds = np.concatenate([[0], np.cumsum(sizes)])
-    idx = np.concatenate([np.asarray(s[0], np.int64) for s in samples]) if samples else np.zeros(0, np.int64)
-    value = np.concatenate([np.asarray(s[1], np.float64) for s in samples]) if samples else np.zeros(0)
-    weight = np.concatenate([np.asarray(s[2], np.float64) for s in samples]) if samples else np.zeros(0)
-    view = np.repeat(np.arange(len(samples)), sizes)
-    use = weight > 0  # as Fusion.add
-    sum_w = np.bincount(idx[use], weight[use], minlength=n_texels)
-    robust = np.isfinite(value) & (weight >= 0.5)
-    offsets = np.zeros(len(samples))
+    A view's offset is the median of its robust samples' differences to the weighted mean of the
+    other views' corrected values on the same texels (robust to reflections; the sample's own
+    view is left out, or a texel seen by two views would meet it half way and views that see
+    much alone would be pulled towards 0). The medians are coupled through the shared texels;
+    each pass turns the views' remaining median differences into a joint step through the
+    least-squares normal equations of the same samples (one row per view), until no offset moves
+    by `tolerance`. (Stepping each view by its own median difference alone converges like
+    diffusion along the flight: 30 such passes were not enough on the real survey.)"""
+    n_views = len(samples)
+    sizes = np.array([len(s[0]) for s in samples], np.int64)
+    if n_views == 0 or sizes.sum() == 0:
+        return np.full(n_views, np.nan)
+    idx = np.concatenate([np.asarray(s[0], np.int64) for s in samples])
+    value = np.concatenate([np.asarray(s[1], np.float64) for s in samples])
+    weight = np.concatenate([np.asarray(s[2], np.float64) for s in samples])
+    view = np.repeat(np.arange(n_views), sizes)
+    base = np.where((weight > 0) & np.isfinite(value), weight, 0.0)  # as Fusion.add
+    shared = (base > 0) & (np.bincount(idx, base > 0, minlength=n_texels)[idx] >= 2)
+    robust = shared & (weight >= 0.5)
+    estimated = np.bincount(view, robust, minlength=n_views) >= min_shared
+    offsets = np.zeros(n_views)
+    keep = np.flatnonzero(shared & estimated[view])
+    if keep.size == 0:
+        return np.full(n_views, np.nan)
+    order = keep[np.argsort(idx[keep], kind="stable")]  # the samples that tell, grouped by texel
+    texel, view, value, a, robust = idx[order], view[order], value[order], base[order], robust[order]
+    starts = np.flatnonzero(np.r_[True, texel[1:] != texel[:-1]])
+    group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, texel.size]))
+    lap = _normal_matrix(group, starts, view, a, n_views)
+    on = np.flatnonzero(estimated)
+    lap_on = np.linalg.pinv(lap[np.ix_(on, on)], rcond=1e-9, hermitian=True)  # its null space: the gauge
+    # a view's step, weighted by what its samples say about it (a sample's difference to its texel's
+    # mean with itself in is (A - a) / A of its difference to the others'): L's own diagonal
+    diag = np.diag(lap)[on]
+    total = np.bincount(group, a)
+    others_a = total[group] - a
+    by_view = np.argsort(view, kind="stable")
+    bounds = np.searchsorted(view[by_view], on)
+    ends = np.searchsorted(view[by_view], on, side="right")
     for _ in range(iterations):
         corrected = value - offsets[view]
         with np.errstate(invalid="ignore", divide="ignore"):
-            consensus = np.bincount(idx[use], weight[use] * corrected[use], minlength=n_texels) / sum_w
-        d = corrected - consensus[idx]
-        ok = robust & np.isfinite(d)
-        step = np.zeros(len(samples))
-        for k in range(len(samples)):
-            dk = d[bounds[k]:bounds[k + 1]][ok[bounds[k]:bounds[k + 1]]]
-            if dk.size >= min_shared:
-                step[k] = float(np.median(dk))
-        offsets += step
-        offsets -= np.median(offsets)
-        if np.abs(step).max() < tolerance:
+            others = (np.bincount(group, a * corrected)[group] - a * corrected) / others_a
+        d = corrected[by_view] - others[by_view]
+        use = robust[by_view] & np.isfinite(d)
+        step = np.array([np.median(d[lo:hi][use[lo:hi]]) for lo, hi in zip(bounds, ends)])
+        move = lap_on @ (diag * step)  # the joint step: L move = diag(L) step
+        offsets[on] += move
+        offsets[on] -= np.median(offsets[on])
+        if np.abs(move).max() < tolerance:
             break
-    return offsets
+    return np.where(estimated, offsets, np.nan)
+
+
+def _normal_matrix(group, starts, view, a, n_views):
+    """L of the least-squares normal equations of sum a (value - offset[view] - texel value)^2
+    with the texel values eliminated: diag(sum a) - sum over texels of a a^T / A (A: the texel's
+    sum of a). Summed over the sample pairs of whole texels, PAIR_CHUNK pairs at a time."""
+    total = np.bincount(group, a)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scaled = np.where(total[group] > 0, a / total[group], 0.0)
+    m = np.zeros(n_views * n_views)
+    count = np.diff(np.r_[starts, view.size])
+    per_sample = count[group]  # the texel's samples each sample pairs with (itself included)
+    ends = np.cumsum(per_sample)
+    lo = 0
+    while lo < view.size:
+        hi = int(np.searchsorted(ends, ends[lo] - per_sample[lo] + PAIR_CHUNK, side="right"))
+        hi = max(hi, lo + 1)
+        hi = int(starts[np.searchsorted(starts, hi, side="left")]) if hi < view.size else view.size
+        rep = per_sample[lo:hi]
+        first = np.repeat(np.arange(lo, hi), rep)
+        within = np.arange(first.size) - np.repeat(np.cumsum(rep) - rep, rep)
+        second = np.repeat(starts[group[lo:hi]], rep) + within
+        m += np.bincount(view[first] * n_views + view[second], a[first] * scaled[second],
+                         minlength=n_views * n_views)
+        lo = hi
+    return np.diag(np.bincount(view, a, minlength=n_views)) - m.reshape(n_views, n_views)
+
+
+def fill_offsets(mode: str, offsets, seconds=None) -> np.ndarray:
+    """The offsets a bake removes, from view_offsets' (NaN: not estimated). "offset": such a view
+    keeps the survey's level (0); "smooth": it takes the drift at its capture time (drift_at)."""
+    offsets = np.asarray(offsets, np.float64)
+    missing = ~np.isfinite(offsets)
+    if not missing.any():
+        return offsets
+    if mode == "smooth" and not missing.all():
+        seconds = np.asarray(seconds, np.float64)
+        return np.where(missing, drift_at(offsets[~missing], seconds[~missing], seconds), offsets)
+    return np.where(missing, 0.0, offsets)
 
 
 def harmonised(mode: str, views, samples, n: int, modes):
     """(fusion, offsets) for [thermal] harmonise = mode ("offset" or "smooth"): each view's offset
-    against the consensus (free, or a drift smooth in capture time) estimated from the kept
-    samples and removed before the final fusion."""
-    offsets = view_offsets(samples, n)
-    if mode == "smooth":
-        offsets = smooth_offsets(offsets, capture_times(views))
+    against the consensus, estimated from the kept samples and removed before the final fusion
+    (a view whose offset cannot be estimated: see fill_offsets)."""
+    offsets = fill_offsets(mode, view_offsets(samples, n), capture_times(views) if mode == "smooth" else None)
     return fuse(samples, offsets, n, modes), offsets
 
 
@@ -109,51 +172,27 @@ def capture_times(views) -> np.ndarray:
     return capture_seconds(stamps)
 
 
-def _drift(offsets, seconds, degree: int, iterations: int):
-    """The robust polynomial in time through the offsets: a function of seconds."""
+def drift_at(offsets, seconds, at_seconds) -> np.ndarray:
+    """The sensor's drift at `at_seconds`, from views' offsets at their capture times: linear in time
+    between the shots before and after, held at the first and last shot outside them (not
+    extrapolated); shots taken in the same second count as their mean offset.
+
+    Why piecewise linear and not a curve through the whole flight: an uncooled core drifts
+    steadily between its shutter (flat-field) corrections and jumps at each one. On the real DJI
+    survey the views' offsets fall by 3.4 C over 24 s and jump back by 3 C in one shot; leaving
+    each view out in turn, its neighbours predict its offset to 0.29 C (mean absolute), a robust
+    quadratic in time through all the others to 0.83 C."""
+    t, inverse = np.unique(np.asarray(seconds, np.float64), return_inverse=True)
+    level = np.bincount(inverse, np.asarray(offsets, np.float64)) / np.bincount(inverse)
+    return np.interp(np.asarray(at_seconds, np.float64), t, level)
+
+
+def predicted_offset(offsets, seconds, at_seconds: float) -> float:
+    """The offset the drift of these views (view_offsets', NaN where not estimated) predicts for a
+    view taken at `at_seconds`, on their level."""
     offsets = np.asarray(offsets, np.float64)
-    t = np.asarray(seconds, np.float64)
-    t0, span = t.min(), max(t.max() - t.min(), 1e-9)
-    degree = int(min(degree, max(len(np.unique(t)) - 1, 0)))
-
-    def basis(s):
-        return np.vander((np.asarray(s, np.float64) - t0) / span * 2 - 1, degree + 1)
-
-    coef, _ = robust_fit(basis(t), offsets, iterations)
-    return lambda s: basis(s) @ coef
-
-
-def smooth_offsets(offsets, seconds, degree: int = 2, iterations: int = 20) -> np.ndarray:
-    """A drift smooth in capture time through the free per-view offsets (sensor warm-up): a robust
-    (Tukey-weighted) polynomial of `degree` in time, so one view with its own bias (a glint, a
-    calibration shutter) does not bend the curve; the result's median is held at 0 as before."""
-    fitted = _drift(offsets, seconds, degree, iterations)(seconds)
-    return fitted - np.median(fitted)
-
-
-def predicted_offset(offsets, seconds, at_seconds: float, degree: int = 2, iterations: int = 20) -> float:
-    """The offset the drift fitted to these views predicts for a view taken at `at_seconds` (on the
-    same level as smooth_offsets: its median over the fitted views is 0). A time outside the fitted
-    views' span is held at the nearest end (a polynomial is not extrapolated)."""
     seconds = np.asarray(seconds, np.float64)
-    drift = _drift(offsets, seconds, degree, iterations)
-    at = float(np.clip(at_seconds, seconds.min(), seconds.max()))
-    return float(drift([at])[0] - np.median(drift(seconds)))
-
-
-def robust_fit(a: np.ndarray, y: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
-    """Iteratively reweighted least squares with Tukey's biweight: coefficients and the final
-    weights. Each pass minimises sum w r^2, so the rows are scaled by sqrt(w) (scaling by w would
-    minimise sum w^2 r^2 and over-trust the rows already trusted)."""
-    w = np.ones(len(y))
-    coef = np.zeros(a.shape[1])
-    for _ in range(iterations):
-        root = np.sqrt(w)
-        coef = np.linalg.lstsq(a * root[:, None], y * root, rcond=None)[0]
-        r = y - a @ coef
-        scale = 4.685 * 1.4826 * max(np.median(np.abs(r - np.median(r))), 1e-6)
-        w_new = np.where(np.abs(r) < scale, (1 - (r / scale) ** 2) ** 2, 0.0)
-        if np.allclose(w_new, w, atol=1e-9):
-            break
-        w = w_new
-    return coef, w
+    known = np.isfinite(offsets)
+    if not known.any():
+        return 0.0
+    return float(drift_at(offsets[known], seconds[known], at_seconds))

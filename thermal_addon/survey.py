@@ -92,8 +92,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "format": Key(str, "Thermal image format", "auto", FORMATS),
         "values": Key(str, "What the pixels hold", "raw", VALUES),
         "nodata": Key(NUMBER, "Pixel value that means no data (besides NaN)"),
-        "harmonise": Key(str, "Per-view radiometric offsets: none, 'offset' (free per view), 'smooth' (a drift in "
-                         "EXIF capture time)", "none", HARMONISE_MODES),
+        "harmonise": Key(str, "Per-view radiometric offsets: none, 'offset' (each view's own, from the texels it "
+                         "shares), 'smooth' (the same, and the drift in EXIF capture time, linear between shots, "
+                         "for a view without one and for held-out views)", "none", HARMONISE_MODES),
         "missing_images": Key(str, "A COLMAP image without its thermal image: 'warn' (named, left out) or 'error'",
                               "warn", MISSING_IMAGES),
         "camera": Key(None, "Intrinsics of the thermal camera (omit with pairing = 'colmap')"),
@@ -250,7 +251,7 @@ class Survey:
     intercept: float | None
     air_temperature_c: float | None
     bake: BakeSettings = field(default_factory=BakeSettings)
-    harmonise: str = "none"  # none | offset | smooth: per-view offsets (free, or smooth in capture time)
+    harmonise: str = "none"  # none | offset | smooth: per-view offsets (own; smooth: and the drift in time)
     component_source: str = "materials"
     ifc: Path | None = None
     component_defaults: dict = field(default_factory=dict)  # [components] settings for every component

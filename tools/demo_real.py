@@ -70,8 +70,9 @@ def main():
     parser.add_argument("--resolution", type=int, default=1024)
     parser.add_argument("--holdout", type=int, default=8, help="views held out, spread over the flight")
     parser.add_argument("--engine", choices=("cameralight", "projection"), default="projection")
-    parser.add_argument("--harmonise", choices=("none", "offset", "smooth"), default="none",
-                        help="per-view offsets against the consensus (uncooled sensors drift)")
+    parser.add_argument("--harmonise", choices=("none", "offset", "smooth"), default="smooth",
+                        help="per-view offsets against the other views, and their drift in capture time, "
+                             "which predicts each held-out view's offset (uncooled sensors drift)")
     parser.add_argument("--gsd", type=float, default=0.25, help="orthomosaic ground sample distance, metres")
     args = parser.parse_args()
     from thermal_twin.thermal_addon.app.cli import main as cli

@@ -16,7 +16,7 @@ import numpy as np
 from .. import outputs
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
-from ..harmonise import capture_times, fuse, kept_samples, predicted_offset, smooth_offsets, view_offsets
+from ..harmonise import capture_times, fill_offsets, fuse, kept_samples, predicted_offset, view_offsets
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
 from .bake_run import bake_survey, georeference_section, survey_cache
@@ -29,16 +29,16 @@ VALIDATION_FILE = "validation.json"
 
 def held_out_twin(samples, k: int, n_texels: int, mode: str, min_views: int, harmonise: str, seconds):
     """The fused values of every view but k, and the offset predicted for view k (0 unless the
-    survey harmonises in capture time: then the drift fitted to the others, evaluated at k's time)."""
+    survey harmonises in capture time: then the others' drift at k's capture time)."""
     others = [s for j, s in enumerate(samples) if j != k]
     offsets = np.zeros(len(others))
     predicted = 0.0
     if harmonise in ("offset", "smooth"):
         offsets = view_offsets(others, n_texels)
+        t_others = np.delete(seconds, k) if harmonise == "smooth" else None
         if harmonise == "smooth":
-            t_others = np.delete(seconds, k)
             predicted = predicted_offset(offsets, t_others, float(seconds[k]))
-            offsets = smooth_offsets(offsets, t_others)
+        offsets = fill_offsets(harmonise, offsets, t_others)
     value = fuse(others, offsets, n_texels, (mode,)).result(mode, min_views).value
     return value, predicted
 
