@@ -58,6 +58,27 @@ def test_drift_predicts_a_view_left_out_of_the_fit():
     assert predicted_offset(drift, t, -5.0) == pytest.approx(drift[0])
 
 
+def _dji_survey(path, sparse, images: str, fmt: str, harmonise: str):
+    """A survey of DJI views in degrees C beside terrain.obj, at 512^2 (the real-view tests)."""
+    path.write_text(f"""name = "{path.stem}"
+[reconstruction]
+colmap = "{sparse}"
+mesh = "terrain.obj"
+[thermal]
+images = "{images}"
+pairing = "colmap"
+format = "{fmt}"
+values = "celsius"
+harmonise = "{harmonise}"
+[bake]
+resolution = 512
+fusion = "median"
+max_incidence_deg = 70
+edge_margin_px = 2
+""")
+    return path
+
+
 def _validate(args):
     from thermal_twin.thermal_addon.app.cli import main
 
@@ -114,23 +135,7 @@ def test_a_planted_offset_on_real_views_is_found(tmp_path):
         t = np.asarray(api.measure(f, unit="C").temperature, np.float32)
         np.save(images / f"{f.stem}.npy", t + (3.0 if f.stem == planted else 0.0))
     terrain_from_model(sparse, tmp_path / "terrain.obj")
-    survey = tmp_path / "survey.toml"
-    survey.write_text(f"""name = "planted"
-[reconstruction]
-colmap = "{sparse}"
-mesh = "terrain.obj"
-[thermal]
-images = "celsius"
-pairing = "colmap"
-format = "npy"
-values = "celsius"
-harmonise = "offset"
-[bake]
-resolution = 512
-fusion = "median"
-max_incidence_deg = 70
-edge_margin_px = 2
-""")
+    survey = _dji_survey(tmp_path / "survey.toml", sparse, "celsius", "npy", "offset")
     out = tmp_path / "val"
     assert _validate([str(survey), "--out", str(out), "--views", f"{planted},{files[1].stem}",
                       "--engine", "projection"]) == 0
@@ -166,3 +171,37 @@ def test_point_twin_held_out_views_err_by_the_sensor_noise(tmp_path):
         assert row["twin"]["pixels"] > 100000
     assert (out / "points.ply").is_file() and (out / "residual_IMG_0030_T.png").is_file()
     assert json.loads((out / "report.json").read_text())["validation"]["pooled"] == v["pooled"]
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_shading_on_real_views_predicts_held_out_views_better_than_offsets(tmp_path):
+    """Twelve real DJI R-JPEGs (EXIF capture times) with harmonise = "shading" and = "smooth":
+    the shading predicted for two held-out views from their neighbours in time takes their
+    error below what the predicted offset alone leaves, and every view's shading is reported."""
+    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    images = tmp_path / "images"
+    images.mkdir()
+    files = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[4:16]
+    for f in files:
+        (images / f.name).symlink_to(f)
+    terrain_from_model(sparse, tmp_path / "terrain.obj")
+    held = f"{files[3].stem},{files[8].stem}"
+    pooled = {}
+    for mode in ("smooth", "shading"):
+        survey = _dji_survey(tmp_path / f"{mode}.toml", sparse, "images", "dji_rjpeg", mode)
+        out = tmp_path / mode
+        assert _validate([str(survey), "--out", str(out), "--views", held, "--engine", "projection"]) == 0
+        report = json.loads((out / "report.json").read_text())
+        used = report["views"]["used"]
+        assert len(used) == 12
+        v = report["validation"]
+        pooled[mode] = v["pooled"]["predicted"]["mean_abs"]
+        if mode == "shading":
+            assert all(len(r["shading"]) == 5 and np.all(np.isfinite(r["shading"])) for r in used)
+            assert all(len(r["predicted_shading"]) == 5 for r in v["per_view"])
+        else:
+            assert all(r["shading"] == [] for r in used) and "predicted_shading" not in v["per_view"][0]
+    assert pooled["shading"] < 0.9 * pooled["smooth"], pooled  # measured: 0.70 against 0.91 C

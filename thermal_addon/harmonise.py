@@ -14,7 +14,8 @@ import numpy as np
 from .errors import InputError
 from .fusion import Fusion
 
-HARMONISE_MODES = ("none", "offset", "smooth")
+HARMONISE_MODES = ("none", "offset", "smooth", "shading")
+TIMED_MODES = ("smooth", "shading")  # the modes that model the drift in capture time
 
 
 PAIR_CHUNK = 4_000_000  # texel-sharing sample pairs per pass of the normal equations (memory bound)
@@ -35,50 +36,70 @@ def view_offsets(samples, n_texels: int, iterations: int = 30, tolerance: float 
     least-squares normal equations of the same samples (one row per view), until no offset moves
     by `tolerance`. (Stepping each view by its own median difference alone converges like
     diffusion along the flight: 30 such passes were not enough on the real survey.)"""
-    n_views = len(samples)
-    sizes = np.array([len(s[0]) for s in samples], np.int64)
-    if n_views == 0 or sizes.sum() == 0:
-        return np.full(n_views, np.nan)
-    idx = np.concatenate([np.asarray(s[0], np.int64) for s in samples])
-    value = np.concatenate([np.asarray(s[1], np.float64) for s in samples])
-    weight = np.concatenate([np.asarray(s[2], np.float64) for s in samples])
-    view = np.repeat(np.arange(n_views), sizes)
-    base = np.where((weight > 0) & np.isfinite(value), weight, 0.0)  # as Fusion.add
-    shared = (base > 0) & (np.bincount(idx, base > 0, minlength=n_texels)[idx] >= 2)
-    robust = shared & (weight >= 0.5)
-    estimated = np.bincount(view, robust, minlength=n_views) >= min_shared
-    offsets = np.zeros(n_views)
-    keep = np.flatnonzero(shared & estimated[view])
-    if keep.size == 0:
-        return np.full(n_views, np.nan)
-    order = keep[np.argsort(idx[keep], kind="stable")]  # the samples that tell, grouped by texel
-    texel, view, value, a, robust = idx[order], view[order], value[order], base[order], robust[order]
-    starts = np.flatnonzero(np.r_[True, texel[1:] != texel[:-1]])
-    group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, texel.size]))
-    lap = _normal_matrix(group, starts, view, a, n_views)
-    on = np.flatnonzero(estimated)
-    lap_on = np.linalg.pinv(lap[np.ix_(on, on)], rcond=1e-9, hermitian=True)  # its null space: the gauge
-    # a view's step, weighted by what its samples say about it (a sample's difference to its texel's
-    # mean with itself in is (A - a) / A of its difference to the others'): L's own diagonal
-    diag = np.diag(lap)[on]
-    total = np.bincount(group, a)
-    others_a = total[group] - a
-    by_view = np.argsort(view, kind="stable")
-    bounds = np.searchsorted(view[by_view], on)
-    ends = np.searchsorted(view[by_view], on, side="right")
-    for _ in range(iterations):
-        corrected = value - offsets[view]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            others = (np.bincount(group, a * corrected)[group] - a * corrected) / others_a
-        d = corrected[by_view] - others[by_view]
-        use = robust[by_view] & np.isfinite(d)
-        step = np.array([np.median(d[lo:hi][use[lo:hi]]) for lo, hi in zip(bounds, ends)])
-        move = lap_on @ (diag * step)  # the joint step: L move = diag(L) step
-        offsets[on] += move
-        offsets[on] -= np.median(offsets[on])
-        if np.abs(move).max() < tolerance:
-            break
-    return np.where(estimated, offsets, np.nan)
+    return OffsetSolver(samples, n_texels, min_shared).solve([s[1] for s in samples], iterations, tolerance)
+
+
+class OffsetSolver:
+    """view_offsets' system for one set of samples (which texels they share, their weights, the
+    normal equations), built once and solved for any values of those samples with the same NaNs
+    (shading.view_shading solves it once per pass)."""
+
+    def __init__(self, samples, n_texels: int, min_shared: int = 100):
+        n_views = self.n_views = len(samples)
+        sizes = np.array([len(s[0]) for s in samples], np.int64)
+        self.estimated = np.zeros(n_views, bool)
+        if n_views == 0 or sizes.sum() == 0:
+            return
+        idx = np.concatenate([np.asarray(s[0], np.int64) for s in samples])
+        value = np.concatenate([np.asarray(s[1], np.float64) for s in samples])
+        weight = np.concatenate([np.asarray(s[2], np.float64) for s in samples])
+        view = np.repeat(np.arange(n_views), sizes)
+        base = np.where((weight > 0) & np.isfinite(value), weight, 0.0)  # as Fusion.add
+        shared = (base > 0) & (np.bincount(idx, base > 0, minlength=n_texels)[idx] >= 2)
+        robust = shared & (weight >= 0.5)
+        self.estimated = np.bincount(view, robust, minlength=n_views) >= min_shared
+        keep = np.flatnonzero(shared & self.estimated[view])
+        if keep.size == 0:
+            self.estimated[:] = False
+            return
+        self.order = keep[np.argsort(idx[keep], kind="stable")]  # the samples that tell, grouped by texel
+        texel = idx[self.order]
+        self.view, self.a, self.robust = view[self.order], base[self.order], robust[self.order]
+        starts = np.flatnonzero(np.r_[True, texel[1:] != texel[:-1]])
+        self.group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, texel.size]))
+        lap = _normal_matrix(self.group, starts, self.view, self.a, n_views)
+        self.on = np.flatnonzero(self.estimated)
+        self.lap_on = np.linalg.pinv(lap[np.ix_(self.on, self.on)], rcond=1e-9, hermitian=True)  # null space: gauge
+        # a view's step, weighted by what its samples say about it (a sample's difference to its
+        # texel's mean with itself in is (A - a) / A of its difference to the others'): L's diagonal
+        self.diag = np.diag(lap)[self.on]
+        self.others_a = np.bincount(self.group, self.a)[self.group] - self.a
+        self.by_view = np.argsort(self.view, kind="stable")
+        self.robust_by_view = self.robust[self.by_view]
+        self.bounds = np.searchsorted(self.view[self.by_view], self.on)
+        self.ends = np.searchsorted(self.view[self.by_view], self.on, side="right")
+
+    def solve(self, values, iterations: int = 30, tolerance: float = 1e-3, start=None) -> np.ndarray:
+        """The offsets of these values (one array per view, in the samples' order). start: offsets
+        to begin from (a solve of nearby values: each pass of view_shading starts from the last)."""
+        offsets = np.zeros(self.n_views) if start is None else np.nan_to_num(np.asarray(start, np.float64))
+        if not self.estimated.any():
+            return np.full(self.n_views, np.nan)
+        value = np.concatenate([np.asarray(v, np.float64) for v in values])[self.order]
+        a, group, view = self.a, self.group, self.view
+        for _ in range(iterations):
+            corrected = value - offsets[view]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                others = (np.bincount(group, a * corrected)[group] - a * corrected) / self.others_a
+            d = (corrected - others)[self.by_view]
+            use = self.robust_by_view & np.isfinite(d)
+            step = np.array([np.median(d[lo:hi][use[lo:hi]]) for lo, hi in zip(self.bounds, self.ends)])
+            move = self.lap_on @ (self.diag * step)  # the joint step: L move = diag(L) step
+            offsets[self.on] += move
+            offsets[self.on] -= np.median(offsets[self.on])
+            if np.abs(move).max() < tolerance:
+                break
+        return np.where(self.estimated, offsets, np.nan)
 
 
 def _normal_matrix(group, starts, view, a, n_views):
@@ -109,23 +130,16 @@ def _normal_matrix(group, starts, view, a, n_views):
 
 def fill_offsets(mode: str, offsets, seconds=None) -> np.ndarray:
     """The offsets a bake removes, from view_offsets' (NaN: not estimated). "offset": such a view
-    keeps the survey's level (0); "smooth": it takes the drift at its capture time (drift_at)."""
+    keeps the survey's level (0); "smooth" or "shading": it takes the drift at its capture time
+    (drift_at)."""
     offsets = np.asarray(offsets, np.float64)
     missing = ~np.isfinite(offsets)
     if not missing.any():
         return offsets
-    if mode == "smooth" and not missing.all():
+    if mode in TIMED_MODES and not missing.all():
         seconds = np.asarray(seconds, np.float64)
         return np.where(missing, drift_at(offsets[~missing], seconds[~missing], seconds), offsets)
     return np.where(missing, 0.0, offsets)
-
-
-def harmonised(mode: str, views, samples, n: int, modes):
-    """(fusion, offsets) for [thermal] harmonise = mode ("offset" or "smooth"): each view's offset
-    against the consensus, estimated from the kept samples and removed before the final fusion
-    (a view whose offset cannot be estimated: see fill_offsets)."""
-    offsets = fill_offsets(mode, view_offsets(samples, n), capture_times(views) if mode == "smooth" else None)
-    return fuse(samples, offsets, n, modes), offsets
 
 
 def kept_samples(idx, value, weight, cos):
@@ -155,18 +169,19 @@ def capture_seconds(stamps) -> np.ndarray:
     return t - t.min()
 
 
-def capture_times(views) -> np.ndarray:
-    """Seconds since the first view, from each thermal image's EXIF capture time."""
+def capture_times(views, mode: str = "smooth") -> np.ndarray:
+    """Seconds since the first view, from each thermal image's EXIF capture time (mode: the
+    harmonise mode that needs them, for the message)."""
     from .pose_hints import read_pose_hints
 
     stamps = []
     for view in views:
         if view.image_path.suffix.lower() not in (".jpg", ".jpeg"):
-            raise InputError("[thermal] harmonise = 'smooth' needs capture times, and this image has no EXIF",
+            raise InputError(f"[thermal] harmonise = '{mode}' needs capture times, and this image has no EXIF",
                              view.image_path)
         stamp = read_pose_hints(view.image_path).captured_at
         if not stamp:
-            raise InputError("[thermal] harmonise = 'smooth' needs capture times: no DateTimeOriginal here",
+            raise InputError(f"[thermal] harmonise = '{mode}' needs capture times: no DateTimeOriginal here",
                              view.image_path)
         stamps.append(stamp)
     return capture_seconds(stamps)

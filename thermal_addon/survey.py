@@ -94,7 +94,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "nodata": Key(NUMBER, "Pixel value that means no data (besides NaN)"),
         "harmonise": Key(str, "Per-view radiometric offsets: none, 'offset' (each view's own, from the texels it "
                          "shares), 'smooth' (the same, and the drift in EXIF capture time, linear between shots, "
-                         "for a view without one and for held-out views)", "none", HARMONISE_MODES),
+                         "for a view without one and for held-out views), 'shading' (as smooth, with each view's "
+                         "offset varying across its frame as a quadratic in image position)", "none",
+                         HARMONISE_MODES),
         "missing_images": Key(str, "A COLMAP image without its thermal image: 'warn' (named, left out) or 'error'",
                               "warn", MISSING_IMAGES),
         "camera": Key(None, "Intrinsics of the thermal camera (omit with pairing = 'colmap')"),
@@ -251,7 +253,7 @@ class Survey:
     intercept: float | None
     air_temperature_c: float | None
     bake: BakeSettings = field(default_factory=BakeSettings)
-    harmonise: str = "none"  # none | offset | smooth: per-view offsets (own; smooth: and the drift in time)
+    harmonise: str = "none"  # none | offset | smooth | shading: per-view offsets (own; and their drift in time)
     component_source: str = "materials"
     ifc: Path | None = None
     component_defaults: dict = field(default_factory=dict)  # [components] settings for every component
@@ -392,7 +394,8 @@ def _build(data: dict, path: Path, text: str = "") -> Survey:
     camera = _camera(thermal.get("camera"), pairing, path)
     harmonise = thermal.get("harmonise", "none")
     if harmonise not in HARMONISE_MODES:
-        raise InputError(f"[thermal] harmonise must be 'none', 'offset' or 'smooth', got {harmonise!r}", path)
+        raise InputError(f"[thermal] harmonise must be one of {', '.join(HARMONISE_MODES)}, got {harmonise!r}",
+                         path)
     rig = _rig(thermal.get("rig"), pairing, path)
     slope, intercept = radiometry.get("slope"), radiometry.get("intercept")
     if (slope is None) != (intercept is None):

@@ -1,7 +1,7 @@
 """The real DJI survey (../shared/datasets/dji_m2ea_nadir): terrain, survey, `thermal validate`.
 
     .venv/bin/python tools/demo_real.py [--out out/dji_real] [--resolution 1024] [--holdout 8]
-                                        [--harmonise none|offset|smooth]
+                                        [--harmonise none|offset|smooth|shading]
 
 1. A 2.5D terrain mesh from the COLMAP points (thermal_addon/terrain.py).
 2. A survey.toml (pairing = "colmap": the thermal images are the COLMAP images; values in degrees
@@ -70,9 +70,10 @@ def main():
     parser.add_argument("--resolution", type=int, default=1024)
     parser.add_argument("--holdout", type=int, default=8, help="views held out, spread over the flight")
     parser.add_argument("--engine", choices=("cameralight", "projection"), default="projection")
-    parser.add_argument("--harmonise", choices=("none", "offset", "smooth"), default="smooth",
-                        help="per-view offsets against the other views, and their drift in capture time, "
-                             "which predicts each held-out view's offset (uncooled sensors drift)")
+    parser.add_argument("--harmonise", choices=("none", "offset", "smooth", "shading"), default="shading",
+                        help="per-view offsets (and with shading, their variation across the frame) against the "
+                             "other views, drifting in capture time, which predicts each held-out view's "
+                             "(uncooled sensors drift)")
     parser.add_argument("--gsd", type=float, default=0.25, help="orthomosaic ground sample distance, metres")
     args = parser.parse_args()
     from thermal_twin.thermal_addon.app.cli import main as cli

@@ -26,10 +26,11 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     median's stack is most of a bake's memory, and of its fusion time)."""
     import bpy
 
-    from ..harmonise import harmonised, kept_samples
+    from ..harmonise import kept_samples
     from ..scene.bake import bake_views
+    from .harmonised import harmonised
 
-    harmonise = scene_data.survey.harmonise in ("offset", "smooth")
+    harmonise = scene_data.survey.harmonise != "none"
     views = [v for v, _ in scene_data.views]
     samples = []
 
@@ -42,10 +43,11 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
                         progress=progress, cancelled=cancelled, on_view=keep, cache=cache, modes=modes)
     if harmonise:
-        result.fusion, offsets = harmonised(scene_data.survey.harmonise, views, samples, len(result.covered),
-                                            result.fusion.modes)
-        for record, (_, proj), offset in zip(result.views, scene_data.views, offsets):
+        result.fusion, offsets, shading = harmonised(scene_data.survey.harmonise, views, samples, result.positions,
+                                                     result.fusion.modes)
+        for k, (record, (_, proj), offset) in enumerate(zip(result.views, scene_data.views, offsets)):
             record.offset = float(offset)
+            record.shading = [] if shading is None else [float(c) for c in shading[k]]
             proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
     return result
 

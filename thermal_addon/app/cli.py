@@ -348,13 +348,16 @@ def _cmd_bake(args) -> int:
     return EXIT_OK
 
 
+PREDICTED = {"smooth": " + predicted offset", "shading": " + predicted offset and shading"}
+
+
 def _cmd_validate(args) -> int:
     from .validate_run import run_validate
 
     report = run_validate(args)
     v = report["validation"]
     lines = [f"{'view':<32} {'pixels':>8} {'mean|e|':>8} {'median':>8} {'RMSE':>8} {'offset':>8}  ({v['units']}, "
-             f"twin of the other views{' + predicted offset' if v['harmonise'] == 'smooth' else ''})"]
+             f"twin of the other views{PREDICTED.get(v['harmonise'], '')})"]
     for row in v["per_view"] + [{"view": "pooled", **v["pooled"]}]:
         f = row["predicted"]
         lines.append(f"{row['view']:<32} {f.get('pixels', 0):>8} " + " ".join(

@@ -20,7 +20,7 @@ from ..colormaps import false_colour
 from ..errors import InputError
 from ..fusion import MODES, Fusion
 from ..georeference import Similarity, resolve_crs, scale_of
-from ..harmonise import harmonised, kept_samples
+from ..harmonise import kept_samples
 from ..inspection import inspect_samples
 from ..point_clouds import (
     APPARENT_FIELD,
@@ -50,6 +50,7 @@ from ..projection import decode_samples
 from ..radiometry import calibrate_fused
 from ..report_html import write_components_csv
 from .console import console
+from .harmonised import harmonised
 from .survey_scene import view_values
 
 # every file a point bake can write (a folder written before output manifests had these replaced)
@@ -149,15 +150,16 @@ def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_vi
     """bake_points with the survey's harmonisation (offsets estimated from the kept samples)."""
     samples = []
     keep = None
-    if survey.harmonise in ("offset", "smooth"):
+    if survey.harmonise != "none":
         def keep(view, seen, idx, value, weight, cos):
             samples.append(kept_samples(idx, value, weight, cos))
     result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress, orient_views=orient_views)
     if samples:
-        result.fusion, offsets = harmonised(survey.harmonise, views, samples, len(result.positions),
-                                            result.fusion.modes)
-        for record, offset in zip(result.views, offsets):
+        result.fusion, offsets, shading = harmonised(survey.harmonise, views, samples, result.positions,
+                                                     result.fusion.modes)
+        for k, (record, offset) in enumerate(zip(result.views, offsets)):
             record.offset = float(offset)
+            record.shading = [] if shading is None else [float(c) for c in shading[k]]
     return result
 
 

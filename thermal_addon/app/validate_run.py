@@ -16,7 +16,7 @@ import numpy as np
 from .. import outputs
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
-from ..harmonise import capture_times, fill_offsets, fuse, kept_samples, predicted_offset, view_offsets
+from ..harmonise import TIMED_MODES, capture_times, fill_offsets, fuse, kept_samples, predicted_offset, view_offsets
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
 from .bake_run import bake_survey, georeference_section, survey_cache
@@ -27,20 +27,48 @@ from .twin_outputs import write_outputs
 VALIDATION_FILE = "validation.json"
 
 
-def held_out_twin(samples, k: int, n_texels: int, mode: str, min_views: int, harmonise: str, seconds):
-    """The fused values of every view but k, and the offset predicted for view k (0 unless the
-    survey harmonises in capture time: then the others' drift at k's capture time)."""
+def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None):
+    """The fused values of every view but k, the offset predicted for view k (0 unless the survey
+    harmonises in capture time: then the others' drift at k's capture time) and, with
+    harmonise = "shading", k's shading predicted the same way (else None). bases: every view's
+    shading terms at its samples (shading.sample_bases), for "shading"."""
+    n_texels = len(positions)
     others = [s for j, s in enumerate(samples) if j != k]
     offsets = np.zeros(len(others))
-    predicted = 0.0
-    if harmonise in ("offset", "smooth"):
+    predicted, predicted_shading = 0.0, None
+    t_others = np.delete(seconds, k) if harmonise in TIMED_MODES else None
+    if harmonise == "shading":
+        from ..shading import fill_shading, shaded, shading_at, view_shading
+
+        other_bases = [b for j, b in enumerate(bases) if j != k]
+        offsets, shading = view_shading(others, other_bases, positions)
+        predicted = predicted_offset(offsets, t_others, float(seconds[k]))
+        predicted_shading = shading_at(shading, t_others, float(seconds[k]))
+        others = shaded(others, other_bases, fill_shading(shading, t_others))
+        offsets = fill_offsets(harmonise, offsets, t_others)
+    elif harmonise != "none":
         offsets = view_offsets(others, n_texels)
-        t_others = np.delete(seconds, k) if harmonise == "smooth" else None
         if harmonise == "smooth":
             predicted = predicted_offset(offsets, t_others, float(seconds[k]))
         offsets = fill_offsets(harmonise, offsets, t_others)
     value = fuse(others, offsets, n_texels, (mode,)).result(mode, min_views).value
-    return value, predicted
+    return value, predicted, predicted_shading
+
+
+def _bases(harmonise: str, views, positions, samples):
+    """The views' shading terms at their samples, for harmonise = "shading" (else None)."""
+    if harmonise != "shading":
+        return None
+    from ..shading import sample_bases
+
+    return sample_bases(views, positions, samples)
+
+
+def _shading_of(camera, coef):
+    """A view's shading over its frame (0 without one)."""
+    from ..shading import shading_image
+
+    return shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
 
 
 def run_validate(args) -> dict:
@@ -68,15 +96,16 @@ def run_validate(args) -> dict:
                              kept_samples(idx, value, weight, cos)),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views) if harmonise == "smooth" else None
-    n = len(result.covered)
+    seconds = capture_times(views, harmonise) if harmonise in TIMED_MODES else None
+    bases = _bases(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
     rays = SceneRays(*world_triangles(scene_data.target))
     tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
     held_out = HeldOut()
     for k in held:
         view = views[k]
-        value, predicted = held_out_twin(samples, k, n, mode, min_views, harmonise, seconds)
+        value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
+                                                            seconds, bases)
         world_from_cam = view.thermal_from_world.inverse()
         dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
         ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
@@ -89,8 +118,9 @@ def run_validate(args) -> dict:
             return flat.reshape(shape)
 
         own = view_values(survey, view).astype(np.float64)
-        held_out.add(view, k, render(value) - own, render(everyone) + result.views[k].offset - own, predicted,
-                     len(held))
+        in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
+        held_out.add(view, k, render(value) - own, in_bake, predicted, len(held),
+                     _shading_of(view.camera, predicted_shading), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
                                resolution=result.resolution)
     write_validation = held_out.writer(summary)
@@ -112,16 +142,23 @@ class HeldOut:
         self.pooled = {key: [] for key in self.KEYS}
         self.started = time.perf_counter()
 
-    def add(self, view, k: int, residual, in_bake, predicted: float, total: int):
+    def add(self, view, k: int, residual, in_bake, predicted: float, total: int, predicted_field=0.0,
+            predicted_shading=None):
+        """residual: twin of the others minus the view; predicted: the view's predicted offset, and
+        predicted_field its predicted shading over the frame (harmonise = "shading")."""
         both = np.isfinite(residual)
-        own_median = float(np.median(residual[both])) if both.any() else 0.0
-        sets = dict(zip(self.KEYS, (residual, residual + predicted, residual - own_median, in_bake)))
+        predicted_residual = residual + predicted + predicted_field
+        # the view's own offset instead of the predicted one (the predicted shading kept)
+        own_median = float(np.median(predicted_residual[both])) if both.any() else 0.0
+        sets = dict(zip(self.KEYS, (residual, predicted_residual, predicted_residual - own_median, in_bake)))
         row = {"view": view.name, "index": k, "predicted_offset": float(predicted),
+               **({"predicted_shading": [float(c) for c in predicted_shading]} if predicted_shading is not None
+                  else {}),
                "covered_fraction": float(both.mean()), **{key: residual_summary(d) for key, d in sets.items()}}
         self.rows.append(row)
         for key, d in sets.items():
             self.pooled[key].append(d[np.isfinite(d)])
-        self.residuals[view.name] = residual + predicted
+        self.residuals[view.name] = predicted_residual
         console.progress("held-out views", len(self.rows), total, time.perf_counter() - self.started)
         f = row["predicted"]
         if f["pixels"]:
@@ -163,17 +200,20 @@ def validate_points(args, survey, out: Path) -> dict:
     result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views) if harmonise == "smooth" else None
-    n = len(result.positions)
+    seconds = capture_times(views, harmonise) if harmonise in TIMED_MODES else None
+    bases = _bases(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value
     held_out = HeldOut()
     for k in held:
         view = views[k]
-        value, predicted = held_out_twin(samples, k, n, mode, min_views, harmonise, seconds)
+        value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
+                                                            seconds, bases)
         own = view_values(survey, view).astype(np.float64)
         twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
                                          value, everyone)
-        held_out.add(view, k, twin - own, all_views + result.views[k].offset - own, predicted, len(held))
+        in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
+        held_out.add(view, k, twin - own, in_bake, predicted, len(held), _shading_of(view.camera, predicted_shading),
+                     predicted_shading)
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
     write_validation = held_out.writer(summary)
 

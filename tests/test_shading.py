@@ -1,0 +1,111 @@
+"""harmonise = "shading": each view's offset varying across its frame, estimated against the other
+views and predicted for a held-out view from its neighbours in capture time (shading.py)."""
+
+import numpy as np
+import pytest
+
+from thermal_twin.thermal_addon.harmonise import fuse, predicted_offset, view_offsets
+from thermal_twin.thermal_addon.shading import (
+    fill_shading,
+    shaded,
+    shading_at,
+    shading_basis,
+    shading_image,
+    view_shading,
+)
+
+WIDTH, HEIGHT = 64, 48
+
+
+def _survey(seed=5, n_views=14):
+    """A flat site on a 90 x 40 grid flown by two lines of nadir views (the second turned by 180
+    degrees), 3 s apart; each view reads the truth plus its offset plus its shading (drifting
+    linearly in time, with a reset half-way) plus 0.05 C of noise."""
+    rng = np.random.default_rng(seed)
+    gx, gy = np.meshgrid(np.arange(90.0), np.arange(40.0))
+    positions = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    truth = rng.uniform(10, 20, len(positions))
+    seconds = 3.0 * np.arange(n_views)
+    half = n_views // 2
+    shading = np.zeros((n_views, 5))
+    for k in range(n_views):
+        age = k % half  # shots since the last shutter correction
+        shading[k] = [0.1 + 0.03 * age, 0.5 + 0.05 * age, 0.2, -0.1, 0.3 - 0.02 * age]
+    offsets = np.where(np.arange(n_views) < half, -0.2 * np.arange(n_views), 1.0 - 0.15 * (np.arange(n_views) - half))
+    samples, bases = [], []
+    for k in range(n_views):
+        line = k // half
+        cx = 20.0 + 50.0 * (k % half) / (half - 1)
+        cy = 14.0 + 12.0 * line
+        sign = 1.0 if line == 0 else -1.0  # the second line flies back: its frame is turned round
+        u = sign * (positions[:, 0] - cx) / 20.0
+        v = sign * (positions[:, 1] - cy) / 15.0
+        inside = (np.abs(u) < 1) & (np.abs(v) < 1)
+        idx = np.flatnonzero(inside)
+        xy = np.column_stack([(u[idx] + 1) / 2 * WIDTH, (v[idx] + 1) / 2 * HEIGHT])
+        basis = shading_basis(xy, WIDTH, HEIGHT)
+        value = truth[idx] + offsets[k] + basis @ shading[k] + rng.normal(0, 0.05, idx.size)
+        samples.append((idx, value.astype(np.float32), np.ones(idx.size, np.float32), np.ones(idx.size, np.float32)))
+        bases.append(basis)
+    return positions, truth, seconds, offsets, shading, samples, bases
+
+
+def _minus_site_quadratic(d, positions):
+    """d less its least-squares quadratic across the site (what the views cannot tell)."""
+    x, y = positions[:, 0] / 90.0, positions[:, 1] / 40.0
+    design = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
+    return d - design @ np.linalg.lstsq(design, d, rcond=None)[0]
+
+
+def test_shading_terms_and_image():
+    basis = shading_basis(np.array([[0.0, 0.0], [64.0, 48.0], [32.0, 24.0]]), WIDTH, HEIGHT)
+    assert basis.tolist() == [[-1, -1, 1, 1, 1], [1, 1, 1, 1, 1], [0, 0, 0, 0, 0]]
+    image = shading_image([1.0, 0, 0, 0, 0], WIDTH, HEIGHT)  # u at the pixel centres
+    assert image.shape == (HEIGHT, WIDTH)
+    assert image[0, 0] == pytest.approx(0.5 / WIDTH * 2 - 1) and image[0, -1] == pytest.approx(1 - 1 / WIDTH)
+
+
+def test_the_shaded_twin_is_the_truth_where_the_offsets_alone_leave_seams():
+    positions, truth, seconds, offsets, shading, samples, bases = _survey()
+    n = len(positions)
+    off, found = view_shading(samples, bases, positions)
+    assert np.isfinite(off).all() and np.isfinite(found).all()
+    twin = fuse(shaded(samples, bases, found), off, n, ("mean",)).result("mean", 1).value
+    plain = fuse(samples, view_offsets(samples, n), n, ("mean",)).result("mean", 1).value
+    seen = np.isfinite(twin)
+    err = _minus_site_quadratic((twin - truth)[seen], positions[seen])
+    err_plain = _minus_site_quadratic((plain - truth)[seen], positions[seen])
+    assert np.sqrt(np.mean(err ** 2)) < 0.05  # the noise of a mean of a few views
+    assert np.sqrt(np.mean(err_plain ** 2)) > 3 * np.sqrt(np.mean(err ** 2))  # seams of 0.16 C against 0.04
+    # (the coefficients themselves are not compared: a quadratic across the site moves every
+    # view's terms by what that view sees of it, differently per view and flight line)
+
+
+def test_a_held_out_views_shading_is_predicted_from_its_neighbours():
+    positions, truth, seconds, offsets, shading, samples, bases = _survey()
+    n = len(positions)
+    k = 3  # inside the first line's ramp
+    keep = [j for j in range(len(samples)) if j != k]
+    others, other_bases = [samples[j] for j in keep], [bases[j] for j in keep]
+    off, found = view_shading(others, other_bases, positions)
+    twin = fuse(shaded(others, other_bases, found), off, n, ("mean",)).result("mean", 1).value
+    idx, value = samples[k][0], samples[k][1].astype(np.float64)
+    p = predicted_offset(off, seconds[keep], seconds[k])
+    c = shading_at(found, seconds[keep], seconds[k])
+    with_shading = value - p - bases[k] @ c - twin[idx]
+    plain_twin = fuse(others, view_offsets(others, n), n, ("mean",)).result("mean", 1).value
+    offset_only = value - predicted_offset(view_offsets(others, n), seconds[keep], seconds[k]) - plain_twin[idx]
+    ok = np.isfinite(with_shading) & np.isfinite(offset_only)
+    mae = np.mean(np.abs(with_shading[ok] - np.median(with_shading[ok])))
+    assert mae < 0.1  # the noise, twice: 0.05 C in the view, less in the twin
+    assert np.mean(np.abs(offset_only[ok] - np.median(offset_only[ok]))) > 3 * mae
+
+
+def test_fill_and_predict_shading_in_capture_time():
+    shading = np.array([[0.0, 1, 0, 0, 0], [np.nan] * 5, [2.0, 3, 0, 0, 0], [4.0, 5, 0, 0, 0]])
+    seconds = np.array([0.0, 3.0, 6.0, 9.0])
+    filled = fill_shading(shading, seconds)
+    assert filled[1].tolist() == pytest.approx([1.0, 2.0, 0, 0, 0])  # half way between its neighbours
+    assert np.array_equal(filled[[0, 2, 3]], shading[[0, 2, 3]])
+    assert shading_at(shading, seconds, 100.0).tolist() == [4.0, 5.0, 0, 0, 0]  # held, not extrapolated
+    assert shading_at(np.full((2, 5), np.nan), seconds[:2], 1.0).tolist() == [0.0] * 5
