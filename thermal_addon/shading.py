@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .harmonise import OffsetSolver, drift_at
+from .harmonise import OffsetSolver, fill_offsets, predicted_offset
 
 SHADING_TERMS = ("u", "v", "u^2", "uv", "v^2")
 
@@ -64,7 +64,7 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
     on its frame or `passes` are done. The passes creep along the one thing the views cannot
     tell (a ramp across the site, traded between the texels and the views' shading: on the real
     survey 0.6 C more ramp for every doubling of the passes), so after each pass that is pinned:
-    the shaded twin keeps the quadratic across the site that the unshaded one has (pin_ramp)."""
+    the shaded twin keeps the quadratic across the site that the unshaded one has (pin_site_quadratic)."""
     positions = np.asarray(positions, np.float64)
     n_texels = len(positions)
     n_views = len(samples)
@@ -105,7 +105,7 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
             # the largest change over the frame: every term is at most 1 in magnitude there
             moved = max(moved, float(np.abs(coef - shading[k]).sum()))
             shading[k] = coef
-        shading = pin_ramp(samples, bases, shading, solver, positions, plain, offsets)
+        shading = pin_site_quadratic(samples, bases, shading, solver, positions, plain, offsets)
         if moved < tolerance:
             break
     offsets = solver.solve([s[1] for s in shaded(samples, bases, shading)], start=offsets)
@@ -130,7 +130,7 @@ def _world_terms(positions, centre, axes, scale):
     return np.column_stack([x, y, x * x, x * y, y * y])
 
 
-def pin_ramp(samples, bases, shading, solver, positions, plain=None, start=None) -> np.ndarray:
+def pin_site_quadratic(samples, bases, shading, solver, positions, plain=None, start=None) -> np.ndarray:
     """The shading with the field it put into the twin handed back to the views. Each view's
     quadratic in image position can absorb any quadratic across the site (a nadir frame maps
     the ground affinely), so that is what the views cannot tell apart: fit the quadratic over
@@ -164,24 +164,17 @@ def pin_ramp(samples, bases, shading, solver, positions, plain=None, start=None)
 
 
 def shading_at(shading, seconds, at_seconds: float) -> np.ndarray:
-    """The shading the other views' drift predicts at `at_seconds`: each term linear in capture time
-    between the shots before and after (drift_at); zeros when no view has one."""
+    """The shading the other views' drift predicts at `at_seconds`: each term as predicted_offset
+    predicts an offset (linear in capture time; zeros when no view has one)."""
     shading = np.asarray(shading, np.float64)
-    known = np.all(np.isfinite(shading), axis=1)
-    if not known.any():
-        return np.zeros(len(SHADING_TERMS))
-    seconds = np.asarray(seconds, np.float64)[known]
-    return np.array([float(drift_at(shading[known, j], seconds, at_seconds)) for j in range(shading.shape[1])])
+    return np.array([predicted_offset(shading[:, j], seconds, at_seconds) for j in range(shading.shape[1])])
 
 
 def fill_shading(shading, seconds) -> np.ndarray:
-    """Every view's shading: a view without an estimate takes the drift at its capture time."""
-    shading = np.array(shading, np.float64)
-    missing = ~np.all(np.isfinite(shading), axis=1)
-    known = np.where(missing[:, None], np.nan, shading)
-    for k in np.flatnonzero(missing):
-        shading[k] = shading_at(known, seconds, float(seconds[k]))
-    return shading
+    """Every view's shading: a view without an estimate takes the drift at its capture time (each
+    term as fill_offsets fills an offset)."""
+    shading = np.asarray(shading, np.float64)
+    return np.column_stack([fill_offsets("shading", shading[:, j], seconds) for j in range(shading.shape[1])])
 
 
 def shading_image(coef, width: int, height: int) -> np.ndarray:

@@ -28,7 +28,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
 
     from ..harmonise import kept_samples
     from ..scene.bake import bake_views
-    from .harmonised import harmonised
+    from .harmonised import harmonised, record_harmonisation
 
     harmonise = scene_data.survey.harmonise != "none"
     views = [v for v, _ in scene_data.views]
@@ -45,9 +45,8 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     if harmonise:
         result.fusion, offsets, shading = harmonised(scene_data.survey.harmonise, views, samples, result.positions,
                                                      result.fusion.modes)
-        for k, (record, (_, proj), offset) in enumerate(zip(result.views, scene_data.views, offsets)):
-            record.offset = float(offset)
-            record.shading = [] if shading is None else [float(c) for c in shading[k]]
+        record_harmonisation(result.views, offsets, shading)
+        for (_, proj), offset in zip(scene_data.views, offsets):
             proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
     return result
 

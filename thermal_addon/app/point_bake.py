@@ -50,7 +50,7 @@ from ..projection import decode_samples
 from ..radiometry import calibrate_fused
 from ..report_html import write_components_csv
 from .console import console
-from .harmonised import harmonised
+from .harmonised import harmonised, record_harmonisation
 from .survey_scene import view_values
 
 # every file a point bake can write (a folder written before output manifests had these replaced)
@@ -157,9 +157,7 @@ def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_vi
     if samples:
         result.fusion, offsets, shading = harmonised(survey.harmonise, views, samples, result.positions,
                                                      result.fusion.modes)
-        for k, (record, offset) in enumerate(zip(result.views, offsets)):
-            record.offset = float(offset)
-            record.shading = [] if shading is None else [float(c) for c in shading[k]]
+        record_harmonisation(result.views, offsets, shading)
     return result
 
 

@@ -16,11 +16,13 @@ import numpy as np
 from .. import outputs
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
-from ..harmonise import TIMED_MODES, capture_times, fill_offsets, fuse, kept_samples, predicted_offset, view_offsets
+from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset
+from ..shading import sample_bases, shading_at, shading_image
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
 from .bake_run import bake_survey, georeference_section, survey_cache
 from .console import console
+from .harmonised import harmonise_samples
 from .survey_scene import load_survey_scene, view_values
 from .twin_outputs import write_outputs
 
@@ -32,42 +34,24 @@ def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmoni
     harmonises in capture time: then the others' drift at k's capture time) and, with
     harmonise = "shading", k's shading predicted the same way (else None). bases: every view's
     shading terms at its samples (shading.sample_bases), for "shading"."""
-    n_texels = len(positions)
     others = [s for j, s in enumerate(samples) if j != k]
-    offsets = np.zeros(len(others))
-    predicted, predicted_shading = 0.0, None
     t_others = np.delete(seconds, k) if harmonise in TIMED_MODES else None
-    if harmonise == "shading":
-        from ..shading import fill_shading, shaded, shading_at, view_shading
-
-        other_bases = [b for j, b in enumerate(bases) if j != k]
-        offsets, shading = view_shading(others, other_bases, positions)
-        predicted = predicted_offset(offsets, t_others, float(seconds[k]))
-        predicted_shading = shading_at(shading, t_others, float(seconds[k]))
-        others = shaded(others, other_bases, fill_shading(shading, t_others))
-        offsets = fill_offsets(harmonise, offsets, t_others)
-    elif harmonise != "none":
-        offsets = view_offsets(others, n_texels)
-        if harmonise == "smooth":
-            predicted = predicted_offset(offsets, t_others, float(seconds[k]))
-        offsets = fill_offsets(harmonise, offsets, t_others)
-    value = fuse(others, offsets, n_texels, (mode,)).result(mode, min_views).value
-    return value, predicted, predicted_shading
+    other_bases = [b for j, b in enumerate(bases) if j != k] if bases is not None else None
+    fusion, offsets, shading = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases)
+    # the drift through the filled offsets is the drift through the estimated ones: a filled view
+    # sits on that piecewise-linear drift already
+    predicted = predicted_offset(offsets, t_others, float(seconds[k])) if harmonise in TIMED_MODES else 0.0
+    predicted_shading = shading_at(shading, t_others, float(seconds[k])) if shading is not None else None
+    return fusion.result(mode, min_views).value, predicted, predicted_shading
 
 
 def _bases(harmonise: str, views, positions, samples):
     """The views' shading terms at their samples, for harmonise = "shading" (else None)."""
-    if harmonise != "shading":
-        return None
-    from ..shading import sample_bases
-
-    return sample_bases(views, positions, samples)
+    return sample_bases(views, positions, samples) if harmonise == "shading" else None
 
 
 def _shading_of(camera, coef):
     """A view's shading over its frame (0 without one)."""
-    from ..shading import shading_image
-
     return shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
 
 
@@ -119,8 +103,7 @@ def run_validate(args) -> dict:
 
         own = view_values(survey, view).astype(np.float64)
         in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
-        held_out.add(view, k, render(value) - own, in_bake, predicted, len(held),
-                     _shading_of(view.camera, predicted_shading), predicted_shading)
+        held_out.add(view, k, render(value) - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
                                resolution=result.resolution)
     write_validation = held_out.writer(summary)
@@ -142,12 +125,11 @@ class HeldOut:
         self.pooled = {key: [] for key in self.KEYS}
         self.started = time.perf_counter()
 
-    def add(self, view, k: int, residual, in_bake, predicted: float, total: int, predicted_field=0.0,
-            predicted_shading=None):
+    def add(self, view, k: int, residual, in_bake, predicted: float, total: int, predicted_shading=None):
         """residual: twin of the others minus the view; predicted: the view's predicted offset, and
-        predicted_field its predicted shading over the frame (harmonise = "shading")."""
+        predicted_shading its predicted shading's coefficients (harmonise = "shading")."""
         both = np.isfinite(residual)
-        predicted_residual = residual + predicted + predicted_field
+        predicted_residual = residual + predicted + _shading_of(view.camera, predicted_shading)
         # the view's own offset instead of the predicted one (the predicted shading kept)
         own_median = float(np.median(predicted_residual[both])) if both.any() else 0.0
         sets = dict(zip(self.KEYS, (residual, predicted_residual, predicted_residual - own_median, in_bake)))
@@ -212,8 +194,7 @@ def validate_points(args, survey, out: Path) -> dict:
         twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
                                          value, everyone)
         in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
-        held_out.add(view, k, twin - own, in_bake, predicted, len(held), _shading_of(view.camera, predicted_shading),
-                     predicted_shading)
+        held_out.add(view, k, twin - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
     write_validation = held_out.writer(summary)
 
