@@ -6,8 +6,10 @@ import pycolmap
 import pytest
 
 from thermal_twin.thermal_addon.cameras import MODELS, Camera
+from thermal_twin.thermal_addon.compiled import compiled_kernels
 from thermal_twin.thermal_addon.conventions import opencv_from_colmap_pixels
 from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.projection import COMPILED_MODELS, compiled_model
 
 W, H = 640, 512
 # Realistic parameters per model: distortion strong enough to matter, invertible over the whole image.
@@ -156,3 +158,27 @@ def test_bad_parameters_are_input_errors():
         Camera("BROWN", W, H, [1, 2, 3])
     with pytest.raises(InputError, match="positive"):
         Camera("PINHOLE", 0, H, [1, 1, 1, 1])
+
+
+@pytest.mark.parametrize("name", sorted(COMPILED_MODELS))
+def test_compiled_models_match_pycolmap(name):
+    """The models the projection engine's loop applies itself (kernels.project_pass) are COLMAP's:
+    pycolmap's pixels to 1e-8 px for points covering the frame, beyond it (to 60 deg off the axis),
+    on the axis itself and behind the camera (NaN)."""
+    kernels = compiled_kernels()
+    assert kernels is not None, "numba is a requirement (requirements.txt, the extension's wheels)"
+    rng = np.random.default_rng(11)
+    params = params_for(name)
+    ref = pycolmap.Camera(model=name, width=W, height=H, params=params)
+    in_frame = np.hstack([np.asarray(ref.cam_from_img(image_pixels(rng))), np.ones((3006, 1))])
+    theta, phi = np.radians(rng.uniform(0.0, 60.0, 3000)), rng.uniform(0.0, 2 * np.pi, 3000)
+    wide = np.column_stack([np.tan(theta) * np.cos(phi), np.tan(theta) * np.sin(phi), np.ones(3000)])
+    axis = np.array([[0.0, 0.0, 1.0], [1e-17, -1e-17, 1.0], [1e-9, 2e-9, 1.0]])
+    points = np.vstack([in_frame, wide, axis]) * rng.uniform(0.3, 50.0, (len(in_frame) + 3003, 1))
+    out = np.empty((len(points), 2))
+    kernels.pixels_pass(*compiled_model(Camera(name, W, H, params)), points, out)
+    assert np.max(np.abs(out - np.asarray(ref.img_from_cam(points)))) <= 1e-8
+    behind = np.empty((2, 2))
+    kernels.pixels_pass(*compiled_model(Camera(name, W, H, params)), np.array([[0.1, 0.2, -1.0], [0, 0, 0.0]]),
+                        behind)
+    assert np.isnan(behind).all()

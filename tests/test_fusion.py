@@ -173,15 +173,17 @@ def test_smooth_offsets_follow_a_drift_with_shutter_resets():
 
 
 def test_compiled_accumulation_equals_the_numpy_passes(monkeypatch):
-    """kernels.accumulate (numba) against Fusion's numpy passes over views with weights of 0, NaN,
-    below and above the robust threshold: every accumulator the same, bit for bit."""
+    """kernels.accumulate and kernels.push_values (numba) against Fusion's numpy passes over views
+    with weights of 0, NaN, below and above the robust threshold, and texels seen more often than
+    the median keeps exactly (the reservoir): every accumulator and the median's stack the same,
+    bit for bit."""
     import thermal_twin.thermal_addon.fusion as fusion
     from thermal_twin.thermal_addon.compiled import compiled_kernels
 
     assert compiled_kernels() is not None
     rng = np.random.default_rng(7)
     views = []
-    for _ in range(12):
+    for _ in range(300):
         idx = np.sort(rng.choice(5000, 3000, replace=False))
         w = rng.choice([0.0, np.nan, 0.3, 0.7, 1.0], idx.size)
         views.append((idx, rng.normal(20, 2, idx.size), w, rng.uniform(0.1, 1.0, idx.size)))
@@ -199,3 +201,4 @@ def test_compiled_accumulation_equals_the_numpy_passes(monkeypatch):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert np.array_equal(a.stack, b.stack, equal_nan=True)
     assert a.count.max() > 3 and (a.robust_count < a.count).any()
+    assert (a.robust_count > MEDIAN_EXACT_VIEWS).any() and len(a.blocks) * fusion.MEDIAN_BLOCK == MEDIAN_EXACT_VIEWS

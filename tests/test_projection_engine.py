@@ -137,11 +137,13 @@ def test_the_camera_field_holds_every_point_that_lands_in_the_frame(name):
         assert angle[~lands].max() > field.angle
 
 
-def test_tiles_in_the_field_hold_every_texel_in_the_frame():
+def test_tiles_in_the_field_hold_every_texel_in_the_frame(monkeypatch):
     """TexelTiles.rows_in_field against a brute force over every texel of the facade's atlas at
-    256^2 and every view: no texel in the frame is left out, and most of the others are."""
+    256^2 and every view: no texel in the frame is left out, and most of the others are; the
+    compiled runs and the numpy ones give the same rows."""
     from sample_scenes import kit
     from sample_scenes.facade import generate as facade
+    from thermal_twin.thermal_addon import projection
     from thermal_twin.thermal_addon.projection import CameraField, TexelTiles
 
     res = 256
@@ -160,6 +162,9 @@ def test_tiles_in_the_field_hold_every_texel_in_the_frame():
         lands = np.flatnonzero(np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] <= camera.width)
                                & (xy[:, 1] >= 0) & (xy[:, 1] <= camera.height) & (pose.apply(positions)[:, 2] > 0))
         rows = tiles.rows_in_field(pose, field)
+        with monkeypatch.context() as numpy_only:
+            numpy_only.setattr(projection, "compiled_kernels", lambda: None)
+            assert np.array_equal(tiles.rows_in_field(pose, field), rows)
         assert np.all(np.diff(rows) > 0)
         assert np.isin(lands, rows).all()
         culled.append(1 - len(rows) / len(positions))

@@ -1,6 +1,7 @@
 """The projection engine's compiled loops (kernels.py, numba) against its numpy passes: the
 same texels seen, the same values and cosines, on a wall behind an occluding box, through a
-distorted pinhole (the field's box culls) and a fisheye (no box)."""
+distorted pinhole (the field's box culls) and a fisheye (no box), whose camera models the loop
+applies itself, and a FOV camera, whose model pycolmap applies between two loops."""
 
 import numpy as np
 import pytest
@@ -41,7 +42,8 @@ def _view(camera):
 @pytest.mark.parametrize("camera", [
     Camera("OPENCV", 160, 120, (120.0, 121.0, 80.5, 59.5, -0.25, 0.06, 0.001, -0.002)),
     Camera("OPENCV_FISHEYE", 160, 120, (60.0, 60.0, 80.0, 60.0, 0.05, -0.01, 0.002, 0.0)),
-], ids=["opencv", "fisheye"])
+    Camera("FOV", 160, 120, (120.0, 121.0, 80.5, 59.5, 0.4)),  # a model the loop leaves to pycolmap
+], ids=["opencv", "fisheye", "fov"])
 def test_compiled_loops_equal_the_numpy_passes(camera, monkeypatch):
     kernels = projection.compiled_kernels()
     assert kernels is not None, "numba is a requirement (requirements.txt, the extension's wheels)"

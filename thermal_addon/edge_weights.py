@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
 
 import numpy as np
 
@@ -126,9 +127,15 @@ class SceneRays:
         return depth.reshape(shape), labels.reshape(shape)
 
 
+@lru_cache(maxsize=16)
 def pixel_rays(camera: Camera) -> np.ndarray:
+    """(H * W, 3) unit rays of the pixel centres in the camera frame, read-only. Kept per camera
+    for the process: the inverse model costs 0.35 s for a 640x512 frame (Newton iterations), and
+    the scene build's edge weights, the bake's depth maps and validate ask for the same rays."""
     cols, rows = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
-    return camera.ray_from_img(np.column_stack([cols.ravel() + 0.5, rows.ravel() + 0.5]))
+    rays = camera.ray_from_img(np.column_stack([cols.ravel() + 0.5, rows.ravel() + 0.5]))
+    rays.setflags(write=False)
+    return rays
 
 
 def discontinuities(depth: np.ndarray, jump: float = DEPTH_JUMP) -> np.ndarray:

@@ -76,17 +76,29 @@ class Fusion:
         w = np.asarray(weights, np.float64)
         c = np.asarray(cosines, np.float64)
         kernels = compiled_kernels()
-        if kernels is not None:  # the same sums in one compiled loop (kernels.accumulate)
-            robust = np.empty(len(idx), np.bool_)
-            with KERNEL_LOCK:
-                kernels.accumulate(idx, v, w, c, ROBUST_MIN_WEIGHT, self.count, self.sum_w, self.sum_wv,
-                                   self.sum_wv2, self.sum_wc, self.sum_wcv, self.best_cos, self.vmin, self.vmax, robust)
-            ridx, rv = idx[robust], v[robust].astype(np.float32)
-        else:
+        if kernels is None:
             ridx, rv = self._accumulate(idx, v, w, c)
-        if self.blocks is not None:
-            self._push_median(ridx, rv)
-        self.robust_count[ridx] += 1
+            if self.blocks is not None:
+                self._push_median(ridx, rv)
+            self.robust_count[ridx] += 1
+            return
+        # the same sums in one compiled loop (kernels.accumulate), the median's slots and the
+        # robust counts in another (kernels.push_values)
+        robust = np.empty(len(idx), np.bool_)
+        with KERNEL_LOCK:
+            kernels.accumulate(idx, v, w, c, ROBUST_MIN_WEIGHT, self.count, self.sum_w, self.sum_wv,
+                               self.sum_wv2, self.sum_wc, self.sum_wcv, self.best_cos, self.vmin, self.vmax, robust)
+        if self.blocks is None:
+            self.robust_count[idx[robust]] += 1
+            return
+        self._grow_blocks()
+        full_at, full_slot = np.empty(len(idx), np.int64), np.empty(len(idx), np.int64)
+        with KERNEL_LOCK:
+            deepest, n_full = kernels.push_values(idx, v, robust, self.robust_count, tuple(self.blocks),
+                                                  MEDIAN_EXACT_VIEWS, full_at, full_slot)
+        self._deepest = max(self._deepest, deepest)
+        full_at = full_at[:n_full]
+        self._reservoir(idx[full_at], full_slot[:n_full], v[full_at].astype(np.float32))
 
     def _accumulate(self, idx, v, w, c):
         """kernels.accumulate as numpy passes: (texels, float32 values) of the robust samples."""
@@ -147,34 +159,28 @@ class Fusion:
             at = np.flatnonzero(slot // MEDIAN_BLOCK == block)
             self.blocks[block][slot[at] % MEDIAN_BLOCK, idx[at]] = v[at]
 
-    def _push_median(self, idx, v):
+    def _grow_blocks(self):
         # a view adds one value per texel: no texel needs more slots than the deepest one had, plus one
         need = min(self._deepest + 1, MEDIAN_EXACT_VIEWS)
         while len(self.blocks) * MEDIAN_BLOCK < need:
             self.blocks.append(np.empty((MEDIAN_BLOCK, self.n), np.float32))
-        kernels = compiled_kernels()
-        if kernels is not None:  # the same slots, in compiled passes (kernels.push_block)
-            with KERNEL_LOCK:
-                deepest = max(kernels.push_block(idx, v, self.robust_count, k * MEDIAN_BLOCK, block)
-                              for k, block in enumerate(self.blocks))
-            full, slot = None, np.zeros(0, np.int64)
-            if self._deepest >= MEDIAN_EXACT_VIEWS:  # some texels may be full: the reservoir's
-                held = self.robust_count[idx]
-                full = held >= MEDIAN_EXACT_VIEWS
-                slot = held[full].astype(np.int64)
-        else:
-            slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
-            room = slot < MEDIAN_EXACT_VIEWS
-            self._put(idx[room], slot[room], v[room])
-            deepest = int(slot[room].max(initial=-1)) + 1
-            full = ~room
-            slot = slot[full]
-        self._deepest = max(self._deepest, deepest)
-        # reservoir sampling for texels beyond the budget: keep the new value with p = K / (n + 1)
-        if slot.size:
-            j = (self.rng.random(slot.size) * (slot + 1)).astype(np.int64)
+
+    def _push_median(self, idx, v):
+        """kernels.push_values' slots as numpy passes, for the robust samples (idx, float32 v)."""
+        self._grow_blocks()
+        slot = self.robust_count[idx].astype(np.int64)  # how many values this texel held before
+        room = slot < MEDIAN_EXACT_VIEWS
+        self._put(idx[room], slot[room], v[room])
+        self._deepest = max(self._deepest, int(slot[room].max(initial=-1)) + 1)
+        self._reservoir(idx[~room], slot[~room], v[~room])
+
+    def _reservoir(self, idx, held, v):
+        """Reservoir sampling for texels whose slots are full (held values each before this one):
+        keep the new value with p = K / (held + 1), in a slot drawn uniformly."""
+        if held.size:
+            j = (self.rng.random(held.size) * (held + 1)).astype(np.int64)
             keep = j < MEDIAN_EXACT_VIEWS
-            self._put(idx[full][keep], j[keep], v[full][keep])
+            self._put(idx[keep], j[keep], v[keep])
 
     def result(self, mode: str, min_views: int = 1) -> FusedTexels:
         if mode not in self.modes:

@@ -2,12 +2,15 @@
 numpy passes fused into two loops over the texels) and fusion's (Fusion.add), run on every core.
 
 numpy makes some fifty passes over a view's million texels, each through main memory; these loops
-touch each texel once. The camera model between the two loops stays pycolmap's (projection.
-img_from_cam), so this module repeats no camera model: only the frame test before it and the
-bilinear blend and depth test after it, with projection.py's constants. tests/test_projection_
-kernels.py and tests/test_fusion.py hold each loop to its numpy passes. Importing this module
-imports numba; compiled.py says whether it can, and the callers fall back to their numpy passes
-where it cannot.
+touch each texel once. For the two families of COLMAP models that thermal cameras use (the
+perspective ones up to FULL_OPENCV, and the theta-polynomial fisheyes up to OPENCV_FISHEYE) the
+camera model runs inside the loop (project_pass): pycolmap's model is a serial call that takes a
+pass of its own over an array of camera-frame points gathered for it, a third of a view's time.
+These are COLMAP's formulas written once more, on purpose, and tests/test_projection_kernels.py
+holds them to pycolmap for every model they cover. Other models take pycolmap's model between
+frame_pass and sample_pass (projection.img_from_cam). tests/test_projection_kernels.py and
+tests/test_fusion.py hold each loop to its numpy passes. Importing this module imports numba;
+compiled.py says whether it can, and the callers fall back to their numpy passes where it cannot.
 """
 
 from __future__ import annotations
@@ -22,6 +25,11 @@ OUTSIDE = 0  # outside the frame, or no sensor data under it (B = 0)
 SEEN = 1  # on the smooth surface the depth map interpolates
 HIDDEN_BEHIND = 2  # behind that surface
 ROUGH = 3  # not one smooth surface around it (an occlusion edge, a crease): an exact ray decides
+
+# the camera models project_pass applies itself (projection.compiled_model gives their coefficients)
+PERSPECTIVE = 1  # fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6: FULL_OPENCV, and its special cases
+FISHEYE = 2  # fx, fy, cx, cy, k1, k2, k3, k4 on theta: OPENCV_FISHEYE, and its special cases
+EPS = np.finfo(np.float64).eps  # as cameras.py: a fisheye point nearer the axis than this is on it
 
 
 def _compiled(function=None, parallel=True):
@@ -71,6 +79,17 @@ def frame_pass(texels, rows, rotation, translation, centre, box, has_box, x_out,
 
 
 @_compiled(parallel=False)
+def expand_runs(start, length, out):
+    """Runs of consecutive integers (from start[k], length[k] long), one after the other, into out:
+    the texel rows of the tiles a view keeps (projection.TexelTiles.rows_in_field)."""
+    k = 0
+    for r in range(start.size):
+        for i in range(length[r]):
+            out[k] = start[r] + i
+            k += 1
+
+
+@_compiled(parallel=False)
 def compact(ok, x, front, x_out, front_out, index_out):
     """The rows frame_pass kept, in order: their camera-frame points, fronts and indices; how many."""
     k = 0
@@ -85,20 +104,34 @@ def compact(ok, x, front, x_out, front_out, index_out):
     return k
 
 
-@_compiled(parallel=False)
-def pick(seen, rows, cand, rgb, cos, rows_out, rgb_out, cos_out):
-    """The seen candidates' texel rows (rows[cand]), blends and cosines, in order: one pass where
-    numpy's four fancy gathers take 5x the time."""
-    k = 0
-    for i in range(seen.size):
-        if seen[i]:
-            rows_out[k] = rows[cand[i]]
-            rgb_out[k, 0] = rgb[i, 0]
-            rgb_out[k, 1] = rgb[i, 1]
-            rgb_out[k, 2] = rgb[i, 2]
-            cos_out[k] = cos[i]
-            k += 1
-    return k
+PICK_CHUNK = 1 << 15  # candidates per parallel step of pick
+
+
+@_compiled
+def seen_counts(code, counts):
+    """How many candidates of each PICK_CHUNK are SEEN: pick's offsets."""
+    for step in numba.prange(counts.size):
+        k = 0
+        for i in range(step * PICK_CHUNK, min(code.size, (step + 1) * PICK_CHUNK)):
+            k += code[i] == SEEN
+        counts[step] = k
+
+
+@_compiled
+def pick(code, at, rgb, cos, starts, rows_out, rgb_out, cos_out):
+    """The SEEN candidates' texel rows (at), blends and cosines, in order, each PICK_CHUNK from its
+    offset in starts (seen_counts' running sum) on: one pass where numpy's four fancy gathers take 5x
+    the time, on every core."""
+    for step in numba.prange(starts.size):
+        k = starts[step]
+        for i in range(step * PICK_CHUNK, min(code.size, (step + 1) * PICK_CHUNK)):
+            if code[i] == SEEN:
+                rows_out[k] = at[i]
+                rgb_out[k, 0] = rgb[i, 0]
+                rgb_out[k, 1] = rgb[i, 1]
+                rgb_out[k, 2] = rgb[i, 2]
+                cos_out[k] = cos[i]
+                k += 1
 
 
 @_compiled(parallel=False)
@@ -127,6 +160,40 @@ def decode(px, at, cos, cos_min, min_weight, seen, idx_out, value_out, weight_ou
     return lit, grazing, edge, k
 
 
+@_compiled(parallel=False)
+def _sample_one(i, u, v, x, y, z, front, both, width, height, smooth_jump, depth_tolerance, hidden, rgb, dist, cos):
+    """sample_pass for one candidate (camera-frame point x, y, z at COLMAP pixel u, v): fills rgb[i],
+    dist[i] and cos[i] where it lands on sensor data, and returns its code."""
+    if not (0 <= u <= width and 0 <= v <= height):  # NaN (no projection) compares false
+        return OUTSIDE
+    stride = width + 2
+    fx, fy = u + 0.5, v + 0.5  # padded grid: pixel k's centre at k + 1
+    i0, j0 = np.floor(fx), np.floor(fy)
+    ax, ay = fx - i0, fy - j0
+    t00 = int(j0) * stride + int(i0)
+    t10, t01, t11 = t00 + 1, t00 + stride, t00 + stride + 1
+    w00, w10, w01, w11 = (1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay
+    b = w00 * both[t00, 2] + w10 * both[t10, 2] + w01 * both[t01, 2] + w11 * both[t11, 2]
+    if not b > 0:
+        return OUTSIDE
+    rgb[i, 0] = w00 * both[t00, 0] + w10 * both[t10, 0] + w01 * both[t01, 0] + w11 * both[t11, 0]
+    rgb[i, 1] = w00 * both[t00, 1] + w10 * both[t10, 1] + w01 * both[t01, 1] + w11 * both[t11, 1]
+    rgb[i, 2] = b
+    d = np.sqrt(x * x + y * y + z * z)
+    dist[i] = d
+    cos[i] = front / d
+    d00, d10, d01, d11 = both[t00, 3], both[t10, 3], both[t01, 3], both[t11, 3]
+    lo = min(min(d00, d10), min(d01, d11))
+    hi = max(max(d00, d10), max(d01, d11))
+    if np.isfinite(hi) and hi - lo <= smooth_jump * lo:
+        surface = w00 * d00 + w10 * d10 + w01 * d01 + w11 * d11
+        if d <= surface * (1 + depth_tolerance):
+            return SEEN
+        if d > surface * (1 + hidden):
+            return HIDDEN_BEHIND
+    return ROUGH
+
+
 @_compiled
 def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolerance, hidden,
                 rgb, dist, cos, code):
@@ -134,38 +201,69 @@ def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolera
     1-pixel padded image of _with_depth) into rgb, its distance and incidence cosine, and code:
     OUTSIDE, SEEN, HIDDEN_BEHIND or ROUGH, from the depth map (both[:, 3]) at the same four taps,
     as projection.visible decides."""
-    stride = width + 2
     for i in numba.prange(xy.shape[0]):
-        u, v = xy[i, 0], xy[i, 1]
-        if not (0 <= u <= width and 0 <= v <= height):  # NaN (no projection) compares false
+        code[i] = _sample_one(i, xy[i, 0], xy[i, 1], x_cam[i, 0], x_cam[i, 1], x_cam[i, 2], front[i], both, width,
+                              height, smooth_jump, depth_tolerance, hidden, rgb, dist, cos)
+
+
+@_compiled(parallel=False)
+def _pixel(kind, c, x, y, z):
+    """COLMAP's img_from_cam of a point ahead of the camera (z > 0) for the PERSPECTIVE and FISHEYE
+    families, c their coefficients (projection.compiled_model)."""
+    u, v = x / z, y / z
+    if kind == FISHEYE:  # theta-scaled coordinates, then the polynomial in theta^2
+        r = np.sqrt(u * u + v * v)
+        if r > EPS:
+            scale = np.arctan(r) / r
+            u, v = u * scale, v * scale
+        t2 = u * u + v * v
+        radial = t2 * (c[4] + t2 * (c[5] + t2 * (c[6] + t2 * c[7])))
+        xd, yd = u + u * radial, v + v * radial
+    else:
+        u2, v2, uv = u * u, v * v, u * v
+        r2 = u2 + v2
+        r4 = r2 * r2
+        r6 = r4 * r2
+        radial = (1.0 + c[4] * r2 + c[5] * r4 + c[8] * r6) / (1.0 + c[9] * r2 + c[10] * r4 + c[11] * r6)
+        xd = u * radial + 2.0 * c[6] * uv + c[7] * (r2 + 2.0 * u2)
+        yd = v * radial + 2.0 * c[7] * uv + c[6] * (r2 + 2.0 * v2)
+    return c[0] * xd + c[2], c[1] * yd + c[3]
+
+
+@_compiled
+def pixels_pass(kind, c, points, out):
+    """_pixel over camera-frame points (N, 3) into out (N, 2), NaN where z <= 0: what the tests hold
+    to pycolmap."""
+    for i in numba.prange(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if z > 0:
+            out[i, 0], out[i, 1] = _pixel(kind, c, x, y, z)
+        else:
+            out[i, 0] = out[i, 1] = np.nan
+
+
+@_compiled
+def project_pass(texels, rows, rotation, translation, centre, box, has_box, kind, c, both, width, height,
+                 smooth_jump, depth_tolerance, hidden, rgb, dist, cos, code):
+    """frame_pass, the camera model (_pixel) and sample_pass in one loop over the rows: code (and
+    rgb, dist, cos where it lands on sensor data) per row, OUTSIDE for a row the camera does not
+    face, has behind it or outside the field's box."""
+    for i in numba.prange(rows.size):
+        r = rows[i]
+        px, py, pz = texels[0, r], texels[1, r], texels[2, r]
+        front = centre[0] * texels[3, r] + centre[1] * texels[4, r] + centre[2] * texels[5, r] - texels[6, r]
+        x = rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0]
+        y = rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1]
+        z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
+        ok = front > 0 and z > 0
+        if ok and has_box:
+            ok = box[0] * z <= x <= box[1] * z and box[2] * z <= y <= box[3] * z
+        if not ok:
             code[i] = OUTSIDE
             continue
-        fx, fy = u + 0.5, v + 0.5  # padded grid: pixel k's centre at k + 1
-        i0, j0 = np.floor(fx), np.floor(fy)
-        ax, ay = fx - i0, fy - j0
-        t00 = int(j0) * stride + int(i0)
-        t10, t01, t11 = t00 + 1, t00 + stride, t00 + stride + 1
-        w00, w10, w01, w11 = (1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay
-        b = w00 * both[t00, 2] + w10 * both[t10, 2] + w01 * both[t01, 2] + w11 * both[t11, 2]
-        if not b > 0:
-            code[i] = OUTSIDE
-            continue
-        rgb[i, 0] = w00 * both[t00, 0] + w10 * both[t10, 0] + w01 * both[t01, 0] + w11 * both[t11, 0]
-        rgb[i, 1] = w00 * both[t00, 1] + w10 * both[t10, 1] + w01 * both[t01, 1] + w11 * both[t11, 1]
-        rgb[i, 2] = b
-        d = np.sqrt(x_cam[i, 0] ** 2 + x_cam[i, 1] ** 2 + x_cam[i, 2] ** 2)
-        dist[i] = d
-        cos[i] = front[i] / d
-        d00, d10, d01, d11 = both[t00, 3], both[t10, 3], both[t01, 3], both[t11, 3]
-        lo = min(min(d00, d10), min(d01, d11))
-        hi = max(max(d00, d10), max(d01, d11))
-        code[i] = ROUGH
-        if np.isfinite(hi) and hi - lo <= smooth_jump * lo:
-            surface = w00 * d00 + w10 * d10 + w01 * d01 + w11 * d11
-            if d <= surface * (1 + depth_tolerance):
-                code[i] = SEEN
-            elif d > surface * (1 + hidden):
-                code[i] = HIDDEN_BEHIND
+        u, v = _pixel(kind, c, x, y, z)
+        code[i] = _sample_one(i, u, v, x, y, z, front, both, width, height, smooth_jump, depth_tolerance, hidden,
+                              rgb, dist, cos)
 
 
 @_compiled
@@ -194,21 +292,31 @@ def accumulate(idx, v, w, c, robust_min_weight, count, sum_w, sum_wv, sum_wv2, s
 
 
 @_compiled(parallel=False)
-def push_block(idx, v, robust_count, first, block):
-    """Fusion._push_median's exact part for one block of slots (first .. first + rows): each value
-    v[i] of texel idx[i] whose next slot (robust_count[idx[i]]) falls in the block goes into its
-    row. Returns the deepest slot count after the push among them (0 for none). Called once per
-    block (a typed list of the blocks costs 60 ns an access, more than a pass over the samples);
-    serial: the writes scatter, so the loop is bound by memory, not by the core."""
+def push_values(idx, v, robust, robust_count, blocks, exact, full_at, full_slot):
+    """Fusion.add's median part for one view, in one pass: each robust value v[i] of texel idx[i]
+    goes into the texel's next slot (robust_count[idx[i]]) of the (slots, texels) blocks, as
+    float32, while it has fewer than `exact`; the others are listed (their sample and the count
+    they had, for the reservoir) in full_at / full_slot. Every robust sample counts in
+    robust_count. Returns (the deepest slot count among those written, 0 for none; how many were
+    full). blocks: a tuple of equal blocks, one specialisation per count of blocks; serial: the
+    writes scatter, so the loop is bound by memory, not by the core."""
+    rows = blocks[0].shape[0]
     deepest = 0
-    rows = block.shape[0]
+    n_full = 0
     for i in range(idx.size):
+        if not robust[i]:
+            continue
         t = idx[i]
-        slot = robust_count[t] - first
-        if 0 <= slot < rows:
-            block[slot, t] = v[i]
-            deepest = max(deepest, first + slot + 1)
-    return deepest
+        slot = robust_count[t]
+        if slot < exact:
+            blocks[slot // rows][slot % rows, t] = np.float32(v[i])
+            deepest = max(deepest, slot + 1)
+        else:
+            full_at[n_full] = i
+            full_slot[n_full] = slot
+            n_full += 1
+        robust_count[t] = slot + 1
+    return deepest, n_full
 
 
 MEDIAN_COLUMNS = 1024  # columns per parallel step of median_columns (one sort buffer each)

@@ -5,13 +5,15 @@ camera model and reads what arrived: for a texel the light reaches inside the fr
 blend of the prepared image (R = value * w, G = w, B = 1 where the sensor has data; texels outside
 the image count as 0, Blender's CLIP extension) times Cycles' cosine factor; 0 where the light does
 not reach. This engine computes the same numbers directly: the exact camera model applied to the
-texel positions (float64, pycolmap's compiled model), the same blend of the same prepared image
-(float32 like Blender's image in the numpy passes, float64 in the compiled loops), and visibility from
-the view's depth map: a texel is seen when it is no farther than the surface the depth map
-interpolates at its pixel; where the four pixels around it are not one smooth surface (a depth
-jump: an occlusion edge), one ray per texel is cast with embree from the camera centre to the
-texel, the segment Cycles' shadow ray tests. Decoding (value = R/G, weight = G/B, seen = B > 0)
-is shared with the bake, so the cosine factor (1 here) never matters.
+texel positions (float64: COLMAP's formulas inside the compiled loop for the perspective and
+fisheye families, pycolmap's compiled model for the others and in the numpy passes), the same blend
+of the same prepared image (float32 like Blender's image in the numpy passes, float64 in the
+compiled loops), and visibility from the view's depth map: a texel is seen when it is no farther
+than the surface the depth map interpolates at its pixel; where the four pixels around it are not
+one smooth surface (a depth jump: an occlusion edge), one ray per texel is cast with embree from
+the camera centre to the texel, the segment Cycles' shadow ray tests.
+Decoding (value = R/G, weight = G/B, seen = B > 0) is shared with the bake, so the cosine factor
+(1 here) never matters.
 
 The per-texel loops run compiled (kernels.py, numba) where numba imports, else as numpy
 passes over blocks of texels; both give the same texels and values (tests/test_projection_kernels.py).
@@ -241,9 +243,12 @@ class CameraField:
 @dataclass
 class TexelTiles:
     """The texels in TILE x TILE tiles of the texture, each with a bounding sphere, so that a view
-    projects only the tiles that reach into its field instead of every texel of the atlas."""
+    projects only the tiles that reach into its field instead of every texel of the atlas. The
+    texels are in the texture's row order, so a tile's texels on one row of the texture are a run
+    of consecutive texel rows: a view's rows are the runs of the tiles it keeps, in order."""
 
-    tile: np.ndarray  # (N,) each texel's tile, 0..T-1
+    run_start: np.ndarray  # (R + 1,) int64: the first texel row of each run, and the texel count
+    run_tile: np.ndarray  # (R,) int32: each run's tile, 0..T-1
     centre: np.ndarray  # (T, 3)
     radius: np.ndarray  # (T,)
 
@@ -257,7 +262,8 @@ class TexelTiles:
         d = np.linalg.norm(positions - centre[tile], axis=1)
         radius = np.zeros(len(counts))
         np.maximum.at(radius, tile, d)
-        return TexelTiles(tile, centre, radius * (1 + 1e-9) + 1e-12)
+        run_start = np.concatenate([[0], np.flatnonzero(np.diff(tile)) + 1, [len(tile)]]).astype(np.int64)
+        return TexelTiles(run_start, tile[run_start[:-1]].astype(np.int32), centre, radius * (1 + 1e-9) + 1e-12)
 
     def rows_in_field(self, cam_from_world: Rigid3, field: CameraField) -> np.ndarray:
         """Ascending texel rows of the tiles whose sphere reaches into the camera's field."""
@@ -269,15 +275,26 @@ class TexelTiles:
         keep = (d <= self.radius) | (off_axis - half <= field.angle)
         if field.box is not None:
             keep &= np.all(c @ field.planes().T <= self.radius[:, None], axis=1)
-        return np.flatnonzero(keep[self.tile])
+        runs = np.flatnonzero(keep[self.run_tile])
+        start, length = self.run_start[runs], self.run_start[runs + 1] - self.run_start[runs]
+        kernels = compiled_kernels()
+        if kernels is None:
+            return np.repeat(start - (np.cumsum(length) - length), length) + np.arange(length.sum())
+        out = np.empty(int(length.sum()), np.int64)
+        with KERNEL_LOCK:
+            kernels.expand_runs(start, length, out)
+        return out
 
 
-def texel_rows(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """(7, N) float64: each texel's x, y, z, normal x, y, z and normal . position, one contiguous row
-    each. A view's work on them is then a (3, 3) x (3, N) matrix product and row arithmetic; numpy
-    runs products of (N, 3) arrays an order of magnitude slower."""
+def texel_rows(positions: np.ndarray, normals: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """(7, N): each texel's x, y, z, normal x, y, z and normal . position, one contiguous row each.
+    A view's work on them is then a (3, 3) x (3, N) matrix product and row arithmetic; numpy runs
+    products of (N, 3) arrays an order of magnitude slower. Every use computes in float64; dtype
+    float32 halves what a view reads (the loops are bound by memory), for positions that are
+    float32 already (a Cycles POSITION bake's): only the normals and their dot product round, by
+    6e-8, far below what a cosine weight or the grazing limit can tell."""
     positions, normals = np.asarray(positions, np.float64), np.asarray(normals, np.float64)
-    out = np.empty((7, len(positions)))
+    out = np.empty((7, len(positions)), dtype)
     out[:3] = positions.T
     out[3:6] = normals.T
     out[6] = np.einsum("ij,ij->i", positions, normals)
@@ -414,34 +431,66 @@ def _scratch(name: str, n: int, dtype, columns: int = 0) -> np.ndarray:
     return out.reshape(n, columns) if columns else out
 
 
+# COLMAP models whose img_from_cam the compiled loop applies itself (kernels.project_pass): the
+# perspective ones are FULL_OPENCV with some coefficients 0, the fisheyes OPENCV_FISHEYE's
+COMPILED_MODELS = {"SIMPLE_PINHOLE": 1, "PINHOLE": 1, "SIMPLE_RADIAL": 1, "RADIAL": 1, "OPENCV": 1, "FULL_OPENCV": 1,
+                   "SIMPLE_FISHEYE": 2, "FISHEYE": 2, "SIMPLE_RADIAL_FISHEYE": 2, "RADIAL_FISHEYE": 2,
+                   "OPENCV_FISHEYE": 2}
+
+
+def compiled_model(camera: Camera):
+    """(kind, coefficients) of the camera for kernels.project_pass (kernels.PERSPECTIVE or FISHEYE;
+    fx, fy, cx, cy and the distortion in FULL_OPENCV's or OPENCV_FISHEYE's order, 0 for the terms the
+    model lacks), or None where the loop does not have the model (pycolmap projects those)."""
+    kind = COMPILED_MODELS.get(camera.model)
+    if kind is None:
+        return None
+    c = np.zeros(12)
+    c[:2], c[2:4] = camera.focal, camera.principal_point
+    extra = camera.extra
+    c[4:4 + len(extra)] = extra
+    return kind, c
+
+
 def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, first_hit, rows, field):
     """project_rows through kernels: the same tests in the same order, each texel once."""
     rows = np.arange(texels.shape[1]) if rows is None else np.asarray(rows, np.int64)
     n = len(rows)
     has_box = field is not None and field.box is not None
     box = np.asarray(field.box if has_box else (0.0, 0.0, 0.0, 0.0), np.float64)
+    rotation = np.ascontiguousarray(cam_from_world.rotation, np.float64)
+    translation = np.asarray(cam_from_world.translation, np.float64)
+    model = compiled_model(camera)
     with KERNEL_LOCK:
-        x, front, ok = _scratch("x", n, np.float64, 3), _scratch("front", n, np.float64), _scratch("ok", n, np.bool_)
-        kernels.frame_pass(texels, rows, np.ascontiguousarray(cam_from_world.rotation, np.float64),
-                           np.asarray(cam_from_world.translation, np.float64), cam_from_world.centre, box, has_box,
-                           x, front, ok)
-        x_cam, front_c = _scratch("x_cam", n, np.float64, 3), _scratch("front_c", n, np.float64)
-        cand = _scratch("cand", n, np.int64)
-        k = kernels.compact(ok, x, front, x_cam, front_c, cand)
-        x_cam, front_c, cand = x_cam[:k], front_c[:k], cand[:k]
-        xy = np.ascontiguousarray(img_from_cam(camera, x_cam))
-        rgb, dist = _scratch("rgb", k, np.float64, 3), _scratch("dist", k, np.float64)
-        cos, code = _scratch("cos", k, np.float64), _scratch("code", k, np.int8)
-        kernels.sample_pass(xy, x_cam, front_c, both, shape[1], shape[0], SMOOTH_JUMP, DEPTH_TOLERANCE, HIDDEN,
-                            rgb, dist, cos, code)
-        seen = code == kernels.SEEN
+        if model is not None:  # one loop over the rows: frame test, camera model, blend, depth test
+            at = rows
+            rgb, dist = _scratch("rgb", n, np.float64, 3), _scratch("dist", n, np.float64)
+            cos, code = _scratch("cos", n, np.float64), _scratch("code", n, np.int8)
+            kernels.project_pass(texels, rows, rotation, translation, cam_from_world.centre, box, has_box, *model,
+                                 both, shape[1], shape[0], SMOOTH_JUMP, DEPTH_TOLERANCE, HIDDEN, rgb, dist, cos, code)
+        else:  # the frame test, pycolmap's model on the candidates, then the blend and depth test
+            x, front = _scratch("x", n, np.float64, 3), _scratch("front", n, np.float64)
+            ok = _scratch("ok", n, np.bool_)
+            kernels.frame_pass(texels, rows, rotation, translation, cam_from_world.centre, box, has_box, x, front, ok)
+            x_cam, front_c = _scratch("x_cam", n, np.float64, 3), _scratch("front_c", n, np.float64)
+            cand = _scratch("cand", n, np.int64)
+            k = kernels.compact(ok, x, front, x_cam, front_c, cand)
+            x_cam, front_c, at = x_cam[:k], front_c[:k], rows[cand[:k]]
+            xy = np.ascontiguousarray(img_from_cam(camera, x_cam))
+            rgb, dist = _scratch("rgb", k, np.float64, 3), _scratch("dist", k, np.float64)
+            cos, code = _scratch("cos", k, np.float64), _scratch("code", k, np.int8)
+            kernels.sample_pass(xy, x_cam, front_c, both, shape[1], shape[0], SMOOTH_JUMP, DEPTH_TOLERANCE, HIDDEN,
+                                rgb, dist, cos, code)
         rough = np.flatnonzero(code == kernels.ROUGH)
-        if rough.size:
-            hits = _hits_towards(texels, rows[cand[rough]], cam_from_world.centre, dist[rough], first_hit)
-            seen[rough] = _unblocked(hits, dist[rough])
-        m = int(np.count_nonzero(seen))
+        if rough.size:  # an exact ray decides: SEEN where it reaches the texel
+            hits = _hits_towards(texels, at[rough], cam_from_world.centre, dist[rough], first_hit)
+            code[rough[_unblocked(hits, dist[rough])]] = kernels.SEEN
+        counts = np.empty(-(-len(code) // kernels.PICK_CHUNK), np.int64)
+        kernels.seen_counts(code, counts)
+        starts = np.concatenate([[0], np.cumsum(counts[:-1])]).astype(np.int64)
+        m = int(counts.sum())
         out = np.empty(m, np.int64), np.empty((m, 3), np.float64), np.empty(m, np.float64)  # the caller keeps these
-        kernels.pick(seen, rows, cand, rgb, cos, *out)
+        kernels.pick(code, at, rgb, cos, starts, *out)
         return out
 
 

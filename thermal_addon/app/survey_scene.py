@@ -70,7 +70,6 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
-        rays_of = {}  # pixel rays through the inverse camera model: once per camera, not per view
         with atomic() as txn:
             coll = kind_collection("Projectors", txn)
             made = []
@@ -80,9 +79,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
                 tw = time.perf_counter()
                 weights = cache.load_weights(view, values.shape) if cache is not None else None
                 if weights is None:
-                    if view.camera not in rays_of:
-                        rays_of[view.camera] = pixel_rays(view.camera)
-                    depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, rays_of[view.camera])
+                    depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, pixel_rays(view.camera))
                     weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
                     if cache is not None:
                         cache.store_weights(view, weights)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..compiled import compiled_kernels
 from ..components import ATTRIBUTE
 from ..edge_weights import pixel_rays
 from ..errors import Cancelled, InputError
@@ -426,10 +427,12 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if cache is not None:
                 cache.prepare(covered)
             projection = settings.engine == "projection"
+            if projection:  # numba's import and probe: the process's once, not the first view's
+                compiled_kernels()
             rays = occluder_rays(scene, target) if projection else None
             tiles = TexelTiles.of(covered, res, positions) if projection else None
-            texels = texel_rows(positions, normals) if projection else None
-            pixel_rays_of, field_of = {}, {}
+            texels = texel_rows(positions, normals, np.float32) if projection else None  # float32 positions
+            field_of = {}
             n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
@@ -451,10 +454,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     yield k + 1, len(views), time.perf_counter() - t0
                     continue
                 if projection:  # the same numbers as the Cycles bake, computed (projection.py)
-                    if view.camera not in pixel_rays_of:  # the inverse camera model, once per camera
-                        pixel_rays_of[view.camera] = pixel_rays(view.camera)
+                    if view.camera not in field_of:
                         field_of[view.camera] = CameraField.of(view.camera)
-                    depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays_of[view.camera])
+                    depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays(view.camera))
                     field = field_of[view.camera]
                     rows, px, cos = project_rows(view.camera, view.thermal_from_world, texels, _prepared(proj),
                                                  depth, rays.first_hit_distance, settings.lookup,
