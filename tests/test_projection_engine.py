@@ -91,6 +91,49 @@ def test_engines_agree_on_the_facade_views_above_the_balcony(addon):
     assert compared > 200000
 
 
+def test_the_bake_takes_the_depth_maps_the_scene_build_cast(addon, monkeypatch):
+    """The projection engine takes each view's depth map from the scene build (cast there for the
+    edge weights) when its occluders are the same triangles: the same samples, bit for bit, as
+    casting them again; once another mesh takes part in the bake, it casts its own."""
+    import bpy
+
+    from thermal_twin.thermal_addon.app import bake_run, survey_scene
+    from thermal_twin.thermal_addon.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.scene.bake import bake_views
+    from thermal_twin.thermal_addon.survey import load_survey
+
+    casts = []
+    depth_map = SceneRays.depth_map
+    monkeypatch.setattr(SceneRays, "depth_map", lambda self, *a, **k: casts.append(1) or depth_map(self, *a, **k))
+    survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").with_bake(
+        resolution=256, engine="projection")
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene_data = survey_scene.build_scene(survey, progress=None)
+    n = len(scene_data.views)
+    depths = (scene_data.depths_digest, dict(scene_data.depths))
+    assert len(depths[1]) == n > 4
+
+    def bake(depths):
+        out = {}
+        bake_views(bpy.context.scene, scene_data.target, scene_data.views, survey.bake, depths=depths,
+                   on_view=lambda view, seen, idx, value, weight, cos: out.__setitem__(
+                       view.name, (seen.copy(), idx.copy(), value.astype(np.float64))))
+        return out
+
+    reused = bake(depths)
+    assert not casts
+    cast = bake(None)
+    assert len(casts) == n
+    for name, (seen, idx, value) in reused.items():
+        assert np.array_equal(seen, cast[name][0]) and np.array_equal(idx, cast[name][1])
+        assert np.array_equal(value, cast[name][2])
+    bake_run.bake_survey(scene_data)  # takes them too, and lets them go
+    assert len(casts) == n and scene_data.depths == {}
+    bpy.ops.mesh.primitive_cube_add(size=0.01, location=(0.0, 0.0, -50.0))  # far below: changes no sample
+    again = bake(depths)
+    assert len(casts) == 2 * n and all(np.array_equal(again[k][1], cast[k][1]) for k in cast)
+
+
 def test_engine_is_a_survey_setting_and_in_the_report(tmp_path):
     from thermal_twin.thermal_addon.errors import InputError
     from thermal_twin.thermal_addon.survey import load_survey

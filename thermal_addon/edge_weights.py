@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -57,6 +57,17 @@ class SceneRays:
             self._embree = rtcore_scene.EmbreeScene()
             TriangleMesh(scene=self._embree, vertices=(self.mesh.vertices - self._origin).astype(np.float32),
                          indices=self.mesh.faces.astype(np.int32))
+
+    @cached_property
+    def digest(self) -> str:
+        """What the depth maps depend on (the triangles, not their labels): two SceneRays with the
+        same digest give the same depth maps, so one cast can serve both (survey_scene, the bake)."""
+        import hashlib
+
+        h = hashlib.blake2b(digest_size=16)
+        h.update(np.ascontiguousarray(self.mesh.vertices, np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.mesh.faces, np.int64).tobytes())
+        return h.hexdigest()
 
     def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False):
         """(triangle or -1, distance or inf) of each ray's first hit (unit: the directions are).

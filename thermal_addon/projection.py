@@ -8,10 +8,11 @@ not reach. This engine computes the same numbers directly: the exact camera mode
 texel positions (float64: COLMAP's formulas inside the compiled loop for the perspective and
 fisheye families, pycolmap's compiled model for the others and in the numpy passes), the same blend
 of the same prepared image (float32 like Blender's image in the numpy passes, float64 in the
-compiled loops), and visibility from the view's depth map: a texel is seen when it is no farther
-than the surface the depth map interpolates at its pixel; where the four pixels around it are not
-one smooth surface (a depth jump: an occlusion edge), one ray per texel is cast with embree from
-the camera centre to the texel, the segment Cycles' shadow ray tests.
+compiled loops), and visibility from the view's depth map (cast once per view: the scene build's,
+made for the edge weights, when the bake's occluders are the same triangles): a texel is seen
+when it is no farther than the surface the depth map interpolates at its pixel; where the four
+pixels around it are not one smooth surface (a depth jump: an occlusion edge), one ray per texel
+is cast with embree from the camera centre to the texel, the segment Cycles' shadow ray tests.
 Decoding (value = R/G, weight = G/B, seen = B > 0) is shared with the bake, so the cosine factor
 (1 here) never matters.
 

@@ -41,7 +41,9 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
             on_view(view, seen, idx, value, weight, cos)
 
     result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
-                        progress=progress, cancelled=cancelled, on_view=keep, cache=cache, modes=modes)
+                        progress=progress, cancelled=cancelled, on_view=keep, cache=cache, modes=modes,
+                        depths=(scene_data.depths_digest, scene_data.depths))
+    scene_data.depths = {}  # 1.3 MB a 640x512 view: not kept through the outputs (a later bake casts its own)
     if harmonise:
         result.fusion, offsets, shading = harmonised(scene_data.survey.harmonise, views, samples, result.positions,
                                                      result.fusion.modes)

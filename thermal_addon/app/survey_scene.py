@@ -9,6 +9,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays, weight_image
 from ..errors import InputError
@@ -26,6 +28,10 @@ class SurveyScene:
     uv_name: str
     mesh_had_uv: bool
     timings: dict = field(default_factory=dict)  # seconds of the scene building: decode_s, weights_s, scene_s
+    # the depth maps cast for the edge weights (float32, by view name) and the digest of the triangles
+    # they were cast against: the projection engine's bake takes them instead of casting them again
+    depths: dict = field(default_factory=dict)
+    depths_digest: str = ""
 
 
 def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
@@ -70,6 +76,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
+        depths = {}
         with atomic() as txn:
             coll = kind_collection("Projectors", txn)
             made = []
@@ -80,6 +87,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
                 weights = cache.load_weights(view, values.shape) if cache is not None else None
                 if weights is None:
                     depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, pixel_rays(view.camera))
+                    depths[view.name] = depth.astype(np.float32)  # what the bake's engine reads (float32)
                     weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
                     if cache is not None:
                         cache.store_weights(view, weights)
@@ -99,7 +107,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             rows.remove(len(rows) - 1)
         raise
     timings["scene_s"] = time.perf_counter() - t0  # all of it: mesh import, decoding, weights, projectors
-    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings)
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest)
 
 
 def view_values(survey: Survey, view):

@@ -381,13 +381,14 @@ def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU") -> 
 
 
 def bake_views(scene, target, views, settings: BakeSettings, progress=None, cancelled=None,
-               on_view=None, cache=None, modes=MODES) -> BakeResult:
+               on_view=None, cache=None, modes=MODES, depths=None) -> BakeResult:
     """Bake every projector of `views` (objects made by create_projector) onto `target`, blocking.
 
     on_view(view, seen, idx, value, weight, cos), when given, receives each view's decoded samples
     (covered-texel mask of what the light reached, and the indices/values/weights it fused).
+    depths: see iter_bake_views.
     """
-    steps = iter_bake_views(scene, target, views, settings, on_view, cache, modes)
+    steps = iter_bake_views(scene, target, views, settings, on_view, cache, modes, depths)
     try:
         while True:
             if cancelled is not None and cancelled():
@@ -399,13 +400,17 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
         return stop.value
 
 
-def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, cache=None, modes=MODES):
+def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, cache=None, modes=MODES,
+                    depths=None):
     """The bake as a generator: yields (views done, total, seconds) after each view and returns the
     BakeResult. Closing it (or throwing Cancelled into it) restores the scene and removes what it
     made, which is how the modal operator cancels between two views.
 
     cache (view_cache.ViewCache): views found there are not baked; baked views are stored.
-    modes: the fusion modes to accumulate (all by default, so any can be read from the result)."""
+    modes: the fusion modes to accumulate (all by default, so any can be read from the result).
+    depths: (SceneRays.digest, {view name: depth map}) cast already (survey_scene, for the edge
+    weights): the projection engine takes a view's map from there when the bake's own occluders
+    have that digest (the same triangles), and casts it where not."""
     if target.type != "MESH":
         raise InputError(f"bake target {target.name!r} is not a mesh")
     res = settings.resolution
@@ -430,6 +435,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if projection:  # numba's import and probe: the process's once, not the first view's
                 compiled_kernels()
             rays = occluder_rays(scene, target) if projection else None
+            digest, known = depths if depths is not None else ("", {})
+            if rays is None or rays.digest != digest:
+                known = {}
             tiles = TexelTiles.of(covered, res, positions) if projection else None
             texels = texel_rows(positions, normals, np.float32) if projection else None  # float32 positions
             field_of = {}
@@ -456,7 +464,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                 if projection:  # the same numbers as the Cycles bake, computed (projection.py)
                     if view.camera not in field_of:
                         field_of[view.camera] = CameraField.of(view.camera)
-                    depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays(view.camera))
+                    depth = known.get(view.name)
+                    if depth is None:
+                        depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays(view.camera))
                     field = field_of[view.camera]
                     rows, px, cos = project_rows(view.camera, view.thermal_from_world, texels, _prepared(proj),
                                                  depth, rays.first_hit_distance, settings.lookup,
