@@ -140,6 +140,24 @@ def test_anomalies_of_the_facade_wall_field_match_the_truth():
         assert best.peak_delta_c == pytest.approx(a["peak_delta_c"], abs=0.1)
 
 
+def test_the_split_between_spots_is_the_same_compiled_and_in_numpy(monkeypatch):
+    """The facade wall's region of bridge and leak, split between its two spots: the compiled
+    nearest-spot loop (kernels.nearest_set) and the numpy passes give every texel the same spot."""
+    from thermal_twin.thermal_addon import anomalies
+    from thermal_twin.thermal_addon.compiled import compiled_kernels
+
+    assert compiled_kernels() is not None
+    pos, t, area = _wall_samples()
+    wall = Component(1, "wall", warm_delta_c=facade.ANOMALY_THRESHOLD_C, cold_delta_c=facade.ANOMALY_THRESHOLD_C)
+    calls = []
+    nearest = anomalies._nearest_spot
+    monkeypatch.setattr(anomalies, "_nearest_spot", lambda *a: calls.append(len(a[0])) or nearest(*a))
+    compiled = find_anomalies(pos, np.ones(len(t), int), t, area, [wall], min_area_m2=0.05)
+    monkeypatch.setattr("thermal_twin.thermal_addon.compiled.compiled_kernels", lambda: None)
+    plain = find_anomalies(pos, np.ones(len(t), int), t, area, [wall], min_area_m2=0.05)
+    assert calls and min(calls) > 100 and [a.to_dict() for a in compiled] == [a.to_dict() for a in plain]
+
+
 def test_absolute_limits_and_off():
     pos, t, area = _wall_samples(0.02)
     hot = Component(1, "wall", warm_above_c=18.0, cold_delta_c=None)

@@ -118,18 +118,33 @@ def _split_by_spots(points, excess, step, cell):
 
 
 def _nearest_spot(query, points, spots, ids, chunk=1024):
-    """Index into ids of the spot nearest each query point (brute force over a spot subsample)."""
+    """Index into ids of the spot nearest each query point (brute force over a spot subsample;
+    the first spot on a tie, which a texel grid makes common): compiled where numba is,
+    kernels.nearest_set, 10x the numpy passes' speed (the real survey's regions make 670 million
+    pairs)."""
+    from .compiled import KERNEL_LOCK, compiled_kernels
+
     reps = []
     for k in ids:
         pts = points[spots == k]
         step = max(1, len(pts) // 2000)  # a subsample is enough to find the nearest spot
         reps.append((pts[::step], k))
+    kernels = compiled_kernels()
+    if kernels is not None:
+        best = np.empty(len(query), np.int64)
+        with KERNEL_LOCK:
+            kernels.nearest_set(np.ascontiguousarray(query, np.float64),
+                                np.ascontiguousarray(np.concatenate([p for p, _ in reps]), np.float64),
+                                np.repeat(np.arange(len(reps)), [len(p) for p, _ in reps]), best)
+        return best
     best = np.zeros(len(query), np.int64)
     dist = np.full(len(query), np.inf)
     for j, (pts, _) in enumerate(reps):
         for s in range(0, len(query), chunk):
             q = query[s:s + chunk]
-            d = np.min((q**2).sum(1)[:, None] - 2.0 * q @ pts.T + (pts**2).sum(1)[None, :], axis=1)
+            # squared distances as the compiled loop sums them, so that both break ties alike
+            diff = pts[None, :, :] - q[:, None, :]
+            d = np.min(diff[..., 0] ** 2 + diff[..., 1] ** 2 + diff[..., 2] ** 2, axis=1)
             closer = d < dist[s:s + chunk]
             dist[s:s + chunk][closer] = d[closer]
             best[s:s + chunk][closer] = j

@@ -319,6 +319,23 @@ def push_values(idx, v, robust, robust_count, blocks, exact, full_at, full_slot)
     return deepest, n_full
 
 
+@_compiled
+def nearest_set(query, points, point_set, out):
+    """Per query point (N, 3), the set (point_set) of the nearest of the points (M, 3), the first
+    set on a tie: anomalies' nearest hot spot, by brute force on every core."""
+    for i in numba.prange(query.shape[0]):
+        qx, qy, qz = query[i, 0], query[i, 1], query[i, 2]
+        best = np.inf
+        at = 0
+        for j in range(points.shape[0]):
+            dx, dy, dz = points[j, 0] - qx, points[j, 1] - qy, points[j, 2] - qz
+            d = dx * dx + dy * dy + dz * dz
+            if d < best:
+                best = d
+                at = point_set[j]
+        out[i] = at
+
+
 MEDIAN_COLUMNS = 1024  # columns per parallel step of median_columns (one sort buffer each)
 
 
