@@ -60,9 +60,11 @@ def main():
     survey = str(ROOT / "sample_scenes" / "facade" / "survey.toml")
     mesh = run(CELL.format(root=str(ROOT), survey=survey, res=args.resolution, engine="projection", device="CPU",
                            views=args.views, plain=False))
-    mesh_per_view = mesh["timings"]["total_s"] / mesh["views"]
+    # per view as the clouds' column counts it: the bake and the fusion, not the one-off setup
+    mesh_per_view = (mesh["timings"]["bake_s"] + mesh["timings"]["fusion_s"]) / mesh["views"]
     print(f"mesh bake (projection engine, {args.resolution}^2): "
-          f"{mesh_per_view:.2f} s/view, interior RMSE {mesh['rmse_c']:.4f} C")
+          f"{mesh_per_view:.3f} s/view with fusion, setup {mesh['timings']['setup_s']:.1f} s, "
+          f"interior RMSE {mesh['rmse_c']:.4f} C")
     print(f"{'spacing':>8} {'points':>9} {'setup s':>8} {'s/view':>7} {'s/view/Mpt':>10} {'x mesh':>7} "
           f"{'RMSE C':>7} {'peak MB':>8}")
     for spacing in (float(s) for s in args.spacings.split(",")):
