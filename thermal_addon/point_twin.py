@@ -23,7 +23,7 @@ import numpy as np
 from .cameras import Camera
 from .conventions import Rigid3
 from .edge_weights import weight_image
-from .projection import blend, prepared_image
+from .projection import blend, img_from_cam, prepared_image
 
 NEIGHBOURS = 12  # points of the local plane fit (normals) and of the spacing estimate (the first 4)
 SPLAT_RADII_PX = (0, 1, 2, 3, 5, 8)  # disc radii a point is splatted at, rounded up to one of these
@@ -71,8 +71,8 @@ def splat_depth(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, s
     xy = np.full((n, 2), np.nan)
     dist = np.linalg.norm(positions - cam_from_world.centre, axis=1)
     front = np.flatnonzero(x_cam[:, 2] > 0)
-    if front.size:
-        xy[front] = camera.img_from_cam(x_cam[front])
+    if front.size:  # pycolmap's compiled model where it has the camera's (10x numpy's, the same numbers)
+        xy[front] = img_from_cam(camera, x_cam[front])
     inside = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
     rows = np.flatnonzero(inside)
     col, row = np.floor(xy[rows, 0]).astype(np.int64), np.floor(xy[rows, 1]).astype(np.int64)
