@@ -8,7 +8,8 @@ from ._run_job import end_modal, run_job
 
 
 class THERMAL_OT_bake_texture(bpy.types.Operator):
-    """Bake every thermal projector onto the active mesh with Cycles and fuse the views into a float texture"""
+    """Bake every thermal projector onto the active mesh with Cycles and fuse the views into a float texture
+    (harmonising the views' offsets first when the Bake panel asks for it)"""
 
     bl_idname = "thermal.bake_texture"
     bl_label = "Bake Thermal Texture"
@@ -27,6 +28,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         return idle and active_mesh(context) is not None and bool(projectors(context.scene))
 
     def _start(self, context):
+        from ..thermal_addon.harmonise import kept_samples
         from ..thermal_addon.scene.bake import iter_bake_views
         from ..thermal_addon.scene.projectors import views_from_projectors
         from ..thermal_addon.survey import BakeSettings
@@ -37,7 +39,14 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         self._views = views_from_projectors(context.scene)
         self._target_name = active_mesh(context).name
         self._fusion = s.fusion  # the mode chosen when the bake started: the only one accumulated
-        self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings,
+        self._harmonise = s.harmonise  # likewise
+        self._seconds = _capture_seconds(self._views, self._harmonise)  # before any view: a missing time stops here
+        self._samples = []
+        keep = None
+        if self._harmonise != "none":
+            def keep(view, seen, idx, value, weight, cos):
+                self._samples.append(kept_samples(idx, value, weight, cos))
+        self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings, on_view=keep,
                                       modes=(self._fusion,))
 
     def _finish(self, context, result):
@@ -45,6 +54,17 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
         s = context.scene.thermal
         target = bpy.data.objects[self._target_name]
+        if self._harmonise != "none":  # as `thermal bake` does (app/harmonised.py), from the samples kept
+            from ..thermal_addon.app.harmonised import harmonise_samples, record_harmonisation
+            from ..thermal_addon.shading import sample_bases
+
+            views = [v for v, _ in self._views]
+            bases = sample_bases(views, result.positions, self._samples) if self._harmonise == "shading" else None
+            result.fusion, offsets, shading = harmonise_samples(self._harmonise, self._samples, result.positions,
+                                                                result.fusion.modes, self._seconds, bases)
+            record_harmonisation(result.views, offsets, shading)
+            for (_, proj), offset in zip(self._views, offsets):
+                proj.data.thermal.offset = float(offset)  # shown in the Projectors panel
         summary = apply_result(context.scene, target, result, self._fusion, s.min_views)
         s.last_result = summary
         return summary
@@ -117,6 +137,21 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
     def _end(self, context):
         end_modal(self, context)
+
+
+def _capture_seconds(views, mode):
+    """Each projector's capture time in seconds since the first, for the modes that model the drift
+    in time (None for the others); an InputError naming the first projector without one."""
+    from ..thermal_addon.errors import InputError
+    from ..thermal_addon.harmonise import TIMED_MODES, capture_seconds
+
+    if mode not in TIMED_MODES:
+        return None
+    for _, proj in views:
+        if not proj.data.thermal.captured_at:
+            raise InputError(f"Harmonise {mode!r} needs each view's capture time and projector {proj.name!r} has "
+                             "none (its image has no EXIF capture time): choose Offset, or None")
+    return capture_seconds([proj.data.thermal.captured_at for _, proj in views])
 
 
 classes = (THERMAL_OT_bake_texture,)

@@ -19,6 +19,7 @@ class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
         col.prop(settings, "fusion")
         col.prop(settings, "max_incidence_deg")
         col.prop(settings, "min_views")
+        col.prop(settings, "harmonise")
         col.prop(settings, "engine")
         row = col.row()
         row.enabled = settings.engine == "cameralight"  # the projection engine runs on the CPU

@@ -14,7 +14,16 @@ import numpy as np
 from .errors import InputError
 from .fusion import Fusion
 
-HARMONISE_MODES = ("none", "offset", "smooth", "shading")
+# The harmonise modes (survey, CLI, Blender enum): label and description of each.
+HARMONISE_INFO = {
+    "none": ("None", "Each view's values as they are"),
+    "offset": ("Offset", "Each view's offset against the other views on the texels they share, removed before "
+                         "fusion"),
+    "smooth": ("Smooth", "As Offset, and the drift in capture time (EXIF) for a view without an estimate"),
+    "shading": ("Shading", "As Smooth, with each view's offset varying across its frame (a quadratic in image "
+                           "position)"),
+}
+HARMONISE_MODES = tuple(HARMONISE_INFO)
 TIMED_MODES = ("smooth", "shading")  # the modes that model the drift in capture time
 
 

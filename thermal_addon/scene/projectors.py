@@ -167,6 +167,7 @@ def create_projector(name, view, image, collection, txn, lookup="linear", parent
     props.is_projector = True
     props.camera.set_camera(view.camera)
     props.camera.image_name = view.image_path.name
+    props.captured_at = captured_at(view.image_path)
     props.image = image
     obj = txn.track(bpy.data.objects.new(name, light))
     collection.objects.link(obj)
@@ -177,6 +178,23 @@ def create_projector(name, view, image, collection, txn, lookup="linear", parent
     obj.matrix_world = world
     obj["thermal_view"] = view.index
     return obj
+
+
+def captured_at(image_path) -> str:
+    """The image's EXIF capture time ("YYYY:MM:DD HH:MM:SS"), or "" where it has none (not a JPEG,
+    not a file, no DateTimeOriginal)."""
+    from pathlib import Path
+
+    from ..errors import InputError
+    from ..pose_hints import read_pose_hints
+
+    path = Path(image_path)
+    if path.suffix.lower() not in (".jpg", ".jpeg") or not path.is_file():
+        return ""
+    try:
+        return read_pose_hints(path).captured_at or ""
+    except InputError:  # unreadable EXIF: no time (harmonising in capture time then names this projector)
+        return ""
 
 
 def projectors(scene=None):

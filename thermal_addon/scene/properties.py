@@ -19,6 +19,7 @@ from ..cameras import MODELS
 from ..colormaps import NAMES as COLORMAPS
 from ..components import TYPES as COMPONENT_TYPES
 from ..fusion import MODE_INFO as FUSION_MODE_INFO
+from ..harmonise import HARMONISE_INFO
 
 MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
@@ -235,6 +236,13 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         description="Reject views that see a surface more obliquely than this angle",
     )
     min_views: IntProperty(name="Min Views", default=1, min=1, description="Texels seen by fewer views are no data")
+    harmonise: EnumProperty(
+        name="Harmonise",
+        items=[(mode, label, text) for mode, (label, text) in HARMONISE_INFO.items()],
+        default="none",
+        description="Per-view radiometric offsets of uncooled cameras, estimated from the views themselves "
+                    "([thermal] harmonise)",
+    )
     engine: EnumProperty(
         name="Engine",
         items=[("cameralight", "CameraLight (Cycles)", "Each view baked by Cycles through its CameraLight (the "
@@ -320,6 +328,8 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
     is_projector: BoolProperty(name="Thermal Projector", default=False)
     camera: PointerProperty(type=ThermalCameraModel)
     image: PointerProperty(type=bpy.types.Image, name="Thermal Image")
+    captured_at: StringProperty(name="Captured", description="Capture time of the thermal image (EXIF "
+                                "DateTimeOriginal), for harmonising in capture time; empty when the file has none")
     offset: FloatProperty(name="Harmonisation Offset", default=0.0, precision=3,
                           description="Offset estimated against the other views and removed from this view's "
                                       "values before fusion (survey units; [thermal] harmonise)")
