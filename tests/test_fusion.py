@@ -82,6 +82,31 @@ def test_view_offsets_recover_drift():
     assert np.allclose(offsets - offsets[0], drift - drift[0], atol=0.02)
 
 
+def test_compiled_offset_steps_equal_the_numpy_passes(monkeypatch):
+    """OffsetSolver's steps through kernels.differences_to_others and segment_medians against its
+    numpy passes: the same offsets, bit for bit, over views with NaN values, weights below the
+    robust threshold, texels one estimated view sees alone and a view not estimated."""
+    import thermal_twin.thermal_addon.harmonise as harmonise
+    from thermal_twin.thermal_addon.compiled import compiled_kernels
+
+    assert compiled_kernels() is not None
+    rng = np.random.default_rng(5)
+    n = 6000
+    truth = rng.uniform(10, 20, n)
+    samples = []
+    for k, d in enumerate((0.0, 0.7, -0.4, 2.1, 0.3, -1.2, 0.9)):
+        idx = np.sort(rng.choice(n if k < 6 else 400, 2500 if k < 6 else 60, replace=False))
+        value = truth[idx] + d + rng.normal(0, 0.1, idx.size)
+        value[rng.random(idx.size) < 0.01] = np.nan
+        weight = rng.choice([0.2, 0.6, 1.0], idx.size)
+        samples.append((idx, value, weight, np.ones(idx.size)))
+    compiled = harmonise.view_offsets(samples, n)
+    monkeypatch.setattr(harmonise, "compiled_kernels", lambda: None)
+    plain = harmonise.view_offsets(samples, n)
+    assert np.isnan(compiled[6]) and np.isfinite(compiled[:6]).all()
+    assert np.array_equal(compiled, plain, equal_nan=True)
+
+
 def test_view_offsets_use_only_the_texels_views_share():
     """Two views that overlap on a fifth of what each sees, 2 C apart: the texels each sees alone
     say nothing about the offset (a consensus with the sample's own view in it agreed with them

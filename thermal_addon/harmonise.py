@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compiled import KERNEL_LOCK, compiled_kernels
 from .errors import InputError
 from .fusion import Fusion
 
@@ -85,6 +86,9 @@ class OffsetSolver:
         self.others_a = np.bincount(self.group, self.a)[self.group] - self.a
         self.by_view = np.argsort(self.view, kind="stable")
         self.robust_by_view = self.robust[self.by_view]
+        self.group_start = np.r_[starts, texel.size].astype(np.int64)  # for the compiled pass
+        self.position = np.empty(self.by_view.size, np.int64)
+        self.position[self.by_view] = np.arange(self.by_view.size)
         self.bounds = np.searchsorted(self.view[self.by_view], self.on)
         self.ends = np.searchsorted(self.view[self.by_view], self.on, side="right")
 
@@ -95,20 +99,34 @@ class OffsetSolver:
         if not self.estimated.any():
             return np.full(self.n_views, np.nan)
         value = np.concatenate([np.asarray(v, np.float64) for v in values])[self.order]
-        a, group, view = self.a, self.group, self.view
+        kernels = compiled_kernels()
         for _ in range(iterations):
-            corrected = value - offsets[view]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                others = (np.bincount(group, a * corrected)[group] - a * corrected) / self.others_a
-            d = (corrected - others)[self.by_view]
-            use = self.robust_by_view & np.isfinite(d)
-            step = np.array([np.median(d[lo:hi][use[lo:hi]]) for lo, hi in zip(self.bounds, self.ends)])
+            step = self._steps(kernels, value, offsets)
             move = self.lap_on @ (self.diag * step)  # the joint step: L move = diag(L) step
             offsets[self.on] += move
             offsets[self.on] -= np.median(offsets[self.on])
             if np.abs(move).max() < tolerance:
                 break
         return np.where(self.estimated, offsets, np.nan)
+
+
+    def _steps(self, kernels, value, offsets) -> np.ndarray:
+        """Each estimated view's median difference to the other views (compiled where numba is:
+        the same numbers, 10M samples a pass on the real survey at 2048^2)."""
+        if kernels is not None:
+            d = np.empty(value.size)
+            step = np.empty(self.on.size)
+            with KERNEL_LOCK:
+                kernels.differences_to_others(value, offsets, self.view, self.a, self.group_start, self.others_a,
+                                              self.position, d)
+                kernels.segment_medians(d, self.robust_by_view, self.bounds, self.ends, step)
+            return step
+        corrected = value - offsets[self.view]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            others = (np.bincount(self.group, self.a * corrected)[self.group] - self.a * corrected) / self.others_a
+        d = (corrected - others)[self.by_view]
+        use = self.robust_by_view & np.isfinite(d)
+        return np.array([np.median(d[lo:hi][use[lo:hi]]) for lo, hi in zip(self.bounds, self.ends)])
 
 
 def _normal_matrix(group, starts, view, a, n_views):
@@ -118,6 +136,12 @@ def _normal_matrix(group, starts, view, a, n_views):
     total = np.bincount(group, a)
     with np.errstate(invalid="ignore", divide="ignore"):
         scaled = np.where(total[group] > 0, a / total[group], 0.0)
+    kernels = compiled_kernels()
+    if kernels is not None:  # the same pairs in one compiled pass (10M samples: 4 s of numpy)
+        m = np.zeros((n_views, n_views))
+        with KERNEL_LOCK:
+            kernels.normal_pairs(np.r_[starts, view.size].astype(np.int64), view, a, scaled, m)
+        return np.diag(np.bincount(view, a, minlength=n_views)) - m
     m = np.zeros(n_views * n_views)
     count = np.diff(np.r_[starts, view.size])
     per_sample = count[group]  # the texel's samples each sample pairs with (itself included)

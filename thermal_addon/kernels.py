@@ -336,6 +336,53 @@ def nearest_set(query, points, point_set, out):
         out[i] = at
 
 
+@_compiled
+def differences_to_others(value, offsets, view, a, group_start, others_a, position, out):
+    """harmonise.OffsetSolver.solve's differences, in one pass over texel groups (the samples are
+    ordered by texel; group_start: each texel's first sample, and the count at the end): each
+    sample's offset-corrected value less the weighted mean of the other samples of its texel, put
+    at position[i] (the samples ordered by view). The same sums in the same order as its numpy
+    passes (np.bincount adds a group's samples in order); NaN where no other sample weighs."""
+    for g in numba.prange(group_start.size - 1):
+        lo, hi = group_start[g], group_start[g + 1]
+        total = 0.0
+        for i in range(lo, hi):
+            total += a[i] * (value[i] - offsets[view[i]])
+        for i in range(lo, hi):
+            corrected = value[i] - offsets[view[i]]
+            if others_a[i] > 0:
+                out[position[i]] = corrected - (total - a[i] * corrected) / others_a[i]
+            else:
+                out[position[i]] = np.nan
+
+
+@_compiled
+def segment_medians(d, use, bounds, ends, out):
+    """The median of d[bounds[k]:ends[k]] where use holds and d is finite, per k (NaN for none):
+    each view's step in OffsetSolver.solve, np.median's value."""
+    for k in numba.prange(bounds.size):
+        lo, hi = bounds[k], ends[k]
+        buf = np.empty(hi - lo)
+        n = 0
+        for i in range(lo, hi):
+            if use[i] and np.isfinite(d[i]):
+                buf[n] = d[i]
+                n += 1
+        out[k] = np.median(buf[:n]) if n else np.nan
+
+
+@_compiled(parallel=False)
+def normal_pairs(group_start, view, a, scaled, m):
+    """harmonise._normal_matrix's sum over the sample pairs of each texel (itself included):
+    m[view[i], view[j]] += a[i] * scaled[j], pair by pair in the order its numpy passes add them;
+    serial: the pairs of two texels may add to the same cell."""
+    for g in range(group_start.size - 1):
+        lo, hi = group_start[g], group_start[g + 1]
+        for i in range(lo, hi):
+            for j in range(lo, hi):
+                m[view[i], view[j]] += a[i] * scaled[j]
+
+
 MEDIAN_COLUMNS = 1024  # columns per parallel step of median_columns (one sort buffer each)
 
 
