@@ -57,20 +57,27 @@ def probe(out):
         out[i] = i
 
 
+@_compiled(parallel=False)
+def _in_front(texels, r, rotation, translation, centre, box, has_box):
+    """Texel row r (projection.texel_rows) in the camera frame: (x, y, z, n . (centre - x), whether
+    the camera faces its front with it ahead and, with has_box, inside the field's box)."""
+    px, py, pz = texels[0, r], texels[1, r], texels[2, r]
+    front = centre[0] * texels[3, r] + centre[1] * texels[4, r] + centre[2] * texels[5, r] - texels[6, r]
+    x = rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0]
+    y = rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1]
+    z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
+    ok = front > 0 and z > 0
+    if ok and has_box:
+        ok = box[0] * z <= x <= box[1] * z and box[2] * z <= y <= box[3] * z
+    return x, y, z, front, ok
+
+
 @_compiled
 def frame_pass(texels, rows, rotation, translation, centre, box, has_box, x_out, front_out, ok_out):
     """Per row of texels (projection.texel_rows): its camera-frame point, n . (centre - x), and
     whether the camera faces its front with it ahead and (has_box) inside the field's box."""
     for i in numba.prange(rows.size):
-        r = rows[i]
-        px, py, pz = texels[0, r], texels[1, r], texels[2, r]
-        front = centre[0] * texels[3, r] + centre[1] * texels[4, r] + centre[2] * texels[5, r] - texels[6, r]
-        x = rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0]
-        y = rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1]
-        z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
-        ok = front > 0 and z > 0
-        if ok and has_box:
-            ok = box[0] * z <= x <= box[1] * z and box[2] * z <= y <= box[3] * z
+        x, y, z, front, ok = _in_front(texels, rows[i], rotation, translation, centre, box, has_box)
         x_out[i, 0] = x
         x_out[i, 1] = y
         x_out[i, 2] = z
@@ -249,15 +256,7 @@ def project_pass(texels, rows, rotation, translation, centre, box, has_box, kind
     rgb, dist, cos where it lands on sensor data) per row, OUTSIDE for a row the camera does not
     face, has behind it or outside the field's box."""
     for i in numba.prange(rows.size):
-        r = rows[i]
-        px, py, pz = texels[0, r], texels[1, r], texels[2, r]
-        front = centre[0] * texels[3, r] + centre[1] * texels[4, r] + centre[2] * texels[5, r] - texels[6, r]
-        x = rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0]
-        y = rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1]
-        z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
-        ok = front > 0 and z > 0
-        if ok and has_box:
-            ok = box[0] * z <= x <= box[1] * z and box[2] * z <= y <= box[3] * z
+        x, y, z, front, ok = _in_front(texels, rows[i], rotation, translation, centre, box, has_box)
         if not ok:
             code[i] = OUTSIDE
             continue

@@ -207,6 +207,7 @@ class CameraField:
     box: tuple[float, float, float, float] | None  # umin, umax, vmin, vmax of normalised coordinates
 
     @staticmethod
+    @lru_cache(maxsize=64)
     def of(camera: Camera) -> CameraField:
         """Rays at 2,048 angles up to 89.95 deg on 256 azimuths through the full model, and the
         extent of those landing in the frame with 2 px of margin, grown by 2 % and a step: a

@@ -127,11 +127,11 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
             record = ViewRecord(**{**rec, "cached": True})
         else:
             oriented = timings.get("orientation_s", 0.0)
-            normals()
+            nrm = normals()
             tv += timings.get("orientation_s", 0.0) - oriented  # the normals' one-off orientation: not this view's
-            px, _ = project_points(view.camera, view.thermal_from_world, positions, normals(), spacing,
+            px, _ = project_points(view.camera, view.thermal_from_world, positions, nrm, spacing,
                                    view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup)
-            record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, normals(), cos_min)
+            record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, nrm, cos_min)
             record.engine = "points"
             record.seconds = time.perf_counter() - tv
             if cache is not None:

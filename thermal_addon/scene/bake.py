@@ -435,12 +435,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if projection:  # numba's import and probe: the process's once, not the first view's
                 compiled_kernels()
             rays = occluder_rays(scene, target) if projection else None
-            digest, known = depths if depths is not None else ("", {})
-            if rays is None or rays.digest != digest:
-                known = {}
+            known = {} if depths is None or rays is None or rays.digest != depths[0] else depths[1]
             tiles = TexelTiles.of(covered, res, positions) if projection else None
             texels = texel_rows(positions, normals, np.float32) if projection else None  # float32 positions
-            field_of = {}
             n_chunks = 1 if projection else chunk_count(len(target.data.polygons), settings.chunks)
             chunks = make_chunks(target, n_chunks, mat, created) if n_chunks > 1 else []
             if chunks:
@@ -462,12 +459,10 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     yield k + 1, len(views), time.perf_counter() - t0
                     continue
                 if projection:  # the same numbers as the Cycles bake, computed (projection.py)
-                    if view.camera not in field_of:
-                        field_of[view.camera] = CameraField.of(view.camera)
                     depth = known.get(view.name)
                     if depth is None:
                         depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays(view.camera))
-                    field = field_of[view.camera]
+                    field = CameraField.of(view.camera)  # kept per camera
                     rows, px, cos = project_rows(view.camera, view.thermal_from_world, texels, _prepared(proj),
                                                  depth, rays.first_hit_distance, settings.lookup,
                                                  tiles.rows_in_field(view.thermal_from_world, field), field)
