@@ -156,7 +156,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "crs": Key(str, "The projected CRS: 'EPSG:32633', a WKT, or 'auto-utm' (the UTM zone of the images' GPS)",
                    required=True),
         "gcps": Key(str, "CSV of ground control points: name,easting,northing,height and x,y,z (reconstruction "
-                    "frame) or image,px,py (one row per image); optional role = control | check"),
+                    "frame) or image,px,py (one row per image the marker is clicked in: a COLMAP image or a thermal "
+                    "image, by file name; pixels in COLMAP's convention, (0, 0) the top-left corner of the top-left "
+                    "pixel, (0.5, 0.5) its centre); optional role = control | check. Comma, semicolon (with decimal "
+                    "commas) or tab separated, any header case, UTF-8 with or without a BOM. Example: "
+                    "docs/gcps_example.csv"),
         "gps": Key(str, "'exif': the cameras' GPS positions join the fit (each image's EXIF/XMP)", "none",
                    ("none", "exif")),
         "gps_along_track": Key(str, "'estimate': with gps = 'exif', also fit one offset of the GPS along the flight "
@@ -504,6 +508,12 @@ def _georeference(table, root: Path, path: Path) -> dict | None:
                          f"{out['gps_along_track']!r}", path)
     if out["gps"] not in ("none", "exif"):
         raise InputError(f"[georeference] gps must be 'none' or 'exif', got {out['gps']!r}", path)
+    transform = out["transform"]
+    if transform is not None and not (len(transform) == 4 and all(
+            isinstance(row, list) and len(row) == 4 and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                                             for v in row) for row in transform)):
+        shape = " x ".join(str(len(r)) if isinstance(r, list) else type(r).__name__ for r in transform)
+        raise InputError(f"[georeference] transform must be 4 rows of 4 numbers, got rows of {shape}", path)
     if out["transform"] is None and out["gcps"] is None and out["gps"] == "none":
         raise InputError("[georeference] needs gcps, gps = 'exif' or a transform", path)
     return out

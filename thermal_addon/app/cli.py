@@ -199,8 +199,12 @@ def main(argv=None) -> int:
 
 def _cmd_check(args) -> int:
     from ..survey_check import check_survey
+    from .georeference_run import check_georeference
 
     survey, problems, warnings = check_survey(args.survey)
+    if not problems:  # the fit needs a model and images that load
+        geo_problems, geo_warnings = check_georeference(survey)
+        problems, warnings = problems + geo_problems, warnings + geo_warnings
     summary = {"survey": str(args.survey), "name": getattr(survey, "name", None), "ok": not problems,
                "problems": problems, "warnings": warnings}
     if getattr(args, "json", False):
@@ -384,10 +388,11 @@ def _cmd_georeference(args) -> int:
              "local offset (float32 consumers subtract it): " + ", ".join(f"{v:.0f}" for v in r["local_offset"])]
     for title, rows in (("control", r["residuals"]), ("check", r["check_errors"])):
         for name, e in rows.items():
+            loo = f"  left out {e['loo_error_m']:.3f} m" if "loo_error_m" in e else ""
             lines.append(f"  {title:<7} {name:<24} dE {e['east_m']:+.3f}  dN {e['north_m']:+.3f}  dH {e['up_m']:+.3f}"
-                         f"  |e| {e['error_m']:.3f} m")
+                         f"  |e| {e['error_m']:.3f} m{loo}")
     for o in r["outliers"]:
-        lines.append(f"  outlier {o['name']:<24} |e| {o['error_m']:.3f} m (left out of the fit)")
+        lines.append(f"  outlier {o['name']:<24} |e| {o['error_m']:.3f} m against the fit of the others (left out)")
     if r["rms_m"] is not None:
         lines.append(f"RMS {r['rms_m']:.3f} m over the control points"
                      + (f"; check points RMS {r['check_rms_m']:.3f} m" if r["check_rms_m"] is not None else ""))

@@ -10,12 +10,16 @@ from ..georeference import (
     ALONG_TRACK_MIN_CAMERAS,
     GeoFit,
     Similarity,
+    crs_warnings,
     fit,
     fit_along_track,
+    image_resolver,
     local_offset,
     locate_gcps,
+    lonlat_of,
     read_gcps,
     refine_on_pixels,
+    require_projected,
     resolve_crs,
 )
 from ..survey import load_survey
@@ -41,7 +45,8 @@ def gps_pairs(survey, model) -> tuple[list, list]:
 
 
 def survey_fit(survey) -> tuple[GeoFit, object]:
-    """The fit of the survey's [georeference] and its pyproj CRS."""
+    """The fit of the survey's [georeference] and its pyproj CRS (projected, in metres; positions
+    outside its area of use are a warning that names their UTM zone)."""
     geo = survey.georeference
     if geo is None:
         raise InputError("the survey has no [georeference] section", survey.path)
@@ -53,15 +58,20 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
                 + ", ".join(without[:5]) + (", ..." if len(without) > 5 else "")] if without else []
     lonlat = tuple(np.mean([g[2][:2] for g in gps], axis=0)) if gps else None
     crs = resolve_crs(geo["crs"], lonlat, survey.path)
+    require_projected(crs, lonlat, survey.path)
+    if gps:
+        warnings += crs_warnings(crs, np.array([g[2][:2] for g in gps]), "GPS positions")
     if geo["transform"] is not None:
         transform = Similarity.from_matrix(geo["transform"])
+        warnings += crs_warnings(crs, lonlat_of(crs, transform.translation), "the transform's origin")
         return GeoFit(transform, {}, {}, [], local_offset(transform.translation[None]), ["transform"], warnings), crs
     pairs, sources, gcps = [], [], []
     if geo["gcps"] is not None:
         gcps = read_gcps(geo["gcps"])
-        locate_gcps(gcps, model, geo["gcps"])
+        locate_gcps(gcps, image_resolver(model, _views_or_none(survey, model)), geo["gcps"])
         pairs += [(g.name, g.local, g.world, g.role) for g in gcps]
         sources.append("gcps")
+        warnings += crs_warnings(crs, lonlat_of(crs, np.array([g.world for g in gcps])), "ground control points")
     if gps:
         from pyproj import Transformer
 
@@ -75,18 +85,39 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
         # on the pixels when every kept control point was clicked in images (not mixed with GPS)
         if not all(name in by_name and by_name[name].pixels for name in kept):
             return transform
-        return refine_on_pixels(transform, [by_name[name] for name in sorted(kept)], model)
+        return refine_on_pixels(transform, [by_name[name] for name in sorted(kept)])
 
     def fit_pairs(pairs):
-        return fit(pairs, sources, survey.path, refine)
+        return fit(pairs, sources, geo["gcps"] or survey.path, refine)
 
     if gps and geo["gps_along_track"] == "estimate" and len(gps) >= ALONG_TRACK_MIN_CAMERAS:
         order = [g[0] for g in sorted(gps, key=lambda g: (g[3], g[0]))]  # capture order (then name: DJI counts up)
         result = fit_along_track(fit_pairs, pairs, order)
     else:
         result = fit_pairs(pairs)
-    result.warnings = warnings
+    result.warnings = warnings + result.warnings
     return result, crs
+
+
+def _views_or_none(survey, model) -> list:
+    """The survey's thermal views (a GCP may be clicked in a thermal image), none when the survey's
+    thermal images cannot be paired (then GCPs name COLMAP images only, and the error says so)."""
+    try:
+        return pair_views(survey, model)[0]
+    except InputError:
+        return []
+
+
+def check_georeference(survey) -> tuple[list[str], list[str]]:
+    """(problems, warnings) of the survey's [georeference] for `thermal check`: the whole fit, which
+    reads the GCPs, finds their images and refuses a CRS a twin cannot live in."""
+    if survey is None or survey.georeference is None:
+        return [], []
+    try:
+        result, _ = survey_fit(survey)
+    except InputError as exc:
+        return [str(exc)], []
+    return [], list(result.warnings)
 
 
 def run_georeference(args) -> dict:
