@@ -164,6 +164,13 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
     for a, b in zip(plain["anomalies"], metric["anomalies"]):
         assert b["area_m2"] == pytest.approx(a["area_m2"] * TRUTH.scale ** 2, rel=1e-6)
         assert np.allclose(a["centroid"], b["centroid"], atol=1e-9)
+        # and each centroid in the CRS too, where the test's own similarity puts it
+        assert np.allclose(b["centroid_crs"], TRUTH.apply(np.array(b["centroid"])[None])[0], atol=1e-6)
+        assert "centroid_crs" not in a
+    assert "EPSG:25832" in metric["coordinates"]["centroid_crs"]
+    assert "reconstruction units" in plain["coordinates"]["centroid"]
+    assert "reconstruction units" in (tmp_path / "plain" / "report.html").read_text()
+    assert "(E, N, H) EPSG:25832" in (out / "report.html").read_text()
     # the cube's top corner (reconstruction frame) and where it is on Earth
     local = np.array([[0.5, 0.5, 1.0], [-2.0, -2.0, 0.0]])
     truth = TRUTH.apply(local)
@@ -207,6 +214,18 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
     conversion = model.by_type("IfcMapConversion")[0]
     assert (conversion.Eastings, conversion.Northings, conversion.OrthogonalHeight) == tuple(offset)
     assert conversion.TargetCRS.Name == "EPSG:25832"
+    # read back by IfcOpenShell's own geolocation: the twin's vertices land where it is, within 1 cm
+    import ifcopenshell.geom
+    import ifcopenshell.util.geolocation as geolocation
+
+    settings = ifcopenshell.geom.settings()
+    settings.set("use-world-coords", True)
+    settings.set("convert-back-units", True)
+    placed = np.vstack([np.asarray(ifcopenshell.geom.create_shape(settings, e).geometry.verts, float).reshape(-1, 3)
+                        for e in model.by_type("IfcBuildingElementProxy") if e.Representation])
+    enh = np.array([geolocation.auto_xyz2enh(model, *v) for v in placed])
+    for p in truth:
+        assert np.min(np.linalg.norm(enh - p, axis=1)) < 0.01
 
 
 def test_a_gps_lag_along_the_flight_is_estimated():

@@ -121,6 +121,8 @@ def test_the_mosaic_is_the_twin_in_the_crs(ortho):
     own = inside & np.isfinite(texture[r, c])
     assert np.array_equal(temp[rows, cols][own], texture[r, c][own])
     assert np.array_equal(views[rows, cols][own], count[r, c][own])
+    # the views band's nodata (NaN, the file's one nodata) is true: exactly where no temperature is
+    assert np.array_equal(np.isnan(views), np.isnan(temp)) and np.all(views[np.isfinite(views)] >= 1)
     # texels along a chart's edge whose centre is off the chart hold nothing: their nearest seen
     # neighbour stands in
     edge = inside & ~own

@@ -10,7 +10,7 @@ next to a leaking window), is split between them: each texel goes to the nearest
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -32,6 +32,11 @@ class Anomaly:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> Anomaly:
+        """An anomaly from report.json's entry (which may carry more, such as centroid_crs)."""
+        return Anomaly(**{f.name: d[f.name] for f in fields(Anomaly)})
 
 
 def texel_spacing_m(area: np.ndarray) -> float:

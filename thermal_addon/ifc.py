@@ -106,7 +106,8 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
 
     georeference: {"crs": "EPSG:n" or a name, "crs_name", "local_offset": (E, N, H)} when the
     geometry is in the CRS less that offset: an IfcProjectedCRS and an IfcMapConversion that adds
-    it back (no rotation, scale 1: the similarity is already in the vertices)."""
+    it back (no rotation: the similarity is already in the vertices; its Scale takes the file's
+    length unit, millimetres, to the CRS's metres, as IFC4 defines it)."""
     require_ifcopenshell()
     import ifcopenshell.api
 
@@ -134,12 +135,15 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
         if comp.name in psets_by_name:
             _set_pset(ifcopenshell.api, model, proxy, psets_by_name[comp.name])
     if georeference is not None:
+        import ifcopenshell.util.unit
+
         e, n, h = (float(v) for v in georeference["local_offset"])
+        unit_scale = float(ifcopenshell.util.unit.calculate_unit_scale(model))  # metres per file length unit
         run("georeference.add_georeferencing", model, name=georeference["crs"])
         run("georeference.edit_georeferencing", model,
             projected_crs={"Name": georeference["crs"], "Description": georeference.get("crs_name", "")},
             coordinate_operation={"Eastings": e, "Northings": n, "OrthogonalHeight": h, "XAxisAbscissa": 1.0,
-                                  "XAxisOrdinate": 0.0, "Scale": 1.0})
+                                  "XAxisOrdinate": 0.0, "Scale": unit_scale})
     _write(model, dst)
 
 

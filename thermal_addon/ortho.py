@@ -131,7 +131,7 @@ def union_bounds(a, b) -> tuple[float, float, float, float]:
 class Ortho:
     grid: Grid
     temperature: np.ndarray  # (height, width) float32, NaN: no surface, or a texel no view saw
-    views: np.ndarray  # (height, width) float32 views per pixel, 0 where no data
+    views: np.ndarray  # (height, width) float32 views per pixel, NaN where no data (the GeoTIFF's nodata)
     surface: np.ndarray  # (height, width) float64 height of the surface hit (CRS units), NaN where none
 
 
@@ -181,7 +181,7 @@ def orthophoto(rays, corner_uv: np.ndarray, transform: Similarity, grid: Grid,
     down_local = inverse_r @ np.array([0.0, 0.0, -1.0])
     top = float(np.max(transform.apply(rays.mesh.vertices)[:, 2])) + ABOVE_M
     out_t = np.full((grid.height, grid.width), np.nan, np.float32)
-    out_v = np.zeros((grid.height, grid.width), np.float32)
+    out_v = np.full((grid.height, grid.width), np.nan, np.float32)
     out_z = np.full((grid.height, grid.width), np.nan, np.float64)
     rows_per_chunk = max(1, RAY_CHUNK // grid.width)
     for start in range(0, grid.height, rows_per_chunk):
@@ -195,10 +195,10 @@ def orthophoto(rays, corner_uv: np.ndarray, transform: Similarity, grid: Grid,
         r, c = seen_texel_of(np.einsum("kj,kjc->kc", bary, corner_uv[tri]), temperature)
         value = temperature[r, c]
         t_rows = np.full(e.size, np.nan, np.float32)
-        v_rows = np.zeros(e.size, np.float32)
+        v_rows = np.full(e.size, np.nan, np.float32)
         z_rows = np.full(e.size, np.nan)
         t_rows[hit] = value
-        v_rows[hit] = np.where(np.isfinite(value), views[r, c], 0.0)
+        v_rows[hit] = np.where(np.isfinite(value), views[r, c], np.nan)  # one nodata for both bands
         z_rows[hit] = transform.apply(np.einsum("kj,kjc->kc", bary, rays.mesh.vertices[corners]))[:, 2]
         out_t[rows], out_v[rows], out_z[rows] = (a.reshape(-1, grid.width) for a in (t_rows, v_rows, z_rows))
         if progress is not None:

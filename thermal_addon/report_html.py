@@ -133,9 +133,13 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
                      s.get("p95_c", float("nan")), s.get("mean_views", float("nan"))] for n, s in comps.items()],
                    ["component", "area m2", "observed", f"mean {units}", "std", "min", "max", "p95", "views"])
     anomalies = report.get("anomalies", [])
+    geo = report.get("georeference") or {}
+    in_crs = bool(anomalies) and all("centroid_crs" in a for a in anomalies)
+    where = (f"centroid (E, N, H) {geo.get('crs', '')} m" if in_crs else "centroid (x, y, z) reconstruction units")
     anomaly_table = _table([[a["name"], a["kind"], a["area_m2"], a["peak_c"], a["peak_delta_c"],
-                             ", ".join(f"{c:.2f}" for c in a["centroid"])] for a in anomalies],
-                           ["anomaly", "kind", "area m2", f"peak {units}", "peak - median", "centroid (x, y, z) m"]) \
+                             ", ".join(f"{c:.2f}" for c in a["centroid_crs" if in_crs else "centroid"])]
+                            for a in anomalies],
+                           ["anomaly", "kind", "area m2", f"peak {units}", "peak - median", where]) \
         if anomalies else "<p>No anomalies beyond the component thresholds.</p>"
     radiometry = report.get("radiometry", {})
     preview = base64.b64encode(Path(preview_png).read_bytes()).decode() if preview_png and Path(preview_png).is_file() \

@@ -19,7 +19,7 @@ from ..colmap_io import read_model
 from ..colormaps import false_colour
 from ..errors import InputError
 from ..fusion import MODES, Fusion
-from ..georeference import Similarity, resolve_crs, scale_of
+from ..georeference import Similarity, add_crs_coordinates, resolve_crs, scale_of
 from ..harmonise import kept_samples
 from ..inspection import inspect_samples
 from ..point_clouds import (
@@ -232,6 +232,7 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
             "boundary_margin_m": found.boundary_margin_m, "extremes_min_views": found.extremes_min_views,
             "versions": _versions(), **(extra or {}),
         }
+        add_crs_coordinates(report)
         write_components_csv(stage / "components.csv", report)
         files["components.csv"] = "per-component statistics (area from the points' spacing)"
         if also is not None:  # a command's own files beside the twin's (validate), and its report keys

@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
+from ..georeference import add_crs_coordinates
 from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
 from ..report_html import write_components_csv, write_html
 from . import georeference
@@ -54,6 +55,7 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     """{file name: what it holds, or why it was skipped}."""
     out = Path(out)
     files = {}
+    add_crs_coordinates(report)
     write_components_csv(out / "components.csv", report)
     files["components.csv"] = "per-component statistics"
     write_html(out / "report.html", report, out / "preview.png", views_img)
