@@ -5,7 +5,7 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= out/facade
 
-.PHONY: venv test demo demo-real lint extension samples bench clean
+.PHONY: venv test demo demo-real lint extension samples bench clean datasets
 
 venv: $(STAMP)
 
@@ -17,7 +17,11 @@ $(STAMP): requirements.txt requirements-nodeps.txt
 	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --ignore-requires-python -r requirements-nodeps.txt
 	touch $@
 
-test: venv
+# The real datasets (datasets/sources.json): checked where they are, fetched at pinned commits where not.
+datasets: venv
+	$(VPY) tools/datasets.py
+
+test: venv datasets
 	$(VPY) -m pytest
 
 lint: venv
@@ -29,7 +33,7 @@ demo: venv
 	@echo "Demo outputs: $(DEMO_OUT)/ (temperature.exr, views.exr, std.exr, raw.exr, report.json, preview.png, thermal_twin.blend)"
 
 # The real DJI survey (dji-thermal-cli converts its R-JPEGs to degrees C like DJI's SDK).
-demo-real: venv
+demo-real: venv datasets
 	$(VPY) tools/demo_real.py --out out/dji_real
 
 extension: venv

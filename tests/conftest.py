@@ -11,7 +11,18 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DATASETS = ROOT.parent / "shared" / "datasets"
+
+
+def _datasets_tool():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("thermal_twin_datasets", ROOT / "tools" / "datasets.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+DATASETS = _datasets_tool().data_root()  # $THERMAL_TWIN_DATA, ../shared/datasets or .datasets (make datasets)
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
 sys.path.insert(0, str(ROOT))  # extension_package and sample_scenes
 
@@ -21,9 +32,9 @@ extension_package.load()
 
 
 def dataset(*parts) -> Path:
-    """A path inside ../shared/datasets; a missing dataset is a failure, never a skip."""
+    """A path inside the datasets folder; a missing dataset is a failure, never a skip."""
     path = DATASETS.joinpath(*parts)
-    assert path.exists(), f"dataset missing: {path} (CI and developers get ../shared/datasets)"
+    assert path.exists(), f"dataset missing: {path} (make datasets fetches them)"
     return path
 
 
