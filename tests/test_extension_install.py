@@ -19,12 +19,41 @@ def expected_classes():
     return [cls.__name__ for cls in operators.classes + panels.classes]
 
 
+def _check_licences(clean, full):
+    """Read back from the zips themselves: each manifest's licence and which wheels it carries."""
+    import tomllib
+    import zipfile
+
+    def manifest_and_wheels(path):
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            manifest = tomllib.loads(z.read(next(n for n in names if n.endswith("blender_manifest.toml"))).decode())
+        return manifest, [n for n in names if n.endswith(".whl")]
+
+    m_clean, w_clean = manifest_and_wheels(clean)
+    m_full, w_full = manifest_and_wheels(full)
+    assert m_clean["license"] == ["SPDX:GPL-3.0-or-later"]
+    assert not any("dji_thermal_cli" in w for w in w_clean + m_clean["wheels"])
+    assert set(m_full["license"]) == {"SPDX:GPL-3.0-or-later", "SPDX:AGPL-3.0-only"}
+    assert any("dji_thermal_cli" in w for w in w_full)
+    # the zip holds the add-on, not the repository's test data
+    with zipfile.ZipFile(clean) as z:
+        assert not [n for n in z.namelist() if n.startswith(("datasets/", "tests/", "sample_scenes/"))]
+    # every wheel the manifest lists is in the zip, and no other
+    for manifest, wheels in ((m_clean, w_clean), (m_full, w_full)):
+        assert {w.rsplit("/", 1)[-1] for w in wheels} == {w.rsplit("/", 1)[-1] for w in manifest["wheels"]}
+    print(f"zip sizes: platform {clean.stat().st_size / 1e6:.1f} MB, full {full.stat().st_size / 1e6:.1f} MB")
+
+
 def test_build_install_enable_disable_enable(tmp_path):
     out = tmp_path / "dist"
     build = subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py"), "--out", str(out),
-                            "--platforms", "linux-x64"], capture_output=True, text=True, timeout=900)
+                            "--platforms", "linux-x64"], capture_output=True, text=True, timeout=1200)
     assert build.returncode == 0, build.stderr[-3000:]
-    (zip_path,) = out.glob("thermal_twin-*-linux_x64.zip")
+    # two variants: the platform-clean zip (GPL-3.0-or-later, no AGPL package inside) and the full one
+    (clean,) = out.glob("thermal_twin-*-linux_x64.zip")
+    (zip_path,) = (out / "full").glob("thermal_twin-*-linux_x64.zip")
+    _check_licences(clean, zip_path)
     names = expected_classes()
     assert "THERMAL_OT_import_colmap" in names and "VIEW3D_PT_thermal_survey" in names
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))

@@ -51,7 +51,9 @@ def _read_dji_celsius(path: Path) -> np.ndarray:
     except ImportError:
         raise InputError(missing_package(
             "Degrees C from a DJI R-JPEG", "dji-thermal-cli", "--ignore-requires-python dji-thermal-cli pillow",
-            bundled=True, instead='use values = "raw" and calibrate with probes (Calibration panel)'), path) from None
+            bundled=False, why_not="the platform zip leaves it out: its licence, AGPL-3.0, is not one the Blender "
+            "Extensions platform lists; the full zip (dist/full/ of make extension) bundles it",
+            instead='use values = "raw" and calibrate with probes (Calibration panel)'), path) from None
     try:
         m = api.measure(path, unit="C")
     except Exception as exc:  # the SDK's own error family

@@ -4,7 +4,16 @@ The manifest's `wheels` list is the truth: each listed file is downloaded with p
 platform (parsed from the file name), then `blender_ext.py build --split-platforms` writes one
 zip per platform into the output folder, and `validate` checks each.
 
-    python tools/build_extension.py --out dist [--platforms linux-x64]
+Two variants (--variant, default both):
+- platform: thermal_twin-<version>-<platform>.zip, GPL-3.0-or-later only, without
+  dji-thermal-cli (AGPL-3.0-only, a licence the Blender Extensions platform does not list). DJI
+  R-JPEGs still read as raw counts; degrees C need the package installed beside Blender, and
+  the message says so.
+- full: full/thermal_twin-<version>-<platform>.zip, the manifest as it is: dji-thermal-cli
+  bundled, the licence declared as GPL-3.0-or-later AND AGPL-3.0-only (GPL-3.0 section 13
+  allows the combination; the combined work is under both).
+
+    python tools/build_extension.py --out dist [--platforms linux-x64] [--variant full]
 """
 
 from __future__ import annotations
@@ -73,6 +82,20 @@ def download_wheels(manifest: dict, wheel_dir: Path, platforms: set[str]):
             raise SystemExit(f"pip did not produce {name}; the manifest and PyPI disagree")
 
 
+AGPL_WHEELS = ("dji_thermal_cli-",)  # left out of the platform variant
+VARIANTS = ("platform", "full")
+
+
+def variant_manifest(manifest_text: str, variant: str) -> str:
+    """The manifest of a variant: the platform one without the AGPL wheels and with the licence
+    the platform accepts; the full one as written (its licence names both)."""
+    if variant == "full":
+        return manifest_text
+    text = re.sub(r'^\s*"\./wheels/(' + "|".join(re.escape(w) for w in AGPL_WHEELS) + r')[^"]*",\s*$\n', "",
+                  manifest_text, flags=re.M)
+    return re.sub(r"^license\s*=.*$", 'license = ["SPDX:GPL-3.0-or-later"]', text, flags=re.M)
+
+
 def staged_source(manifest_text: str, platforms: set[str], wheel_dir: Path, stage: Path) -> Path:
     """A copy of the package whose manifest lists only the wanted platforms (a subset build)."""
     wanted = [p for p in PLATFORM_TAGS if p in platforms]
@@ -86,20 +109,22 @@ def staged_source(manifest_text: str, platforms: set[str], wheel_dir: Path, stag
 
     text = re.sub(r'^\s*"(\./wheels/[^"]+)",\s*$\n', keep, text, flags=re.M)
     ignore = shutil.ignore_patterns(".git", ".venv", "dist", "wheels", "__pycache__", "tests", "bench", "tools",
-                                    "sample_scenes", "docs", "out", ".*cache")
+                                    "sample_scenes", "docs", "out", ".*cache", "datasets", ".datasets")
     shutil.copytree(ROOT, stage, ignore=ignore)
     (stage / "blender_manifest.toml").write_text(text)
-    shutil.copytree(wheel_dir, stage / "wheels")
+    listed = {Path(w).name for w in tomllib.loads(text)["wheels"]}
+    shutil.copytree(wheel_dir, stage / "wheels", ignore=lambda _, names: [n for n in names if n not in listed])
     return stage
 
 
-def build(out: Path, platforms: set[str]) -> list[Path]:
-    manifest_text = (ROOT / "blender_manifest.toml").read_text()
+def build(out: Path, platforms: set[str], variant: str = "platform") -> list[Path]:
+    """The zips of one variant (the full one into out/full/)."""
+    manifest_text = variant_manifest((ROOT / "blender_manifest.toml").read_text(), variant)
     manifest = tomllib.loads(manifest_text)
     wheel_dir = ROOT / "wheels"
     download_wheels(manifest, wheel_dir, platforms)
     cli, tags = bl_pkg_cli()
-    out = out.resolve()
+    out = (out / "full" if variant == "full" else out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         source = staged_source(manifest_text, platforms, wheel_dir, Path(tmp) / "thermal_twin")
@@ -117,13 +142,16 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="dist", type=Path)
     parser.add_argument("--platforms", default=",".join(PLATFORM_TAGS),
                         help="comma-separated subset of " + ", ".join(PLATFORM_TAGS))
+    parser.add_argument("--variant", default="both", choices=(*VARIANTS, "both"),
+                        help="platform: without the AGPL package (listable on extensions.blender.org); full: with it")
     args = parser.parse_args(argv)
     platforms = set(args.platforms.split(","))
     unknown = platforms - set(PLATFORM_TAGS)
     if unknown:
         parser.error(f"unknown platforms: {', '.join(sorted(unknown))}")
-    for z in build(args.out, platforms):
-        print(z)
+    for variant in VARIANTS if args.variant == "both" else (args.variant,):
+        for z in build(args.out, platforms, variant):
+            print(f"{z} ({variant}, {z.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
