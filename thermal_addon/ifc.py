@@ -51,10 +51,7 @@ def read_elements(path) -> list[Element]:
     import ifcopenshell.geom
 
     path = Path(path)
-    try:
-        model = ifcopenshell.open(str(path))
-    except Exception as exc:  # ifcopenshell raises its own error types for unreadable files
-        raise InputError(f"not a readable IFC file: {exc}", path) from None
+    model = ifcopenshell_open(path)
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
     out = []
@@ -88,16 +85,24 @@ def pset_values(stats: dict, anomalies: list, date: str) -> dict:
 def write_with_psets(source, dst, psets_by_guid: dict):
     """A copy of the source IFC with Pset_ThermalInspection on each element named by GlobalId."""
     require_ifcopenshell()
-    import ifcopenshell.api
 
-    model = ifcopenshell.open(str(source))
+    model = ifcopenshell_open(source)
     for guid, values in psets_by_guid.items():
         try:
             element = model.by_guid(guid)
         except RuntimeError:
             raise InputError(f"element {guid} is not in this IFC file", source) from None
-        _set_pset(ifcopenshell.api, model, element, values)
+        _set_pset(model, element, values)
     _write(model, dst)
+
+
+def ifcopenshell_open(path):
+    import ifcopenshell
+
+    try:
+        return ifcopenshell.open(str(path))
+    except Exception as exc:  # ifcopenshell raises its own error types for unreadable files
+        raise InputError(f"not a readable IFC file: {exc}", path) from None
 
 
 def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: dict, name: str = "Thermal Twin",
@@ -109,39 +114,40 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
     it back (no rotation: the similarity is already in the vertices; its Scale takes the file's
     length unit, millimetres, to the CRS's metres, as IFC4 defines it)."""
     require_ifcopenshell()
-    import ifcopenshell.api
+    from ifcopenshell.api import aggregate, context, geometry, project, root, spatial, unit
+    from ifcopenshell.api import georeference as geo_api
 
-    run = ifcopenshell.api.run
-    model = run("project.create_file", version="IFC4")
-    project = run("root.create_entity", model, ifc_class="IfcProject", name=name)
-    run("unit.assign_unit", model)
-    context = run("context.add_context", model, context_type="Model")
-    body = run("context.add_context", model, context_type="Model", context_identifier="Body",
-               target_view="MODEL_VIEW", parent=context)
-    site = run("root.create_entity", model, ifc_class="IfcSite", name="Site")
-    building = run("root.create_entity", model, ifc_class="IfcBuilding", name=name)
-    run("aggregate.assign_object", model, products=[site], relating_object=project)
-    run("aggregate.assign_object", model, products=[building], relating_object=site)
+    model = project.create_file(version="IFC4")
+    root.create_entity(model, ifc_class="IfcProject", name=name)
+    unit.assign_unit(model)
+    model_context = context.add_context(model, context_type="Model")
+    body = context.add_context(model, context_type="Model", context_identifier="Body", target_view="MODEL_VIEW",
+                               parent=model_context)
+    site = root.create_entity(model, ifc_class="IfcSite", name="Site")
+    building = root.create_entity(model, ifc_class="IfcBuilding", name=name)
+    aggregate.assign_object(model, products=[site], relating_object=model.by_type("IfcProject")[0])
+    aggregate.assign_object(model, products=[building], relating_object=site)
     for comp in components:
-        proxy = run("root.create_entity", model, ifc_class="IfcBuildingElementProxy", name=comp.name)
+        proxy = root.create_entity(model, ifc_class="IfcBuildingElementProxy", name=comp.name)
         proxy.ObjectType = comp.type
-        geometry = geometry_by_name.get(comp.name)
-        if geometry is not None and len(geometry[1]):
-            verts, tris = geometry
-            rep = run("geometry.add_mesh_representation", model, context=body,
-                      vertices=[[tuple(map(float, v)) for v in verts]], faces=[[tuple(map(int, t)) for t in tris]])
-            run("geometry.assign_representation", model, product=proxy, representation=rep)
-        run("spatial.assign_container", model, products=[proxy], relating_structure=building)
+        mesh = geometry_by_name.get(comp.name)
+        if mesh is not None and len(mesh[1]):
+            verts, tris = mesh
+            rep = geometry.add_mesh_representation(
+                model, context=body, vertices=[[tuple(map(float, v)) for v in verts]],
+                faces=[[tuple(map(int, t)) for t in tris]])
+            geometry.assign_representation(model, product=proxy, representation=rep)
+        spatial.assign_container(model, products=[proxy], relating_structure=building)
         if comp.name in psets_by_name:
-            _set_pset(ifcopenshell.api, model, proxy, psets_by_name[comp.name])
+            _set_pset(model, proxy, psets_by_name[comp.name])
     if georeference is not None:
         import ifcopenshell.util.unit
 
         e, n, h = (float(v) for v in georeference["local_offset"])
         unit_scale = float(ifcopenshell.util.unit.calculate_unit_scale(model))  # metres per file length unit
-        run("georeference.add_georeferencing", model, name=georeference["crs"])
-        run("georeference.edit_georeferencing", model,
-            projected_crs={"Name": georeference["crs"], "Description": georeference.get("crs_name", "")},
+        geo_api.add_georeferencing(model, name=georeference["crs"])
+        geo_api.edit_georeferencing(
+            model, projected_crs={"Name": georeference["crs"], "Description": georeference.get("crs_name", "")},
             coordinate_operation={"Eastings": e, "Northings": n, "OrthogonalHeight": h, "XAxisAbscissa": 1.0,
                                   "XAxisOrdinate": 0.0, "Scale": unit_scale})
     _write(model, dst)
@@ -152,20 +158,23 @@ def read_psets(path) -> dict:
     require_ifcopenshell()
     import ifcopenshell.util.element
 
-    model = ifcopenshell.open(str(path))
+    model = ifcopenshell_open(path)
     out = {}
     for element in model.by_type("IfcElement"):
-        pset = ifcopenshell.util.element.get_psets(element).get(PSET)
+        pset = ifcopenshell.util.element.get_pset(element, PSET)
         if pset:
             out[element.GlobalId] = (element.Name, {k: v for k, v in pset.items() if k != "id"})
     return out
 
 
-def _set_pset(api, model, element, values):
-    existing = [rel.RelatingPropertyDefinition for rel in getattr(element, "IsDefinedBy", [])
-                if rel.is_a("IfcRelDefinesByProperties") and rel.RelatingPropertyDefinition.Name == PSET]
-    pset = existing[0] if existing else api.run("pset.add_pset", model, product=element, name=PSET)
-    api.run("pset.edit_pset", model, pset=pset, properties=values)
+def _set_pset(model, element, values):
+    """Pset_ThermalInspection on the element with these values (the existing one updated, if any)."""
+    import ifcopenshell.util.element
+    from ifcopenshell.api import pset as pset_api
+
+    existing = ifcopenshell.util.element.get_pset(element, PSET)
+    pset = model.by_id(existing["id"]) if existing else pset_api.add_pset(model, product=element, name=PSET)
+    pset_api.edit_pset(model, pset=pset, properties=values)
 
 
 def _write(model, dst):
