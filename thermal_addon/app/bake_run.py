@@ -103,9 +103,9 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         report = None if getattr(args, "force", False) or getattr(args, "no_cache", False) else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
             return {**report, "up_to_date": True}
-    import bpy
+    from .blender_file import empty_file
 
-    bpy.ops.wm.read_homefile(use_empty=True)
+    empty_file()
     t0 = time.perf_counter()
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     shard = parse_shard(getattr(args, "views", None), len(model_views))

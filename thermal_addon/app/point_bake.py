@@ -266,9 +266,10 @@ def _save_blend(folder: Path, report: dict, views):
     from ..scene.georeference import placed_in_crs
     from ..scene.point_twin import import_point_twin
     from ..scene.twin_view import review_ready
+    from .blender_file import empty_file
     from .twin_outputs import pack_and_save
 
-    bpy.ops.wm.read_homefile(use_empty=True)
+    empty_file()
     obj = import_point_twin(folder)
     vmin, vmax = report["value_range_2_98"]
     centres = [v.thermal_from_world.centre for v in views]
@@ -288,7 +289,8 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
     t0 = time.perf_counter()
     cloud = load_points(survey)
     views = model_views[shard]
-    console.line(f"point twin: {len(cloud)} points from {cloud.path.name}, {len(views)} views")
+    source = cloud.path.name if survey.points is not None else "the COLMAP model's sparse points"
+    console.line(f"point twin: {len(cloud)} points from {source}, {len(views)} views")
     cache = None
     if not no_cache:
         source = cloud.path if cloud.path.is_file() else cloud.path / "points3D.bin"

@@ -56,9 +56,8 @@ def _shading_of(camera, coef):
 
 
 def run_validate(args) -> dict:
-    import bpy
-
     from ..scene.mesh_arrays import triangle_uvs, world_triangles
+    from .blender_file import empty_file
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  engine=getattr(args, "engine", None), device=args.device)
@@ -66,7 +65,7 @@ def run_validate(args) -> dict:
     outputs.check_output_folder(out)
     if survey.bakes_points:
         return validate_points(args, survey, out)
-    bpy.ops.wm.read_homefile(use_empty=True)
+    empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
         "projectors", done, total, time.perf_counter() - t0))
