@@ -67,3 +67,53 @@ def test_a_point_twin_of_the_sparse_points_bakes_in_a_fresh_process(tiny, tmp_pa
     report = json.loads((out / "report.json").read_text())
     assert report["points"]["count"] == points
     assert (out / "thermal_twin.blend").stat().st_size > 10_000
+
+
+# --- 3. an output folder that holds the survey's inputs -----------------------------------------------
+
+
+def snapshot(folder):
+    """Every file under `folder` with its bytes: what must come through a refused run unchanged."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("command", ["bake", "validate"])
+@pytest.mark.parametrize("where", ["the survey's folder", "above it", "the images folder"])
+def test_an_output_folder_holding_the_surveys_inputs_is_refused(tiny, tmp_path, capsys, command, where):
+    # the issue's case: a PLY mesh beside the survey (deleted by the swap) and the OBJ (overwritten)
+    shutil.copyfile(tiny / "mesh.obj", tiny / "mesh.ply")
+    out = {"the survey's folder": tiny, "above it": tmp_path, "the images folder": tiny / "thermal"}[where]
+    before = snapshot(tmp_path)
+    code, _, err = run(capsys, command, tiny / "survey.toml", "--out", out)
+    assert code == 2, err
+    said = {"the survey's folder": f"holds {tiny}/", "above it": f"holds {tiny}/",
+            "the images folder": f"is {tiny / 'thermal'}, an input of this run"}[where]
+    assert f"{out}: the output folder {said}" in err
+    assert snapshot(tmp_path) == before  # nothing written, nothing removed
+
+
+@pytest.mark.blender
+def test_report_into_a_folder_holding_the_twin_or_the_survey_is_refused(tiny, tmp_path, capsys):
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    twin = tmp_path / "twin"
+    assert run(capsys, "bake", survey, "--out", twin)[0] == 0
+    before = snapshot(tmp_path)
+    for out in (tmp_path, tiny):
+        code, _, err = run(capsys, "report", twin, "--survey", survey, "--out", out)
+        assert code == 2 and f"{out}: the output folder holds" in err
+    assert snapshot(tmp_path) == before
+    assert run(capsys, "report", twin, "--survey", survey)[0] == 0  # into the twin itself: what report is for
+
+
+@pytest.mark.blender
+def test_a_sequence_into_its_surveys_folder_is_refused(tmp_path, capsys):
+    from sample_scenes.plate import generate as plate
+
+    folder = tmp_path / "plate"
+    plate.generate(folder)
+    before = snapshot(folder)
+    code, _, err = run(capsys, "sequence", folder / "survey.toml", "--out", folder)
+    assert code == 2 and f"{folder}: the output folder holds {folder}/" in err and "an input of this run" in err
+    assert snapshot(folder) == before

@@ -118,10 +118,12 @@ INCOMPLETE = "INCOMPLETE"  # present only while a run swaps its files in; says w
 OUTPUTS_MANIFEST = ".thermal_outputs.json"  # the files the last run wrote (the next run replaces those)
 
 
-def check_output_folder(out: Path):
-    """The output folder is a folder that takes files, or can be made where a folder takes files;
-    else an InputError naming it. Nothing is made here: a run that fails later leaves no folder."""
+def check_output_folder(out: Path, inputs=()):
+    """The output folder is a folder that takes files, or can be made where a folder takes files,
+    and holds none of `inputs` (the run's input files and folders); else an InputError naming it.
+    Nothing is made here: a run that fails later leaves no folder."""
     out = Path(out)
+    refuse_holding_inputs(out, inputs)
     probe = out
     while not probe.exists() and probe.parent != probe:
         probe = probe.parent
@@ -133,6 +135,20 @@ def check_output_folder(out: Path):
             pass
     except OSError as exc:
         raise InputError(f"the output folder cannot be written ({exc.strerror or exc})", out) from None
+
+
+def refuse_holding_inputs(out: Path, inputs):
+    """A run replaces the files it finds in its output folder (the last run's, by name): a folder
+    that is, or holds at any depth, one of the run's inputs would lose the user's files (a mesh.ply,
+    a mesh.obj, the thermal images), so it is refused, naming the folder and the input."""
+    where = Path(out).resolve()
+    for given in inputs:
+        path = Path(given).resolve()
+        if path == where or where in path.parents:
+            what = "is" if path == where else "holds"
+            raise InputError(f"the output folder {what} {path}, an input of this run: a run replaces the files in its "
+                             "output folder, so give it a folder of its own (e.g. a new folder beside the survey)",
+                             out)
 
 
 def require_complete(folder: Path):

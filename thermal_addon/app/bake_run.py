@@ -90,13 +90,13 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     Warnings (views left out or seeing nothing, damaged cache entries) go to stderr at once and
     into report.json's "warnings"."""
     from ..outputs import check_output_folder
-    from .run_key import run_key, up_to_date
+    from .run_key import input_paths, run_key, up_to_date
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  max_incidence_deg=args.max_incidence_deg, device=args.device,
                                                  engine=getattr(args, "engine", None))
     out = Path(args.out)
-    check_output_folder(out)
+    check_output_folder(out, input_paths(survey))
     if getattr(args, "views", None) is None and not getattr(args, "cache_only", False):  # a whole run
         key = run_key(survey, {"command": "bake", **(extra or {})}, out)
         extra = {**(extra or {}), "run_key": key}

@@ -325,13 +325,14 @@ def bake_point_twin_here(survey_path, out, progress=None):
     from ..scene.point_twin import import_point_twin
     from ..survey import load_survey
     from ..views import MISSING_THERMAL, pair_views
+    from .run_key import input_paths
 
     survey = load_survey(survey_path)
     if not survey.bakes_points:
         raise InputError("this survey bakes a mesh (Bake Thermal Texture); a point twin needs [reconstruction] "
                          "points or [bake] target = 'points'", survey.path)
     out = Path(out)
-    check_output_folder(out)
+    check_output_folder(out, input_paths(survey))
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     warnings = [f"{r['image']}: {r['reason']} (left out)" for r in rejected if r["kind"] == MISSING_THERMAL]
     report = run_point_bake(survey, out, model_views, slice(None), rejected, warnings, warnings.append, False,

@@ -77,13 +77,18 @@ def code_fingerprint() -> str:
     return _code
 
 
+def input_paths(survey) -> list[Path]:
+    """Every file or folder a survey names, and the survey file itself: what a run reads."""
+    paths: set[Path] = {survey.path}
+    _paths(survey, paths)
+    return sorted(Path(p) for p in paths)
+
+
 def run_key(survey, settings: dict, out: Path) -> str:
     """The key of baking `survey` with `settings` (JSON-able) into `out`. Files inside `out` (the
     view cache, the last run's outputs) are not inputs."""
-    paths: set[Path] = {survey.path}
-    _paths(survey, paths)
     out = Path(out).resolve()
-    files = sorted({f.resolve() for p in paths for f in _files(Path(p))})
+    files = sorted({f.resolve() for p in input_paths(survey) for f in _files(p)})
     h = hashlib.sha256(FORMAT.encode())
     h.update(code_fingerprint().encode())
     h.update(json.dumps({"bake": dataclasses.asdict(survey.bake), "settings": settings}, sort_keys=True,

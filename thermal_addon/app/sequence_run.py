@@ -38,6 +38,7 @@ from ..thermal_images import read_thermal
 from ..thermography import checked_processes, find_defects, post_flash, process
 from ..view_cache import file_digest
 from .console import console
+from .run_key import input_paths
 
 FORMAT = "thermal-twin-sequence-2"  # bump when the stored stack's layout or meaning changes
 GATHER_VALUES = 1 << 24  # texels x frames gathered at once (128 MB of float64): memory flat in frames
@@ -197,7 +198,7 @@ def run_sequence(args, progress=None) -> dict:
     processes = (checked_processes([p.strip() for p in args.process.split(",")], "--process (comma-separated)")
                  if args.process else list(survey.thermography["process"]))
     out = Path(args.out)
-    outputs.check_output_folder(out)
+    outputs.check_output_folder(out, input_paths(survey))
     model = read_model(survey.colmap)
     positions = []
     for spec in survey.sequences:

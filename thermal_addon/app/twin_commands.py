@@ -44,14 +44,23 @@ def open_twin(folder) -> tuple:
 def run_report(args) -> dict:
     """Statistics, anomalies and the report files again, e.g. after new thresholds in the survey."""
     from ..scene.report_from_scene import write_scene_report
+    from .run_key import input_paths
 
-    scene, target = open_twin(args.twin)
+    out = Path(args.out or args.twin)
+    survey = None
     if args.survey:
-        from ..scene.component_sources import apply_survey_settings
         from ..survey import load_survey
 
-        apply_survey_settings(scene, load_survey(args.survey))
-    out = Path(args.out or args.twin)
+        survey = load_survey(args.survey)
+    # the twin's own folder takes its report files again; any other must not hold the twin or the survey
+    inputs = (input_paths(survey) if survey is not None else []) + (
+        [Path(args.twin)] if out.resolve() != Path(args.twin).resolve() else [])
+    outputs.check_output_folder(out, inputs)
+    scene, target = open_twin(args.twin)
+    if survey is not None:
+        from ..scene.component_sources import apply_survey_settings
+
+        apply_survey_settings(scene, survey)
     keep = _validation_of(Path(args.twin))
     with outputs.staged_outputs(out, whole_run=out.resolve() != Path(args.twin).resolve()) as stage:
         for name in keep.get("validation", {}).get("held_out", []):  # its pictures, for report.html

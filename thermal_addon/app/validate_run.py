@@ -23,6 +23,7 @@ from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual
 from .bake_run import bake_survey, georeference_section, survey_cache
 from .console import console
 from .harmonised import harmonise_samples
+from .run_key import input_paths
 from .survey_scene import load_survey_scene, view_values
 from .twin_outputs import write_outputs
 
@@ -62,7 +63,7 @@ def run_validate(args) -> dict:
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  engine=getattr(args, "engine", None), device=args.device)
     out = Path(args.out)
-    outputs.check_output_folder(out)
+    outputs.check_output_folder(out, input_paths(survey))
     if survey.bakes_points:
         return validate_points(args, survey, out)
     empty_file()
