@@ -117,3 +117,31 @@ def test_a_sequence_into_its_surveys_folder_is_refused(tmp_path, capsys):
     code, _, err = run(capsys, "sequence", folder / "survey.toml", "--out", folder)
     assert code == 2 and f"{folder}: the output folder holds {folder}/" in err and "an input of this run" in err
     assert snapshot(folder) == before
+
+
+# --- 6. an output damaged behind the run key's back ----------------------------------------------------
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("damage", ["cut to 200 bytes", "one byte changed", "deleted"])
+def test_a_damaged_output_is_baked_again_not_up_to_date(tiny, tmp_path, capsys, damage):
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    out = tmp_path / "out"
+    assert run(capsys, "bake", survey, "--out", out)[0] == 0
+    first = (out / "temperature.exr").read_bytes()
+    code, said, _ = run(capsys, "bake", survey, "--out", out)
+    assert code == 0 and "up to date" in said  # untouched: nothing to do
+    exr = out / "temperature.exr"
+    if damage == "cut to 200 bytes":
+        exr.write_bytes(first[:200])
+    elif damage == "one byte changed":
+        exr.write_bytes(first[:-1] + bytes([first[-1] ^ 1]))
+    else:
+        exr.unlink()
+    code, said, _ = run(capsys, "bake", survey, "--out", out)
+    assert code == 0 and "up to date" not in said and "outputs in" in said
+    assert exr.read_bytes() == first  # the same run again: the same bytes (the views from the cache)
+    manifest = json.loads((out / ".thermal_outputs.json").read_text())
+    assert manifest["digests"]["temperature.exr"]["size"] == len(first)
+    assert manifest["digests"]["temperature.exr"]["sha256"] == __import__("hashlib").sha256(first).hexdigest()

@@ -186,13 +186,56 @@ def _swap_in(stage: Path, out: Path, replaces, whole_run: bool):
         raise RuntimeError(f"outputs must be files, found folders {folders}")
     previous = _previous_outputs(out)
     old = previous + [n for n in replaces if (out / n).is_file()] if whole_run else []
+    # each file's size and digest, so a rerun can tell a damaged or replaced output from the one written
+    digests = {} if whole_run else _previous_digests(out)
+    digests.update({name: file_record(stage / name) for name in new})
     write_json(out / INCOMPLETE, {"files": new, "pid": os.getpid()})
     for name in sorted(set(old) - set(new)):
         (out / name).unlink(missing_ok=True)
     for name in new:
         os.replace(stage / name, out / name)
-    write_json(out / OUTPUTS_MANIFEST, {"files": new if whole_run else sorted(set(previous) | set(new))})
+    files = new if whole_run else sorted(set(previous) | set(new))
+    write_json(out / OUTPUTS_MANIFEST, {"files": files, "digests": {n: digests[n] for n in files if n in digests}})
     (out / INCOMPLETE).unlink()
+
+
+def file_record(path: Path) -> dict:
+    """A file's size and SHA-256, as the outputs manifest keeps them."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return {"size": Path(path).stat().st_size, "sha256": h.hexdigest()}
+
+
+def intact_outputs(out: Path) -> bool:
+    """Every file the last run swapped into `out` is there with the size and digest it was written
+    with (a manifest without digests, from an older version, cannot say so: not intact)."""
+    out = Path(out)
+    try:
+        manifest = json.loads((out / OUTPUTS_MANIFEST).read_text())
+        files, digests = manifest["files"], manifest["digests"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    if (out / INCOMPLETE).exists() or not isinstance(files, list) or not isinstance(digests, dict):
+        return False
+    for name in files:
+        path, want = out / str(name), digests.get(name)
+        if not isinstance(want, dict) or not path.is_file() or path.stat().st_size != want.get("size"):
+            return False  # the size first: a cut file is found without reading it
+        if file_record(path)["sha256"] != want.get("sha256"):
+            return False
+    return True
+
+
+def _previous_digests(out: Path) -> dict:
+    try:
+        digests = json.loads((out / OUTPUTS_MANIFEST).read_text()).get("digests", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return digests if isinstance(digests, dict) else {}
 
 
 def _previous_outputs(out: Path) -> list[str]:

@@ -5,7 +5,8 @@ settings after the command line's overrides, the content of every input file the
 (mesh, COLMAP model, thermal and RGB images, probes, IFC, point cloud, GCPs, ... : any path in the
 parsed survey, folders file by file), and the code (this package's sources and the Blender
 version). report.json keeps the key; a rerun whose key matches, into a folder whose files are all
-there and complete (its outputs manifest), reports the folder as up to date without importing Blender. Content, not
+there with the size and digest its outputs manifest recorded (a cut, edited or missing output is
+baked again), reports the folder as up to date without importing Blender. Content, not
 modification times: a copied or touched file is the same input, an edited one is not.
 """
 
@@ -16,7 +17,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..outputs import INCOMPLETE, OUTPUTS_MANIFEST
+from ..outputs import INCOMPLETE, OUTPUTS_MANIFEST, intact_outputs
 
 FORMAT = "thermal-twin-run-1"
 _PACKAGE = Path(__file__).resolve().parents[2]  # the extension: thermal_addon/, __init__.py, manifest
@@ -101,7 +102,7 @@ def run_key(survey, settings: dict, out: Path) -> str:
 
 
 def up_to_date(out: Path, key: str) -> dict | None:
-    """The folder's report when its last run had this key and all its files are there."""
+    """The folder's report when its last run had this key and all its files are there as written."""
     out = Path(out)
     try:
         report = json.loads((out / "report.json").read_text())
@@ -109,10 +110,10 @@ def up_to_date(out: Path, key: str) -> dict | None:
         return None
     if report.get("run_key") != key or (out / INCOMPLETE).exists():
         return None
-    try:  # every file that run swapped in is still there
+    try:
         files = json.loads((out / OUTPUTS_MANIFEST).read_text())["files"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    if "report.json" not in files or not all((out / name).is_file() for name in files):
+    if "report.json" not in files or not intact_outputs(out):  # every file that run swapped in, as it was written
         return None
     return report
