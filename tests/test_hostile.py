@@ -412,7 +412,8 @@ def test_a_killed_rebake_never_mixes_two_runs(baked, tmp_path):
         proc.wait()
         if (out / "INCOMPLETE").exists():
             continue  # killed inside the swap: readers refuse (test above)
-        names = [n for n in files_of(out) if not n.startswith((".staging.", "cache/"))]
+        # a killed run's lock file stays (the system released its lock): not an output either
+        names = [n for n in files_of(out) if not n.startswith((".staging.", "cache/", ".thermal_lock"))]
         report = json.loads((out / "report.json").read_text())
         if report["fusion"] == "mean":
             assert (out / "report.json").read_bytes() == report_before

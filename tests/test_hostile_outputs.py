@@ -145,3 +145,62 @@ def test_a_damaged_output_is_baked_again_not_up_to_date(tiny, tmp_path, capsys, 
     manifest = json.loads((out / ".thermal_outputs.json").read_text())
     assert manifest["digests"]["temperature.exr"]["size"] == len(first)
     assert manifest["digests"]["temperature.exr"]["sha256"] == __import__("hashlib").sha256(first).hexdigest()
+
+
+# --- 7. two runs into one folder ---------------------------------------------------------------------
+
+HOLD = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+import extension_package
+extension_package.load()
+from pathlib import Path
+from thermal_twin.thermal_addon.outputs import output_lock
+with output_lock(Path(sys.argv[2])):
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+def hold_folder(folder):
+    """Another process holding `folder` as its output folder, as a running bake does."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(ROOT), str(folder), "thermal", "bake", "other.toml"],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+@pytest.mark.blender
+def test_a_second_run_into_a_held_folder_is_refused_naming_the_run(tiny, tmp_path, capsys):
+    import signal
+
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    out = tmp_path / "out"
+    holder = hold_folder(out)
+    try:
+        for command in ("bake", "validate"):
+            code, _, err = run(capsys, command, survey, "--out", out)
+            assert code == 2, err
+            assert f"{out}: another run is writing into this folder (pid {holder.pid}" in err and "other.toml" in err
+        assert os.listdir(out) == [".thermal_lock"]  # the refused runs wrote nothing
+    finally:
+        holder.send_signal(signal.SIGKILL)  # killed: its lock file stays, its lock goes with it
+        holder.wait()
+    assert (out / ".thermal_lock").exists()
+    code, said, err = run(capsys, "bake", survey, "--out", out)
+    assert code == 0 and "outputs in" in said, err
+    assert not (out / ".thermal_lock").exists() and (out / "temperature.exr").is_file()
+
+
+def test_a_run_that_fails_leaves_no_folder_its_lock_made(tmp_path):
+    from thermal_twin.thermal_addon.outputs import output_lock
+
+    out = tmp_path / "new" / "out"
+    with pytest.raises(RuntimeError, match="the run failed"):
+        with output_lock(out):
+            assert (out / ".thermal_lock").is_file()
+            with output_lock(out):  # the same process again (a fuse's bake): no deadlock
+                pass
+            raise RuntimeError("the run failed")
+    assert not (tmp_path / "new").exists()

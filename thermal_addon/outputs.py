@@ -6,10 +6,13 @@ picture as displayed; arrays from Blender (row 0 at the bottom) are flipped here
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
+import sys
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -116,6 +119,9 @@ def display_range(values: np.ndarray) -> tuple[float, float]:
 
 INCOMPLETE = "INCOMPLETE"  # present only while a run swaps its files in; says which run and what
 OUTPUTS_MANIFEST = ".thermal_outputs.json"  # the files the last run wrote (the next run replaces those)
+LOCK = ".thermal_lock"  # held (flock) by the run writing into the folder; says which run that is
+_held: dict[str, int] = {}  # folders this process holds, and how deep (a fuse's bake is inside its own lock)
+_made: set[str] = set()  # of those, the ones made for the run (they did not exist before it)
 
 
 def check_output_folder(out: Path, inputs=()):
@@ -247,3 +253,115 @@ def _previous_outputs(out: Path) -> list[str]:
         except (OSError, ValueError, AttributeError):
             continue
     return sorted(n for n in names if "/" not in n and n not in (OUTPUTS_MANIFEST, INCOMPLETE))
+
+
+# --- one run at a time in a folder ---------------------------------------------------------------
+
+
+class FolderBusy(InputError):
+    """Another run is writing into the output folder."""
+
+
+@contextmanager
+def output_lock(out: Path):
+    """Holds the output folder for this run: a second run into it (another process, here or on a
+    machine sharing the storage) is refused at once, naming the folder and the run holding it,
+    rather than waiting: a bake can hold a folder for hours, and two runs into one folder are a
+    mistake to fix, not a queue. The lock is an flock on out/.thermal_lock (released by the system
+    when its process dies, so a killed run never blocks the next); the file says which run holds
+    it and goes when the run ends. A folder this made for a run that failed is removed again."""
+    out = Path(out)
+    key = str(out.resolve())
+    if _held.get(key):
+        _held[key] += 1
+        try:
+            yield
+        finally:
+            _held[key] -= 1
+        return
+    check_output_folder(out)
+    made = [p for p in (out, *out.parents) if not p.exists()]  # from the folder up to the first that exists
+    out.mkdir(parents=True, exist_ok=True)
+    fd = _lock_file(out)
+    _held[key] = 1
+    if made:
+        _made.add(key)
+    try:
+        yield
+    finally:
+        del _held[key]
+        _made.discard(key)
+        try:
+            (out / LOCK).unlink(missing_ok=True)  # while still holding it: no run can have it under that name
+        finally:
+            os.close(fd)
+        for folder in made:  # only those the run left empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+
+
+def made_for_this_run(out: Path) -> bool:
+    """The held output folder did not exist before this run (its lock made it)."""
+    return str(Path(out).resolve()) in _made
+
+
+def _lock_file(out: Path) -> int:
+    """An open descriptor of out/LOCK, locked by this process; FolderBusy when another run has it."""
+    path = out / LOCK
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        if not _try_lock(fd):
+            holder = _holder(fd)
+            os.close(fd)
+            raise FolderBusy(f"another run is writing into this folder ({holder}): wait for it to end, or give "
+                             "this run a folder of its own", out)
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:  # else the run before removed the file between our open and our lock: take the new one
+            break
+        os.close(fd)
+    os.ftruncate(fd, 0)
+    os.write(fd, json.dumps({"pid": os.getpid(), "command": " ".join(sys.argv[1:])[:500] or sys.argv[0],
+                             "started": time.strftime("%Y-%m-%d %H:%M:%S %Z")}).encode())
+    return fd
+
+
+def _try_lock(fd: int) -> bool:
+    try:
+        import fcntl
+    except ImportError:  # Windows: a byte-range lock on the file's first byte
+        import msvcrt
+
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+            return True
+        except OSError:
+            return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+
+
+def _holder(fd: int) -> str:
+    try:
+        info = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+        return f"pid {info['pid']}, started {info['started']}: {info['command']}"
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return "a run that has not said which yet"
+
+
+def holds_output(folder_of):
+    """Decorator: the run holds its output folder (folder_of(*args, **kwargs)) while it runs."""
+    def decorate(run):
+        @functools.wraps(run)
+        def locked(*args, **kwargs):
+            with output_lock(Path(folder_of(*args, **kwargs))):
+                return run(*args, **kwargs)
+        return locked
+    return decorate

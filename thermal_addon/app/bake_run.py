@@ -12,6 +12,7 @@ from pathlib import Path
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..fusion import MODES
+from ..outputs import holds_output
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
 from .console import console
@@ -82,6 +83,7 @@ def survey_cache(survey, out: Path):
     return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
 
 
+@holds_output(lambda args, *_, **__: args.out)
 def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> dict:
     """CLI entry: bake the survey into args.out; prints progress lines with ETA.
 
@@ -157,6 +159,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
 
 
+@holds_output(lambda args: args.out)
 def run_fuse(args) -> dict:
     """Gather the view caches of shard folders into args.out and fuse them as one run would.
 

@@ -318,6 +318,7 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
                                write_blend=write_blend)
 
 
+@outputs.holds_output(lambda survey_path, out, *_, **__: out)
 def bake_point_twin_here(survey_path, out, progress=None):
     """Blender's Bake Point Twin: the command line's point bake into `out` (its cache, its files but
     the .blend), then the point twin added to the open scene (nothing else in it changes)."""

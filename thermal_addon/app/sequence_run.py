@@ -183,6 +183,7 @@ def process_position(h5_path: Path, processes, order: int, frequencies, progress
         return {"samples": f["sample"][...], "weight": f["weight"][...].astype(np.float64), "maps": maps}
 
 
+@outputs.holds_output(lambda args, *_, **__: args.out)
 def run_sequence(args, progress=None) -> dict:
     """progress(done, total), when given, after each position is mapped and each is processed."""
     from ..scene.bake import bake_texel_geometry
@@ -214,7 +215,7 @@ def run_sequence(args, progress=None) -> dict:
     from ..scene.transaction import new_ids_since, remove_ids, snapshot_ids
 
     before = snapshot_ids()  # the survey's scene is scaffolding: the open scene is left as it was
-    made_out = not out.exists()
+    made_out = not out.exists() or outputs.made_for_this_run(out)
     try:
         scene_data = load_survey_scene(survey)
         b = survey.bake

@@ -41,6 +41,7 @@ def open_twin(folder) -> tuple:
     return scene, targets[0]
 
 
+@outputs.holds_output(lambda args: args.out or args.twin)
 def run_report(args) -> dict:
     """Statistics, anomalies and the report files again, e.g. after new thresholds in the survey."""
     from ..scene.report_from_scene import write_scene_report

@@ -56,6 +56,7 @@ def _shading_of(camera, coef):
     return shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
 
 
+@outputs.holds_output(lambda args: args.out)
 def run_validate(args) -> dict:
     from ..scene.mesh_arrays import triangle_uvs, world_triangles
     from .blender_file import empty_file
