@@ -204,3 +204,79 @@ def test_a_run_that_fails_leaves_no_folder_its_lock_made(tmp_path):
                 pass
             raise RuntimeError("the run failed")
     assert not (tmp_path / "new").exists()
+
+
+# --- 5. ortho's files: all or nothing ------------------------------------------------------------------
+
+ORTHO_SET = ("ortho.tif", "ortho.png", "ortho.pgw", "ortho.prj", "ortho_legend.png")
+
+
+def _previous_set(folder):
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ORTHO_SET:
+        (folder / name).write_text(f"previous {name}")
+    return snapshot(folder)
+
+
+def test_a_set_of_files_whose_swap_fails_leaves_the_previous_set(tmp_path, monkeypatch):
+    import errno
+
+    from thermal_twin.thermal_addon import outputs
+
+    folder = tmp_path / "mosaic"
+    before = _previous_set(folder)
+    real_replace = os.replace
+
+    def full_disk_at_the_third(src, dst):  # the new third file's rename fails (once)
+        if str(dst) == str(folder / ORTHO_SET[2]) and ".previous" not in str(src):
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        return real_replace(src, dst)
+
+    with pytest.raises(OSError, match="No space"):
+        with outputs.staged_files([folder / n for n in ORTHO_SET]) as tmp:
+            for path in tmp.values():
+                path.write_text("new")
+            monkeypatch.setattr(outputs.os, "replace", full_disk_at_the_third)
+    monkeypatch.undo()
+    assert snapshot(folder) == before and len(os.listdir(folder)) == len(ORTHO_SET)  # and no staging folder
+
+
+def test_a_folder_in_the_set_appearing_while_it_is_made_leaves_the_previous_set(tmp_path):
+    from thermal_twin.thermal_addon import outputs
+    from thermal_twin.thermal_addon.errors import InputError
+
+    folder = tmp_path / "mosaic"
+    before = _previous_set(folder)
+    with pytest.raises(InputError, match="ortho.pgw: is a folder"):
+        with outputs.staged_files([folder / n for n in ORTHO_SET]) as tmp:
+            for path in tmp.values():
+                path.write_text("new")
+            (folder / "ortho.pgw").unlink()
+            (folder / "ortho.pgw").mkdir()
+    (folder / "ortho.pgw").rmdir()
+    (folder / "ortho.pgw").write_text("previous ortho.pgw")
+    assert snapshot(folder) == before and len(os.listdir(folder)) == len(ORTHO_SET)
+
+
+@pytest.mark.blender
+def test_ortho_whose_png_is_a_folder_writes_nothing_and_keeps_the_previous_set(tmp_path, capsys):
+    from conftest import tiny_survey_copy
+    from test_georeference import TRUTH
+
+    tiny_survey_copy(tmp_path, f'\n[georeference]\ncrs = "EPSG:32633"\ntransform = {TRUTH.matrix().tolist()}\n')
+    survey = tmp_path / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    assert run(capsys, "bake", survey, "--out", tmp_path / "twin", "--engine", "projection")[0] == 0
+    mosaic = tmp_path / "mosaic"
+    before = _previous_set(mosaic)
+    (mosaic / "ortho.png").unlink()
+    (mosaic / "ortho.png").mkdir()
+    before.pop("ortho.png")
+    code, _, err = run(capsys, "ortho", tmp_path / "twin", "--gsd", "0.05", "--out", mosaic / "ortho.tif")
+    assert code == 2 and f"{mosaic / 'ortho.png'}: is a folder" in err
+    assert snapshot(mosaic) == before and sorted(os.listdir(mosaic)) == sorted(ORTHO_SET)
+    (mosaic / "ortho.png").rmdir()
+    code, _, err = run(capsys, "ortho", tmp_path / "twin", "--gsd", "0.05", "--out", mosaic / "ortho.tif")
+    assert code == 0, err
+    assert sorted(os.listdir(mosaic)) == sorted(ORTHO_SET)
+    assert all((mosaic / n).read_bytes()[:8] != b"previous" for n in ORTHO_SET)  # the whole new set

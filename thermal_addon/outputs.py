@@ -40,6 +40,53 @@ def atomic_path(path: Path):
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def check_file_targets(paths):
+    """Each file a run is to write can take a file: none is a folder (an InputError naming it)."""
+    for path in map(Path, paths):
+        if path.is_dir() and not path.is_symlink():
+            raise InputError("is a folder, where this run writes a file: move it or give another --out", path)
+
+
+@contextmanager
+def staged_files(paths):
+    """A set of files in one folder written all or nothing: yields {path: where to write it}, all in
+    one private staging folder beside them; when the block ends without error they replace their
+    targets together. If any rename of that swap fails, those already renamed go back and the
+    previous files return: the folder holds the whole previous set or the whole new one."""
+    paths = [Path(p) for p in paths]
+    if len({p.parent.resolve() for p in paths}) != 1:
+        raise ValueError("staged_files writes into one folder")
+    check_file_targets(paths)
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".staging.", dir=paths[0].parent))
+    try:
+        yield {p: stage / p.name for p in paths}
+        _swap_files(stage, paths)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _swap_files(stage: Path, paths: list[Path]):
+    previous = stage / ".previous"
+    previous.mkdir()
+    moved, placed = [], []
+    try:
+        check_file_targets(paths)  # again: a folder may have appeared while the files were made
+        for p in paths:
+            if p.exists() or p.is_symlink():
+                os.replace(p, previous / p.name)
+                moved.append(p)
+        for p in paths:
+            os.replace(stage / p.name, p)
+            placed.append(p)
+    except BaseException:
+        for p in placed:
+            os.replace(p, stage / p.name)
+        for p in moved:
+            os.replace(previous / p.name, p)
+        raise
+
+
 def write_exr(path: Path, blender_rows: np.ndarray):
     """A float32 single-channel EXR from an array in Blender row order."""
     import cv2

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +30,15 @@ from ..ortho import (
     union_bounds,
     world_file,
 )
-from ..outputs import add_legend, atomic_path, display_range, read_exr, require_complete, write_png
+from ..outputs import (
+    add_legend,
+    check_file_targets,
+    display_range,
+    read_exr,
+    require_complete,
+    staged_files,
+    write_png,
+)
 from ..packages import missing_package
 from .console import console
 
@@ -144,6 +151,8 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=N
         raise InputError("the orthomosaic is a GeoTIFF: its file name must end in .tif", out)
     if out.is_dir():
         raise InputError("this is a folder: give the GeoTIFF's file name", out)
+    files = [out, *(out.with_suffix(s) for s in (".png", ".pgw", ".prj")), out.with_name(out.stem + "_legend.png")]
+    check_file_targets(files)  # before the work, not after it
     crs = _crs(geo["crs"], out)
     if bounds is None:
         bounds = mesh_bounds(surface.vertices, surface.transform)
@@ -163,10 +172,8 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=N
     # BGRA: no-data is transparent, so the mosaic lies over a base map in a GIS
     rgba = np.dstack([np.rint(picture[..., ::-1] * 255), np.where(seen, 255, 0)]).astype(np.uint8)
     legend = add_legend(np.ones((256, 1, 3)), vmin, vmax, surface.units)[:, 1:]
-    png, pgw, prj = (out.with_suffix(s) for s in (".png", ".pgw", ".prj"))
-    legend_png = out.with_name(out.stem + "_legend.png")
-    with ExitStack() as stack:  # every file into a temporary name; all are renamed only if all were written
-        tmp = {p: stack.enter_context(atomic_path(p)) for p in (out, png, pgw, prj, legend_png)}
+    _, png, pgw, prj, legend_png = files
+    with staged_files(files) as tmp:  # one staging folder, one swap: the whole set or the previous one
         write_cog(tmp[out], ortho, crs, surface.units)
         write_png(tmp[png], rgba)
         tmp[pgw].write_text(world_file(grid))
