@@ -280,3 +280,20 @@ def test_ortho_whose_png_is_a_folder_writes_nothing_and_keeps_the_previous_set(t
     assert code == 0, err
     assert sorted(os.listdir(mosaic)) == sorted(ORTHO_SET)
     assert all((mosaic / n).read_bytes()[:8] != b"previous" for n in ORTHO_SET)  # the whole new set
+
+
+# --- 6. validate with nothing to compare -------------------------------------------------------------
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("min_views, said", [
+    (8, "a held-out view is predicted by the twin of the other 7 views"),  # refused before the bake
+    (7, "no pixel of the held-out views (view_00, view_04, view_07) was compared"),  # none seen by all 7 others
+])
+def test_validate_that_compares_no_pixel_is_an_error(tiny, tmp_path, capsys, min_views, said):
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", f"resolution = 64\nmin_views = {min_views}"))
+    out = tmp_path / "out"
+    code, _, err = run(capsys, "validate", survey, "--out", out, "--holdout", "3", "--no-cache")
+    assert code == 2 and f"{survey}: " in err and said in err and f"min_views = {min_views}" in err
+    assert not out.exists()  # no figures of NaN, no twin

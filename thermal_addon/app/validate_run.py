@@ -16,6 +16,7 @@ import numpy as np
 from .. import outputs
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
+from ..errors import InputError
 from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset
 from ..shading import sample_bases, shading_at, shading_image
 from ..survey import load_survey
@@ -67,6 +68,9 @@ def run_validate(args) -> dict:
     outputs.check_output_folder(out, input_paths(survey))
     if survey.bakes_points:
         return validate_points(args, survey, out)
+    from ..views import pair_views
+
+    _check_views_left(survey, len(pair_views(survey, read_model(survey.colmap))[0]))
     empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
@@ -107,6 +111,7 @@ def run_validate(args) -> dict:
         held_out.add(view, k, render(value) - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
                                resolution=result.resolution)
+    _check_compared(survey, summary)
     write_validation = held_out.writer(summary)
 
     extra = {"out": str(out), "warnings": [], **georeference_section(survey)}
@@ -114,6 +119,23 @@ def run_validate(args) -> dict:
         extra["cache"] = cache.summary()
     report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
     return report
+
+
+def _check_views_left(survey, n_views: int):
+    """Each held-out view is predicted by the twin of the other views: [bake] min_views above their
+    number leaves that twin empty, so nothing could be compared (refused before the bake)."""
+    if survey.bake.min_views > n_views - 1:
+        raise InputError(f"[bake] min_views = {survey.bake.min_views}, but a held-out view is predicted by the twin "
+                         f"of the other {n_views - 1} views: no texel of it could be fused, no pixel compared "
+                         "(lower min_views)", survey.path)
+
+
+def _check_compared(survey, summary: dict):
+    """A validation that compared no pixel has no figures (they would be NaN): an error, not a result."""
+    if not summary["pooled"]["predicted"].get("pixels"):
+        raise InputError(f"no pixel of the held-out views ({', '.join(summary['held_out'])}) was compared: the "
+                         f"twin of the other views covers none of them ([bake] min_views = {survey.bake.min_views}, "
+                         "the views' poses and the bake settings decide what it covers)", survey.path)
 
 
 class HeldOut:
@@ -179,6 +201,7 @@ def validate_points(args, survey, out: Path) -> dict:
     cloud = load_points(survey)
     views, rejected = pair_views(survey, read_model(survey.colmap))
     held = chosen_views([v.name for v in views], args.holdout, args.views)
+    _check_views_left(survey, len(views))
     samples = []
     result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
@@ -197,6 +220,7 @@ def validate_points(args, survey, out: Path) -> dict:
         in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
         held_out.add(view, k, twin - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
+    _check_compared(survey, summary)
     write_validation = held_out.writer(summary)
 
     return write_point_outputs(out, survey, cloud, result, views, rejected,
