@@ -297,3 +297,34 @@ def test_validate_that_compares_no_pixel_is_an_error(tiny, tmp_path, capsys, min
     code, _, err = run(capsys, "validate", survey, "--out", out, "--holdout", "3", "--no-cache")
     assert code == 2 and f"{survey}: " in err and said in err and f"min_views = {min_views}" in err
     assert not out.exists()  # no figures of NaN, no twin
+
+
+# --- 6. profile far away, and a negative first coordinate ------------------------------------------
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("target", ["mesh", "points"])
+def test_profile_refuses_points_far_from_the_twin_and_takes_negative_coordinates(tiny, tmp_path, capsys, target):
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    if target == "points":
+        add_to(survey, "bake", 'target = "points"')
+    twin = tmp_path / "twin"
+    assert run(capsys, "bake", survey, "--out", twin, "--engine", "projection")[0] == 0
+    for at in ("1e300,0,0", "1e160,1e160,0", "0,0,400"):  # the tiny scene spans a few metres
+        code, _, err = run(capsys, "profile", twin, "--at", at)
+        assert code == 2 and "--at" in err and "lies" in err and "at most 10 times" in err, (at, err)
+    code, said, err = run(capsys, "profile", twin, "--at", "-0.4,0,1.3", "--json")  # not --at=-0.4,...
+    assert code == 0, err
+    found = json.loads(said[said.index("{"):])
+    assert found["at"] == [-0.4, 0.0, 1.3]
+    if target == "mesh":  # the cube's top face (z = 1, |x|, |y| <= 0.5) is the nearest surface: 0.3 below
+        assert found["point"] == pytest.approx([-0.4, 0.0, 1.0], abs=1e-9)
+        assert found["distance"] == pytest.approx(0.3, abs=1e-9)
+    else:  # the nearest sparse point, by an independent search
+        import numpy as np
+        import pycolmap
+
+        xyz = np.array([p.xyz for p in pycolmap.Reconstruction(str(tiny / MODEL)).points3D.values()])
+        nearest = xyz[np.argmin(np.linalg.norm(xyz - [-0.4, 0.0, 1.3], axis=1))]
+        assert found["point"] == pytest.approx(nearest.tolist(), abs=1e-6)

@@ -10,6 +10,7 @@ and the problem). Commands that need Blender import the scene layer only when th
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import traceback
 
@@ -19,6 +20,9 @@ from ..fusion import MODES as FUSION_MODES
 from ..survey import ENGINES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+# options whose value is a list of numbers, which may start with a minus sign ("--at -0.4,0,1")
+NUMBER_LISTS = ("--at", "--bounds")
+_NUMBER_LIST = re.compile(r"-[0-9.][0-9.eE+-]*(,[-+]?[0-9.][0-9.eE+-]*)*")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -161,8 +165,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _joined_number_lists(argv: list) -> list:
+    """argparse takes "-0.4,0,1" after --at for an option (only a lone negative number passes as a
+    value): such a value is joined to its option ("--at=-0.4,0,1"), as the user meant."""
+    out = []
+    for arg in argv:
+        if out and out[-1] in NUMBER_LISTS and _NUMBER_LIST.fullmatch(arg):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = _joined_number_lists(list(sys.argv[1:] if argv is None else argv))
     verbose = "--verbose" in argv
     try:
         parser = build_parser()

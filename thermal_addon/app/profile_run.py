@@ -27,6 +27,7 @@ from ..views import pair_views
 from .survey_scene import view_values
 
 SELF_M = 1e-6  # a hit this close before the point (reconstruction units, relative) is the point itself
+FAR = 10.0  # --at may lie this many times the model's bounding-box diagonal away from the box, no farther
 
 
 def parse_point(text: str) -> np.ndarray:
@@ -37,6 +38,24 @@ def parse_point(text: str) -> np.ndarray:
     if xyz.shape != (3,) or not np.all(np.isfinite(xyz)):
         raise InputError(f"--at takes x,y,z (three numbers in the twin's frame), got {text!r}")
     return xyz
+
+
+def lengths(d: np.ndarray) -> np.ndarray:
+    """Euclidean lengths of the rows of d without overflow (hypot scales; a squared sum of 1e160s is inf)."""
+    d = np.atleast_2d(d)
+    return np.hypot(np.hypot(d[:, 0], d[:, 1]), d[:, 2])
+
+
+def check_near(at: np.ndarray, xyz: np.ndarray, what: str):
+    """--at within FAR bounding-box diagonals of the model: farther, the nearest surface point is an
+    arbitrary one of the model's side, not a point the user meant."""
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    diagonal = float(lengths(hi - lo)[0])
+    away = float(lengths(at - np.clip(at, lo, hi))[0])
+    if away > FAR * max(diagonal, 1e-9):
+        raise InputError(f"--at {', '.join(f'{c:g}' for c in at)} lies {away:.4g} from the {what} (its bounding box "
+                         f"spans {diagonal:.4g}, and --at may be at most {FAR:g} times that away): give a point on or "
+                         "near the twin, in its frame (the reconstruction's)")
 
 
 def closest_on_triangles(vertices: np.ndarray, faces: np.ndarray, p: np.ndarray):
@@ -66,7 +85,7 @@ def closest_on_triangles(vertices: np.ndarray, faces: np.ndarray, p: np.ndarray)
     ]
     for mask, point in reversed(regions):  # the first region that applies wins, as in the scalar test
         out = np.where(mask[:, None], point, out)
-    k = int(np.nanargmin(np.linalg.norm(out - p, axis=1)))
+    k = int(np.nanargmin(lengths(out - p)))
     return out[k], k
 
 
@@ -80,6 +99,7 @@ def _mesh_twin(folder: Path, report: dict):
     rays = SceneRays(np.asarray(mesh.vertices), np.asarray(mesh.faces))
 
     def locate(at):
+        check_near(at, np.asarray(mesh.vertices, np.float64), "twin's mesh")
         point, tri = closest_on_triangles(np.asarray(mesh.vertices), np.asarray(mesh.faces), at)
         return point, mesh.face_normals[tri], {}
 
@@ -103,7 +123,8 @@ def _point_twin(folder: Path, report: dict, radius: float | None):
     located = {}
 
     def locate(at):
-        d = np.linalg.norm(xyz - at, axis=1)
+        check_near(at, xyz, "twin's points")
+        d = lengths(xyz - at)
         k = int(np.argmin(d))
         hood = np.argsort(d)[:NEIGHBOURS + 1]
         normal = cloud.normals[k] if cloud.normals is not None else plane_normals(xyz, hood[None, 1:], rows=[k])[0]
@@ -168,7 +189,7 @@ def run_profile(args) -> dict:
     entries = point_profile(point, normal, views, images, occluded, survey.bake.max_incidence_deg)
     used = [e.value for e in entries if e.used]
     return {"twin": str(folder), "target": "points" if points else "mesh", "at": at.tolist(),
-            "point": point.tolist(), "distance": float(np.linalg.norm(point - at)), "normal": normal.tolist(),
+            "point": point.tolist(), "distance": float(lengths(point - at)[0]), "normal": normal.tolist(),
             "units": "raw" if survey.values == "raw" else "C", **({"around": around} if around else {}),
             "views_used": len(used), "median": float(np.median(used)) if used else None,
             "entries": [asdict(e) for e in entries]}
