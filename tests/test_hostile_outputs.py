@@ -328,3 +328,38 @@ def test_profile_refuses_points_far_from_the_twin_and_takes_negative_coordinates
         xyz = np.array([p.xyz for p in pycolmap.Reconstruction(str(tiny / MODEL)).points3D.values()])
         nearest = xyz[np.argmin(np.linalg.norm(xyz - [-0.4, 0.0, 1.3], axis=1))]
         assert found["point"] == pytest.approx(nearest.tolist(), abs=1e-6)
+
+
+# --- 4. init on folders whose names TOML must escape ---------------------------------------------------
+
+ODD_NAMES = ['we"ird', "back\\slash", 'both\\"', "new\nline", "tab\there", "trailing\\", "bell\x07 and \x7f",
+             "é ü 中 ''' \"\"\" #no comment"]
+
+
+@pytest.mark.parametrize("value", ODD_NAMES + ["", "plain"])
+def test_toml_strings_read_back_as_written(value):
+    import tomllib
+
+    from thermal_twin.thermal_addon.survey_write import toml_string
+
+    assert tomllib.loads(f"key = {toml_string(value)}  # a comment\n") == {"key": value}
+
+
+@pytest.mark.parametrize("odd", ['we"ird', "back\\slash", "new\nline", "tab\tand \"both\\\""])
+def test_init_on_an_oddly_named_folder_writes_a_survey_that_reads_back(tmp_path, capsys, odd):
+    import tomllib
+
+    base = tmp_path / odd
+    images = base / f"flight {odd}"
+    shutil.copytree(TINY / "thermal", images)
+    shutil.copytree(TINY / "colmap", base / "colmap")
+    shutil.copyfile(TINY / "mesh.obj", base / "mesh.obj")
+    out = base / "survey"
+    code, said, err = run(capsys, "init", images, "--out", out, "--colmap", base / MODEL, "--mesh", base / "mesh.obj")
+    assert code == 0 and "checked: ok" in said, err
+    survey = tomllib.loads((out / "survey.toml").read_text())
+    assert survey["name"] == f"flight {odd}"
+    assert survey["reconstruction"]["colmap"] == (base / MODEL).resolve().as_posix()
+    assert survey["reconstruction"]["mesh"] == (base / "mesh.obj").resolve().as_posix()
+    assert survey["thermal"]["images"] == images.resolve().as_posix()
+    assert run(capsys, "check", out / "survey.toml")[0] == 0

@@ -19,6 +19,7 @@ import numpy as np
 from .conventions import rotation_angle_deg
 from .errors import InputError
 from .pose_hints import read_pose_hints
+from .survey_write import toml_comment, toml_string
 from .thermal_images import EXTENSIONS
 
 # DJI names a shot's thermal image *_T and its visible twin *_W (wide), *_V (visible) or *_Z (zoom)
@@ -185,31 +186,33 @@ def survey_text(plan: Plan, out: Path) -> str:
     n = len(inv.thermal)
     lines = ["# Thermal Twin survey written by `thermal init`. Every choice is said here; change any of them,",
              "# then `thermal check` this file. All keys: docs/survey.md.", "#"]
-    lines += [f"# {note}" for note in plan.notes]
+    lines += [f"# {toml_comment(note)}" for note in plan.notes]
     generic = inv.folder.name.lower() in ("images", "thermal", "ir", "img", "photos")
-    lines += ["", f'name = "{inv.folder.parent.name if generic else inv.folder.name}"']
+    lines += ["", f"name = {toml_string(inv.folder.parent.name if generic else inv.folder.name)}"]
     if inv.first:
-        lines.append(f'date = "{inv.first[:10].replace(":", "-")}"  # the first capture time in the EXIF')
+        lines.append(f"date = {toml_string(inv.first[:10].replace(':', '-'))}  # the first capture time in the EXIF")
     pairs = plan.pairs
     lines += ["", "[reconstruction]",
-              f'colmap = "{_toml_path(plan.colmap, out)}"'
+              f"colmap = {toml_string(_toml_path(plan.colmap, out))}"
               + ("  # given to init" if not plan.reconstruction else
                  f"  # made by init: pycolmap SfM on the {len(inv.visible)} RGB images ({pairs.rgb_suffix})"
                  if pairs else "  # made by init: pycolmap SfM on these images"),
-              f'mesh = "{_toml_path(plan.mesh, out)}"'
+              f"mesh = {toml_string(_toml_path(plan.mesh, out))}"
               + ("  # made by init: a 2.5D terrain over the sparse points" if plan.reconstruction or
                  plan.mesh.name == "terrain.obj" else "  # given to init")]
     if pairs:
-        lines.append(f'rgb_images = "{_toml_path(inv.folder, out)}"  # the RGB twins: review backgrounds')
-    lines += ["", "[thermal]", f'images = "{_toml_path(inv.folder, out)}"  # {n} thermal images ({inv.kind})']
+        lines.append(f"rgb_images = {toml_string(_toml_path(inv.folder, out))}  # the RGB twins: review backgrounds")
+    lines += ["", "[thermal]", f"images = {toml_string(_toml_path(inv.folder, out))}  # {n} thermal images "
+                               f"({toml_comment(inv.kind)})"]
     if pairs:
         lines += ['pairing = "stem"  # each thermal image takes the pose of its RGB twin through the rig',
-                  f'stem_replace = ["{pairs.rgb_suffix}", "{pairs.thermal_suffix}"]  # <base>{pairs.rgb_suffix} '
-                  f'(RGB) pairs with <base>{pairs.thermal_suffix} (thermal)']
+                  f"stem_replace = [{toml_string(pairs.rgb_suffix)}, {toml_string(pairs.thermal_suffix)}]  "
+                  f"# <base>{toml_comment(pairs.rgb_suffix)} (RGB) pairs with "
+                  f"<base>{toml_comment(pairs.thermal_suffix)} (thermal)"]
     else:
         lines.append('pairing = "colmap"  # the thermal images are the COLMAP images (the model was built from them)')
-    lines += [f'format = "{plan.format}"',
-              f'values = "{plan.values}"  # '
+    lines += [f"format = {toml_string(plan.format)}",
+              f"values = {toml_string(plan.values)}  # "
               + ("degrees C through DJI's conversion (dji-thermal-cli)" if plan.values == "celsius" and
                  plan.format == "dji_rjpeg" else "degrees C" if plan.values == "celsius" else
                  "raw sensor counts: add [radiometry] probes or slope/intercept for degrees C")]
@@ -219,7 +222,7 @@ def survey_text(plan: Plan, out: Path) -> str:
         angle = rotation_angle_deg(pairs.rig.rotation)
         lines += ["", f"[thermal.camera]  # estimated by init from the {pairs.thermal_registered} registered thermal "
                   "images, refined with the rig",
-                  f'model = "{cam.model}"', f"width = {cam.width}", f"height = {cam.height}",
+                  f"model = {toml_string(cam.model)}", f"width = {cam.width}", f"height = {cam.height}",
                   "params = [" + ", ".join(f"{v:.9g}" for v in cam.params) + "]",
                   "", f"[thermal.rig]  # thermal_from_rgb, {pairs.source}: {np.linalg.norm(t):.4g} units between the "
                   f"optical centres, {angle:.3f} deg; {len(sol.pairs)} pairs, thermal reprojection "
@@ -228,7 +231,7 @@ def survey_text(plan: Plan, out: Path) -> str:
                   "translation = [" + ", ".join(f"{v:.9g}" for v in t) + "]  # reconstruction units"]
     lines += ["", "[bake]",
               f"resolution = {plan.resolution}  # texels per side of the temperature texture",
-              f'fusion = "{plan.fusion}"  # robust to reflections and single odd shots',
+              f"fusion = {toml_string(plan.fusion)}  # robust to reflections and single odd shots",
               "max_incidence_deg = 75  # samples seen more obliquely than this are dropped", ""]
     return "\n".join(lines)
 

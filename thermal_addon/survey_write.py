@@ -14,6 +14,27 @@ from .errors import InputError
 from .outputs import atomic_path
 
 _HEADER = re.compile(r"^\s*\[\s*([^\]]+?)\s*\]\s*(#.*)?$")
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def toml_string(value) -> str:
+    """A TOML basic string, quotes included, that reads back as `value` (TOML 1.0: the quote, the
+    backslash and the control characters escaped): folder names may hold any of them. tomli-w
+    would do it, but is not among the project's packages."""
+    out = []
+    for ch in str(value):
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def toml_comment(text) -> str:
+    """Text for after a '#': a comment ends at the line's end, so line breaks in it become spaces."""
+    return re.sub(r"[\x00-\x1f\x7f]", " ", str(text))
 
 
 def replace_table(text: str, table: str, body: str) -> str:
