@@ -363,3 +363,29 @@ def test_init_on_an_oddly_named_folder_writes_a_survey_that_reads_back(tmp_path,
     assert survey["reconstruction"]["mesh"] == (base / "mesh.obj").resolve().as_posix()
     assert survey["thermal"]["images"] == images.resolve().as_posix()
     assert run(capsys, "check", out / "survey.toml")[0] == 0
+
+
+# --- 2. a mesh without materials -------------------------------------------------------------------------
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("suffix", [".ply", ".stl"])
+def test_a_mesh_without_materials_is_one_component_with_a_note(tiny, tmp_path, capsys, suffix):
+    import trimesh
+
+    mesh = trimesh.load(str(tiny / "mesh.obj"), force="mesh", process=False)
+    mesh.visual = trimesh.visual.ColorVisuals(mesh)  # geometry only, as photogrammetry tools write it
+    mesh.export(str(tiny / f"scan{suffix}"))
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace('mesh = "mesh.obj"', f'mesh = "scan{suffix}"')
+                      .replace("resolution = 256", "resolution = 64"))
+    out = tmp_path / "out"
+    code, _, err = run(capsys, "bake", survey, "--out", out, "--engine", "projection")
+    assert code == 0, err
+    note = f"{tiny / f'scan{suffix}'}: the mesh has no materials, so it is one component, 'scan'"
+    assert f"warning: {note}" in err
+    report = json.loads((out / "report.json").read_text())
+    assert any(w.startswith(note) for w in report["warnings"])
+    assert list(report["components"]) == ["scan"]
+    area = trimesh.load(str(tiny / f"scan{suffix}"), force="mesh").area  # the mesh's own area, by trimesh
+    assert report["components"]["scan"]["area_m2"] == pytest.approx(area, rel=1e-4)

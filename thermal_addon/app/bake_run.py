@@ -144,6 +144,8 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     for r in scene_data.rejected:
         if r["kind"] == MISSING_THERMAL:
             warn(f"{r['image']}: {r['reason']} (left out)")
+    for note in scene_data.notes:
+        warn(note)
 
     result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))

@@ -32,6 +32,7 @@ class SurveyScene:
     # they were cast against: the projection engine's bake takes them instead of casting them again
     depths: dict = field(default_factory=dict)
     depths_digest: str = ""
+    notes: list = field(default_factory=list)  # what the scene building chose for the user (a warning each)
 
 
 def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
@@ -72,7 +73,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         meshes = import_mesh(survey.mesh, split=survey.component_source == "objects")
         tag_before_join(bpy.context.scene, survey, meshes)
         target = _single_target(bpy, meshes)
-        tag_after_join(bpy.context.scene, survey, target)
+        notes = tag_after_join(bpy.context.scene, survey, target)
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
@@ -107,7 +108,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             rows.remove(len(rows) - 1)
         raise
     timings["scene_s"] = time.perf_counter() - t0  # all of it: mesh import, decoding, weights, projectors
-    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest)
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest, notes)
 
 
 def view_values(survey: Survey, view):

@@ -76,6 +76,8 @@ def run_validate(args) -> dict:
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
         "projectors", done, total, time.perf_counter() - t0))
     views = [v for v, _ in scene_data.views]
+    for note in scene_data.notes:
+        console.warn(note)
     held = chosen_views([v.name for v in views], args.holdout, args.views)
     cache = None if args.no_cache else survey_cache(survey, out)
     samples = []
@@ -114,7 +116,7 @@ def run_validate(args) -> dict:
     _check_compared(survey, summary)
     write_validation = held_out.writer(summary)
 
-    extra = {"out": str(out), "warnings": [], **georeference_section(survey)}
+    extra = {"out": str(out), "warnings": list(scene_data.notes), **georeference_section(survey)}
     if cache is not None:
         extra["cache"] = cache.summary()
     report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)

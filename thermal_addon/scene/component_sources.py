@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..components import ATTRIBUTE, apply_settings
 from ..errors import InputError
 from . import components as table
@@ -13,12 +15,20 @@ def tag_before_join(scene, survey, meshes):
         table.tag_by_object(scene, meshes)
 
 
-def tag_after_join(scene, survey, target):
-    """The other sources, on the single baked object; then [components] settings on every row."""
+def tag_after_join(scene, survey, target) -> list[str]:
+    """The other sources, on the single baked object; then [components] settings on every row.
+    Returns notes for the user: what was chosen where the survey left it open."""
     source = survey.component_source
+    notes = []
     if source == "materials":
         if not table.tag_by_material(scene, [target]):
-            raise InputError("[components] source = 'materials', but the mesh has no materials", survey.mesh)
+            # a photogrammetry mesh (PLY, STL, an OBJ without .mtl) has none: the whole mesh is one component
+            name = survey.mesh.stem
+            row = table.ensure_component(scene, name)
+            table.set_face_ids(target.data, np.full(len(target.data.polygons), row.id, np.int32))
+            notes.append(f"{survey.mesh}: the mesh has no materials, so it is one component, {name!r} "
+                         "([components] source = 'materials'; give the mesh materials, or another source, "
+                         "for components per part)")
     elif source == "face_attribute":
         if ATTRIBUTE not in target.data.attributes:
             raise InputError(f"[components] source = 'face_attribute', but the mesh has no {ATTRIBUTE!r} "
@@ -37,6 +47,7 @@ def tag_after_join(scene, survey, target):
         raise InputError(f"[components] source = '{source}' tags the points of a point twin, not a mesh "
                          "([bake] target = 'points')", survey.path)
     apply_survey_settings(scene, survey)
+    return notes
 
 
 def apply_survey_settings(scene, survey):
