@@ -389,3 +389,24 @@ def test_a_mesh_without_materials_is_one_component_with_a_note(tiny, tmp_path, c
     assert list(report["components"]) == ["scan"]
     area = trimesh.load(str(tiny / f"scan{suffix}"), force="mesh").area  # the mesh's own area, by trimesh
     assert report["components"]["scan"]["area_m2"] == pytest.approx(area, rel=1e-4)
+
+
+# --- 8. harmonising in capture time, without capture times ---------------------------------------------
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("mode", ["shading", "smooth"])
+def test_harmonising_in_time_without_capture_times_is_refused_before_the_bake(tiny, tmp_path, capsys, mode):
+    survey = tiny / "survey.toml"
+    add_to(survey, "thermal", f'harmonise = "{mode}"')
+    said = (f"{survey}: [thermal] harmonise = '{mode}' needs each thermal image's capture time (EXIF "
+            f"DateTimeOriginal), and 8 of 8 have none: view_00.exr, view_01.exr")
+    code, _, err = run(capsys, "check", survey)
+    assert code == 2 and said in err and "(3 more) in " + str(tiny / "thermal") in err
+    for command in ("bake", "validate"):
+        code, _, err = run(capsys, command, survey, "--out", tmp_path / command)
+        assert code == 2 and said in err and "bake views" not in err  # refused before the first view
+        assert not (tmp_path / command).exists()
+    add_to(survey, "bake", 'target = "points"')  # the point twin's bake too
+    code, _, err = run(capsys, "bake", survey, "--out", tmp_path / "points")
+    assert code == 2 and said in err and not (tmp_path / "points").exists()

@@ -220,6 +220,28 @@ def capture_times(views, mode: str = "smooth") -> np.ndarray:
     return capture_seconds(stamps)
 
 
+def untimed_images(views) -> list:
+    """The views' thermal images that carry no capture time (no EXIF, or no DateTimeOriginal in it)."""
+    from .pose_hints import read_pose_hints
+
+    return [v.image_path for v in views if v.image_path.suffix.lower() not in (".jpg", ".jpeg")
+            or not read_pose_hints(v.image_path).captured_at]
+
+
+def require_capture_times(views, mode: str, survey_path=None):
+    """harmonise = "smooth"/"shading" model the drift in capture time: refused up front (check, and
+    a bake before its first view) when any image has no capture time, naming them."""
+    if mode not in TIMED_MODES:
+        return
+    missing = untimed_images(views)
+    if missing:
+        names = ", ".join(p.name for p in missing[:5]) + (f", ... ({len(missing) - 5} more)" if len(missing) > 5
+                                                          else "")
+        raise InputError(f"[thermal] harmonise = '{mode}' needs each thermal image's capture time (EXIF "
+                         f"DateTimeOriginal), and {len(missing)} of {len(views)} have none: {names} in "
+                         f"{missing[0].parent} (harmonise = 'offset' needs no times)", survey_path)
+
+
 def drift_at(offsets, seconds, at_seconds) -> np.ndarray:
     """The sensor's drift at `at_seconds`, from views' offsets at their capture times: linear in time
     between the shots before and after, held at the first and last shot outside them (not

@@ -34,6 +34,13 @@ def check_survey(path) -> tuple[object | None, list[str], list[str]]:
                          if r["kind"] != NO_POSE]
         except InputError as exc:
             problems.append(str(exc))
+    if views:
+        from .harmonise import require_capture_times
+
+        try:
+            require_capture_times(views, survey.harmonise, survey.path)
+        except InputError as exc:
+            problems.append(str(exc))
     for view in views or []:
         try:
             from .thermal_images import read_thermal

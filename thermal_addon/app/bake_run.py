@@ -12,6 +12,7 @@ from pathlib import Path
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..fusion import MODES
+from ..harmonise import require_capture_times
 from ..outputs import holds_output
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
@@ -114,6 +115,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     if survey.bake.min_views > len(model_views):
         raise InputError(f"[bake] min_views = {survey.bake.min_views}, but the survey has {len(model_views)} views",
                          survey.path)
+    require_capture_times(model_views, survey.harmonise, survey.path)  # before any view is baked
     warnings = []
     georeference = georeference_section(survey)
 

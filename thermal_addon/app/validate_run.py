@@ -17,7 +17,7 @@ from .. import outputs
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
 from ..errors import InputError
-from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset
+from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
 from ..shading import sample_bases, shading_at, shading_image
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
@@ -70,7 +70,9 @@ def run_validate(args) -> dict:
         return validate_points(args, survey, out)
     from ..views import pair_views
 
-    _check_views_left(survey, len(pair_views(survey, read_model(survey.colmap))[0]))
+    model_views = pair_views(survey, read_model(survey.colmap))[0]
+    _check_views_left(survey, len(model_views))
+    require_capture_times(model_views, survey.harmonise, survey.path)
     empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
@@ -204,6 +206,7 @@ def validate_points(args, survey, out: Path) -> dict:
     views, rejected = pair_views(survey, read_model(survey.colmap))
     held = chosen_views([v.name for v in views], args.holdout, args.views)
     _check_views_left(survey, len(views))
+    require_capture_times(views, survey.harmonise, survey.path)
     samples = []
     result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
