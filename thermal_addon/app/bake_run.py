@@ -12,6 +12,8 @@ from pathlib import Path
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..fusion import MODES
+from ..harmonise import require_capture_times
+from ..outputs import holds_output
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
 from .console import console
@@ -82,6 +84,7 @@ def survey_cache(survey, out: Path):
     return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
 
 
+@holds_output(lambda args, *_, **__: args.out)
 def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> dict:
     """CLI entry: bake the survey into args.out; prints progress lines with ETA.
 
@@ -90,28 +93,29 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     Warnings (views left out or seeing nothing, damaged cache entries) go to stderr at once and
     into report.json's "warnings"."""
     from ..outputs import check_output_folder
-    from .run_key import run_key, up_to_date
+    from .run_key import input_paths, run_key, up_to_date
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  max_incidence_deg=args.max_incidence_deg, device=args.device,
                                                  engine=getattr(args, "engine", None))
     out = Path(args.out)
-    check_output_folder(out)
+    check_output_folder(out, input_paths(survey))
     if getattr(args, "views", None) is None and not getattr(args, "cache_only", False):  # a whole run
         key = run_key(survey, {"command": "bake", **(extra or {})}, out)
         extra = {**(extra or {}), "run_key": key}
         report = None if getattr(args, "force", False) or getattr(args, "no_cache", False) else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
             return {**report, "up_to_date": True}
-    import bpy
+    from .blender_file import empty_file
 
-    bpy.ops.wm.read_homefile(use_empty=True)
+    empty_file()
     t0 = time.perf_counter()
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     shard = parse_shard(getattr(args, "views", None), len(model_views))
     if survey.bake.min_views > len(model_views):
         raise InputError(f"[bake] min_views = {survey.bake.min_views}, but the survey has {len(model_views)} views",
                          survey.path)
+    require_capture_times(model_views, survey.harmonise, survey.path)  # before any view is baked
     warnings = []
     georeference = georeference_section(survey)
 
@@ -142,6 +146,8 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     for r in scene_data.rejected:
         if r["kind"] == MISSING_THERMAL:
             warn(f"{r['image']}: {r['reason']} (left out)")
+    for note in scene_data.notes:
+        warn(note)
 
     result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
@@ -157,6 +163,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
 
 
+@holds_output(lambda args: args.out)
 def run_fuse(args) -> dict:
     """Gather the view caches of shard folders into args.out and fuse them as one run would.
 

@@ -267,9 +267,10 @@ def _save_blend(folder: Path, report: dict, views):
     from ..scene.georeference import placed_in_crs
     from ..scene.point_twin import import_point_twin
     from ..scene.twin_view import review_ready
+    from .blender_file import empty_file
     from .twin_outputs import pack_and_save
 
-    bpy.ops.wm.read_homefile(use_empty=True)
+    empty_file()
     obj = import_point_twin(folder)
     vmin, vmax = report["value_range_2_98"]
     centres = [v.thermal_from_world.centre for v in views]
@@ -289,7 +290,8 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
     t0 = time.perf_counter()
     cloud = load_points(survey)
     views = model_views[shard]
-    console.line(f"point twin: {len(cloud)} points from {cloud.path.name}, {len(views)} views")
+    source = cloud.path.name if survey.points is not None else "the COLMAP model's sparse points"
+    console.line(f"point twin: {len(cloud)} points from {source}, {len(views)} views")
     cache = None
     if not no_cache:
         source = cloud.path if cloud.path.is_file() else cloud.path / "points3D.bin"
@@ -317,6 +319,7 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
                                write_blend=write_blend)
 
 
+@outputs.holds_output(lambda survey_path, out, *_, **__: out)
 def bake_point_twin_here(survey_path, out, progress=None):
     """Blender's Bake Point Twin: the command line's point bake into `out` (its cache, its files but
     the .blend), then the point twin added to the open scene (nothing else in it changes)."""
@@ -324,13 +327,14 @@ def bake_point_twin_here(survey_path, out, progress=None):
     from ..scene.point_twin import import_point_twin
     from ..survey import load_survey
     from ..views import MISSING_THERMAL, pair_views
+    from .run_key import input_paths
 
     survey = load_survey(survey_path)
     if not survey.bakes_points:
         raise InputError("this survey bakes a mesh (Bake Thermal Texture); a point twin needs [reconstruction] "
                          "points or [bake] target = 'points'", survey.path)
     out = Path(out)
-    check_output_folder(out)
+    check_output_folder(out, input_paths(survey))
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     warnings = [f"{r['image']}: {r['reason']} (left out)" for r in rejected if r["kind"] == MISSING_THERMAL]
     report = run_point_bake(survey, out, model_views, slice(None), rejected, warnings, warnings.append, False,

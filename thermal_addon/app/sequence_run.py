@@ -38,6 +38,7 @@ from ..thermal_images import read_thermal
 from ..thermography import checked_processes, find_defects, post_flash, process
 from ..view_cache import file_digest
 from .console import console
+from .run_key import input_paths
 
 FORMAT = "thermal-twin-sequence-2"  # bump when the stored stack's layout or meaning changes
 GATHER_VALUES = 1 << 24  # texels x frames gathered at once (128 MB of float64): memory flat in frames
@@ -182,6 +183,7 @@ def process_position(h5_path: Path, processes, order: int, frequencies, progress
         return {"samples": f["sample"][...], "weight": f["weight"][...].astype(np.float64), "maps": maps}
 
 
+@outputs.holds_output(lambda args, *_, **__: args.out)
 def run_sequence(args, progress=None) -> dict:
     """progress(done, total), when given, after each position is mapped and each is processed."""
     from ..scene.bake import bake_texel_geometry
@@ -197,7 +199,7 @@ def run_sequence(args, progress=None) -> dict:
     processes = (checked_processes([p.strip() for p in args.process.split(",")], "--process (comma-separated)")
                  if args.process else list(survey.thermography["process"]))
     out = Path(args.out)
-    outputs.check_output_folder(out)
+    outputs.check_output_folder(out, input_paths(survey))
     model = read_model(survey.colmap)
     positions = []
     for spec in survey.sequences:
@@ -213,7 +215,7 @@ def run_sequence(args, progress=None) -> dict:
     from ..scene.transaction import new_ids_since, remove_ids, snapshot_ids
 
     before = snapshot_ids()  # the survey's scene is scaffolding: the open scene is left as it was
-    made_out = not out.exists()
+    made_out = not out.exists() or outputs.made_for_this_run(out)
     try:
         scene_data = load_survey_scene(survey)
         b = survey.bake

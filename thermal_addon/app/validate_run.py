@@ -16,13 +16,15 @@ import numpy as np
 from .. import outputs
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays
-from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset
+from ..errors import InputError
+from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
 from ..shading import sample_bases, shading_at, shading_image
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
 from .bake_run import bake_survey, georeference_section, survey_cache
 from .console import console
 from .harmonised import harmonise_samples
+from .run_key import input_paths
 from .survey_scene import load_survey_scene, view_values
 from .twin_outputs import write_outputs
 
@@ -55,22 +57,29 @@ def _shading_of(camera, coef):
     return shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
 
 
+@outputs.holds_output(lambda args: args.out)
 def run_validate(args) -> dict:
-    import bpy
-
     from ..scene.mesh_arrays import triangle_uvs, world_triangles
+    from .blender_file import empty_file
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
                                                  engine=getattr(args, "engine", None), device=args.device)
     out = Path(args.out)
-    outputs.check_output_folder(out)
+    outputs.check_output_folder(out, input_paths(survey))
     if survey.bakes_points:
         return validate_points(args, survey, out)
-    bpy.ops.wm.read_homefile(use_empty=True)
+    from ..views import pair_views
+
+    model_views = pair_views(survey, read_model(survey.colmap))[0]
+    _check_views_left(survey, len(model_views))
+    require_capture_times(model_views, survey.harmonise, survey.path)
+    empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
         "projectors", done, total, time.perf_counter() - t0))
     views = [v for v, _ in scene_data.views]
+    for note in scene_data.notes:
+        console.warn(note)
     held = chosen_views([v.name for v in views], args.holdout, args.views)
     cache = None if args.no_cache else survey_cache(survey, out)
     samples = []
@@ -106,13 +115,31 @@ def run_validate(args) -> dict:
         held_out.add(view, k, render(value) - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
                                resolution=result.resolution)
+    _check_compared(survey, summary)
     write_validation = held_out.writer(summary)
 
-    extra = {"out": str(out), "warnings": [], **georeference_section(survey)}
+    extra = {"out": str(out), "warnings": list(scene_data.notes), **georeference_section(survey)}
     if cache is not None:
         extra["cache"] = cache.summary()
     report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
     return report
+
+
+def _check_views_left(survey, n_views: int):
+    """Each held-out view is predicted by the twin of the other views: [bake] min_views above their
+    number leaves that twin empty, so nothing could be compared (refused before the bake)."""
+    if survey.bake.min_views > n_views - 1:
+        raise InputError(f"[bake] min_views = {survey.bake.min_views}, but a held-out view is predicted by the twin "
+                         f"of the other {n_views - 1} views: no texel of it could be fused, no pixel compared "
+                         "(lower min_views)", survey.path)
+
+
+def _check_compared(survey, summary: dict):
+    """A validation that compared no pixel has no figures (they would be NaN): an error, not a result."""
+    if not summary["pooled"]["predicted"].get("pixels"):
+        raise InputError(f"no pixel of the held-out views ({', '.join(summary['held_out'])}) was compared: the "
+                         f"twin of the other views covers none of them ([bake] min_views = {survey.bake.min_views}, "
+                         "the views' poses and the bake settings decide what it covers)", survey.path)
 
 
 class HeldOut:
@@ -178,6 +205,8 @@ def validate_points(args, survey, out: Path) -> dict:
     cloud = load_points(survey)
     views, rejected = pair_views(survey, read_model(survey.colmap))
     held = chosen_views([v.name for v in views], args.holdout, args.views)
+    _check_views_left(survey, len(views))
+    require_capture_times(views, survey.harmonise, survey.path)
     samples = []
     result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
@@ -196,6 +225,7 @@ def validate_points(args, survey, out: Path) -> dict:
         in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
         held_out.add(view, k, twin - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
+    _check_compared(survey, summary)
     write_validation = held_out.writer(summary)
 
     return write_point_outputs(out, survey, cloud, result, views, rejected,
