@@ -107,7 +107,7 @@ def test_the_facade_bake_prints_only_our_lines(tmp_path):
     lines = (out.stdout + out.stderr).splitlines()
     foreign = [ln for ln in lines if not any(re.match(p, ln) for p in OUR_LINES)]
     assert not foreign, foreign[:10]
-    assert sum(ln.startswith("bake views: ") for ln in lines) == 42
+    assert sum(ln.startswith("bake views: ") for ln in lines) == 10  # piped: a line per tenth of the 42 views
     verbose = subprocess.run([sys.executable, "-m", "thermal_addon", "--verbose", "export", str(tmp_path / "out"),
                               "--format", "glb", "--out", str(tmp_path / "x.glb")],
                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
@@ -134,3 +134,30 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_in_a_log(monkeypatch):
         else:
             assert text.splitlines() == [f"bake views: {k}/5, {2.0 * k:.1f} s elapsed, ETA {2.0 * (5 - k):.1f} s"
                                          for k in range(1, 6)]
+
+
+def test_progress_in_a_log_is_a_line_per_tenth_or_ten_seconds_and_the_end(monkeypatch):
+    """Piped, 1000 steps give the 10 lines of each tenth done (at 100, 200, ... 1000), plus a line
+    after 10 s without one (2 and 4 of 100 below); a step whose tenths come fast prints no more."""
+    import io
+
+    from thermal_twin.thermal_addon.app import console as console_module
+
+    clock = [0.0]
+    monkeypatch.setattr(console_module.time, "monotonic", lambda: clock[0])
+    stream = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", stream)
+    console = console_module.Console()
+    for done in range(1, 1001):
+        clock[0] = done * 0.01  # 10 s in all: no pause of 10 s
+        console.progress("bake views", done, 1000, clock[0])
+    done_at = [int(ln.split(": ")[1].split("/")[0]) for ln in stream.getvalue().splitlines()]
+    assert done_at == list(range(100, 1001, 100))
+    stream.truncate(0)
+    stream.seek(0)
+    for done, t in ((1, 0.0), (2, 10.5), (3, 12.0), (4, 23.0), (12, 24.0), (100, 25.0)):  # slow steps
+        clock[0] = t
+        console.progress("held-out views", done, 100, t)
+    lines = stream.getvalue().splitlines()
+    assert [ln.split(", ")[0] for ln in lines] == ["held-out views: 2/100", "held-out views: 4/100",
+                                                  "held-out views: 12/100", "held-out views: 100/100"]

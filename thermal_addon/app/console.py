@@ -17,18 +17,21 @@ import os
 import sys
 import time
 
+LOG_EVERY_S = 10.0  # in a log, a step that has printed nothing for this long prints where it is
 _LOGGERS = ("glTFImporter", "io_scene_gltf2", "bpy")  # Python loggers that Blender add-ons write INFO to
 
 
 class Console:
     """Progress, warnings and notes, on stderr. On a terminal a progress line redraws itself;
-    in a log (or with --json on stdout) each step is a plain line."""
+    in a log (or with --json on stdout) progress is a plain line every tenth of the work or
+    LOG_EVERY_S, and at the end."""
 
     def __init__(self):
         self.verbose = False
         self._bar_open = False
         self._last_draw = 0.0
         self._private = {}  # "stdout"/"stderr" -> our copy of the real stream while quiet() runs
+        self._logged = {}  # step -> (done, tenths done, time) of its last line in a log
 
     @property
     def stream(self):
@@ -56,7 +59,8 @@ class Console:
     def progress(self, what: str, done: int, total: int, elapsed: float):
         eta = elapsed / done * (total - done) if done else 0.0
         if not self._is_terminal():
-            self.line(f"{what}: {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s")
+            if self._log_due(what, done, total):
+                self.line(f"{what}: {done}/{total}, {elapsed:.1f} s elapsed, ETA {eta:.1f} s")
             return
         now = time.monotonic()
         if done < total and now - self._last_draw < 0.1:
@@ -70,6 +74,22 @@ class Console:
         self._bar_open = True
         if done >= total:
             self._close_bar()
+
+    def _log_due(self, what: str, done: int, total: int) -> bool:
+        """In a log, a line each time another tenth of the work is done, after LOG_EVERY_S without
+        one, and at the end: a flight of a thousand views gives ten lines, not a thousand."""
+        now = time.monotonic()
+        tenth = 10 * done // max(total, 1)
+        last = self._logged.get(what)
+        if last is None or done < last[0]:  # a new run of this step
+            last = (0, 0, now)
+        due = done >= total or tenth > last[1] or now - last[2] >= LOG_EVERY_S
+        if due:
+            last = (done, tenth, now)
+        self._logged[what] = last
+        if done >= total:
+            self._logged.pop(what, None)
+        return due
 
     def _close_bar(self):
         if self._bar_open:
