@@ -80,6 +80,7 @@ def create_point_cloud(name, xyz, rgb8, collection, txn, radius=0.01, error=None
     mesh.update()
     obj = txn.track(bpy.data.objects.new(name, mesh))
     collection.objects.link(obj)
+    obj.hide_render = True  # the sparse points guide the eye in the viewport; in a render they hide the twin
     mod = obj.modifiers.new("Points", "NODES")
     mod.node_group = point_node_group(txn)
     radius_id = mod.node_group.interface.items_tree["Radius"].identifier

@@ -90,8 +90,10 @@ def remove_review(obj):
         obj.modifiers.remove(mod)
 
 
-def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
-    """A Cycles render of the review (emission only: one sample per pixel is noise-free), linear RGB."""
+def render_preview(scene, obj, camera_obj, width=800, height=600, also=()) -> np.ndarray:
+    """A Cycles render of the review (emission only: one sample per pixel is noise-free), linear RGB.
+    Only `obj` (and the objects in `also`) render: the sparse points, the anomaly markers and
+    whatever else the scene holds would cover the false colours the preview is there to show."""
     import os
     import tempfile
 
@@ -102,12 +104,12 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
              scene.cycles.use_denoising)
     fd, path = tempfile.mkstemp(suffix=".exr")
     os.close(fd)
-    lights = {o.name: o.hide_render for o in scene.objects if o.type == "LIGHT"}
+    hidden = {o.name: o.hide_render for o in scene.objects}
+    shown = {obj.name, *(o.name for o in also)}
     had_result = "Render Result" in bpy.data.images
     try:
         for o in scene.objects:  # the review is emission only: projectors would only cost time
-            if o.type == "LIGHT":
-                o.hide_render = True
+            o.hide_render = o.name not in shown
         scene.render.engine = "CYCLES"
         scene.camera = camera_obj
         scene.render.resolution_x, scene.render.resolution_y = width, height
@@ -131,8 +133,9 @@ def render_preview(scene, obj, camera_obj, width=800, height=600) -> np.ndarray:
          scene.render.image_settings.file_format, scene.world, scene.render.pixel_aspect_x,
          scene.render.pixel_aspect_y, scene.render.image_settings.color_depth, scene.render.dither_intensity,
          scene.cycles.use_denoising) = saved
-        for name, hidden in lights.items():
-            scene.objects[name].hide_render = hidden
+        for name, was in hidden.items():
+            if name in scene.objects:
+                scene.objects[name].hide_render = was
         if not had_result and "Render Result" in bpy.data.images:
             bpy.data.images.remove(bpy.data.images["Render Result"])
         os.remove(path)
