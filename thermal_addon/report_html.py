@@ -1,9 +1,9 @@
 """The inspection report: components.csv and a self-contained report.html beside report.json.
 
-report.html embeds everything (plots as base64 PNG): the calibration plot, the temperature
-histogram per component, the views-per-texel map, the component table, the anomaly list and the
-preview render. The plots are drawn with OpenCV (charts.py), so the report needs no plotting
-library: the installed extension writes the same report as the command line.
+report.html embeds everything: the preview render (PNG), the charts as inline SVG drawn by
+svg_charts (the calibration fit, the temperature distribution per component, the views-per-texel
+map), the component table, the anomaly list and the twin in 3D (report_viewer). No plotting
+library and no network: the installed extension writes the same report as the command line.
 """
 
 from __future__ import annotations
@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .charts import histogram_chart, png_base64, texture_chart
+from .charts import png_base64
 from .outputs import atomic_path
+from .report_viewer import VIEWER_CSS, viewer_section
+from .svg_charts import calibration_chart, component_styles, distribution_chart, line_equation, texture_map
 from .validation import residual_file
 
 CSV_COLUMNS = ("component", "id", "type", "area_m2", "observed_fraction", "mean_c", "std_c", "min_c", "max_c",
@@ -35,7 +37,10 @@ th { background: #f2f2f2; }
 img { max-width: 100%; }
 .note { color: #777; }
 .kv span { margin-right: 22px; }
-"""
+svg.chart { max-width: 100%; height: auto; }
+.swatch { display: inline-block; width: 11px; height: 11px; margin-right: 6px; vertical-align: -1px;
+  border: 1px solid #0003; }
+""" + VIEWER_CSS
 
 
 def write_components_csv(path, report: dict):
@@ -56,27 +61,27 @@ def _cell(v):
 
 
 def calibration_plot(radiometry: dict) -> str | None:
-    """The probe fit of the report (radiometry.plot_fit, drawn with OpenCV), as base64 PNG."""
-    from .radiometry import LineFit, plot_fit
-
-    readings = radiometry.get("probe_readings")
-    if not readings or "slope" not in radiometry:
-        return None
-    fit = LineFit(radiometry["slope"], radiometry["intercept"], radiometry.get("r2", float("nan")),
-                  radiometry.get("rmse_c", float("nan")), radiometry.get("loo_rmse_c", float("nan")),
-                  list(radiometry.get("residuals_c", [])), list(radiometry.get("outliers", [])), len(readings))
-    raw = [r["raw"] for r in readings]
-    t = [r["temperature_c"] for r in readings]
-    return png_base64(plot_fit(raw, t, fit, 760, 460))
-
-
-def histogram_plot(components: dict, units: str) -> str | None:
-    return png_base64(histogram_chart(components, units))
+    """The probe fit of the report as inline SVG (None: no probes)."""
+    return calibration_chart(radiometry)
 
 
 def texture_plot(texture: np.ndarray, title: str, label: str) -> str:
-    """A count texture (Blender row order) shown upright; texels no view saw are blank."""
-    return png_base64(texture_chart(texture, title, label))
+    """A count texture (Blender row order) shown upright, texels no view saw white, as an SVG with
+    the texture as a PNG inside (it is a raster) and a vector colour bar."""
+    from .colormaps import false_colour, table
+
+    values = np.where(np.asarray(texture, float) > 0, texture, np.nan)[::-1]
+    finite = values[np.isfinite(values)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    vmax = vmax if vmax > vmin else vmin + 1.0
+    step = max(1, int(np.ceil(max(values.shape) / 512)))  # the picture is 420 px wide: 512 texels are plenty
+    values = values[::step, ::step]
+    rgb = false_colour(values, vmin, vmax, "viridis")
+    rgb[~np.isfinite(values)] = 1.0
+    b64 = png_base64(np.rint(np.ascontiguousarray(rgb[..., ::-1]) * 255).astype(np.uint8))
+    stops = np.rint(table("viridis")[[*range(0, 256, 32), 255]] * 255).astype(int)
+    stops = [f"#{r:02x}{g:02x}{b:02x}" for r, g, b in stops]
+    return texture_map(b64, vmin, vmax, title, label, stops)
 
 
 def validation_section(validation: dict | None, folder: Path) -> str:
@@ -107,9 +112,13 @@ def validation_section(validation: dict | None, folder: Path) -> str:
             f"</p><div class=\"grid\">{''.join(pictures)}</div>")
 
 
-def _table(rows, columns) -> str:
+def _table(rows, columns, first_html=None) -> str:
+    """first_html: the first column's cells as markup (already escaped), e.g. a colour swatch."""
     head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(_fmt(v)))}</td>" for v in row) + "</tr>" for row in rows)
+    cells = [[html.escape(str(_fmt(v))) for v in row] for row in rows]
+    for row, first in zip(cells, first_html or []):
+        row[0] = first
+    body = "".join("<tr>" + "".join(f"<td>{v}</td>" for v in row) + "</tr>" for row in cells)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
@@ -119,19 +128,34 @@ def _fmt(v):
     return v
 
 
+def _figure(svg: str | None, alt: str) -> str:
+    return f"<figure>{svg}</figure>" if svg else f"<p class=note>{html.escape(alt)}: nothing to show.</p>"
+
+
+def _swatch(name: str, styles: dict) -> str:
+    style = styles.get(name)
+    if style is None:
+        return html.escape(name)
+    dash = "; border: 1px dashed #333" if style["dash"] else ""
+    return f'<span class="swatch" style="background: {style["colour"]}{dash}"></span>{html.escape(name)}'
+
+
 def _img(b64: str | None, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">' if b64 else \
         f"<p class=note>{html.escape(alt)}: nothing to show.</p>"
 
 
-def write_html(path, report: dict, preview_png: Path | None, views_texture: np.ndarray | None):
-    """report.html: one file, no external resources."""
+def write_html(path, report: dict, preview_png: Path | None, views_texture: np.ndarray | None,
+               twin_3d: dict | None = None):
+    """report.html: one file, no external resources. twin_3d: report_viewer.viewer_payload's."""
     units = report.get("units", "C")
     comps = report["components"]
+    styles = component_styles(comps)
     table = _table([[n, s.get("area_m2", 0.0), s.get("observed_fraction", 0.0), s.get("mean_c", float("nan")),
                      s.get("std_c", float("nan")), s.get("min_c", float("nan")), s.get("max_c", float("nan")),
                      s.get("p95_c", float("nan")), s.get("mean_views", float("nan"))] for n, s in comps.items()],
-                   ["component", "area m2", "observed", f"mean {units}", "std", "min", "max", "p95", "views"])
+                   ["component", "area m2", "observed", f"mean {units}", "std", "min", "max", "p95", "views"],
+                   [_swatch(n, styles) for n in comps])
     anomalies = report.get("anomalies", [])
     anomaly_table = _table([[a["name"], a["kind"], a["area_m2"], a["peak_c"], a["peak_delta_c"],
                              ", ".join(f"{c:.2f}" for c in a["centroid"])] for a in anomalies],
@@ -153,8 +177,13 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
              f"views used: {len(used)}, rejected: {len(rejected)}",
              f"surface seen: {seen:.1f} % of {cov.get('area_m2', 0):.1f} m2",
              f"survey date: {html.escape(str(report.get('survey_date', '')))}"]
-    calibration = _img(calibration_plot(radiometry), "calibration plot") if radiometry.get("probe_readings") else \
-        f"<p>{html.escape(str(radiometry.get('source', 'none')))}</p>"
+    if radiometry.get("probe_readings"):
+        calibration = _figure(calibration_plot(radiometry), "calibration plot")
+    elif "slope" in radiometry:
+        calibration = (f"<p>{html.escape(str(radiometry.get('source', '')))}: "
+                       f"{html.escape(line_equation(radiometry['slope'], radiometry['intercept']))}</p>")
+    else:
+        calibration = f"<p>{html.escape(str(radiometry.get('source', 'none')))}</p>"
     margin_cm = report.get("boundary_margin_m", 0) * 100
     doc = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>Thermal Twin report: {name}</title>
@@ -162,6 +191,7 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
 <h1>Thermal inspection: {name}</h1>
 <p class="kv">{"".join(f"<span>{f}</span>" for f in facts)}</p>
 <h2>Preview</h2>{_img(preview, "preview render")}
+{viewer_section(twin_3d)}
 <h2>Components</h2>{table}
 <p class="note">Area-weighted over the true surface area of each texel. Min/max come from texels fused from at
 least {report.get("extremes_min_views", 1)} views and farther than {margin_cm:.1f} cm from another component.</p>
@@ -169,8 +199,8 @@ least {report.get("extremes_min_views", 1)} views and farther than {margin_cm:.1
 <h2>Calibration</h2>{calibration}
 {validation_section(report.get("validation"), Path(path).parent)}
 <h2>Distributions and coverage</h2>
-<div class="grid">{_img(histogram_plot(comps, units), "temperature histogram")}
-{_img(views_map, "views per texel")}</div>
+{_figure(distribution_chart(comps, units, styles), "temperature distribution")}
+{_figure(views_map, "views per texel")}
 <p class="note">Thermal Twin {html.escape(str(report.get("versions", {}).get("thermal_twin", "")))}</p>
 </body></html>
 """

@@ -12,12 +12,13 @@ import bpy
 import numpy as np
 
 from .. import __version__
+from ..colormaps import table
 from ..errors import InputError
 from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
 from ..report_html import write_components_csv, write_html
 from . import georeference
 from .components import records
-from .mesh_arrays import component_meshes
+from .mesh_arrays import component_meshes, triangle_components, triangle_uvs, world_triangles
 from .viewer_export import export_false_colour_glb
 
 
@@ -56,7 +57,7 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     files = {}
     write_components_csv(out / "components.csv", report)
     files["components.csv"] = "per-component statistics"
-    write_html(out / "report.html", report, out / "preview.png", views_img)
+    write_html(out / "report.html", report, out / "preview.png", views_img, twin_3d(target, uv_name, report, temp_img))
     files["report.html"] = "self-contained report"
     vmin, vmax = report["value_range_2_98"]
     geo = report.get("georeference") if georeference.placed(bpy.context.scene) else None
@@ -69,6 +70,22 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
         return files
     files["inspection.ifc"] = write_inspection_ifc(out / "inspection.ifc", target, report)
     return files
+
+
+def twin_3d(target, uv_name: str, report: dict, temp_img) -> dict:
+    """The report's 3D view of the twin: its triangles in world space (the frame the GLB uses),
+    UVs, components, the temperature texture and the anomalies (report_viewer.viewer_payload)."""
+    from ..report_viewer import viewer_payload
+    from ..svg_charts import component_styles
+    from .false_colour import scene_colormap
+
+    vertices, triangles = world_triangles(target)
+    names = {c.id: c.name for c in records(bpy.context.scene)}
+    vmin, vmax = report["value_range_2_98"]
+    return viewer_payload(vertices, triangles, triangle_uvs(target, uv_name), triangle_components(target),
+                          np.asarray(temp_img, np.float32), names, component_styles(report["components"]),
+                          report.get("anomalies", []), report.get("units", "C"), vmin, vmax,
+                          table(scene_colormap()))
 
 
 def write_inspection_ifc(path: Path, target, report: dict) -> str:
