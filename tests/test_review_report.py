@@ -1,7 +1,11 @@
 """What a reviewer looks at: preview.png shows the twin's false colours and nothing else, and
-report.html's charts and 3D view (the browser half is in test_report_browser.py)."""
+report.html opened in a real browser (Debian's Chromium, headless, driven over its DevTools
+protocol): no console error, the 3D view draws the twin, and the temperature under the pointer
+is the texel's value in temperature.exr, found by casting the pointer's ray into mesh.obj with
+trimesh (nothing of the page's own code)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -47,3 +51,116 @@ def test_preview_shows_only_the_ramp_over_the_twin(tiny_twin):
     assert off_ramp.max() <= 2, (int(off_ramp.max()), int((off_ramp > 2).sum()))
     report = json.loads((tiny_twin / "report.json").read_text())
     assert report["views"]["used"]  # a real twin, baked from the views
+
+
+def _obj_triangles(path):
+    """(vertices, triangles, per-corner UVs) of an OBJ, polygons fanned into triangles."""
+    v, vt, tris, uvs = [], [], [], []
+    for line in open(path):
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == "v":
+            v.append([float(x) for x in parts[1:4]])
+        elif parts[0] == "vt":
+            vt.append([float(x) for x in parts[1:3]])
+        elif parts[0] == "f":
+            corners = [[int(i) - 1 for i in c.split("/")[:2]] for c in parts[1:]]
+            for k in range(1, len(corners) - 1):
+                tri = [corners[0], corners[k], corners[k + 1]]
+                tris.append([c[0] for c in tri])
+                uvs.append([vt[c[1]] for c in tri])
+    return np.array(v), np.array(tris), np.array(uvs)
+
+
+def _pixel_ray(mvp, width, height, px, py):
+    """The ray through the centre of canvas pixel (px, py) (top-left origin), from the page's
+    column-major model-view-projection matrix."""
+    inverse = np.linalg.inv(np.array(mvp, float).reshape(4, 4).T)
+    ndc = [(px + 0.5) / width * 2 - 1, 1 - (py + 0.5) / height * 2]
+    near, far = (inverse @ np.array([*ndc, z, 1.0]) for z in (-1.0, 1.0))
+    near, far = near[:3] / near[3], far[:3] / far[3]
+    return near, (far - near) / np.linalg.norm(far - near)
+
+
+def test_report_in_chromium_draws_the_twin_and_reads_the_texel_under_the_pointer(tiny_twin, tmp_path):
+    """report.html in headless Chromium: no console error or exception; the 3D canvas shows the
+    twin (over 10 % of its pixels not the background); the pointer over 48 drawn pixels of the
+    canvas (40 anywhere on the twin, 8 on the warm cube) reads, where trimesh's ray through that
+    pixel hits mesh.obj more than 0.05 texel from a texel edge, that texel, and its temperature.exr
+    value within 0.05 C (at least 30 such readings); with the cube toggled off, no pixel of it
+    reads the cube, and some read the ground behind; a full-page screenshot is a PNG as tall as
+    the page."""
+    import cv2
+    import trimesh
+
+    from tools.report_screenshot import Chromium
+
+    temperature = cv2.imread(str(tiny_twin / "temperature.exr"), cv2.IMREAD_UNCHANGED)  # OpenCV: top row first
+    height, width = temperature.shape
+    vertices, triangles, uvs = _obj_triangles(tiny_twin / "mesh.obj")
+    mesh = trimesh.Trimesh(vertices, triangles, process=False)
+    with Chromium(1200, 900) as browser:
+        browser.open(tiny_twin / "report.html")
+        assert browser.evaluate("window.thermalViewer && window.thermalViewer.ready") is True
+        box = browser.evaluate("(() => { const c = document.getElementById('twin-canvas'); c.scrollIntoView();"
+                               " const r = c.getBoundingClientRect(); return [r.left + c.clientLeft,"
+                               " r.top + c.clientTop, c.width, c.height, window.scrollX, window.scrollY]; })()")
+        left, top, cw, ch, scroll_x, scroll_y = box  # the pointer in the viewport, the clip in the page
+        canvas_png = tmp_path / "canvas.png"
+        shot = browser.call("Page.captureScreenshot", format="png",
+                            clip={"x": left + scroll_x, "y": top + scroll_y, "width": cw, "height": ch, "scale": 1})
+        import base64
+
+        canvas_png.write_bytes(base64.b64decode(shot["data"]))
+        drawn = cv2.imread(str(canvas_png))[..., ::-1].astype(int)
+        background = np.abs(drawn - 30).max(axis=-1) <= 2  # the page's clear colour, 0.118 * 255
+        assert drawn.shape[:2] == (ch, cw) and (~background).mean() > 0.10, (~background).mean()
+        meta = browser.evaluate("(() => { const m = window.thermalViewer.meta;"
+                                " return {centre: m.centre, w: m.texture.width, h: m.texture.height}; })()")
+        assert (meta["w"], meta["h"]) == (width, height)  # 256^2: the page holds every texel
+        mvp = browser.evaluate("window.thermalViewer.mvp")
+        checked, cube_pixels = [], []
+        rng = np.random.default_rng(35)
+        twin_rows, twin_cols = np.nonzero(~background)
+        warm_rows, warm_cols = np.nonzero((drawn[..., 0] > 200) & (drawn[..., 1] > 120))  # the cube, 17-26 C
+        assert len(warm_rows) > 100
+        picks = [*rng.choice(len(twin_rows), 40, replace=False)]
+        places = [(twin_cols[k], twin_rows[k]) for k in picks]
+        places += [(warm_cols[k], warm_rows[k]) for k in rng.choice(len(warm_rows), 8, replace=False)]
+        for col, row in places:
+            browser.move_mouse(left + col + 0.5, top + row + 0.5)
+            shown = browser.evaluate("Object.assign({}, document.getElementById('twin-readout').dataset)")
+            px, py = (int(c) for c in shown["pixel"].split(","))
+            origin, direction = _pixel_ray(mvp, cw, ch, px, py)
+            hits, _, tri = mesh.ray.intersects_location([origin + meta["centre"]], [direction],
+                                                        multiple_hits=False)
+            if not len(hits):
+                assert "texel" not in shown, shown  # nothing under the pointer: nothing read
+                continue
+            bary = trimesh.triangles.points_to_barycentric(mesh.triangles[tri], hits)[0]
+            u, v = bary @ uvs[tri[0]]
+            tx, ty = u * width, v * height
+            if min(tx % 1, 1 - tx % 1, ty % 1, 1 - ty % 1) < 0.05:
+                continue  # on a texel edge: either texel is right
+            assert shown.get("texel") == f"{math.floor(tx)},{math.floor(ty)}", (shown, tx, ty)
+            truth = float(temperature[height - 1 - math.floor(ty), math.floor(tx)])  # EXR rows run top-down
+            if np.isfinite(truth):
+                assert abs(float(shown["temperature"]) - truth) <= 0.05, (shown, truth)
+                checked.append(truth)
+            else:
+                assert shown["temperature"] == "NaN"
+            if "cube" in browser.evaluate("document.getElementById('twin-readout').textContent"):
+                cube_pixels.append((col, row))
+        assert len(checked) >= 30 and cube_pixels, (len(checked), len(cube_pixels))
+        browser.evaluate("document.querySelector('#twin-components input[data-component=cube]').click()")
+        behind = []
+        for col, row in cube_pixels:  # with the cube hidden, the pointer reads what lies behind it
+            browser.move_mouse(left + col + 0.5, top + row + 0.5)
+            behind.append(browser.evaluate("document.getElementById('twin-readout').textContent"))
+        assert not any("cube" in text for text in behind) and any("ground" in text for text in behind), behind
+        browser.screenshot(tmp_path / "page.png")
+        page_height = browser.evaluate("document.documentElement.scrollHeight")
+        assert browser.errors == [], browser.errors
+    page = cv2.imread(str(tmp_path / "page.png"))
+    assert page is not None and abs(page.shape[0] - page_height) <= 2 and page.shape[1] == 1200

@@ -459,8 +459,8 @@ VIEWER_JS = r"""
   canvas.addEventListener("contextmenu", (e) => e.preventDefault());
   canvas.addEventListener("pointermove", (e) => {
     const rect = canvas.getBoundingClientRect();
-    const x = (e.clientX - rect.left) * canvas.width / rect.width;
-    const y = (e.clientY - rect.top) * canvas.height / rect.height;
+    const x = (e.clientX - rect.left - canvas.clientLeft) * canvas.width / canvas.clientWidth;  // inside the border
+    const y = (e.clientY - rect.top - canvas.clientTop) * canvas.height / canvas.clientHeight;
     if (drag) {
       const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
       drag.x = e.clientX; drag.y = e.clientY;
