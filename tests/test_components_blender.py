@@ -211,7 +211,8 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     html = (out / "report.html").read_text()
     images = [cv2.imdecode(np.frombuffer(base64.b64decode(chunk.split('"')[0]), np.uint8),
                            cv2.IMREAD_COLOR) for chunk in html.split("data:image/png;base64,")[1:]]
-    assert len(images) >= 3 and all(im is not None and im.shape[0] > 100 for im in images)
+    charts = html.count('<svg class="chart"')  # the plots are inline SVG
+    assert len(images) + charts >= 3 and all(im is not None and im.shape[0] > 100 for im in images)
     assert "<table>" in html and "cube" in html and "http" not in html.split("</style>")[1]  # self-contained
     # IFC: one proxy per component, the property set equal to the report
     psets = read_psets(out / "inspection.ifc")

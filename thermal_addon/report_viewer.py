@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import base64
 import json
+import warnings
 from html import escape
 
 import numpy as np
@@ -22,24 +23,34 @@ MAX_TRIANGLES = 150_000  # indices and vertices stay under ~4 MB in the page
 MAX_TEXTURE = 1024  # 2 MB of 16-bit temperatures
 
 
+def _rows_unique(rows: np.ndarray):
+    """np.unique(rows, axis=0, return_inverse=True) for int64 rows, through one void view (several
+    times faster than the axis=0 path on a million rows)."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    view = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+    _, first, inverse = np.unique(view, return_index=True, return_inverse=True)
+    return rows[first], inverse.reshape(-1)
+
+
 def _indexed(vertices: np.ndarray, triangles: np.ndarray, uvs: np.ndarray):
     """One vertex per distinct (position, UV) corner: UV seams split vertices, nothing else does."""
     corners = np.column_stack([triangles.reshape(-1), np.round(uvs.reshape(-1, 2) * 2 ** 20).astype(np.int64)])
-    unique, inverse = np.unique(corners, axis=0, return_inverse=True)
+    unique, inverse = _rows_unique(corners)
     positions = vertices[unique[:, 0]]
     uv = unique[:, 1:].astype(np.float64) / 2 ** 20
     return positions, uv, inverse.reshape(-1, 3)
 
 
 def decimate(vertices: np.ndarray, triangles: np.ndarray, budget: int):
-    """(vertices, triangles, cell size) with at most `budget` triangles: vertices snapped to the
-    mean of their cell of a grid, collapsed triangles dropped, the cell doubled until it fits."""
-    span = float(np.ptp(vertices, axis=0).max()) or 1.0
-    cell = span / 1024
+    """(vertices, kept triangles mask, cell size) with at most `budget` triangles: vertices snapped
+    to the mean of their cell of a grid, collapsed triangles dropped. The first cell is the one
+    that leaves a surface of this area about budget / 2 vertices; it grows by 1.25 until it fits."""
+    corners = vertices[triangles]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
+    cell = max(np.sqrt(area / (budget / 2)), float(np.ptp(vertices, axis=0).max()) / 4096 or 1.0)
+    origin = vertices.min(axis=0)
     while True:
-        keys = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
-        _, cluster = np.unique(keys, axis=0, return_inverse=True)
-        cluster = cluster.reshape(-1)
+        _, cluster = _rows_unique(np.floor((vertices - origin) / cell).astype(np.int64))
         t = cluster[triangles]
         keep = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
         if keep.sum() <= budget:
@@ -47,7 +58,7 @@ def decimate(vertices: np.ndarray, triangles: np.ndarray, budget: int):
             np.add.at(means, cluster, vertices)
             means /= np.bincount(cluster)[:, None]
             return means[cluster], keep, cell
-        cell *= 1.5
+        cell *= 1.25
 
 
 def _reduce_texture(texture: np.ndarray, limit: int):
@@ -58,7 +69,8 @@ def _reduce_texture(texture: np.ndarray, limit: int):
         return texture, 1
     hh, ww = h // factor * factor, w // factor * factor
     blocks = texture[:hh, :ww].reshape(hh // factor, factor, ww // factor, factor)
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings():  # a block no view saw is NaN, as its texels are
+        warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmean(blocks, axis=(1, 3)).astype(np.float32), factor
 
 
