@@ -19,17 +19,18 @@ def test_numbers_as_people_write_them():
 
 
 def test_component_colours_are_distinct_and_unique_with_the_dash():
-    """Ten components: ten colours at least 20 apart in CIELAB (OpenCV's conversion); 25
-    components: every (colour, dash) pair different."""
+    """Twenty components: twenty colours at least 20 apart in CIELAB (OpenCV's conversion; the
+    issue's repeats were 0 apart), none dashed; 45 components: every (colour, dash) pair different."""
     import cv2
 
-    styles = svg_charts.component_styles([f"c{k}" for k in range(25)])
-    first = [styles[f"c{k}"]["colour"] for k in range(10)]
+    styles = svg_charts.component_styles([f"c{k}" for k in range(45)])
+    first = [styles[f"c{k}"]["colour"] for k in range(20)]
+    assert not any(styles[f"c{k}"]["dash"] for k in range(20))
     rgb = np.array([[int(c[i:i + 2], 16) for i in (1, 3, 5)] for c in first], np.float32)[None] / 255
     lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2Lab)[0]
-    gaps = np.linalg.norm(lab[:, None] - lab[None], axis=-1)[np.triu_indices(10, 1)]
+    gaps = np.linalg.norm(lab[:, None] - lab[None], axis=-1)[np.triu_indices(20, 1)]
     assert gaps.min() > 20, gaps.min()
-    assert len({(s["colour"], s["dash"]) for s in styles.values()}) == 25
+    assert len({(s["colour"], s["dash"]) for s in styles.values()}) == 45
 
 
 def _report():

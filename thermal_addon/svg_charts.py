@@ -14,10 +14,13 @@ import numpy as np
 
 from .charts import nice_ticks
 
-# Tableau 10: ten categorical colours told apart in print and by most colour-blind readers.
+# Tableau 10 (ten categorical colours told apart in print and by most colour-blind readers), then
+# ten more from D3's category20/20b, picked one by one as the farthest (CIELAB) from those already
+# in: all twenty at least 22 apart, so a facade's eleven or twelve components get as many colours.
 PALETTE = ("#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1", "#ff9da7", "#9c755f",
-           "#bab0ac")
-# Past ten components the colours repeat, each round with its own outline dash: colour + dash is unique.
+           "#bab0ac", "#dbdb8d", "#393b79", "#ffbb78", "#9467bd", "#e377c2", "#843c39", "#637939", "#aec7e8",
+           "#7b4173", "#98df8a")
+# Past twenty components the colours repeat, each round with its own outline dash: colour + dash is unique.
 DASHES = ("", "4 2", "1 2", "6 2 1 2")
 FONT = 'font-family="system-ui, sans-serif" font-size="12"'
 
