@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import tiny_survey_copy
+from conftest import ROOT, tiny_survey_copy
 
 pytestmark = [pytest.mark.blender, pytest.mark.slow]  # one bake of the tiny survey (about 25 s)
 
@@ -164,3 +164,66 @@ def test_report_in_chromium_draws_the_twin_and_reads_the_texel_under_the_pointer
         assert browser.errors == [], browser.errors
     page = cv2.imread(str(tmp_path / "page.png"))
     assert page is not None and abs(page.shape[0] - page_height) <= 2 and page.shape[1] == 1200
+
+
+@pytest.fixture(scope="module")
+def tiny_point_twin(tmp_path_factory, addon):
+    import bpy
+    from point_surveys import tiny_point_survey
+
+    from thermal_twin.thermal_addon.app.cli import main
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    tmp = tmp_path_factory.mktemp("review_points")
+    (tmp / "survey.toml").write_text(tiny_point_survey(ROOT / "sample_scenes" / "tiny" / "pinhole"))
+    assert main(["bake", str(tmp / "survey.toml"), "--out", str(tmp / "out")]) == 0
+    yield tmp / "out"
+    bpy.ops.wm.read_homefile(use_empty=True)
+
+
+def test_point_twin_report_shows_points_and_reads_the_point_under_the_pointer(tiny_point_twin):
+    """A point twin's report.html in Chromium: no console error; the pointer over 30 drawn pixels
+    reads a point whose position in points.ply (read with plyfile) projects, through the page's
+    own camera, within the drawn disc's radius of that pixel, and whose temperature_c there it
+    shows within 0.05 C."""
+    import base64
+
+    import cv2
+    from plyfile import PlyData
+
+    from tools.report_screenshot import Chromium
+
+    ply = PlyData.read(str(tiny_point_twin / "points.ply"))["vertex"]
+    xyz = np.column_stack([ply["x"], ply["y"], ply["z"]]).astype(float)
+    truth = np.asarray(ply["temperature_c"], float)
+    with Chromium(1200, 900) as browser:
+        browser.open(tiny_point_twin / "report.html")
+        assert browser.evaluate("window.thermalViewer && window.thermalViewer.ready") is True
+        left, top, cw, ch, sx, sy = browser.evaluate(
+            "(() => { const c = document.getElementById('twin-canvas'); c.scrollIntoView();"
+            " const r = c.getBoundingClientRect(); return [r.left + c.clientLeft, r.top + c.clientTop,"
+            " c.width, c.height, window.scrollX, window.scrollY]; })()")
+        shot = browser.call("Page.captureScreenshot", format="png",
+                            clip={"x": left + sx, "y": top + sy, "width": cw, "height": ch, "scale": 1})
+        drawn = cv2.imdecode(np.frombuffer(base64.b64decode(shot["data"]), np.uint8), cv2.IMREAD_COLOR)
+        rows, cols = np.nonzero(np.abs(drawn.astype(int) - 30).max(axis=-1) > 2)
+        assert len(rows) > 2000  # the points are drawn
+        meta = browser.evaluate("(() => { const m = window.thermalViewer.meta;"
+                                " return {centre: m.centre, kind: m.kind, px: m.point_px, n: m.points}; })()")
+        assert meta["kind"] == "points" and meta["n"] == len(xyz)
+        mvp = np.array(browser.evaluate("window.thermalViewer.mvp"), float).reshape(4, 4).T
+        read = 0
+        for k in np.random.default_rng(5).choice(len(rows), 30, replace=False):
+            browser.move_mouse(left + cols[k] + 0.5, top + rows[k] + 0.5)
+            shown = browser.evaluate("Object.assign({}, document.getElementById('twin-readout').dataset)")
+            if "index" not in shown:
+                continue  # an edge pixel of a disc, blended with the background
+            i = int(shown["index"])
+            clip = mvp @ np.r_[xyz[i] - meta["centre"], 1.0]
+            at = ((clip[0] / clip[3] + 1) / 2 * cw, (1 - clip[1] / clip[3]) / 2 * ch)
+            assert np.hypot(at[0] - cols[k] - 0.5, at[1] - rows[k] - 0.5) <= meta["px"] / 2 + 1, (i, at, cols[k])
+            if np.isfinite(truth[i]):
+                assert abs(float(shown["temperature"]) - truth[i]) <= 0.05, (shown, truth[i])
+                read += 1
+        assert read >= 20, read
+        assert browser.errors == [], browser.errors

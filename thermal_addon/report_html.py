@@ -171,10 +171,12 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
     rejected = report.get("views", {}).get("rejected", [])
     name = html.escape(str(report.get("name", "")))
     seen = 100 * cov.get("area_seen_m2", 0) / max(cov.get("area_m2", 1e-12), 1e-12)
+    points = report.get("target") == "points"
     facts = [f"survey: {html.escape(str(report.get('survey', '')))}",
              f"fusion: {html.escape(str(report.get('fusion', '')))}",
-             f"texture: {report.get('resolution', '')}&sup2;",
+             f"points: {cov.get('points', 0):,}" if points else f"texture: {report.get('resolution', '')}&sup2;",
              f"views used: {len(used)}, rejected: {len(rejected)}",
+             f"points seen: {100 * cov.get('fraction_seen', 0):.1f} %" if points else
              f"surface seen: {seen:.1f} % of {cov.get('area_m2', 0):.1f} m2",
              f"survey date: {html.escape(str(report.get('survey_date', '')))}"]
     if radiometry.get("probe_readings"):

@@ -21,6 +21,7 @@ import numpy as np
 
 MAX_TRIANGLES = 150_000  # indices and vertices stay under ~4 MB in the page
 MAX_TEXTURE = 1024  # 2 MB of 16-bit temperatures
+MAX_POINTS = 300_000  # a point twin: 20 bytes a point, 6 MB
 
 
 def _rows_unique(rows: np.ndarray):
@@ -96,12 +97,51 @@ def viewer_payload(vertices, triangles, uvs, components, texture, component_name
     order = np.argsort(components, kind="stable")
     triangles, uvs, components = triangles[order], uvs[order], components[order]
     positions, uv, index = _indexed(vertices, triangles, uvs)
-    centre = (positions.min(axis=0) + positions.max(axis=0)) / 2
-    local = (positions - centre).astype(np.float32)  # float32 in the GPU: large CRS coordinates would lose cm
     texture, factor = _reduce_texture(np.asarray(texture, np.float32), MAX_TEXTURE)
     if factor > 1:
         notes.append(f"The temperature texture is shown at 1/{factor} of its resolution (means of {factor}x{factor} "
                      f"texels), {texture.shape[1]}x{texture.shape[0]}; temperature.exr has every texel.")
+    payload = _pack("mesh", positions, uv, index.ravel(), np.repeat(components, 3), texture, component_names, styles,
+                    anomalies, units, vmin, vmax, cmap_rgb, notes)
+    payload["meta"].update(triangles=int(len(triangles)), full_triangles=int(full))
+    return payload
+
+
+def point_payload(xyz, values, components, component_names: dict, styles: dict, anomalies: list, units: str,
+                  vmin: float, vmax: float, cmap_rgb: np.ndarray, budget: int = MAX_POINTS) -> dict:
+    """A point twin for the page: the points (a seeded random subset over `budget`, with a note)
+    drawn as round points, each point's value in a texel of its own (the mesh's pick pass and
+    lookup serve both: the texel index is the point's)."""
+    xyz = np.asarray(xyz, np.float64)
+    values = np.asarray(values, np.float32)
+    components = np.asarray(components, np.int64)
+    notes, full = [], len(xyz)
+    keep = np.arange(full)
+    if full > budget:
+        keep = np.sort(np.random.default_rng(0).choice(full, budget, replace=False))
+        notes.append(f"{budget:,} of the twin's {full:,} points are shown (a random subset); the statistics above "
+                     f"and points.ply have them all.")
+    xyz, values, components = xyz[keep], values[keep], components[keep]
+    order = np.argsort(components, kind="stable")
+    width = int(min(len(xyz), 4096))
+    height = int(np.ceil(len(xyz) / width))
+    texture = np.full(width * height, np.nan, np.float32)
+    texture[:len(xyz)] = values
+    k = np.arange(len(xyz))
+    uv = np.column_stack([(k % width + 0.5) / width, (k // width + 0.5) / height])
+    payload = _pack("points", xyz, uv, order, components[order], texture.reshape(height, width), component_names,
+                    styles, anomalies, units, vmin, vmax, cmap_rgb, notes)
+    payload["meta"].update(points=int(len(xyz)), full_points=int(full))
+    payload["point_index"] = keep  # shown point k is the twin's point keep[k]
+    return payload
+
+
+def _pack(kind, positions, uv, index, index_components, texture, component_names, styles, anomalies, units, vmin,
+          vmax, cmap_rgb, notes) -> dict:
+    """The page's bytes (positions, UVs, the draw order, the 16-bit temperatures) and their layout,
+    with the draw ranges of each component (index sorted by component)."""
+    centre = (positions.min(axis=0) + positions.max(axis=0)) / 2
+    local = (positions - centre).astype(np.float32)  # float32 in the GPU: large CRS coordinates would lose cm
     finite = np.isfinite(texture)
     t_lo = float(texture[finite].min()) if finite.any() else 0.0
     t_hi = float(texture[finite].max()) if finite.any() else 1.0
@@ -109,15 +149,14 @@ def viewer_payload(vertices, triangles, uvs, components, texture, component_name
     quantised = np.zeros(texture.shape, np.uint16)  # 0: no data
     quantised[finite] = np.rint((texture[finite] - t_lo) / step).astype(np.uint16) + 1
     groups = []
-    ids, starts = np.unique(components, return_index=True)
-    ends = list(starts[1:]) + [len(components)]
+    ids, starts = np.unique(index_components, return_index=True)
+    ends = list(starts[1:]) + [len(index_components)]
     for cid, a, b in zip(ids, starts, ends):
         name = component_names.get(int(cid), f"component {int(cid)}")
-        style = styles.get(name, {"colour": "#888888", "index": len(groups)})
-        groups.append({"name": name, "first": int(a) * 3, "count": int(b - a) * 3, "colour": style["colour"],
-                       "index": len(groups)})
-    parts = [("positions", local.ravel()), ("uvs", uv.astype(np.float32).ravel()),
-             ("indices", index.astype(np.uint32).ravel()), ("texture", quantised.ravel())]
+        style = styles.get(name, {"colour": "#888888"})
+        groups.append({"name": name, "first": int(a), "count": int(b - a), "colour": style["colour"]})
+    parts = [("positions", local.ravel()), ("uvs", np.asarray(uv, np.float32).ravel()),
+             ("indices", np.asarray(index, np.uint32).ravel()), ("texture", quantised.ravel())]
     blob, layout, offset = bytearray(), {}, 0
     for name, arr in parts:
         data = arr.tobytes()
@@ -127,17 +166,17 @@ def viewer_payload(vertices, triangles, uvs, components, texture, component_name
         layout[name] = {"offset": offset, "length": int(arr.size)}
         blob += data
         offset += len(data)
-    meta = {"layout": layout, "groups": groups, "texture": {"width": int(texture.shape[1]),
-                                                           "height": int(texture.shape[0]), "min": t_lo,
-                                                           "step": step},
+    meta = {"kind": kind, "layout": layout, "groups": groups,
+            "texture": {"width": int(texture.shape[1]), "height": int(texture.shape[0]), "min": t_lo, "step": step},
             "centre": [float(c) for c in centre], "radius": float(np.linalg.norm(local, axis=1).max() or 1.0),
+            "point_px": 6 if len(local) < 20_000 else 3 if len(local) < 200_000 else 2,
             "units": units, "range": [float(vmin), float(vmax)],
             "colormap": [f"#{int(r):02x}{int(g):02x}{int(b):02x}"
                          for r, g, b in np.rint(np.clip(cmap_rgb, 0, 1) * 255)],
             "anomalies": [{"name": a["name"], "kind": a["kind"], "component": a["component"],
                            "centroid": [float(c) - float(o) for c, o in zip(a["centroid"], centre)],
                            "peak": a["peak_c"], "area": a["area_m2"]} for a in anomalies],
-            "triangles": int(len(triangles)), "full_triangles": int(full), "notes": notes}
+            "notes": notes}
     return {"meta": meta, "blob": bytes(blob)}
 
 
@@ -156,8 +195,9 @@ def viewer_section(payload: dict | None) -> str:
 <div class="viewer-side"><h3>Components</h3><div id="twin-components"></div>
 <h3>Anomalies</h3><ol id="twin-anomalies"></ol></div></div>
 <p class="note">Drag to turn, wheel to zoom, shift-drag (or right-drag) to pan, double-click to reset. The reading
-is the fused temperature of the texel under the pointer, from the values embedded in this page (not from the
-colours). Anomalies: numbered markers; click one in the list to centre on it.</p>{notes}
+is the fused temperature of the {"point" if meta["kind"] == "points" else "texel"} under the pointer, from the
+values embedded in this page (not from the colours). Anomalies: numbered markers; click one in the list to centre
+on it.</p>{notes}
 <script type="application/json" id="twin-meta">{meta_json}</script>
 <script type="application/octet-stream" id="twin-data">{data}</script>
 <script>{VIEWER_JS}</script>"""
@@ -199,6 +239,7 @@ VIEWER_JS = r"""
   const indices = new Uint32Array(bytes.buffer, L.indices.offset, L.indices.length);
   const q = new Uint16Array(bytes.buffer, L.texture.offset, L.texture.length);
   const TW = meta.texture.width, TH = meta.texture.height;
+  const POINTS = meta.kind === "points";  // a point twin: each point's value has a texel of its own
   // the temperatures themselves, as Float32Array: what the pointer reads
   const temperature = new Float32Array(q.length);
   for (let i = 0; i < q.length; i++) temperature[i] = q[i] ? meta.texture.min + (q[i] - 1) * meta.texture.step : NaN;
@@ -234,15 +275,19 @@ VIEWER_JS = r"""
     return p;
   }
   const VS = `#version 300 es
-  in vec3 position; in vec2 uv; uniform mat4 mvp; out vec2 vuv;
-  void main() { vuv = uv; gl_Position = mvp * vec4(position, 1.0); }`;
+  in vec3 position; in vec2 uv; uniform mat4 mvp; uniform float pointSize; out vec2 vuv;
+  void main() { vuv = uv; gl_Position = mvp * vec4(position, 1.0); gl_PointSize = pointSize; }`;
+  const ROUND = `uniform bool roundPoints;
+  void disc() { if (roundPoints) { vec2 d = gl_PointCoord - 0.5; if (dot(d, d) > 0.25) discard; } }`;
   const colourProgram = program(VS, `#version 300 es
-  precision highp float; in vec2 vuv; uniform sampler2D tex; out vec4 colour;
-  void main() { colour = texture(tex, vuv); }`);
+  precision highp float; in vec2 vuv; uniform sampler2D tex; out vec4 colour; ${ROUND}
+  void main() { disc(); colour = texture(tex, vuv); }`);
   // the pick pass: the texel index in RGB (24 bits), 1 + the component's group in alpha (0: nothing)
   const pickProgram = program(VS, `#version 300 es
   precision highp float; precision highp int; in vec2 vuv; uniform ivec2 size; uniform int group; out vec4 colour;
+  ${ROUND}
   void main() {
+    disc();
     ivec2 t = clamp(ivec2(floor(vuv * vec2(size))), ivec2(0), size - 1);
     int i = t.y * size.x + t.x;
     colour = vec4(float(i & 255), float((i >> 8) & 255), float((i >> 16) & 255), float(group + 1)) / 255.0;
@@ -342,6 +387,8 @@ VIEWER_JS = r"""
     const { mvp } = matrices();
     gl.useProgram(p);
     gl.uniformMatrix4fv(gl.getUniformLocation(p, "mvp"), false, new Float32Array(mvp));
+    gl.uniform1f(gl.getUniformLocation(p, "pointSize"), meta.point_px);
+    gl.uniform1i(gl.getUniformLocation(p, "roundPoints"), POINTS ? 1 : 0);
     if (pick) gl.uniform2i(gl.getUniformLocation(p, "size"), TW, TH);
     else {
       gl.activeTexture(gl.TEXTURE0);
@@ -352,7 +399,7 @@ VIEWER_JS = r"""
     meta.groups.forEach((g, i) => {
       if (!visible[i]) return;
       if (pick) gl.uniform1i(gl.getUniformLocation(p, "group"), i);
-      gl.drawElements(gl.TRIANGLES, g.count, gl.UNSIGNED_INT, g.first * 4);
+      gl.drawElements(POINTS ? gl.POINTS : gl.TRIANGLES, g.count, gl.UNSIGNED_INT, g.first * 4);
     });
     gl.bindVertexArray(null);
     return mvp;
@@ -421,14 +468,16 @@ VIEWER_JS = r"""
     readout.dataset.pixel = hit.pixel.join(",");
     if (!hit.texel) {
       readout.textContent = "Point at the twin to read its temperature.";
-      delete readout.dataset.texel; delete readout.dataset.temperature;
+      delete readout.dataset.texel; delete readout.dataset.temperature; delete readout.dataset.index;
       return;
     }
     readout.dataset.texel = hit.texel.join(",");
+    readout.dataset.index = String(hit.index);
     readout.dataset.temperature = Number.isNaN(hit.temperature) ? "NaN" : hit.temperature.toPrecision(7);
+    const where = POINTS ? `point ${hit.index}` : `texel (${hit.texel.join(", ")})`;
     readout.textContent = Number.isNaN(hit.temperature)
-      ? `${hit.component}: no view saw this texel (${hit.texel.join(", ")})`
-      : `${hit.temperature.toFixed(2)} ${meta.units}  ${hit.component}, texel (${hit.texel.join(", ")})`;
+      ? `${hit.component}: no view saw this ${POINTS ? "point" : "texel"} (${where})`
+      : `${hit.temperature.toFixed(2)} ${meta.units}  ${hit.component}, ${where}`;
   }
 
   // legend: the colour map over the report's display range
@@ -439,7 +488,7 @@ VIEWER_JS = r"""
     `<div style="display:flex;justify-content:space-between;width:760px;font-size:12px">` +
     [0, 1, 2, 3, 4].map((k) => `<span>${(vmin + k * (vmax - vmin) / 4).toFixed(1)} ${meta.units}</span>`).join("") +
     `</div><div style="font-size:12px"><span class="swatch" style="background:#808080"></span>` +
-    `no view saw the texel</div>`;
+    `no view saw the ${POINTS ? "point" : "texel"}</div>`;
 
   const list = document.getElementById("twin-components");
   meta.groups.forEach((g, i) => {

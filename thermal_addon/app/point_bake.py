@@ -48,13 +48,13 @@ from ..point_twin import (
 from ..pose_hints import views_metadata
 from ..projection import decode_samples
 from ..radiometry import calibrate_fused
-from ..report_html import write_components_csv
+from ..report_html import write_components_csv, write_html
 from .console import console
 from .harmonised import harmonised, record_harmonisation
 from .survey_scene import view_values
 
 # every file a point bake can write (a folder written before output manifests had these replaced)
-POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json", "components.csv",
+POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json", "components.csv", "report.html",
                "thermal_twin.blend")
 
 
@@ -234,6 +234,9 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
         }
         write_components_csv(stage / "components.csv", report)
         files["components.csv"] = "per-component statistics (area from the points' spacing)"
+        write_html(stage / "report.html", report, stage / "preview.png", None,
+                   point_twin_3d(result.positions, values, ids, components, report))
+        files["report.html"] = "self-contained report, the twin in 3D as points"
         if also is not None:  # a command's own files beside the twin's (validate), and its report keys
             report.update(also(stage))
         if started is not None:
@@ -244,6 +247,20 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
         if write_blend:
             _save_blend(stage, report, views)
     return report
+
+
+def point_twin_3d(xyz, values, ids, components, report: dict) -> dict:
+    """The report's 3D view of a point twin (report_viewer.point_payload)."""
+    from ..colormaps import DEFAULT, table
+    from ..report_viewer import point_payload
+    from ..svg_charts import component_styles
+
+    vmin, vmax = report["value_range_2_98"]
+    names = {c.id: c.name for c in components}
+    ids = np.zeros(len(xyz), np.int64) if ids is None else ids
+    untagged = {0: "untagged" if "untagged" in report["components"] else "points"}
+    return point_payload(xyz, values, ids, names or untagged, component_styles(report["components"]),
+                         report.get("anomalies", []), report.get("units", "C"), vmin, vmax, table(DEFAULT))
 
 
 def _versions() -> dict:
