@@ -226,6 +226,13 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
     enh = np.array([geolocation.auto_xyz2enh(model, *v) for v in placed])
     for p in truth:
         assert np.min(np.linalg.norm(enh - p, axis=1)) < 0.01
+    # thermal profile at the cube's top corner given in the CRS: found, and said in both frames
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["profile", str(out), "--at", ",".join(f"{v:.4f}" for v in truth[0]), "--crs", "--json"]) == 0
+    r = json.loads(buf.getvalue())
+    assert np.allclose(r["point"], local[0], atol=1e-3) and np.allclose(r["point_crs"], truth[0], atol=2e-3)
+    assert r["crs"] == "EPSG:25832"
 
 
 def test_a_gps_lag_along_the_flight_is_estimated():

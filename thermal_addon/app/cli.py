@@ -152,7 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     prof = sub.add_parser("profile", help="every view's reading at a 3D point of a baked twin (mesh or points)")
     prof.add_argument("twin", help="folder a bake wrote")
-    prof.add_argument("--at", required=True, metavar="X,Y,Z", help="the point, in the twin's frame")
+    prof.add_argument("--at", required=True, metavar="X,Y,Z", help="the point, in the twin's reconstruction frame "
+                      "(with --crs: easting, northing, height in the twin's CRS)")
+    prof.add_argument("--crs", action="store_true", help="--at is in the CRS of a georeferenced twin")
     prof.add_argument("--radius", type=float, metavar="R", help="point twins: also the fused values within R")
     prof.add_argument("--survey", help="survey.toml (default: the one the twin was baked from)")
     prof.add_argument("--json", action="store_true", help="machine-readable summary")
@@ -454,7 +456,10 @@ def _cmd_profile(args) -> int:
 
     r = run_profile(args)
     u = r["units"]
-    lines = [f"point {', '.join(f'{c:.3f}' for c in r['point'])} ({r['target']} twin, {r['distance']:.3f} from --at)"]
+    lines = [f"point {', '.join(f'{c:.3f}' for c in r['point'])} reconstruction frame ({r['target']} twin, "
+             f"{r['distance']:.3f} from --at)"]
+    if "point_crs" in r:
+        lines.append(f"      {', '.join(f'{c:.3f}' for c in r['point_crs'])} in {r['crs']} (E, N, H, metres)")
     around = r.get("around")
     if around:
         stats = (f": mean {around['mean']:.2f}, min {around['min']:.2f}, max {around['max']:.2f}"

@@ -18,6 +18,7 @@ import numpy as np
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, weight_image
 from ..errors import InputError
+from ..georeference import Similarity
 from ..outputs import require_complete
 from ..point_clouds import TEMPERATURE_FIELD, read_cloud
 from ..point_twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
@@ -168,6 +169,13 @@ def run_profile(args) -> dict:
     report = json.loads(report_path.read_text())
     survey = load_survey(args.survey or report.get("survey", ""))
     at = parse_point(args.at)
+    geo = report.get("georeference") or {}
+    to_crs = Similarity.from_matrix(geo["matrix"]) if geo.get("matrix") else None
+    if getattr(args, "crs", False):
+        if to_crs is None:
+            raise InputError("--crs: the twin is not georeferenced (its survey has no [georeference])", report_path)
+        at = (at[None] - to_crs.translation) @ to_crs.rotation / to_crs.scale  # the inverse similarity
+        at = at[0]
     if args.radius is not None and not args.radius > 0:
         raise InputError(f"--radius must be a positive distance, got {args.radius}")
     views = pair_views(survey, read_model(survey.colmap))[0]
@@ -192,7 +200,8 @@ def run_profile(args) -> dict:
             "point": point.tolist(), "distance": float(lengths(point - at)[0]), "normal": normal.tolist(),
             "units": "raw" if survey.values == "raw" else "C", **({"around": around} if around else {}),
             "views_used": len(used), "median": float(np.median(used)) if used else None,
-            "entries": [asdict(e) for e in entries]}
+            "entries": [asdict(e) for e in entries],
+            **({"point_crs": to_crs.apply(point[None])[0].tolist(), "crs": geo.get("crs", "")} if to_crs else {})}
 
 
 def point_twin_profile(scene, obj, point):
