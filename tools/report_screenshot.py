@@ -199,6 +199,8 @@ def main(argv=None) -> int:
     parser.add_argument("html", type=Path)
     parser.add_argument("png", type=Path)
     parser.add_argument("--width", type=int, default=1200, help="window width in CSS pixels")
+    parser.add_argument("--pointer", help="FX,FY: hold the pointer there over the 3D view (fractions of its width "
+                                          "and height), so the picture shows a reading")
     args = parser.parse_args(argv)
     if find_chromium() is None:
         print("error: Chromium not found (Debian: apt-get install chromium)", file=sys.stderr)
@@ -209,6 +211,14 @@ def main(argv=None) -> int:
     with Chromium(args.width, 900) as browser:
         browser.open(args.html)
         browser.evaluate("new Promise((done) => requestAnimationFrame(() => requestAnimationFrame(done)))")
+        if args.pointer:
+            fx, fy = (float(v) for v in args.pointer.split(","))
+            left, top, w, h = browser.evaluate(
+                "(() => { const c = document.getElementById('twin-canvas'); c.scrollIntoView();"
+                " const r = c.getBoundingClientRect(); return [r.left + c.clientLeft, r.top + c.clientTop,"
+                " c.clientWidth, c.clientHeight]; })()")
+            browser.move_mouse(left + fx * w, top + fy * h)
+            browser.evaluate("window.scrollTo(0, 0)")
         browser.screenshot(args.png)
         if browser.errors:
             print(f"error: {args.html}: the page logged errors: {browser.errors}", file=sys.stderr)
