@@ -1,15 +1,12 @@
-"""The report's charts drawn with OpenCV (already a dependency): a temperature histogram per
-component on a log axis, and a texture map with a colour bar. Written here so the installed
-extension needs no plotting library (matplotlib is 40 MB of wheels per platform for three
-pictures); the calibration plot is radiometry.plot_fit, drawn the same way."""
+"""Raster charts drawn with OpenCV (already a dependency) for Blender images: the rise curves of
+a sequence's surface point (curve_chart), and the helpers the report's SVG charts share
+(nice_ticks, png_base64). report.html's own charts are SVG (svg_charts.py)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-
-from .colormaps import false_colour
 
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
 BLACK, GREY, WHITE = (0, 0, 0), (190, 190, 190), (255, 255, 255)
@@ -33,74 +30,6 @@ def _text(img, text, org, scale=0.4, colour=BLACK):
     import cv2
 
     cv2.putText(img, text, (int(org[0]), int(org[1])), FONT, scale, colour, 1, cv2.LINE_AA)
-
-
-def histogram_chart(components: dict, units: str, width: int = 760, height: int = 420) -> np.ndarray | None:
-    """Area per temperature bin for every component with a histogram, as BGR uint8 (None: none)."""
-    import cv2
-
-    series = [(name, np.asarray(st["histogram"]["edges_c"], float), np.asarray(st["histogram"]["area_m2"], float))
-              for name, st in components.items() if st.get("histogram")]
-    series = [s for s in series if np.any(s[2] > 0)]
-    if not series:
-        return None
-    img = np.full((height, width, 3), 255, np.uint8)
-    left, right, top, bottom = 70, width - 170, 34, height - 46
-    x0 = min(e[0] for _, e, _ in series)
-    x1 = max(e[-1] for _, e, _ in series)
-    positive = np.concatenate([a[a > 0] for _, _, a in series])
-    y0, y1 = math.floor(math.log10(positive.min())), math.ceil(math.log10(positive.max()))
-    y1 = max(y1, y0 + 1)
-
-    def px(x, log_area):
-        return (int(left + (x - x0) / max(x1 - x0, 1e-12) * (right - left)),
-                int(bottom - (log_area - y0) / (y1 - y0) * (bottom - top)))
-
-    for x in nice_ticks(x0, x1, 7):
-        cv2.line(img, px(x, y0), px(x, y1), GREY, 1)
-        _text(img, f"{x:g}", (px(x, y0)[0] - 10, bottom + 16))
-    for k in range(y0, y1 + 1):
-        cv2.line(img, px(x0, k), px(x1, k), GREY, 1)
-        _text(img, f"1e{k}", (8, px(x0, k)[1] + 4))
-    cv2.rectangle(img, (left, top), (right, bottom), BLACK, 1)
-    for i, (name, edges, area) in enumerate(series):
-        colour = PALETTE[i % len(PALETTE)]
-        logs = np.where(area > 0, np.log10(np.maximum(area, 1e-300)), y0)
-        points = []
-        for a, b, v in zip(edges[:-1], edges[1:], logs):  # stairs: flat over each bin
-            points += [px(a, v), px(b, v)]
-        cv2.polylines(img, [np.array(points, np.int32)], False, colour, 2, cv2.LINE_AA)
-        ly = top + 14 + 18 * i
-        cv2.line(img, (right + 14, ly - 4), (right + 36, ly - 4), colour, 2, cv2.LINE_AA)
-        _text(img, name[:18], (right + 42, ly))
-    _text(img, "Temperature distribution by component (area weighted)", (left + 110, 20), 0.45)
-    _text(img, f"temperature ({units})", ((left + right) // 2 - 50, height - 12))
-    _text(img, "m2 per bin", (8, 20))
-    return img
-
-
-def texture_chart(texture: np.ndarray, title: str, label: str, cmap: str = "viridis",
-                  size: int = 480) -> np.ndarray:
-    """A texture (Blender row order) shown upright, texels <= 0 or NaN white, with a colour bar."""
-    import cv2
-
-    values = np.where(np.asarray(texture, float) > 0, texture, np.nan)[::-1]
-    finite = values[np.isfinite(values)]
-    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    vmax = vmax if vmax > vmin else vmin + 1.0
-    rgb = false_colour(values, vmin, vmax, cmap)
-    rgb[~np.isfinite(values)] = 1.0
-    shown = cv2.resize(np.ascontiguousarray(rgb[..., ::-1]), (size, size), interpolation=cv2.INTER_NEAREST)
-    img = np.full((size + 50, size + 110, 3), 255, np.uint8)
-    img[30:30 + size, 10:10 + size] = np.rint(shown * 255).astype(np.uint8)
-    bar = np.linspace(vmax, vmin, size)[:, None].repeat(22, 1)
-    img[30:30 + size, size + 24:size + 46] = np.rint(false_colour(bar, vmin, vmax, cmap)[..., ::-1] * 255)
-    for t in nice_ticks(vmin, vmax, 5):
-        y = int(30 + (vmax - t) / (vmax - vmin) * (size - 1))
-        _text(img, f"{t:g}", (size + 52, y + 4))
-    _text(img, title, (10, 20), 0.45)
-    _text(img, label, (size + 24, size + 44))
-    return img
 
 
 def png_base64(bgr: np.ndarray | None) -> str | None:
