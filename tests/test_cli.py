@@ -107,7 +107,9 @@ def test_the_facade_bake_prints_only_our_lines(tmp_path):
     lines = (out.stdout + out.stderr).splitlines()
     foreign = [ln for ln in lines if not any(re.match(p, ln) for p in OUR_LINES)]
     assert not foreign, foreign[:10]
-    assert sum(ln.startswith("bake views: ") for ln in lines) == 10  # piped: a line per tenth of the 42 views
+    done = [int(ln.split(": ")[1].split("/")[0]) for ln in lines if ln.startswith("bake views: ")]
+    # piped: a line per tenth of the 42 views (and one after any 10 s without a line), not one per view
+    assert {5, 9, 13, 17, 21, 26, 30, 34, 38, 42} <= set(done) and done[-1] == 42 and len(done) < 16, done
     verbose = subprocess.run([sys.executable, "-m", "thermal_addon", "--verbose", "export", str(tmp_path / "out"),
                               "--format", "glb", "--out", str(tmp_path / "x.glb")],
                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
