@@ -227,3 +227,31 @@ def test_point_twin_report_shows_points_and_reads_the_point_under_the_pointer(ti
                 read += 1
         assert read >= 20, read
         assert browser.errors == [], browser.errors
+
+
+def _page_meta(html_path):
+    import re
+
+    text = html_path.read_text()
+    return json.loads(re.search(r'<script type="application/json" id="twin-meta">(.*?)</script>', text, re.S)
+                      .group(1).replace("<\\/", "</"))
+
+
+def test_a_georeferenced_twins_3d_view_has_its_anomalies_where_the_crs_puts_them(blender, tmp_path):
+    """The tiny survey moved by test_georeference's TRUTH similarity: the page's mesh is in the CRS
+    (less the local offset), so its anomaly markers are each centroid moved by TRUTH, to 1 mm."""
+    from test_georeference import TRUTH
+
+    from thermal_twin.thermal_addon.app.cli import main
+
+    fixed = TRUTH.matrix().tolist()
+    survey = tiny_survey_copy(tmp_path, f'\n[georeference]\ncrs = "EPSG:25832"\ntransform = {fixed}\n')
+    out = tmp_path / "twin"
+    assert main(["bake", str(survey), "--out", str(out), "--resolution", "32", "--engine", "projection"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    offset = np.array(report["georeference"]["local_offset"])
+    meta = _page_meta(out / "report.html")
+    assert len(meta["anomalies"]) == len(report["anomalies"]) > 0
+    for shown, a in zip(meta["anomalies"], report["anomalies"]):
+        where = np.array(shown["centroid"]) + meta["centre"] + offset
+        assert np.abs(where - TRUTH.apply(np.array([a["centroid"]]))[0]).max() < 1e-3, (where, a["centroid"])

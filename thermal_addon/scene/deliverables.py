@@ -82,10 +82,15 @@ def twin_3d(target, uv_name: str, report: dict, temp_img) -> dict:
     vertices, triangles = world_triangles(target)
     names = {c.id: c.name for c in records(bpy.context.scene)}
     vmin, vmax = report["value_range_2_98"]
+    anomalies = report.get("anomalies", [])
+    placed = georeference.root(bpy.context.scene)
+    if placed is not None:  # the mesh is in the CRS (less the local offset), the centroids are not
+        m = np.array(placed.matrix_world, np.float64)
+        anomalies = [{**a, "centroid": list(m[:3, :3] @ np.asarray(a["centroid"], float) + m[:3, 3])}
+                     for a in anomalies]
     return viewer_payload(vertices, triangles, triangle_uvs(target, uv_name), triangle_components(target),
                           np.asarray(temp_img, np.float32), names, component_styles(report["components"]),
-                          report.get("anomalies", []), report.get("units", "C"), vmin, vmax,
-                          table(scene_colormap()))
+                          anomalies, report.get("units", "C"), vmin, vmax, table(scene_colormap()))
 
 
 def write_inspection_ifc(path: Path, target, report: dict) -> str:
