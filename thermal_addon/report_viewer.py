@@ -355,6 +355,13 @@ VIEWER_JS = r"""
   // orbit camera around a target, z up (the reconstruction's up after georeferencing; else the mesh's)
   const R = meta.radius;
   const home = { azimuth: -Math.PI / 2, elevation: 0.25, distance: 2.6 * R, target: [0, 0, 0] };
+  if (meta.home_from) {  // from where the thermal cameras were, on average (the preview's view)
+    const [hx, hy, hz] = meta.home_from, l = Math.hypot(hx, hy, hz);
+    if (l > 0) {
+      home.azimuth = Math.atan2(hy, hx);
+      home.elevation = Math.max(-1.4, Math.min(1.4, Math.asin(hz / l)));
+    }
+  }
   let view = JSON.parse(JSON.stringify(home));
   const visible = meta.groups.map(() => true);
 

@@ -19,6 +19,7 @@ from ..report_html import write_components_csv, write_html
 from . import georeference
 from .components import records
 from .mesh_arrays import component_meshes, triangle_components, triangle_uvs, world_triangles
+from .projectors import projectors
 from .viewer_export import export_false_colour_glb
 
 
@@ -88,9 +89,13 @@ def twin_3d(target, uv_name: str, report: dict, temp_img) -> dict:
         m = np.array(placed.matrix_world, np.float64)
         anomalies = [{**a, "centroid": list(m[:3, :3] @ np.asarray(a["centroid"], float) + m[:3, 3])}
                      for a in anomalies]
-    return viewer_payload(vertices, triangles, triangle_uvs(target, uv_name), triangle_components(target),
-                          np.asarray(temp_img, np.float32), names, component_styles(report["components"]),
-                          anomalies, report.get("units", "C"), vmin, vmax, table(scene_colormap()))
+    payload = viewer_payload(vertices, triangles, triangle_uvs(target, uv_name), triangle_components(target),
+                             np.asarray(temp_img, np.float32), names, component_styles(report["components"]),
+                             anomalies, report.get("units", "C"), vmin, vmax, table(scene_colormap()))
+    centres = [np.array(o.matrix_world.translation) for o in projectors(bpy.context.scene)]
+    if centres:  # the first view looks from where the thermal cameras were, as preview.png does
+        payload["meta"]["home_from"] = [float(c) for c in np.mean(centres, axis=0) - payload["meta"]["centre"]]
+    return payload
 
 
 def write_inspection_ifc(path: Path, target, report: dict) -> str:
