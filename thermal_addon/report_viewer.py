@@ -359,7 +359,7 @@ VIEWER_JS = r"""
     const [hx, hy, hz] = meta.home_from, l = Math.hypot(hx, hy, hz);
     if (l > 0) {
       home.azimuth = Math.atan2(hy, hx);
-      home.elevation = Math.max(-1.4, Math.min(1.4, Math.asin(hz / l)));
+      home.elevation = Math.max(0.2, Math.min(1.4, Math.asin(hz / l)));  // a little from above: roof and ground show
     }
   }
   let view = JSON.parse(JSON.stringify(home));
