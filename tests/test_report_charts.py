@@ -134,3 +134,11 @@ def test_viewer_keeps_the_temperatures_and_decimates_a_large_twin_with_a_note():
     assert np.isnan(decoded[:4, :4]).all()
     ok = np.isfinite(means)
     assert np.abs(decoded[ok] - means[ok]).max() < 0.001
+
+
+def test_report_screenshot_names_a_missing_report(tmp_path, capsys):
+    from tools.report_screenshot import main
+
+    assert main([str(tmp_path / "nowhere.html"), str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere.html" in err and "not found" in err and not (tmp_path / "x.png").exists()
