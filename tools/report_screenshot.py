@@ -27,7 +27,8 @@ from pathlib import Path
 
 # WebGL without a GPU: Chromium's software rasteriser, which it only enables when asked
 FLAGS = ("--headless", "--no-sandbox", "--hide-scrollbars", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-         "--no-first-run", "--no-default-browser-check", "--disable-extensions", "--mute-audio")
+         "--no-first-run", "--no-default-browser-check", "--disable-extensions", "--mute-audio",
+         "--disable-dev-shm-usage")  # containers give /dev/shm 64 MB
 
 
 def find_chromium() -> str | None:
