@@ -142,3 +142,20 @@ def test_report_screenshot_names_a_missing_report(tmp_path, capsys):
     assert main([str(tmp_path / "nowhere.html"), str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "nowhere.html" in err and "not found" in err and not (tmp_path / "x.png").exists()
+
+
+def test_a_mesh_whose_uv_charts_split_every_vertex_still_fits_the_page():
+    """Every triangle its own UV island (a photogrammetry atlas at worst: three vertices a
+    triangle in the page): 300,000 triangles and a 1024^2 texture come out under MAX_BYTES, with
+    the decimation said."""
+    rng = np.random.default_rng(4)
+    n = 300_000
+    centres = rng.uniform(0, 30, (n, 2))
+    vertices = np.concatenate([np.column_stack([centres + d, np.zeros(n)]) for d in ([0, 0], [0.05, 0], [0, 0.05])])
+    triangles = np.arange(3 * n).reshape(3, n).T
+    uvs = rng.uniform(0, 1, (n, 3, 2))
+    texture = rng.uniform(0, 20, (1024, 1024)).astype(np.float32)
+    payload = report_viewer.viewer_payload(vertices, triangles, uvs, np.zeros(n, int), texture, {0: "wall"}, {}, [],
+                                           "C", 0.0, 20.0, np.zeros((256, 3)))
+    assert len(payload["blob"]) <= report_viewer.MAX_BYTES
+    assert payload["meta"]["triangles"] > 50_000 and "decimated" in payload["meta"]["notes"][0]

@@ -22,6 +22,7 @@ import numpy as np
 MAX_TRIANGLES = 150_000  # indices and vertices stay under ~4 MB in the page
 MAX_TEXTURE = 1024  # 2 MB of 16-bit temperatures
 MAX_POINTS = 300_000  # a point twin: 20 bytes a point, 6 MB
+MAX_BYTES = 7_000_000  # the page's data: 9.3 MB as base64, the report under 10 MB
 
 
 def _rows_unique(rows: np.ndarray):
@@ -87,23 +88,28 @@ def viewer_payload(vertices, triangles, uvs, components, texture, component_name
     triangles = np.asarray(triangles, np.int64)
     uvs = np.asarray(uvs, np.float64)
     components = np.asarray(components, np.int64)
-    notes = []
-    full = len(triangles)
-    if full > MAX_TRIANGLES:
-        moved, keep, cell = decimate(vertices, triangles, MAX_TRIANGLES)
-        vertices, triangles, uvs, components = moved, triangles[keep], uvs[keep], components[keep]
-        notes.append(f"The mesh is shown decimated, {len(triangles):,} of its {full:,} triangles (vertices merged on "
-                     f"a {cell * 100:.1f} cm grid); the statistics above come from the full twin.")
-    order = np.argsort(components, kind="stable")
-    triangles, uvs, components = triangles[order], uvs[order], components[order]
-    positions, uv, index = _indexed(vertices, triangles, uvs)
     texture, factor = _reduce_texture(np.asarray(texture, np.float32), MAX_TEXTURE)
-    if factor > 1:
-        notes.append(f"The temperature texture is shown at 1/{factor} of its resolution (means of {factor}x{factor} "
-                     f"texels), {texture.shape[1]}x{texture.shape[0]}; temperature.exr has every texel.")
-    payload = _pack("mesh", positions, uv, index.ravel(), np.repeat(components, 3), texture, component_names, styles,
-                    anomalies, units, vmin, vmax, cmap_rgb, notes)
-    payload["meta"].update(triangles=int(len(triangles)), full_triangles=int(full))
+    texture_note = [f"The temperature texture is shown at 1/{factor} of its resolution (means of {factor}x{factor} "
+                    f"texels), {texture.shape[1]}x{texture.shape[0]}; temperature.exr has every texel."] \
+        if factor > 1 else []
+    full, budget = len(triangles), MAX_TRIANGLES
+    while True:  # a mesh whose UV charts split most vertices needs fewer triangles for the same bytes
+        v, t, u, c, notes = vertices, triangles, uvs, components, []
+        if full > budget:
+            v, keep, cell = decimate(vertices, triangles, budget)
+            t, u, c = triangles[keep], uvs[keep], components[keep]
+            notes.append(f"The mesh is shown decimated, {len(t):,} of its {full:,} triangles (vertices merged on a "
+                         f"{cell * 100:.1f} cm grid); the statistics above come from the full twin.")
+        order = np.argsort(c, kind="stable")
+        t, u, c = t[order], u[order], c[order]
+        positions, uv, index = _indexed(v, t, u)
+        payload = _pack("mesh", positions, uv, index.ravel(), np.repeat(c, 3), texture, component_names, styles,
+                        anomalies, units, vmin, vmax, cmap_rgb, notes + texture_note)
+        if len(payload["blob"]) <= MAX_BYTES or len(t) < 1000:
+            break
+        mesh_bytes = len(payload["blob"]) - texture.size * 2
+        budget = int(min(budget, len(t)) * 0.9 * (MAX_BYTES - texture.size * 2) / mesh_bytes)
+    payload["meta"].update(triangles=int(len(t)), full_triangles=int(full))
     return payload
 
 
