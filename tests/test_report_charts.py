@@ -159,3 +159,21 @@ def test_a_mesh_whose_uv_charts_split_every_vertex_still_fits_the_page():
                                            "C", 0.0, 20.0, np.zeros((256, 3)))
     assert len(payload["blob"]) <= report_viewer.MAX_BYTES
     assert payload["meta"]["triangles"] > 50_000 and "decimated" in payload["meta"]["notes"][0]
+
+
+def test_a_large_point_twin_is_a_said_subset_whose_values_decode():
+    """400,000 points: MAX_POINTS of them in the page (under MAX_BYTES), said so, each shown
+    point's value decoding to its own within 0.001 C (16-bit steps over a 30 C span)."""
+    rng = np.random.default_rng(6)
+    n = 400_000
+    xyz = rng.uniform(0, 10, (n, 3))
+    values = rng.uniform(-5, 25, n).astype(np.float32)
+    payload = report_viewer.point_payload(xyz, values, np.zeros(n, int), {0: "points"}, {}, [], "C", 0.0, 20.0,
+                                          np.zeros((256, 3)))
+    meta, blob, shown = payload["meta"], payload["blob"], payload["point_index"]
+    assert meta["kind"] == "points" and meta["points"] == len(shown) == report_viewer.MAX_POINTS
+    assert len(blob) <= report_viewer.MAX_BYTES and "400,000" in meta["notes"][0]
+    layout = meta["layout"]["texture"]
+    q = np.frombuffer(blob, np.uint16, layout["length"], layout["offset"])[:len(shown)]
+    decoded = meta["texture"]["min"] + (q.astype(float) - 1) * meta["texture"]["step"]
+    assert np.abs(decoded - values[shown]).max() < 0.001

@@ -21,7 +21,7 @@ import numpy as np
 
 MAX_TRIANGLES = 150_000  # indices and vertices stay under ~4 MB in the page
 MAX_TEXTURE = 1024  # 2 MB of 16-bit temperatures
-MAX_POINTS = 300_000  # a point twin: 20 bytes a point, 6 MB
+MAX_POINTS = 250_000  # a point twin: 26 bytes a point (position, texel UV, draw order, value), 6.5 MB
 MAX_BYTES = 7_000_000  # the page's data: 9.3 MB as base64, the report under 10 MB
 
 
