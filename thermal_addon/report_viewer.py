@@ -317,7 +317,7 @@ VIEWER_JS = r"""
     }
   }
   // both programs are linked with the same attribute order: position 0, uv 1
-  for (const p of [colourProgram, pickProgram]) {
+  for (const p of [colourProgram, pickProgram, markerProgram]) {  // one attribute layout for every program
     gl.bindAttribLocation(p, 0, "position");
     gl.bindAttribLocation(p, 1, "uv");
     gl.linkProgram(p);
