@@ -134,3 +134,46 @@ def test_viewer_keeps_the_temperatures_and_decimates_a_large_twin_with_a_note():
     assert np.isnan(decoded[:4, :4]).all()
     ok = np.isfinite(means)
     assert np.abs(decoded[ok] - means[ok]).max() < 0.001
+
+
+def test_report_screenshot_names_a_missing_report(tmp_path, capsys):
+    from tools.report_screenshot import main
+
+    assert main([str(tmp_path / "nowhere.html"), str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere.html" in err and "not found" in err and not (tmp_path / "x.png").exists()
+
+
+def test_a_mesh_whose_uv_charts_split_every_vertex_still_fits_the_page():
+    """Every triangle its own UV island (a photogrammetry atlas at worst: three vertices a
+    triangle in the page): 300,000 triangles and a 1024^2 texture come out under MAX_BYTES, with
+    the decimation said."""
+    rng = np.random.default_rng(4)
+    n = 300_000
+    centres = rng.uniform(0, 30, (n, 2))
+    vertices = np.concatenate([np.column_stack([centres + d, np.zeros(n)]) for d in ([0, 0], [0.05, 0], [0, 0.05])])
+    triangles = np.arange(3 * n).reshape(3, n).T
+    uvs = rng.uniform(0, 1, (n, 3, 2))
+    texture = rng.uniform(0, 20, (1024, 1024)).astype(np.float32)
+    payload = report_viewer.viewer_payload(vertices, triangles, uvs, np.zeros(n, int), texture, {0: "wall"}, {}, [],
+                                           "C", 0.0, 20.0, np.zeros((256, 3)))
+    assert len(payload["blob"]) <= report_viewer.MAX_BYTES
+    assert payload["meta"]["triangles"] > 50_000 and "decimated" in payload["meta"]["notes"][0]
+
+
+def test_a_large_point_twin_is_a_said_subset_whose_values_decode():
+    """400,000 points: MAX_POINTS of them in the page (under MAX_BYTES), said so, each shown
+    point's value decoding to its own within 0.001 C (16-bit steps over a 30 C span)."""
+    rng = np.random.default_rng(6)
+    n = 400_000
+    xyz = rng.uniform(0, 10, (n, 3))
+    values = rng.uniform(-5, 25, n).astype(np.float32)
+    payload = report_viewer.point_payload(xyz, values, np.zeros(n, int), {0: "points"}, {}, [], "C", 0.0, 20.0,
+                                          np.zeros((256, 3)))
+    meta, blob, shown = payload["meta"], payload["blob"], payload["point_index"]
+    assert meta["kind"] == "points" and meta["points"] == len(shown) == report_viewer.MAX_POINTS
+    assert len(blob) <= report_viewer.MAX_BYTES and "400,000" in meta["notes"][0]
+    layout = meta["layout"]["texture"]
+    q = np.frombuffer(blob, np.uint16, layout["length"], layout["offset"])[:len(shown)]
+    decoded = meta["texture"]["min"] + (q.astype(float) - 1) * meta["texture"]["step"]
+    assert np.abs(decoded - values[shown]).max() < 0.001
