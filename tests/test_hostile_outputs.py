@@ -410,3 +410,11 @@ def test_harmonising_in_time_without_capture_times_is_refused_before_the_bake(ti
     add_to(survey, "bake", 'target = "points"')  # the point twin's bake too
     code, _, err = run(capsys, "bake", survey, "--out", tmp_path / "points")
     assert code == 2 and said in err and not (tmp_path / "points").exists()
+
+
+def test_reconstruct_into_its_images_folder_is_refused(tiny, capsys):
+    before = snapshot(tiny)
+    for out in (tiny / "thermal", tiny):
+        code, _, err = run(capsys, "reconstruct", tiny / "thermal", "--out", out)
+        assert code == 2 and f"{out}: the output folder" in err and str(tiny / "thermal") in err
+    assert snapshot(tiny) == before

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .outputs import check_output_folder
 from .thermal_images import EXTENSIONS
 
 MATCHERS = ("exhaustive", "sequential")
@@ -37,6 +38,7 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
         raise InputError(f"structure from motion needs at least 3 images, found {len(names)}", images)
     if matcher not in MATCHERS:
         raise InputError(f"--matcher must be one of {', '.join(MATCHERS)}")
+    check_output_folder(out, [images])  # its sparse/0 is replaced: never the images' own folder or above it
     out.mkdir(parents=True, exist_ok=True)
     work = out / ".sfm"
     shutil.rmtree(work, ignore_errors=True)

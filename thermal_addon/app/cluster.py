@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from ..errors import InputError
+from ..outputs import holds_output
 from .console import console
 
 LIBRARY_ROOT = Path(__file__).resolve().parents[2]  # the folder `python -m thermal_addon` runs from
@@ -37,6 +38,7 @@ def shard_command(python: str, survey: str, out: str, views: str, overrides: dic
     return cmd
 
 
+@holds_output(lambda args: args.out)  # the shards' folders are inside it: one cluster run at a time
 def bake_on_cluster(args) -> dict:
     """Shards over the cluster at args.cluster, then the fuse into args.out."""
     try:
