@@ -34,6 +34,7 @@ from ..outputs import (
     add_legend,
     check_file_targets,
     display_range,
+    holds_output,
     read_exr,
     require_complete,
     staged_files,
@@ -141,6 +142,7 @@ class TwinSurface:
     value_range: tuple | None = None  # the twin's own false-colour range
 
 
+@holds_output(lambda surface, geo, out, *_, **__: Path(out).parent)  # no bake swaps files in there meanwhile
 def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=None, footprints=None,
                 started: float | None = None) -> dict:
     """The mosaic of `surface` over bounds (default: the twin and the footprints (k, 2)) into `out`
