@@ -93,6 +93,7 @@ def test_an_output_folder_holding_the_surveys_inputs_is_refused(tiny, tmp_path, 
     assert snapshot(tmp_path) == before  # nothing written, nothing removed
 
 
+@pytest.mark.slow
 @pytest.mark.blender
 def test_report_into_a_folder_holding_the_twin_or_the_survey_is_refused(tiny, tmp_path, capsys):
     survey = tiny / "survey.toml"
@@ -107,6 +108,7 @@ def test_report_into_a_folder_holding_the_twin_or_the_survey_is_refused(tiny, tm
     assert run(capsys, "report", twin, "--survey", survey)[0] == 0  # into the twin itself: what report is for
 
 
+@pytest.mark.slow
 @pytest.mark.blender
 def test_a_sequence_into_its_surveys_folder_is_refused(tmp_path, capsys):
     from sample_scenes.plate import generate as plate
@@ -123,7 +125,7 @@ def test_a_sequence_into_its_surveys_folder_is_refused(tmp_path, capsys):
 
 
 @pytest.mark.blender
-@pytest.mark.parametrize("damage", ["cut to 200 bytes", "one byte changed", "deleted"])
+@pytest.mark.parametrize("damage", ["cut to 200 bytes", "one byte changed"])  # (deleted: test_hostile.py)
 def test_a_damaged_output_is_baked_again_not_up_to_date(tiny, tmp_path, capsys, damage):
     survey = tiny / "survey.toml"
     survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
@@ -135,10 +137,8 @@ def test_a_damaged_output_is_baked_again_not_up_to_date(tiny, tmp_path, capsys, 
     exr = out / "temperature.exr"
     if damage == "cut to 200 bytes":
         exr.write_bytes(first[:200])
-    elif damage == "one byte changed":
+    else:  # the same size: only the digest tells
         exr.write_bytes(first[:-1] + bytes([first[-1] ^ 1]))
-    else:
-        exr.unlink()
     code, said, _ = run(capsys, "bake", survey, "--out", out)
     assert code == 0 and "up to date" not in said and "outputs in" in said
     assert exr.read_bytes() == first  # the same run again: the same bytes (the views from the cache)
