@@ -340,6 +340,8 @@ def output_lock(out: Path):
         _made.discard(key)
         try:
             (out / LOCK).unlink(missing_ok=True)  # while still holding it: no run can have it under that name
+        except OSError:
+            pass  # Windows keeps an open file: it stays, unlocked, as a killed run's does
         finally:
             os.close(fd)
         for folder in made:  # only those the run left empty
