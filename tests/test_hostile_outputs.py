@@ -418,3 +418,14 @@ def test_reconstruct_into_its_images_folder_is_refused(tiny, capsys):
         code, _, err = run(capsys, "reconstruct", tiny / "thermal", "--out", out)
         assert code == 2 and f"{out}: the output folder" in err and str(tiny / "thermal") in err
     assert snapshot(tiny) == before
+
+
+@pytest.mark.blender
+def test_fuse_into_the_surveys_folder_is_refused_before_gathering(tiny, tmp_path, capsys):
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    assert run(capsys, "bake", survey, "--out", tmp_path / "a", "--views", "0:8", "--cache-only")[0] == 0
+    before = snapshot(tiny)
+    code, _, err = run(capsys, "fuse", tmp_path / "a", "--out", tiny)  # the survey named by the shard
+    assert code == 2 and f"{tiny}: the output folder holds {tiny}/" in err
+    assert snapshot(tiny) == before and not (tiny / "cache").exists()

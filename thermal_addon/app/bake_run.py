@@ -170,9 +170,21 @@ def run_fuse(args) -> dict:
     The shards' bake flags are repeated (the same cache keys, the same samples). The fusion mode
     is args.fusion when given; else the shards' mode when they agree; else the survey's [bake]
     fusion, and the report says which and why."""
-    from ..view_cache import gather
+    import json
+
+    from ..outputs import check_output_folder
+    from ..view_cache import MANIFEST, gather
+    from .run_key import input_paths
 
     out = Path(args.out)
+    named = args.survey
+    if not named:  # the survey the first shard names, when it can be read (gather names a damaged one)
+        try:
+            named = json.loads((Path(args.shards[0]) / "cache" / MANIFEST).read_text()).get("survey")
+        except (OSError, ValueError, AttributeError):
+            named = None
+    if named:  # before the shards' views are gathered into out/cache
+        check_output_folder(out, input_paths(load_survey(named)))
     manifests = gather(args.shards, out / "cache")
     survey = args.survey or manifests[0].get("survey")
     if not survey:
