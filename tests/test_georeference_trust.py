@@ -51,7 +51,7 @@ def _clicks(local, poses, rng, noise_px):
 
 
 def write_gcps(path, truth: Similarity, rng, blunder: str, blunder_m: float, noise_px=0.5, by_pixels=True,
-               poses=None):
+               poses=None, markers=None):
     """The GCP file a surveyor would write: surveyed CRS coordinates, and the markers' pixels (or
     their exact reconstruction-frame positions). `blunder`'s surveyed coordinates are off by
     `blunder_m` metres in a random direction."""
@@ -60,7 +60,7 @@ def write_gcps(path, truth: Similarity, rng, blunder: str, blunder_m: float, noi
         poses = [(im.name, im.cam_from_world, model.cameras[im.camera_id])
                  for im in sorted(model.images.values(), key=lambda im: im.name)]
     rows = ["name,easting,northing,height,role," + ("image,px,py" if by_pixels else "x,y,z")]
-    for name, local in {**{n: GCPS[n] for n in CONTROL}, **CHECKS}.items():
+    for name, local in (markers or {**{n: GCPS[n] for n in CONTROL}, **CHECKS}).items():
         world = truth.apply(np.array(local, float)[None])[0]
         if name == blunder:
             d = rng.normal(size=3)
@@ -386,3 +386,86 @@ def test_the_shipped_example_gcp_file_georeferences_the_sample_facade(tmp_path):
     assert code == 0 and r["outliers"] == []
     got = Similarity(r["scale"], np.array(r["rotation"]), np.array(r["translation"]))
     assert got.angle_to(TRUTH_33) < 0.02 and abs(got.scale / TRUTH_33.scale - 1) < 200e-6
+
+
+def _thermal_poses(tmp_path):
+    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.views import pair_views
+
+    (tmp_path / "gcps.csv").write_text("")
+    path = survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv"))
+    return path, [(v.image_path.name, v.thermal_from_world, v.camera) for v in pair_views(load_survey(path), _model())[0]]
+
+
+def test_markers_nearly_on_a_line_are_refused_not_fitted(tmp_path, capsys):
+    """Six markers along the wall at 3 m, 1 cm off their line, clicked with 0.5 px noise: the
+    rotation about the line is the noise's to choose (a stranger's fit came out 5.5 degrees off,
+    with exit 0 and a 6 mm RMS). Refused, with how well the layout fixes the rotation."""
+    rng = np.random.default_rng(8)
+    line = {f"m{k}": (1.0 + 2.0 * k, 0.01 * (-1) ** k, 3.0) for k in range(6)}
+    write_gcps(tmp_path / "gcps.csv", random_similarity(rng), rng, "", 0.0, markers=line)
+    path = survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv"))
+    assert georeference(path)[0] == 2
+    err = capsys.readouterr().err
+    assert "fix the rotation only to" in err and "nearly on a line" in err and "gcps.csv" in err
+    assert main(["check", str(path)]) == 2 and "fix the rotation" in capsys.readouterr().err
+    # the same markers with two more well off the line: fitted, and the layout's precision reported
+    line.update({"up": (6.0, 0.0, 6.5), "ground": (6.0, -1.5, 0.0)})
+    truth = random_similarity(rng)
+    write_gcps(tmp_path / "gcps.csv", truth, rng, "", 0.0, markers=line)
+    code, r = georeference(path)
+    assert code == 0 and r["outliers"] == [] and r["precision"]["judged_on"] == "px"
+    got = Similarity(r["scale"], np.array(r["rotation"]), np.array(r["translation"]))
+    assert got.angle_to(truth) < 3 * max(r["precision"]["rotation_deg"], 0.005)
+
+
+def test_four_clean_markers_are_fitted_in_every_placement(tmp_path):
+    """Four well-spread clean markers: never refused as an undecidable blunder, never a point left
+    out (the metres floor once called a clean marker 5.1 cm off the other three a blunder)."""
+    rng = np.random.default_rng(44)
+    four = {n: GCPS[n] for n in ("wall_sw", "wall_ne", "balcony", "ground_e")}
+    for k in range(8):
+        truth = random_similarity(rng)
+        write_gcps(tmp_path / "gcps.csv", truth, rng, "", 0.0, markers=four)
+        code, r = georeference(survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv")))
+        assert code == 0 and r["outliers"] == [], k
+        got = Similarity(r["scale"], np.array(r["rotation"]), np.array(r["translation"]))
+        assert got.angle_to(truth) < 0.05, k
+
+
+@pytest.mark.parametrize("noise_px", [0.5, 1.0])
+def test_clean_markers_clicked_in_small_thermal_frames_are_all_kept(tmp_path, noise_px):
+    """640 x 512 thermal clicks: a marker 13 m away is 10 to 20 cm off in depth from its clicks
+    alone, so judged in metres clean markers were dropped; judged on their pixels none is, and a
+    1.5 m blunder still is."""
+    path, poses = _thermal_poses(tmp_path)
+    rng = np.random.default_rng(int(noise_px * 10))
+    for k in range(4):
+        truth = random_similarity(rng)
+        write_gcps(tmp_path / "gcps.csv", truth, rng, "", 0.0, noise_px=noise_px, poses=poses)
+        code, r = georeference(path)
+        assert code == 0 and r["outliers"] == [], (k, r and r["outliers"])
+        blunder = CONTROL[k]
+        write_gcps(tmp_path / "gcps.csv", truth, rng, blunder, 1.5, noise_px=noise_px, poses=poses)
+        code, r = georeference(path)
+        assert code == 0 and [o["name"] for o in r["outliers"]] == [blunder], k
+
+
+def test_a_blunder_in_a_check_point_is_said(tmp_path):
+    rng = np.random.default_rng(9)
+    truth = random_similarity(rng)
+    write_gcps(tmp_path / "gcps.csv", truth, rng, "check_3", 1.0)
+    code, r = georeference(survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv")))
+    assert code == 0 and r["outliers"] == []
+    (warning,) = [w for w in r["warnings"] if "check point" in w]
+    assert "'check_3'" in warning and r["check_errors"]["check_3"]["error_m"] == pytest.approx(1.0, abs=0.05)
+
+
+def test_excel_separator_line_and_empty_rows_are_read(tmp_path):
+    gcps = _clean_gcps(tmp_path)
+    path = survey(tmp_path, crs="EPSG:32633", gcps=str(gcps))
+    plain = georeference(path)[1]
+    lines = gcps.read_text().replace(",", ";").splitlines()
+    gcps.write_text("sep=;\n" + "\n".join(lines[:5] + [";;;;;;;"] + lines[5:]) + "\n")
+    code, r = georeference(path)
+    assert code == 0 and r["scale"] == pytest.approx(plain["scale"], rel=1e-12)

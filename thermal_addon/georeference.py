@@ -114,6 +114,7 @@ class ControlPoint:
     pixels: list = field(default_factory=list)  # [(image name, x, y)] COLMAP pixel coordinates
     triangulation_px: float | None = None  # RMS reprojection error of the triangulated point
     observations: list = field(default_factory=list)  # [(cam_from_world, camera, (x, y))], by locate_gcps
+    lines: list = field(default_factory=list)  # the file's line of each pixel
 
 
 GCP_ALIASES = {"e": "easting", "east": "easting", "x_crs": "easting", "n": "northing", "north": "northing",
@@ -131,13 +132,17 @@ def _gcp_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]], str]:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the ground control points ({exc})", path) from None
     lines = [(k, line) for k, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    forced = None
+    if lines and lines[0][1].strip().lower().startswith("sep=") and len(lines[0][1].strip()) == 5:
+        forced = lines.pop(0)[1].strip()[4]  # Excel's "sep=;" line names the separator
     if not lines:
         raise InputError("the ground control point file is empty", path)
     header_line = lines[0][1]
-    delimiter = max((";", "\t", ","), key=lambda d: (header_line.count(d), d == ","))
+    delimiter = forced or max((";", "\t", ","), key=lambda d: (header_line.count(d), d == ","))
     rows = list(csv.reader([line for _, line in lines], delimiter=delimiter, skipinitialspace=True))
     header = [GCP_ALIASES.get(h.strip().lower(), h.strip().lower()) for h in rows[0]]
-    body = [(k, [v.strip() for v in row]) for (k, _), row in zip(lines[1:], rows[1:])]
+    body = [(k, [v.strip() for v in row]) for (k, _), row in zip(lines[1:], rows[1:])
+            if any(v.strip() for v in row)]  # a row of empty cells (";;;;") is a blank line
     return header, body, delimiter
 
 
@@ -197,6 +202,7 @@ def read_gcps(path) -> list[ControlPoint]:
                 continue  # the same click written twice: one observation, not two parallel rays
             clicks[(name, pixel[0])] = (line, pixel[1], pixel[2])
             gcp.pixels.append(pixel)
+            gcp.lines.append(line)
     return list(points.values())
 
 
@@ -239,14 +245,15 @@ def locate_gcps(gcps: list[ControlPoint], resolve, path=None) -> None:
         resolve = image_resolver(resolve)
     for g in gcps:
         g.observations = []
-        for image_name, px, py in g.pixels:
+        for k, (image_name, px, py) in enumerate(g.pixels):
+            at = f"line {g.lines[k]}: " if k < len(g.lines) else ""
             found = resolve(image_name)
             if found is None:
-                raise InputError(f"GCP {g.name!r}: no image {image_name!r} in the COLMAP model or the thermal "
+                raise InputError(f"{at}GCP {g.name!r}: no image {image_name!r} in the COLMAP model or the thermal "
                                  "images", path)
             pose, camera = found
             if not (0 <= px <= camera.width and 0 <= py <= camera.height):
-                raise InputError(f"GCP {g.name!r}: pixel ({px}, {py}) is outside {image_name} "
+                raise InputError(f"{at}GCP {g.name!r}: pixel ({px}, {py}) is outside {image_name} "
                                  f"({camera.width} x {camera.height})", path)
             g.observations.append((pose, camera, np.array([px, py], np.float64), image_name))
         if g.local is not None or not g.pixels:
@@ -284,6 +291,7 @@ class GeoFit:
     warnings: list = field(default_factory=list)  # e.g. images without GPS, named
     along_track: dict | None = None  # the GPS along-track offset, when estimated
     loo_residuals: dict = field(default_factory=dict)  # name -> (3,) against the fit of the other control points
+    precision: dict | None = None  # 1-sigma rotation (deg) and scale (ppm) the points' layout allows
 
     def summary(self) -> dict:
         def rows(d, loo=None):
@@ -302,7 +310,8 @@ class GeoFit:
                 "matrix": t.matrix().tolist(), "rms_m": rms(self.residuals), "check_rms_m": rms(self.check_errors),
                 "residuals": rows(self.residuals, self.loo_residuals), "check_errors": rows(self.check_errors),
                 "outliers": self.outliers, "local_offset": self.offset.tolist(), "sources": self.sources,
-                "warnings": self.warnings, **({"gps_along_track": self.along_track} if self.along_track else {})}
+                "warnings": self.warnings, **({"gps_along_track": self.along_track} if self.along_track else {}),
+                **({"precision": self.precision} if self.precision else {})}
 
 
 def _rotation_vector(v: np.ndarray) -> np.ndarray:
@@ -406,6 +415,26 @@ def _deleted(src, dst, keep, floor):
     return out
 
 
+def _deleted_on_pixels(src, dst, keep, names, refine, pixels):
+    """_deleted in the images, where clicks were measured: each kept point's RMS pixel error
+    against the fit (refined on the pixels) of the others, and that fit's sigma per pixel
+    coordinate. A triangulated point is poor along its rays (a small thermal camera's marker
+    13 m away is 10 to 20 cm off in depth from half a pixel of clicking), so metres would call a
+    clean point a blunder where pixels do not."""
+    idx = np.flatnonzero(keep)
+    out = {}
+    for i in idx:
+        others = idx[idx != i]
+        kept = {names[k] for k in others}
+        t = refine(umeyama(src[others], dst[others]), kept)
+        errors = pixels(t, kept | {names[i]})
+        own = errors[names[i]]
+        rest = np.concatenate([errors[n] for n in kept])
+        sigma = float(np.sqrt(np.sum(np.square(rest)) / max(rest.size - 7, 1)))
+        out[int(i)] = (float(np.sqrt(np.mean(np.sum(np.square(own), axis=1)))), sigma)
+    return out
+
+
 def _blunder(deleted: dict, floor: float) -> int | None:
     """The kept point most beyond the others' fit, when it is a blunder."""
     scores = {i: d / max(sigma, 1e-300) for i, (d, sigma) in deleted.items()
@@ -422,63 +451,143 @@ def _ambiguous(deleted: dict, worst: int, floor: float) -> int | None:
     return next((j for j, (_, sigma) in deleted.items() if j != worst and sigma <= tight), None)
 
 
-def fit(pairs: list[tuple[str, np.ndarray, np.ndarray, str]], sources, path=None, refine=None) -> GeoFit:
+def precision(src, dst, t: Similarity, sigma: float) -> tuple[float, float]:
+    """(1-sigma rotation error in degrees, 1-sigma scale error in ppm) of a similarity fitted to
+    these points with sigma (metres, per axis) of noise: the least-squares covariance of the 7
+    parameters about the points' centre. It is how well the points' layout fixes the fit: a
+    layout near a line leaves the rotation about it to the noise."""
+    centred = (src - src.mean(axis=0)) @ t.rotation.T * t.scale  # in the CRS, metres
+    jac = np.zeros((3 * len(src), 7))
+    for k, x in enumerate(centred):
+        jac[3 * k:3 * k + 3, :3] = -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
+        jac[3 * k:3 * k + 3, 3] = x
+        jac[3 * k:3 * k + 3, 4:] = np.eye(3)
+    try:
+        cov = sigma ** 2 * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return math.inf, math.inf
+    rotation = math.degrees(math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov[:3, :3]))), 0.0)))
+    return rotation, math.sqrt(max(float(cov[3, 3]), 0.0)) * 1e6
+
+
+ROTATION_REFUSE_DEG = 1.0  # a layout that fixes the rotation no better than this (1 sigma) is refused ...
+ROTATION_WARN_DEG = 0.5  # ... and one no better than this is said so (a GPS-only strip flight: ~0.3)
+PIXEL_FLOOR_PX = 3.0  # on the pixels, a point closer than this to the others' fit is never a blunder
+CHECK_WARN_RATIO = 5.0  # a check point this many times the control RMS off (and beyond the floor) is said so
+
+
+def fit(pairs: list[tuple[str, np.ndarray, np.ndarray, str]], sources, path=None, refine=None,
+        pixels=None) -> GeoFit:
     """pairs: (name, local (3,), world (3,), role). Robust by deleted residuals: each control point
     is judged against the fit of the others, and the one most beyond BLUNDER_SIGMAS of that fit's
-    own sigma (and OUTLIER_FLOOR_M) is left out, then the next, until none is. When another point's
+    own sigma (and a floor) is left out, then the next, until none is. When another point's
     removal explains the rest as well, the points cannot tell the blunder: an InputError says so
-    instead of choosing. Then refine(transform, names of the kept control points) -> transform,
-    when given, and each control point's leave-one-out residual through the same refinement."""
+    instead of choosing. refine(transform, names of the kept control points) -> transform refines
+    a fit when given; pixels(transform, names) -> {name: (k, 2) pixel errors} of clicked control
+    points. When every control point was clicked, points are judged on their pixels
+    (PIXEL_FLOOR_PX), else in metres (OUTLIER_FLOOR_M). A layout that fixes the rotation no better
+    than ROTATION_REFUSE_DEG is refused; each control point's leave-one-out residual is reported."""
     control = [p for p in pairs if p[3] == "control"]
     if len(control) < 3:
         raise InputError(f"a georeference needs at least 3 control points or cameras, got {len(control)}", path)
     src = np.array([p[1] for p in control])
     dst = np.array([p[2] for p in control])
+    names = [p[0] for p in control]
     spread = np.ptp(src, axis=0).max()
     for what, pts in (("reconstruction positions", src), ("surveyed coordinates", dst)):
         if np.ptp(pts, axis=0).max() <= 1e-9 * max(np.abs(pts).max(), 1.0):
             raise InputError(f"the control points' {what} all coincide: a fit needs points spread out", path)
     if np.linalg.matrix_rank(src - src.mean(axis=0), tol=1e-9 * max(spread, 1e-12)) < 2:
         raise InputError("the control points are collinear: the rotation about their line is undetermined", path)
+    on_pixels = refine is not None and pixels is not None and len(control) <= EXACT_DELETION_MAX
+    if on_pixels:
+        try:
+            on_pixels = set(pixels(umeyama(src, dst), set(names))) == set(names)
+        except KeyError:
+            on_pixels = False
+    floor, unit = (PIXEL_FLOOR_PX, "px") if on_pixels else (OUTLIER_FLOOR_M, "m")
     keep = np.ones(len(control), bool)
     outliers, warnings = [], []
     if len(control) < MIN_FOR_BLUNDERS:
         warnings.append(f"{len(control)} control points: a blunder among them cannot be found (it takes "
                         f"{MIN_FOR_BLUNDERS} or more); check their residuals")
     while keep.sum() >= MIN_FOR_BLUNDERS:
-        deleted = _deleted(src, dst, keep, OUTLIER_FLOOR_M)
-        worst = _blunder(deleted, OUTLIER_FLOOR_M)
+        deleted = (_deleted_on_pixels(src, dst, keep, names, refine, pixels) if on_pixels
+                   else _deleted(src, dst, keep, floor))
+        worst = _blunder(deleted, floor)
         if worst is None:
             break
         if keep.sum() - 1 < 3:
             break
-        other = _ambiguous(deleted, worst, OUTLIER_FLOOR_M) if keep.sum() <= EXACT_DELETION_MAX else None
+        other = _ambiguous(deleted, worst, floor) if keep.sum() <= EXACT_DELETION_MAX else None
         if other is not None:
             raise InputError(
-                f"the control points cannot tell a blunder: leaving out {control[worst][0]!r} or "
-                f"{control[other][0]!r} explains the others equally well ({int(keep.sum())} points in the fit); "
+                f"the control points cannot tell a blunder: leaving out {names[worst]!r} or "
+                f"{names[other]!r} explains the others equally well ({int(keep.sum())} points in the fit); "
                 "add control points or check these two", path)
         keep[worst] = False
-        outliers.append({"name": control[worst][0], "error_m": deleted[worst][0]})
+        outliers.append({"name": names[worst], f"error_{unit}": deleted[worst][0]})
     t = umeyama(src[keep], dst[keep])
-    kept_names = [p[0] for p, k in zip(control, keep) if k]
+    kept_names = [n for n, k in zip(names, keep) if k]
+    sigma_m = max(_sigma(t.apply(src[keep]) - dst[keep]), OUTLIER_FLOOR_M / BLUNDER_SIGMAS)
+    rotation_sigma, scale_sigma = precision(src[keep], dst[keep], t, sigma_m)
+    if rotation_sigma > ROTATION_WARN_DEG:
+        warnings.append(f"the control points fix the rotation only to +-{rotation_sigma:.2f} degrees (1 sigma): "
+                        "points further apart or off their common line would fix it better")
     if refine is not None:
         t = refine(t, set(kept_names))
     residuals = {p[0]: t.apply(p[1][None])[0] - p[2] for p, k in zip(control, keep) if k}
     for o in outliers:  # its error against the fit it is not part of
         p = next(p for p in control if p[0] == o["name"])
         o["error_m"] = float(np.linalg.norm(t.apply(p[1][None])[0] - p[2]))
+        if on_pixels:
+            o["error_px"] = float(np.sqrt(np.mean(np.sum(np.square(pixels(t, {o["name"]})[o["name"]]), axis=1))))
+    if len(outliers) > len(control) / 3:
+        warnings.append(f"{len(outliers)} of {len(control)} control points were left out as blunders: check the "
+                        "file (a shifted column, a wrong CRS for some points?)")
     loo = {}
     if keep.sum() > 3 and keep.sum() <= EXACT_DELETION_MAX:
         for i in np.flatnonzero(keep):
             others = keep & (np.arange(len(keep)) != i)
             ti = umeyama(src[others], dst[others])
             if refine is not None:
-                ti = refine(ti, {p[0] for p, k in zip(control, others) if k})
-            loo[control[i][0]] = ti.apply(src[i][None])[0] - dst[i]
+                ti = refine(ti, {n for n, k in zip(names, others) if k})
+            loo[names[i]] = ti.apply(src[i][None])[0] - dst[i]
     checks = {p[0]: t.apply(p[1][None])[0] - p[2] for p in pairs if p[3] == "check"}
-    return GeoFit(t, residuals, checks, outliers, local_offset(np.array([p[2] for p in pairs])), list(sources),
-                  warnings, loo_residuals=loo)
+    rms = float(np.sqrt(np.mean([np.sum(np.square(v)) for v in residuals.values()])))
+    for name, e in checks.items():
+        err = float(np.linalg.norm(e))
+        if err > max(CHECK_WARN_RATIO * rms, 2 * OUTLIER_FLOOR_M):
+            warnings.append(f"check point {name!r} is {err:.3f} m off the fit, {err / max(rms, 1e-12):.0f} times the "
+                            f"control points' RMS ({rms:.3f} m): a blunder in it, or the fit is wrong there")
+    result = GeoFit(t, residuals, checks, outliers, local_offset(np.array([p[2] for p in pairs])), list(sources),
+                    warnings, loo_residuals=loo)
+    result.precision = {"rotation_deg": rotation_sigma, "scale_ppm": scale_sigma, "noise_m": sigma_m,
+                        "judged_on": unit}
+    return result
+
+
+def require_determined(result: GeoFit, path=None) -> None:
+    """Refuse a fit whose points' layout fixes the rotation no better than ROTATION_REFUSE_DEG
+    (1 sigma): nearly on a line, or in a patch small against their noise. Judged on the final fit
+    (an iterated one, such as the GPS along-track fit, is loose in its first rounds)."""
+    p = result.precision
+    if p and p["rotation_deg"] > ROTATION_REFUSE_DEG:
+        raise InputError(f"the control points fix the rotation only to +-{p['rotation_deg']:.1f} degrees (1 sigma, "
+                         f"at {p['noise_m'] * 100:.1f} cm of noise): they lie nearly on a line or in a small patch; "
+                         "add points off that line, further apart", path)
+
+
+def pixel_errors(transform: Similarity, gcps: list[ControlPoint]) -> dict:
+    """{name: (k, 2) reprojection errors in pixels} of each GCP's surveyed position, taken into the
+    reconstruction by the inverse of `transform`, in the images it was clicked in."""
+    inverse_r = transform.rotation.T
+    out = {}
+    for g in gcps:
+        local = inverse_r @ (g.world - transform.translation) / transform.scale
+        out[g.name] = np.array([camera.img_from_cam(pose.apply(local[None]))[0] - xy
+                                for pose, camera, xy, _ in g.observations]).reshape(-1, 2)
+    return out
 
 
 def resolve_crs(spec: str, lonlat=None, path=None):

@@ -414,6 +414,10 @@ def _cmd_georeference(args) -> int:
     if r["rms_m"] is not None:
         lines.append(f"RMS {r['rms_m']:.3f} m over the control points"
                      + (f"; check points RMS {r['check_rms_m']:.3f} m" if r["check_rms_m"] is not None else ""))
+    if r.get("precision"):
+        p = r["precision"]
+        lines.append(f"the points' layout fixes the rotation to +-{p['rotation_deg']:.3f} deg and the scale to "
+                     f"+-{p['scale_ppm']:.0f} ppm (1 sigma); blunders judged in {p['judged_on']}")
     lag = r.get("gps_along_track")
     if lag:
         lines.append(f"GPS {lag['offset_m']:+.2f} m along the flight direction (shutter-to-fix latency or lever arm), "

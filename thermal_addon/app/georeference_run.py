@@ -17,8 +17,10 @@ from ..georeference import (
     local_offset,
     locate_gcps,
     lonlat_of,
+    pixel_errors,
     read_gcps,
     refine_on_pixels,
+    require_determined,
     require_projected,
     resolve_crs,
 )
@@ -62,7 +64,10 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
     if gps:
         warnings += crs_warnings(crs, np.array([g[2][:2] for g in gps]), "GPS positions")
     if geo["transform"] is not None:
-        transform = Similarity.from_matrix(geo["transform"])
+        try:
+            transform = Similarity.from_matrix(geo["transform"])
+        except InputError as exc:
+            raise InputError(str(exc), survey.path) from None
         warnings += crs_warnings(crs, lonlat_of(crs, transform.translation), "the transform's origin")
         return GeoFit(transform, {}, {}, [], local_offset(transform.translation[None]), ["transform"], warnings), crs
     pairs, sources, gcps = [], [], []
@@ -87,14 +92,19 @@ def survey_fit(survey) -> tuple[GeoFit, object]:
             return transform
         return refine_on_pixels(transform, [by_name[name] for name in sorted(kept)])
 
+    def pixels(transform, names):
+        # the clicked GCPs' pixel errors (a name without clicks is absent: the fit then judges in metres)
+        return pixel_errors(transform, [by_name[n] for n in names if n in by_name and by_name[n].pixels])
+
     def fit_pairs(pairs):
-        return fit(pairs, sources, geo["gcps"] or survey.path, refine)
+        return fit(pairs, sources, geo["gcps"] or survey.path, refine, pixels if gcps and not gps else None)
 
     if gps and geo["gps_along_track"] == "estimate" and len(gps) >= ALONG_TRACK_MIN_CAMERAS:
         order = [g[0] for g in sorted(gps, key=lambda g: (g[3], g[0]))]  # capture order (then name: DJI counts up)
         result = fit_along_track(fit_pairs, pairs, order)
     else:
         result = fit_pairs(pairs)
+    require_determined(result, geo["gcps"] or survey.path)
     result.warnings = warnings + result.warnings
     return result, crs
 
