@@ -4,15 +4,23 @@ from ..thermal_addon.errors import InputError, ThermalError
 
 
 def run_job(operator, job):
-    """Run job(); on a library error report it as an ERROR and cancel (nothing half made)."""
+    """Run job(); on a library error report it as an ERROR and cancel (nothing half made). Images
+    the job wrote are packed before Blender records the undo step, so Undo/Redo keep their pixels."""
     try:
         message = job()
     except (InputError, ThermalError) as exc:
         operator.report({"ERROR"}, str(exc))
         return {"CANCELLED"}
+    keep_images()
     if message:
         operator.report({"INFO"}, message)
     return {"FINISHED"}
+
+
+def keep_images():
+    from ..thermal_addon.scene.kept_images import pack_changed
+
+    pack_changed()
 
 
 def run_with_progress(operator, context, job):

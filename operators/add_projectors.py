@@ -1,7 +1,7 @@
 import bpy
 
 from ._frame import reconstruction_frame
-from ._run_job import run_job
+from ._run_job import run_with_progress
 
 
 class THERMAL_OT_add_projectors(bpy.types.Operator):
@@ -15,31 +15,44 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
     def poll(cls, context):
         if not reconstruction_frame(cls, context):
             return False
-        return bool(context.scene.thermal.survey_path)
+        if not context.scene.thermal.survey_path:
+            cls.poll_message_set("Pick the survey.toml first (Survey panel)")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.app import survey_scene
-        from ..thermal_addon.scene.projectors import set_display
+        from ..thermal_addon.scene.projectors import projectors, set_display
         from ..thermal_addon.survey import load_survey
+        from ..thermal_addon.views import MISSING_THERMAL
 
         settings = context.scene.thermal
+        first = not projectors(context.scene)  # the panel's bake settings are the user's after the first run
 
-        def job():
+        def job(progress):
             survey = load_survey(bpy.path.abspath(settings.survey_path))
-            data = survey_scene.load_survey_scene(survey)
-            # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
-            b = survey.bake
-            settings.resolution, settings.fusion = b.resolution, b.fusion
-            settings.max_incidence_deg, settings.min_views, settings.device = b.max_incidence_deg, b.min_views, b.device
-            settings.engine = b.engine
+            data = survey_scene.load_survey_scene(survey, progress=progress)
+            if first:  # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
+                b = survey.bake
+                settings.resolution, settings.fusion = b.resolution, b.fusion
+                settings.max_incidence_deg, settings.min_views, settings.device = (b.max_incidence_deg, b.min_views,
+                                                                                   b.device)
+                settings.engine = b.engine
+            settings.values_unit = "C" if survey.values in ("celsius", "kelvin") else "raw"
             for _, obj in data.views:
                 set_display(obj.data, settings.projector_review, settings.display_min, settings.display_max)
             view_layer = context.view_layer
             view_layer.objects.active = data.target
             settings.last_result = f"{len(data.views)} projectors on {data.target.name}"
-            return f"Added {len(data.views)} thermal projectors for {survey.name}"
+            missing = [r["image"] for r in data.rejected if r["kind"] == MISSING_THERMAL]
+            if missing:  # left out, as `thermal bake` warns: the user must know which
+                more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+                self.report({"WARNING"}, f"{len(missing)} COLMAP image(s) have no thermal image and got no projector: "
+                                         f"{', '.join(missing[:5])}{more}")
+            kept = "" if first else "; the Bake panel's settings were kept (they are the survey's on the first run)"
+            return f"Added {len(data.views)} thermal projectors for {survey.name}{kept}"
 
-        return run_job(self, job)
+        return run_with_progress(self, context, job)
 
 
 classes = (THERMAL_OT_add_projectors,)

@@ -4,7 +4,7 @@ import bpy
 
 from ..thermal_addon.scene.active import active_mesh
 from ._frame import reconstruction_frame
-from ._run_job import end_modal, run_job
+from ._run_job import end_modal, keep_images, run_job
 
 
 class THERMAL_OT_bake_texture(bpy.types.Operator):
@@ -13,7 +13,9 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
     bl_idname = "thermal.bake_texture"
     bl_label = "Bake Thermal Texture"
-    bl_options = {"REGISTER"}  # undo would drop the baked images; the bake restores the scene itself
+    # One undo step: the baked images are packed before Blender records it (kept_images), so Undo
+    # past the bake restores the scene before it, and Redo brings the bake back whole.
+    bl_options = {"REGISTER", "UNDO"}
 
     _timer = None
     _steps = None
@@ -24,20 +26,37 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
             return False
         from ..thermal_addon.scene.projectors import projectors
 
-        idle = not context.scene.thermal.running
-        return idle and active_mesh(context) is not None and bool(projectors(context.scene))
+        if context.scene.thermal.running:
+            cls.poll_message_set("A bake or survey job is running (Survey panel > Reset Job State if it crashed)")
+            return False
+        if active_mesh(context) is None:
+            cls.poll_message_set("Select the mesh to bake onto")
+            return False
+        if not projectors(context.scene):
+            cls.poll_message_set("No thermal projectors: Add Thermal Projectors first")
+            return False
+        return True
 
     def _start(self, context):
+        from ..thermal_addon.bake_checks import check_min_views
+        from ..thermal_addon.errors import InputError
         from ..thermal_addon.harmonise import kept_samples
         from ..thermal_addon.scene.bake import iter_bake_views
-        from ..thermal_addon.scene.projectors import views_from_projectors
+        from ..thermal_addon.scene.projectors import check_projector_images, views_from_projectors
         from ..thermal_addon.survey import BakeSettings
 
         s = context.scene.thermal
+        # the panel greys Device out for the projection engine, which runs on the CPU: it is not asked for
+        device = s.device if s.engine == "cameralight" else "CPU"
         settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg,
-                                min_views=s.min_views, device=s.device, engine=s.engine).validated("Bake panel:")
+                                min_views=s.min_views, device=device, engine=s.engine).validated("Bake panel:")
+        target = active_mesh(context)
+        if not target.data.polygons:
+            raise InputError(f"mesh {target.name!r} has no faces: there is nothing to bake onto")
         self._views = views_from_projectors(context.scene)
-        self._target_name = active_mesh(context).name
+        check_min_views(s.min_views, len(self._views), key="Bake panel: Min Views")
+        check_projector_images(self._views)
+        self._target_name = target.name
         self._fusion = s.fusion  # the mode chosen when the bake started: the only one accumulated
         self._harmonise = s.harmonise  # likewise
         self._seconds = _capture_seconds(self._views, self._harmonise)  # before any view: a missing time stops here
@@ -63,9 +82,13 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
             result.fusion, offsets, shading = harmonise_samples(self._harmonise, self._samples, result.positions,
                                                                 result.fusion.modes, self._seconds, bases)
             record_harmonisation(result.views, offsets, shading)
+        else:
+            offsets = None
+        # refuses an empty twin before anything in the scene changes
+        summary = apply_result(context.scene, target, result, self._fusion, s.min_views, s.values_unit)
+        if offsets is not None:
             for (_, proj), offset in zip(self._views, offsets):
                 proj.data.thermal.offset = float(offset)  # shown in the Projectors panel
-        summary = apply_result(context.scene, target, result, self._fusion, s.min_views)
         s.last_result = summary
         return summary
 
@@ -101,7 +124,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
     def modal(self, context, event):
         """One view per timer tick. Every way out (done, Esc, any error) ends the job: the timer,
         the progress bar and the scene's `running` flag, which would otherwise lock the panel."""
-        from ..thermal_addon.errors import Cancelled
+        from ..thermal_addon.errors import Cancelled, InputError
 
         if event.type not in ("ESC", "TIMER"):
             return {"PASS_THROUGH"}
@@ -127,11 +150,15 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
             return {"RUNNING_MODAL"}
         try:
             summary = self._finish(context, result)
+        except InputError as exc:  # what the headless bake refuses too (an empty twin)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
         except Exception as exc:
             self.report({"ERROR"}, f"Bake failed while showing the result: {exc}")
             return {"CANCELLED"}
         finally:
             self._end(context)
+        keep_images()
         self.report({"INFO"}, summary)
         return {"FINISHED"}
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from ..bake_checks import check_min_views
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..fusion import MODES
@@ -109,9 +110,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     t0 = time.perf_counter()
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     shard = parse_shard(getattr(args, "views", None), len(model_views))
-    if survey.bake.min_views > len(model_views):
-        raise InputError(f"[bake] min_views = {survey.bake.min_views}, but the survey has {len(model_views)} views",
-                         survey.path)
+    check_min_views(survey.bake.min_views, len(model_views), path=survey.path)
     warnings = []
     georeference = georeference_section(survey)
 

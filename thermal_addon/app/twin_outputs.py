@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import outputs
+from ..bake_checks import EmptyTwin, check_seen  # noqa: F401  (EmptyTwin: point_bake imports it from here)
 from ..compiled import kernels_in_use
-from ..errors import InputError
 from ..georeference import scale_of
 from ..pose_hints import views_metadata
 from ..radiometry import calibrate_fused
@@ -22,8 +22,6 @@ TWIN_FILES = ("temperature.exr", "raw.exr", "apparent.exr", "views.exr", "std.ex
               "twin.glb", "inspection.ifc", "thermal_twin.blend")
 
 
-class EmptyTwin(InputError):
-    """No texel was seen by enough views: nothing to write."""
 
 
 def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=None, started=None, also=None):
@@ -33,10 +31,7 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
     extra: more report keys; started: perf_counter() at the start of the run (for timings.wall_s);
     also(folder) -> dict: writes a command's own files beside the twin's and returns report keys."""
     fused = result.fusion.result(mode, scene_data.survey.bake.min_views)
-    if not np.isfinite(fused.value).any():
-        raise EmptyTwin(f"no texel of the mesh was seen by at least {scene_data.survey.bake.min_views} view(s) "
-                        f"([bake] min_views): every view's pose, camera or settings leave the twin empty",
-                        scene_data.survey.path)
+    check_seen(fused.value, scene_data.survey.bake.min_views, path=scene_data.survey.path)
     with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage:
         report = _write_files(stage, scene_data, result, mode, fused, extra, started, also)
     return report

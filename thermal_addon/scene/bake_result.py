@@ -41,12 +41,17 @@ def show_result(target, result, value_texture, counts, uv_name, units: str | Non
     return vmin, vmax
 
 
-def apply_result(scene, target, result, mode: str, min_views: int = 1) -> str:
-    """The bake operator's ending: fused values as images and the review material; a one-line summary."""
+def apply_result(scene, target, result, mode: str, min_views: int = 1, units: str | None = None) -> str:
+    """The bake operator's ending: fused values as images and the review material; a one-line summary.
+    A twin no texel of which has min_views views is refused (EmptyTwin) before anything changes.
+    units: what the values are ("C" for a survey in degrees C, "raw"), kept on the image."""
+    from ..bake_checks import check_seen
+
     fused = result.fusion.result(mode, min_views)
+    check_seen(fused.value, min_views, key="Bake panel: Min Views")
     texture = result.texture(fused.value)
     uv_name = target.data.uv_layers.active.name
-    vmin, vmax = show_result(target, result, texture, fused.count, uv_name)
+    vmin, vmax = show_result(target, result, texture, fused.count, uv_name, units)
     settings = scene.thermal
     settings.display_min, settings.display_max = vmin, vmax
     seen = float(np.isfinite(fused.value).mean()) if len(fused.value) else 0.0

@@ -215,6 +215,29 @@ def views_from_projectors(scene) -> list:
     return out
 
 
+def check_projector_images(views):
+    """An InputError naming the projectors whose thermal image is gone (removed from the file) or
+    blank (no pixel with data: a generated image whose pixels were lost, say by a .blend saved
+    without packing it); a bake through them would finish and see nothing."""
+    from ..errors import InputError
+
+    bad = []
+    for _, obj in views:
+        image = obj.data.node_tree.nodes[IMAGE_NODE].image if obj.data.node_tree and IMAGE_NODE in \
+            obj.data.node_tree.nodes else None
+        if image is None:
+            bad.append(f"{obj.name} (no image)")
+            continue
+        buf = np.empty(len(image.pixels), np.float32)
+        image.pixels.foreach_get(buf)
+        if not buf.size or not (buf[2::4] > 0.5).any():  # B is 1 where the sensor has data (prepared_pixels)
+            bad.append(f"{obj.name} ({image.name!r} is blank)")
+    if bad:
+        more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+        raise InputError(f"{len(bad)} projector(s) have no thermal image to project: {', '.join(bad[:5])}{more}; "
+                         "run Add Thermal Projectors again to reload them from the survey")
+
+
 def solo(scene, projector):
     """Only this projector renders (Solo in the panel); None turns them all on."""
     for obj in projectors(scene):

@@ -258,6 +258,12 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         default="CPU",
     )
     last_result: StringProperty(name="Last Result", description="Summary of the last job")
+    values_unit: EnumProperty(
+        name="Values", default="raw",
+        items=[("raw", "Raw", "The thermal images hold raw sensor values: calibrate them against probes"),
+               ("C", "Degrees C", "The thermal images hold temperatures ([thermal] values = celsius or kelvin)")],
+        description="What the projectors' values are (set from the survey by Add Thermal Projectors); a bake's "
+                    "texture is labelled with it")
     projector_review: BoolProperty(
         name="False Colour", default=True, update=_on_display_edited,
         description="Show projected values in false colour in the rendered viewport (bakes always use exact values)",

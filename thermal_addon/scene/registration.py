@@ -1,4 +1,5 @@
-"""Registration of what the scene layer needs: its PropertyGroups and the sequence twin's handlers.
+"""Registration of what the scene layer needs: its PropertyGroups, the sequence twin's handlers and
+the handler that packs generated images before a save.
 
 The extension's register() calls register(); headless entry points (the CLI, the bpy module)
 call ensure_registered(), because they run without the extension's register().
@@ -6,7 +7,7 @@ call ensure_registered(), because they run without the extension's register().
 
 import bpy
 
-from . import properties, sequence_view
+from . import kept_images, properties, sequence_view
 
 _state = {"registered": False}
 
@@ -16,12 +17,14 @@ def register():
         return
     properties.register()
     sequence_view.register_handlers()
+    kept_images.register_handlers()
     _state["registered"] = True
 
 
 def unregister():
     if not _state["registered"]:
         return
+    kept_images.unregister_handlers()
     sequence_view.unregister_handlers()
     properties.unregister()
     _state["registered"] = False

@@ -23,6 +23,7 @@ def chart_image(name, bgr: np.ndarray):
     rgba = np.ones((h, w, 4), np.float32)
     rgba[..., :3] = bgr[::-1, :, ::-1].astype(np.float32) / 255.0
     image = bpy.data.images.get(name) or bpy.data.images.new(name, w, h)
+    image.use_fake_user = True  # shown in an Image Editor, used by nothing: kept in the .blend all the same
     if tuple(image.size) != (w, h):
         image.scale(w, h)
     image.pixels.foreach_set(rgba.ravel())

@@ -1,0 +1,181 @@
+"""A Blender user's session through the operators: the twin survives Save and Undo, and the panel
+refuses what `thermal bake` refuses, leaving the scene as it was.
+
+Undo steps are pushed where Blender's UI pushes them (after each operator with UNDO in its
+bl_options, and after a property edit): bpy run as a module does not push them itself.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+pytestmark = pytest.mark.blender
+TINY = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+PROBES = [(0.5, -0.2, 0.6), (-0.2, -0.5, 0.4), (0.1, 0.2, 1.0), (-0.3, 0.1, 1.0), (0.5, 0.3, 0.2)]
+
+
+def _pixels(image) -> np.ndarray:
+    buf = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(buf)
+    return buf
+
+
+def _load(bpy, resolution=64):
+    bpy.ops.ed.undo_push(message="initial")  # the first step after a reset is the file as read
+    bpy.context.scene.thermal.survey_path = str(TINY)
+    assert bpy.ops.thermal.add_projectors() == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Add Thermal Projectors")
+    bpy.context.scene.thermal.resolution = resolution
+    return bpy.context.active_object
+
+
+def _bake(bpy):
+    assert bpy.ops.thermal.bake_texture() == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Bake Thermal Texture")
+
+
+def _scene_state(bpy):
+    """What a refused operator must leave as it was: every datablock, the target's modifiers and
+    UV maps, the last result, the projectors' offsets, the object mode."""
+    state = {kind: sorted(i.name for i in getattr(bpy.data, kind))
+             for kind in ("objects", "meshes", "images", "materials", "lights", "node_groups", "collections")}
+    state["modifiers"] = {o.name: [m.name for m in o.modifiers] for o in bpy.data.objects}
+    state["uv"] = {m.name: [u.name for u in m.uv_layers] for m in bpy.data.meshes}
+    state["last_result"] = bpy.context.scene.thermal.last_result
+    state["offsets"] = [lt.thermal.offset for lt in bpy.data.lights]
+    state["mode"] = bpy.context.mode
+    return state
+
+
+def _refused(bpy, call, *words):
+    """call() returns CANCELLED, reports an ERROR containing every word, and changes nothing."""
+    before = _scene_state(bpy)
+    with pytest.raises(RuntimeError) as err:  # bpy raises an operator's ERROR report (CANCELLED) as RuntimeError
+        call()
+    message = str(err.value)
+    for word in words:
+        assert word in message, message
+    assert _scene_state(bpy) == before
+    return message
+
+
+def test_save_and_reopen_keeps_every_generated_image(blender, tmp_path):
+    _load(blender)
+    scene = blender.context.scene
+    scene.thermal.probe_radius = 0.1
+    _bake(blender)
+    for x, y, z in PROBES:
+        assert blender.ops.thermal.add_probe(location=(x, y, z), temperature_c=20 + 3 * x - 2 * y + 4 * z) == {
+            "FINISHED"}
+    assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
+    assert blender.ops.thermal.apply_radiometry() == {"FINISHED"}
+    saved = {image.name: (_pixels(image), image.is_float) for image in blender.data.images}
+    for name in ("Thermal Temperature", "Thermal Temperature C", "Thermal Views", "Thermal Calibration Plot",
+                 "Thermal Colormap"):
+        assert name in saved, sorted(saved)
+    projector_images = [n for n in saved if n.startswith("Thermal view_")]
+    assert len(projector_images) == 8
+    texture = saved["Thermal Temperature"][0]
+    assert np.isfinite(texture).sum() > 1000 and np.isnan(texture).any()  # values and no-data both survive
+    path = tmp_path / "session.blend"
+    blender.ops.wm.save_as_mainfile(filepath=str(path))  # as File > Save: no packing by the caller
+    blender.ops.wm.read_homefile(use_empty=True)
+    assert "Thermal Temperature" not in blender.data.images
+    blender.ops.wm.open_mainfile(filepath=str(path))
+    for name, (pixels, is_float) in saved.items():
+        again = _pixels(blender.data.images[name])
+        assert again.shape == pixels.shape, name
+        if is_float:  # packed as full-float OpenEXR: bit for bit, NaN where there was NaN
+            assert np.array_equal(again, pixels, equal_nan=True), name
+        else:  # 8-bit PNG: one step of 1/255
+            assert np.abs(again - pixels).max() <= 1.0 / 255 + 1e-6, name
+    # and the reopened projectors still project: the same bake again
+    assert blender.context.active_object.type == "MESH"
+    _bake(blender)
+    assert np.array_equal(_pixels(blender.data.images["Thermal Temperature"]), texture, equal_nan=True)
+
+
+def test_undo_and_redo_keep_the_projector_images(blender):
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    _load(blender)
+    images = {i.name: _pixels(i) for i in blender.data.images}
+    assert len(images) == 9  # 8 projector images and the colour map
+    assert blender.ops.ed.undo() == {"FINISHED"}
+    assert not projectors(blender.context.scene) and not blender.data.images
+    assert blender.ops.ed.redo() == {"FINISHED"}
+    assert len(projectors(blender.context.scene)) == 8
+    for name, pixels in images.items():
+        assert np.array_equal(_pixels(blender.data.images[name]), pixels, equal_nan=True), name
+
+
+def test_a_bake_is_one_undo_step(blender):
+    name = _load(blender).name  # undo replaces the Python objects: look them up again by name
+    _bake(blender)
+    texture = _pixels(blender.data.images["Thermal Temperature"])
+    blender.context.scene.thermal.display_max = 35.0  # a later step
+    blender.ops.ed.undo_push(message="Max")
+    assert blender.ops.ed.undo() == {"FINISHED"}  # undoes the later step only
+    target = blender.data.objects[name]
+    assert "Thermal Review" in target.modifiers
+    assert np.array_equal(_pixels(blender.data.images["Thermal Temperature"]), texture, equal_nan=True)
+    assert blender.ops.ed.undo() == {"FINISHED"}  # undoes the bake, whole
+    target = blender.data.objects[name]
+    assert "Thermal Temperature" not in blender.data.images and "Thermal Views" not in blender.data.images
+    assert "Thermal Review" not in target.modifiers and "Thermal Review" not in blender.data.materials
+    assert len([i for i in blender.data.images if i.name.startswith("Thermal view_")]) == 8
+    assert blender.ops.ed.redo() == {"FINISHED"}  # and back
+    assert np.array_equal(_pixels(blender.data.images["Thermal Temperature"]), texture, equal_nan=True)
+
+
+def test_a_survey_in_degrees_c_bakes_a_texture_labelled_c(blender):
+    from thermal_twin.thermal_addon.scene.bake_result import image_units, temperature_image
+
+    _load(blender)
+    assert blender.context.scene.thermal.values_unit == "C"  # [thermal] values = "celsius"
+    _bake(blender)
+    assert image_units(temperature_image()) == "C"
+
+
+def test_the_bake_refuses_min_views_above_the_views(blender):
+    _load(blender)
+    blender.context.scene.thermal.min_views = 1000
+    _refused(blender, blender.ops.thermal.bake_texture, "Min Views = 1000", "8 views")
+
+
+def test_the_bake_refuses_a_mesh_no_view_sees(blender):
+    target = _load(blender)
+    target.location = (500.0, 0.0, 0.0)  # behind or outside every camera
+    _refused(blender, blender.ops.thermal.bake_texture, "no texel of the mesh was seen")
+
+
+def test_the_bake_refuses_a_blank_projector_image_and_names_it(blender):
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    _load(blender)
+    light = projectors(blender.context.scene)[3]
+    image = light.data.thermal.image
+    image.pixels.foreach_set(np.zeros(len(image.pixels), np.float32))  # pixels lost, as an unpacked save loses them
+    message = _refused(blender, blender.ops.thermal.bake_texture, light.name, "blank")
+    assert projectors(blender.context.scene)[2].name not in message  # only the blank one is named
+
+
+def test_the_bake_refuses_a_mesh_without_faces(blender):
+    _load(blender)
+    mesh = blender.data.meshes.new("Only Points")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [])
+    obj = blender.data.objects.new("Only Points", mesh)
+    blender.context.scene.collection.objects.link(obj)
+    blender.context.view_layer.objects.active = obj
+    _refused(blender, blender.ops.thermal.bake_texture, "Only Points", "no faces")
+    assert blender.context.mode == "OBJECT" and not mesh.uv_layers
+
+
+def test_gpu_device_is_not_asked_for_with_the_projection_engine(blender):
+    _load(blender)
+    s = blender.context.scene.thermal
+    s.engine, s.device = "projection", "GPU"  # the panel greys Device out for this engine
+    _bake(blender)
+    assert "Baked 8 views" in s.last_result and math.isfinite(s.display_min)
