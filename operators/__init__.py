@@ -18,6 +18,7 @@ from . import (
     new_survey,
     point_profile,
     probes,
+    review_ready,
     sequence,
     set_active_camera,
     solo_projector,
@@ -29,7 +30,7 @@ from . import (
 _modules = (new_survey, import_colmap, import_mesh, import_point_twin, set_active_camera, add_projectors,
             solo_projector, bake_texture, bake_point_twin,
             probes, tune_rig, correspondences, components, tag_components, inspect_components, point_profile,
-            write_report, georeference, sequence)
+            write_report, georeference, sequence, review_ready)
 classes = tuple(cls for module in _modules for cls in module.classes)
 
 

@@ -89,6 +89,10 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         if offsets is not None:
             for (_, proj), offset in zip(self._views, offsets):
                 proj.data.thermal.offset = float(offset)  # shown in the Projectors panel
+        if s.review_after_bake:  # the scene as the CLI's thermal_twin.blend opens: F12 renders the review
+            from ..thermal_addon.scene.twin_view import make_review_ready
+
+            make_review_ready(context.scene, target)
         s.last_result = summary
         return summary
 

@@ -11,7 +11,7 @@ class THERMAL_OT_add_component(bpy.types.Operator):
     """Add a building component to the table (faces are tagged with it afterwards)"""
 
     bl_idname = "thermal.add_component"
-    bl_label = "Add Component"
+    bl_label = "Add Thermal Component"
     bl_options = {"REGISTER", "UNDO"}
 
     name: StringProperty(name="Name", default="wall")
@@ -36,7 +36,7 @@ class THERMAL_OT_remove_component(bpy.types.Operator):
     """Remove the component from the table; its faces become untagged"""
 
     bl_idname = "thermal.remove_component"
-    bl_label = "Remove Component"
+    bl_label = "Remove Thermal Component"
     bl_options = {"REGISTER", "UNDO"}
 
     index: IntProperty(name="Index", default=-1, description="Row to remove (-1: the active one)")

@@ -43,7 +43,7 @@ class THERMAL_OT_frame_anomaly(bpy.types.Operator):
     """Select an anomaly's marker and centre the 3D views on it"""
 
     bl_idname = "thermal.frame_anomaly"
-    bl_label = "Frame Anomaly"
+    bl_label = "Frame Thermal Anomaly"
     bl_options = {"REGISTER"}
 
     index: bpy.props.IntProperty(name="Index", default=-1, description="Anomaly to frame (-1: the active one)")

@@ -13,7 +13,7 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
     """Place a contact probe on the surface under the mouse and enter its temperature"""
 
     bl_idname = "thermal.add_probe"
-    bl_label = "Add Probe"
+    bl_label = "Add Thermal Probe"
     bl_options = {"REGISTER", "UNDO"}
 
     location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION")
@@ -42,7 +42,7 @@ class THERMAL_OT_remove_probe(bpy.types.Operator):
     """Remove a contact probe"""
 
     bl_idname = "thermal.remove_probe"
-    bl_label = "Remove Probe"
+    bl_label = "Remove Thermal Probe"
     bl_options = {"REGISTER", "UNDO"}
 
     index: IntProperty(name="Index", default=0)
@@ -100,7 +100,7 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
     """Write the fitted line into the survey file's [radiometry] table"""
 
     bl_idname = "thermal.write_radiometry"
-    bl_label = "Write Line to Survey"
+    bl_label = "Write Radiometric Line to Survey"
     bl_options = {"REGISTER"}
 
     @classmethod

@@ -42,7 +42,7 @@ class THERMAL_OT_sequence_snapshot(bpy.types.Operator):
     packed into the .blend (the IR3D Snapshot)"""
 
     bl_idname = "thermal.sequence_snapshot"
-    bl_label = "Snapshot"
+    bl_label = "Thermal Sequence Snapshot"
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod

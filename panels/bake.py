@@ -27,8 +27,10 @@ class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
         obj = context.active_object
         if obj is None or obj.type != "MESH":
             layout.label(text="Select the mesh to bake onto", icon="INFO")
+        col.prop(settings, "review_after_bake")
         if settings.running:
             layout.prop(settings, "progress", text="Baking (Esc cancels)", slider=True)
+            layout.operator("thermal.reset_job_state", text="Reset (if a job crashed)", icon="LOOP_BACK")
         else:
             layout.operator("thermal.bake_texture", icon="RENDER_STILL")
             layout.operator("thermal.bake_point_twin", icon="POINTCLOUD_DATA")

@@ -18,7 +18,7 @@ class VIEW3D_PT_thermal_calibration(ThermalPanel, bpy.types.Panel):
         layout = self.layout
         s = context.scene.thermal
         row = layout.row(align=True)
-        row.operator("thermal.add_probe", icon="EMPTY_SINGLE_ARROW")
+        row.operator("thermal.add_probe", text="Add Probe", icon="EMPTY_SINGLE_ARROW")
         row.prop(s, "probe_radius")
         for i, probe in enumerate(s.probes):
             row = layout.row(align=True)
@@ -29,7 +29,7 @@ class VIEW3D_PT_thermal_calibration(ThermalPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.operator("thermal.fit_radiometry", icon="GRAPH")
         col.operator("thermal.apply_radiometry", icon="CHECKMARK")
-        col.operator("thermal.write_radiometry", icon="FILE_TICK")
+        col.operator("thermal.write_radiometry", text="Write Line to Survey", icon="FILE_TICK")
         box = layout.box()
         box.label(text="Geometry: 2D-3D pairs", icon="CON_CAMERASOLVER")
         row = box.row(align=True)

@@ -95,7 +95,7 @@ class VIEW3D_PT_thermal_components(ThermalPanel, bpy.types.Panel):
         if len(s.anomalies):
             layout.label(text=f"Anomalies ({len(s.anomalies)})")
             layout.template_list("THERMAL_UL_anomalies", "", s, "anomalies", s, "active_anomaly_index", rows=3)
-            layout.operator("thermal.frame_anomaly", icon="ZOOM_SELECTED")
+            layout.operator("thermal.frame_anomaly", text="Frame Anomaly", icon="ZOOM_SELECTED")
         layout.operator("thermal.point_profile", icon="GRAPH")
         layout.operator("thermal.write_report", icon="FILE_TEXT")
 

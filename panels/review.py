@@ -24,6 +24,7 @@ class VIEW3D_PT_thermal_review(ThermalPanel, bpy.types.Panel):
             col = layout.column(align=True)
             col.prop(rng.inputs["From Min"], "default_value", text="Min")
             col.prop(rng.inputs["From Max"], "default_value", text="Max")
+        layout.operator("thermal.make_review_ready", text="Make Review Ready", icon="CAMERA_DATA")
         layout.label(text=context.scene.thermal.last_result or "")
 
 

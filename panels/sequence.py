@@ -31,7 +31,7 @@ class VIEW3D_PT_thermal_sequence(ThermalPanel, bpy.types.Panel):
                           icon="RADIOBUT_ON" if k == s.sequence_position else "RADIOBUT_OFF")
             layout.prop(s, "sequence_position")
             layout.prop(context.scene, "frame_current", text="Frame")
-        layout.operator("thermal.sequence_snapshot", icon="IMAGE_DATA")
+        layout.operator("thermal.sequence_snapshot", text="Snapshot", icon="IMAGE_DATA")
         layout.operator("thermal.point_profile", text="Curve at a Point (Point Profile)", icon="GRAPH")
         if s.last_result:
             layout.label(text=s.last_result, icon="INFO")

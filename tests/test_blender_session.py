@@ -179,3 +179,79 @@ def test_gpu_device_is_not_asked_for_with_the_projection_engine(blender):
     s.engine, s.device = "projection", "GPU"  # the panel greys Device out for this engine
     _bake(blender)
     assert "Baked 8 views" in s.last_result and math.isfinite(s.display_min)
+
+
+def test_a_gui_bake_leaves_the_scene_review_ready(blender):
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    target = _load(blender)
+    _bake(blender)
+    scene = blender.context.scene
+    cam = scene.camera
+    assert cam is not None and cam.name == "Thermal Twin View"
+    assert scene.render.engine == "CYCLES" and scene.view_settings.view_transform == "Standard"
+    legend = blender.data.objects["Thermal Legend"]
+    assert legend.parent == cam
+    points = [o for o in blender.data.objects if o.type in ("MESH", "POINTCLOUD") and o.users_collection
+              and o.users_collection[0].get("thermal_kind") == "Points"]
+    assert points and all(o.hide_render for o in points) and not any(o.hide_viewport for o in points)
+    blender.context.view_layer.update()
+    # every vertex of the twin is inside the review camera's frame (Blender's own projection)
+    for vertex in target.data.vertices:
+        x, y, depth = world_to_camera_view(scene, cam, target.matrix_world @ Vector(vertex.co))
+        assert 0.0 < x < 1.0 and 0.0 < y < 1.0 and depth > 0, (x, y, depth)
+    # the button does the same on its own, after the user moved things about
+    scene.camera, scene.render.engine = None, "BLENDER_WORKBENCH"
+    assert blender.ops.thermal.make_review_ready() == {"FINISHED"}
+    assert scene.camera == cam and scene.render.engine == "CYCLES"
+
+
+def test_make_review_ready_needs_a_baked_twin(blender):
+    _load(blender)
+    assert not blender.ops.thermal.make_review_ready.poll()
+
+
+def test_a_stale_running_flag_is_cleared_on_load_and_by_the_reset(blender, tmp_path):
+    _load(blender)
+    s = blender.context.scene.thermal
+    s.running = True  # as a crash in the middle of a job leaves it
+    assert not blender.ops.thermal.bake_texture.poll()
+    path = tmp_path / "crashed.blend"
+    blender.ops.wm.save_as_mainfile(filepath=str(path))
+    blender.ops.wm.open_mainfile(filepath=str(path))
+    assert blender.context.scene.thermal.running is False
+    assert blender.ops.thermal.bake_texture.poll()
+    blender.context.scene.thermal.running = True
+    assert blender.ops.thermal.reset_job_state() == {"FINISHED"}
+    assert blender.context.scene.thermal.running is False and blender.ops.thermal.bake_texture.poll()
+
+
+def test_every_operator_is_in_the_thermal_twin_menu(blender):
+    import thermal_twin.operators as operators
+    from thermal_twin.panels import menu
+
+    listed = [idname for _, idnames in menu.SECTIONS for idname in idnames]
+    assert len(listed) == len(set(listed))
+    assert set(listed) == {cls.bl_idname for cls in operators.classes}
+    class Layout:  # records what a menu draws
+        def __init__(self):
+            self.drawn = []
+
+        def operator(self, idname, **kwargs):
+            self.drawn.append(idname)
+
+        menu = operator
+
+    for section in menu.SECTION_MENUS:
+        assert hasattr(blender.types, section.bl_idname)
+        layout = Layout()
+        section.draw(type("M", (), {"layout": layout})(), blender.context)
+        assert layout.drawn
+        for idname in layout.drawn:  # each entry is a registered operator with a label of its own
+            category, name = idname.split(".")
+            assert getattr(getattr(blender.ops, category), name).get_rna_type().name
+    layout = Layout()
+    menu.draw_header(type("H", (), {"layout": layout})(), blender.context)  # the header shows the top menu
+    assert layout.drawn == ["VIEW3D_MT_thermal_twin"]
+    assert menu.draw_header in blender.types.VIEW3D_MT_editor_menus._dyn_ui_initialize()

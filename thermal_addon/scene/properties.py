@@ -283,6 +283,10 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     fit_rmse_c: FloatProperty(name="RMSE", precision=3)
     fit_loo_rmse_c: FloatProperty(name="Leave-one-out RMSE", precision=3)
     running: BoolProperty(name="Running", default=False)
+    review_after_bake: BoolProperty(
+        name="Make Review Ready", default=True,
+        description="After a bake, frame the twin with the scene camera, add the legend and set Cycles with the "
+                    "Standard view transform (as thermal_twin.blend opens), so F12 renders the review")
     correspondences: CollectionProperty(type=ThermalCorrespondence)
     components: CollectionProperty(type=ThermalComponent)
     active_component_index: IntProperty(name="Active Component", default=0)

@@ -1,5 +1,5 @@
 """Registration of what the scene layer needs: its PropertyGroups, the sequence twin's handlers and
-the handler that packs generated images before a save.
+the handlers that pack generated images before a save and clear a stale `running` flag on load.
 
 The extension's register() calls register(); headless entry points (the CLI, the bpy module)
 call ensure_registered(), because they run without the extension's register().
@@ -7,7 +7,7 @@ call ensure_registered(), because they run without the extension's register().
 
 import bpy
 
-from . import kept_images, properties, sequence_view
+from . import job_state, kept_images, properties, sequence_view
 
 _state = {"registered": False}
 
@@ -18,12 +18,14 @@ def register():
     properties.register()
     sequence_view.register_handlers()
     kept_images.register_handlers()
+    job_state.register_handlers()
     _state["registered"] = True
 
 
 def unregister():
     if not _state["registered"]:
         return
+    job_state.unregister_handlers()
     kept_images.unregister_handlers()
     sequence_view.unregister_handlers()
     properties.unregister()

@@ -46,6 +46,29 @@ def review_ready(scene, target, centres, vmin: float, vmax: float, unit: str):
                 scene.objects[name].hide_render = value
 
 
+def make_review_ready(scene, target):
+    """The GUI's review-ready step (Make Review Ready, and the end of a bake from the panel): what
+    the CLI's thermal_twin.blend gets (prepare_for_review), kept, for the twin shown on `target`:
+    its review range, its texture's units, framed from where the projectors look. Returns the camera."""
+    from ..errors import InputError
+    from .bake_result import image_units, temperature_image
+    from .projectors import projectors
+    from .review import REVIEW_MATERIAL, REVIEW_MODIFIER
+
+    mat = bpy.data.materials.get(REVIEW_MATERIAL)
+    image = temperature_image()
+    if REVIEW_MODIFIER not in target.modifiers or mat is None or image is None:
+        raise InputError(f"{target.name!r} shows no baked twin: bake it first (Bake panel)")
+    nodes = mat.node_tree.nodes if mat.node_tree else {}
+    if "Range" in nodes:  # the Review panel's Min and Max edit this node
+        vmin, vmax = (nodes["Range"].inputs[k].default_value for k in ("From Min", "From Max"))
+    else:
+        vmin, vmax = mat.get("thermal_range", (scene.thermal.display_min, scene.thermal.display_max))
+    lights = projectors(scene)
+    centres = [np.array(o.matrix_world.translation) for o in lights] or [np.array(target.location) + (0, -10, 5)]
+    return prepare_for_review(scene, target, centres, float(vmin), float(vmax), image_units(image))
+
+
 def prepare_for_review(scene, target, centres, vmin: float, vmax: float, unit: str):
     """Scene camera framing the twin, the legend in its view, Cycles for the projectors."""
     from .review import _frame_camera
