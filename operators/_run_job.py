@@ -17,6 +17,15 @@ def run_job(operator, job):
     return {"FINISHED"}
 
 
+def require_finite(what: str, *values):
+    """An InputError unless every value is a finite number: Blender's property bounds let NaN through."""
+    import math
+
+    if not all(math.isfinite(v) for v in values):
+        shown = values[0] if len(values) == 1 else tuple(values)
+        raise InputError(f"{what} must be a finite number, got {shown}")
+
+
 def keep_images():
     from ..thermal_addon.scene.kept_images import pack_changed
 

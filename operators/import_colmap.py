@@ -4,7 +4,7 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..thermal_addon.scene.registration import ensure_registered
 from ._frame import reconstruction_frame
-from ._run_job import run_job
+from ._run_job import require_finite, run_job
 
 
 class THERMAL_OT_import_colmap(bpy.types.Operator, ImportHelper):
@@ -38,6 +38,7 @@ class THERMAL_OT_import_colmap(bpy.types.Operator, ImportHelper):
         folder = self.directory or self.filepath
 
         def job():
+            require_finite("Point Radius", self.point_radius)
             result = import_colmap(folder, self.rgb_images or None, self.point_radius or None, self.import_points)
             n = len(result.model.points) if result.points else 0
             return f"Imported {len(result.cameras)} cameras and {n} points from {folder}"

@@ -6,7 +6,7 @@ from bpy.props import FloatVectorProperty
 from ..thermal_addon.scene.active import active_mesh
 from ._frame import reconstruction_frame
 from ._pick import take_mouse_location
-from ._run_job import run_job
+from ._run_job import require_finite, run_job
 
 
 class THERMAL_OT_point_profile(bpy.types.Operator):
@@ -37,6 +37,7 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
         from ..thermal_addon.scene.sequence_view import FOLDER_KEY, profile_sequence
 
         def job():
+            require_finite("Profile location", *self.location)
             obj = active_mesh(context)
             if obj.get(FOLDER_KEY):  # a sequence twin: the texel's curves T(t)
                 curves = profile_sequence(context.scene, obj, tuple(self.location))

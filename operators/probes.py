@@ -6,7 +6,7 @@ from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 from ..thermal_addon.scene.active import active_mesh
 from ._frame import reconstruction_frame
 from ._pick import take_mouse_location
-from ._run_job import run_job
+from ._run_job import require_finite, run_job
 
 
 class THERMAL_OT_add_probe(bpy.types.Operator):
@@ -32,6 +32,8 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
         from ..thermal_addon.scene.calibration import add_probe
 
         def job():
+            require_finite("Probe location", *self.location)
+            require_finite("Probe temperature", self.temperature_c)
             add_probe(context.scene, self.location, self.temperature_c)
             return f"Probe {len(context.scene.thermal.probes)}: {self.temperature_c:.2f} C"
 

@@ -255,3 +255,83 @@ def test_every_operator_is_in_the_thermal_twin_menu(blender):
     menu.draw_header(type("H", (), {"layout": layout})(), blender.context)  # the header shows the top menu
     assert layout.drawn == ["VIEW3D_MT_thermal_twin"]
     assert menu.draw_header in blender.types.VIEW3D_MT_editor_menus._dyn_ui_initialize()
+
+
+def test_correspondences_refuse_nan_and_a_line_of_points(blender):
+    from thermal_twin.thermal_addon.conventions import cam_from_world_of_blender
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    _load(blender)
+    scene = blender.context.scene
+    proj = projectors(scene)[0]
+    blender.context.view_layer.objects.active = proj
+    _refused(blender, lambda: blender.ops.thermal.add_correspondence_point(location=(math.nan, 0, 0)), "not a finite")
+    _refused(blender, lambda: blender.ops.thermal.pick_correspondence_pixel(pixel=(math.nan, 5)), "not a finite")
+    assert len(scene.thermal.correspondences) == 0
+    # six points on one line (an edge of the cube), with their true pixels: a pose is not determined
+    truth = cam_from_world_of_blender(np.array(proj.matrix_world))
+    camera = proj.data.thermal.camera.to_camera()
+    line = np.array([(0.5, -0.5 + 0.2 * k, 1.0) for k in range(6)])
+    pixels = camera.img_from_cam(truth.apply(line))
+    assert np.isfinite(pixels).all()
+    for point, pixel in zip(line, pixels):
+        assert blender.ops.thermal.add_correspondence_point(location=tuple(point)) == {"FINISHED"}
+        assert blender.ops.thermal.pick_correspondence_pixel(pixel=tuple(pixel)) == {"FINISHED"}
+    before = np.array(proj.matrix_world)
+    _refused(blender, blender.ops.thermal.solve_thermal_pose, "one line")
+    assert np.array_equal(np.array(proj.matrix_world), before)  # the projector did not move
+
+
+def test_projector_camera_edits_keep_a_valid_camera_and_the_model_switch_converts(blender):
+    import pycolmap
+
+    from thermal_twin.thermal_addon.scene.projectors import MODEL_NODE, projectors
+
+    _load(blender)
+    light = projectors(blender.context.scene)[0]
+    cam = light.data.thermal.camera
+    node = light.data.node_tree.nodes[MODEL_NODE]
+    assert cam.model == "PINHOLE"
+    pinhole = cam.to_camera()
+    for bad in (math.nan, -100.0):  # a NaN or negative focal length is put back, as a bound would
+        cam.params[0] = bad
+        assert cam.params[0] == pytest.approx(pinhole.params[0]) and cam.to_camera() == pinhole
+        assert node.inputs["fx"].default_value == pytest.approx(pinhole.params[0])
+    cam.params[1] = pinhole.params[1] + 5.0  # a valid edit goes through, live
+    assert node.inputs["fy"].default_value == pytest.approx(pinhole.params[1] + 5.0)
+    cam.model = "FULL_OPENCV"  # the parameters follow the model: same intrinsics, no distortion
+    full = cam.to_camera()
+    assert full.model == "FULL_OPENCV" and len(full.params) == 12 and not any(full.params[4:])
+    edited = pinhole.params[:1] + (pinhole.params[1] + 5.0,) + pinhole.params[2:]
+    assert full.params[:4] == pytest.approx(edited, rel=1e-6)
+    # pycolmap projects points through both models to the same pixels
+    points = np.array([[0.1, -0.2, 2.0], [-0.4, 0.3, 3.0], [0.0, 0.0, 1.5]])
+    a = pycolmap.Camera(model="PINHOLE", width=pinhole.width, height=pinhole.height, params=list(edited))
+    b = pycolmap.Camera(model="FULL_OPENCV", width=full.width, height=full.height, params=list(full.params))
+    assert np.allclose(a.img_from_cam(points), b.img_from_cam(points), atol=1e-6)
+    cam.model = "SIMPLE_PINHOLE"  # and onwards: one focal length, the mean of the two
+    assert cam.to_camera().params[0] == pytest.approx((edited[0] + edited[1]) / 2, rel=1e-6)
+
+
+def test_nan_is_not_taken_by_the_panels_number_fields(blender):
+    _load(blender)
+    s = blender.context.scene.thermal
+    row = s.components.add()
+    for owner, name, fallback in ((s, "boundary_margin", 0.0), (s, "probe_radius", 0.03),
+                                  (s, "min_anomaly_area", 0.01), (s, "max_incidence_deg", 60.0),
+                                  (s, "display_max", 40.0), (row, "emissivity", 0.95), (row, "warm_c", 3.0)):
+        setattr(owner, name, math.nan)  # Blender's min/max let NaN through (inf they clamp to float32's max)
+        assert getattr(owner, name) == pytest.approx(fallback), name
+    assert math.isnan(s.air_temperature_c)  # NaN is this one's meaning (no emissivity correction): kept
+
+
+def test_nan_operator_inputs_are_refused(blender, tmp_path):
+    _load(blender)
+    _refused(blender, lambda: blender.ops.thermal.add_probe(location=(math.nan, 0, 0), temperature_c=20.0),
+             "Probe location", "finite")
+    _refused(blender, lambda: blender.ops.thermal.add_probe(location=(0.5, 0, 0.5), temperature_c=math.nan),
+             "Probe temperature", "finite")
+    colmap = ROOT / "sample_scenes" / "tiny" / "pinhole" / "colmap" / "sparse" / "0"
+    _refused(blender, lambda: blender.ops.thermal.import_colmap(directory=str(colmap), point_radius=math.nan),
+             "Point Radius", "finite")
+    _refused(blender, lambda: blender.ops.thermal.point_profile(location=(0, math.nan, 0)), "finite")

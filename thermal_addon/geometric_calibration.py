@@ -133,6 +133,9 @@ def _fit(model, detections, obj, width, height):
     return camera, float(rms), per_image
 
 
+COLLINEAR_RATIO = 0.02  # second over first singular value of the centred points: below it, a line
+
+
 def pose_from_correspondences(camera: Camera, pixels, points, refine: bool = True) -> Rigid3:
     """cam_from_world of one image from >= 6 pixel (COLMAP) <-> world point pairs.
 
@@ -145,6 +148,14 @@ def pose_from_correspondences(camera: Camera, pixels, points, refine: bool = Tru
     points = np.asarray(points, np.float64).reshape(-1, 3)
     if len(pixels) < 6 or len(pixels) != len(points):
         raise InputError(f"a pose needs at least 6 matching 2D-3D pairs, got {len(pixels)} and {len(points)}")
+    bad = np.flatnonzero(~(np.isfinite(pixels).all(axis=1) & np.isfinite(points).all(axis=1)))
+    if bad.size:
+        raise InputError(f"pair(s) {', '.join(str(i + 1) for i in bad[:5])} hold a non-finite pixel or point")
+    # A line of points leaves the rotation about it free: solvePnP still returns a pose, a wrong one.
+    spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if spread[0] == 0 or spread[1] < COLLINEAR_RATIO * spread[0]:
+        raise InputError(f"the {len(points)} surface points lie (almost) on one line, which does not fix a pose: "
+                         "pick points spread over the surface, not along one edge")
     normalized = camera.cam_from_img(pixels)
     ok = np.all(np.isfinite(normalized), axis=1)
     if ok.sum() < 6:

@@ -124,7 +124,7 @@ def emissivity_correct(apparent_c, emissivity, reflected_c):
     camera's spectral band and the atmosphere; e = 1 returns the reading unchanged.
     """
     e = np.asarray(emissivity, np.float64)
-    if np.any((e <= 0) | (e > 1)):
+    if not np.all((e > 0) & (e <= 1)):  # written so that NaN fails too
         raise InputError("emissivity must be in (0, 1]")
     t_app = np.asarray(apparent_c, np.float64) + 273.15
     t_refl = np.asarray(reflected_c, np.float64) + 273.15

@@ -153,10 +153,11 @@ def _restore_devices(prefs, saved):
 def _hidden_while_baking(obj, target) -> bool:
     """Everything that could add light or is not a surface: lights (projectors are shown one at a
     time), point clouds and other non-mesh geometry, meshes turned into points by geometry nodes.
-    Plain meshes stay: they are occluders."""
+    Plain meshes stay: they are occluders, but for the review's legend plane (in the "Review"
+    collection, in front of the review camera), which is not part of the surveyed scene."""
     if obj == target:
         return False
-    if obj.type != "MESH":
+    if obj.type != "MESH" or any(c.get("thermal_kind") == "Review" for c in obj.users_collection):
         return True
     return any(m.type == "NODES" for m in obj.modifiers)
 

@@ -25,6 +25,8 @@ def pairs_of(scene, image: str):
 
 def add_point(scene, image: str, point):
     """A new pair for `image` with its surface point; the pixel is picked next."""
+    if not np.isfinite(point).all():
+        raise InputError(f"correspondence point {tuple(point)} is not a finite location")
     row = scene.thermal.correspondences.add()
     row.image, row.point, row.has_point = image, point, True
     return row
@@ -32,6 +34,8 @@ def add_point(scene, image: str, point):
 
 def set_pixel(scene, image: str, pixel):
     """The pixel of the oldest pair of `image` still without one (or a new pair)."""
+    if not np.isfinite(pixel).all():
+        raise InputError(f"correspondence pixel {tuple(pixel)} of {image} is not a finite pixel")
     for row in scene.thermal.correspondences:
         if row.image == image and not row.has_pixel:
             break

@@ -25,10 +25,40 @@ MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
 
 
+def _finite(name: str, fallback: float, then=None):
+    """An update callback that puts a non-finite value (NaN, inf: Blender's min/max bounds let them
+    through) back to `fallback`, then calls `then`."""
+    import math
+
+    def update(self, context):
+        if not math.isfinite(getattr(self, name)):
+            print(f"Thermal Twin: {name} must be a finite number; set to {fallback}")  # callbacks cannot report
+            self[name] = fallback  # an ID-property write: no second update
+        if then is not None:
+            then(self, context)
+
+    return update
+
+
 def _on_params_edited(self, context):
-    # A slider edit makes the float32 vector the truth; drop the float64 copy that no longer matches.
-    if self.params_exact and not _exact_matches_vector(self):
-        self["params_exact"] = ""
+    """A slider edit makes the float32 vector the truth, when it is a camera (finite, positive focal
+    length); one that is not is put back to the last camera that was, as a bound would clamp it."""
+    from ..cameras import Camera
+    from ..errors import InputError
+
+    if self.params_exact and _exact_matches_vector(self):
+        return
+    n = MODELS[self.model].num_params
+    try:
+        camera = Camera(self.model, self.width, self.height, tuple(self.params[:n]))
+    except InputError as exc:
+        print(f"Thermal Twin: {exc}; the parameters are put back")  # an update callback cannot report
+        if self.params_exact:
+            exact = json.loads(self.params_exact)
+            self["params"] = list(exact) + [0.0] * (MAX_PARAMS - len(exact))
+        return
+    self["params_exact"] = json.dumps(list(camera.params))
+    self["params_model"] = camera.model
     _push_to_projector(self)
 
 
@@ -42,7 +72,42 @@ def _push_to_projector(camera_model):
 
 
 def _on_model_edited(self, context):
+    """The parameters follow the model: focal length and principal point carried over, the new
+    model's distortion terms at zero (no distortion), so switching models keeps a valid camera."""
+    from ..cameras import Camera
+    from ..errors import InputError
+
+    old = self.params_model if self.params_model in MODELS else self.model
+    if old != self.model:
+        try:
+            self.set_camera(converted_camera(self._camera_of(old), self.model))
+            return
+        except InputError as exc:
+            print(f"Thermal Twin: {exc}; the model is put back")
+            self["model"] = list(MODELS).index(old)
+            return
+    try:
+        Camera(self.model, self.width, self.height, tuple(self.params[:MODELS[self.model].num_params]))
+    except InputError:
+        return
     _push_to_projector(self)
+
+
+def converted_camera(camera, model: str):
+    """`camera` as a camera of another COLMAP model: the same focal lengths and principal point,
+    no distortion (EUCM's beta 1 and the other terms 0 are the pinhole)."""
+    from ..cameras import Camera
+
+    spec = MODELS[model]
+    fx, fy = camera.focal if camera.spec.num_focal else (camera.width / 2, camera.height / 2)
+    cx, cy = camera.principal_point
+    if spec.num_focal == 0:
+        return Camera(model, camera.width, camera.height, (float(camera.width), float(camera.height)))
+    head = ((fx + fy) / 2, cx, cy) if spec.num_focal == 1 else (fx, fy, cx, cy)
+    extra = [0.0] * (spec.num_params - len(head))
+    if model == "EUCM":
+        extra = [0.0, 1.0]
+    return Camera(model, camera.width, camera.height, head + tuple(extra))
 
 
 def _on_display_edited(self, context):
@@ -91,6 +156,8 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
     params_exact: StringProperty(
         name="Exact parameters", description="The parameters in float64 (JSON), kept for exact reprojection"
     )
+    params_model: StringProperty(name="Parameters' model", description="The model the parameters were set for "
+                                 "(switching Model converts them from it)")
     image_name: StringProperty(name="Image", description="Image this camera took (COLMAP image name)")
     image_id: IntProperty(name="COLMAP image id", default=-1)
     camera_id: IntProperty(name="COLMAP camera id", default=-1)
@@ -103,7 +170,17 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
         self["height"] = camera.height
         self["params"] = list(camera.params) + [0.0] * (MAX_PARAMS - len(camera.params))
         self["params_exact"] = json.dumps(list(camera.params))
+        self["params_model"] = camera.model
         _push_to_projector(self)
+
+    def _camera_of(self, model):
+        """The camera the parameters describe when read in `model`'s layout."""
+        from ..cameras import Camera
+
+        n = MODELS[model].num_params
+        exact = json.loads(self.params_exact) if self.params_exact else []
+        params = exact if len(exact) == n else list(self.params[:n])
+        return Camera(model, self.width, self.height, tuple(params))
 
     def to_camera(self):
         from ..cameras import Camera
@@ -152,20 +229,22 @@ class ThermalComponent(bpy.types.PropertyGroup):
     type: EnumProperty(name="Type", items=[(t, t.title(), f"Component of type {t}") for t in COMPONENT_TYPES],
                        default="other", description="What kind of building part this is")
     emissivity: FloatProperty(name="Emissivity", default=0.95, min=0.01, max=1.0, precision=3,
+                              update=_finite("emissivity", 0.95),
                               description="Broadband emissivity used to turn apparent into object temperature")
     use_reflected: BoolProperty(name="Own Reflected Temperature", default=False,
                                 description="Use this component's reflected temperature instead of the air "
                                             "temperature")
-    reflected_c: FloatProperty(name="Reflected", default=0.0, description="Reflected apparent temperature (C)")
+    reflected_c: FloatProperty(name="Reflected", default=0.0, update=_finite("reflected_c", 0.0),
+                              description="Reflected apparent temperature (C)")
     anomaly_mode: EnumProperty(
         name="Anomalies", default="RELATIVE", description="How anomalous regions of this component are found",
         items=[("RELATIVE", "Relative", "Warmer or colder than the component median by the given deltas"),
                ("ABSOLUTE", "Absolute", "Above or below the given temperatures"),
                ("OFF", "Off", "Do not look for anomalies on this component")])
-    warm_c: FloatProperty(name="Warm", default=3.0, description="Warm limit: delta above the median, or an "
-                                                                "absolute temperature (C)")
-    cold_c: FloatProperty(name="Cold", default=3.0, description="Cold limit: delta below the median, or an "
-                                                                "absolute temperature (C)")
+    warm_c: FloatProperty(name="Warm", default=3.0, update=_finite("warm_c", 3.0),
+                          description="Warm limit: delta above the median, or an absolute temperature (C)")
+    cold_c: FloatProperty(name="Cold", default=3.0, update=_finite("cold_c", 3.0),
+                          description="Cold limit: delta below the median, or an absolute temperature (C)")
     colour: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0, default=(0.5, 0.5, 0.5),
                                 description="Colour of the component in the report and its markers")
     ifc_guid: StringProperty(name="IFC GlobalId", description="GlobalId of the IFC element this component is")
@@ -231,6 +310,7 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     max_incidence_deg: FloatProperty(
         name="Max Incidence",
         default=60.0,
+        update=_finite("max_incidence_deg", 60.0),
         min=1.0,
         max=90.0,
         description="Reject views that see a surface more obliquely than this angle",
@@ -268,13 +348,14 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         name="False Colour", default=True, update=_on_display_edited,
         description="Show projected values in false colour in the rendered viewport (bakes always use exact values)",
     )
-    display_min: FloatProperty(name="Min", default=0.0, update=_on_display_edited,
+    display_min: FloatProperty(name="Min", default=0.0, update=_finite("display_min", 0.0, _on_display_edited),
                                description="Value shown as the coldest colour")
-    display_max: FloatProperty(name="Max", default=40.0, update=_on_display_edited,
+    display_max: FloatProperty(name="Max", default=40.0, update=_finite("display_max", 40.0, _on_display_edited),
                                description="Value shown as the hottest colour")
     progress: FloatProperty(name="Progress", default=0.0, min=0.0, max=1.0, subtype="FACTOR")
     probes: CollectionProperty(type=ThermalProbe)
     probe_radius: FloatProperty(name="Probe Radius", default=0.03, min=0.001, subtype="DISTANCE",
+                                update=_finite("probe_radius", 0.03),
                                 description="Raw values are averaged over a surface disk of this radius")
     has_fit: BoolProperty(name="Fitted", default=False)
     slope: FloatProperty(name="Slope", precision=6, description="temperature_c = slope * raw + intercept")
@@ -293,8 +374,10 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     anomalies: CollectionProperty(type=ThermalAnomaly)
     active_anomaly_index: IntProperty(name="Active Anomaly", default=-1, update=_on_anomaly_picked)
     min_anomaly_area: FloatProperty(name="Min Anomaly Area", default=0.01, min=0.0, precision=3,
+                                    update=_finite("min_anomaly_area", 0.01),
                                     description="Smaller regions are not reported (m^2)")
     boundary_margin: FloatProperty(name="Boundary Margin", default=0.0, min=0.0, subtype="DISTANCE",
+                                   update=_finite("boundary_margin", 0.0),
                                    description="Min/max leave out texels this close to another component "
                                                "(0: half a texel)")
     extremes_min_views: IntProperty(name="Extremes Min Views", default=3, min=1,
@@ -327,7 +410,7 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     sequence_processing: StringProperty(name="Processing", description="What thermal sequence computed, and how")
     sequence_map: EnumProperty(name="Map", items=_sequence_maps, update=_sequence_display_changed,
                                description="The processed map shown (TSR, PPT, contrast)")
-    ortho_gsd: FloatProperty(name="GSD", default=0.25, min=0.001, subtype="DISTANCE",
+    ortho_gsd: FloatProperty(name="GSD", default=0.25, min=0.001, subtype="DISTANCE", update=_finite("ortho_gsd", 0.25),
                              description="Ground sample distance of the orthomosaic (CRS units)")
     ifc_path: StringProperty(name="IFC", subtype="FILE_PATH",
                              description="IFC file the components were tagged from (reports write a copy of it "
@@ -343,7 +426,8 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
     offset: FloatProperty(name="Harmonisation Offset", default=0.0, precision=3,
                           description="Offset estimated against the other views and removed from this view's "
                                       "values before fusion (survey units; [thermal] harmonise)")
-    opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0, update=_on_opacity_edited,
+    opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0,
+                           update=_finite("opacity", 1.0, _on_opacity_edited),
                            description="Strength of this projector in the rendered viewport")
 
 
