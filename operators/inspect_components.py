@@ -20,7 +20,10 @@ class THERMAL_OT_inspect_components(bpy.types.Operator):
     def poll(cls, context):
         if not reconstruction_frame(cls, context):
             return False
-        return active_mesh(context) is not None and BAKED_IMAGE in bpy.data.images
+        if active_mesh(context) is None or BAKED_IMAGE not in bpy.data.images:
+            cls.poll_message_set("Bake the active mesh first (Bake panel)")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.scene.inspect_scene import inspect_scene
@@ -30,11 +33,13 @@ class THERMAL_OT_inspect_components(bpy.types.Operator):
         def job():
             context.window_manager.progress_begin(0, 1)
             try:
-                found = inspect_scene(context.scene, target)[0]
+                found, _, _, units = inspect_scene(context.scene, target)
             finally:
                 context.window_manager.progress_end()
+            raw = "" if units == "C" else ("; the values are raw, not degrees C: fit and apply the radiometric line "
+                                           "(Calibration) before reading limits in C")
             return (f"{len(found.statistics)} components, {len(found.anomalies)} anomalies "
-                    f"(min/max margin {found.boundary_margin_m * 100:.1f} cm)")
+                    f"(min/max margin {found.boundary_margin_m * 100:.1f} cm){raw}")
 
         return run_job(self, job)
 

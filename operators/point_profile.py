@@ -24,7 +24,10 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
     def poll(cls, context):
         if not reconstruction_frame(cls, context):
             return False
-        return active_mesh(context) is not None
+        if active_mesh(context) is None:
+            cls.poll_message_set("Select the baked mesh (or point twin) to profile")
+            return False
+        return True
 
     def invoke(self, context, event):
         if not take_mouse_location(self, context, event):

@@ -68,7 +68,13 @@ class THERMAL_OT_fit_radiometry(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_mesh(context) is not None and len(context.scene.thermal.probes) >= 2
+        if active_mesh(context) is None:
+            cls.poll_message_set("Select the baked mesh the probes touch")
+            return False
+        if len(context.scene.thermal.probes) < 2:
+            cls.poll_message_set("A line needs at least 2 probes (Add Probe)")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.scene.calibration import fit_probes
@@ -90,7 +96,10 @@ class THERMAL_OT_apply_radiometry(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_mesh(context) is not None and context.scene.thermal.has_fit
+        if active_mesh(context) is None or not context.scene.thermal.has_fit:
+            cls.poll_message_set("Fit the radiometric line first, with the baked mesh active")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.scene.calibration import apply_fit
@@ -108,7 +117,10 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         s = context.scene.thermal
-        return s.has_fit and bool(s.survey_path)
+        if not s.has_fit or not s.survey_path:
+            cls.poll_message_set("Fit the radiometric line first, in a scene with a survey")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.survey_write import write_radiometric_line
@@ -117,8 +129,17 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
         path = bpy.path.abspath(s.survey_path)
 
         def job():
+            import tomllib
+
+            from ..thermal_addon.errors import InputError
+
+            try:
+                probes = tomllib.loads(open(path, encoding="utf-8").read()).get("radiometry", {}).get("probes")
+            except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+                raise InputError(f"cannot read the survey ({exc})", path) from None
             write_radiometric_line(path, s.slope, s.intercept)
-            return f"Wrote the line into {path}"
+            kept = f"; probes = {probes!r} is kept as a comment (a survey gives probes or a line)" if probes else ""
+            return f"Wrote the line into {path}{kept}"
 
         return run_job(self, job)
 

@@ -6,7 +6,7 @@ from bpy.props import StringProperty
 from ..thermal_addon.scene.active import active_mesh
 from ..thermal_addon.scene.bake_result import BAKED_IMAGE
 from ._frame import reconstruction_frame
-from ._run_job import run_job
+from ._run_job import run_with_progress
 
 
 class THERMAL_OT_write_report(bpy.types.Operator):
@@ -23,7 +23,10 @@ class THERMAL_OT_write_report(bpy.types.Operator):
     def poll(cls, context):
         if not reconstruction_frame(cls, context):
             return False
-        return active_mesh(context) is not None and BAKED_IMAGE in bpy.data.images
+        if active_mesh(context) is None or BAKED_IMAGE not in bpy.data.images:
+            cls.poll_message_set("Bake the active mesh first (Bake panel)")
+            return False
+        return True
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -32,16 +35,17 @@ class THERMAL_OT_write_report(bpy.types.Operator):
     def execute(self, context):
         from ..thermal_addon.scene.report_from_scene import write_scene_report
 
-        def job():
+        def job(progress):
             if not self.directory:
                 from ..thermal_addon.errors import InputError
 
                 raise InputError("choose a folder for the report")
-            report = write_scene_report(context.scene, active_mesh(context), bpy.path.abspath(self.directory))
+            report = write_scene_report(context.scene, active_mesh(context), bpy.path.abspath(self.directory),
+                                        progress=progress)
             return f"Report in {self.directory}: {len(report['components'])} components, " \
                    f"{len(report['anomalies'])} anomalies"
 
-        return run_job(self, job)
+        return run_with_progress(self, context, job)
 
 
 classes = (THERMAL_OT_write_report,)

@@ -22,7 +22,8 @@ class THERMAL_UL_anomalies(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         row = layout.row()
         row.label(text=item.name, icon="ERROR" if item.kind == "warm" else "FREEZE")
-        row.label(text=f"{item.peak_delta_c:+.1f} C  {item.area_m2:.2f} m2")
+        unit = " C" if data.statistics_units == "C" else " raw"  # raw before the radiometric line is applied
+        row.label(text=f"{item.peak_delta_c:+.1f}{unit}  {item.area_m2:.2f} m2")
 
 
 def _draw_statistics(layout, settings, name):
@@ -34,9 +35,12 @@ def _draw_statistics(layout, settings, name):
         return
     col = layout.column(align=True)
     col.label(text=f"Area {stats['area_m2']:.2f} m2, observed {stats['observed_fraction']:.0%}")
+    unit = " C" if settings.statistics_units == "C" else " raw"
     if "mean_c" in stats:
-        col.label(text=f"Mean {stats['mean_c']:.2f}  std {stats['std_c']:.2f}")
-        col.label(text=f"Min {stats['min_c']:.2f}  max {stats['max_c']:.2f}  p95 {stats['p95_c']:.2f}")
+        col.label(text=f"Mean {stats['mean_c']:.2f}{unit}  std {stats['std_c']:.2f}")
+        col.label(text=f"Min {stats['min_c']:.2f}  max {stats['max_c']:.2f}  p95 {stats['p95_c']:.2f}{unit}")
+    if settings.statistics_units != "C":
+        col.label(text="Raw values: limits in C need the radiometric line (Calibration)", icon="INFO")
         col.label(text=f"Views per point {stats['mean_views']:.1f}")
 
 

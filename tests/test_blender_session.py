@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, tiny_survey_copy
 
 pytestmark = pytest.mark.blender
 TINY = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
@@ -335,3 +335,72 @@ def test_nan_operator_inputs_are_refused(blender, tmp_path):
     _refused(blender, lambda: blender.ops.thermal.import_colmap(directory=str(colmap), point_radius=math.nan),
              "Point Radius", "finite")
     _refused(blender, lambda: blender.ops.thermal.point_profile(location=(0, math.nan, 0)), "finite")
+
+
+def test_write_report_refuses_a_folder_it_cannot_write(blender, tmp_path):
+    _load(blender)
+    _bake(blender)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    _refused(blender, lambda: blender.ops.thermal.write_report(directory=str(blocker / "report")),
+             "cannot be made", str(blocker))
+    _refused(blender, lambda: blender.ops.thermal.write_report(directory=str(blocker)), "is a file")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_survey_probes_reach_the_calibration_panel_and_write_line_keeps_the_table(blender, tmp_path):
+    import tomllib
+
+
+    rows = "".join(f"{x},{y},{z},{20 + 3 * x - 2 * y + 4 * z}\n" for x, y, z in PROBES)
+    (tmp_path / "probes.csv").write_text("x,y,z,temperature_c\n" + rows)
+    survey = tiny_survey_copy(tmp_path)
+    survey.write_text(survey.read_text().replace('values = "celsius"', 'values = "raw"')
+                      + '\n[radiometry]\nprobes = "probes.csv"\nair_temperature_c = 5.5\n')
+    blender.ops.ed.undo_push(message="initial")
+    s = blender.context.scene.thermal
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert [tuple(round(v, 6) for v in p.location) for p in s.probes] == [tuple(map(float, p)) for p in PROBES]
+    assert [p.temperature_c for p in s.probes] == pytest.approx([20 + 3 * x - 2 * y + 4 * z for x, y, z in PROBES])
+    assert s.values_unit == "raw"
+    # statistics before calibration are labelled raw
+    s.resolution, s.probe_radius = 64, 0.1
+    _bake(blender)
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert s.statistics_units == "raw"
+    # a second run does not load them twice, and keeps the Bake panel as the user set it
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert len(s.probes) == len(PROBES) and s.resolution == 64
+    assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
+    assert blender.ops.thermal.write_radiometry() == {"FINISHED"}
+    text = survey.read_text()
+    table = tomllib.loads(text)["radiometry"]
+    assert set(table) == {"slope", "intercept", "air_temperature_c"} and table["air_temperature_c"] == 5.5
+    assert "# fitted from probes = 'probes.csv'" in text
+    # the line is written with the digits the float32 fit holds, no more
+    assert np.float32(table["slope"]) == np.float32(s.slope) and len(repr(table["slope"])) <= 10
+    assert np.float32(table["intercept"]) == np.float32(s.intercept)
+
+
+def test_write_camera_and_rig_round_to_what_blender_holds(blender, tmp_path):
+    import tomllib
+
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    survey = tiny_survey_copy(tmp_path)
+    blender.ops.ed.undo_push(message="initial")
+    blender.context.scene.thermal.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    light = projectors(blender.context.scene)[0]
+    light.data.thermal.camera.params[0] = 500.0001171978131  # float32 keeps 500.0001171875
+    blender.context.view_layer.objects.active = light
+    assert blender.ops.thermal.write_camera_rig() == {"FINISHED"}
+    text = survey.read_text()
+    data = tomllib.loads(text)
+    # the shortest decimals that give the float32 values back (500.00012 is the float32 nearest to 500.0001...)
+    assert "params = [500.00012, 141.0, 81.3, 63.2]" in text
+    assert np.float32(data["thermal"]["camera"]["params"][0]) == np.float32(light.data.thermal.camera.params[0])
+    # the tiny survey's projectors sit on their cameras: the rig is the identity, float32 noise rounded away
+    rig = data["thermal"]["rig"]
+    assert rig == {"rotation_wxyz": [1.0, 0.0, 0.0, 0.0], "translation": [0.0, 0.0, 0.0]}

@@ -47,10 +47,25 @@ def _write(path: Path, text: str):
         tmp.write_text(text, encoding="utf-8")
 
 
+def _number(value: float) -> str:
+    """A value as TOML, with no more digits than it holds: a float32 (what Blender's properties and
+    matrices keep) as the shortest decimal that gives it back ("500.0001", not "500.0001171978131"),
+    any other float as its own repr."""
+    import numpy as np
+
+    value = float(value)
+    single = np.float32(value)
+    return str(single) if np.isfinite(single) and float(single) == value else repr(value)
+
+
+def _decimals(value: float, places: int) -> str:
+    return repr(round(float(value), places) + 0.0)  # + 0.0: no "-0.0"
+
+
 def write_thermal_camera(path, camera: Camera):
     path = Path(path)
     body = (f'model = "{camera.model}"\nwidth = {camera.width}\nheight = {camera.height}\n'
-            f"params = [{', '.join(repr(float(p)) for p in camera.params)}]\n")
+            f"params = [{', '.join(_number(p) for p in camera.params)}]\n")
     _write(path, replace_table(path.read_text(encoding="utf-8"), "thermal.camera", body))
 
 
@@ -58,15 +73,30 @@ def write_rig(path, thermal_from_rgb):
     """[thermal.rig] rotation_wxyz / translation (thermal_from_rgb)."""
     path = Path(path)
     q = thermal_from_rgb.quaternion_wxyz
-    body = (f"rotation_wxyz = [{', '.join(repr(float(v)) for v in q)}]\n"
-            f"translation = [{', '.join(repr(float(v)) for v in thermal_from_rgb.translation)}]\n")
+    # Blender's poses are float32 (about 1e-7 on a unit quaternion and per unit of a camera's
+    # coordinates, more after composing two): the digits beyond 6 decimals are their rounding noise
+    body = (f"rotation_wxyz = [{', '.join(_decimals(v, 6) for v in q)}]\n"
+            f"translation = [{', '.join(_decimals(v, 6) for v in thermal_from_rgb.translation)}]\n")
     _write(path, replace_table(path.read_text(encoding="utf-8"), "thermal.rig", body))
 
 
 def write_radiometric_line(path, slope: float, intercept: float, keep_probes: str | None = None):
-    """[radiometry] slope/intercept (the probe file is kept as a comment for the record)."""
+    """[radiometry] slope/intercept. The table's other keys (air_temperature_c) stay; its probes
+    file (keep_probes, else the one the table names), which a known line replaces, is kept as a
+    comment for the record."""
+    import tomllib
+
     path = Path(path)
-    body = f"slope = {slope!r}\nintercept = {intercept!r}\n"
+    text = path.read_text(encoding="utf-8")
+    try:
+        old = tomllib.loads(text).get("radiometry", {})
+    except tomllib.TOMLDecodeError:
+        old = {}
+    keep_probes = keep_probes or old.get("probes")
+    body = f"slope = {_number(slope)}\nintercept = {_number(intercept)}\n"
+    for key, value in old.items():
+        if key not in ("probes", "slope", "intercept") and isinstance(value, (int, float)):
+            body += f"{key} = {_number(value)}\n"
     if keep_probes:
         body = f"# fitted from probes = {keep_probes!r}\n" + body
-    _write(path, replace_table(path.read_text(encoding="utf-8"), "radiometry", body))
+    _write(path, replace_table(text, "radiometry", body))

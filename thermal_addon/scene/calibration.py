@@ -26,6 +26,19 @@ def add_probe(scene, location, temperature_c):
     return probe
 
 
+def load_probes(scene, probes) -> int:
+    """The survey's contact probes (radiometry.read_probes) in the Calibration panel, but for those
+    already there (same place and reading: Add Thermal Projectors run again); returns how many were added."""
+    have = [(tuple(p.location), p.temperature_c) for p in scene.thermal.probes]
+    added = 0
+    for probe in probes:
+        if any(np.allclose(xyz, probe.xyz, atol=1e-5) and abs(t - probe.temperature_c) < 1e-4 for xyz, t in have):
+            continue
+        add_probe(scene, probe.xyz, probe.temperature_c)
+        added += 1
+    return added
+
+
 def remove_probe(scene, index):
     probes = scene.thermal.probes
     if not 0 <= index < len(probes):

@@ -62,4 +62,5 @@ def inspect_scene(scene, target):
     found = inspect_texels(scene, target, res, geometry.covered, geometry.positions, geometry.component, values,
                            counts, units)
     scene.thermal.statistics_json = json.dumps(summary(found.statistics))
+    scene.thermal.statistics_units = units
     return found, geometry, image, units

@@ -386,6 +386,9 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
                                      description="Reflected apparent temperature for components without their "
                                                  "own (NaN: no emissivity correction)")
     statistics_json: StringProperty(name="Statistics", description="Last per-component statistics (JSON)")
+    statistics_units: StringProperty(name="Statistics Units", default="C",
+                                     description="Units of the last statistics and anomalies: C, or raw before "
+                                                 "calibration")
     georeference_json: StringProperty(
         name="Georeference",
         description="The fit into a projected CRS (thermal georeference), float64, JSON: CRS, matrix, local offset")

@@ -10,7 +10,6 @@ import bpy
 import numpy as np
 
 from .. import outputs
-from ..errors import InputError
 from . import georeference
 from .bake_result import VIEWS_IMAGE
 from .deliverables import inspection_report, survey_date, write_deliverables
@@ -30,15 +29,18 @@ def _radiometry(settings) -> dict:
             "residuals_c": [p.residual_c for p in settings.probes if np.isfinite(p.raw)], "probe_readings": probes}
 
 
-def write_scene_report(scene, target, out, keep: dict | None = None) -> dict:
+def write_scene_report(scene, target, out, keep: dict | None = None, progress=None) -> dict:
     """report.json, components.csv, report.html, preview.png, temperature.exr, views.exr, twin.glb and
     an IFC into `out`, from the temperature texture baked (and calibrated) in this scene; keep: report
-    keys of an earlier run that this one cannot make again (a validate run's `validation`)."""
+    keys of an earlier run that this one cannot make again (a validate run's `validation`).
+    progress(done, total) after each of its stages. A folder that cannot be written is an InputError
+    naming it, before anything is computed."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError("not a folder", out)
+    outputs.check_output_folder(out)
+    step = (lambda done: progress(done, 4)) if progress is not None else (lambda done: None)
     t0 = time.perf_counter()
     found, geometry, image, units = inspect_scene(scene, target)
+    step(1)
     res = image.size[0]
     temp = np.full(res * res, np.nan, np.float32)
     temp[geometry.covered] = found.temperature
@@ -50,7 +52,9 @@ def write_scene_report(scene, target, out, keep: dict | None = None) -> dict:
     outputs.write_exr(out / "views.exr", views_img)
     lights = projectors(scene)
     centres = [np.array(o.matrix_world.translation) for o in lights] or [np.array(target.location) + (0, -10, 5)]
+    step(2)
     outputs.write_png(out / "preview.png", preview_image(target, centres, float(vmin), float(vmax), units))
+    step(3)
     settings = scene.thermal
     report = {
         "survey": bpy.path.abspath(settings.survey_path) if settings.survey_path else "",
@@ -72,4 +76,5 @@ def write_scene_report(scene, target, out, keep: dict | None = None) -> dict:
                                              views_img)
     report["timings"] = {"total_s": time.perf_counter() - t0}
     outputs.write_json(out / "report.json", report)
+    step(4)
     return report
