@@ -25,6 +25,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         from ..thermal_addon.radiometry import read_probes
         from ..thermal_addon.scene.calibration import load_probes
         from ..thermal_addon.scene.projectors import projectors, set_display
+        from ..thermal_addon.scene.survey_objects import replaced, survey_ids
         from ..thermal_addon.survey import load_survey
         from ..thermal_addon.views import MISSING_THERMAL
 
@@ -34,7 +35,9 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         def job(progress):
             survey = load_survey(bpy.path.abspath(settings.survey_path))
             probes = read_probes(survey.probes) if survey.probes is not None else []  # a bad file stops here
-            data = survey_scene.load_survey_scene(survey, progress=progress)
+            previous = survey_ids(context.scene)  # a run before this one, or Import COLMAP: replaced, not copied
+            with replaced(previous):
+                data = survey_scene.load_survey_scene(survey, progress=progress)
             loaded = load_probes(context.scene, probes)  # the survey's [radiometry] probes, ready to fit
             if first:  # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
                 b = survey.bake
@@ -55,7 +58,8 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
                                          f"{', '.join(missing[:5])}{more}")
             kept = "" if first else "; the Bake panel's settings were kept (they are the survey's on the first run)"
             with_probes = f" and {loaded} probes from {survey.probes.name}" if loaded else ""
-            return f"Added {len(data.views)} thermal projectors{with_probes} for {survey.name}{kept}"
+            again = " (the cameras, points, mesh and projectors already in the scene were replaced)" if previous else ""
+            return f"Added {len(data.views)} thermal projectors{with_probes} for {survey.name}{again}{kept}"
 
         return run_with_progress(self, context, job)
 

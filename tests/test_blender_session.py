@@ -404,3 +404,24 @@ def test_write_camera_and_rig_round_to_what_blender_holds(blender, tmp_path):
     # the tiny survey's projectors sit on their cameras: the rig is the identity, float32 noise rounded away
     rig = data["thermal"]["rig"]
     assert rig == {"rotation_wxyz": [1.0, 0.0, 0.0, 0.0], "translation": [0.0, 0.0, 0.0]}
+
+
+def _inventory(bpy):
+    return {kind: sorted(i.name for i in getattr(bpy.data, kind))
+            for kind in ("objects", "cameras", "lights", "meshes", "images", "materials", "pointclouds")} | {
+        "components": [c.name for c in bpy.context.scene.thermal.components]}
+
+
+def test_add_thermal_projectors_again_replaces_what_is_there(blender):
+    _load(blender)
+    first = _inventory(blender)
+    assert not any(".00" in name for names in first.values() for name in names), first
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert _inventory(blender) == first  # the same objects, images and components, not copies
+    # after Import COLMAP, the same: its cameras and points are the ones the survey's run replaces
+    blender.ops.wm.read_homefile(use_empty=True)
+    colmap = ROOT / "sample_scenes" / "tiny" / "pinhole" / "colmap" / "sparse" / "0"
+    assert blender.ops.thermal.import_colmap(directory=str(colmap)) == {"FINISHED"}
+    blender.context.scene.thermal.survey_path = str(TINY)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert _inventory(blender) == first
