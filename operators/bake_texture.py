@@ -27,7 +27,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         from ..thermal_addon.scene.projectors import projectors
 
         if context.scene.thermal.running:
-            cls.poll_message_set("A bake or survey job is running (Survey panel > Reset Job State if it crashed)")
+            cls.poll_message_set("A bake or survey job is running (Survey panel > Reset if it crashed)")
             return False
         if active_mesh(context) is None:
             cls.poll_message_set("Select the mesh to bake onto")

@@ -36,7 +36,10 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
     def poll(cls, context):
         if not reconstruction_frame(cls, context):
             return False
-        return not context.scene.thermal.running
+        if context.scene.thermal.running:
+            cls.poll_message_set("A bake or survey job is running (Survey panel > Reset if it crashed)")
+            return False
+        return True
 
     def _folders(self):
         images = Path(bpy.path.abspath(self.directory))

@@ -18,6 +18,8 @@ class VIEW3D_PT_thermal_survey(ThermalPanel, bpy.types.Panel):
         col.operator("thermal.import_mesh", icon="MESH_DATA")
         col.operator("thermal.import_point_twin", icon="POINTCLOUD_DATA")
         col.operator("thermal.set_active_camera", icon="CAMERA_DATA")
+        if settings.running:  # greys out New Survey and Bake: a crash could leave it set
+            col.operator("thermal.reset_job_state", text="Reset (if a job crashed)", icon="LOOP_BACK")
         if settings.last_result:
             layout.label(text=settings.last_result, icon="INFO")
         _draw_georeference(context, layout.box())

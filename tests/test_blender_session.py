@@ -425,3 +425,12 @@ def test_add_thermal_projectors_again_replaces_what_is_there(blender):
     blender.context.scene.thermal.survey_path = str(TINY)
     assert blender.ops.thermal.add_projectors() == {"FINISHED"}
     assert _inventory(blender) == first
+
+
+def test_the_bake_refuses_a_projector_whose_image_was_removed(blender):
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    _load(blender)
+    light = projectors(blender.context.scene)[5]
+    blender.data.images.remove(light.data.thermal.image)  # as deleting it in the Blender File view does
+    _refused(blender, blender.ops.thermal.bake_texture, light.name, "no image")
