@@ -484,6 +484,9 @@ def _user_scene_without_materials(bpy):
 def test_baking_a_mesh_without_material_slots_restores_the_scene(blender):
     target = _user_scene_without_materials(blender)
     assert len(target.material_slots) == 0
+    # what the bake itself restores; Make Review Ready after it (on by default) changes the camera and
+    # render settings on purpose (tests/test_blender_session.py)
+    blender.context.scene.thermal.review_after_bake = False
     before = _scene_state(blender)
     assert blender.ops.thermal.bake_texture() == {"FINISHED"}
     after = _scene_state(blender)
