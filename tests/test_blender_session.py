@@ -434,3 +434,25 @@ def test_the_bake_refuses_a_projector_whose_image_was_removed(blender):
     light = projectors(blender.context.scene)[5]
     blender.data.images.remove(light.data.thermal.image)  # as deleting it in the Blender File view does
     _refused(blender, blender.ops.thermal.bake_texture, light.name, "no image")
+
+
+def test_the_modal_bake_is_one_undo_step_and_refuses_an_empty_twin(blender):
+    """The path the panel's button takes (invoke, then one view per timer tick)."""
+    from test_bake_scene_intact import _ModalDriver
+
+    name = _load(blender).name
+    assert _ModalDriver(blender).run() == {"FINISHED"}
+    blender.ops.ed.undo_push(message="Bake Thermal Texture")
+    assert blender.data.images["Thermal Temperature"].packed_file is not None  # packed before the undo step
+    texture = _pixels(blender.data.images["Thermal Temperature"])
+    assert blender.ops.ed.undo() == {"FINISHED"}
+    assert "Thermal Temperature" not in blender.data.images
+    assert blender.ops.ed.redo() == {"FINISHED"}
+    assert np.array_equal(_pixels(blender.data.images["Thermal Temperature"]), texture, equal_nan=True)
+    # a twin no view sees: an ERROR, the job ended, the scene as it was
+    blender.data.objects[name].location = (500.0, 0.0, 0.0)
+    before = _scene_state(blender)
+    driver = _ModalDriver(blender)
+    assert driver.run() == {"CANCELLED"}
+    assert [kind for kind, _ in driver.reports] == ["ERROR"] and "no texel" in driver.reports[0][1]
+    assert blender.context.scene.thermal.running is False and _scene_state(blender) == before
