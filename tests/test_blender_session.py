@@ -100,11 +100,14 @@ def test_save_and_reopen_keeps_every_generated_image(blender, tmp_path):
 def test_undo_and_redo_keep_the_projector_images(blender):
     from thermal_twin.thermal_addon.scene.projectors import projectors
 
+    user = blender.data.images.new("My Canvas", 4, 4)  # the user's own generated image: theirs, not packed
+    user.use_fake_user = True
     _load(blender)
-    images = {i.name: _pixels(i) for i in blender.data.images}
+    assert blender.data.images["My Canvas"].packed_file is None
+    images = {i.name: _pixels(i) for i in blender.data.images if i.name != "My Canvas"}
     assert len(images) == 9  # 8 projector images and the colour map
     assert blender.ops.ed.undo() == {"FINISHED"}
-    assert not projectors(blender.context.scene) and not blender.data.images
+    assert not projectors(blender.context.scene) and [i.name for i in blender.data.images] == ["My Canvas"]
     assert blender.ops.ed.redo() == {"FINISHED"}
     assert len(projectors(blender.context.scene)) == 8
     for name, pixels in images.items():
