@@ -6,14 +6,14 @@ from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
 from ..thermal_addon.scene.active import active_mesh
 from ._frame import reconstruction_frame
 from ._pick import take_mouse_location
-from ._run_job import run_job
+from ._run_job import require_finite, run_job
 
 
 class THERMAL_OT_add_probe(bpy.types.Operator):
     """Place a contact probe on the surface under the mouse and enter its temperature"""
 
     bl_idname = "thermal.add_probe"
-    bl_label = "Add Probe"
+    bl_label = "Add Thermal Probe"
     bl_options = {"REGISTER", "UNDO"}
 
     location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION")
@@ -32,6 +32,8 @@ class THERMAL_OT_add_probe(bpy.types.Operator):
         from ..thermal_addon.scene.calibration import add_probe
 
         def job():
+            require_finite("Probe location", *self.location)
+            require_finite("Probe temperature", self.temperature_c)
             add_probe(context.scene, self.location, self.temperature_c)
             return f"Probe {len(context.scene.thermal.probes)}: {self.temperature_c:.2f} C"
 
@@ -42,7 +44,7 @@ class THERMAL_OT_remove_probe(bpy.types.Operator):
     """Remove a contact probe"""
 
     bl_idname = "thermal.remove_probe"
-    bl_label = "Remove Probe"
+    bl_label = "Remove Thermal Probe"
     bl_options = {"REGISTER", "UNDO"}
 
     index: IntProperty(name="Index", default=0)
@@ -66,7 +68,13 @@ class THERMAL_OT_fit_radiometry(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_mesh(context) is not None and len(context.scene.thermal.probes) >= 2
+        if active_mesh(context) is None:
+            cls.poll_message_set("Select the baked mesh the probes touch")
+            return False
+        if len(context.scene.thermal.probes) < 2:
+            cls.poll_message_set("A line needs at least 2 probes (Add Probe)")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.scene.calibration import fit_probes
@@ -88,7 +96,10 @@ class THERMAL_OT_apply_radiometry(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_mesh(context) is not None and context.scene.thermal.has_fit
+        if active_mesh(context) is None or not context.scene.thermal.has_fit:
+            cls.poll_message_set("Fit the radiometric line first, with the baked mesh active")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.scene.calibration import apply_fit
@@ -100,13 +111,16 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
     """Write the fitted line into the survey file's [radiometry] table"""
 
     bl_idname = "thermal.write_radiometry"
-    bl_label = "Write Line to Survey"
+    bl_label = "Write Radiometric Line to Survey"
     bl_options = {"REGISTER"}
 
     @classmethod
     def poll(cls, context):
         s = context.scene.thermal
-        return s.has_fit and bool(s.survey_path)
+        if not s.has_fit or not s.survey_path:
+            cls.poll_message_set("Fit the radiometric line first, in a scene with a survey")
+            return False
+        return True
 
     def execute(self, context):
         from ..thermal_addon.survey_write import write_radiometric_line
@@ -115,8 +129,17 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
         path = bpy.path.abspath(s.survey_path)
 
         def job():
+            import tomllib
+
+            from ..thermal_addon.errors import InputError
+
+            try:
+                probes = tomllib.loads(open(path, encoding="utf-8").read()).get("radiometry", {}).get("probes")
+            except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+                raise InputError(f"cannot read the survey ({exc})", path) from None
             write_radiometric_line(path, s.slope, s.intercept)
-            return f"Wrote the line into {path}"
+            kept = f"; probes = {probes!r} is kept as a comment (a survey gives probes or a line)" if probes else ""
+            return f"Wrote the line into {path}{kept}"
 
         return run_job(self, job)
 

@@ -394,7 +394,8 @@ def _thermal_poses(tmp_path):
 
     (tmp_path / "gcps.csv").write_text("")
     path = survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv"))
-    return path, [(v.image_path.name, v.thermal_from_world, v.camera) for v in pair_views(load_survey(path), _model())[0]]
+    views = pair_views(load_survey(path), _model())[0]
+    return path, [(v.image_path.name, v.thermal_from_world, v.camera) for v in views]
 
 
 def test_markers_nearly_on_a_line_are_refused_not_fitted(tmp_path, capsys):
