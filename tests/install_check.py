@@ -179,7 +179,7 @@ def sequence(cli, plate_survey: str, work: Path) -> dict:
     seen = {"sequence": cli.main(["sequence", plate_survey, "--out", str(work / "plate_out")])}
     seen["h5py_from"] = h5py.__file__
     with h5py.File(str(work / "plate_out" / "pos_1.h5"), "r") as f:
-        seen["stack_shape"] = list(f["values"].shape)
+        seen["stack_shape"] = list(f["frames"].shape)
     seen["sequence_defects"] = len(json.loads((work / "plate_out" / "report.json").read_text())["defects"]
                                    .get("tsr_d2_max", []))
     bpy.ops.wm.read_homefile(use_empty=True)

@@ -6,7 +6,6 @@ import contextlib
 import io
 import json
 
-import h5py
 import numpy as np
 import pytest
 from conftest import ROOT
@@ -17,6 +16,7 @@ from thermal_twin.thermal_addon.app.cli import main
 from thermal_twin.thermal_addon.cameras import Camera
 from thermal_twin.thermal_addon.conventions import Rigid3
 from thermal_twin.thermal_addon.projection import decode_samples, prepared_image, project_view, view_taps
+from thermal_twin.thermal_addon.sequences import Stack
 
 
 def _cli(args):
@@ -81,8 +81,8 @@ def test_mapped_frames_match_the_truth(run):
     assert [p["frames"] for p in report["positions"]] == [plate.FRAMES] * 4
     tex = outputs.read_exr(folder / "out" / "tsr_d2_max.exr")  # any map: its texels are the twin's
     for name in plate.POSITIONS:
-        with h5py.File(folder / "out" / f"{name}.h5", "r") as f:
-            texels, values, times = f["texels"][...], f["values"][...], f["times"][...]
+        with Stack(folder / "out" / f"{name}.h5") as stack:
+            texels, values, times = stack.texels, stack.values(), stack.times
         assert values.shape == (plate.FRAMES, len(texels)) and values.dtype == np.float32
         values = values.T
         assert np.allclose(times, np.arange(plate.FRAMES) / plate.RATE_HZ - plate.FLASH_S)
@@ -235,8 +235,8 @@ def test_blender_scrubs_the_frames_on_the_twin(run, blender):
         image.pixels.foreach_get(px)
         return px.reshape(-1, 4)[:, 0]
 
-    with h5py.File(out / "pos_2.h5", "r") as f:
-        texels, values, cold = f["texels"][...], f["values"][100], f["cold"][...]
+    with Stack(out / "pos_2.h5") as stack:
+        texels, values, cold = stack.texels, stack.values(100)[0], stack.cold
     s.sequence_position = 1
     scene.frame_set(100)
     assert np.allclose(shown()[texels], values - cold, atol=1e-5)  # the rise (the default)

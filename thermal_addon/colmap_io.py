@@ -95,6 +95,9 @@ def read_model(folder) -> ColmapModel:
     """Read a COLMAP sparse model; every failure is an InputError naming the folder and the cause."""
     import pycolmap
 
+    if folder is None:  # a survey of explicit sequence poses has none; every other command needs one
+        raise InputError("this needs [reconstruction] colmap (the survey gives none: it has only explicit "
+                         "[[sequence]] poses)")
     folder = Path(folder)
     fmt = model_format(folder)
     if fmt == "binary":

@@ -10,6 +10,8 @@ come out in chunks, so that 1,000 frames never sit in memory at once. Times are 
 from __future__ import annotations
 
 import csv
+import io
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +35,7 @@ class SequenceSpec:
     timestamps: Path | None = None  # CSV: one time in seconds per frame (a header row is allowed)
     flash_time_s: float = 0.0
     cold_frame: Path | None = None  # an image of the part before heating; else the frames before the flash
+    modulation_frequency_hz: float | None = None  # lock-in: the heating's modulation frequency
 
 
 class FrameSource:
@@ -56,9 +59,16 @@ class FrameSource:
                 self._stack = np.load(path, mmap_mode="r", allow_pickle=False)
             except (ValueError, OSError) as exc:
                 raise InputError(f"not a readable .npy frame stack ({exc})", path) from None
-            if self._stack.ndim != 3 or self._stack.shape[0] < 1:
+            if self._stack.ndim != 3:
                 raise InputError(f"an NPY frame stack is frames x height x width, got shape {self._stack.shape}",
                                  path)
+            if self._stack.shape[0] < 1:
+                raise InputError("the NPY frame stack holds no frames", path)
+            kind = self._stack.dtype
+            if not (np.issubdtype(kind, np.integer) or np.issubdtype(kind, np.floating)) or kind == np.uint8:
+                raise InputError(f"an NPY frame stack holds temperatures or sensor values (integers or floats), "
+                                 f"not {kind}" + (" (8-bit frames carry no radiometric data)" if kind == np.uint8
+                                                  else ""), path)
             self.count, self.shape = self._stack.shape[0], tuple(self._stack.shape[1:])
         elif path.suffix.lower() in (".tif", ".tiff"):
             self._pages = _tiff_pages(path)
@@ -147,3 +157,194 @@ def _read_timestamps(path: Path) -> np.ndarray:
     if not len(t) or not np.all(np.isfinite(t)):
         raise InputError("the timestamps must be finite numbers of seconds, one per frame", path)
     return t
+
+
+STACK_FORMAT = "thermal-twin-sequence-3"  # bump when the stored stack's layout or meaning changes
+CHUNK_BYTES = 1 << 20  # a stored chunk of frames holds about this much (scrubbing reads one chunk per frame)
+
+
+class _GuardedFile(io.RawIOBase):
+    """A file for h5py's file-object driver that stops writing at the first failed write (a full
+    disk) and remembers the error. HDF5's own driver, failing on a full disk, fails again when the
+    file is closed and then crashes the process (a segmentation fault as the exception unwinds or at
+    exit); with this file HDF5 closes cleanly, and the error is raised by the writer."""
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self._f = open(path, "w+b")
+        self.failed: OSError | None = None
+
+    def readable(self):
+        return True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, offset, whence=0):
+        return self._f.seek(offset, whence)
+
+    def tell(self):
+        return self._f.tell()
+
+    def readinto(self, buffer):
+        return self._f.readinto(buffer)
+
+    def write(self, data):
+        if self.failed is None:
+            try:
+                return self._f.write(data)
+            except OSError as exc:
+                self.failed = exc
+        return len(data)  # discarded: the file is removed once HDF5 has let go of it
+
+    def truncate(self, size=None):
+        if self.failed is None:
+            try:
+                return self._f.truncate(size)
+            except OSError as exc:
+                self.failed = exc
+        return size
+
+    def flush(self):
+        if self.failed is None and not self._f.closed:
+            try:
+                self._f.flush()
+                os.fsync(self._f.fileno())
+            except OSError as exc:
+                self.failed = exc
+
+    def check(self):
+        if self.failed is not None:
+            raise self.failed
+
+    def close(self):
+        self.flush()
+        try:
+            self._f.close()
+        except OSError as exc:
+            self.failed = self.failed or exc
+        super().close()
+
+
+def write_stack(path: Path, attrs: dict, frames_shape: tuple, fixed: dict, blocks):
+    """An HDF5 stack at `path`, written under a temporary name and renamed when complete (a
+    killed run or a full disk leaves no half stack, and the file is closed before its temporary
+    is removed). attrs: the file's attributes; fixed: datasets written whole (taps, times, ...);
+    blocks: yields (first frame, frames (n, H, W) float32) into the `frames` dataset, and may
+    return further datasets (e.g. the per-frame reference) through StopIteration's value."""
+    import h5py
+
+    tmp = path.with_name(path.name + ".partial")
+    guard = _GuardedFile(tmp)
+    try:
+        try:
+            with h5py.File(guard, "w") as f:
+                f.attrs.update({"format": STACK_FORMAT, **attrs})
+                for name, value in fixed.items():
+                    f[name] = value
+                count, h, w = frames_shape
+                per_chunk = max(1, min(count, CHUNK_BYTES // max(h * w * 4, 1)))
+                dataset = f.create_dataset("frames", frames_shape, np.float32, chunks=(per_chunk, h, w))
+                gen = iter(blocks)
+                while True:
+                    try:
+                        start, frames = next(gen)
+                    except StopIteration as stop:
+                        extra = stop.value or {}
+                        break
+                    dataset[start:start + len(frames)] = frames
+                    guard.check()
+                for name, value in extra.items():
+                    f[name] = value
+            guard.flush()
+            guard.check()
+        finally:
+            guard.close()
+        guard.check()
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
+
+
+class Stack:
+    """A stored position: its frames once (in the survey's units) and each texel's pixel taps;
+    a texel's values are gathered from the frames on read, as the mapping gathered them.
+
+    Opening a file that is not a complete stack of this format raises InputError naming `label`
+    (what the user knows: the sequence), with the file's own path in the message."""
+
+    def __init__(self, path: Path, label=None, chunk_cache: int | None = None):
+        import h5py
+
+        self.path = Path(path)
+        try:
+            self.file = h5py.File(self.path, "r", **({"rdcc_nbytes": chunk_cache} if chunk_cache else {}))
+        except OSError as exc:
+            raise InputError(f"the stored stack {self.path} cannot be read ({str(exc).split('(')[0].strip()}): "
+                             "run thermal sequence again", label or self.path) from None
+        f = self.file
+        try:
+            if f.attrs.get("format") != STACK_FORMAT:
+                raise InputError(f"the stored stack {self.path} is of another version "
+                                 f"({f.attrs.get('format')}): run thermal sequence again", label or self.path)
+            self.times = f["times"][...]
+            self.texels = f["texels"][...]
+            self.sample = f["sample"][...]
+            self.weight = f["weight"][...].astype(np.float64)
+            self.cold = f["cold"][...]
+            self.reference = f["reference"][...]
+            self.resolution = int(f.attrs["resolution"])
+            self.unit = str(f.attrs.get("unit", "C"))
+            h, w = f["frames"].shape[1:]
+            from .projection import TexelTaps
+
+            self.taps = TexelTaps(self.sample, f["tap_index"][...], f["tap_coefficient"][...], self.weight, None,
+                                  (h, w))
+            self.count = f["frames"].shape[0]
+        except KeyError as exc:
+            self.close()
+            raise InputError(f"the stored stack {self.path} lacks {exc}: run thermal sequence again",
+                             label or self.path) from None
+        except BaseException:
+            self.close()
+            raise
+
+    def values(self, rows=slice(None)) -> np.ndarray:
+        """(frames, texels) float32 of the frames `rows` (a slice or increasing indices)."""
+        frames = self.file["frames"][rows]
+        if frames.ndim == 2:
+            frames = frames[None]
+        return self.taps.apply(frames)
+
+    def texel_series(self, row: int, block: int = 256) -> np.ndarray:
+        """(frames,) float64 values of one texel (its row among the stack's texels), read through
+        its taps frame block by frame block (never the whole stack gathered)."""
+        h, w = self.file["frames"].shape[1:]
+        index, coefficient = self.taps.index[row], self.taps.coefficient[row].astype(np.float64)
+        r, c = np.divmod(np.asarray(index, np.int64), w + 2)  # into the 1-pixel zero-padded frame
+        inside = (r >= 1) & (r <= h) & (c >= 1) & (c <= w)
+        out = np.empty(self.count)
+        for start in range(0, self.count, block):
+            frames = self.file["frames"][start:start + block].astype(np.float64)
+            taps = np.zeros((len(frames), len(index)))
+            taps[:, inside] = frames[:, r[inside] - 1, c[inside] - 1]
+            out[start:start + len(frames)] = taps @ coefficient
+        return out
+
+    @property
+    def valid(self) -> bool:
+        return bool(self.file.id.valid)
+
+    def close(self):
+        if self.file.id.valid:
+            self.file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

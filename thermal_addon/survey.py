@@ -77,14 +77,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "thermography": Key(None, "How sequences are processed (thermal sequence)"),
     },
     "reconstruction": {
-        "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout)", required=True),
+        "colmap": Key(str, "Folder of a COLMAP sparse model (binary or text, COLMAP 3 or 4 layout); a survey whose "
+                      "[[sequence]] positions all have an explicit pose needs none", required=True),
         "mesh": Key(str, "The mesh to bake onto (PLY, OBJ, GLB/GLTF, STL; its UVs are kept, else unwrapped)"),
         "points": Key(str, "A point cloud to bake onto (PLY, LAS, LAZ, E57): with no mesh, or with [bake] target = "
                       "'points'; without it, target = 'points' uses the COLMAP model's sparse points"),
         "rgb_images": Key(str, "Folder of the RGB images (review backgrounds in Blender)"),
     },
     "thermal": {
-        "images": Key(str, "Folder of the thermal images", required=True),
+        "images": Key(str, "Folder of the thermal images (a survey of explicit [[sequence]] poses needs none)",
+                      required=True),
         "pairing": Key(str, "How thermal images find their COLMAP image: 'stem' (same file stem), 'colmap' (the "
                        "thermal images are the COLMAP images) or a pairs .csv (colmap_image,thermal_image)",
                        "stem"),
@@ -178,14 +180,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             unit="s"),
         "cold_frame": Key(str, "An image of the part before heating, subtracted from every frame; without it, the "
                           "mean of the frames before flash_time_s"),
+        "modulation_frequency_hz": Key(NUMBER, "Lock-in thermography: the heating's modulation frequency "
+                                       "(flash_time_s is when the modulated heating starts; process 'lockin')",
+                                       unit="Hz"),
     },
     "thermography": {
-        "process": Key(list, "What thermal sequence computes: 'tsr', 'ppt', 'contrast'", ["tsr", "ppt", "contrast"]),
+        "process": Key(list, "What thermal sequence computes: 'tsr', 'ppt', 'contrast', 'lockin' (the default "
+                       "when every [[sequence]] has modulation_frequency_hz)", ["tsr", "ppt", "contrast"]),
         "tsr_order": Key(int, "Order of the TSR polynomial in log t", 5),
         "ppt_frequencies_hz": Key(list, "PPT: the frequencies whose phase and amplitude are mapped (nearest FFT bins)",
                                   "the first three bins above zero", unit="Hz"),
         "defect_z": Key(NUMBER, "A defect: texels beyond this many robust sigmas of a map's median", 6.0),
         "min_defect_area_m2": Key(NUMBER, "Smaller defect regions are not reported", 0.0005, unit="m^2"),
+        "sound_area": Key(list, "The sound reference: a box xmin, ymin, zmin, xmax, ymax, zmax (the twin's frame) "
+                          "whose texels give the contrast's reference curve and each map's median and sigma for "
+                          "the defect threshold", "every texel a position sees", unit="m"),
+        "resolution": Key(int, "The sequence's texture size (else [bake] resolution when given, else a texel about "
+                          "a pixel of the finest position)", "from the frames' footprint", unit="texels"),
     },
     "components.*": {**_COMPONENT_SETTINGS,
                      "class": Key(int, "Point twins, source = 'classification': the class code of this component "
@@ -317,47 +328,55 @@ def resolve_path(path: Path, label: str) -> Path:
         raise InputError(f"{label} cannot be resolved ({exc}; a symbolic link loop?)", path) from None
 
 
-def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str | None = None):
+def _check_keys(table: dict, name: str, text: str, path: Path, schema_name: str | None = None,
+                occurrence: int | None = None):
+    """occurrence: the table is the occurrence-th (from 1) of an array of tables [[name]]."""
     schema = SCHEMA[name if schema_name is None else schema_name]
     for key, value in table.items():
         full = f"{name}.{key}" if name else key
         numbers = value if isinstance(value, list) else [value]
         if any(isinstance(v, float) and not math.isfinite(v) for v in numbers):
-            raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a finite number, got {value}", path)
+            line = _line_of(text, name, key, occurrence)
+            raise InputError(f"line {line}: {full!r} must be a finite number, got {value}", path)
         wildcard = key not in schema and "*" in schema and isinstance(value, dict)
         if key not in schema and not wildcard:
-            line = _line_of(text, name, key)
+            line = _line_of(text, name, key, occurrence)
             allowed = ", ".join(k if k != "*" else "[NAME] tables" for k in schema)
             raise InputError(f"line {line}: unknown key {full!r} (allowed here: {allowed})", path)
         expected = schema["*" if wildcard else key].type
         if key in ARRAY_TABLES and not name:  # [[sequence]]: a list of tables, each checked where it is read
             if not isinstance(value, list):
-                raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be [[{key}]] tables", path)
+                line = _line_of(text, name, key, occurrence)
+                raise InputError(f"line {line}: {full!r} must be [[{key}]] tables", path)
             continue
         if expected is None:
             if not isinstance(value, dict):
-                raise InputError(f"line {_line_of(text, name, key)}: {full!r} must be a table", path)
+                raise InputError(f"line {_line_of(text, name, key, occurrence)}: {full!r} must be a table", path)
             _check_keys(value, full, text, path, f"{name}.*" if wildcard else None)
         elif not isinstance(value, expected) or isinstance(value, bool):
-            line = _line_of(text, name, key)
+            line = _line_of(text, name, key, occurrence)
             raise InputError(f"line {line}: {full!r} has the wrong type ({type(value).__name__})", path)
 
 
-def _line_of(text: str, table: str, key: str) -> int | str:
-    """Line number of `key` inside `[table]` (tomllib keeps no positions, so we look it up)."""
-    current = ""
-    header = re.compile(r"^\s*\[\s*([^\]]+?)\s*\]")
+def _line_of(text: str, table: str, key: str, occurrence: int | None = None) -> int | str:
+    """Line number of `key` inside `[table]`, or inside the occurrence-th `[[table]]` (tomllib keeps
+    no positions, so we look it up)."""
+    current, seen = "", 0
+    header = re.compile(r"^\s*\[(\[?)\s*([^\]]+?)\s*\]")
     assign = re.compile(r"^\s*" + re.escape(key) + r"\s*=")
     for number, line in enumerate(text.splitlines(), start=1):
         m = header.match(line)
         if m:
-            current = m.group(1)
+            current = m.group(2)
+            if m.group(1) and current == table:
+                seen += 1
             if current == (f"{table}.{key}" if table else key):
                 return number
             continue
-        if current == table and assign.match(line):
+        if current == table and assign.match(line) and (occurrence is None or seen == occurrence):
             return number
     return "?"
+
 
 
 def _path(root: Path, value: str | None, label: str = "path") -> Path | None:
@@ -375,8 +394,14 @@ def _build(data: dict, path: Path, text: str = "") -> Survey:
     recon = data.get("reconstruction", {})
     thermal = data.get("thermal", {})
     radiometry = data.get("radiometry", {})
-    colmap = _path(root, _require(recon, "colmap", "[reconstruction]", path), "[reconstruction] colmap")
-    images = _path(root, _require(thermal, "images", "[thermal]", path), "[thermal] images")
+    entries = data.get("sequence", [])
+    # explicit poses and [thermal.camera] are all a sequence needs: no COLMAP model, no thermal images
+    posed = bool(entries) and all(isinstance(e, dict) and e.get("pose") is not None and e.get("image") is None
+                                  for e in entries)
+    colmap = (None if posed and "colmap" not in recon else
+              _path(root, _require(recon, "colmap", "[reconstruction]", path), "[reconstruction] colmap"))
+    images = (None if posed and "images" not in thermal else
+              _path(root, _require(thermal, "images", "[thermal]", path), "[thermal] images"))
     pairing = thermal.get("pairing", "stem")
     if pairing not in ("stem", "colmap") and not pairing.endswith(".csv"):
         raise InputError(f"[thermal] pairing must be 'stem', 'colmap' or a .csv file, got {pairing!r}", path)
@@ -420,8 +445,8 @@ def _build(data: dict, path: Path, text: str = "") -> Survey:
         points=_path(root, recon.get("points"), "[reconstruction] points"),
         component_boxes=_path(root, components.get("boxes"), "[components] boxes"),
         georeference=_georeference(data.get("georeference"), root, path),
-        sequences=_sequences(data.get("sequence", []), root, path, text),
-        thermography=_thermography(data.get("thermography", {}), path),
+        sequences=(sequences := _sequences(entries, root, path, text)),
+        thermography=_thermography(data.get("thermography", {}), path, data.get("bake", {}), sequences),
         rgb_images=_path(root, recon.get("rgb_images"), "[reconstruction] rgb_images"),
         thermal_images=images,
         pairing=pairing if not pairing.endswith(".csv") else str(_path(root, pairing)),
@@ -516,7 +541,7 @@ def _sequences(entries, root: Path, path: Path, text: str) -> list:
     for k, entry in enumerate(entries, start=1):
         if not isinstance(entry, dict):
             raise InputError("sequence must be [[sequence]] tables", path)
-        _check_keys(entry, "sequence", text, path)
+        _check_keys(entry, "sequence", text, path, occurrence=k)
         where = f"[[sequence]] {entry.get('name', k)!r}"
         for key in ("name", "frames"):
             if key not in entry:
@@ -538,16 +563,34 @@ def _sequences(entries, root: Path, path: Path, text: str) -> list:
             entry["name"], _path(root, entry["frames"], f"{where} frames"), entry.get("image"),
             tuple(float(v) for v in pose) if pose is not None else None, float(rate) if rate is not None else None,
             _path(root, entry.get("timestamps"), f"{where} timestamps"), float(entry.get("flash_time_s", 0.0)),
-            _path(root, entry.get("cold_frame"), f"{where} cold_frame")))
+            _path(root, entry.get("cold_frame"), f"{where} cold_frame"), _modulation(entry, where, path)))
     return out
 
 
-def _thermography(table: dict, path: Path) -> dict:
+def _modulation(entry: dict, where: str, path: Path) -> float | None:
+    f = entry.get("modulation_frequency_hz")
+    if f is not None and not f > 0:
+        raise InputError(f"{where}: modulation_frequency_hz must be positive, got {f}", path)
+    return None if f is None else float(f)
+
+
+def _thermography(table: dict, path: Path, bake: dict | None = None, sequences=()) -> dict:
     from .thermography import checked_processes
 
     keys = SCHEMA["thermography"]
     out = {k: table.get(k, key.default) for k, key in keys.items()}
     out["ppt_frequencies_hz"] = table.get("ppt_frequencies_hz")
+    if "process" not in table and sequences and all(s.modulation_frequency_hz for s in sequences):
+        out["process"] = ["lockin"]  # periodic heating: TSR and PPT describe a pulse
+    box = out["sound_area"] = table.get("sound_area")
+    if box is not None and (len(box) != 6 or not all(isinstance(v, NUMBER) and not isinstance(v, bool) for v in box)
+                            or not all(box[k] < box[k + 3] for k in range(3))):
+        raise InputError("[thermography] sound_area is a box: xmin, ymin, zmin, xmax, ymax, zmax (each min below its "
+                         f"max), got {box}", path)
+    # a texture size the survey gives: [thermography] resolution, else [bake] resolution; else automatic
+    out["resolution"] = table.get("resolution", (bake or {}).get("resolution"))
+    if out["resolution"] is not None and not 16 <= out["resolution"] <= 16384:
+        raise InputError(f"[thermography] resolution must be 16 to 16384, got {out['resolution']}", path)
     out["process"] = checked_processes(out["process"], "[thermography] process", path)
     if not 1 <= out["tsr_order"] <= 9:
         raise InputError(f"[thermography] tsr_order must be 1 to 9, got {out['tsr_order']}", path)

@@ -11,6 +11,10 @@
   free); its peak and the time of the peak. Over a defect that conducts some heat the contrast
   peaks and falls; over an adiabatic one (a clean delamination, the 1D model of the plate sample)
   it grows to the end of the record, and the depth shows in the TSR peak time instead.
+- Lock-in (periodic heating at a modulation frequency): the amplitude and phase of the response
+  at that frequency. A thermal wave decays over the diffusion length mu = sqrt(2 alpha / omega)
+  and lags by z / mu at depth z; a defect at depth L reflects it, which shifts the surface phase by
+  arg coth((1 + i) L / mu): the phase orders depths below about 1.5 mu.
 
 Every function takes dT as (texels, frames) and the times after the flash (frames,).
 """
@@ -21,12 +25,11 @@ import numpy as np
 
 from .errors import InputError
 
-PROCESSES = ("tsr", "ppt", "contrast")
+PROCESSES = ("tsr", "ppt", "contrast", "lockin")
 MIN_RISE = 1e-3  # dT is clipped to this before its log (C): noise can take a late sound texel below 0
 DEFAULT_TSR_ORDER = 5
 EVAL_POINTS = 256  # the fitted curves are smooth: their peaks are looked for at this many frames, log-spaced
-TSR_EDGE = 0.1  # the second derivative's peak is looked for inside this fraction of log t from either
-# end: a polynomial's derivatives swing at the ends of its fit (Runge), where no peak is real
+TSR_EDGE = 0.1  # the detection map's d2 peak is looked for inside this fraction of log t from either end
 
 
 def checked_processes(names, where: str, path=None) -> list:
@@ -79,22 +82,10 @@ def ppt(rise: np.ndarray, times: np.ndarray, frequencies_hz) -> dict:
     frequencies. The frames must be evenly spaced (the transform's premise): else an InputError.
     Only the chosen bins are computed (a matrix product with their complex exponentials): the same
     numbers as numpy's rfft at those bins, without the rest of the spectrum."""
-    t = np.asarray(times, np.float64)
-    dt = np.diff(t)
-    if len(t) < 4 or np.ptp(dt) > 1e-6 * max(dt.mean(), 1e-12):
-        raise InputError("pulsed phase thermography needs evenly spaced frames (a frame rate)")
-    n = len(t)
-    bins = np.fft.rfftfreq(n, dt.mean())
-    ks = []
-    for f in frequencies_hz:
-        k = int(np.argmin(np.abs(bins - f)))
-        if k == 0:
-            raise InputError(f"PPT frequency {f} Hz is below the record's resolution ({bins[1]:.3g} Hz)")
-        ks.append(k)
-    basis = np.exp(-2j * np.pi * np.outer(np.arange(n), ks) / n)  # (frames, bins)
+    bins, basis = ppt_basis(times, frequencies_hz)
     spectrum = np.asarray(rise, np.float64) @ basis
-    return {float(f): (np.angle(spectrum[:, j]), np.abs(spectrum[:, j]), float(bins[k]))
-            for j, (f, k) in enumerate(zip(frequencies_hz, ks))}
+    return {asked: (np.angle(spectrum[:, j]), np.abs(spectrum[:, j]), actual)
+            for j, (actual, asked) in enumerate(bins)}
 
 
 def contrast(reconstructed: np.ndarray, reference: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,32 +96,151 @@ def contrast(reconstructed: np.ndarray, reference: np.ndarray, times: np.ndarray
 
 
 def process(rise: np.ndarray, times: np.ndarray, reference: np.ndarray, processes, order: int,
-            frequencies_hz) -> dict:
-    """The maps (name -> (texels,) float64) of one chunk of texels' post-flash rise."""
-    out = {}
-    times = np.asarray(times, np.float64)
-    tsr = TSR(times, order)
-    coefficients = tsr.fit(rise)
-    grid = evaluation_frames(len(times))
-    if "tsr" in processes:
-        d2 = tsr.curves(coefficients, 2, grid)
-        x = tsr.x[grid]
-        inner = (x >= tsr.x.min() + TSR_EDGE * tsr.span) & (x <= tsr.x.max() - TSR_EDGE * tsr.span)
-        k = np.argmax(np.where(inner[None], d2, -np.inf), axis=1)
-        out["tsr_d2_max"] = d2[np.arange(len(d2)), k]
-        out["tsr_d2_time_s"] = times[grid][k]
-        # the late slope: -1/2 over sound material, above it over a defect
-        out["tsr_d1_end"] = tsr.curves(coefficients, 1, [len(times) - 1])[:, 0]
-    if "ppt" in processes:
-        for phase, amplitude, actual in ppt(rise, times, frequencies_hz).values():
-            out[f"ppt_phase_{actual:.3g}hz"] = phase
-            out[f"ppt_amplitude_{actual:.3g}hz"] = amplitude
-    if "contrast" in processes:
-        ref_curve = tsr.reconstructed(tsr.fit(np.asarray(reference)[None]), grid)[0]
-        peak, when = contrast(tsr.reconstructed(coefficients, grid), ref_curve, times[grid])
-        out["peak_contrast_c"] = peak
-        out["peak_contrast_time_s"] = when
-    return out
+            frequencies_hz, modulation_hz=None) -> dict:
+    """The maps (name -> (texels,) float64) of texels' post-flash rise (texels, frames) at once."""
+    stream = Stream(times, processes, order, frequencies_hz, modulation_hz)
+    stream.add(np.arange(len(times)), np.asarray(rise, np.float64).T)
+    return stream.maps(reference)
+
+
+class Stream:
+    """The processing of a stack fed frame block by frame block: every process is a linear
+    functional of the record (TSR: least squares of log dT; PPT: DFT bins; lock-in: least squares
+    of a sinusoid), so each block adds its share and no texel's whole record is held at once.
+
+    times: the post-flash times of the frames (add's `rows` index them)."""
+
+    def __init__(self, times, processes, order: int, frequencies_hz=None, modulation_hz=None):
+        self.times = np.asarray(times, np.float64)
+        self.processes = list(processes)
+        self.order = order
+        self.tsr = TSR(self.times, order) if {"tsr", "contrast"} & set(self.processes) else None
+        self.bins = []
+        if "ppt" in self.processes:
+            self.bins, self.ppt_basis = ppt_basis(self.times, frequencies_hz)
+        if "lockin" in self.processes:
+            if modulation_hz is None:
+                raise InputError("lock-in processing needs the sequence's modulation_frequency_hz")
+            self.lockin_rows, self.lockin_solve = lockin_design(self.times, modulation_hz)
+        self.sums = {}
+
+    def _add(self, key, value):
+        if key in self.sums:
+            self.sums[key] += value
+        else:
+            self.sums[key] = value
+
+    def add(self, rows: np.ndarray, rise: np.ndarray):
+        """rise (len(rows), texels): the post-flash frames `rows` of every texel."""
+        rows = np.asarray(rows)
+        rise = np.asarray(rise, np.float64)
+        if self.tsr is not None:
+            y = np.log(np.maximum(rise, MIN_RISE))
+            y[np.isnan(rise)] = np.nan  # no data stays no data (np.maximum would keep it anyway)
+            self._add("tsr", y.T @ self.tsr.solve[:, rows].T)
+        if self.bins:
+            self._add("ppt", rise.T @ self.ppt_basis[rows])
+        if "lockin" in self.processes:
+            self._add("lockin", rise.T @ self.lockin_solve[:, rows].T)
+
+    def maps(self, reference: np.ndarray) -> dict:
+        """The maps, once every frame was added; reference: the sound-area rise at every frame."""
+        out = {}
+        times = self.times
+        if self.tsr is not None:
+            tsr, coefficients = self.tsr, self.sums["tsr"]
+            grid = evaluation_frames(len(times))
+        if "tsr" in self.processes:
+            out.update(tsr_peak(tsr, coefficients, grid, times))
+            # the late slope: -1/2 over sound material, above it over a defect
+            out["tsr_d1_end"] = tsr.curves(coefficients, 1, [len(times) - 1])[:, 0]
+        if self.bins:
+            spectrum = self.sums["ppt"]
+            for j, (actual, _) in enumerate(self.bins):
+                out[f"ppt_phase_{actual:.3g}hz"] = np.angle(spectrum[:, j])
+                out[f"ppt_amplitude_{actual:.3g}hz"] = np.abs(spectrum[:, j])
+        if "lockin" in self.processes:
+            c, s = self.sums["lockin"][:, 2], self.sums["lockin"][:, 3]
+            out["lockin_amplitude"] = np.hypot(c, s)
+            out["lockin_phase"] = np.arctan2(s, c)  # the lag behind the heating's cos(w t), radians
+        if "contrast" in self.processes:
+            ref_curve = tsr.reconstructed(tsr.fit(np.asarray(reference)[None]), grid)[0]
+            peak, when = contrast(tsr.reconstructed(coefficients, grid), ref_curve, times[grid])
+            out["peak_contrast_c"] = peak
+            out["peak_contrast_time_s"] = when
+        return out
+
+
+def tsr_peak(tsr: TSR, coefficients: np.ndarray, grid: np.ndarray, times: np.ndarray) -> dict:
+    """The second log-log derivative's peak (the detection map) and its time (the depth indicator).
+
+    The time is that of d2's highest local maximum anywhere inside the whole record. Where d2 has
+    none it is still rising at the record's last frame: the time is that frame's and
+    tsr_d2_at_end = 1, the indicator being only a lower bound ("deeper than this record can tell").
+    A search window short of the record's end would read its own edge for every defect deeper than
+    it, and for the sound texels, whose d2 is flat.
+
+    The map's value is d2's maximum away from the fit's ends (TSR_EDGE of log t each side): a
+    polynomial's derivatives swing at the ends of its fit (Runge), and there a texel's noise would
+    pass for a defect."""
+    d2 = tsr.curves(coefficients, 2, grid)
+    x = tsr.x[grid]
+    window = (x >= tsr.x.min() + TSR_EDGE * tsr.span) & (x <= tsr.x.max() - TSR_EDGE * tsr.span)
+    peak = np.max(np.where(window[None], d2, -np.inf), axis=1) if window.any() else np.max(d2, axis=1)
+    inner = np.zeros(d2.shape, bool)
+    inner[:, 1:-1] = (d2[:, 1:-1] > d2[:, :-2]) & (d2[:, 1:-1] >= d2[:, 2:])
+    k = np.argmax(np.where(inner, d2, -np.inf), axis=1)
+    none = ~inner.any(axis=1)
+    last = len(grid) - 1
+    rising = d2[:, last] > d2[:, last - 1] if last else np.zeros(len(d2), bool)
+    k = np.where(none, np.where(rising, last, 0), k)
+    ok = np.isfinite(peak)
+    return {"tsr_d2_max": np.where(ok, peak, np.nan), "tsr_d2_time_s": np.where(ok, times[grid][k], np.nan),
+            "tsr_d2_at_end": np.where(ok, (none & rising).astype(np.float64), np.nan)}
+
+
+def ppt_basis(times: np.ndarray, frequencies_hz) -> tuple[list, np.ndarray]:
+    """([(the bin's frequency, f asked)], the complex exponentials (frames, bins)) of the DFT bins
+    nearest to the frequencies (the first three above zero when None)."""
+    t = np.asarray(times, np.float64)
+    dt = np.diff(t)
+    if len(t) < 4 or np.ptp(dt) > 1e-6 * max(dt.mean(), 1e-12):
+        raise InputError("pulsed phase thermography needs evenly spaced frames (a frame rate)")
+    n = len(t)
+    bins = np.fft.rfftfreq(n, dt.mean())
+    if frequencies_hz is None:
+        frequencies_hz = list(bins[1:4])
+    ks = []
+    for f in frequencies_hz:
+        k = int(np.argmin(np.abs(bins - f)))
+        if k == 0:
+            raise InputError(f"PPT frequency {f} Hz is below the record's resolution ({bins[1]:.3g} Hz)")
+        ks.append(k)
+    basis = np.exp(-2j * np.pi * np.outer(np.arange(n), ks) / n)
+    return [(float(bins[k]), float(f)) for f, k in zip(frequencies_hz, ks)], basis
+
+
+def lockin_design(times: np.ndarray, modulation_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lock-in: the least-squares fit of dT = a + b t + c cos(w t) + d sin(w t) over the whole
+    periods after the first (the first is the transient of switching the heating on; the mean
+    rise and its drift are a + b t, so they leak nothing into the sinusoid). Equivalent to the
+    four-point or FFT-bin method on evenly spaced frames over whole periods, and valid for uneven
+    ones. Returns (the rows used, the solve matrix (4, frames), zero outside the rows)."""
+    t = np.asarray(times, np.float64)
+    if not modulation_hz > 0:
+        raise InputError(f"the modulation frequency must be positive, got {modulation_hz}")
+    period = 1.0 / modulation_hz
+    whole = int(np.floor((t[-1] - period) / period)) if len(t) else 0
+    rows = np.flatnonzero((t >= period) & (t < period * (1 + whole)))
+    if whole < 1 or len(rows) < 8:
+        raise InputError(f"lock-in at {modulation_hz:g} Hz needs at least two periods of frames after the heating "
+                         f"starts ({2 * period:g} s), the record has {t[-1] if len(t) else 0:g} s")
+    w = 2 * np.pi * modulation_hz
+    tt = t[rows]
+    design = np.column_stack([np.ones_like(tt), tt - tt.mean(), np.cos(w * tt), np.sin(w * tt)])
+    solve = np.zeros((4, len(t)))
+    solve[:, rows] = np.linalg.pinv(design)
+    return rows, solve
 
 
 def evaluation_frames(count: int) -> np.ndarray:
@@ -155,32 +265,41 @@ def robust_z(values: np.ndarray, centre: float | None = None) -> np.ndarray:
 
 
 def find_defects(values: np.ndarray, covered: np.ndarray, resolution: int, positions: np.ndarray,
-                 area: np.ndarray, z_threshold: float, min_area_m2: float, seen_by=None) -> list[dict]:
+                 area: np.ndarray, z_threshold: float, min_area_m2: float, seen_by=None, sound=None) -> list[dict]:
     """Regions of a map (values per covered texel, NaN unseen) beyond z_threshold robust sigmas of
-    its median: connected texels in the texture (8-neighbours; a region crossing a UV seam is
-    two), each with its centroid (area-weighted, the twin's frame), area, peak z and sign.
+    its sound reference: connected texels in the texture (8-neighbours), and regions that touch
+    on the surface across a UV seam joined into one, each with its centroid (area-weighted, the
+    twin's frame), area, peak z and sign.
 
+    sound: the texels (a boolean mask over the covered texels) of the sound area the user chose:
+    the median and the robust sigma are then theirs, not the whole map's.
     seen_by: how many positions fused each texel. A texel one position sees is noisier than one
     four positions average, so each such group's sigma is its own (a group too small to have a
     robust sigma of its own takes the whole map's)."""
     import cv2
 
-    z = robust_z(values)
+    reference = np.isfinite(values) if sound is None else (np.asarray(sound, bool) & np.isfinite(values))
+    if sound is not None and not reference.any():
+        raise InputError("[thermography] sound_area holds none of the texels this map has values for")
+    median = float(np.median(values[reference]))
+    z = _robust_z(values, values[reference], median)
     if seen_by is not None:
-        median = np.nanmedian(values)
         for k in np.unique(seen_by[np.isfinite(values)]):
-            group = np.flatnonzero((seen_by == k) & np.isfinite(values))
-            if len(group) >= MIN_GROUP:
-                z[group] = robust_z(values[group], median)
+            group = (seen_by == k) & np.isfinite(values)
+            ref = group & reference
+            if ref.sum() >= MIN_GROUP:
+                z[group] = _robust_z(values[group], values[ref], median)
+    spacing = float(np.sqrt(np.median(area))) if len(area) else 0.0
     out = []
     for sign in (1, -1):
         mask = np.zeros(resolution * resolution, np.uint8)
         hit = np.isfinite(z) & (sign * z > z_threshold)
         mask[covered[hit]] = 1
         count, labels = cv2.connectedComponents(mask.reshape(resolution, resolution), connectivity=8)
-        label_of = labels.reshape(-1)[covered]
-        for k in range(1, count):
-            rows = np.flatnonzero((label_of == k) & hit)
+        label_of = np.where(hit, labels.reshape(-1)[covered], 0)
+        label_of = _join_across_seams(label_of, positions, 1.5 * spacing)
+        for k in np.unique(label_of[label_of > 0]):
+            rows = np.flatnonzero(label_of == k)
             a = float(area[rows].sum())
             if a < min_area_m2:
                 continue
@@ -188,4 +307,31 @@ def find_defects(values: np.ndarray, covered: np.ndarray, resolution: int, posit
             out.append({"centroid": centre.tolist(), "area_m2": a, "texels": int(len(rows)),
                         "peak_z": float(np.max(sign * z[rows])) * sign, "sign": "above" if sign > 0 else "below"})
     out.sort(key=lambda d: -d["area_m2"])
+    return out
+
+
+def _robust_z(values, reference, centre) -> np.ndarray:
+    """(v - centre) / (1.4826 MAD of the reference values about the centre)."""
+    mad = 1.4826 * np.median(np.abs(np.asarray(reference) - centre))
+    return (np.asarray(values, np.float64) - centre) / max(mad, 1e-12)
+
+
+def _join_across_seams(label_of: np.ndarray, positions: np.ndarray, radius: float) -> np.ndarray:
+    """Labels (0: none) with the regions whose texels lie within `radius` of each other on the
+    surface merged (one label each): a region that a UV seam cuts is two in the texture and one on
+    the part. Only the regions' texels go into the tree (a few thousand at most)."""
+    rows = np.flatnonzero(label_of > 0)
+    if len(rows) < 2 or not radius > 0:
+        return label_of
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    labels, inverse = np.unique(label_of[rows], return_inverse=True)
+    pairs = cKDTree(positions[rows]).query_pairs(radius, output_type="ndarray")
+    a, b = inverse[pairs[:, 0]], inverse[pairs[:, 1]]
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(labels), len(labels)))
+    _, joined = connected_components(graph, directed=False)
+    out = np.zeros_like(label_of)
+    out[rows] = joined[inverse] + 1
     return out

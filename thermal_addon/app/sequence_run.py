@@ -1,15 +1,15 @@
 """`thermal sequence SURVEY --out DIR`: active thermography sequences mapped onto the twin.
 
 Each [[sequence]] position is mapped onto the texels once (projection.view_taps: the bake's own
-texels, visibility, edge weights and incidence limit, kept as pixel taps), then every frame is
-gathered through that mapping: 1,000 frames are 1,000 sparse gathers, not 1,000 bakes. The
-texel-by-time stack of a position goes to an HDF5 file (h5py: `values`, frames x texels, chunked
-64 x 4096, float32, with its times),
+texels, visibility, edge weights and incidence limit, kept as each texel's pixel taps). The
+position's frames are stored once, in the survey's units, beside those taps in an HDF5 file
+(h5py: `frames`, frames x height x width, float32; `tap_index`, `tap_coefficient`, `times`, ...),
 written into DIR/cache under a key of everything it depends on and linked into DIR as
-<position>.h5; a rerun finds it there and maps nothing again. The processing (TSR, PPT,
-contrast: thermography.py) runs over chunks of texels; each map is fused over the positions
-(weighted by the mapping's sample weights) into <map>.exr, and its defects are listed in
-report.json.
+<position>.h5; a texel's values are gathered from the frames when read (sequences.Stack). A rerun
+finds the stack there and maps nothing again; a damaged one is mapped again. The processing
+(TSR, PPT, contrast, lock-in: thermography.Stream) streams the frames through the taps; each map
+is fused over the positions (weighted by the mapping's sample weights) into <map>.exr, and its
+defects are listed in report.json.
 """
 
 from __future__ import annotations
@@ -31,20 +31,35 @@ from ..conventions import Rigid3
 from ..edge_weights import SceneRays, pixel_rays, weight_image
 from ..errors import InputError
 from ..projection import TexelTaps, view_taps
-from ..sequences import FrameSource
+from ..sequences import STACK_FORMAT, FrameSource, Stack, write_stack
 from ..statistics import texel_area_m2
 from ..survey import load_survey
 from ..thermal_images import read_thermal
-from ..thermography import checked_processes, find_defects, post_flash, process
+from ..thermography import Stream, checked_processes, find_defects, post_flash
 from ..view_cache import file_digest
 from .console import console
 
-FORMAT = "thermal-twin-sequence-2"  # bump when the stored stack's layout or meaning changes
-GATHER_VALUES = 1 << 24  # texels x frames gathered at once (128 MB of float64): memory flat in frames
+GATHER_VALUES = 1 << 24  # texels x frames gathered at once (64 MB of float32): memory flat in frames
 PROCESS_VALUES = 1 << 22  # texels x frames processed at once (each process holds a few such arrays)
-TIME_CHUNK = 64  # frames per HDF5 chunk: frames are gathered in whole chunks (no chunk is written twice)
 REFERENCE_STRIDE = 7  # the sound reference is the median over every 7th texel (a median of many thousands)
 SEQUENCE_FILES = ("report.json", "preview.png")  # plus <map>.exr and <position>.h5, listed in the manifest
+TEXELS_PER_PIXEL = 1.0  # the automatic texture size: a texel about a pixel of the finest position
+AUTO_RESOLUTION = (64, 4096)  # its bounds
+
+
+def units(survey) -> tuple[float, float, str, str]:
+    """(scale, offset, unit, how) turning the frames' values into the survey's units, as the
+    bake's calibration does: degrees C pass through (kelvin are converted when read), a known
+    line [radiometry] slope/intercept is applied. Probes calibrate a bake's fused texture, not a
+    sequence: with probes only (or nothing) the values stay raw, and the report says so."""
+    if survey.values in ("celsius", "kelvin"):
+        return 1.0, 0.0, "C", "values are degrees C"
+    if survey.slope is not None:
+        return survey.slope, survey.intercept, "C", f"known line: {survey.slope:g} raw + {survey.intercept:g}"
+    if survey.probes is not None:
+        return 1.0, 0.0, "raw", "raw values: [radiometry] probes calibrate a bake, not a sequence (give slope and " \
+                                "intercept)"
+    return 1.0, 0.0, "raw", "raw values, no calibration"
 
 
 def position_camera(survey, model, spec) -> tuple[Camera, Rigid3]:
@@ -69,10 +84,11 @@ def position_camera(survey, model, spec) -> tuple[Camera, Rigid3]:
     return survey.thermal_camera, survey.thermal_from_rgb @ image.cam_from_world
 
 
-def _key(survey, spec, camera, pose, mesh_digest: str) -> str:
+def _key(survey, spec, camera, pose, mesh_digest: str, resolution: int) -> str:
     b = survey.bake
-    parts = {"format": FORMAT, "mesh": mesh_digest, "resolution": b.resolution, "incidence": b.max_incidence_deg,
+    parts = {"format": STACK_FORMAT, "mesh": mesh_digest, "resolution": resolution, "incidence": b.max_incidence_deg,
              "edge": b.edge_margin_px, "lookup": b.lookup, "values": survey.values, "nodata": survey.nodata,
+             "units": units(survey)[:3],
              "frames": file_digest(spec.frames) if spec.frames.is_file() else
              [(p.name, file_digest(p)) for p in sorted(spec.frames.iterdir()) if p.is_file()],
              "cold": file_digest(spec.cold_frame) if spec.cold_frame else None,
@@ -84,12 +100,15 @@ def _key(survey, spec, camera, pose, mesh_digest: str) -> str:
 
 
 def _cold(survey, spec, source: FrameSource, times: np.ndarray) -> np.ndarray:
-    """The cold image: the given file, else the mean of the frames before the flash."""
+    """The cold image (in the frames' own values): the given file, else the mean of the frames
+    before the flash."""
     if spec.cold_frame is not None:
         cold = read_thermal(spec.cold_frame, "auto", survey.nodata, kelvin=survey.values == "kelvin")
         if cold.shape != source.shape:
             raise InputError(f"the cold frame is {cold.shape[1]} x {cold.shape[0]}, the frames {source.shape[1]} x "
                              f"{source.shape[0]}", spec.cold_frame)
+        if not np.isfinite(cold).any():
+            raise InputError(f"[[sequence]] {spec.name!r}: the cold frame has no finite value", spec.cold_frame)
         return cold.astype(np.float64)
     before = np.flatnonzero(times < 0)
     if not len(before):
@@ -99,106 +118,119 @@ def _cold(survey, spec, source: FrameSource, times: np.ndarray) -> np.ndarray:
 
 
 def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: TexelTaps, geometry, resolution: int,
-                 progress):
-    """Gather every frame through the mapping into an HDF5 stack, written under a temporary name
-    and renamed when complete (a killed run leaves no half stack); the seconds spent reading the
-    frames, gathering them and writing the stack."""
-
+                 progress, scale: float = 1.0, offset: float = 0.0, unit: str = "C"):
+    """Store the position's frames (in the survey's units) and its taps in an HDF5 stack (whole
+    or not at all: sequences.write_stack), with the per-frame sound reference gathered on the way;
+    the seconds spent reading the frames, gathering them and writing them."""
     n = len(taps.texels)
-    step = TIME_CHUNK * max(1, GATHER_VALUES // max(n, 1) // TIME_CHUNK)
-    reference = np.zeros(source.count)
-    tmp = h5_path.with_name(h5_path.name + ".partial")
+    step = max(1, min(source.count, GATHER_VALUES // max(n, 1)))
+    cold = (cold * scale + offset).astype(np.float32)
+    cold_texels = taps.apply(cold[None])[0].astype(np.float64)
+    spent = {"read_s": 0.0, "gather_s": 0.0, "write_s": 0.0}
     t0 = time.perf_counter()
-    try:
-        spent = _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, h5_path)
-    return spent
 
-
-def _write_stack(tmp, spec, source, times, cold, taps, geometry, resolution, step, reference, progress, t0):
-    import h5py
-
-    n = len(taps.texels)
-    with h5py.File(tmp, "w") as f:
-        f.attrs.update({"format": FORMAT, "name": spec.name, "frames": str(spec.frames),
-                        "flash_time_s": spec.flash_time_s, "resolution": resolution})
-        f["texels"] = geometry.covered[taps.texels]  # pixel index in the texture (Blender row order)
-        f["sample"] = taps.texels  # index into the covered texels
-        f["weight"] = taps.weight.astype(np.float32)
-        f["times"] = times
-        cold_texels = taps.apply(cold[None])[0].astype(np.float64)
-        f["cold"] = cold_texels.astype(np.float32)
-        # frames x texels: a block of frames is written as whole rows, a frame read back as one
-        values = f.create_dataset("values", (source.count, n), np.float32,
-                                  chunks=(max(1, min(source.count, TIME_CHUNK)), max(1, min(n, 4096))))
+    def blocks():
+        reference = np.zeros(source.count)
         buffer = np.empty((step, n), np.float32)
-        spent = {"read_s": 0.0, "gather_s": 0.0, "write_s": 0.0}
         tick = time.perf_counter()
         for start, frames in source.chunks(step):
+            if scale != 1.0 or offset != 0.0:
+                frames = frames * np.float32(scale) + np.float32(offset)
             t1 = time.perf_counter()
             gathered = taps.apply(frames, buffer)
-            t2 = time.perf_counter()
-            values[start:start + len(frames)] = gathered
             sample = gathered[:, ::REFERENCE_STRIDE] - cold_texels[None, ::REFERENCE_STRIDE]
-            reference[start:start + len(frames)] = np.nanmedian(sample, axis=1)
+            with np.errstate(all="ignore"), _quiet_nan_warnings():
+                reference[start:start + len(frames)] = np.nanmedian(sample, axis=1)
+            t2 = time.perf_counter()
+            yield start, frames
             t3 = time.perf_counter()
             spent["read_s"] += t1 - tick
             spent["gather_s"] += t2 - t1
             spent["write_s"] += t3 - t2
             tick = t3
             progress(start + len(frames), source.count, time.perf_counter() - t0)
-        f["reference"] = reference  # the sound-area reference: the median rise over the position's texels
+        return {"reference": reference}  # the sound-area reference: the median rise over the position's texels
+
+    fixed = {"texels": geometry.covered[taps.texels],  # pixel index in the texture (Blender row order)
+             "sample": taps.texels,  # index into the covered texels
+             "tap_index": taps.index.astype(np.int32), "tap_coefficient": taps.coefficient.astype(np.float32),
+             "weight": taps.weight.astype(np.float32), "times": times, "cold": cold_texels.astype(np.float32),
+             "cold_frame": cold}
+    attrs = {"name": spec.name, "source": str(spec.frames), "flash_time_s": spec.flash_time_s,
+             "resolution": resolution, "unit": unit}
+    write_stack(h5_path, attrs, (source.count,) + tuple(source.shape), fixed, blocks())
     return spent
 
 
-def process_position(h5_path: Path, processes, order: int, frequencies, progress=None) -> dict:
-    """The maps of one position's stack: {name: (samples, values)} over its texels."""
-    import h5py
+class _quiet_nan_warnings:
+    """nanmedian of a frame with no finite texel warns; such a frame's reference is NaN, which the
+    processing reports by name."""
 
-    with h5py.File(h5_path, "r") as f:
-        times = f["times"][...]
-        keep = post_flash(times)
-        if len(keep) < order + 2:
-            raise InputError(f"{len(keep)} frames after the flash: too few to process (TSR order {order})", h5_path)
-        cold = f["cold"][...].astype(np.float64)
-        reference = f["reference"][...][keep]
-        n = len(cold)
-        maps = {}
-        freqs = frequencies
-        if freqs is None:  # the first three bins above zero
-            dt = float(np.mean(np.diff(times[keep])))
-            freqs = [k / (len(keep) * dt) for k in (1, 2, 3)]
-        chunk = max(256, PROCESS_VALUES // max(len(times), 1))  # texels: memory flat in the frames
-        for start in range(0, n, chunk):
-            stop = min(start + chunk, n)
-            rise = f["values"][:, start:stop][keep].T.astype(np.float64) - cold[start:stop, None]
-            for name, v in process(rise, times[keep], reference, processes, order, freqs).items():
-                maps.setdefault(name, np.empty(n))[start:stop] = v
-            if progress is not None:
-                progress(stop, n)
-        return {"samples": f["sample"][...], "weight": f["weight"][...].astype(np.float64), "maps": maps}
+    def __enter__(self):
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        return self._ctx.__exit__(*exc)
+
+
+def process_position(stack: Stack, spec, processes, th: dict, progress=None) -> dict:
+    """The maps of one position's stack: {name: values} over its texels, streamed frame block by
+    frame block. progress(frames x texels done) after each block."""
+    times = stack.times
+    keep = post_flash(times)
+    order = th["tsr_order"]
+    where = f"[[sequence]] {spec.name!r}"
+    if len(keep) < order + 2:
+        raise InputError(f"{where}: {len(keep)} frames after the flash: too few to process (TSR order {order})",
+                         spec.frames)
+    first = int(keep[0])  # the times increase: the frames after the flash are the last ones
+    try:
+        stream = Stream(times[first:], processes, order, th["ppt_frequencies_hz"], spec.modulation_frequency_hz)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}", spec.frames) from None
+    n = len(stack.sample)
+    block = max(1, PROCESS_VALUES // max(n, 1))
+    cold = stack.cold.astype(np.float64)
+    for start in range(first, stack.count, block):
+        stop = min(start + block, stack.count)
+        rise = stack.values(slice(start, stop)).astype(np.float64) - cold[None]
+        stream.add(np.arange(start - first, stop - first), rise)
+        if progress is not None:
+            progress((stop - start) * n)
+    maps = stream.maps(stack.reference[first:])
+    for name, values in maps.items():
+        if not np.isfinite(values).any():
+            raise InputError(f"{where}: no texel has a finite {name} (are the frames after the flash no data?)",
+                             spec.frames)
+    return maps
 
 
 def run_sequence(args, progress=None) -> dict:
     """progress(done, total), when given, after each position is mapped and each is processed."""
     from ..scene.bake import bake_texel_geometry
     from ..scene.mesh_arrays import world_triangles
-    from .survey_scene import load_survey_scene
 
     started = time.perf_counter()
     survey = load_survey(args.survey)
-    if args.resolution:
-        survey = survey.with_bake(resolution=args.resolution)
     if not survey.sequences:
         raise InputError("the survey has no [[sequence]] tables (camera positions with their frames)", survey.path)
+    if survey.mesh is None:
+        raise InputError("[reconstruction] mesh is required: a sequence is mapped onto the mesh's texture",
+                         survey.path)
     processes = (checked_processes([p.strip() for p in args.process.split(",")], "--process (comma-separated)")
                  if args.process else list(survey.thermography["process"]))
+    if "lockin" in processes:
+        plain = [s.name for s in survey.sequences if s.modulation_frequency_hz is None]
+        if plain:
+            raise InputError(f"lock-in processing needs modulation_frequency_hz in every [[sequence]]; "
+                             f"{', '.join(plain)} have none", survey.path)
     out = Path(args.out)
     outputs.check_output_folder(out)
-    model = read_model(survey.colmap)
+    model = read_model(survey.colmap) if any(s.pose is None for s in survey.sequences) else None
     positions = []
     for spec in survey.sequences:
         camera, pose = position_camera(survey, model, spec)
@@ -215,11 +247,11 @@ def run_sequence(args, progress=None) -> dict:
     before = snapshot_ids()  # the survey's scene is scaffolding: the open scene is left as it was
     made_out = not out.exists()
     try:
-        scene_data = load_survey_scene(survey)
-        b = survey.bake
-        geometry = bake_texel_geometry(bpy.context.scene, scene_data.target, b.resolution, b.device)
-        rays = SceneRays(*world_triangles(scene_data.target))  # the survey's mesh is all the geometry there is
-        return _run(args, survey, processes, positions, scene_data, geometry, rays, out, started, progress)
+        target = _mesh_target(survey)
+        rays = SceneRays(*world_triangles(target))  # the survey's mesh is all the geometry there is
+        resolution = args.resolution or _resolution(survey, target, positions, rays)
+        geometry = bake_texel_geometry(bpy.context.scene, target, resolution, survey.bake.device)
+        return _run(args, survey, processes, positions, geometry, rays, out, started, resolution, progress)
     except BaseException:
         if made_out:  # a first run that failed leaves no folder behind
             shutil.rmtree(out, ignore_errors=True)
@@ -228,18 +260,105 @@ def run_sequence(args, progress=None) -> dict:
         remove_ids(new_ids_since(before))
 
 
-def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Path, started: float,
+def _mesh_target(survey):
+    """The survey's mesh as one object with a UV map: all a sequence needs (no components, no
+    COLMAP cameras, no projectors)."""
+    import bpy
+
+    from ..scene.bake import ensure_uv
+    from ..scene.mesh_import import import_mesh
+    from ..scene.registration import ensure_registered
+    from ..scene.selection import select_only
+
+    ensure_registered()
+    meshes = import_mesh(survey.mesh, split=False)
+    if len(meshes) > 1:
+        select_only(meshes)
+        bpy.ops.object.join()
+    target = bpy.context.view_layer.objects.active if len(meshes) > 1 else meshes[0]
+    ensure_uv(target)
+    return target
+
+
+def _resolution(survey, target, positions, rays) -> int:
+    """The texture size: [thermography] resolution, else [bake] resolution when the survey gives
+    it, else a texel about a pixel of the position that sees the part finest (a finer texture only
+    interpolates the same pixels, at its square's cost in storage and time)."""
+    given = survey.thermography.get("resolution")
+    if given:
+        return int(given)
+    area_3d, area_uv = _surface_and_chart_areas(target)
+    if not area_uv > 0:
+        return survey.bake.resolution
+    footprints = []
+    for _, camera, pose, *_ in positions:
+        depth = rays.depth_map(camera, pose, pixel_rays(camera))
+        hit = np.isfinite(depth) & (depth > 0)
+        if hit.any():
+            focal = float(camera.params[0])  # pixels per radian at the centre: the footprint is depth / focal
+            footprints.append(float(np.median(depth[hit])) / max(focal, 1e-9))
+    if not footprints:
+        return survey.bake.resolution
+    texel = min(footprints) / TEXELS_PER_PIXEL
+    size = math.sqrt(area_3d / area_uv) / texel  # texels along the texture's side for that texel size
+    lo, hi = AUTO_RESOLUTION
+    return int(min(hi, max(lo, 2 ** math.ceil(math.log2(max(size, 1.0))))))
+
+
+def _surface_and_chart_areas(target) -> tuple[float, float]:
+    """(the mesh's surface area in m^2, the area its UV map covers in the unit square)."""
+    mesh = target.data
+    mesh.calc_loop_triangles()
+    tris = mesh.loop_triangles
+    count = len(tris)
+    if not count:
+        return 0.0, 0.0
+    verts = np.empty(count * 3, np.int64)
+    loops = np.empty(count * 3, np.int64)
+    tris.foreach_get("vertices", verts)
+    tris.foreach_get("loops", loops)
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    world = np.asarray(target.matrix_world)
+    p = co.reshape(-1, 3) @ world[:3, :3].T + world[:3, 3]
+    uv = np.empty(len(mesh.loops) * 2)
+    mesh.uv_layers.active.data.foreach_get("uv", uv)
+    uv = uv.reshape(-1, 2)
+    a, b, c = (p[verts.reshape(-1, 3)[:, k]] for k in range(3))
+    area_3d = 0.5 * float(np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+    ua, ub, uc = (uv[loops.reshape(-1, 3)[:, k]] for k in range(3))
+    d1, d2 = ub - ua, uc - ua
+    area_uv = 0.5 * float(np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum())
+    return area_3d, area_uv
+
+
+def _open_cached(h5: Path, spec) -> Stack | None:
+    """The cached stack, or None when it must be mapped (again): absent, or damaged (a truncated
+    file, another version), in which case it is removed and said so."""
+    if not h5.is_file():
+        return None
+    try:
+        return Stack(h5, spec.frames)
+    except InputError as exc:
+        console.line(f"{spec.name}: the cached stack is damaged, mapping it again ({exc})")
+        h5.unlink(missing_ok=True)
+        return None
+
+
+def _run(args, survey, processes, positions, geometry, rays, out: Path, started: float, resolution: int,
          progress=None) -> dict:
     b = survey.bake
     cos_min = math.cos(math.radians(b.max_incidence_deg))
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
     mesh_digest = file_digest(survey.mesh)
+    scale, offset, unit, how = units(survey)
     stacks, records = {}, []
     for spec, camera, pose, source, times in positions:
         t0 = time.perf_counter()
-        h5 = cache / f"sequence_{_key(survey, spec, camera, pose, mesh_digest)}.h5"
-        cached = h5.is_file() and not getattr(args, "no_cache", False)
+        h5 = cache / f"sequence_{_key(survey, spec, camera, pose, mesh_digest, resolution)}.h5"
+        stack = None if getattr(args, "no_cache", False) else _open_cached(h5, spec)
+        cached = stack is not None
         spent = {}
         if not cached:
             depth = rays.depth_map(camera, pose, pixel_rays(camera))
@@ -249,28 +368,47 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
                              rays.first_hit_distance, cos_min, b.lookup)
             if not len(taps.texels):
                 raise InputError(f"[[sequence]] {spec.name!r} sees none of the mesh from its pose", survey.path)
-            spent = map_position(h5, spec, source, times, cold, taps, geometry, b.resolution,
-                                 lambda d, n, e, name=spec.name: console.progress(f"frames {name}", d, n, e))
-        stacks[spec.name] = h5
+            spent = map_position(h5, spec, source, times, cold, taps, geometry, resolution,
+                                 lambda d, n, e, name=spec.name: console.progress(f"frames {name}", d, n, e),
+                                 scale, offset, unit)
+            stack = Stack(h5, spec.frames)
+        stacks[spec.name] = stack
         if progress is not None:
             progress(len(stacks), 2 * len(positions))
         records.append({"name": spec.name, "frames": source.count, "first_s": float(times[0]),
                         "last_s": float(times[-1]), "cached": cached, "map_s": time.perf_counter() - t0, **spent,
-                        "image": spec.image, "source": str(spec.frames)})
-    area = texel_area_m2(b.resolution, geometry.covered, geometry.positions)
+                        "image": spec.image, "source": str(spec.frames), "stack_bytes": h5.stat().st_size})
+    try:
+        return _process_and_write(args, survey, processes, positions, records, stacks, geometry, out, started,
+                                  resolution, unit, how, progress)
+    finally:
+        for stack in stacks.values():
+            stack.close()
+
+
+def _process_and_write(args, survey, processes, positions, records, stacks, geometry, out, started, resolution,
+                       unit, how, progress):
+    area = texel_area_m2(resolution, geometry.covered, geometry.positions)
     fused, weight_sum = {}, np.zeros(len(geometry.covered))
     seen_by = np.zeros(len(geometry.covered), np.int64)
     th = survey.thermography
     t_proc = time.perf_counter()
+    total = sum(len(stacks[r["name"]].sample) * len(post_flash(stacks[r["name"]].times)) for r in records)
+    done = [0]
+
+    def advance(values):  # one ETA for the whole processing, not one per position
+        done[0] += values
+        console.progress("processing", done[0], total, time.perf_counter() - t_proc)
+
+    specs = {p[0].name: p[0] for p in positions}
     for k, rec in enumerate(records, start=1):
-        result = process_position(stacks[rec["name"]], processes, th["tsr_order"], th["ppt_frequencies_hz"],
-                                  lambda d, n, name=rec["name"]: console.progress(f"process {name}", d, n,
-                                                                                   time.perf_counter() - t_proc))
-        samples, w = result["samples"], result["weight"]
+        stack = stacks[rec["name"]]
+        maps = process_position(stack, specs[rec["name"]], processes, th, advance)
+        samples, w = stack.sample, stack.weight
         rec["seen_texels"] = int(len(samples))
         weight_sum[samples] += w
         seen_by[samples] += 1
-        for name, values in result["maps"].items():
+        for name, values in maps.items():
             acc = fused.setdefault(name, np.zeros(len(geometry.covered)))
             acc[samples] += w * values
         if progress is not None:
@@ -278,38 +416,75 @@ def _run(args, survey, processes, positions, scene_data, geometry, rays, out: Pa
     seen = weight_sum > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         fused = {name: np.where(seen, acc / weight_sum, np.nan) for name, acc in fused.items()}
-    defects = {name: find_defects(values, geometry.covered, b.resolution, geometry.positions, area,
-                                  th["defect_z"], th["min_defect_area_m2"], seen_by)
+    at_end = fused.pop("tsr_d2_at_end", None)
+    sound = _sound_mask(th.get("sound_area"), geometry.positions, survey.path)
+    defects = {name: find_defects(values, geometry.covered, resolution, geometry.positions, area,
+                                  th["defect_z"], th["min_defect_area_m2"], seen_by, sound)
                for name, values in fused.items() if not name.endswith("_time_s")}
+    last_time = min(float(stacks[r["name"]].times[-1]) for r in records)
     for found in defects.values():  # the depth indicator of each region: its TSR peak time
         for d in found:
             near = np.linalg.norm(geometry.positions - d["centroid"], axis=1) < math.sqrt(d["area_m2"] / math.pi)
             for key in ("tsr_d2_time_s", "peak_contrast_time_s"):
                 if key in fused and near.any():
                     d[key] = float(np.nanmedian(fused[key][near]))
+            if at_end is not None and near.any() and np.nanmedian(at_end[near]) >= 0.5:
+                d["tsr_peak_at_record_end"] = True
+                d["depth_note"] = (f"the TSR peak is at the record's end ({last_time:.2f} s): deeper than this record "
+                                   "can tell")
     timings = {"wall_s": None, "process_s": time.perf_counter() - t_proc}
-    report = {"survey": str(survey.path), "name": survey.name, "kind": "sequence", "resolution": b.resolution,
-              "processes": processes, "thermography": th, "positions": records,
+    report = {"survey": str(survey.path), "name": survey.name, "kind": "sequence", "resolution": resolution,
+              "unit": unit, "radiometry": how, "processes": processes,
+              "thermography": {k: v for k, v in th.items() if k != "sound_area"} | (
+                  {"sound_area": list(th["sound_area"])} if th.get("sound_area") is not None else {}),
+              "positions": records,
               "coverage": {"texels_on_charts": int(len(geometry.covered)), "texels_seen": int(seen.sum())},
-              "maps": {name: {"file": f"{name}.exr", "min": float(np.nanmin(v)), "max": float(np.nanmax(v))}
+              "maps": {name: {"file": f"{name}.exr", "min": float(np.nanmin(v)), "max": float(np.nanmax(v)),
+                              "unit": _map_unit(name, unit)}
                        for name, v in fused.items()},
               "defects": defects, "timings": timings}
     with outputs.staged_outputs(out, replaces=SEQUENCE_FILES) as stage:
-        res = b.resolution
+        res = resolution
         for name, values in fused.items():
             texture = np.full(res * res, np.nan, np.float32)
             texture[geometry.covered] = values
             outputs.write_exr(stage / f"{name}.exr", texture.reshape(res, res))
         files = {f"{name}.exr": "fused map (texels of the mesh's UV map)" for name in fused}
         for rec in records:
-            _link(stacks[rec["name"]], stage / f"{rec['name']}.h5")
-            files[f"{rec['name']}.h5"] = "texel-by-time stack (HDF5: values, times, texels, cold, weight)"
+            _link(stacks[rec["name"]].path, stage / f"{rec['name']}.h5")
+            files[f"{rec['name']}.h5"] = ("the position's frames and each texel's pixel taps (HDF5: frames, "
+                                          "tap_index, tap_coefficient, times, texels, cold, weight, reference)")
         shutil.copyfile(survey.mesh, stage / ("mesh" + survey.mesh.suffix.lower()))
         files["mesh" + survey.mesh.suffix.lower()] = "the mesh whose UV map the maps use"
         report["files"] = files
         report["timings"]["wall_s"] = time.perf_counter() - started
         outputs.write_json(stage / "report.json", report)
     return {**report, "out": str(out)}
+
+
+def _map_unit(name: str, unit: str) -> str:
+    """What a map's values are: temperatures in the survey's unit, times, radians, or other."""
+    if name.endswith("_time_s"):
+        return "s"
+    if "phase" in name:
+        return "rad"
+    if name in ("peak_contrast_c", "lockin_amplitude"):
+        return unit
+    if name.startswith("ppt_amplitude"):
+        return f"{unit} (a DFT bin's modulus: the sum over the frames)"
+    return "1 (a log-log derivative)"
+
+
+def _sound_mask(box, positions: np.ndarray, path):
+    """The covered texels inside [thermography] sound_area (a box xmin, ymin, zmin, xmax, ymax,
+    zmax in the twin's frame), or None for the map's own median."""
+    if box is None:
+        return None
+    lo, hi = np.asarray(box[:3]), np.asarray(box[3:])
+    inside = np.all((positions >= lo) & (positions <= hi), axis=1)
+    if not inside.any():
+        raise InputError(f"[thermography] sound_area {list(box)} holds none of the mesh's texels", path)
+    return inside
 
 
 def _link(src: Path, dst: Path):

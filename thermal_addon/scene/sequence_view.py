@@ -1,6 +1,6 @@
 """A sequence twin in Blender: the mesh of a `thermal sequence` folder wearing, in false colour,
-the frame under the timeline cursor (or its rise over the cold image, or a processed map), read
-from the position's HDF5 stack as the timeline moves; Snapshot keeps what is shown as an image;
+the frame under the timeline cursor (or its rise over the cold image, or a processed map), gathered
+from the position's stored frames through its taps as the timeline moves; Snapshot keeps what is shown as an image;
 the curve T(t) of a texel, raw and TSR-reconstructed, beside the sound-area reference.
 """
 
@@ -21,8 +21,7 @@ from .transaction import new_ids_since, remove_ids, snapshot_ids
 SEQUENCE_IMAGE = "Thermal Sequence"
 FOLDER_KEY = "thermal_sequence_folder"
 CHUNK_CACHE_BYTES = 256 << 20  # h5py's chunk cache per open stack: scrubbing re-reads the same chunks
-_open = {}  # path -> h5py.File kept open while the twin is shown (reopened after a file load)
-_fixed = {}  # path -> (texels, cold, times, resolution): what every frame of a stack shares, read once
+_open = {}  # path -> sequences.Stack kept open while the twin is shown (reopened after a file load)
 
 
 def read_sequence_report(folder: Path) -> dict:
@@ -36,33 +35,28 @@ def read_sequence_report(folder: Path) -> dict:
 
 
 def _stack(folder: Path, name: str):
-    import h5py
+    """The position's stored stack (sequences.Stack), kept open while the twin is shown."""
+    from ..sequences import Stack
 
     path = str(Path(folder) / f"{name}.h5")
-    f = _open.get(path)
-    if f is None or not f.id.valid:
+    stack = _open.get(path)
+    if stack is None or not stack.valid:
         if not Path(path).is_file():
             raise InputError("the position's stack is missing (run thermal sequence again)", path)
-        f = _open[path] = h5py.File(path, "r", rdcc_nbytes=CHUNK_CACHE_BYTES)
-    return f
+        stack = _open[path] = Stack(Path(path), chunk_cache=CHUNK_CACHE_BYTES)
+    return stack
 
 
 def _stack_fixed(folder: Path, name: str):
-    """(texels, cold, times, resolution) of a position's stack, read once (the timeline reads a
-    frame per step; these do not change)."""
-    f = _stack(folder, name)
-    key = f.filename
-    if key not in _fixed:
-        _fixed[key] = (f["texels"][...], f["cold"][...], f["times"][...], int(f.attrs["resolution"]))
-    return _fixed[key]
+    """(texels, cold, times, resolution) of a position's stack (read once when it is opened)."""
+    stack = _stack(folder, name)
+    return stack.texels, stack.cold, stack.times, stack.resolution
 
 
 def close_stacks():
-    for f in _open.values():
-        if f.id.valid:
-            f.close()
+    for stack in _open.values():
+        stack.close()
     _open.clear()
-    _fixed.clear()
 
 
 def sequence_target(scene):
@@ -93,11 +87,11 @@ def add_sequence_twin(scene, folder) -> object:
         for rec in report["positions"]:
             item = s.sequence_positions.add()
             item.name = rec["name"]
-            f = _stack(folder, rec["name"])
-            times = f["times"][...]
+            stack = _stack(folder, rec["name"])
+            times = stack.times
             item.frames = len(times)
             item.rate_hz = float(1.0 / np.mean(np.diff(times))) if len(times) > 1 else 1.0
-            sample = f["values"][:: max(1, len(times) // 16)]
+            sample = stack.values(slice(None, None, max(1, len(times) // 16)))
             item.display_min, item.display_max = (float(v) for v in np.nanpercentile(sample, [2, 98]))
             longest = max(longest, len(times))
         s.sequence_folder = str(folder.resolve())
@@ -133,7 +127,7 @@ def shown_values(scene) -> tuple[np.ndarray, float, float, str]:
     pos = s.sequence_positions[min(s.sequence_position, len(s.sequence_positions) - 1)]
     texels, cold, times, res = _stack_fixed(folder, pos.name)
     frame = int(np.clip(scene.frame_current, 0, pos.frames - 1))
-    values = _stack(folder, pos.name)["values"][frame].astype(np.float32)
+    values = _stack(folder, pos.name).values(frame)[0]
     vmin, vmax = pos.display_min, pos.display_max  # frames: one range for the record (it cools down)
     if s.sequence_display == "RISE":  # the rise: this frame's own range (the contrast, at any time)
         values = values - cold
@@ -190,18 +184,17 @@ def texel_curve(scene, texel: int, order: int) -> dict:
     folder = Path(s.sequence_folder)
     out = {}
     for pos in s.sequence_positions:
-        f = _stack(folder, pos.name)
-        texels = f["texels"][...]
-        row = np.flatnonzero(texels == texel)
+        stack = _stack(folder, pos.name)
+        row = np.flatnonzero(stack.texels == texel)
         if not row.size:
             continue
-        times = f["times"][...]
+        times = stack.times
         keep = post_flash(times)
-        rise = f["values"][:, int(row[0])].astype(np.float64) - float(f["cold"][int(row[0])])
+        rise = stack.texel_series(int(row[0])) - float(stack.cold[int(row[0])])
         tsr = TSR(times[keep], order)
         fitted = tsr.reconstructed(tsr.fit(rise[keep][None]))[0]
         out[pos.name] = {"times": times, "rise": rise, "fitted_times": times[keep], "fitted": fitted,
-                         "reference": f["reference"][...]}
+                         "reference": stack.reference}
     return out
 
 
