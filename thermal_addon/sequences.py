@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -119,6 +120,96 @@ class FrameSource:
         else:
             raise InputError(f"sequence {spec.name!r} needs frame_rate_hz or timestamps", spec.frames)
         return t - spec.flash_time_s
+
+
+def position_camera(survey, model, spec):
+    """(Camera, cam_from_world Rigid3) of a [[sequence]] position: its explicit pose with
+    [thermal.camera], or its COLMAP image's pose (and camera, with pairing = 'colmap')."""
+    from .conventions import Rigid3
+
+    if spec.pose is not None:
+        if survey.thermal_camera is None:
+            raise InputError(f"[[sequence]] {spec.name!r} has an explicit pose: it needs [thermal.camera]", survey.path)
+        qw, qx, qy, qz, tx, ty, tz = spec.pose
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if not norm > 0 or not math.isfinite(norm):
+            raise InputError(f"[[sequence]] {spec.name!r}: pose has a zero quaternion (qw, qx, qy, qz = "
+                             f"{qw}, {qx}, {qy}, {qz})", survey.path)
+        return survey.thermal_camera, Rigid3.from_quaternion([qw / norm, qx / norm, qy / norm, qz / norm],
+                                                              [tx, ty, tz])
+    if model is None:
+        raise InputError(f"[[sequence]] {spec.name!r}: image {spec.image!r} needs [reconstruction] colmap",
+                         survey.path)
+    image = model.image_by_name(spec.image)
+    if image is None:
+        raise InputError(f"[[sequence]] {spec.name!r}: no image {spec.image!r} in the COLMAP model", survey.path)
+    if survey.pairing == "colmap":
+        return model.cameras[image.camera_id], image.cam_from_world
+    if survey.thermal_camera is None:
+        raise InputError(f"[[sequence]] {spec.name!r}: pairing is not 'colmap', so it needs [thermal.camera]",
+                         survey.path)
+    return survey.thermal_camera, survey.thermal_from_rgb @ image.cam_from_world
+
+
+def sequence_problems(survey, model, processes=None, order=None) -> list[str]:
+    """Every problem of the survey's [[sequence]] positions, each naming its file (thermal check):
+    frames, timestamps, cold frames, poses and what the processes need of them."""
+    from .thermal_images import read_thermal
+
+    processes = list(processes or survey.thermography.get("process", []))
+    order = order or survey.thermography.get("tsr_order", 5)
+    problems = []
+    for spec in survey.sequences:
+        where = f"[[sequence]] {spec.name!r}"
+        camera = source = times = None
+        try:
+            if spec.pose is not None or model is not None or survey.colmap is None:  # else: the model's own problem
+                camera, _ = position_camera(survey, model, spec)
+        except InputError as exc:
+            problems.append(str(exc))
+        try:
+            source = FrameSource(spec, survey.nodata, kelvin=survey.values == "kelvin")
+        except InputError as exc:
+            problems.append(str(exc))
+        if source is not None:
+            if camera is not None and source.shape != (camera.height, camera.width):
+                problems.append(f"{spec.frames}: frames are {source.shape[1]} x {source.shape[0]}, the thermal camera "
+                                f"{camera.width} x {camera.height}")
+            try:
+                times = source.times()
+            except InputError as exc:
+                problems.append(str(exc))
+        if spec.cold_frame is not None:
+            if not spec.cold_frame.is_file():
+                problems.append(f"{spec.cold_frame}: {where} cold_frame not found")
+            else:
+                try:
+                    cold = read_thermal(spec.cold_frame, "auto", survey.nodata, kelvin=survey.values == "kelvin")
+                    if source is not None and cold.shape != source.shape:
+                        problems.append(f"{spec.cold_frame}: the cold frame is {cold.shape[1]} x {cold.shape[0]}, "
+                                        f"the frames {source.shape[1]} x {source.shape[0]}")
+                except InputError as exc:
+                    problems.append(str(exc))
+        elif times is not None and not (times < 0).any():
+            problems.append(f"{spec.frames}: {where} has no cold_frame and no frame before the flash (flash_time_s = "
+                            f"{spec.flash_time_s})")
+        if times is None:
+            continue
+        after = times[times > 0]
+        if {"tsr", "contrast"} & set(processes) and len(after) < order + 2:
+            problems.append(f"{spec.frames}: {where} has {len(after)} frames after the flash, TSR of order {order} "
+                            f"needs {order + 2}")
+        if "ppt" in processes and len(after) > 1 and np.ptp(np.diff(after)) > 1e-6 * np.mean(np.diff(after)):
+            problems.append(f"{spec.timestamps or spec.frames}: {where}: pulsed phase thermography needs evenly spaced "
+                            "frames")
+        if "lockin" in processes:
+            if spec.modulation_frequency_hz is None:
+                problems.append(f"{survey.path}: {where}: lock-in processing needs modulation_frequency_hz")
+            elif len(after) and after[-1] < 2.0 / spec.modulation_frequency_hz:
+                problems.append(f"{spec.frames}: {where}: lock-in at {spec.modulation_frequency_hz:g} Hz needs two "
+                                f"periods of frames ({2.0 / spec.modulation_frequency_hz:g} s), the record has "
+                                f"{after[-1]:g} s")
+    return problems
 
 
 def _tiff_pages(path: Path) -> list:

@@ -20,10 +20,11 @@ def check_survey(path) -> tuple[object | None, list[str], list[str]]:
     try:
         from .colmap_io import read_model
 
-        model = read_model(survey.colmap)
+        # a survey of explicit [[sequence]] poses has no COLMAP model, and no thermal images to pair
+        model = read_model(survey.colmap) if survey.colmap is not None else None
     except InputError as exc:
         problems.append(str(exc))
-    if model is not None:
+    if model is not None and survey.thermal_images is not None:
         try:
             from .views import NO_POSE, pair_views
 
@@ -55,6 +56,10 @@ def check_survey(path) -> tuple[object | None, list[str], list[str]]:
                 problems.append(f"{survey.probes}: a radiometric fit needs at least 2 probes")
         except InputError as exc:
             problems.append(str(exc))
+    if survey.sequences:
+        from .sequences import sequence_problems
+
+        problems += sequence_problems(survey, model)
     return survey, problems, warnings
 
 

@@ -29,6 +29,7 @@ PROCESSES = ("tsr", "ppt", "contrast", "lockin")
 MIN_RISE = 1e-3  # dT is clipped to this before its log (C): noise can take a late sound texel below 0
 DEFAULT_TSR_ORDER = 5
 EVAL_POINTS = 256  # the fitted curves are smooth: their peaks are looked for at this many frames, log-spaced
+LOCKIN_TREND = 3  # the degree of the polynomial the lock-in fit takes the mean heating's rise with
 TSR_EDGE = 0.1  # the detection map's d2 peak is looked for inside this fraction of log t from either end
 
 
@@ -160,7 +161,7 @@ class Stream:
                 out[f"ppt_phase_{actual:.3g}hz"] = np.angle(spectrum[:, j])
                 out[f"ppt_amplitude_{actual:.3g}hz"] = np.abs(spectrum[:, j])
         if "lockin" in self.processes:
-            c, s = self.sums["lockin"][:, 2], self.sums["lockin"][:, 3]
+            c, s = self.sums["lockin"][:, 0], self.sums["lockin"][:, 1]
             out["lockin_amplitude"] = np.hypot(c, s)
             out["lockin_phase"] = np.arctan2(s, c)  # the lag behind the heating's cos(w t), radians
         if "contrast" in self.processes:
@@ -174,11 +175,11 @@ class Stream:
 def tsr_peak(tsr: TSR, coefficients: np.ndarray, grid: np.ndarray, times: np.ndarray) -> dict:
     """The second log-log derivative's peak (the detection map) and its time (the depth indicator).
 
-    The time is that of d2's highest local maximum anywhere inside the whole record. Where d2 has
-    none it is still rising at the record's last frame: the time is that frame's and
-    tsr_d2_at_end = 1, the indicator being only a lower bound ("deeper than this record can tell").
-    A search window short of the record's end would read its own edge for every defect deeper than
-    it, and for the sound texels, whose d2 is flat.
+    The time is that of d2's highest local maximum up to the record's last frame (past the fit's
+    early end, where the polynomial swings). Where d2 still rises at the last frame above every
+    such maximum, the time is that frame's and tsr_d2_at_end = 1: the indicator is only a lower
+    bound ("deeper than this record can tell"). A search window short of the record's end reads
+    its own edge for every defect deeper than it, and for the sound texels, whose d2 is flat.
 
     The map's value is d2's maximum away from the fit's ends (TSR_EDGE of log t each side): a
     polynomial's derivatives swing at the ends of its fit (Runge), and there a texel's noise would
@@ -187,16 +188,18 @@ def tsr_peak(tsr: TSR, coefficients: np.ndarray, grid: np.ndarray, times: np.nda
     x = tsr.x[grid]
     window = (x >= tsr.x.min() + TSR_EDGE * tsr.span) & (x <= tsr.x.max() - TSR_EDGE * tsr.span)
     peak = np.max(np.where(window[None], d2, -np.inf), axis=1) if window.any() else np.max(d2, axis=1)
-    inner = np.zeros(d2.shape, bool)
-    inner[:, 1:-1] = (d2[:, 1:-1] > d2[:, :-2]) & (d2[:, 1:-1] >= d2[:, 2:])
-    k = np.argmax(np.where(inner, d2, -np.inf), axis=1)
-    none = ~inner.any(axis=1)
+    # candidates: d2's local maxima past the fit's early end, and the last frame where d2 still rises
+    candidate = np.zeros(d2.shape, bool)
+    candidate[:, 1:-1] = (d2[:, 1:-1] > d2[:, :-2]) & (d2[:, 1:-1] >= d2[:, 2:])
+    candidate[:, x < tsr.x.min() + TSR_EDGE * tsr.span] = False
     last = len(grid) - 1
-    rising = d2[:, last] > d2[:, last - 1] if last else np.zeros(len(d2), bool)
-    k = np.where(none, np.where(rising, last, 0), k)
+    if last:
+        candidate[:, last] = d2[:, last] > d2[:, last - 1]
+    k = np.argmax(np.where(candidate, d2, -np.inf), axis=1)
+    k = np.where(candidate.any(axis=1), k, 0)
     ok = np.isfinite(peak)
     return {"tsr_d2_max": np.where(ok, peak, np.nan), "tsr_d2_time_s": np.where(ok, times[grid][k], np.nan),
-            "tsr_d2_at_end": np.where(ok, (none & rising).astype(np.float64), np.nan)}
+            "tsr_d2_at_end": np.where(ok, (candidate.any(axis=1) & (k == last)).astype(np.float64), np.nan)}
 
 
 def ppt_basis(times: np.ndarray, frequencies_hz) -> tuple[list, np.ndarray]:
@@ -221,11 +224,12 @@ def ppt_basis(times: np.ndarray, frequencies_hz) -> tuple[list, np.ndarray]:
 
 
 def lockin_design(times: np.ndarray, modulation_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """Lock-in: the least-squares fit of dT = a + b t + c cos(w t) + d sin(w t) over the whole
-    periods after the first (the first is the transient of switching the heating on; the mean
-    rise and its drift are a + b t, so they leak nothing into the sinusoid). Equivalent to the
-    four-point or FFT-bin method on evenly spaced frames over whole periods, and valid for uneven
-    ones. Returns (the rows used, the solve matrix (4, frames), zero outside the rows)."""
+    """Lock-in: the least-squares fit of dT = c cos(w t) + d sin(w t) + a cubic in t over the whole
+    periods after the first (the first is the transient of switching the heating on). The cubic
+    takes the mean heating's rise (sqrt t over sound material), which a plain FFT bin or the
+    four-point method would let leak into the phase; on a flat record over whole periods the fit
+    is the FFT bin. Valid for uneven frames. Returns (the rows used, the solve matrix (6, frames),
+    zero outside the rows)."""
     t = np.asarray(times, np.float64)
     if not modulation_hz > 0:
         raise InputError(f"the modulation frequency must be positive, got {modulation_hz}")
@@ -237,8 +241,9 @@ def lockin_design(times: np.ndarray, modulation_hz: float) -> tuple[np.ndarray, 
                          f"starts ({2 * period:g} s), the record has {t[-1] if len(t) else 0:g} s")
     w = 2 * np.pi * modulation_hz
     tt = t[rows]
-    design = np.column_stack([np.ones_like(tt), tt - tt.mean(), np.cos(w * tt), np.sin(w * tt)])
-    solve = np.zeros((4, len(t)))
+    tau = (tt - tt.mean()) / max(np.ptp(tt), 1e-12)
+    design = np.column_stack([np.cos(w * tt), np.sin(w * tt)] + [tau ** p for p in range(LOCKIN_TREND + 1)])
+    solve = np.zeros((len(design[0]), len(t)))
     solve[:, rows] = np.linalg.pinv(design)
     return rows, solve
 

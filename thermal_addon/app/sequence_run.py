@@ -25,13 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import outputs
-from ..cameras import Camera
 from ..colmap_io import read_model
-from ..conventions import Rigid3
 from ..edge_weights import SceneRays, pixel_rays, weight_image
 from ..errors import InputError
 from ..projection import TexelTaps, view_taps
-from ..sequences import STACK_FORMAT, FrameSource, Stack, write_stack
+from ..sequences import STACK_FORMAT, FrameSource, Stack, position_camera, write_stack
 from ..statistics import texel_area_m2
 from ..survey import load_survey
 from ..thermal_images import read_thermal
@@ -60,28 +58,6 @@ def units(survey) -> tuple[float, float, str, str]:
         return 1.0, 0.0, "raw", "raw values: [radiometry] probes calibrate a bake, not a sequence (give slope and " \
                                 "intercept)"
     return 1.0, 0.0, "raw", "raw values, no calibration"
-
-
-def position_camera(survey, model, spec) -> tuple[Camera, Rigid3]:
-    """The camera and cam_from_world of a [[sequence]] position."""
-    if spec.pose is not None:
-        if survey.thermal_camera is None:
-            raise InputError(f"[[sequence]] {spec.name!r} has an explicit pose: it needs [thermal.camera]", survey.path)
-        qw, qx, qy, qz, tx, ty, tz = spec.pose
-        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        if not norm > 0:
-            raise InputError(f"[[sequence]] {spec.name!r}: pose has a zero quaternion", survey.path)
-        return survey.thermal_camera, Rigid3.from_quaternion([qw / norm, qx / norm, qy / norm, qz / norm],
-                                                              [tx, ty, tz])
-    image = model.image_by_name(spec.image)
-    if image is None:
-        raise InputError(f"[[sequence]] {spec.name!r}: no image {spec.image!r} in the COLMAP model", survey.path)
-    if survey.pairing == "colmap":
-        return model.cameras[image.camera_id], image.cam_from_world
-    if survey.thermal_camera is None:
-        raise InputError(f"[[sequence]] {spec.name!r}: pairing is not 'colmap', so it needs [thermal.camera]",
-                         survey.path)
-    return survey.thermal_camera, survey.thermal_from_rgb @ image.cam_from_world
 
 
 def _key(survey, spec, camera, pose, mesh_digest: str, resolution: int) -> str:
