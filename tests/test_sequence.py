@@ -17,6 +17,7 @@ from thermal_twin.thermal_addon.cameras import Camera
 from thermal_twin.thermal_addon.conventions import Rigid3
 from thermal_twin.thermal_addon.projection import decode_samples, prepared_image, project_view, view_taps
 from thermal_twin.thermal_addon.sequences import Stack
+from thermal_twin.thermal_addon.thermal_images import read_thermal
 
 
 def _cli(args):
@@ -279,3 +280,115 @@ def test_blender_maps_the_survey_sequences_and_leaves_the_scene_alone(run, blend
     assert len(scene.thermal.sequence_positions) == 4
     mapped = json.loads((tmp_path / "mapped" / "report.json").read_text())
     assert {k: len(v) for k, v in mapped["defects"].items()} == {k: len(v) for k, v in report["defects"].items()}
+
+
+SLOPE, INTERCEPT = 0.01, -10.0  # a camera's known line: temperature_c = 0.01 raw - 10 (raw about 3000 counts)
+
+
+def _absolute(folder, text=None):
+    """The plate survey's text with every path made absolute (a survey written elsewhere)."""
+    text = (folder / "survey.toml").read_text() if text is None else text
+    for key in ("colmap/sparse/0", "mesh.obj", "cold"):
+        text = text.replace(f'"{key}"', f'"{folder / key}"')
+    return text.replace('"sequences/', f'"{folder}/sequences/').replace('"cold/', f'"{folder}/cold/')
+
+
+def _posed_survey(plate_folder, folder):
+    """What a new user writes: explicit poses and [thermal.camera] (no COLMAP model, no thermal
+    images), raw counts with a known line in [radiometry], an OBJ without materials."""
+    from sample_scenes import kit
+
+    folder.mkdir(parents=True, exist_ok=True)
+    obj = [ln for ln in (plate_folder / "mesh.obj").read_text().splitlines()
+           if not ln.startswith(("mtllib", "usemtl"))]
+    (folder / "part.obj").write_text("\n".join(obj) + "\n")
+    cam = plate.CAMERA
+    text = (f'name = "posed plate"\n\n[reconstruction]\nmesh = "part.obj"\n\n[thermal]\nvalues = "raw"\n\n'
+            f'[thermal.camera]\nmodel = "{cam.model}"\nwidth = {cam.width}\nheight = {cam.height}\n'
+            f'params = {list(cam.params)}\n\n[radiometry]\nslope = {SLOPE}\nintercept = {INTERCEPT}\n\n'
+            f'[bake]\nresolution = {plate.TEXTURE}\nmax_incidence_deg = 75\nedge_margin_px = 1\n\n'
+            f'[thermography]\ntsr_order = 5\nppt_frequencies_hz = [0.17, 0.33, 0.5]\n')
+    for name, (centre, target) in plate.POSITIONS.items():
+        pose = kit.look_at(centre, plate.surface_point(*target))
+        raw = (np.load(plate_folder / "sequences" / f"{name}.npy") - INTERCEPT) / SLOPE
+        np.save(folder / f"{name}_raw.npy", raw.astype(np.float32))
+        cold = (read_thermal(plate_folder / "cold" / f"{name}.exr") - INTERCEPT) / SLOPE
+        np.save(folder / f"{name}_cold.npy", cold.astype(np.float32))
+        qt = [float(v) for v in pose.quaternion_wxyz] + [float(v) for v in pose.translation]
+        text += (f'\n[[sequence]]\nname = "{name}"\npose = {qt}\n'
+                 f'frames = "{name}_raw.npy"\nframe_rate_hz = {plate.RATE_HZ}\nflash_time_s = {plate.FLASH_S}\n'
+                 f'cold_frame = "{name}_cold.npy"\n')
+    (folder / "survey.toml").write_text(text)
+    return folder / "survey.toml"
+
+
+@pytest.fixture(scope="module")
+def posed(run, tmp_path_factory):
+    folder, _ = run
+    survey = _posed_survey(folder, tmp_path_factory.mktemp("posed"))
+    code, report = _cli(["sequence", str(survey), "--out", str(survey.parent / "out")])
+    assert code == 0
+    return survey.parent, report
+
+
+@pytest.mark.blender
+def test_a_survey_of_explicit_poses_runs_without_a_colmap_model(run, posed):
+    """No [reconstruction] colmap, no [thermal] images, no materials: the same four defects at
+    their true centres as the COLMAP route finds."""
+    folder, _ = run
+    out, report = posed
+    assert not (out / "colmap").exists()
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    found = report["defects"]["tsr_d2_max"]
+    assert len(found) == 4
+    for defect in truth.values():
+        assert min(np.linalg.norm(np.array(d["centroid"]) - defect["centre"]) for d in found) < defect["radius_m"]
+
+
+def _core_median(out, name, defect, resolution):
+    """A map's median over the texels within half a defect's radius of its centre."""
+    tex = outputs.read_exr(out / f"{name}.exr").reshape(-1)
+    texels = np.flatnonzero(np.isfinite(tex))
+    xyz = _texel_positions(out, texels, resolution)
+    near = np.linalg.norm(xyz - defect["centre"], axis=1) < defect["radius_m"] / 2
+    return float(np.median(tex[texels[near]]))
+
+
+@pytest.mark.blender
+def test_raw_counts_with_a_known_line_give_degrees_c(run, posed):
+    """[radiometry] slope and intercept turn the raw counts into degrees C, as the bake does: the
+    peak contrast over each defect within 2 % of the analytic plate's (over an adiabatic
+    delamination the contrast grows to the record's end: rise(t_end, L) - rise(t_end, inf); the
+    TSR reconstruction at the last frame is what the map holds: here 0.7 to 2.0 % off, the order-5
+    fit's own bias at the end of the record). Raw counts gave 100 times the contrast."""
+    folder, _ = run
+    out, report = posed
+    assert report["unit"] == "C" and report["maps"]["peak_contrast_c"]["unit"] == "C"
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    t_end = (plate.FRAMES - 1) / plate.RATE_HZ - plate.FLASH_S
+    for name, defect in truth.items():
+        want = float(plate.rise(t_end, defect["depth_m"]) - plate.rise(t_end, np.inf))
+        got = _core_median(out / "out", "peak_contrast_c", defect, report["resolution"])
+        assert abs(got - want) <= 0.02 * want, (name, got, want)
+
+
+@pytest.mark.blender
+def test_a_damaged_cached_stack_is_mapped_again(run, tmp_path):
+    """A cached stack cut short (a full disk, a copy interrupted) used to fail every rerun with
+    h5py's "Unable to synchronously open file (truncated file ...)" naming no file; now that
+    position is mapped again and the run gives the same defects."""
+    import filecmp
+    import shutil
+
+    folder, first = run
+    out = tmp_path / "out"
+    shutil.copytree(folder / "out", out)  # the copies are files of their own (not the run's hard links)
+    damaged = next(p for p in (out / "cache").glob("*.h5") if filecmp.cmp(p, out / "pos_2.h5", shallow=False))
+    with open(damaged, "r+b") as f:
+        f.truncate(damaged.stat().st_size // 3)
+    code, again = _cli(["sequence", str(folder / "survey.toml"), "--out", str(out)])
+    assert code == 0
+    assert [p["cached"] for p in again["positions"]] == [True, False, True, True]
+    assert {k: len(v) for k, v in again["defects"].items()} == {k: len(v) for k, v in first["defects"].items()}
+    with Stack(out / "pos_2.h5") as stack:
+        assert stack.count == plate.FRAMES
