@@ -392,3 +392,77 @@ def test_a_damaged_cached_stack_is_mapped_again(run, tmp_path):
     assert {k: len(v) for k, v in again["defects"].items()} == {k: len(v) for k, v in first["defects"].items()}
     with Stack(out / "pos_2.h5") as stack:
         assert stack.count == plate.FRAMES
+
+
+def _first_position(folder, path, resolution_line=True):
+    """The plate survey with its first position only (absolute paths)."""
+    text = _absolute(folder).split("\n[[sequence]]")
+    head = text[0] if resolution_line else text[0].replace(f"resolution = {plate.TEXTURE}\n", "")
+    path.write_text(head + "\n[[sequence]]" + text[1])
+    return path
+
+
+@pytest.mark.blender
+@pytest.mark.slow
+def test_the_stack_at_1024_is_a_fraction_of_the_texel_stack(run, tmp_path):
+    """At 1024^2 one position's 300 frames were stored as a texel-by-time stack of float32
+    (frames x texels seen x 4 bytes: 373 MB for its 311,000 texels); the frames once and each
+    texel's four taps are at most a fifth of that (here 42 MB, 0.11 of it)."""
+    folder, _ = run
+    survey = _first_position(folder, tmp_path / "one.toml")
+    code, report = _cli(["sequence", str(survey), "--out", str(tmp_path / "big"), "--resolution", "1024",
+                         "--process", "tsr"])
+    assert code == 0
+    p = report["positions"][0]
+    texel_stack = plate.FRAMES * p["seen_texels"] * 4
+    assert p["seen_texels"] > 250_000
+    assert p["stack_bytes"] == (tmp_path / "big" / "pos_1.h5").stat().st_size
+    assert p["stack_bytes"] <= texel_stack / 5, (p["stack_bytes"], texel_stack)
+
+
+@pytest.mark.blender
+def test_the_texture_size_follows_the_frames_footprint(run, tmp_path):
+    """No resolution in the survey: the texture is chosen so that a texel is about a pixel of the
+    position on the part. The generator's own ray cast gives the pixels' footprint (the spacing of
+    neighbouring pixels' points on the panel); the chosen texel is at most that, and more than
+    half of it (the size is rounded up to a power of two)."""
+    folder, _ = run
+    survey = _first_position(folder, tmp_path / "auto.toml", resolution_line=False)
+    code, report = _cli(["sequence", str(survey), "--out", str(tmp_path / "auto"), "--process", "tsr"])
+    assert code == 0
+    from sample_scenes import kit
+
+    centre, target = plate.POSITIONS["pos_1"]
+    s, z = plate.cast(kit.look_at(centre, plate.surface_point(*target)), plate.CAMERA)
+    step = np.hypot(np.diff(s, axis=1), np.diff(z, axis=1))
+    footprint = float(np.nanmedian(step))
+    margin = 4 / plate.TEXTURE
+    texel = 2 * plate.HALF_ARC / ((1 - 2 * margin) * report["resolution"])  # the chart's u spans the arc
+    assert footprint / 2 < texel <= footprint, (report["resolution"], texel, footprint)
+
+
+@pytest.mark.blender
+def test_a_defect_deeper_than_the_record_is_said_to_be(run, tmp_path):
+    """The plate's first 2.6 s only: the deepest delamination's TSR peak (3.2 s on the exact
+    curve) lies beyond the record, and its report says so instead of giving a time inside it as
+    a depth; the shallow one's (0.3 s) is a time inside the record, without the note."""
+    folder, _ = run
+    text = _absolute(folder)
+    for name in plate.POSITIONS:
+        frames = np.load(folder / "sequences" / f"{name}.npy", mmap_mode="r")[:65]
+        np.save(tmp_path / f"{name}.npy", frames)
+        text = text.replace(f'"{folder}/sequences/{name}.npy"', f'"{tmp_path / name}.npy"')
+    (tmp_path / "short.toml").write_text(text)
+    code, report = _cli(["sequence", str(tmp_path / "short.toml"), "--out", str(tmp_path / "out"), "--process",
+                         "tsr"])
+    assert code == 0
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    found = report["defects"]["tsr_d2_max"]
+
+    def nearest(defect):
+        return min(found, key=lambda d: np.linalg.norm(np.array(d["centroid"]) - defect["centre"]))
+
+    deepest, shallow = nearest(truth["deepest"]), nearest(truth["shallow"])
+    assert np.linalg.norm(np.array(deepest["centroid"]) - truth["deepest"]["centre"]) < truth["deepest"]["radius_m"]
+    assert deepest.get("tsr_peak_at_record_end") and "deeper than this record can tell" in deepest["depth_note"]
+    assert "depth_note" not in shallow and shallow["tsr_d2_time_s"] < 1.0

@@ -155,3 +155,21 @@ def test_the_sound_area_sets_the_reference():
     assert chosen[0]["area_m2"] == pytest.approx(float(area[band].sum()), rel=1e-12)
     with pytest.raises(InputError, match="sound_area"):
         find_defects(values, covered, 32, positions, area, 6.0, 0.0, sound=np.zeros(len(covered), bool))
+
+
+def test_ppt_streamed_in_blocks_is_numpys_fft_at_the_bins():
+    """PPT phase and amplitude, fed in blocks of frames, against numpy.fft.rfft of the whole record."""
+    rng = np.random.default_rng(9)
+    t = np.arange(1, 201) / 25.0
+    rise = plate.rise(t[:, None], np.array([0.0006, 0.0015, np.inf])[None]) + rng.normal(0, 0.02, (200, 3))
+    stream = Stream(t, ["ppt"], 5, [0.17, 0.5])
+    for start in range(0, 200, 64):
+        rows = np.arange(start, min(start + 64, 200))
+        stream.add(rows, rise[rows])
+    maps = stream.maps(np.zeros(200))
+    spectrum = np.fft.rfft(rise, axis=0)
+    bins = np.fft.rfftfreq(200, 1 / 25.0)
+    for f in (0.17, 0.5):
+        k = int(np.argmin(np.abs(bins - f)))
+        assert np.allclose(maps[f"ppt_phase_{bins[k]:.3g}hz"], np.angle(spectrum[k]), atol=1e-9)
+        assert np.allclose(maps[f"ppt_amplitude_{bins[k]:.3g}hz"], np.abs(spectrum[k]), rtol=1e-9)

@@ -118,7 +118,8 @@ class Stream:
         self.tsr = TSR(self.times, order) if {"tsr", "contrast"} & set(self.processes) else None
         self.bins = []
         if "ppt" in self.processes:
-            self.bins, self.ppt_basis = ppt_basis(self.times, frequencies_hz)
+            self.bins, basis = ppt_basis(self.times, frequencies_hz)
+            self.ppt_basis = np.hstack([basis.real, basis.imag])  # real products: no complex copy of a block
         if "lockin" in self.processes:
             if modulation_hz is None:
                 raise InputError("lock-in processing needs the sequence's modulation_frequency_hz")
@@ -140,7 +141,7 @@ class Stream:
             y[np.isnan(rise)] = np.nan  # no data stays no data (np.maximum would keep it anyway)
             self._add("tsr", y.T @ self.tsr.solve[:, rows].T)
         if self.bins:
-            self._add("ppt", rise.T @ self.ppt_basis[rows])
+            self._add("ppt", rise.T @ self.ppt_basis[rows])  # (texels, [real bins, imaginary bins])
         if "lockin" in self.processes:
             self._add("lockin", rise.T @ self.lockin_solve[:, rows].T)
 
@@ -156,7 +157,8 @@ class Stream:
             # the late slope: -1/2 over sound material, above it over a defect
             out["tsr_d1_end"] = tsr.curves(coefficients, 1, [len(times) - 1])[:, 0]
         if self.bins:
-            spectrum = self.sums["ppt"]
+            half = len(self.bins)
+            spectrum = self.sums["ppt"][:, :half] + 1j * self.sums["ppt"][:, half:]
             for j, (actual, _) in enumerate(self.bins):
                 out[f"ppt_phase_{actual:.3g}hz"] = np.angle(spectrum[:, j])
                 out[f"ppt_amplitude_{actual:.3g}hz"] = np.abs(spectrum[:, j])
