@@ -1,6 +1,6 @@
 """Mapping a thermography sequence against baking: 1,000 frames of one plate position through the
-mapping, and one bake of that position, at the same texture size in the same run; and the memory
-of 250 against 1,000 frames (frames stream through: it should not grow).
+mapping, and one bake of that position, at the same texture size in the same run; the storage per
+frame; and the memory of 250 against 1,000 frames (frames stream through: it should not grow).
 
     .venv/bin/python bench/sequence.py [--frames 1000] [--resolution 1024]
 
@@ -90,7 +90,7 @@ def main():
             p = r["positions"][0]
             cells[frames] = {"wall_s": wall, "map_s": p["map_s"], "process_s": r["timings"]["process_s"],
                              "rss_gb": rss, "texels": p["seen_texels"], "read_s": p["read_s"],
-                             "gather_s": p["gather_s"], "write_s": p["write_s"]}
+                             "gather_s": p["gather_s"], "write_s": p["write_s"], "stack_bytes": p["stack_bytes"]}
         big = cells[args.frames]
         print(f"plate position pos_1 at {res}^2, {big['texels']} texels seen")
         for engine, b in bakes.items():
@@ -102,6 +102,12 @@ def main():
                   f"{c['wall_s']:.1f} s wall, {c['rss_gb']:.2f} GB peak")
         for engine, b in bakes.items():
             print(f"{args.frames} frames mapped = {big['map_s'] / b['view_s']:.2f} bakes ({engine})")
+        small_frames = args.frames // 4
+        per_frame = (big["stack_bytes"] - cells[small_frames]["stack_bytes"]) / (args.frames - small_frames)
+        texel_stack = args.frames * big["texels"] * 4  # the earlier layout: float32 frames x texels
+        print(f"storage: {big['stack_bytes'] / 1e6:.1f} MB for {args.frames} frames ({per_frame / 1e3:.1f} kB a frame "
+              f"beyond the taps' {(big['stack_bytes'] - per_frame * args.frames) / 1e6:.1f} MB); a texel-by-time stack "
+              f"would be {texel_stack / 1e6:.0f} MB ({big['stack_bytes'] / texel_stack:.3f} of it)")
         small = cells[args.frames // 4]
         print(f"peak memory, {args.frames} vs {args.frames // 4} frames: {big['rss_gb'] / small['rss_gb']:.2f}x")
 

@@ -5,6 +5,7 @@ the stack kept for a rerun, and bad sequences named."""
 import contextlib
 import io
 import json
+import math
 
 import numpy as np
 import pytest
@@ -283,6 +284,8 @@ def test_blender_maps_the_survey_sequences_and_leaves_the_scene_alone(run, blend
 
 
 SLOPE, INTERCEPT = 0.01, -10.0  # a camera's known line: temperature_c = 0.01 raw - 10 (raw about 3000 counts)
+# sound laminate between the defects: arc -0.35 to -0.05 m, 0.15 to 0.6 m up (the twin's x, y, z)
+SOUND_BOX = [2 * math.sin(-0.35 / 2), 1.9, 0.15, 2 * math.sin(-0.05 / 2), 2.01, 0.6]
 
 
 def _absolute(folder, text=None):
@@ -307,7 +310,7 @@ def _posed_survey(plate_folder, folder):
             f'[thermal.camera]\nmodel = "{cam.model}"\nwidth = {cam.width}\nheight = {cam.height}\n'
             f'params = {list(cam.params)}\n\n[radiometry]\nslope = {SLOPE}\nintercept = {INTERCEPT}\n\n'
             f'[bake]\nresolution = {plate.TEXTURE}\nmax_incidence_deg = 75\nedge_margin_px = 1\n\n'
-            f'[thermography]\ntsr_order = 5\nppt_frequencies_hz = [0.17, 0.33, 0.5]\n')
+            f'[thermography]\ntsr_order = 7\nppt_frequencies_hz = [0.17, 0.33, 0.5]\nsound_area = {SOUND_BOX}\n')
     for name, (centre, target) in plate.POSITIONS.items():
         pose = kit.look_at(centre, plate.surface_point(*target))
         raw = (np.load(plate_folder / "sequences" / f"{name}.npy") - INTERCEPT) / SLOPE
@@ -334,10 +337,13 @@ def posed(run, tmp_path_factory):
 @pytest.mark.blender
 def test_a_survey_of_explicit_poses_runs_without_a_colmap_model(run, posed):
     """No [reconstruction] colmap, no [thermal] images, no materials: the same four defects at
-    their true centres as the COLMAP route finds."""
+    their true centres as the COLMAP route finds. Its sound reference is the sound_area box, in
+    the positions that see it (pos_1 and pos_3 look at that part of the panel)."""
     folder, _ = run
     out, report = posed
     assert not (out / "colmap").exists()
+    sound = {p["name"]: p["sound_texels"] for p in report["positions"]}
+    assert sound["pos_1"] > 1000 and sound["pos_3"] > 1000, sound
     truth = json.loads((folder / "truth.json").read_text())["defects"]
     found = report["defects"]["tsr_d2_max"]
     assert len(found) == 4
@@ -359,8 +365,10 @@ def test_raw_counts_with_a_known_line_give_degrees_c(run, posed):
     """[radiometry] slope and intercept turn the raw counts into degrees C, as the bake does: the
     peak contrast over each defect within 2 % of the analytic plate's (over an adiabatic
     delamination the contrast grows to the record's end: rise(t_end, L) - rise(t_end, inf); the
-    TSR reconstruction at the last frame is what the map holds: here 0.7 to 2.0 % off, the order-5
-    fit's own bias at the end of the record). Raw counts gave 100 times the contrast."""
+    TSR reconstruction at the last frame is what the map holds). This survey fits TSR of order 7:
+    order 5's own bias at the end of the record is 2.4 % for the deepest delamination on the exact
+    1D curve, a property of the fit and not of the units (the plate's survey, order 5, is 0.7 to
+    2.0 % off). Raw counts gave 100 times the contrast."""
     folder, _ = run
     out, report = posed
     assert report["unit"] == "C" and report["maps"]["peak_contrast_c"]["unit"] == "C"

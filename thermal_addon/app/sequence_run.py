@@ -153,9 +153,14 @@ class _quiet_nan_warnings:
         return self._ctx.__exit__(*exc)
 
 
-def process_position(stack: Stack, spec, processes, th: dict, progress=None) -> dict:
-    """The maps of one position's stack: {name: values} over its texels, streamed frame block by
-    frame block. progress(frames x texels done) after each block."""
+MIN_SOUND_TEXELS = 50  # a position's sound reference from the sound area needs this many of its texels there
+
+
+def process_position(stack: Stack, spec, processes, th: dict, progress=None, sound=None) -> tuple[dict, int]:
+    """The maps of one position's stack, {name: values} over its texels, streamed frame block by
+    frame block, and how many texels of the sound area gave its reference (0: the position's own
+    median over all its texels). sound: a mask over the covered texels ([thermography]
+    sound_area). progress(frames x texels done) after each block."""
     times = stack.times
     keep = post_flash(times)
     order = th["tsr_order"]
@@ -171,18 +176,25 @@ def process_position(stack: Stack, spec, processes, th: dict, progress=None) -> 
     n = len(stack.sample)
     block = max(1, PROCESS_VALUES // max(n, 1))
     cold = stack.cold.astype(np.float64)
+    in_sound = None if sound is None else np.flatnonzero(sound[stack.sample])
+    if in_sound is not None and len(in_sound) < MIN_SOUND_TEXELS:
+        in_sound = None  # this position does not see the sound area: its own median
+    reference = stack.reference.copy()
     for start in range(first, stack.count, block):
         stop = min(start + block, stack.count)
         rise = stack.values(slice(start, stop)).astype(np.float64) - cold[None]
         stream.add(np.arange(start - first, stop - first), rise)
+        if in_sound is not None:
+            with np.errstate(all="ignore"), _quiet_nan_warnings():
+                reference[start:stop] = np.nanmedian(rise[:, in_sound], axis=1)
         if progress is not None:
             progress((stop - start) * n)
-    maps = stream.maps(stack.reference[first:])
+    maps = stream.maps(reference[first:])
     for name, values in maps.items():
         if not np.isfinite(values).any():
             raise InputError(f"{where}: no texel has a finite {name} (are the frames after the flash no data?)",
                              spec.frames)
-    return maps
+    return maps, 0 if in_sound is None else int(len(in_sound))
 
 
 def run_sequence(args, progress=None) -> dict:
@@ -377,9 +389,10 @@ def _process_and_write(args, survey, processes, positions, records, stacks, geom
         console.progress("processing", done[0], total, time.perf_counter() - t_proc)
 
     specs = {p[0].name: p[0] for p in positions}
+    sound = _sound_mask(th.get("sound_area"), geometry.positions, survey.path)
     for k, rec in enumerate(records, start=1):
         stack = stacks[rec["name"]]
-        maps = process_position(stack, specs[rec["name"]], processes, th, advance)
+        maps, rec["sound_texels"] = process_position(stack, specs[rec["name"]], processes, th, advance, sound)
         samples, w = stack.sample, stack.weight
         rec["seen_texels"] = int(len(samples))
         weight_sum[samples] += w
@@ -393,7 +406,6 @@ def _process_and_write(args, survey, processes, positions, records, stacks, geom
     with np.errstate(invalid="ignore", divide="ignore"):
         fused = {name: np.where(seen, acc / weight_sum, np.nan) for name, acc in fused.items()}
     at_end = fused.pop("tsr_d2_at_end", None)
-    sound = _sound_mask(th.get("sound_area"), geometry.positions, survey.path)
     defects = {name: find_defects(values, geometry.covered, resolution, geometry.positions, area,
                                   th["defect_z"], th["min_defect_area_m2"], seen_by, sound)
                for name, values in fused.items() if not name.endswith("_time_s")}
