@@ -304,7 +304,9 @@ def find_defects(values: np.ndarray, covered: np.ndarray, resolution: int, posit
         mask[covered[hit]] = 1
         count, labels = cv2.connectedComponents(mask.reshape(resolution, resolution), connectivity=8)
         label_of = np.where(hit, labels.reshape(-1)[covered], 0)
-        label_of = _join_across_seams(label_of, positions, 1.5 * spacing)
+        grid = mask.reshape(resolution, resolution)
+        edge = (grid - cv2.erode(grid, np.ones((3, 3), np.uint8), borderValue=0)).reshape(-1)[covered] > 0
+        label_of = _join_across_seams(label_of, positions, 1.5 * spacing, edge)
         for k in np.unique(label_of[label_of > 0]):
             rows = np.flatnonzero(label_of == k)
             a = float(area[rows].sum())
@@ -323,22 +325,42 @@ def _robust_z(values, reference, centre) -> np.ndarray:
     return (np.asarray(values, np.float64) - centre) / max(mad, 1e-12)
 
 
-def _join_across_seams(label_of: np.ndarray, positions: np.ndarray, radius: float) -> np.ndarray:
+def _join_across_seams(label_of: np.ndarray, positions: np.ndarray, radius: float, edge=None) -> np.ndarray:
     """Labels (0: none) with the regions whose texels lie within `radius` of each other on the
     surface merged (one label each): a region that a UV seam cuts is two in the texture and one on
-    the part. Only the regions' texels go into the tree (a few thousand at most)."""
-    rows = np.flatnonzero(label_of > 0)
-    if len(rows) < 2 or not radius > 0:
+    the part. Two regions meet at their edges in the texture (edge: those texels), so only those
+    are compared: hashed into cells of `radius`, labels in neighbouring cells texel by texel
+    (numpy only: Blender's Python has no scipy)."""
+    if not radius > 0 or len(np.unique(label_of[label_of > 0])) < 2:
         return label_of
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    rows = np.flatnonzero((label_of > 0) & (True if edge is None else edge))
+    cells = np.floor(positions[rows] / radius).astype(np.int64)
+    by_cell = {}
+    for i, key in enumerate(map(tuple, cells)):
+        by_cell.setdefault(key, []).append(i)
+    parent = {int(k): int(k) for k in np.unique(label_of[label_of > 0])}
 
-    labels, inverse = np.unique(label_of[rows], return_inverse=True)
-    pairs = cKDTree(positions[rows]).query_pairs(radius, output_type="ndarray")
-    a, b = inverse[pairs[:, 0]], inverse[pairs[:, 1]]
-    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(labels), len(labels)))
-    _, joined = connected_components(graph, directed=False)
-    out = np.zeros_like(label_of)
-    out[rows] = joined[inverse] + 1
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    offsets = [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)]
+    labels = label_of[rows]
+    for key, members in by_cell.items():
+        here = np.asarray(members)
+        near = [j for d in offsets for j in by_cell.get((key[0] + d[0], key[1] + d[1], key[2] + d[2]), [])]
+        near = np.asarray(near)
+        if len(np.unique(labels[near])) < 2:
+            continue
+        dist = np.linalg.norm(positions[rows[here]][:, None] - positions[rows[near]][None], axis=2)
+        a, b = np.nonzero(dist <= radius)
+        for la, lb in {(int(labels[here[i]]), int(labels[near[j]])) for i, j in zip(a, b)}:
+            ra, rb = root(la), root(lb)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    out = label_of.copy()
+    every = np.flatnonzero(label_of > 0)
+    out[every] = [root(int(k)) for k in label_of[every]]
     return out
