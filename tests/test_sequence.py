@@ -381,7 +381,7 @@ def test_raw_counts_with_a_known_line_give_degrees_c(run, posed):
 
 
 @pytest.mark.blender
-def test_a_damaged_cached_stack_is_mapped_again(run, tmp_path):
+def test_a_damaged_cached_stack_is_mapped_again(run, tmp_path, capsys):
     """A cached stack cut short (a full disk, a copy interrupted) used to fail every rerun with
     h5py's "Unable to synchronously open file (truncated file ...)" naming no file; now that
     position is mapped again and the run gives the same defects."""
@@ -394,9 +394,17 @@ def test_a_damaged_cached_stack_is_mapped_again(run, tmp_path):
     damaged = next(p for p in (out / "cache").glob("*.h5") if filecmp.cmp(p, out / "pos_2.h5", shallow=False))
     with open(damaged, "r+b") as f:
         f.truncate(damaged.stat().st_size // 3)
+    capsys.readouterr()
     code, again = _cli(["sequence", str(folder / "survey.toml"), "--out", str(out)])
     assert code == 0
     assert [p["cached"] for p in again["positions"]] == [True, False, True, True]
+    err = capsys.readouterr().err
+    assert "pos_2: the cached stack is damaged, mapping it again" in err
+    # one progress count for the whole processing (the ETA is the run's, not restarted per position)
+    counts = [tuple(map(int, ln.split()[1].rstrip(",").split("/"))) for ln in err.splitlines()
+              if ln.startswith("processing: ")]
+    assert len(counts) > 4 and len({total for _, total in counts}) == 1
+    assert [d for d, _ in counts] == sorted(d for d, _ in counts) and counts[-1][0] == counts[-1][1]
     assert {k: len(v) for k, v in again["defects"].items()} == {k: len(v) for k, v in first["defects"].items()}
     with Stack(out / "pos_2.h5") as stack:
         assert stack.count == plate.FRAMES
