@@ -102,19 +102,21 @@ def map_position(h5_path: Path, spec, source: FrameSource, times, cold, taps: Te
     step = max(1, min(source.count, GATHER_VALUES // max(n, 1)))
     cold = (cold * scale + offset).astype(np.float32)
     cold_texels = taps.apply(cold[None])[0].astype(np.float64)
+    # the reference is a median over every REFERENCE_STRIDE-th texel: only those are gathered here
+    sub = slice(None, None, REFERENCE_STRIDE)
+    some = TexelTaps(taps.texels[sub], taps.index[sub], taps.coefficient[sub], taps.weight[sub], None, taps.shape)
     spent = {"read_s": 0.0, "gather_s": 0.0, "write_s": 0.0}
     t0 = time.perf_counter()
 
     def blocks():
         reference = np.zeros(source.count)
-        buffer = np.empty((step, n), np.float32)
+        buffer = np.empty((step, len(some.texels)), np.float32)
         tick = time.perf_counter()
         for start, frames in source.chunks(step):
             if scale != 1.0 or offset != 0.0:
                 frames = frames * np.float32(scale) + np.float32(offset)
             t1 = time.perf_counter()
-            gathered = taps.apply(frames, buffer)
-            sample = gathered[:, ::REFERENCE_STRIDE] - cold_texels[None, ::REFERENCE_STRIDE]
+            sample = some.apply(frames, buffer) - cold_texels[None, sub]
             with np.errstate(all="ignore"), _quiet_nan_warnings():
                 reference[start:start + len(frames)] = np.nanmedian(sample, axis=1)
             t2 = time.perf_counter()
