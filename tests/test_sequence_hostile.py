@@ -164,3 +164,72 @@ def test_check_says_ok_for_the_plate_and_a_pose_only_survey(sample, tmp_path):
         f'frame_rate_hz = 25.0\nflash_time_s = 0.1\n')
     survey, problems, _ = check_survey(tmp_path / "survey.toml")
     assert survey.colmap is None and problems == []
+
+
+def test_lockin_without_a_modulation_frequency_is_named(sample, tmp_path, capsys):
+    survey = _one_position(sample, tmp_path)
+    code, err = _cli(["sequence", str(survey), "--out", str(tmp_path / "out"), "--process", "lockin"], capsys)
+    assert code == 2 and "modulation_frequency_hz" in err and "pos_1" in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.blender
+def test_a_modulated_plate_maps_lockin_phase_that_orders_the_depths(sample, tmp_path, capsys):
+    """Lock-in end to end: the plate heated at 0.05 Hz (diffusion length 1.6 mm) for 8 periods,
+    each pixel's surface response the 1D thermal wave's over its delamination (coth((1 + i) L / mu)
+    / (1 + i)) on the mean heating's sqrt(t) rise, with the plate's noise. The survey's
+    modulation_frequency_hz makes lockin the process; the fused phase lag at each defect seen is
+    the analytic one within 0.03 rad and the lags order the depths."""
+    import cmath
+
+    from sample_scenes import kit
+
+    f, rate, seconds = 0.05, 5.0, 160.0
+    mu = (2 * plate.ALPHA / (2 * np.pi * f)) ** 0.5
+
+    def response(depth):
+        r = np.ones(np.shape(depth), complex) / (1 + 1j)
+        finite = np.isfinite(depth)
+        r[finite] = 1 / np.tanh((1 + 1j) * np.asarray(depth)[finite] / mu) / (1 + 1j)
+        return r
+
+    centre, target = plate.POSITIONS["pos_1"]
+    s, z = plate.cast(kit.look_at(centre, plate.surface_point(*target)), plate.CAMERA)
+    hit = np.isfinite(s)
+    r = response(plate.defect_depth(s[hit], z[hit]))
+    t = np.arange(int(seconds * rate)) / rate
+    rng = np.random.default_rng(2)
+    frames = np.lib.format.open_memmap(tmp_path / "lockin.npy", "w+", np.float32, (len(t),) + s.shape)
+    base = np.full(s.shape, 19.0)
+    base[hit] = plate.ambient(s[hit], z[hit])
+    for k, tk in enumerate(t):
+        frame = base.copy()
+        frame[hit] += 0.3 * np.sqrt(tk) + 0.5 * np.abs(r) * np.cos(2 * np.pi * f * tk - (-np.angle(r)))
+        frames[k] = frame + rng.normal(0, plate.NOISE_C, s.shape)
+    frames.flush()
+    np.save(tmp_path / "cold.npy", base.astype(np.float32))
+    survey = _one_position(sample, tmp_path, tmp_path / "lockin.npy", frame_rate_hz=rate, flash_time_s=0.0,
+                           cold_frame=str(tmp_path / "cold.npy"), modulation_frequency_hz=f)
+    survey.write_text(survey.read_text().replace("[thermography]\n", "[thermography]\nresolution = 128\n"))
+    code, err = _cli(["sequence", str(survey), "--out", str(tmp_path / "out"), "--json"], capsys)
+    assert code == 0, err
+    from thermal_twin.thermal_addon import outputs
+
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["processes"] == ["lockin"] and report["maps"]["lockin_phase"]["unit"] == "rad"
+    phase = outputs.read_exr(tmp_path / "out" / "lockin_phase.exr")
+    res = phase.shape[0]
+    texels = np.flatnonzero(np.isfinite(phase.reshape(-1)))
+    import test_sequence
+
+    xyz = test_sequence._texel_positions(None, texels, res)
+    seen = {}
+    for ds, dz, radius, depth in plate.DEFECTS.values():
+        near = np.linalg.norm(xyz - plate.surface_point(ds, dz), axis=1) < radius / 2
+        if near.sum() >= 10:
+            seen[depth] = float(np.median(phase.reshape(-1)[texels[near]]))
+    assert len(seen) >= 2, seen
+    for depth, lag in seen.items():
+        want = -cmath.phase(response(np.array([depth]))[0])
+        assert abs(lag - want) < 0.03, (depth, lag, want)
+    lags = [seen[d] for d in sorted(seen)]
+    assert lags == sorted(lags, reverse=True)  # shallower lags more
