@@ -178,7 +178,7 @@ def test_a_modulated_plate_maps_lockin_phase_that_orders_the_depths(sample, tmp_
     each pixel's surface response the 1D thermal wave's over its delamination (coth((1 + i) L / mu)
     / (1 + i)) on the mean heating's sqrt(t) rise, with the plate's noise. The survey's
     modulation_frequency_hz makes lockin the process; the fused phase lag at each defect seen is
-    the analytic one within 0.03 rad and the lags order the depths."""
+    the analytic one within 0.01 rad and the lags order the depths (pos_1 sees 0.6, 1.0 and 2.0 mm)."""
     import cmath
 
     from sample_scenes import kit
@@ -230,6 +230,6 @@ def test_a_modulated_plate_maps_lockin_phase_that_orders_the_depths(sample, tmp_
     assert len(seen) >= 2, seen
     for depth, lag in seen.items():
         want = -cmath.phase(response(np.array([depth]))[0])
-        assert abs(lag - want) < 0.03, (depth, lag, want)
+        assert abs(lag - want) < 0.01, (depth, lag, want)  # here 0.001 to 0.0025 rad
     lags = [seen[d] for d in sorted(seen)]
     assert lags == sorted(lags, reverse=True)  # shallower lags more
