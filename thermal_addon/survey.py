@@ -378,7 +378,6 @@ def _line_of(text: str, table: str, key: str, occurrence: int | None = None) -> 
     return "?"
 
 
-
 def _path(root: Path, value: str | None, label: str = "path") -> Path | None:
     return None if value is None else resolve_path(root / value, label)
 
