@@ -233,3 +233,44 @@ def test_a_modulated_plate_maps_lockin_phase_that_orders_the_depths(sample, tmp_
         assert abs(lag - want) < 0.01, (depth, lag, want)  # here 0.001 to 0.0025 rad
     lags = [seen[d] for d in sorted(seen)]
     assert lags == sorted(lags, reverse=True)  # shallower lags more
+
+
+@pytest.mark.blender
+def test_the_sound_area_can_be_a_component(sample, tmp_path, capsys):
+    """sound_area = "sound_zone", a material of the mesh (arc -0.35 to -0.05 m, 0.15 to 0.6 m up):
+    pos_1's reference comes from that component's texels (as many as its stack has there, by the
+    texture's own UV layout), the shallow defect beside it is still found, and the scene keeps no
+    component rows. A name that is no component is named."""
+    lines = (sample / "mesh.obj").read_text().splitlines()
+    faces = [ln for ln in lines if ln.startswith("f ")]
+    ns = plate.GRID[0]
+    zone = [26 <= k % ns < 38 and 5 <= k // ns < 20 for k in range(len(faces))]
+    head = [ln for ln in lines if not ln.startswith(("f ", "usemtl"))]
+    body = (["usemtl laminate"] + [f for f, z in zip(faces, zone) if not z]
+            + ["usemtl sound_zone"] + [f for f, z in zip(faces, zone) if z])
+    (tmp_path / "mesh.obj").write_text("\n".join(head + body) + "\n")
+    (tmp_path / "mesh.mtl").write_text("newmtl laminate\nKd 0.5 0.5 0.5\nnewmtl sound_zone\nKd 0.4 0.4 0.4\n")
+    survey = _one_position(sample, tmp_path)
+    text = survey.read_text().replace(f'"{sample / "mesh.obj"}"', f'"{tmp_path / "mesh.obj"}"')
+    survey.write_text(text.replace("[thermography]\n", '[thermography]\nsound_area = "sound_zone"\nresolution = 128\n'))
+    import bpy
+
+    rows = len(bpy.context.scene.thermal.components) if hasattr(bpy.context.scene, "thermal") else 0
+    code, err = _cli(["sequence", str(survey), "--out", str(tmp_path / "out")], capsys)
+    assert code == 0, err
+    assert len(bpy.context.scene.thermal.components) == rows
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    import test_sequence
+
+    from thermal_twin.thermal_addon.sequences import Stack
+
+    with Stack(tmp_path / "out" / "pos_1.h5") as stack:
+        xyz = test_sequence._texel_positions(None, stack.texels, 128)
+    s = plate.RADIUS * np.arctan2(xyz[:, 0], xyz[:, 1])
+    inside = (s > -0.35) & (s < -0.05) & (xyz[:, 2] > 0.15) & (xyz[:, 2] < 0.6)
+    assert report["positions"][0]["sound_texels"] == pytest.approx(int(inside.sum()), rel=0.05)
+    shallow = plate.surface_point(*plate.DEFECTS["shallow"][:2])
+    assert min(np.linalg.norm(np.array(d["centroid"]) - shallow) for d in report["defects"]["tsr_d2_max"]) < 0.07
+    survey.write_text(survey.read_text().replace('"sound_zone"', '"no_such_part"'))
+    code, err = _cli(["sequence", str(survey), "--out", str(tmp_path / "out2")], capsys)
+    assert code == 2 and "no_such_part" in err and "sound_zone" in err

@@ -192,9 +192,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                   "the first three bins above zero", unit="Hz"),
         "defect_z": Key(NUMBER, "A defect: texels beyond this many robust sigmas of a map's median", 6.0),
         "min_defect_area_m2": Key(NUMBER, "Smaller defect regions are not reported", 0.0005, unit="m^2"),
-        "sound_area": Key(list, "The sound reference: a box xmin, ymin, zmin, xmax, ymax, zmax (the twin's frame) "
-                          "whose texels give the contrast's reference curve and each map's median and sigma for "
-                          "the defect threshold", "every texel a position sees", unit="m"),
+        "sound_area": Key((list, str), "The sound reference: a component's name, or a box xmin, ymin, zmin, xmax, "
+                          "ymax, zmax (the twin's frame), whose texels give the contrast's reference curve and each "
+                          "map's median and sigma for the defect threshold", "every texel a position sees",
+                          unit="m"),
         "resolution": Key(int, "The sequence's texture size (else [bake] resolution when given, else a texel about "
                           "a pixel of the finest position)", "from the frames' footprint", unit="texels"),
     },
@@ -582,8 +583,9 @@ def _thermography(table: dict, path: Path, bake: dict | None = None, sequences=(
     if "process" not in table and sequences and all(s.modulation_frequency_hz for s in sequences):
         out["process"] = ["lockin"]  # periodic heating: TSR and PPT describe a pulse
     box = out["sound_area"] = table.get("sound_area")
-    if box is not None and (len(box) != 6 or not all(isinstance(v, NUMBER) and not isinstance(v, bool) for v in box)
-                            or not all(box[k] < box[k + 3] for k in range(3))):
+    if box is not None and not isinstance(box, str) and (
+            len(box) != 6 or not all(isinstance(v, NUMBER) and not isinstance(v, bool) for v in box)
+            or not all(box[k] < box[k + 3] for k in range(3))):
         raise InputError("[thermography] sound_area is a box: xmin, ymin, zmin, xmax, ymax, zmax (each min below its "
                          f"max), got {box}", path)
     # a texture size the survey gives: [thermography] resolution, else [bake] resolution; else automatic

@@ -236,18 +236,24 @@ def run_sequence(args, progress=None) -> dict:
 
     before = snapshot_ids()  # the survey's scene is scaffolding: the open scene is left as it was
     made_out = not out.exists()
+    rows_before = len(bpy.context.scene.thermal.components) if hasattr(bpy.context.scene, "thermal") else 0
     try:
         target = _mesh_target(survey)
         rays = SceneRays(*world_triangles(target))  # the survey's mesh is all the geometry there is
         resolution = args.resolution or _resolution(survey, target, positions, rays)
         geometry = bake_texel_geometry(bpy.context.scene, target, resolution, survey.bake.device)
-        return _run(args, survey, processes, positions, geometry, rays, out, started, resolution, progress)
+        sound_id = _sound_component(survey)
+        return _run(args, survey, processes, positions, geometry, rays, out, started, resolution, progress,
+                    sound_id)
     except BaseException:
         if made_out:  # a first run that failed leaves no folder behind
             shutil.rmtree(out, ignore_errors=True)
         raise
     finally:
         remove_ids(new_ids_since(before))
+        rows = bpy.context.scene.thermal.components if hasattr(bpy.context.scene, "thermal") else []
+        while len(rows) > rows_before:  # the component rows tagged for a sound area are scaffolding too
+            rows.remove(len(rows) - 1)
 
 
 def _mesh_target(survey):
@@ -261,13 +267,36 @@ def _mesh_target(survey):
     from ..scene.selection import select_only
 
     ensure_registered()
-    meshes = import_mesh(survey.mesh, split=False)
+    named = isinstance(survey.thermography.get("sound_area"), str)
+    meshes = import_mesh(survey.mesh, split=named and survey.component_source == "objects")
+    if named:  # the sound area is a component: the survey's components, as the bake tags them
+        from ..scene.component_sources import tag_before_join
+
+        tag_before_join(bpy.context.scene, survey, meshes)
     if len(meshes) > 1:
         select_only(meshes)
         bpy.ops.object.join()
     target = bpy.context.view_layer.objects.active if len(meshes) > 1 else meshes[0]
+    if named:
+        from ..scene.component_sources import tag_after_join
+
+        tag_after_join(bpy.context.scene, survey, target)
     ensure_uv(target)
     return target
+
+
+def _sound_component(survey) -> int | None:
+    """The component id of a sound_area given as a component's name (None for a box or none)."""
+    import bpy
+
+    name = survey.thermography.get("sound_area")
+    if not isinstance(name, str):
+        return None
+    rows = {r.name: r.id for r in bpy.context.scene.thermal.components}
+    if name not in rows:
+        raise InputError(f"[thermography] sound_area {name!r} is not a component of the mesh (its components: "
+                         f"{', '.join(sorted(rows)) or 'none'})", survey.path)
+    return rows[name]
 
 
 def _resolution(survey, target, positions, rays) -> int:
@@ -336,7 +365,7 @@ def _open_cached(h5: Path, spec) -> Stack | None:
 
 
 def _run(args, survey, processes, positions, geometry, rays, out: Path, started: float, resolution: int,
-         progress=None) -> dict:
+         progress=None, sound_id=None) -> dict:
     b = survey.bake
     cos_min = math.cos(math.radians(b.max_incidence_deg))
     cache = out / "cache"
@@ -370,14 +399,14 @@ def _run(args, survey, processes, positions, geometry, rays, out: Path, started:
                         "image": spec.image, "source": str(spec.frames), "stack_bytes": h5.stat().st_size})
     try:
         return _process_and_write(args, survey, processes, positions, records, stacks, geometry, out, started,
-                                  resolution, unit, how, progress)
+                                  resolution, unit, how, progress, sound_id)
     finally:
         for stack in stacks.values():
             stack.close()
 
 
 def _process_and_write(args, survey, processes, positions, records, stacks, geometry, out, started, resolution,
-                       unit, how, progress):
+                       unit, how, progress, sound_id=None):
     area = texel_area_m2(resolution, geometry.covered, geometry.positions)
     fused, weight_sum = {}, np.zeros(len(geometry.covered))
     seen_by = np.zeros(len(geometry.covered), np.int64)
@@ -391,7 +420,10 @@ def _process_and_write(args, survey, processes, positions, records, stacks, geom
         console.progress("processing", done[0], total, time.perf_counter() - t_proc)
 
     specs = {p[0].name: p[0] for p in positions}
-    sound = _sound_mask(th.get("sound_area"), geometry.positions, survey.path)
+    sound = (geometry.component == sound_id if sound_id is not None else
+             _sound_mask(th.get("sound_area"), geometry.positions, survey.path))
+    if sound is not None and not sound.any():
+        raise InputError(f"[thermography] sound_area {th['sound_area']!r} holds none of the mesh's texels", survey.path)
     for k, rec in enumerate(records, start=1):
         stack = stacks[rec["name"]]
         maps, rec["sound_texels"] = process_position(stack, specs[rec["name"]], processes, th, advance, sound)
@@ -425,8 +457,7 @@ def _process_and_write(args, survey, processes, positions, records, stacks, geom
     timings = {"wall_s": None, "process_s": time.perf_counter() - t_proc}
     report = {"survey": str(survey.path), "name": survey.name, "kind": "sequence", "resolution": resolution,
               "unit": unit, "radiometry": how, "processes": processes,
-              "thermography": {k: v for k, v in th.items() if k != "sound_area"} | (
-                  {"sound_area": list(th["sound_area"])} if th.get("sound_area") is not None else {}),
+              "thermography": th,
               "positions": records,
               "coverage": {"texels_on_charts": int(len(geometry.covered)), "texels_seen": int(seen.sum())},
               "maps": {name: {"file": f"{name}.exr", "min": float(np.nanmin(v)), "max": float(np.nanmax(v)),
@@ -468,7 +499,7 @@ def _map_unit(name: str, unit: str) -> str:
 def _sound_mask(box, positions: np.ndarray, path):
     """The covered texels inside [thermography] sound_area (a box xmin, ymin, zmin, xmax, ymax,
     zmax in the twin's frame), or None for the map's own median."""
-    if box is None:
+    if box is None or isinstance(box, str):
         return None
     lo, hi = np.asarray(box[:3]), np.asarray(box[3:])
     inside = np.all((positions >= lo) & (positions <= hi), axis=1)
