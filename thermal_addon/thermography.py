@@ -137,8 +137,7 @@ class Stream:
         rows = np.asarray(rows)
         rise = np.asarray(rise, np.float64)
         if self.tsr is not None:
-            y = np.log(np.maximum(rise, MIN_RISE))
-            y[np.isnan(rise)] = np.nan  # no data stays no data (np.maximum would keep it anyway)
+            y = np.log(np.maximum(rise, MIN_RISE))  # np.maximum keeps NaN: no data stays no data
             self._add("tsr", y.T @ self.tsr.solve[:, rows].T)
         if self.bins:
             self._add("ppt", rise.T @ self.ppt_basis[rows])  # (texels, [real bins, imaginary bins])
