@@ -368,7 +368,7 @@ def test_raw_counts_with_a_known_line_give_degrees_c(run, posed):
     TSR reconstruction at the last frame is what the map holds). This survey fits TSR of order 7:
     order 5's own bias at the end of the record is 2.4 % for the deepest delamination on the exact
     1D curve, a property of the fit and not of the units (the plate's survey, order 5, is 0.7 to
-    2.0 % off). Raw counts gave 100 times the contrast."""
+    2.0 % off; this one 0.2 to 1.6 %). Raw counts gave 100 times the contrast."""
     folder, _ = run
     out, report = posed
     assert report["unit"] == "C" and report["maps"]["peak_contrast_c"]["unit"] == "C"
