@@ -5,8 +5,8 @@ the stack kept for a rerun, and bad sequences named."""
 import contextlib
 import io
 import json
+import math
 
-import h5py
 import numpy as np
 import pytest
 from conftest import ROOT
@@ -17,6 +17,8 @@ from thermal_twin.thermal_addon.app.cli import main
 from thermal_twin.thermal_addon.cameras import Camera
 from thermal_twin.thermal_addon.conventions import Rigid3
 from thermal_twin.thermal_addon.projection import decode_samples, prepared_image, project_view, view_taps
+from thermal_twin.thermal_addon.sequences import Stack
+from thermal_twin.thermal_addon.thermal_images import read_thermal
 
 
 def _cli(args):
@@ -81,8 +83,8 @@ def test_mapped_frames_match_the_truth(run):
     assert [p["frames"] for p in report["positions"]] == [plate.FRAMES] * 4
     tex = outputs.read_exr(folder / "out" / "tsr_d2_max.exr")  # any map: its texels are the twin's
     for name in plate.POSITIONS:
-        with h5py.File(folder / "out" / f"{name}.h5", "r") as f:
-            texels, values, times = f["texels"][...], f["values"][...], f["times"][...]
+        with Stack(folder / "out" / f"{name}.h5") as stack:
+            texels, values, times = stack.texels, stack.values(), stack.times
         assert values.shape == (plate.FRAMES, len(texels)) and values.dtype == np.float32
         values = values.T
         assert np.allclose(times, np.arange(plate.FRAMES) / plate.RATE_HZ - plate.FLASH_S)
@@ -235,8 +237,8 @@ def test_blender_scrubs_the_frames_on_the_twin(run, blender):
         image.pixels.foreach_get(px)
         return px.reshape(-1, 4)[:, 0]
 
-    with h5py.File(out / "pos_2.h5", "r") as f:
-        texels, values, cold = f["texels"][...], f["values"][100], f["cold"][...]
+    with Stack(out / "pos_2.h5") as stack:
+        texels, values, cold = stack.texels, stack.values(100)[0], stack.cold
     s.sequence_position = 1
     scene.frame_set(100)
     assert np.allclose(shown()[texels], values - cold, atol=1e-5)  # the rise (the default)
@@ -279,3 +281,204 @@ def test_blender_maps_the_survey_sequences_and_leaves_the_scene_alone(run, blend
     assert len(scene.thermal.sequence_positions) == 4
     mapped = json.loads((tmp_path / "mapped" / "report.json").read_text())
     assert {k: len(v) for k, v in mapped["defects"].items()} == {k: len(v) for k, v in report["defects"].items()}
+
+
+SLOPE, INTERCEPT = 0.01, -10.0  # a camera's known line: temperature_c = 0.01 raw - 10 (raw about 3000 counts)
+# sound laminate between the defects: arc -0.35 to -0.05 m, 0.15 to 0.6 m up (the twin's x, y, z)
+SOUND_BOX = [2 * math.sin(-0.35 / 2), 1.9, 0.15, 2 * math.sin(-0.05 / 2), 2.01, 0.6]
+
+
+def _absolute(folder, text=None):
+    """The plate survey's text with every path made absolute (a survey written elsewhere)."""
+    text = (folder / "survey.toml").read_text() if text is None else text
+    for key in ("colmap/sparse/0", "mesh.obj", "cold"):
+        text = text.replace(f'"{key}"', f'"{folder / key}"')
+    return text.replace('"sequences/', f'"{folder}/sequences/').replace('"cold/', f'"{folder}/cold/')
+
+
+def _posed_survey(plate_folder, folder):
+    """What a new user writes: explicit poses and [thermal.camera] (no COLMAP model, no thermal
+    images), raw counts with a known line in [radiometry], an OBJ without materials."""
+    from sample_scenes import kit
+
+    folder.mkdir(parents=True, exist_ok=True)
+    obj = [ln for ln in (plate_folder / "mesh.obj").read_text().splitlines()
+           if not ln.startswith(("mtllib", "usemtl"))]
+    (folder / "part.obj").write_text("\n".join(obj) + "\n")
+    cam = plate.CAMERA
+    text = (f'name = "posed plate"\n\n[reconstruction]\nmesh = "part.obj"\n\n[thermal]\nvalues = "raw"\n\n'
+            f'[thermal.camera]\nmodel = "{cam.model}"\nwidth = {cam.width}\nheight = {cam.height}\n'
+            f'params = {list(cam.params)}\n\n[radiometry]\nslope = {SLOPE}\nintercept = {INTERCEPT}\n\n'
+            f'[bake]\nresolution = {plate.TEXTURE}\nmax_incidence_deg = 75\nedge_margin_px = 1\n\n'
+            f'[thermography]\ntsr_order = 7\nppt_frequencies_hz = [0.17, 0.33, 0.5]\nsound_area = {SOUND_BOX}\n')
+    for name, (centre, target) in plate.POSITIONS.items():
+        pose = kit.look_at(centre, plate.surface_point(*target))
+        raw = (np.load(plate_folder / "sequences" / f"{name}.npy") - INTERCEPT) / SLOPE
+        np.save(folder / f"{name}_raw.npy", raw.astype(np.float32))
+        cold = (read_thermal(plate_folder / "cold" / f"{name}.exr") - INTERCEPT) / SLOPE
+        np.save(folder / f"{name}_cold.npy", cold.astype(np.float32))
+        qt = [float(v) for v in pose.quaternion_wxyz] + [float(v) for v in pose.translation]
+        text += (f'\n[[sequence]]\nname = "{name}"\npose = {qt}\n'
+                 f'frames = "{name}_raw.npy"\nframe_rate_hz = {plate.RATE_HZ}\nflash_time_s = {plate.FLASH_S}\n'
+                 f'cold_frame = "{name}_cold.npy"\n')
+    (folder / "survey.toml").write_text(text)
+    return folder / "survey.toml"
+
+
+@pytest.fixture(scope="module")
+def posed(run, tmp_path_factory):
+    folder, _ = run
+    survey = _posed_survey(folder, tmp_path_factory.mktemp("posed"))
+    code, report = _cli(["sequence", str(survey), "--out", str(survey.parent / "out")])
+    assert code == 0
+    return survey.parent, report
+
+
+@pytest.mark.blender
+def test_a_survey_of_explicit_poses_runs_without_a_colmap_model(run, posed):
+    """No [reconstruction] colmap, no [thermal] images, no materials: the same four defects at
+    their true centres as the COLMAP route finds. Its sound reference is the sound_area box, in
+    the positions that see it (pos_1 and pos_3 look at that part of the panel)."""
+    folder, _ = run
+    out, report = posed
+    assert not (out / "colmap").exists()
+    sound = {p["name"]: p["sound_texels"] for p in report["positions"]}
+    assert sound["pos_1"] > 1000 and sound["pos_3"] > 1000, sound
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    found = report["defects"]["tsr_d2_max"]
+    assert len(found) == 4
+    for defect in truth.values():
+        assert min(np.linalg.norm(np.array(d["centroid"]) - defect["centre"]) for d in found) < defect["radius_m"]
+
+
+def _core_median(out, name, defect, resolution):
+    """A map's median over the texels within half a defect's radius of its centre."""
+    tex = outputs.read_exr(out / f"{name}.exr").reshape(-1)
+    texels = np.flatnonzero(np.isfinite(tex))
+    xyz = _texel_positions(out, texels, resolution)
+    near = np.linalg.norm(xyz - defect["centre"], axis=1) < defect["radius_m"] / 2
+    return float(np.median(tex[texels[near]]))
+
+
+@pytest.mark.blender
+def test_raw_counts_with_a_known_line_give_degrees_c(run, posed):
+    """[radiometry] slope and intercept turn the raw counts into degrees C, as the bake does: the
+    peak contrast over each defect within 2 % of the analytic plate's (over an adiabatic
+    delamination the contrast grows to the record's end: rise(t_end, L) - rise(t_end, inf); the
+    TSR reconstruction at the last frame is what the map holds). This survey fits TSR of order 7:
+    order 5's own bias at the end of the record is 2.4 % for the deepest delamination on the exact
+    1D curve, a property of the fit and not of the units (the plate's survey, order 5, is 0.7 to
+    2.0 % off; this one 0.2 to 1.6 %). Raw counts gave 100 times the contrast."""
+    folder, _ = run
+    out, report = posed
+    assert report["unit"] == "C" and report["maps"]["peak_contrast_c"]["unit"] == "C"
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    t_end = (plate.FRAMES - 1) / plate.RATE_HZ - plate.FLASH_S
+    for name, defect in truth.items():
+        want = float(plate.rise(t_end, defect["depth_m"]) - plate.rise(t_end, np.inf))
+        got = _core_median(out / "out", "peak_contrast_c", defect, report["resolution"])
+        assert abs(got - want) <= 0.02 * want, (name, got, want)
+
+
+@pytest.mark.blender
+def test_a_damaged_cached_stack_is_mapped_again(run, tmp_path, capsys):
+    """A cached stack cut short (a full disk, a copy interrupted) used to fail every rerun with
+    h5py's "Unable to synchronously open file (truncated file ...)" naming no file; now that
+    position is mapped again and the run gives the same defects."""
+    import filecmp
+    import shutil
+
+    folder, first = run
+    out = tmp_path / "out"
+    shutil.copytree(folder / "out", out)  # the copies are files of their own (not the run's hard links)
+    damaged = next(p for p in (out / "cache").glob("*.h5") if filecmp.cmp(p, out / "pos_2.h5", shallow=False))
+    with open(damaged, "r+b") as f:
+        f.truncate(damaged.stat().st_size // 3)
+    capsys.readouterr()
+    code, again = _cli(["sequence", str(folder / "survey.toml"), "--out", str(out)])
+    assert code == 0
+    assert [p["cached"] for p in again["positions"]] == [True, False, True, True]
+    err = capsys.readouterr().err
+    assert "pos_2: the cached stack is damaged, mapping it again" in err
+    # one progress count for the whole processing (the ETA is the run's, not restarted per position)
+    counts = [tuple(map(int, ln.split()[1].rstrip(",").split("/"))) for ln in err.splitlines()
+              if ln.startswith("processing: ")]
+    assert len(counts) > 4 and len({total for _, total in counts}) == 1
+    assert [d for d, _ in counts] == sorted(d for d, _ in counts) and counts[-1][0] == counts[-1][1]
+    assert {k: len(v) for k, v in again["defects"].items()} == {k: len(v) for k, v in first["defects"].items()}
+    with Stack(out / "pos_2.h5") as stack:
+        assert stack.count == plate.FRAMES
+
+
+def _first_position(folder, path, resolution_line=True):
+    """The plate survey with its first position only (absolute paths)."""
+    text = _absolute(folder).split("\n[[sequence]]")
+    head = text[0] if resolution_line else text[0].replace(f"resolution = {plate.TEXTURE}\n", "")
+    path.write_text(head + "\n[[sequence]]" + text[1])
+    return path
+
+
+@pytest.mark.blender
+@pytest.mark.slow
+def test_the_stack_at_1024_is_a_fraction_of_the_texel_stack(run, tmp_path):
+    """At 1024^2 one position's 300 frames were stored as a texel-by-time stack of float32
+    (frames x texels seen x 4 bytes: 373 MB for its 311,000 texels); the frames once and each
+    texel's four taps are at most a fifth of that (here 42 MB, 0.11 of it)."""
+    folder, _ = run
+    survey = _first_position(folder, tmp_path / "one.toml")
+    code, report = _cli(["sequence", str(survey), "--out", str(tmp_path / "big"), "--resolution", "1024",
+                         "--process", "tsr"])
+    assert code == 0
+    p = report["positions"][0]
+    texel_stack = plate.FRAMES * p["seen_texels"] * 4
+    assert p["seen_texels"] > 250_000
+    assert p["stack_bytes"] == (tmp_path / "big" / "pos_1.h5").stat().st_size
+    assert p["stack_bytes"] <= texel_stack / 5, (p["stack_bytes"], texel_stack)
+
+
+@pytest.mark.blender
+def test_the_texture_size_follows_the_frames_footprint(run, tmp_path):
+    """No resolution in the survey: the texture is chosen so that a texel is about a pixel of the
+    position on the part. The generator's own ray cast gives the pixels' footprint (the spacing of
+    neighbouring pixels' points on the panel); the chosen texel is at most that, and more than
+    half of it (the size is rounded up to a power of two)."""
+    folder, _ = run
+    survey = _first_position(folder, tmp_path / "auto.toml", resolution_line=False)
+    code, report = _cli(["sequence", str(survey), "--out", str(tmp_path / "auto"), "--process", "tsr"])
+    assert code == 0
+    from sample_scenes import kit
+
+    centre, target = plate.POSITIONS["pos_1"]
+    s, z = plate.cast(kit.look_at(centre, plate.surface_point(*target)), plate.CAMERA)
+    step = np.hypot(np.diff(s, axis=1), np.diff(z, axis=1))
+    footprint = float(np.nanmedian(step))
+    margin = 4 / plate.TEXTURE
+    texel = 2 * plate.HALF_ARC / ((1 - 2 * margin) * report["resolution"])  # the chart's u spans the arc
+    assert footprint / 2 < texel <= footprint, (report["resolution"], texel, footprint)
+
+
+@pytest.mark.blender
+def test_a_defect_deeper_than_the_record_is_said_to_be(run, tmp_path):
+    """The plate's first 2.6 s only: the deepest delamination's TSR peak (3.2 s on the exact
+    curve) lies beyond the record, and its report says so instead of giving a time inside it as
+    a depth; the shallow one's (0.3 s) is a time inside the record, without the note."""
+    folder, _ = run
+    text = _absolute(folder)
+    for name in plate.POSITIONS:
+        frames = np.load(folder / "sequences" / f"{name}.npy", mmap_mode="r")[:65]
+        np.save(tmp_path / f"{name}.npy", frames)
+        text = text.replace(f'"{folder}/sequences/{name}.npy"', f'"{tmp_path / name}.npy"')
+    (tmp_path / "short.toml").write_text(text)
+    code, report = _cli(["sequence", str(tmp_path / "short.toml"), "--out", str(tmp_path / "out"), "--process",
+                         "tsr"])
+    assert code == 0
+    truth = json.loads((folder / "truth.json").read_text())["defects"]
+    found = report["defects"]["tsr_d2_max"]
+
+    def nearest(defect):
+        return min(found, key=lambda d: np.linalg.norm(np.array(d["centroid"]) - defect["centre"]))
+
+    deepest, shallow = nearest(truth["deepest"]), nearest(truth["shallow"])
+    assert np.linalg.norm(np.array(deepest["centroid"]) - truth["deepest"]["centre"]) < truth["deepest"]["radius_m"]
+    assert deepest.get("tsr_peak_at_record_end") and "deeper than this record can tell" in deepest["depth_note"]
+    assert "depth_note" not in shallow and shallow["tsr_d2_time_s"] < 1.0

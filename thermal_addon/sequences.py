@@ -10,6 +10,9 @@ come out in chunks, so that 1,000 frames never sit in memory at once. Times are 
 from __future__ import annotations
 
 import csv
+import io
+import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +36,7 @@ class SequenceSpec:
     timestamps: Path | None = None  # CSV: one time in seconds per frame (a header row is allowed)
     flash_time_s: float = 0.0
     cold_frame: Path | None = None  # an image of the part before heating; else the frames before the flash
+    modulation_frequency_hz: float | None = None  # lock-in: the heating's modulation frequency
 
 
 class FrameSource:
@@ -56,9 +60,16 @@ class FrameSource:
                 self._stack = np.load(path, mmap_mode="r", allow_pickle=False)
             except (ValueError, OSError) as exc:
                 raise InputError(f"not a readable .npy frame stack ({exc})", path) from None
-            if self._stack.ndim != 3 or self._stack.shape[0] < 1:
+            if self._stack.ndim != 3:
                 raise InputError(f"an NPY frame stack is frames x height x width, got shape {self._stack.shape}",
                                  path)
+            if self._stack.shape[0] < 1:
+                raise InputError("the NPY frame stack holds no frames", path)
+            kind = self._stack.dtype
+            if not (np.issubdtype(kind, np.integer) or np.issubdtype(kind, np.floating)) or kind == np.uint8:
+                raise InputError(f"an NPY frame stack holds temperatures or sensor values (integers or floats), "
+                                 f"not {kind}" + (" (8-bit frames carry no radiometric data)" if kind == np.uint8
+                                                  else ""), path)
             self.count, self.shape = self._stack.shape[0], tuple(self._stack.shape[1:])
         elif path.suffix.lower() in (".tif", ".tiff"):
             self._pages = _tiff_pages(path)
@@ -111,6 +122,96 @@ class FrameSource:
         return t - spec.flash_time_s
 
 
+def position_camera(survey, model, spec):
+    """(Camera, cam_from_world Rigid3) of a [[sequence]] position: its explicit pose with
+    [thermal.camera], or its COLMAP image's pose (and camera, with pairing = 'colmap')."""
+    from .conventions import Rigid3
+
+    if spec.pose is not None:
+        if survey.thermal_camera is None:
+            raise InputError(f"[[sequence]] {spec.name!r} has an explicit pose: it needs [thermal.camera]", survey.path)
+        qw, qx, qy, qz, tx, ty, tz = spec.pose
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if not norm > 0 or not math.isfinite(norm):
+            raise InputError(f"[[sequence]] {spec.name!r}: pose has a zero quaternion (qw, qx, qy, qz = "
+                             f"{qw}, {qx}, {qy}, {qz})", survey.path)
+        return survey.thermal_camera, Rigid3.from_quaternion([qw / norm, qx / norm, qy / norm, qz / norm],
+                                                              [tx, ty, tz])
+    if model is None:
+        raise InputError(f"[[sequence]] {spec.name!r}: image {spec.image!r} needs [reconstruction] colmap",
+                         survey.path)
+    image = model.image_by_name(spec.image)
+    if image is None:
+        raise InputError(f"[[sequence]] {spec.name!r}: no image {spec.image!r} in the COLMAP model", survey.path)
+    if survey.pairing == "colmap":
+        return model.cameras[image.camera_id], image.cam_from_world
+    if survey.thermal_camera is None:
+        raise InputError(f"[[sequence]] {spec.name!r}: pairing is not 'colmap', so it needs [thermal.camera]",
+                         survey.path)
+    return survey.thermal_camera, survey.thermal_from_rgb @ image.cam_from_world
+
+
+def sequence_problems(survey, model, processes=None, order=None) -> list[str]:
+    """Every problem of the survey's [[sequence]] positions, each naming its file (thermal check):
+    frames, timestamps, cold frames, poses and what the processes need of them."""
+    from .thermal_images import read_thermal
+
+    processes = list(processes or survey.thermography.get("process", []))
+    order = order or survey.thermography.get("tsr_order", 5)
+    problems = []
+    for spec in survey.sequences:
+        where = f"[[sequence]] {spec.name!r}"
+        camera = source = times = None
+        try:
+            if spec.pose is not None or model is not None or survey.colmap is None:  # else: the model's own problem
+                camera, _ = position_camera(survey, model, spec)
+        except InputError as exc:
+            problems.append(str(exc))
+        try:
+            source = FrameSource(spec, survey.nodata, kelvin=survey.values == "kelvin")
+        except InputError as exc:
+            problems.append(str(exc))
+        if source is not None:
+            if camera is not None and source.shape != (camera.height, camera.width):
+                problems.append(f"{spec.frames}: frames are {source.shape[1]} x {source.shape[0]}, the thermal camera "
+                                f"{camera.width} x {camera.height}")
+            try:
+                times = source.times()
+            except InputError as exc:
+                problems.append(str(exc))
+        if spec.cold_frame is not None:
+            if not spec.cold_frame.is_file():
+                problems.append(f"{spec.cold_frame}: {where} cold_frame not found")
+            else:
+                try:
+                    cold = read_thermal(spec.cold_frame, "auto", survey.nodata, kelvin=survey.values == "kelvin")
+                    if source is not None and cold.shape != source.shape:
+                        problems.append(f"{spec.cold_frame}: the cold frame is {cold.shape[1]} x {cold.shape[0]}, "
+                                        f"the frames {source.shape[1]} x {source.shape[0]}")
+                except InputError as exc:
+                    problems.append(str(exc))
+        elif times is not None and not (times < 0).any():
+            problems.append(f"{spec.frames}: {where} has no cold_frame and no frame before the flash (flash_time_s = "
+                            f"{spec.flash_time_s})")
+        if times is None:
+            continue
+        after = times[times > 0]
+        if {"tsr", "contrast"} & set(processes) and len(after) < order + 2:
+            problems.append(f"{spec.frames}: {where} has {len(after)} frames after the flash, TSR of order {order} "
+                            f"needs {order + 2}")
+        if "ppt" in processes and len(after) > 1 and np.ptp(np.diff(after)) > 1e-6 * np.mean(np.diff(after)):
+            problems.append(f"{spec.timestamps or spec.frames}: {where}: pulsed phase thermography needs evenly spaced "
+                            "frames")
+        if "lockin" in processes:
+            if spec.modulation_frequency_hz is None:
+                problems.append(f"{survey.path}: {where}: lock-in processing needs modulation_frequency_hz")
+            elif len(after) and after[-1] < 2.0 / spec.modulation_frequency_hz:
+                problems.append(f"{spec.frames}: {where}: lock-in at {spec.modulation_frequency_hz:g} Hz needs two "
+                                f"periods of frames ({2.0 / spec.modulation_frequency_hz:g} s), the record has "
+                                f"{after[-1]:g} s")
+    return problems
+
+
 def _tiff_pages(path: Path) -> list:
     import cv2
 
@@ -147,3 +248,194 @@ def _read_timestamps(path: Path) -> np.ndarray:
     if not len(t) or not np.all(np.isfinite(t)):
         raise InputError("the timestamps must be finite numbers of seconds, one per frame", path)
     return t
+
+
+STACK_FORMAT = "thermal-twin-sequence-3"  # bump when the stored stack's layout or meaning changes
+CHUNK_BYTES = 1 << 20  # a stored chunk of frames holds about this much (scrubbing reads one chunk per frame)
+
+
+class _GuardedFile(io.RawIOBase):
+    """A file for h5py's file-object driver that stops writing at the first failed write (a full
+    disk) and remembers the error. HDF5's own driver, failing on a full disk, fails again when the
+    file is closed and then crashes the process (a segmentation fault as the exception unwinds or at
+    exit); with this file HDF5 closes cleanly, and the error is raised by the writer."""
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self._f = open(path, "w+b")
+        self.failed: OSError | None = None
+
+    def readable(self):
+        return True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, offset, whence=0):
+        return self._f.seek(offset, whence)
+
+    def tell(self):
+        return self._f.tell()
+
+    def readinto(self, buffer):
+        return self._f.readinto(buffer)
+
+    def write(self, data):
+        if self.failed is None:
+            try:
+                return self._f.write(data)
+            except OSError as exc:
+                self.failed = exc
+        return len(data)  # discarded: the file is removed once HDF5 has let go of it
+
+    def truncate(self, size=None):
+        if self.failed is None:
+            try:
+                return self._f.truncate(size)
+            except OSError as exc:
+                self.failed = exc
+        return size
+
+    def flush(self):
+        if self.failed is None and not self._f.closed:
+            try:
+                self._f.flush()
+                os.fsync(self._f.fileno())
+            except OSError as exc:
+                self.failed = exc
+
+    def check(self):
+        if self.failed is not None:
+            raise self.failed
+
+    def close(self):
+        self.flush()
+        try:
+            self._f.close()
+        except OSError as exc:
+            self.failed = self.failed or exc
+        super().close()
+
+
+def write_stack(path: Path, attrs: dict, frames_shape: tuple, fixed: dict, blocks):
+    """An HDF5 stack at `path`, written under a temporary name and renamed when complete (a
+    killed run or a full disk leaves no half stack, and the file is closed before its temporary
+    is removed). attrs: the file's attributes; fixed: datasets written whole (taps, times, ...);
+    blocks: yields (first frame, frames (n, H, W) float32) into the `frames` dataset, and may
+    return further datasets (e.g. the per-frame reference) through StopIteration's value."""
+    import h5py
+
+    tmp = path.with_name(path.name + ".partial")
+    guard = _GuardedFile(tmp)
+    try:
+        try:
+            with h5py.File(guard, "w") as f:
+                f.attrs.update({"format": STACK_FORMAT, **attrs})
+                for name, value in fixed.items():
+                    f[name] = value
+                count, h, w = frames_shape
+                per_chunk = max(1, min(count, CHUNK_BYTES // max(h * w * 4, 1)))
+                dataset = f.create_dataset("frames", frames_shape, np.float32, chunks=(per_chunk, h, w))
+                gen = iter(blocks)
+                while True:
+                    try:
+                        start, frames = next(gen)
+                    except StopIteration as stop:
+                        extra = stop.value or {}
+                        break
+                    dataset[start:start + len(frames)] = frames
+                    guard.check()
+                for name, value in extra.items():
+                    f[name] = value
+            guard.flush()
+            guard.check()
+        finally:
+            guard.close()
+        guard.check()
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
+
+
+class Stack:
+    """A stored position: its frames once (in the survey's units) and each texel's pixel taps;
+    a texel's values are gathered from the frames on read, as the mapping gathered them.
+
+    Opening a file that is not a complete stack of this format raises InputError naming `label`
+    (what the user knows: the sequence), with the file's own path in the message."""
+
+    def __init__(self, path: Path, label=None, chunk_cache: int | None = None):
+        import h5py
+
+        self.path = Path(path)
+        try:
+            self.file = h5py.File(self.path, "r", **({"rdcc_nbytes": chunk_cache} if chunk_cache else {}))
+        except OSError as exc:
+            raise InputError(f"the stored stack {self.path} cannot be read ({str(exc).split('(')[0].strip()}): "
+                             "run thermal sequence again", label or self.path) from None
+        f = self.file
+        try:
+            if f.attrs.get("format") != STACK_FORMAT:
+                raise InputError(f"the stored stack {self.path} is of another version "
+                                 f"({f.attrs.get('format')}): run thermal sequence again", label or self.path)
+            self.times = f["times"][...]
+            self.texels = f["texels"][...]
+            self.sample = f["sample"][...]
+            self.weight = f["weight"][...].astype(np.float64)
+            self.cold = f["cold"][...]
+            self.reference = f["reference"][...]
+            self.resolution = int(f.attrs["resolution"])
+            self.unit = str(f.attrs.get("unit", "C"))
+            h, w = f["frames"].shape[1:]
+            from .projection import TexelTaps
+
+            self.taps = TexelTaps(self.sample, f["tap_index"][...], f["tap_coefficient"][...], self.weight, None,
+                                  (h, w))
+            self.count = f["frames"].shape[0]
+        except KeyError as exc:
+            self.close()
+            raise InputError(f"the stored stack {self.path} lacks {exc}: run thermal sequence again",
+                             label or self.path) from None
+        except BaseException:
+            self.close()
+            raise
+
+    def values(self, rows=slice(None)) -> np.ndarray:
+        """(frames, texels) float32 of the frames `rows` (a slice or increasing indices)."""
+        frames = self.file["frames"][rows]
+        if frames.ndim == 2:
+            frames = frames[None]
+        return self.taps.apply(frames)
+
+    def texel_series(self, row: int, block: int = 256) -> np.ndarray:
+        """(frames,) float64 values of one texel (its row among the stack's texels), read through
+        its taps frame block by frame block (never the whole stack gathered)."""
+        h, w = self.file["frames"].shape[1:]
+        index, coefficient = self.taps.index[row], self.taps.coefficient[row].astype(np.float64)
+        r, c = np.divmod(np.asarray(index, np.int64), w + 2)  # into the 1-pixel zero-padded frame
+        inside = (r >= 1) & (r <= h) & (c >= 1) & (c <= w)
+        out = np.empty(self.count)
+        for start in range(0, self.count, block):
+            frames = self.file["frames"][start:start + block].astype(np.float64)
+            taps = np.zeros((len(frames), len(index)))
+            taps[:, inside] = frames[:, r[inside] - 1, c[inside] - 1]
+            out[start:start + len(frames)] = taps @ coefficient
+        return out
+
+    @property
+    def valid(self) -> bool:
+        return bool(self.file.id.valid)
+
+    def close(self):
+        if self.file.id.valid:
+            self.file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
