@@ -58,6 +58,12 @@ def _compare(survey_path, resolution, value_scale=1.0, shard=None):
     _, b, views_b = _per_view(survey_path, "projection", resolution, shard)
     assert np.array_equal(a.covered, b.covered)
     assert all(r.engine == "projection" for r in b.views) and all(r.engine == "cameralight" for r in a.views)
+    # The CameraLight bake's texels are Cycles' own sample points, the projection engine's the exact
+    # points of the same barycentric layout (texel_raster.py): within float32 rounding, but on sliver
+    # triangles Cycles' float32 barycentrics put a few texels up to 0.1 mm off. Those are not the
+    # same surface point; the values are compared on the others.
+    apart = np.abs(a.positions - b.positions).max(axis=1) > 8 * np.finfo(np.float32).eps * np.abs(a.positions).max()
+    assert apart.mean() < 0.002, f"{apart.sum()} of {apart.size} texels apart"
     compared = 0
     for view, _ in scene_a.views:
         seen_a, idx_a, value_a = views_a[view.name]
@@ -70,6 +76,8 @@ def _compare(survey_path, resolution, value_scale=1.0, shard=None):
             edge = _near_occlusion_edge(view, a.positions[differ], rays)
             assert edge.all(), f"{view.name}: {int((~edge).sum())} texels seen by one engine only, away from edges"
         both, ia, ib = np.intersect1d(idx_a, idx_b, return_indices=True)
+        same_point = ~apart[both]
+        both, ia, ib = both[same_point], ia[same_point], ib[same_point]
         d = np.abs(value_a[ia] - value_b[ib]) * value_scale
         assert d.max() <= 0.002, f"{view.name}: values differ by up to {d.max():.4f} C"
         compared += both.size

@@ -412,3 +412,75 @@ def median_columns(values, held, out):
                 out[j] = buf[c // 2]
             else:
                 out[j] = (buf[c // 2 - 1] + buf[c // 2]) / np.float32(2)
+
+
+# Cycles' bake samples texel (x, y) at this point of it (Blender's RE_bake_pixels_populate moves
+# the UVs by -(0.5 + 0.001, 0.5 + 0.002) texels before its scan conversion): off the centre by a
+# hair, so that a centre on a UV edge aligned with the texel grid falls on one side of it
+BAKE_SAMPLE_X = 0.501
+BAKE_SAMPLE_Y = 0.502
+
+
+@_compiled(parallel=False)
+def rasterise_uv(uv, resolution, tri_out):
+    """Per texel (Blender row order, row 0 at v = 0), the last of the UV triangles uv (m, 3, 2), in
+    texels, whose closed interior holds its sample point (x + BAKE_SAMPLE_X, y + BAKE_SAMPLE_Y):
+    tri_out (resolution * resolution,) int32, left as it was (-1) where none does. The last one,
+    as Cycles' bake writes a texel again for each triangle that covers it; degenerate triangles
+    cover nothing. Serial: overlapping UVs make the writes of two triangles meet."""
+    for t in range(uv.shape[0]):
+        ax, ay = uv[t, 0, 0], uv[t, 0, 1]
+        bx, by = uv[t, 1, 0], uv[t, 1, 1]
+        cx, cy = uv[t, 2, 0], uv[t, 2, 1]
+        area = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        if area == 0.0 or not np.isfinite(area):
+            continue
+        x0 = max(int(np.ceil(min(ax, min(bx, cx)) - BAKE_SAMPLE_X)), 0)
+        x1 = min(int(np.floor(max(ax, max(bx, cx)) - BAKE_SAMPLE_X)), resolution - 1)
+        y0 = max(int(np.ceil(min(ay, min(by, cy)) - BAKE_SAMPLE_Y)), 0)
+        y1 = min(int(np.floor(max(ay, max(by, cy)) - BAKE_SAMPLE_Y)), resolution - 1)
+        for y in range(y0, y1 + 1):
+            py = y + BAKE_SAMPLE_Y
+            for x in range(x0, x1 + 1):
+                px = x + BAKE_SAMPLE_X
+                w0 = (bx - px) * (cy - py) - (cx - px) * (by - py)  # twice the area opposite a, signed
+                w1 = (cx - px) * (ay - py) - (ax - px) * (cy - py)
+                w2 = (ax - px) * (by - py) - (bx - px) * (ay - py)
+                if area > 0.0:
+                    inside = w0 >= 0.0 and w1 >= 0.0 and w2 >= 0.0
+                else:
+                    inside = w0 <= 0.0 and w1 <= 0.0 and w2 <= 0.0
+                if inside:
+                    tri_out[y * resolution + x] = t
+
+
+@_compiled
+def interpolate_texels(covered, tri, uv, resolution, corners, flat_normal, smooth, positions_out, normals_out):
+    """Each covered texel's world position and unit normal at its sample point, from the barycentric
+    coordinates of that point in its UV triangle tri[i]: the position interpolated between the
+    corners' positions (corners[t, k, 0:3]), the normal between their normals (corners[t, k, 3:6])
+    and renormalised where the triangle is smooth, its flat_normal where not: what Cycles' bake
+    evaluates at the same barycentric coordinates."""
+    for i in numba.prange(covered.size):
+        t = tri[i]
+        px = covered[i] % resolution + BAKE_SAMPLE_X
+        py = covered[i] // resolution + BAKE_SAMPLE_Y
+        ax, ay = uv[t, 0, 0], uv[t, 0, 1]
+        bx, by = uv[t, 1, 0], uv[t, 1, 1]
+        cx, cy = uv[t, 2, 0], uv[t, 2, 1]
+        area = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        w0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / area
+        w1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / area
+        w2 = 1.0 - w0 - w1
+        for k in range(3):
+            positions_out[i, k] = w0 * corners[t, 0, k] + w1 * corners[t, 1, k] + w2 * corners[t, 2, k]
+        if smooth[t]:
+            nx = w0 * corners[t, 0, 3] + w1 * corners[t, 1, 3] + w2 * corners[t, 2, 3]
+            ny = w0 * corners[t, 0, 4] + w1 * corners[t, 1, 4] + w2 * corners[t, 2, 4]
+            nz = w0 * corners[t, 0, 5] + w1 * corners[t, 1, 5] + w2 * corners[t, 2, 5]
+        else:
+            nx, ny, nz = flat_normal[t, 0], flat_normal[t, 1], flat_normal[t, 2]
+        length = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
+        normals_out[i, 0] = nx / length
+        normals_out[i, 1] = ny / length
+        normals_out[i, 2] = nz / length

@@ -357,6 +357,7 @@ class TexelGeometry:
 
 
 def _texel_geometry(target, mat, tex_node, image, created) -> TexelGeometry:
+    """The texels through Cycles (POSITION, NORMAL and component bakes): the reference."""
     _swap_materials(target, mat)
     covered, positions, normals = _geometry([target], tex_node, image)
     component = _component_of_texels(target, image, covered, created)
@@ -364,12 +365,29 @@ def _texel_geometry(target, mat, tex_node, image, created) -> TexelGeometry:
     return TexelGeometry(covered, positions, normals, component)
 
 
-def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU") -> TexelGeometry:
+def rasterised_geometry(target, resolution: int) -> TexelGeometry | None:
+    """The same texels rasterised from the UV layout (texel_raster.py: one compiled loop, a small
+    fraction of the three Cycles bakes' time and memory); None where that does not apply (no numba,
+    or modifiers that would change the surface Cycles bakes) and Cycles bakes them instead."""
+    from ..texel_raster import rasterise
+    from .mesh_arrays import bake_triangles
+
+    if any(m.show_render and m.name != REVIEW_MODIFIER for m in target.modifiers):
+        return None  # the evaluated mesh is what Cycles bakes; the triangles here are the mesh's own
+    texels = rasterise(bake_triangles(target, target.data.uv_layers.active.name), resolution)
+    return None if texels is None else TexelGeometry(*texels)
+
+
+def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU", cycles: bool = False) -> TexelGeometry:
     """Positions, normals and component ids of the target's texels, with the scene left as it was
-    (for statistics of a texture baked earlier)."""
+    (for statistics of a texture baked earlier); cycles: baked by Cycles even where they can be
+    rasterised (the reference)."""
     created = []
     try:
         with preserved_scene(scene, [target]):
+            geometry = None if cycles else rasterised_geometry(target, resolution)
+            if geometry is not None:
+                return geometry
             configure_cycles(scene, device)
             mat, tex_node = bake_material()
             created.append(mat)
@@ -425,13 +443,19 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             configure_cycles(scene, settings.device)
             mat, tex_node = bake_material()
             created.append(mat)
-            image = _scratch_image(res, created)
             _isolate(scene, target)
-            geometry = _texel_geometry(target, mat, tex_node, image, created)
+            projection = settings.engine == "projection"
+            # The CameraLight engine keeps Cycles' own texels: its DIFFUSE bakes sample the points
+            # Cycles computes (float32 barycentrics: up to 0.1 mm off the exact point on sliver
+            # triangles), and its positions must be those points.
+            geometry = rasterised_geometry(target, res) if projection else None
+            image = None if geometry is not None else _scratch_image(res, created)  # (projection: no res^2 image)
+            if geometry is None:
+                geometry = _texel_geometry(target, mat, tex_node, image, created)
+            _swap_materials(target, mat)  # the views' DIFFUSE bakes (and a chunked bake's copies) take it
             covered, positions, normals = geometry.covered, geometry.positions, geometry.normals
             if cache is not None:
                 cache.prepare(covered)
-            projection = settings.engine == "projection"
             if projection:  # numba's import and probe: the process's once, not the first view's
                 compiled_kernels()
             rays = occluder_rays(scene, target) if projection else None

@@ -58,3 +58,30 @@ def component_areas(obj) -> dict:
     labels = triangle_components(obj)
     ids, inverse = np.unique(labels, return_inverse=True)
     return dict(zip(ids.tolist(), np.bincount(inverse, weights=area).tolist()))
+
+
+def bake_triangles(obj, uv_name: str):
+    """The object's loop triangles as Cycles bakes them (texel_raster.TriangleMesh): corner UVs of
+    uv_name, world positions, world corner normals (Blender's own: sharp edges and custom normals
+    included), which faces are smooth, and each triangle's component id."""
+    from ..texel_raster import TriangleMesh
+
+    mesh = obj.data
+    verts, tris = world_triangles(obj)
+    loops = np.empty(len(mesh.loop_triangles) * 3, np.int64)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    poly = np.empty(len(mesh.loop_triangles), np.int64)
+    mesh.loop_triangles.foreach_get("polygon_index", poly)
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    mesh.uv_layers[uv_name].data.foreach_get("uv", uv)
+    corner = np.empty(len(mesh.loops) * 3, np.float32)
+    mesh.corner_normals.foreach_get("vector", corner)
+    m = np.array(obj.matrix_world, np.float64)
+    normal_matrix = np.linalg.inv(m[:3, :3]).T  # normals go by the inverse transpose
+    corner = corner.reshape(-1, 3).astype(np.float64) @ normal_matrix.T
+    smooth = np.empty(len(mesh.polygons), bool)
+    mesh.polygons.foreach_get("use_smooth", smooth)
+    loops = loops.reshape(-1, 3)
+    if np.linalg.det(m[:3, :3]) < 0:  # a mirroring transform turns the triangles' winding, not their front
+        loops, tris = loops[:, ::-1], tris[:, ::-1]
+    return TriangleMesh(uv.reshape(-1, 2)[loops], verts[tris], corner[loops], smooth[poly], face_ids(mesh)[poly])
