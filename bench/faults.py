@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/faults.py [--resolution 2048] [--engine projection] [--views 42] [--outputs]
 
-One process, the sample facade (noisy, median fusion, no view cache), as `thermal bake` runs it:
+One process, the sample facade (noisy, median fusion unless --fusion, no view cache), as `thermal bake` runs it:
 the scene build, the bake (its setup, then every view), the outputs with --outputs. For each
 phase, and each view, it prints the seconds, the minor page faults (getrusage's ru_minflt: a
 page of fresh memory the kernel hands out, 4 kB each) and the kernel's CPU seconds (ru_stime)
@@ -52,6 +52,7 @@ def main(argv=None):
     parser.add_argument("--resolution", type=int, default=2048)
     parser.add_argument("--engine", choices=("cameralight", "projection"), default="projection")
     parser.add_argument("--views", type=int, default=42)
+    parser.add_argument("--fusion", default="median", help="the survey's fusion mode (median keeps a value stack)")
     parser.add_argument("--outputs", action="store_true", help="write the outputs too")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
@@ -69,7 +70,7 @@ def main(argv=None):
     from thermal_twin.thermal_addon.survey import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "facade" / "survey.toml").with_bake(
-        resolution=args.resolution, engine=args.engine)
+        resolution=args.resolution, engine=args.engine, fusion=args.fusion)
     bpy.ops.wm.read_homefile(use_empty=True)
     compiled_kernels()
     phases = {"start (imports, numba)": meter.lap()}
@@ -94,7 +95,7 @@ def main(argv=None):
     if args.json:
         print(json.dumps({"phases": phases, "views": per_view, "timings": result.timings}))
         return
-    print(f"facade, {args.engine}, {args.resolution}^2, {len(per_view)} views, median fusion, no cache")
+    print(f"facade, {args.engine}, {args.resolution}^2, {len(per_view)} views, {args.fusion} fusion, no cache")
     for name, lap in phases.items():
         print(line(name, lap))
     print("  per view (after the setup):")

@@ -166,11 +166,12 @@ def _unblocked(hit: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return hit >= dist - np.maximum(SELF_HIT * dist, SELF_HIT_M)
 
 
-def _with_depth(prepared: np.ndarray, depth: np.ndarray) -> np.ndarray:
+def _with_depth(prepared: np.ndarray, depth: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """((H + 2) * (W + 2), 4) float32: the prepared image (padded with 0) and the depth map (padded
-    with inf: nothing beyond the frame) side by side, so that one gather per tap reads both."""
+    with inf: nothing beyond the frame) side by side, so that one gather per tap reads both (into
+    out when given)."""
     h, w = depth.shape
-    both = np.empty((h + 2, w + 2, 4), np.float32)
+    both = np.empty((h + 2, w + 2, 4), np.float32) if out is None else out.reshape(h + 2, w + 2, 4)
     both[..., :3] = 0.0
     both[..., 3] = np.inf
     both[1:-1, 1:-1, :3] = prepared
@@ -267,8 +268,10 @@ class TexelTiles:
         run_start = np.concatenate([[0], np.flatnonzero(np.diff(tile)) + 1, [len(tile)]]).astype(np.int64)
         return TexelTiles(run_start, tile[run_start[:-1]].astype(np.int32), centre, radius * (1 + 1e-9) + 1e-12)
 
-    def rows_in_field(self, cam_from_world: Rigid3, field: CameraField) -> np.ndarray:
-        """Ascending texel rows of the tiles whose sphere reaches into the camera's field."""
+    def rows_in_field(self, cam_from_world: Rigid3, field: CameraField, reuse: bool = False) -> np.ndarray:
+        """Ascending texel rows of the tiles whose sphere reaches into the camera's field. reuse: into
+        a scratch buffer kept from call to call (the bake's loop, which is done with them before the
+        next view), valid until the next such call."""
         c = cam_from_world.apply(self.centre)
         d = np.linalg.norm(c, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -282,8 +285,9 @@ class TexelTiles:
         kernels = compiled_kernels()
         if kernels is None:
             return np.repeat(start - (np.cumsum(length) - length), length) + np.arange(length.sum())
-        out = np.empty(int(length.sum()), np.int64)
+        n = int(length.sum())
         with KERNEL_LOCK:
+            out = _scratch("rows_in_field", n, np.int64) if reuse else np.empty(n, np.int64)
             kernels.expand_runs(start, length, out)
         return out
 
@@ -383,15 +387,18 @@ BLOCK = 1 << 16  # texels projected at a time: a block's temporaries stay in the
 
 def project_rows(camera: Camera, cam_from_world: Rigid3, texels: np.ndarray, prepared: np.ndarray,
                  depth: np.ndarray, first_hit, lookup: str = "linear", rows: np.ndarray | None = None,
-                 field: CameraField | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 field: CameraField | None = None, reuse: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """project_view's nonzero rows only: (ascending texel rows the view sees, their (R, G, B), their
     incidence cosines). texels: texel_rows of the bake's texels; rows: the texels to consider
     (TexelTiles.rows_in_field), all by default; field: the camera's CameraField (texels outside it
-    skip the camera model)."""
-    both = _with_depth(prepared, depth)
+    skip the camera model); reuse: the compiled loops write the results into scratch buffers kept
+    from view to view, valid until the next call (the bake's loop decodes them at once): a view's
+    results at 4096^2 are some 100 MB, which fresh would be paged in anew for every view."""
     kernels = compiled_kernels()
     if kernels is not None and lookup != "nearest":  # the loops blend bilinearly; nearest (pixel-ID tests) stays numpy
-        return _project_compiled(kernels, camera, cam_from_world, texels, both, depth.shape, first_hit, rows, field)
+        return _project_compiled(kernels, camera, cam_from_world, texels, prepared, depth, first_hit, rows, field,
+                                 reuse)
+    both = _with_depth(prepared, depth)
     n = texels.shape[1] if rows is None else len(rows)
 
     def project_block(start):
@@ -454,8 +461,9 @@ def compiled_model(camera: Camera):
     return kind, c
 
 
-def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, first_hit, rows, field):
+def _project_compiled(kernels, camera, cam_from_world, texels, prepared, depth, first_hit, rows, field, reuse=False):
     """project_rows through kernels: the same tests in the same order, each texel once."""
+    shape = depth.shape
     rows = np.arange(texels.shape[1]) if rows is None else np.asarray(rows, np.int64)
     n = len(rows)
     has_box = field is not None and field.box is not None
@@ -464,6 +472,7 @@ def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, firs
     translation = np.asarray(cam_from_world.translation, np.float64)
     model = compiled_model(camera)
     with KERNEL_LOCK:
+        both = _with_depth(prepared, depth, _scratch("both", (shape[0] + 2) * (shape[1] + 2), np.float32, 4))
         if model is not None:  # one loop over the rows: frame test, camera model, blend, depth test
             at = rows
             rgb, dist = _scratch("rgb", n, np.float64, 3), _scratch("dist", n, np.float64)
@@ -491,7 +500,11 @@ def _project_compiled(kernels, camera, cam_from_world, texels, both, shape, firs
         kernels.seen_counts(code, counts)
         starts = np.concatenate([[0], np.cumsum(counts[:-1])]).astype(np.int64)
         m = int(counts.sum())
-        out = np.empty(m, np.int64), np.empty((m, 3), np.float64), np.empty(m, np.float64)  # the caller keeps these
+        if reuse:
+            out = (_scratch("rows_out", m, np.int64), _scratch("rgb_out", m, np.float64, 3),
+                   _scratch("cos_out", m, np.float64))
+        else:  # the caller keeps these
+            out = np.empty(m, np.int64), np.empty((m, 3), np.float64), np.empty(m, np.float64)
         kernels.pick(code, at, rgb, cos, starts, *out)
         return out
 

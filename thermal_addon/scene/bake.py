@@ -487,9 +487,11 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     if depth is None:
                         depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays(view.camera))
                     field = CameraField.of(view.camera)  # kept per camera
+                    # reuse: the rows and results in buffers kept from view to view (decoded below, before the next)
                     rows, px, cos = project_rows(view.camera, view.thermal_from_world, texels, _prepared(proj),
                                                  depth, rays.first_hit_distance, settings.lookup,
-                                                 tiles.rows_in_field(view.thermal_from_world, field), field)
+                                                 tiles.rows_in_field(view.thermal_from_world, field, reuse=True),
+                                                 field, reuse=True)
                     tb = tr = time.perf_counter()
                     baked = []
                 else:
