@@ -47,36 +47,112 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     import bpy
 
     from ..scene.bake_result import show_result
-    from ..scene.deliverables import inspection_report, survey_date, write_deliverables
+    from ..scene.deliverables import write_deliverables
     from ..scene.georeference import placed_in_crs
     from ..scene.review import preview_image
     from ..scene.twin_view import review_ready
 
     survey = scene_data.survey
     t_outputs = time.perf_counter()
-    temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
-    temperature = temperature.astype(np.float32)
-    std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
-    if radiometry.get("source") == "probes":
-        std = fused.std * abs(radiometry["slope"])
-    geo = (extra or {}).get("georeference")
-    found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"], scale_of(geo))
-    if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
-        outputs.write_exr(out / "apparent.exr", result.texture(temperature))
-        temperature = found.temperature.astype(np.float32)
-    temp_img = result.texture(temperature)
-    outputs.write_exr(out / "temperature.exr", temp_img)
-    if survey.values == "raw" and radiometry["unit"] == "C":
-        outputs.write_exr(out / "raw.exr", result.texture(fused.value))
-    views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
-    outputs.write_exr(out / "views.exr", views_img)
-    outputs.write_exr(out / "std.exr", result.texture(std))
-    mesh_file = _write_mesh(out, scene_data)
-    vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
-                             units=radiometry["unit"])
-    centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
-    preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
-    outputs.write_png(out / "preview.png", preview)
+    with _OutputTimer() as timer:
+        temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
+        temperature = temperature.astype(np.float32)
+        std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
+        if radiometry.get("source") == "probes":
+            std = fused.std * abs(radiometry["slope"])
+        geo = (extra or {}).get("georeference")
+        timer.lap("radiometry")
+        found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"], scale_of(geo))
+        timer.lap("statistics and anomalies")
+        if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
+            timer.write("apparent.exr", outputs.write_exr, out / "apparent.exr", result.texture(temperature))
+            temperature = found.temperature.astype(np.float32)
+        temp_img = result.texture(temperature)
+        timer.write("temperature.exr", outputs.write_exr, out / "temperature.exr", temp_img)
+        if survey.values == "raw" and radiometry["unit"] == "C":
+            timer.write("raw.exr", outputs.write_exr, out / "raw.exr", result.texture(fused.value))
+        views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
+        timer.write("views.exr", outputs.write_exr, out / "views.exr", views_img)
+        timer.write("std.exr", outputs.write_exr, out / "std.exr", result.texture(std))
+        timer.lap("textures (the EXRs' own time is beside)")
+        mesh_file = _write_mesh(out, scene_data)
+        timer.lap("mesh")
+        vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
+                                 units=radiometry["unit"])
+        timer.lap("review material")
+        centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
+        preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
+        outputs.write_png(out / "preview.png", preview)  # report.html embeds it: written before
+        timer.lap("preview.png")
+        report = _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin, vmax, extra)
+        if also is not None:
+            report.update(also(out))
+            timer.lap("the command's own files")
+        # deliverables with geometry (GLB, IFC, the .blend) go into the CRS
+        with placed_in_crs(bpy.context.scene, geo):
+            report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img,
+                                                 views_img)
+        timer.lap("components.csv, report.html, twin.glb, inspection.ifc")
+        if started is not None:
+            report["timings"]["outputs_s"] = time.perf_counter() - t_outputs
+        # the .blend before report.json, so that the report can say what it cost
+        with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax),
+                          radiometry["unit"]):
+            with placed_in_crs(bpy.context.scene, geo):
+                pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
+        timer.lap("thermal_twin.blend")
+    report["timings"]["outputs"] = timer.seconds
+    if started is not None:
+        report["timings"]["wall_s"] = time.perf_counter() - started
+    outputs.write_json(out / "report.json", report)
+    return report
+
+
+class _OutputTimer:
+    """Seconds per output for report.json's timings.outputs, and the texture files written on a
+    thread of their own: OpenCV's EXR encoder (ZIP compression) runs without the GIL, so it
+    overlaps the Blender work that follows (mesh, review material, preview render, deliverables).
+    Leaving the block waits for every write and raises the first failure."""
+
+    def __init__(self):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.seconds = {}
+        self._pool = ThreadPoolExecutor(2)
+        self._writes = []
+        self._last = time.perf_counter()
+
+    def lap(self, name: str):
+        now = time.perf_counter()
+        self.seconds[name] = now - self._last
+        self._last = now
+
+    def write(self, name: str, writer, *args):
+        def timed():
+            t = time.perf_counter()
+            writer(*args)
+            return time.perf_counter() - t
+
+        self._writes.append((name, self._pool.submit(timed)))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            for name, future in self._writes:
+                self.seconds[name] = future.result()
+        finally:
+            self._pool.shutdown(wait=True)
+        return False
+
+
+def _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin, vmax, extra) -> dict:
+    """report.json's keys, but the files and the outputs' timings."""
+    import bpy
+
+    from ..scene.deliverables import inspection_report, survey_date
+
     report = {
         "survey": str(survey.path),
         "name": survey.name,
@@ -94,18 +170,6 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         **survey_date(survey.date),
     }
     report.update(extra or {})
-    if also is not None:
-        report.update(also(out))
-    # deliverables with geometry (GLB, IFC, the .blend) go into the CRS
-    with placed_in_crs(bpy.context.scene, geo):
-        report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img, views_img)
-    if started is not None:
-        report["timings"]["outputs_s"] = time.perf_counter() - t_outputs
-        report["timings"]["wall_s"] = time.perf_counter() - started
-    outputs.write_json(out / "report.json", report)
-    with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"]):
-        with placed_in_crs(bpy.context.scene, geo):
-            pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
     return report
 
 
