@@ -63,9 +63,10 @@ def decode_samples(view, px, positions, normals, cos_min, rows=None, cos=None):
     only these sample points (project_rows), the others are unseen; cos: their incidence
     cosines, when the engine has them already."""
     at = np.arange(len(px)) if rows is None else np.asarray(rows, np.int64)
-    if cos is None:
-        to_cam = view.thermal_from_world.centre - positions[at]
-        cos = np.einsum("ij,ij->i", to_cam, normals[at]) / np.linalg.norm(to_cam, axis=1)
+    if cos is None:  # (every point: no gathered copies of the positions and normals)
+        p, n = (positions, normals) if rows is None else (positions[at], normals[at])
+        to_cam = view.thermal_from_world.centre - p
+        cos = np.einsum("ij,ij->i", to_cam, n) / np.linalg.norm(to_cam, axis=1)
     kernels = compiled_kernels()
     if kernels is not None:  # the same tests in one compiled pass (kernels.decode), in px's own type
         seen = np.zeros(len(positions), bool)

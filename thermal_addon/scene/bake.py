@@ -280,10 +280,27 @@ def _bake(targets, bake_type, tex_node, image, clear=True):
                         use_clear=clear, target="IMAGE_TEXTURES", normal_space="OBJECT")
 
 
-def _read(image) -> np.ndarray:
-    buf = np.empty(len(image.pixels), dtype=np.float32)
+def _read(image, out: np.ndarray | None = None) -> np.ndarray:
+    """The image's RGBA pixels (n, 4) float32, into out (a buffer of len(image.pixels)) when given."""
+    buf = np.empty(len(image.pixels), dtype=np.float32) if out is None else out
     image.pixels.foreach_get(buf)
     return buf.reshape(-1, 4)
+
+
+class _Readback:
+    """The CameraLight views' read-back buffers, made once per bake and refilled for every view
+    (a 2048^2 image is 64 MB and its covered texels 37 MB on the facade: fresh arrays would be
+    paged in anew for every view)."""
+
+    def __init__(self, image, covered):
+        self.image, self.covered = image, covered
+        self.pixels = np.empty(len(image.pixels), np.float32)
+        self.texels = np.empty((len(covered), 4), np.float32)
+
+    def covered_pixels(self) -> np.ndarray:
+        """The covered texels' pixels of the last bake; valid until the next call."""
+        # mode "clip": every index is in range, and "raise" would buffer the output (a fresh copy)
+        return np.take(_read(self.image, self.pixels), self.covered, axis=0, out=self.texels, mode="clip")
 
 
 def _geometry(targets, tex_node, image):
@@ -467,6 +484,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if chunks:
                 target.hide_render = True  # the chunks are the same surface, split up
             extents = {}
+            readback = None
             fusion = Fusion(len(covered), modes)
             cos_min = math.cos(math.radians(settings.max_incidence_deg))
             timings["setup_s"] = time.perf_counter() - t0
@@ -496,7 +514,8 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     baked = []
                 else:
                     rows = cos = None
-                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered)
+                    readback = readback or _Readback(image, covered)
+                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, readback)
                 record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min, rows,
                                                                        cos)
                 fusion.add(idx, value, weight, cos)
@@ -524,8 +543,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
     return BakeResult(res, covered, fusion, records, timings, positions, normals, geometry.component)
 
 
-def _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered):
+def _cycles_view(target, chunks, extents, view, proj, tex_node, readback):
     """One view through Cycles: (pixels of the covered texels, time baked, time read, objects baked)."""
+    image, covered = readback.image, readback.covered
     baked = [target]
     if chunks:
         key = view.camera
@@ -537,7 +557,7 @@ def _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered):
         _bake(baked, "DIFFUSE", tex_node, image)
         proj.hide_render = True
     tb = time.perf_counter()
-    px = _read(image)[covered] if baked else np.zeros((len(covered), 4), np.float32)
+    px = readback.covered_pixels() if baked else np.zeros((len(covered), 4), np.float32)
     return px, tb, time.perf_counter(), baked
 
 
