@@ -76,3 +76,27 @@ def test_the_facade_rasterises_as_cycles_bakes_it(blender):
     far = np.flatnonzero(diff > 1e-4)
     assert diff.max() < 0.01
     assert np.all(_sample_points_near_an_edge(scene_data, raster.covered[far], res) < 1e-3)
+
+
+def test_a_smooth_mirrored_sphere_rasterises_as_cycles_bakes_it(blender):
+    """Interpolated corner normals, a rotation, a scale and a mirror (the normal matrix, the winding).
+    The scale is uniform: the reference's own path (Blender's world-to-object normal, then
+    _geometry's inverse transpose back) is exact only for those."""
+    import bpy
+
+    from thermal_twin.thermal_addon.scene.bake import bake_texel_geometry, rasterised_geometry
+
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=24, ring_count=12, location=(1.0, -2.0, 0.5))
+    sphere = bpy.context.object
+    bpy.ops.object.shade_smooth()
+    sphere.rotation_euler = (0.3, -0.7, 1.1)
+    sphere.scale = (1.3, -1.3, 1.3)
+    bpy.context.view_layer.update()
+    res = 128
+    raster = rasterised_geometry(sphere, res)
+    cycles = bake_texel_geometry(bpy.context.scene, sphere, res, cycles=True)
+    np.testing.assert_array_equal(raster.covered, cycles.covered)
+    assert len(raster.covered) > 0.3 * res * res
+    assert np.abs(raster.positions - cycles.positions).max() <= 8 * F32 * np.abs(cycles.positions).max()
+    # smooth normals: the interpolation and renormalisation agree to Cycles' float32 and encoding bias
+    assert np.linalg.norm(raster.normals - cycles.normals, axis=1).max() < 1e-4
