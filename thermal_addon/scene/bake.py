@@ -391,6 +391,8 @@ def rasterised_geometry(target, resolution: int) -> TexelGeometry | None:
 
     if any(m.show_render and m.name != REVIEW_MODIFIER for m in target.modifiers):
         return None  # the evaluated mesh is what Cycles bakes; the triangles here are the mesh's own
+    if not target.data.uv_layers:
+        return None  # nothing to rasterise (a bake unwraps first: ensure_uv)
     texels = rasterise(bake_triangles(target, target.data.uv_layers.active.name), resolution)
     return None if texels is None else TexelGeometry(*texels)
 
