@@ -138,10 +138,13 @@ class _OutputTimer:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, *exc):
         try:
             for name, future in self._writes:
-                self.seconds[name] = future.result()
+                if exc_type is None:
+                    self.seconds[name] = future.result()
+                else:  # the block failed first: wait for the writes, report the block's failure
+                    future.exception()
         finally:
             self._pool.shutdown(wait=True)
         return False
