@@ -1,5 +1,6 @@
 """The per-texel loops compiled with numba: the projection engine's (projection.project_rows'
-numpy passes fused into two loops over the texels) and fusion's (Fusion.add), run on every core.
+numpy passes fused into two loops over the texels), fusion's (Fusion.add) and the texel setup's
+(texel_raster.py: the UV layout rasterised as Cycles' bake lays out its samples), run on every core.
 
 numpy makes some fifty passes over a view's million texels, each through main memory; these loops
 touch each texel once. For the two families of COLMAP models that thermal cameras use (the
