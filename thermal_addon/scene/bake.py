@@ -281,10 +281,27 @@ def _bake(targets, bake_type, tex_node, image, clear=True):
                         use_clear=clear, target="IMAGE_TEXTURES", normal_space="OBJECT")
 
 
-def _read(image) -> np.ndarray:
-    buf = np.empty(len(image.pixels), dtype=np.float32)
+def _read(image, out: np.ndarray | None = None) -> np.ndarray:
+    """The image's RGBA pixels (n, 4) float32, into out (a buffer of len(image.pixels)) when given."""
+    buf = np.empty(len(image.pixels), dtype=np.float32) if out is None else out
     image.pixels.foreach_get(buf)
     return buf.reshape(-1, 4)
+
+
+class _Readback:
+    """The CameraLight views' read-back buffers, made once per bake and refilled for every view
+    (a 2048^2 image is 64 MB and its covered texels 37 MB on the facade: fresh arrays would be
+    paged in anew for every view)."""
+
+    def __init__(self, image, covered):
+        self.image, self.covered = image, covered
+        self.pixels = np.empty(len(image.pixels), np.float32)
+        self.texels = np.empty((len(covered), 4), np.float32)
+
+    def covered_pixels(self) -> np.ndarray:
+        """The covered texels' pixels of the last bake; valid until the next call."""
+        # mode "clip": every index is in range, and "raise" would buffer the output (a fresh copy)
+        return np.take(_read(self.image, self.pixels), self.covered, axis=0, out=self.texels, mode="clip")
 
 
 def _geometry(targets, tex_node, image):
@@ -358,6 +375,7 @@ class TexelGeometry:
 
 
 def _texel_geometry(target, mat, tex_node, image, created) -> TexelGeometry:
+    """The texels through Cycles (POSITION, NORMAL and component bakes): the reference."""
     _swap_materials(target, mat)
     covered, positions, normals = _geometry([target], tex_node, image)
     component = _component_of_texels(target, image, covered, created)
@@ -365,12 +383,31 @@ def _texel_geometry(target, mat, tex_node, image, created) -> TexelGeometry:
     return TexelGeometry(covered, positions, normals, component)
 
 
-def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU") -> TexelGeometry:
+def rasterised_geometry(target, resolution: int) -> TexelGeometry | None:
+    """The same texels rasterised from the UV layout (texel_raster.py: one compiled loop, a small
+    fraction of the three Cycles bakes' time and memory); None where that does not apply (no numba,
+    or modifiers that would change the surface Cycles bakes) and Cycles bakes them instead."""
+    from ..texel_raster import rasterise
+    from .mesh_arrays import bake_triangles
+
+    if any(m.show_render and m.name != REVIEW_MODIFIER for m in target.modifiers):
+        return None  # the evaluated mesh is what Cycles bakes; the triangles here are the mesh's own
+    if not target.data.uv_layers:
+        return None  # nothing to rasterise (a bake unwraps first: ensure_uv)
+    texels = rasterise(bake_triangles(target, target.data.uv_layers.active.name), resolution)
+    return None if texels is None else TexelGeometry(*texels)
+
+
+def bake_texel_geometry(scene, target, resolution: int, device: str = "CPU", cycles: bool = False) -> TexelGeometry:
     """Positions, normals and component ids of the target's texels, with the scene left as it was
-    (for statistics of a texture baked earlier)."""
+    (for statistics of a texture baked earlier); cycles: baked by Cycles even where they can be
+    rasterised (the reference)."""
     created = []
     try:
         with preserved_scene(scene, [target]):
+            geometry = None if cycles else rasterised_geometry(target, resolution)
+            if geometry is not None:
+                return geometry
             configure_cycles(scene, device)
             mat, tex_node = bake_material()
             created.append(mat)
@@ -426,13 +463,19 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             configure_cycles(scene, settings.device)
             mat, tex_node = bake_material()
             created.append(mat)
-            image = _scratch_image(res, created)
             _isolate(scene, target)
-            geometry = _texel_geometry(target, mat, tex_node, image, created)
+            projection = settings.engine == "projection"
+            # The CameraLight engine keeps Cycles' own texels: its DIFFUSE bakes sample the points
+            # Cycles computes (float32 barycentrics: up to 0.1 mm off the exact point on sliver
+            # triangles), and its positions must be those points.
+            geometry = rasterised_geometry(target, res) if projection else None
+            image = None if geometry is not None else _scratch_image(res, created)  # (projection: no res^2 image)
+            if geometry is None:
+                geometry = _texel_geometry(target, mat, tex_node, image, created)
+            _swap_materials(target, mat)  # the views' DIFFUSE bakes (and a chunked bake's copies) take it
             covered, positions, normals = geometry.covered, geometry.positions, geometry.normals
             if cache is not None:
                 cache.prepare(covered)
-            projection = settings.engine == "projection"
             if projection:  # numba's import and probe: the process's once, not the first view's
                 compiled_kernels()
             rays = occluder_rays(scene, target) if projection else None
@@ -444,6 +487,7 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if chunks:
                 target.hide_render = True  # the chunks are the same surface, split up
             extents = {}
+            readback = None
             fusion = Fusion(len(covered), modes)
             cos_min = math.cos(math.radians(settings.max_incidence_deg))
             timings["setup_s"] = time.perf_counter() - t0
@@ -464,14 +508,17 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     if depth is None:
                         depth = rays.depth_map(view.camera, view.thermal_from_world, pixel_rays(view.camera))
                     field = CameraField.of(view.camera)  # kept per camera
+                    # reuse: the rows and results in buffers kept from view to view (decoded below, before the next)
                     rows, px, cos = project_rows(view.camera, view.thermal_from_world, texels, _prepared(proj),
                                                  depth, rays.first_hit_distance, settings.lookup,
-                                                 tiles.rows_in_field(view.thermal_from_world, field), field)
+                                                 tiles.rows_in_field(view.thermal_from_world, field, reuse=True),
+                                                 field, reuse=True)
                     tb = tr = time.perf_counter()
                     baked = []
                 else:
                     rows = cos = None
-                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered)
+                    readback = readback or _Readback(image, covered)
+                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, readback)
                 record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min, rows,
                                                                        cos)
                 fusion.add(idx, value, weight, cos)
@@ -499,8 +546,9 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
     return BakeResult(res, covered, fusion, records, timings, positions, normals, geometry.component)
 
 
-def _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered):
+def _cycles_view(target, chunks, extents, view, proj, tex_node, readback):
     """One view through Cycles: (pixels of the covered texels, time baked, time read, objects baked)."""
+    image, covered = readback.image, readback.covered
     baked = [target]
     if chunks:
         key = view.camera
@@ -512,7 +560,7 @@ def _cycles_view(target, chunks, extents, view, proj, tex_node, image, covered):
         _bake(baked, "DIFFUSE", tex_node, image)
         proj.hide_render = True
     tb = time.perf_counter()
-    px = _read(image)[covered] if baked else np.zeros((len(covered), 4), np.float32)
+    px = readback.covered_pixels() if baked else np.zeros((len(covered), 4), np.float32)
     return px, tb, time.perf_counter(), baked
 
 
