@@ -18,7 +18,13 @@ import numpy as np
 from .errors import InputError
 from .georeference import Similarity
 
-MAX_PIXELS = 400_000_000  # 20,000 x 20,000: beyond this a --gsd is most likely a typo (cm for m)
+# What a mosaic holds at once, per pixel (write_ortho): temperature and views (float32 each) and
+# the surface height (float64), 16 bytes; then the false-colour picture (float64 RGB, 24), its
+# BGRA stack before the cast (float64, 32) and after (uint8, 4), the seen mask (1) and the
+# GeoTIFF's two float32 bands in memory before the COG copy (8): 85 bytes.
+MOSAIC_BYTES_PER_PIXEL = 85
+MEMORY_BUDGET = 4 << 30  # 4 GiB for the mosaic: about 50 million pixels (7,100 x 7,100)
+MAX_PIXELS = MEMORY_BUDGET // MOSAIC_BYTES_PER_PIXEL
 RAY_CHUNK = 1 << 20  # rays per embree call: bounds the memory of a large mosaic
 ABOVE_M = 1.0  # the rays start this far above the highest vertex
 
@@ -57,11 +63,22 @@ def grid_for(bounds, gsd: float, path=None) -> Grid:
     if not all(math.isfinite(v) for v in (west, south, east, north)) or not (east > west and north > south):
         raise InputError(f"the bounds must be west,south,east,north with east > west and north > south, got "
                          f"{west},{south},{east},{north}", path)
-    w0, n0 = math.floor(west / gsd) * gsd, math.ceil(north / gsd) * gsd
+    # in floats first: a tiny gsd or huge bounds overflow to inf, which math.floor cannot take
+    columns, rows = (east - west) / gsd, (north - south) / gsd
+    corners = (west / gsd, north / gsd)
+    too_large = (f"an orthomosaic of {columns:.6g} x {rows:.6g} pixels at gsd {gsd} is too large: it needs about "
+                 f"{MOSAIC_BYTES_PER_PIXEL} bytes a pixel, {columns * rows * MOSAIC_BYTES_PER_PIXEL / 2**30:.3g} GiB, "
+                 f"and the budget is {MEMORY_BUDGET / 2**30:g} GiB (at most {MAX_PIXELS:,} pixels): give a larger "
+                 "--gsd or smaller --bounds")
+    if not (math.isfinite(columns) and math.isfinite(rows)) or columns * rows > MAX_PIXELS:
+        raise InputError(too_large, path)
+    if not all(math.isfinite(c) and abs(c) < 2**52 for c in corners):
+        raise InputError(f"the bounds {west},{south},{east},{north} are too far from the CRS's origin for whole "
+                         f"multiples of gsd {gsd}: give a larger --gsd", path)
+    w0, n0 = math.floor(corners[0]) * gsd, math.ceil(corners[1]) * gsd
     width, height = math.ceil((east - w0) / gsd - 1e-9), math.ceil((n0 - south) / gsd - 1e-9)
     if width * height > MAX_PIXELS:
-        raise InputError(f"an orthomosaic of {width} x {height} pixels at gsd {gsd} is too large (at most "
-                         f"{MAX_PIXELS:,} pixels): give a larger --gsd or smaller --bounds", path)
+        raise InputError(too_large.replace(f"{columns:.6g} x {rows:.6g}", f"{width} x {height}"), path)
     return Grid(w0, n0, float(gsd), int(width), int(height))
 
 

@@ -8,6 +8,7 @@ ortho.pgw and ortho.prj, and ortho_legend.png.
 
 from __future__ import annotations
 
+import errno
 import json
 import time
 from contextlib import ExitStack
@@ -20,6 +21,7 @@ from ..colormaps import DEFAULT, false_colour
 from ..edge_weights import SceneRays
 from ..errors import InputError
 from ..georeference import Similarity
+from ..json_files import read_json
 from ..ortho import (
     Ortho,
     footprint_corners,
@@ -45,13 +47,14 @@ def _read_twin(folder: Path) -> tuple:
     report_path = folder / "report.json"
     if not report_path.is_file():
         raise InputError("no report.json here: ortho reads a folder that thermal bake wrote", folder)
-    report = json.loads(report_path.read_text())
+    report = read_json(report_path, what="twin's report.json")
     if report.get("target") == "points":
         raise InputError("this is a point twin: an orthomosaic is made from a mesh twin (bake the survey with a "
                          "mesh, e.g. the terrain thermal init makes)", folder)
     if not report.get("georeference"):
         raise InputError("the twin is not georeferenced: add a [georeference] section to its survey (thermal "
                          "georeference checks the fit) and bake again", report_path)
+    _check_georeference(report["georeference"], report_path)
     mesh_file = folder / str(report.get("mesh", "mesh.obj"))
     for f in (mesh_file, folder / "temperature.exr", folder / "views.exr"):
         if not f.is_file():
@@ -64,6 +67,18 @@ def _read_twin(folder: Path) -> tuple:
     except OSError as exc:
         raise InputError(f"cannot read the twin's textures ({exc})", folder) from None
     return report, vertices, faces, uv, temperature, views
+
+
+def _check_georeference(geo, report_path: Path) -> None:
+    """report.json's georeference has what a mosaic needs: the CRS and the 4x4 similarity."""
+    if not isinstance(geo, dict) or not isinstance(geo.get("crs"), str) or "matrix" not in geo:
+        raise InputError("its georeference has no CRS or no matrix (reconstruction -> CRS): bake the twin again",
+                         report_path)
+    try:
+        Similarity.from_matrix(geo["matrix"])
+    except (InputError, ValueError, TypeError) as exc:
+        raise InputError(f"its georeference matrix is not a usable 4x4 similarity ({exc}): bake the twin again",
+                         report_path) from None
 
 
 def _crs(spec: str, where):
@@ -100,6 +115,8 @@ def write_cog(path: Path, ortho: Ortho, crs, units: str):
     driver creates by copy only): tiles, DEFLATE with the floating-point predictor, overviews."""
     import rasterio
     import rasterio.shutil
+    from rasterio._err import CPLE_BaseError
+    from rasterio.errors import RasterioError
     from rasterio.io import MemoryFile
     from rasterio.transform import Affine
 
@@ -115,8 +132,16 @@ def write_cog(path: Path, ortho: Ortho, crs, units: str):
             ds.update_tags(1, units=units)
             ds.update_tags(source="Thermal Twin true orthophoto (texel of the highest surface per pixel)")
         with memory.open() as src:
-            rasterio.shutil.copy(src, str(path), driver="COG", COMPRESS="DEFLATE", PREDICTOR="3",
-                                 BLOCKSIZE=str(BLOCK), OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER")
+            try:
+                rasterio.shutil.copy(src, str(path), driver="COG", COMPRESS="DEFLATE", PREDICTOR="3",
+                                     BLOCKSIZE=str(BLOCK), OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER")
+            except (CPLE_BaseError, RasterioError) as exc:
+                # GDAL's write errors (a full disk, a folder gone) are not OSErrors: one line naming the file
+                text = str(exc)
+                full = "space" in text.lower() or "write error" in text.lower()
+                raise OSError(errno.ENOSPC if full else errno.EIO,
+                              f"cannot write the orthomosaic ({'no space left on device? ' if full else ''}GDAL: "
+                              f"{text})", str(path)) from None
 
 
 @dataclass

@@ -18,6 +18,7 @@ import numpy as np
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, weight_image
 from ..errors import InputError
+from ..json_files import read_json
 from ..outputs import require_complete
 from ..point_clouds import TEMPERATURE_FIELD, read_cloud
 from ..point_twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
@@ -144,7 +145,7 @@ def run_profile(args) -> dict:
     report_path = folder / "report.json"
     if not report_path.is_file():
         raise InputError("no report.json here: profile reads a folder that thermal bake wrote", folder)
-    report = json.loads(report_path.read_text())
+    report = read_json(report_path, what="twin's report.json")
     survey = load_survey(args.survey or report.get("survey", ""))
     at = parse_point(args.at)
     if args.radius is not None and not args.radius > 0:

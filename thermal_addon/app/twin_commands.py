@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .. import outputs
 from ..errors import InputError
+from ..json_files import read_json
 from ..validation import residual_file
 
 EXPORT_FORMATS = ("glb", "ifc", "csv")
@@ -86,7 +87,7 @@ def run_export(args) -> dict:
     report_path = Path(args.twin) / "report.json"
     if not report_path.is_file():
         raise InputError("no report.json here (bake or report into this folder first)", Path(args.twin))
-    report = json.loads(report_path.read_text())
+    report = read_json(report_path, what="twin's report.json")
     out = Path(args.out)
     if args.format == "csv":
         write_components_csv(out, report)

@@ -56,10 +56,10 @@ def create_point_twin(name: str, xyz: np.ndarray, fields: dict, vmin: float, vma
 
 def import_point_twin(folder):
     """A point twin folder (points.ply and report.json, as `thermal bake` writes them) as an object."""
-    import json
     from pathlib import Path
 
     from ..errors import InputError
+    from ..json_files import read_json
     from ..outputs import require_complete
     from ..point_clouds import read_cloud
 
@@ -71,7 +71,7 @@ def import_point_twin(folder):
     if not ply.is_file() or not report_path.is_file():
         raise InputError("not a point twin folder (points.ply and report.json, from thermal bake with "
                          "[bake] target = 'points')", folder)
-    report = json.loads(report_path.read_text())
+    report = read_json(report_path, what="point twin's report.json")
     cloud = read_cloud(ply)
     fields = {k: cloud.attributes[k] for k in ("temperature_c", "raw", "views", "std_c") if k in cloud.attributes}
     vmin, vmax = report.get("value_range_2_98", [0.0, 1.0])
