@@ -37,6 +37,7 @@ class PointCloud:
     attributes: dict = field(default_factory=dict)  # name -> (n,) array: the input's own fields
     crs: str | None = None  # WKT of the file's CRS (LAS), None when it has none
     source: object = None  # the reader's own object (laspy's LasData), to write LAS back alike
+    notes: list = field(default_factory=list)  # what reading left out, for the run's warnings
 
     def __len__(self):
         return len(self.xyz)
@@ -101,17 +102,24 @@ def _read_ply(path: Path) -> PointCloud:
             normals = np.column_stack([np.asarray(vertex[c], np.float64) for c in trio])
             used |= set(trio)
             break
-    attributes = {p: np.asarray(vertex[p]) for p in props if p not in used and vertex[p].ndim == 1}
-    return PointCloud(path, xyz, normals, attributes, None, ply)
+    # list properties (plyfile gives them as object arrays) have no place in a point's scalar
+    # fields, nor a type in the PLY a twin writes: left out, and said so
+    lists = [p for p in props if p not in used and vertex[p].dtype.kind not in "fiub"]
+    attributes = {p: np.asarray(vertex[p]) for p in props if p not in used and p not in lists and vertex[p].ndim == 1}
+    notes = [f"{path.name}: the vertex properties {', '.join(lists)} are lists (or not numbers), so the point "
+             "twin leaves them out"] if lists else []
+    return PointCloud(path, xyz, normals, attributes, None, ply, notes)
 
 
 def _read_las(path: Path) -> PointCloud:
     laspy = _require("laspy", "Reading LAS/LAZ point clouds", "laspy")
     try:
+        with laspy.open(str(path)) as reader:
+            _check_point_count(path, reader.header)
         las = laspy.read(str(path))
     except laspy.errors.LaspyException as exc:
         raise InputError(f"not a readable LAS/LAZ file ({exc})", path) from None
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, RuntimeError) as exc:  # RuntimeError: lazrs.LazrsError (a cut LAZ)
         raise InputError(f"not a readable LAS/LAZ file ({exc})", path) from None
     xyz = np.column_stack([np.asarray(las.x, np.float64), np.asarray(las.y, np.float64),
                            np.asarray(las.z, np.float64)])
@@ -130,6 +138,21 @@ def _read_las(path: Path) -> PointCloud:
     except Exception:  # parse_crs needs pyproj; without it (or with odd VLRs) the CRS stays in the VLRs we copy
         crs = None
     return PointCloud(path, xyz, normals, attributes, crs, las)
+
+
+def _check_point_count(path: Path, header) -> None:
+    """The header's point count against the bytes the file has for points, before laspy allocates
+    them (a damaged count of 2^32 - 1 is 146 GB): LAS holds point_size bytes a point, LAZ at
+    least a bit a point."""
+    count = int(header.point_count)
+    available = max(path.stat().st_size - int(header.offset_to_point_data), 0)
+    size = int(header.point_format.size)
+    compressed = bool(header.are_points_compressed)
+    needed = count / 8 if compressed else count * size
+    if needed > available:
+        raise InputError(f"its header says {count:,} points, {'at least ' if compressed else ''}{needed:,.0f} bytes, "
+                         f"but the file holds {available:,} bytes of points: the file is cut short or its header is "
+                         "damaged", path)
 
 
 def _read_e57(path: Path) -> PointCloud:

@@ -32,7 +32,7 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     if not images.is_dir():
         raise InputError("image folder not found", images)
     names = sorted(names if names is not None else
-                   (p.name for p in images.iterdir() if p.suffix.lower() in EXTENSIONS))
+                   (p.name for p in images.iterdir() if p.is_file() and p.suffix.lower() in EXTENSIONS))
     if len(names) < 3:
         raise InputError(f"structure from motion needs at least 3 images, found {len(names)}", images)
     if matcher not in MATCHERS:

@@ -46,12 +46,42 @@ class Inventory:
         return self.with_pitch > 0 and self.nadir >= 0.8 * self.with_pitch
 
 
+def _check_jpeg(path: Path) -> None:
+    """A file named .jpg that is no JPEG, or one cut short, is named as such (not taken for an
+    ordinary picture, nor left for the structure from motion to drop without a word)."""
+    from PIL import Image
+
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if not head:
+        raise InputError("the file is empty (0 bytes), not a JPEG", path)
+    if not head.startswith(b"\xff\xd8\xff"):
+        text = head.isascii() and all(32 <= c < 127 or c in (9, 10, 13) for c in head)
+        raise InputError("not a JPEG: " + (f"it is text ({head[:12].decode()!r}...)" if text else
+                                           f"it starts with the bytes {head[:4].hex(' ')}, a JPEG with ff d8 ff"),
+                         path)
+    try:
+        with Image.open(path) as image:
+            image.load()  # decodes every scan: a cut file raises here
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise InputError(f"a damaged or truncated JPEG ({exc})", path) from None
+
+
+def _check_finite(path: Path, data) -> None:
+    if np.asarray(data).dtype.kind not in "fiu":
+        raise InputError(f"the array holds {np.asarray(data).dtype} values, not temperatures", path)
+    if not np.isfinite(np.asarray(data)).any():
+        raise InputError("the image holds no finite value (every pixel is NaN or infinite): no temperature to "
+                         "use", path)
+
+
 def _kind_of(path: Path) -> str:
     """What one file is, from its bytes (not only its name)."""
     suffix = path.suffix.lower()
     if suffix in (".jpg", ".jpeg"):
         from .rjpeg import read_dji_raw
 
+        _check_jpeg(path)
         head = path.read_bytes()[:200_000]
         if b"FLIR\x00" in head:
             return "flir_rjpeg"
@@ -61,12 +91,19 @@ def _kind_of(path: Path) -> str:
         except InputError:
             return "rgb"
     if suffix == ".npy":
+        try:
+            data = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"not a readable NPY array ({exc})", path) from None
+        _check_finite(path, data)
         return "float"
     import cv2
 
     data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)
     if data is None:
         raise InputError("not a readable image", path)
+    if data.dtype.kind == "f":
+        _check_finite(path, data)
     if data.dtype == np.uint16:
         return "counts"
     if data.dtype in (np.float32, np.float64):

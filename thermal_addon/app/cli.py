@@ -10,6 +10,7 @@ and the problem). Commands that need Blender import the scene layer only when th
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 import traceback
 
@@ -161,6 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# a write that failed for want of room or of permission: with no file named, the run's output is meant
+WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG)
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     verbose = "--verbose" in argv
@@ -184,8 +189,11 @@ def main(argv=None) -> int:
         print(f"cancelled: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # a full disk, a file that vanished under us: one line naming the file
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+        where, during = (f"{exc.filename}: " if exc.filename else ""), ""
+        out = getattr(locals().get("args"), "out", None)
+        if not exc.filename and out and exc.errno in WRITE_ERRNOS:  # numpy, OpenCV, plyfile name no file
+            where, during = f"{out}: ", " (while writing this run's outputs there)"
+        print(f"error: {where}{exc.strerror or exc}{during}", file=sys.stderr)
         if verbose:
             traceback.print_exc()
         return EXIT_FAILED
