@@ -145,16 +145,36 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
 
     result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
-    for record in result.views:
-        if record.used_texels == 0:
-            warn(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
-                 f"{record.rejected}): check its pose, camera and the bake settings")
+    _say_why_views_are_blind(scene_data, result.views, warn)
     extra = {**(extra or {}), "out": str(out), "warnings": warnings, **georeference}
     if cache is not None:
         extra["cache"] = cache.summary()
     if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs
         return extra
     return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
+
+
+def _say_why_views_are_blind(scene_data: SurveyScene, records, warn) -> None:
+    """A warning per view that gave no sample, naming the cause where it is the image (no finite
+    value); when no view gave one and the mesh faces away from every camera, an error saying so."""
+    from ..blind_views import blank_image_warning, check_mesh_faces_cameras, image_is_blank
+    from .survey_scene import view_values
+
+    views = {view.name: view for view, _ in scene_data.views}
+    blind = [r for r in records if r.used_texels == 0]
+    if blind and len(blind) == len(records):
+        from ..scene.mesh_arrays import world_triangles
+
+        vertices, faces = world_triangles(scene_data.target)
+        check_mesh_faces_cameras(vertices, faces, [(v.camera, v.thermal_from_world) for v in views.values()],
+                                 scene_data.survey.mesh or scene_data.survey.path)
+    for record in blind:
+        view = views.get(record.name)
+        if view is not None and image_is_blank(view_values(scene_data.survey, view)):
+            warn(blank_image_warning(record.name, view.image_path.name))
+        else:
+            warn(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
+                 f"{record.rejected}): check its pose, camera and the bake settings")
 
 
 def run_fuse(args) -> dict:
