@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import outputs
+from ..blind_views import blank_image_warning, check_cloud_near_cameras, image_is_blank
 from ..colmap_io import read_model
 from ..colormaps import false_colour
 from ..errors import InputError
@@ -43,6 +44,8 @@ from ..point_twin import (
     plane_normals,
     point_picture,
     project_points,
+    roughness,
+    splat_spacing,
     view_votes,
 )
 from ..pose_hints import views_metadata
@@ -93,6 +96,7 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
     positions = cloud.xyz
     dist, idx = neighbours(positions, NEIGHBOURS)
     spacing = local_spacing(dist)
+    discs = splat_spacing(dist)  # the splats' discs: no holes between points sampled at random
     del dist
     timings = {"neighbours_s": time.perf_counter() - t0, "bake_s": 0.0, "fusion_s": 0.0}
     state = {"normals": cloud.normals, "from": "file" if cloud.normals is not None else "estimated"}
@@ -101,11 +105,15 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
         if state["normals"] is None:  # the first view not in the cache needs them
             t = time.perf_counter()
             estimate = plane_normals(positions, idx)
+            state["noise"] = float(np.median(roughness(positions, idx, estimate)))
             votes = np.zeros(len(positions), np.int32)
             for view in orient_views or views:
-                votes += view_votes(view.camera, view.thermal_from_world, positions, estimate, spacing)
+                votes += view_votes(view.camera, view.thermal_from_world, positions, estimate, discs,
+                                    state["noise"])
             state["normals"] = orient_normals(estimate, votes)
             timings["orientation_s"] = time.perf_counter() - t
+        elif "noise" not in state:  # the file's normals: the noise about their planes
+            state["noise"] = float(np.median(roughness(positions, idx, state["normals"])))
         return state["normals"]
 
     if cache is not None:
@@ -129,8 +137,9 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
             oriented = timings.get("orientation_s", 0.0)
             nrm = normals()
             tv += timings.get("orientation_s", 0.0) - oriented  # the normals' one-off orientation: not this view's
-            px, _ = project_points(view.camera, view.thermal_from_world, positions, nrm, spacing,
-                                   view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup)
+            px, _ = project_points(view.camera, view.thermal_from_world, positions, nrm, discs,
+                                   view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup,
+                                   state["noise"])
             record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, nrm, cos_min)
             record.engine = "points"
             record.seconds = time.perf_counter() - tv
@@ -287,6 +296,9 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
 
     t0 = time.perf_counter()
     cloud = load_points(survey)
+    check_cloud_near_cameras(cloud.xyz, np.array([v.thermal_from_world.centre for v in model_views]), cloud.path)
+    for note in cloud.notes:
+        warn(note)
     views = model_views[shard]
     console.line(f"point twin: {len(cloud)} points from {cloud.path.name}, {len(views)} views")
     cache = None
@@ -304,9 +316,14 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
     result = bake_point_survey(survey, cloud, views, cache=cache, orient_views=model_views,
                                progress=progress or (lambda done, total, elapsed: console.progress(
                                    "bake views", done, total, elapsed)))
+    by_name = {view.name: view for view in views}
     for record in result.views:
         if record.used_texels == 0:
-            warn(f"view {record.name} sees none of the points ({record.seen_texels} reached, {record.rejected})")
+            view = by_name.get(record.name)
+            if view is not None and image_is_blank(view_values(survey, view)):
+                warn(blank_image_warning(record.name, view.image_path.name))
+            else:
+                warn(f"view {record.name} sees none of the points ({record.seen_texels} reached, {record.rejected})")
     extra = {**(extra or {}), "out": str(out), "warnings": warnings}
     if cache is not None:
         extra["cache"] = cache.summary()
