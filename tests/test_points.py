@@ -316,8 +316,8 @@ max_incidence_deg = 70
             reached += index[pid] in seen
             sampled += index[pid] in used
     assert observations > 45000
-    assert reached / observations > 0.97  # measured 0.987 (0.982 before the oriented discs)
-    assert sampled / observations > 0.94  # 0.967: the rest sit on edge-weighted or grazing pixels
+    assert reached / observations > 0.97  # measured 0.990 (0.982 before the oriented discs)
+    assert sampled / observations > 0.94  # 0.970: the rest sit on edge-weighted or grazing pixels
     fused = result.fusion.result("mean")
     assert np.isfinite(fused.value).mean() > 0.99
 

@@ -45,6 +45,11 @@ MAX_SLOPE = 4.0  # tan of the steepest incidence the depth tolerance allows for 
 # real survey's sparse points (tests/test_hostile_inputs.py, tests/test_points.py).
 SURFACE_SLACK = (0.05, 0.02)
 NOISE_SIGMAS = 10.0
+# a point whose neighbours lie farther than this (RMS, in spacings) from its fitted plane (at a
+# crease or an edge: a plane fit across two surfaces) keeps the flat test alone. On the facade
+# cloud the oriented test without this loses 3.7 % of the true samples, all at creases; with it,
+# 0.3 %, while the never-seen points painted in the occluder test rise from 2.9 % to 13 %.
+NORMAL_TRUST = 0.3
 SUPERSAMPLE = 1  # sub-pixels per pixel side of the oriented buffer (2: 1.5 % for 1.8 %, at twice the time)
 
 
@@ -187,7 +192,7 @@ def subpixel_rays(camera: Camera, factor: int) -> np.ndarray:
 
 def seen_on_surfaces(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
                      spacing: np.ndarray, xy: np.ndarray, dist: np.ndarray, slope: np.ndarray,
-                     rows: np.ndarray, noise: float = 0.0) -> np.ndarray:
+                     rows: np.ndarray, noise: float = 0.0, rough: np.ndarray | None = None) -> np.ndarray:
     """Which of the points `rows` (inside the frame) no oriented disc hides. Each point's disc
     (of its spacing, as in the flat buffer) lies in the plane of its (unsigned) normal; its depth
     at every sub-pixel centre (SUPERSAMPLE per pixel side) is that plane's along the sub-pixel's
@@ -196,10 +201,17 @@ def seen_on_surfaces(camera: Camera, cam_from_world: Rigid3, positions: np.ndarr
     SURFACE_SLACK of its disc. The flat buffer's tolerance must allow for a disc's whole depth
     span at the incidence, so behind a wall seen square-on the ground under it, or a slab's
     underside, passes for the near surface at a grazing view; comparing planes along one ray
-    leaves only the error of the normals, and the sub-pixels a crease's straddling pixel."""
+    leaves only the error of the normals, and the sub-pixels a crease's straddling pixel. rough:
+    each point's roughness (roughness()); a point beyond NORMAL_TRUST has no plane to trust and
+    keeps the flat test's answer."""
     out = np.zeros(len(positions), bool)
     if not rows.size:
         return out
+    if rough is not None:  # a plane fit across a crease or an edge is no plane to compare along a ray
+        out[rows[rough[rows] > NORMAL_TRUST * spacing[rows]]] = True
+        rows = rows[rough[rows] <= NORMAL_TRUST * spacing[rows]]
+        if not rows.size:
+            return out
     s = SUPERSAMPLE
     h, w = camera.height * s, camera.width * s
     f = float(np.mean(camera.focal))
@@ -229,9 +241,12 @@ def seen_on_surfaces(camera: Camera, cam_from_world: Rigid3, positions: np.ndarr
         sel = np.flatnonzero(level == k)
         if not sel.size:
             continue
+        exact = (spacing[rows[sel]] * f / d[sel] * s + 0.5) ** 2  # each disc's own radius, not the level's
         for dy, dx in zip(*_disc_offsets(r * s + (s - 1) // 2)):
             rr, cc = row[sel] + dy, col[sel] + dx
             ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+            if dy or dx:
+                ok &= dy * dy + dx * dx <= exact
             at = rr[ok] * w + cc[ok]
             np.minimum.at(buffer, at, plane_depth(sel[ok], at))
     at = row * w + col
@@ -254,14 +269,14 @@ def incidence(cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray
     return cos, slope
 
 
-def visible(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing, noise: float = 0.0):
+def visible(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing, noise: float = 0.0, rough=None):
     """(seen, cos, depth buffer, xy) of one view: the points both the flat splat buffer and the
     oriented discs show (normals unsigned: their incidence sizes the tolerances)."""
     depth, pixel, xy, dist = splat_depth(camera, cam_from_world, positions, spacing)
     cos, slope = incidence(cam_from_world, positions, normals, dist)
     seen = seen_in_buffer(depth, pixel, dist, spacing, float(np.mean(camera.focal)), slope)
     seen &= seen_on_surfaces(camera, cam_from_world, positions, normals, spacing, xy, dist, slope,
-                             np.flatnonzero(seen), noise)
+                             np.flatnonzero(seen), noise, rough)
     return seen, cos, depth, xy
 
 
@@ -272,22 +287,22 @@ def orient_normals(normals: np.ndarray, votes: np.ndarray) -> np.ndarray:
 
 
 def view_votes(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing,
-               noise: float = 0.0) -> np.ndarray:
+               noise: float = 0.0, rough=None) -> np.ndarray:
     """+1 / -1 per point this view sees (normals: unsigned, as estimated), 0 elsewhere."""
-    seen, cos = visible(camera, cam_from_world, positions, normals, spacing, noise)[:2]
+    seen, cos = visible(camera, cam_from_world, positions, normals, spacing, noise, rough)[:2]
     return np.where(seen, np.sign(cos), 0).astype(np.int8)
 
 
 def project_points(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
                    spacing: np.ndarray, values: np.ndarray, edge_margin_px: float, lookup: str = "linear",
-                   noise: float = 0.0):
+                   noise: float = 0.0, rough=None):
     """(N, 4) what a CameraLight bake of this view would write per point (the projection
     engine's layout: R, G, B of the prepared image's blend where the view sees the point's front
     inside the frame, else 0), and the view's splat depth buffer."""
     n = len(positions)
     px = np.zeros((n, 4), np.float64)
     px[:, 3] = 1.0
-    seen, cos, depth, xy = visible(camera, cam_from_world, positions, normals, spacing, noise)
+    seen, cos, depth, xy = visible(camera, cam_from_world, positions, normals, spacing, noise, rough)
     cand = np.flatnonzero(seen & (cos > 0))
     if cand.size:
         weights = weight_image(fill_holes(depth), edge_margin_px)
