@@ -19,6 +19,7 @@ from ..colmap_io import read_model
 from ..edge_weights import SceneRays, weight_image
 from ..errors import InputError
 from ..georeference import Similarity
+from ..json_files import read_json
 from ..outputs import require_complete
 from ..point_clouds import TEMPERATURE_FIELD, read_cloud
 from ..point_twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
@@ -166,7 +167,7 @@ def run_profile(args) -> dict:
     report_path = folder / "report.json"
     if not report_path.is_file():
         raise InputError("no report.json here: profile reads a folder that thermal bake wrote", folder)
-    report = json.loads(report_path.read_text())
+    report = read_json(report_path, what="twin's report.json")
     survey = load_survey(args.survey or report.get("survey", ""))
     at = parse_point(args.at)
     geo = report.get("georeference") or {}
