@@ -25,7 +25,9 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         settings = context.scene.thermal
 
         def job():
-            survey = load_survey(bpy.path.abspath(settings.survey_path))
+            from ..thermal_addon.app.bake_run import resolved_survey
+
+            survey, _ = resolved_survey(load_survey(bpy.path.abspath(settings.survey_path)))  # 'auto' sized
             data = survey_scene.load_survey_scene(survey)
             # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
             b = survey.bake

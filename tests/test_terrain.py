@@ -46,3 +46,33 @@ def test_terrain_faces_the_viewer_whatever_the_frame():
         normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         to_viewer = viewer * m - tri.mean(axis=1)
         assert np.all(np.einsum("ij,ij->i", normals, to_viewer) > 0), mirror
+
+
+def _filled(uv, faces, size=1024):
+    """Fraction of a size^2 texture that the faces cover, rasterised by OpenCV."""
+    import cv2
+
+    image = np.zeros((size, size), np.uint8)
+    cv2.fillPoly(image, list(np.round(uv[faces] * size * 16).astype(np.int32)), 1, shift=4)
+    return float(image.mean())
+
+
+def test_terrain_uvs_fill_the_texture():
+    """The real survey's terrain fills 64 % of its texture (30 % when its plane was scaled as one
+    into the square), and a strip 4 times longer than wide, lying diagonally in its frame, 97 %
+    (24 % scaled as one)."""
+    model = read_model(dataset("dji_m2ea_nadir", "colmap_sparse"))
+    centres = np.array([im.cam_from_world.centre for im in model.images.values()])
+    points = reliable_points(model.points.xyz, model.points.error, model.points.track_lengths)
+    vertices, faces, uv = terrain_mesh(points, viewer=centres.mean(axis=0))
+    assert _filled(uv, faces) >= 0.60
+    rng = np.random.default_rng(5)
+    along, across = rng.uniform(0, 40, 3000), rng.uniform(0, 10, 3000)
+    a = np.deg2rad(37.0)
+    strip = np.column_stack([along * np.cos(a) - across * np.sin(a), along * np.sin(a) + across * np.cos(a),
+                             rng.normal(0, 0.1, 3000)])
+    vertices, faces, uv = terrain_mesh(strip, viewer=[0, 0, 50])
+    assert _filled(uv, faces) >= 0.90
+    # the UVs keep the faces' winding (no face flipped in the texture)
+    d1, d2 = uv[faces[:, 1]] - uv[faces[:, 0]], uv[faces[:, 2]] - uv[faces[:, 0]]
+    assert np.all(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0] > 0)

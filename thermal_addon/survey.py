@@ -122,7 +122,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "air_temperature_c": Key(NUMBER, "Air temperature; the default reflected temperature", unit="C"),
     },
     "bake": {
-        "resolution": Key(int, "Texture size (16..16384)", 2048, unit="texels"),
+        "resolution": Key((int, str), "Texture size (16..16384), or 'auto': a texel about one image pixel on the "
+                          "surface (the views' median pixel footprint on the mesh), capped by memory", 2048,
+                          unit="texels"),
         "fusion": Key(str, "How the views are fused per texel", "mean", FUSION_MODES),
         "max_incidence_deg": Key(NUMBER, "Samples seen more obliquely than this are rejected (0 < a <= 90)", 60.0,
                                  unit="deg"),
@@ -195,7 +197,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
 
 @dataclass(frozen=True)
 class BakeSettings:
-    resolution: int = 2048
+    resolution: int | str = 2048  # "auto": sized by the app from the views' pixel footprint (texel_size.py)
     fusion: str = "mean"
     max_incidence_deg: float = 60.0
     min_views: int = 1
@@ -208,7 +210,11 @@ class BakeSettings:
     target: str = "auto"  # auto: the mesh, else the points | mesh | points (point_twin.py)
 
     def validated(self, where: str = "[bake]") -> BakeSettings:
-        if not 16 <= self.resolution <= 16384:
+        if isinstance(self.resolution, str):
+            if self.resolution != "auto":
+                raise InputError(f"{where} resolution must be a number (16..16384) or 'auto', got "
+                                 f"{self.resolution!r}")
+        elif not 16 <= self.resolution <= 16384:
             raise InputError(f"{where} resolution must be 16..16384, got {self.resolution}")
         if self.fusion not in FUSION_MODES:
             raise InputError(f"{where} fusion must be one of {', '.join(FUSION_MODES)}, got {self.fusion!r}")

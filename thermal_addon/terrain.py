@@ -2,8 +2,11 @@
 
 The points are expressed in their best-fit plane (PCA), triangulated in 2D (Delaunay, OpenCV's
 Subdiv2D), and triangles with an edge far longer than the typical one (holes, the convex hull's
-slivers) are dropped. UVs are the plane coordinates scaled into [0, 1], so the texture has a
-uniform texel size over the ground.
+slivers) are dropped. UVs are the plane coordinates turned to the footprint's principal axes (its
+minimum-area rectangle) and stretched to fill the square: a flight's footprint is a strip,
+often diagonal in the plane, and scaled as one it filled 7 to 30 % of the texture (issue #34).
+The texel is then a rectangle of the same size everywhere on the ground, longer along the
+footprint's long side by its aspect ratio.
 """
 
 from __future__ import annotations
@@ -73,9 +76,21 @@ def terrain_mesh(points: np.ndarray, max_edge_factor: float = 4.0, viewer=None):
     a, b, c = (local[faces[:, k], :2] for k in range(3))
     cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
     faces[cross < 0] = faces[cross < 0][:, [0, 2, 1]]
-    lo, hi = local[:, :2].min(axis=0), local[:, :2].max(axis=0)
-    uv = (local[:, :2] - lo) / float(np.max(hi - lo))
-    return points, faces, uv
+    return points, faces, footprint_uv(local[:, :2], faces)
+
+
+def footprint_uv(plane: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """UVs in [0, 1] of points given in their plane (N, 2): turned so that the minimum-area
+    rectangle of the faces' vertices is axis-aligned, each side then scaled to 1."""
+    import cv2
+
+    used = plane[np.unique(faces)] if len(faces) else plane
+    centre = used.mean(axis=0)
+    (_, _), (_, _), angle = cv2.minAreaRect((used - centre).astype(np.float32))
+    a = np.deg2rad(angle)
+    turned = (plane - centre) @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    lo, hi = turned[np.unique(faces)].min(axis=0), turned[np.unique(faces)].max(axis=0)
+    return np.clip((turned - lo) / np.maximum(hi - lo, 1e-12), 0.0, 1.0)
 
 
 def write_obj(path, vertices, faces, uv):

@@ -9,6 +9,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..fusion import MODES
@@ -72,6 +74,30 @@ def georeference_section(survey) -> dict:
                              "frame": GEOREFERENCED_FRAMES}}
 
 
+def resolved_survey(survey):
+    """(the survey with [bake] resolution a number, report.json's "texels" or None). 'auto' is
+    sized here from the views' pixel footprint on the mesh (texel_size.py); a number stays."""
+    if survey.bake.resolution != "auto":
+        return survey, None
+    if survey.bakes_points:  # a point twin has no texture
+        return survey.with_bake(resolution=2048), None
+    import trimesh
+
+    from ..edge_weights import SceneRays
+    from ..texel_size import auto_resolution
+
+    try:
+        mesh = trimesh.load(str(survey.mesh), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds on broken files
+        raise InputError(f"not a readable mesh ({type(exc).__name__}: {exc})", survey.mesh) from None
+    uv = getattr(mesh.visual, "uv", None)
+    uv = None if uv is None or len(uv) != len(mesh.vertices) else np.asarray(uv, np.float64)[mesh.faces]
+    views, _ = pair_views(survey, read_model(survey.colmap))
+    auto = auto_resolution(views, np.asarray(mesh.triangles), uv, SceneRays(mesh.vertices, mesh.faces))
+    console.line(f"[bake] resolution = 'auto': {auto.resolution}^2 ({auto.note})")
+    return survey.with_bake(resolution=auto.resolution), auto.summary()
+
+
 def survey_cache(survey, out: Path):
     """The view cache of this survey's bake settings under out/cache."""
     from ..view_cache import ViewCache, bake_key, file_digest
@@ -103,6 +129,9 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
         report = None if getattr(args, "force", False) or getattr(args, "no_cache", False) else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
             return {**report, "up_to_date": True}
+    survey, texels = resolved_survey(survey)
+    if texels is not None:
+        extra = {**(extra or {}), "texels": texels}
     import bpy
 
     bpy.ops.wm.read_homefile(use_empty=True)

@@ -37,6 +37,7 @@ from ..survey import load_survey
 from ..thermal_images import read_thermal
 from ..thermography import checked_processes, find_defects, post_flash, process
 from ..view_cache import file_digest
+from .bake_run import resolved_survey
 from .console import console
 
 FORMAT = "thermal-twin-sequence-2"  # bump when the stored stack's layout or meaning changes
@@ -192,6 +193,7 @@ def run_sequence(args, progress=None) -> dict:
     survey = load_survey(args.survey)
     if args.resolution:
         survey = survey.with_bake(resolution=args.resolution)
+    survey, _ = resolved_survey(survey)
     if not survey.sequences:
         raise InputError("the survey has no [[sequence]] tables (camera positions with their frames)", survey.path)
     processes = (checked_processes([p.strip() for p in args.process.split(",")], "--process (comma-separated)")

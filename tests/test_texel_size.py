@@ -1,0 +1,70 @@
+"""[bake] resolution = "auto": a texel about one image pixel on the surface, checked on the real
+survey against the nadir ground sampling distance (height over the ground / focal length)."""
+
+import numpy as np
+import pycolmap
+import pytest
+from conftest import dataset
+
+from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.texel_size import memory_cap
+
+
+def _survey(folder, resolution):
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    terrain_from_model(sparse, folder / "terrain.obj")
+    path = folder / "survey.toml"
+    path.write_text(f"""[reconstruction]
+colmap = "{sparse}"
+mesh = "terrain.obj"
+[thermal]
+images = "{dataset("dji_m2ea_nadir", "images")}"
+pairing = "colmap"
+format = "dji_rjpeg"
+values = "celsius"
+[bake]
+resolution = {resolution}
+""")
+    return path
+
+
+@pytest.mark.slow
+def test_auto_resolution_gives_a_texel_of_one_ground_pixel(tmp_path):
+    from thermal_twin.thermal_addon.app.bake_run import resolved_survey
+
+    survey, texels = resolved_survey(load_survey(_survey(tmp_path, '"auto"')))
+    n = survey.bake.resolution
+    assert isinstance(n, int) and n % 16 == 0 and texels["resolution"] == n
+    # the truth, from the model alone: each camera's height over the ground plane (a plane fitted
+    # to the terrain's vertices) over its focal length, the median over the views
+    vertices = np.array([[float(x) for x in line.split()[1:]] for line in (tmp_path / "terrain.obj").read_text()
+                         .splitlines() if line.startswith("v ")])
+    uv = np.array([[float(x) for x in line.split()[1:]] for line in (tmp_path / "terrain.obj").read_text()
+                   .splitlines() if line.startswith("vt ")])
+    centre = vertices.mean(axis=0)
+    normal = np.linalg.svd(vertices - centre)[2][2]
+    model = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
+    gsd = np.median([abs((im.projection_center() - centre) @ normal) / model.cameras[im.camera_id].params[0]
+                     for im in model.images.values()])
+    # the texel's sides on the ground: the affine map from UV to the terrain, fitted to its vertices
+    design = np.column_stack([uv, np.ones(len(uv))])
+    affine, *_ = np.linalg.lstsq(design, vertices, rcond=None)
+    sides = np.linalg.norm(affine[:2], axis=1) / n
+    assert 1 / 1.5 < sides.max() / gsd < 1.5, (sides, gsd)
+    print(f"texel {sides} in the plane, nadir GSD {gsd:.5f}, footprint {texels['pixel_footprint']:.5f}")
+    # the report's texel is measured on the faces themselves: the relief makes them longer on the
+    # surface than in the plane (measured: 0.00891 against 0.00825 in the plane)
+    assert sides.max() <= texels["texel"] < 1.15 * sides.max()
+    assert texels["pixel_footprint"] == pytest.approx(gsd, rel=0.2)
+    assert "against a pixel footprint" in texels["note"]
+
+
+def test_auto_resolution_is_capped_by_memory_and_a_bad_value_refused(tmp_path):
+    assert memory_cap(16 << 30) == 4464  # sqrt(0.25 x 16 GB / 0.2 GB per megatexel) = 4472, to 16s
+    assert memory_cap(1 << 30) == 1104
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    with pytest.raises(InputError, match="resolution must be a number .* or 'auto', got 'big'"):
+        load_survey(_survey(bad, '"big"'))
