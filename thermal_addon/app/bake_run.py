@@ -167,7 +167,8 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
     started = time.perf_counter()
     scene_data = load_survey_scene(survey, shard, progress=lambda done, total, name: console.progress(
-        "projectors", done, total, time.perf_counter() - started), cache=cache)
+        "projectors", done, total, time.perf_counter() - started), cache=cache,
+        frames=not getattr(args, "no_cache", False))
     for r in scene_data.rejected:
         if r["kind"] == MISSING_THERMAL:
             warn(f"{r['image']}: {r['reason']} (left out)")

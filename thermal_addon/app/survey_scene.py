@@ -14,8 +14,8 @@ import numpy as np
 from ..colmap_io import read_model
 from ..edge_weights import SceneRays, pixel_rays, weight_image
 from ..errors import InputError
+from ..frame_cache import FrameCache
 from ..survey import Survey
-from ..thermal_images import read_thermal
 from ..views import pair_views
 
 
@@ -35,14 +35,15 @@ class SurveyScene:
 
 
 def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
-                keep=None, cache=None) -> SurveyScene:
+                keep=None, cache=None, frames: bool = True) -> SurveyScene:
     """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
 
     parents maps COLMAP image names to camera objects: each projector is parented to the RGB
     camera of its view, so moving that camera moves its projector (and the rig stays fixed).
     keep(view) -> bool, when given, picks views (e.g. leave-one-out: every view but one).
     progress(done, total, view name) after each projector. cache (a ViewCache): each view's edge
-    weights are taken from it when there, and stored in it when made.
+    weights are taken from it when there, and stored in it when made. frames: decode through the
+    decoded-frame cache (frame_cache.py).
     """
     import bpy
 
@@ -82,7 +83,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             made = []
             for k, view in enumerate(views):
                 tv = time.perf_counter()
-                values = view_values(survey, view)
+                values = view_values(survey, view, frames)
                 tw = time.perf_counter()
                 weights = cache.load_weights(view, values.shape) if cache is not None else None
                 if weights is None:
@@ -110,17 +111,20 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
     return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest)
 
 
-def view_values(survey: Survey, view):
-    """A view's thermal image in the survey's value units, checked against its camera's size."""
-    values = read_thermal(view.image_path, survey.format, survey.nodata, kelvin=survey.values == "kelvin",
-                          rjpeg_celsius=survey.values == "celsius")
+def view_values(survey: Survey, view, frames: bool = True):
+    """A view's thermal image in the survey's value units, checked against its camera's size.
+    frames: through the decoded-frame cache (frame_cache.py; False with --no-cache)."""
+    values = FrameCache.for_survey(survey, frames).read(view.image_path, survey.format, survey.nodata,
+                                                        kelvin=survey.values == "kelvin",
+                                                        rjpeg_celsius=survey.values == "celsius")
     if values.shape != (view.camera.height, view.camera.width):
         raise InputError(f"image is {values.shape[1]}x{values.shape[0]}, the thermal camera "
                          f"{view.camera.width}x{view.camera.height}", view.image_path)
     return values
 
 
-def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None, cache=None) -> SurveyScene:
+def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None, cache=None,
+                      frames: bool = True) -> SurveyScene:
     """COLMAP cameras and points, the mesh, the projectors (each parented to its view's camera):
     what "Add Thermal Projectors" does in Blender, and what a bake saves in its .blend."""
     from ..scene.colmap_import import import_colmap
@@ -132,7 +136,7 @@ def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None,
     imported = import_colmap(survey.colmap, survey.rgb_images)
     parents = {o.data.thermal.image_name: o for o in imported.cameras}
     try:
-        return build_scene(survey, shard, progress=progress, parents=parents, cache=cache)
+        return build_scene(survey, shard, progress=progress, parents=parents, cache=cache, frames=frames)
     except BaseException:
         remove_ids(new_ids_since(before))
         raise

@@ -20,7 +20,7 @@ from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offs
 from ..shading import sample_bases, shading_at, shading_image
 from ..survey import load_survey
 from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
-from .bake_run import bake_survey, georeference_section, survey_cache
+from .bake_run import bake_survey, georeference_section, resolved_survey, survey_cache
 from .console import console
 from .harmonised import harmonise_samples
 from .survey_scene import load_survey_scene, view_values
@@ -66,10 +66,11 @@ def run_validate(args) -> dict:
     outputs.check_output_folder(out)
     if survey.bakes_points:
         return validate_points(args, survey, out)
+    survey, texels = resolved_survey(survey)
     bpy.ops.wm.read_homefile(use_empty=True)
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
-        "projectors", done, total, time.perf_counter() - t0))
+        "projectors", done, total, time.perf_counter() - t0), frames=not args.no_cache)
     views = [v for v, _ in scene_data.views]
     held = chosen_views([v.name for v in views], args.holdout, args.views)
     cache = None if args.no_cache else survey_cache(survey, out)
@@ -101,7 +102,7 @@ def run_validate(args) -> dict:
             flat[ok] = twin_in_view(result.texture(texel_values), tri_uv, ray, tri, bary, len(ok))
             return flat.reshape(shape)
 
-        own = view_values(survey, view).astype(np.float64)
+        own = view_values(survey, view, not args.no_cache).astype(np.float64)
         in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
         held_out.add(view, k, render(value) - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
@@ -109,6 +110,8 @@ def run_validate(args) -> dict:
     write_validation = held_out.writer(summary)
 
     extra = {"out": str(out), "warnings": [], **georeference_section(survey)}
+    if texels is not None:
+        extra["texels"] = texels
     if cache is not None:
         extra["cache"] = cache.summary()
     report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
@@ -190,7 +193,7 @@ def validate_points(args, survey, out: Path) -> dict:
         view = views[k]
         value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
                                                             seconds, bases)
-        own = view_values(survey, view).astype(np.float64)
+        own = view_values(survey, view, not args.no_cache).astype(np.float64)
         twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
                                          value, everyone)
         in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
