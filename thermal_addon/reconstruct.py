@@ -5,6 +5,11 @@ for flight lines), incremental mapping; the largest model goes to DIR/sparse/0. 
 of its own a survey needs one: for nadir surveys a 2.5D Delaunay terrain over the reliable points
 (terrain.py) goes to DIR/terrain.obj. (pycolmap's Poisson meshing needs a dense MVS cloud, which
 needs CUDA; on a machine without it the terrain is the mesh there is.)
+
+Radiometric frames (DJI R-JPEG, 16-bit TIFF/PNG counts, float TIFF/EXR/NPY) are decoded and the
+features found on 8-bit pictures of their values (`equalised_for_features`), never on a file's
+embedded 8-bit preview: on the real DJI survey a model from the R-JPEGs' previews put the focal
+length 4 % off and doubled the twin's held-out error (1.76 against 0.79 C, issue #34).
 """
 
 from __future__ import annotations
@@ -42,6 +47,11 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir()
     db = work / "database.db"
+    folder, originals = images, None
+    pictures = _feature_pictures(images, names, work / "pictures", progress)
+    if pictures is not None:  # radiometric frames: pycolmap reads their 8-bit pictures, named back afterwards
+        folder, originals = work / "pictures", dict(zip(pictures, names))
+        names = pictures
     t = {"start": time.perf_counter()}
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera_model
@@ -51,7 +61,7 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     # the image ids (which decide the mapper's initial pair) then differ from run to run
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = 1
-    pycolmap.extract_features(db, images, image_names=names, camera_mode=mode, reader_options=reader,
+    pycolmap.extract_features(db, folder, image_names=names, camera_mode=mode, reader_options=reader,
                               extraction_options=extraction)
     t["features"] = time.perf_counter()
     progress(f"reconstruct: {matcher} matching")
@@ -68,11 +78,14 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = 1
     options.ba_refine_principal_point = refine_principal_point
-    models = pycolmap.incremental_mapping(db, images, work / "sparse", options=options)
+    models = pycolmap.incremental_mapping(db, folder, work / "sparse", options=options)
     t["mapping"] = time.perf_counter()
     if not models:
         raise InputError("no model could be reconstructed (too little overlap or texture?)", images)
     best = max(models.values(), key=lambda r: r.num_reg_images())
+    if originals is not None:
+        for image in best.images.values():
+            image.name = originals[image.name]
     sparse = out / "sparse" / "0"
     if sparse.exists():
         shutil.rmtree(sparse)
@@ -80,12 +93,48 @@ def reconstruct(images, out, matcher: str = "exhaustive", camera_model: str = "O
     best.write(sparse)
     summary = {"images": len(names), "registered": best.num_reg_images(), "points": best.num_points3D(),
                "mean_reprojection_error_px": best.compute_mean_reprojection_error(), "sparse": str(sparse),
+               "pictures": "decoded values, histogram-equalised" if originals is not None else "the image files",
                "seconds": {"features": t["features"] - t["start"], "matching": t["matching"] - t["features"],
                            "mapping": t["mapping"] - t["matching"]}}
     if mesh == "terrain":
         summary["mesh"] = str(terrain_from_model(sparse, out / "terrain.obj"))
     shutil.rmtree(work, ignore_errors=True)
     return summary
+
+
+def _feature_pictures(images: Path, names: list[str], folder: Path, progress) -> list[str] | None:
+    """8-bit pictures of the decoded values of radiometric frames, written to `folder` as PNG
+    (one per name, in order), or None when the images are ordinary pictures (RGB). Equalising
+    each frame by rank is invariant to any increasing conversion, so DJI raw counts give the
+    very pictures that DJI's (slow) conversion to degrees C would."""
+    import cv2
+
+    from .thermal_images import read_thermal
+
+    def decoded(name):
+        try:
+            return read_thermal(images / name)
+        except InputError as exc:
+            if any(s in str(exc) for s in ("8-bit", "no DJI thermal data", "single-channel")):
+                return None  # an ordinary picture: no radiometric values in it
+            raise
+
+    first = decoded(names[0])
+    if first is None:
+        return None
+    progress(f"reconstruct: 8-bit pictures of the {len(names)} decoded frames for the features")
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for k, name in enumerate(names):
+        values = first if k == 0 else decoded(name)
+        if values is None:
+            raise InputError("an ordinary 8-bit picture among radiometric frames: structure from motion takes one "
+                             "kind (put the RGB images in a folder of their own)", images / name)
+        picture = f"{k:05d}_{Path(name).stem}.png"  # unique even for a.tif beside a.npy
+        if not cv2.imwrite(str(folder / picture), equalised_for_features(values)):
+            raise InputError("could not write the feature picture (disk full?)", folder / picture)
+        out.append(picture)
+    return out
 
 
 def terrain_from_model(sparse: Path, path: Path) -> Path:
