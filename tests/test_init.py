@@ -56,6 +56,9 @@ def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
     # dji-thermal-cli reads these 12 files at medians of 17.3 to 20.4 C and 99th percentiles below 35 C
     assert 15 < np.median(finite) < 22 and np.percentile(finite, 99) < 36
     assert len(report["views"]["used"]) == 12 and report["radiometry"]["unit"] == "C"
+    # init's defaults for a real flight: texels of about one ground pixel, the flight in UTM
+    assert data["bake"]["resolution"] == "auto" and 1 / 1.5 < report["texels"]["texel_over_footprint"] < 1.5
+    assert report["georeference"]["crs_name"].startswith("WGS 84 / UTM zone 49N")
 
 
 def test_init_refuses_what_it_cannot_use(tmp_path, capsys):
@@ -145,3 +148,38 @@ def test_new_survey_modal_job_stops_on_esc_and_leaves_nothing(blender, tmp_path)
     assert state == {"CANCELLED"} and reports[-1][0] == "WARNING" and "stopped" in reports[-1][1]
     assert not blender.context.scene.thermal.running
     assert len(blender.data.objects) == objects_before and not (tmp_path / "s" / "survey.toml").exists()
+
+
+def test_init_defaults_for_a_real_flight(tmp_path):
+    """A DJI flight (uncooled core, EXIF times and GPS) gets harmonise = "shading", the flight
+    georeferenced from its GPS, the projection engine and texels of one ground pixel; float frames
+    without EXIF get none of the flight's choices."""
+    import tomllib
+
+    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey_init import plan_survey, survey_text
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    terrain_from_model(sparse, tmp_path / "terrain.obj")
+    images = _images(tmp_path / "flight" / "images", 4)
+    out = tmp_path / "dji"
+    out.mkdir()
+    plan = plan_survey(images, out, colmap=sparse, mesh=tmp_path / "terrain.obj")
+    text = survey_text(plan, out)
+    (out / "survey.toml").write_text(text)
+    data = tomllib.loads(text)
+    assert data["thermal"]["harmonise"] == "shading" and "uncooled" in text
+    assert data["georeference"] == {"crs": "auto-utm", "gps": "exif"}
+    assert data["bake"]["engine"] == "projection" and "Cycles reference" in text
+    assert data["bake"]["resolution"] == "auto"
+    survey = load_survey(out / "survey.toml")
+    assert survey.harmonise == "shading" and survey.bake.resolution == "auto"
+    assert survey.georeference["crs"] == "auto-utm" and survey.georeference["gps"] == "exif"
+    floats = tmp_path / "floats"
+    floats.mkdir()
+    for k in range(3):
+        np.save(floats / f"f{k}.npy", np.full((8, 8), 20.0 + k, np.float32))
+    plain = tomllib.loads(survey_text(plan_survey(floats, tmp_path / "f", colmap=sparse,
+                                                  mesh=tmp_path / "terrain.obj"), tmp_path / "f"))
+    assert "harmonise" not in plain["thermal"] and "georeference" not in plain

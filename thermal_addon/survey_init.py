@@ -38,6 +38,7 @@ class Inventory:
     first: str | None = None  # capture times
     last: str | None = None
     with_gps: int = 0
+    with_time: int = 0  # images with an EXIF capture time (harmonisation in time needs every one)
     nadir: int = 0  # shots with the gimbal pointing down
     with_pitch: int = 0
 
@@ -121,6 +122,7 @@ def _read_metadata(inv: Inventory):
             continue
         if hints.captured_at:
             stamps.append(hints.captured_at)
+            inv.with_time += 1
         if hints.latitude_deg is not None:
             inv.with_gps += 1
         if hints.gimbal_pitch_deg is not None:
@@ -146,11 +148,13 @@ class Plan:
     mesh: Path
     values: str
     format: str
-    resolution: int
+    resolution: int | str
     fusion: str
     notes: list[str] = field(default_factory=list)  # lines for the person, also the survey's header
     reconstruction: dict | None = None
     pairs: PairSetup | None = None  # RGB-first: the RGB model is `colmap`, the thermal camera and rig estimated
+    harmonise: str = "none"
+    georeference: bool = False  # [georeference] from the images' GPS (auto-utm)
 
 
 @dataclass
@@ -213,6 +217,10 @@ def survey_text(plan: Plan, out: Path) -> str:
               + ("degrees C through DJI's conversion (dji-thermal-cli)" if plan.values == "celsius" and
                  plan.format == "dji_rjpeg" else "degrees C" if plan.values == "celsius" else
                  "raw sensor counts: add [radiometry] probes or slope/intercept for degrees C")]
+    if plan.harmonise == "shading":
+        lines.append('harmonise = "shading"  # an uncooled core drifts between its shutter corrections: each '
+                     "view's offset and its shading across the frame against the others, in capture time "
+                     "(held-out error on the real DJI survey 0.79 C against 1.36 C with none)")
     if pairs:
         cam, sol, ref = pairs.camera, pairs.solution, pairs.refinement
         t = pairs.rig.translation
@@ -227,9 +235,18 @@ def survey_text(plan: Plan, out: Path) -> str:
                   "rotation_wxyz = [" + ", ".join(f"{v:.12g}" for v in pairs.rig.quaternion_wxyz) + "]",
                   "translation = [" + ", ".join(f"{v:.9g}" for v in t) + "]  # reconstruction units"]
     lines += ["", "[bake]",
-              f"resolution = {plan.resolution}  # texels per side of the temperature texture",
+              (f'resolution = "{plan.resolution}"  # a texel about one image pixel on the surface (the views\' pixel '
+               "footprint), capped by memory" if plan.resolution == "auto" else
+               f"resolution = {plan.resolution}  # texels per side of the temperature texture"),
               f'fusion = "{plan.fusion}"  # robust to reflections and single odd shots',
-              "max_incidence_deg = 75  # samples seen more obliquely than this are dropped", ""]
+              "max_incidence_deg = 75  # samples seen more obliquely than this are dropped",
+              'engine = "projection"  # the views projected on the CPU; "cameralight" is the Cycles reference '
+              "(the same samples, slower)", ""]
+    if plan.georeference:
+        lines += ["[georeference]  # the flight in the world: `thermal georeference` prints the fit, `thermal ortho` "
+                  "maps the twin",
+                  'crs = "auto-utm"  # the UTM zone of the images\' GPS',
+                  f'gps = "exif"  # the camera positions in {inv.with_gps} of {n} images\' EXIF/XMP', ""]
     return "\n".join(lines)
 
 
@@ -301,8 +318,17 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
         notes.append("mesh: a 2.5D terrain over the sparse points " + (
             "(right for a nadir flight)" if inv.nadir_flight else
             "(poor for facades and oblique views: give --mesh, e.g. a photogrammetry mesh)"))
-    return Plan(inv, colmap, Path(mesh), values, fmt, 1024 if len(inv.thermal) <= 100 else 2048, "median",
-                notes, reconstruction, pairs)
+    harmonise = "none"
+    if inv.kind == "dji_rjpeg" and inv.with_time == len(inv.thermal) and len(inv.thermal) >= 3:
+        harmonise = "shading"  # every DJI thermal core we know of is uncooled (drifts, shutter corrections)
+        notes.append("DJI's uncooled core: per-view offsets and shading in capture time (harmonise = \"shading\")")
+    elif inv.kind == "dji_rjpeg":
+        notes.append(f"capture times in {inv.with_time} of {len(inv.thermal)} images: no harmonisation in time")
+    georeference = inv.with_gps >= 3  # a similarity needs three positions
+    if georeference:
+        notes.append(f"GPS in {inv.with_gps} images: georeferenced from it ([georeference] crs = \"auto-utm\")")
+    return Plan(inv, colmap, Path(mesh), values, fmt, "auto", "median", notes, reconstruction, pairs,
+                harmonise=harmonise, georeference=georeference)
 
 
 def _model_holds(colmap: Path, visible: list[Path]) -> bool:
