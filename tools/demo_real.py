@@ -10,6 +10,10 @@
    others (out/dji_real/twin/validation.json, report.html's Validation section).
 4. `thermal ortho`: the twin georeferenced from the images' GPS ([georeference] gps = "exif", the
    UTM zone picked from it) as a temperature orthomosaic (out/dji_real/ortho/ortho.tif, a COG).
+
+With --init it runs what a new user runs instead: `thermal init IMAGES` (its own structure from
+motion, no COLMAP model given) and `thermal validate` of the survey init wrote, with init's
+defaults (out/dji_real_init/).
 """
 
 from __future__ import annotations
@@ -66,7 +70,9 @@ def make_terrain(out: Path):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=ROOT / "out" / "dji_real")
+    parser.add_argument("--out", type=Path, help="default: out/dji_real (out/dji_real_init with --init)")
+    parser.add_argument("--init", action="store_true", help="thermal init on the images alone, then validate with "
+                        "init's defaults (the other options do not apply)")
     parser.add_argument("--resolution", type=int, default=1024)
     parser.add_argument("--holdout", type=int, default=8, help="views held out, spread over the flight")
     parser.add_argument("--engine", choices=("cameralight", "projection"), default="projection")
@@ -78,7 +84,13 @@ def main():
     args = parser.parse_args()
     from thermal_twin.thermal_addon.app.cli import main as cli
 
-    out = args.out.resolve()
+    out = (args.out or ROOT / "out" / ("dji_real_init" if args.init else "dji_real")).resolve()
+    if args.init:
+        code = cli(["init", str(DATA / "images"), "--out", str(out), "--force"])
+        if code == 0:
+            code = cli(["validate", str(out / "survey.toml"), "--out", str(out / "twin"), "--holdout",
+                        str(args.holdout)])
+        raise SystemExit(code)
     out.mkdir(parents=True, exist_ok=True)
     nv, nf = make_terrain(out)
     print(f"terrain: {nv} vertices, {nf} faces from the COLMAP points")
