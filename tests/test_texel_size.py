@@ -68,3 +68,34 @@ def test_auto_resolution_is_capped_by_memory_and_a_bad_value_refused(tmp_path):
     bad.mkdir()
     with pytest.raises(InputError, match="resolution must be a number .* or 'auto', got 'big'"):
         load_survey(_survey(bad, '"big"'))
+
+
+def test_uv_scale_of_a_known_square_and_of_meshes_it_cannot_use():
+    from thermal_twin.thermal_addon.texel_size import ASSUMED_UNWRAP_FILL, uv_scale
+
+    # a 4 x 2 rectangle mapped onto the whole unit square: a 1x1 texture's texel is 4 x 2
+    tri = np.array([[[0, 0, 0], [4, 0, 0], [4, 2, 0]], [[0, 0, 0], [4, 2, 0], [0, 2, 0]]], float)
+    uv = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], float)
+    longer, shorter, note = uv_scale(tri, uv)
+    assert (longer, shorter, note) == (pytest.approx(4.0), pytest.approx(2.0), "")
+    longer, shorter, note = uv_scale(tri, None)  # no UVs yet: Blender's unwrap fills an assumed share
+    assert longer == shorter == pytest.approx(np.sqrt(8.0 / ASSUMED_UNWRAP_FILL)) and "no UVs" in note
+    with pytest.raises(InputError, match="UVs are degenerate"):
+        uv_scale(tri, np.zeros_like(uv))
+
+
+def test_auto_resolution_without_a_view_that_sees_the_mesh_is_refused():
+    from thermal_twin.thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.conventions import Rigid3
+    from thermal_twin.thermal_addon.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.texel_size import auto_resolution
+
+    tri = np.array([[[0, 0, 0], [4, 0, 0], [4, 2, 0]]], float)
+    uv = np.array([[[0, 0], [1, 0], [1, 1]]], float)
+
+    class View:  # looking along +z from z = 10, away from the mesh at z = 0
+        camera = Camera("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))
+        thermal_from_world = Rigid3(np.eye(3), np.array([0.0, 0.0, -10.0]))
+
+    with pytest.raises(InputError, match="no view sees the mesh"):
+        auto_resolution([View()], tri, uv, SceneRays(tri.reshape(-1, 3), np.arange(3).reshape(1, 3)))

@@ -78,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     bake = sub.add_parser("bake", help="bake the survey's thermal images into textures (needs bpy)")
     bake.add_argument("survey", help="survey.toml")
     bake.add_argument("--out", required=True, help="output folder")
-    bake.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
+    bake.add_argument("--resolution", type=_resolution, help="texture size in texels, or 'auto' (overrides "
+                     "[bake])")
     bake.add_argument("--fusion", choices=FUSION_MODES)
     bake.add_argument("--max-incidence", type=float, dest="max_incidence_deg", metavar="DEG")
     bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
@@ -104,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     pick = val.add_mutually_exclusive_group()
     pick.add_argument("--holdout", type=int, metavar="N", help="hold out N views spread over the flight (default 8)")
     pick.add_argument("--views", metavar="LIST", help="hold out these views: names or 0-based indices, comma-separated")
-    val.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
+    val.add_argument("--resolution", type=_resolution, help="texture size in texels, or 'auto' (overrides "
+                     "[bake])")
     val.add_argument("--fusion", choices=FUSION_MODES)
     val.add_argument("--device", choices=("CPU", "GPU"))
     val.add_argument("--engine", choices=ENGINES)
@@ -133,7 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     seq.add_argument("survey", help="survey.toml with [[sequence]] tables")
     seq.add_argument("--out", required=True, help="output folder: <map>.exr, <position>.h5, report.json")
     seq.add_argument("--process", metavar="LIST", help="tsr,ppt,contrast (default: [thermography] process)")
-    seq.add_argument("--resolution", type=int, help="texture size in texels (overrides [bake])")
+    seq.add_argument("--resolution", type=_resolution, help="texture size in texels, or 'auto' (overrides "
+                     "[bake])")
     seq.add_argument("--no-cache", action="store_true", dest="no_cache", help="map every position again")
     seq.add_argument("--json", action="store_true", help="machine-readable summary")
 
@@ -282,6 +285,16 @@ def _cmd_reconstruct(args) -> int:
     _emit(args, summary, f"{summary['registered']} of {summary['images']} images registered, {summary['points']} "
                          f"points: {summary['sparse']}" + (f", mesh {summary['mesh']}" if "mesh" in summary else ""))
     return EXIT_OK
+
+
+def _resolution(text: str):
+    """--resolution N, or 'auto' (a texel about one image pixel, [bake] resolution's own choice)."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number of texels or 'auto', not {text!r}") from None
 
 
 def _cmd_init(args) -> int:
