@@ -46,10 +46,13 @@ def bake_on_cluster(args) -> dict:
     from ..colmap_io import read_model
     from ..survey import load_survey
     from ..views import pair_views
-    from .bake_run import run_fuse
+    from .bake_run import resolved_survey, run_fuse
 
     overrides = {k: getattr(args, k, None) for k in ("resolution", "fusion", "max_incidence_deg", "device", "engine")}
     survey = load_survey(args.survey).with_bake(**overrides)
+    if survey.bake.resolution == "auto":  # sized once here: every shard and the fuse bake the same texture
+        survey, _ = resolved_survey(survey)
+        overrides["resolution"] = survey.bake.resolution
     n = len(pair_views(survey, read_model(survey.colmap))[0])
     out = Path(args.out).resolve()
     shards = [out / "shards" / f"{k:04d}" for k in range(len(shard_specs(n, args.shard_size)))]
