@@ -101,7 +101,7 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
             centre = np.median(d)
             inside = np.abs(d - centre) <= 3.0 * 1.4826 * max(float(np.median(np.abs(d - centre))), 1e-6)
             design = np.column_stack([np.ones(int(inside.sum())), basis[inside]])
-            coef = np.linalg.lstsq(design, d[inside], rcond=None)[0][1:]
+            coef = least_squares(design, d[inside])[1:]
             # the largest change over the frame: every term is at most 1 in magnitude there
             moved = max(moved, float(np.abs(coef - shading[k]).sum()))
             shading[k] = coef
@@ -111,6 +111,21 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
     offsets = solver.solve([s[1] for s in shaded(samples, bases, shading)], start=offsets)
     shading[~np.isfinite(offsets)] = np.nan
     return offsets, shading
+
+
+def least_squares(design: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The least-squares coefficients of a tall design of a few well-scaled columns (an intercept
+    and the shading or site terms, all within -1..1), by the normal equations: the same solution
+    as np.linalg.lstsq, whose SVD of the whole (n, 6) design was 30 % of a held-out view's fit on
+    the real survey. A rank-deficient design (a view whose samples all lie on a line) falls back
+    to lstsq's minimum-norm answer."""
+    gram = design.T @ design
+    try:
+        if np.linalg.cond(gram) < 1e10:
+            return np.linalg.solve(gram, design.T @ target)
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(design, target, rcond=None)[0]
 
 
 def _consensus(samples, offsets, n_texels):
@@ -153,13 +168,13 @@ def pin_site_quadratic(samples, bases, shading, solver, positions, plain=None, s
     scale = max(float(np.abs((positions[ok] - centre) @ axes[:2].T).max()), 1e-12)
     design = np.column_stack([np.ones(int(ok.sum())), _world_terms(positions[ok], centre, axes, scale)])
     root = np.sqrt(weight[ok])
-    field = np.linalg.lstsq(design * root[:, None], (twin - plain)[ok] * root, rcond=None)[0][1:]
+    field = least_squares(design * root[:, None], (twin - plain)[ok] * root)[1:]
     pinned = shading.copy()
     for k, ((idx, *_rest), basis) in enumerate(zip(samples, bases)):
         if len(idx) < len(SHADING_TERMS) + 1 or not np.all(np.isfinite(pinned[k])):
             continue
         at = _world_terms(positions[np.asarray(idx, np.int64)], centre, axes, scale) @ field  # where k's samples lie
-        pinned[k] += np.linalg.lstsq(np.column_stack([np.ones(len(at)), basis]), at, rcond=None)[0][1:]
+        pinned[k] += least_squares(np.column_stack([np.ones(len(at)), basis]), at)[1:]
     return pinned
 
 
