@@ -170,10 +170,12 @@ def pin_site_quadratic(samples, bases, shading, solver, positions, plain=None, s
     root = np.sqrt(weight[ok])
     field = least_squares(design * root[:, None], (twin - plain)[ok] * root)[1:]
     pinned = shading.copy()
+    # the field at every texel once (each view's samples index it): the same rows as at the samples
+    at_texel = _world_terms(positions, centre, axes, scale) @ field
     for k, ((idx, *_rest), basis) in enumerate(zip(samples, bases)):
         if len(idx) < len(SHADING_TERMS) + 1 or not np.all(np.isfinite(pinned[k])):
             continue
-        at = _world_terms(positions[np.asarray(idx, np.int64)], centre, axes, scale) @ field  # where k's samples lie
+        at = at_texel[np.asarray(idx, np.int64)]  # where k's samples lie
         pinned[k] += least_squares(np.column_stack([np.ones(len(at)), basis]), at)[1:]
     return pinned
 
