@@ -72,13 +72,21 @@ def cache_folder(survey_root: Path) -> Path | None:
 class FrameCache:
     """read() decodes a frame as thermal_images.read_thermal does, through the cache."""
 
-    def __init__(self, folder: Path | None):
-        self.folder = folder
+    def __init__(self, folder: Path | None, survey_root: Path | None = None):
+        """folder: where the entries go (None: no cache), or found from survey_root when a
+        frame first needs one (a survey of TIFF counts makes no folder at all)."""
+        self._folder, self._root = folder, survey_root
         self.hits = self.decoded = 0
 
     @classmethod
     def for_survey(cls, survey, enabled: bool = True) -> FrameCache:
-        return cls(cache_folder(survey.root) if enabled else None)
+        return cls(None, survey.root if enabled else None)
+
+    @property
+    def folder(self) -> Path | None:
+        if self._folder is None and self._root is not None:
+            self._folder, self._root = cache_folder(self._root), None
+        return self._folder
 
     def key(self, path: Path, fmt: str, nodata, kelvin: bool, rjpeg_celsius: bool) -> str:
         parts = [FORMAT, file_digest(path), fmt, nodata, kelvin, rjpeg_celsius, _decoder_version(fmt)]
@@ -88,7 +96,7 @@ class FrameCache:
              rjpeg_celsius: bool = False) -> np.ndarray:
         path = Path(path)
         real_fmt = detect_format(path) if fmt == "auto" and path.is_file() else fmt
-        if self.folder is None or not path.is_file() or not costly(real_fmt, rjpeg_celsius):
+        if not path.is_file() or not costly(real_fmt, rjpeg_celsius) or self.folder is None:
             return read_thermal(path, fmt, nodata, kelvin=kelvin, rjpeg_celsius=rjpeg_celsius)
         entry = self.folder / f"{self.key(path, real_fmt, nodata, kelvin, rjpeg_celsius)}.npy"
         if entry.is_file():
