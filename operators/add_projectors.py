@@ -33,7 +33,9 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         first = not projectors(context.scene)  # the panel's bake settings are the user's after the first run
 
         def job(progress):
-            survey = load_survey(bpy.path.abspath(settings.survey_path))
+            from ..thermal_addon.app.bake_run import resolved_survey
+
+            survey, _ = resolved_survey(load_survey(bpy.path.abspath(settings.survey_path)))  # 'auto' sized
             probes = read_probes(survey.probes) if survey.probes is not None else []  # a bad file stops here
             previous = survey_ids(context.scene)  # a run before this one, or Import COLMAP: replaced, not copied
             with replaced(previous):

@@ -242,7 +242,9 @@ def run_sequence(args, progress=None) -> dict:
     try:
         target = _mesh_target(survey)
         rays = SceneRays(*world_triangles(target))  # the survey's mesh is all the geometry there is
-        resolution = args.resolution or _resolution(survey, target, positions, rays)
+        # --resolution N; 'auto' (or none) is the sequence's own choice, a texel about a pixel
+        given = getattr(args, "resolution", None)
+        resolution = given if isinstance(given, int) else _resolution(survey, target, positions, rays)
         geometry = bake_texel_geometry(bpy.context.scene, target, resolution, survey.bake.device)
         sound_id = _sound_component(survey)
         return _run(args, survey, processes, positions, geometry, rays, out, started, resolution, progress,
@@ -309,8 +311,9 @@ def _resolution(survey, target, positions, rays) -> int:
     if given:
         return int(given)
     area_3d, area_uv = _surface_and_chart_areas(target)
+    fallback = survey.bake.resolution if isinstance(survey.bake.resolution, int) else 1024  # 'auto' has no size here
     if not area_uv > 0:
-        return survey.bake.resolution
+        return fallback
     footprints = []
     for _, camera, pose, *_ in positions:
         depth = rays.depth_map(camera, pose, pixel_rays(camera))
@@ -319,7 +322,7 @@ def _resolution(survey, target, positions, rays) -> int:
             focal = float(camera.params[0])  # pixels per radian at the centre: the footprint is depth / focal
             footprints.append(float(np.median(depth[hit])) / max(focal, 1e-9))
     if not footprints:
-        return survey.bake.resolution
+        return fallback
     texel = min(footprints) / TEXELS_PER_PIXEL
     size = math.sqrt(area_3d / area_uv) / texel  # texels along the texture's side for that texel size
     lo, hi = AUTO_RESOLUTION
