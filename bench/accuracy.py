@@ -27,7 +27,10 @@ def castle():
     from thermal_twin.thermal_addon.scene.camera_objects import activate_camera
     from thermal_twin.thermal_addon.scene.colmap_import import import_colmap
 
-    path = ROOT.parent / "shared" / "datasets" / "colmap_sceaux_castle" / "bin"
+    sys.path.insert(0, str(ROOT / "tools"))
+    from datasets import data_root  # make datasets
+
+    path = data_root() / "colmap_sceaux_castle" / "bin"
     import bpy
 
     bpy.ops.wm.read_homefile(use_empty=True)

@@ -28,7 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 
-DATA = ROOT.parent / "shared" / "datasets" / "dji_m2ea_nadir"
+sys.path.insert(0, str(ROOT / "tools"))
+from datasets import data_root  # noqa: E402  ($THERMAL_TWIN_DATA, ../shared/datasets or .datasets: make datasets)
+
+DATA = data_root() / "dji_m2ea_nadir"
 
 SURVEY = """name = "DJI M2EA nadir survey (real)"
 
