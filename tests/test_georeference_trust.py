@@ -470,3 +470,12 @@ def test_excel_separator_line_and_empty_rows_are_read(tmp_path):
     gcps.write_text("sep=;\n" + "\n".join(lines[:5] + [";;;;;;;"] + lines[5:]) + "\n")
     code, r = georeference(path)
     assert code == 0 and r["scale"] == pytest.approx(plain["scale"], rel=1e-12)
+
+
+def test_coincident_control_points_are_named_as_such():
+    from thermal_twin.thermal_addon.errors import InputError
+
+    a, b = np.zeros(3), np.array([10.0, 0, 0])
+    pairs = [("A", a, a, "control"), ("B", a, a + 0.01, "control"), ("C", b, b, "control")]
+    with pytest.raises(InputError, match="'A', 'B' are at one place"):
+        fit(pairs, ["gcps"])

@@ -498,6 +498,11 @@ def fit(pairs: list[tuple[str, np.ndarray, np.ndarray, str]], sources, path=None
         if np.ptp(pts, axis=0).max() <= 1e-9 * max(np.abs(pts).max(), 1.0):
             raise InputError(f"the control points' {what} all coincide: a fit needs points spread out", path)
     if np.linalg.matrix_rank(src - src.mean(axis=0), tol=1e-9 * max(spread, 1e-12)) < 2:
+        distinct = np.unique(np.round(src / max(spread, 1e-12), 9), axis=0)
+        if len(distinct) < 3:
+            same = [names[k] for k in range(len(src)) if np.linalg.norm(src[k] - src[0]) <= 1e-9 * spread]
+            raise InputError(f"control points {', '.join(map(repr, same))} are at one place in the model: a fit "
+                             "needs three distinct points not on one line; remove the duplicate or correct it", path)
         raise InputError("the control points are collinear: the rotation about their line is undetermined", path)
     on_pixels = refine is not None and pixels is not None and len(control) <= EXACT_DELETION_MAX
     if on_pixels:
