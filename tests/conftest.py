@@ -68,3 +68,51 @@ def blender(addon):
     bpy.ops.wm.read_homefile(use_empty=True)
     yield bpy
     bpy.ops.wm.read_homefile(use_empty=True)
+
+
+TINY = ROOT / "sample_scenes" / "tiny" / "pinhole"  # the tiny pinhole survey, degrees C
+MODEL = "colmap/sparse/0"  # its COLMAP model, relative to it
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    """A copy of the tiny survey's folder (relative paths) to spoil."""
+    import shutil
+
+    dst = tmp_path / "tiny"
+    shutil.copytree(TINY, dst)
+    return dst
+
+
+def run(capsys, *argv):
+    """The CLI in-process: (exit code, stdout, stderr), never a traceback."""
+    from thermal_twin.thermal_addon.app.cli import main
+
+    capsys.readouterr()
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err, err
+    return code, out, err
+
+
+def real_survey(folder: Path, bake: str, images=None) -> Path:
+    """survey.toml in `folder` for the real DJI flight: its COLMAP model, the terrain made from its
+    sparse points (terrain.obj beside the survey), the R-JPEGs in degrees C (`images`: another
+    folder of them), and the given [bake] lines."""
+    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    terrain_from_model(sparse, folder / "terrain.obj")
+    path = folder / "survey.toml"
+    path.write_text(f"""[reconstruction]
+colmap = "{sparse}"
+mesh = "terrain.obj"
+[thermal]
+images = "{images or dataset("dji_m2ea_nadir", "images")}"
+pairing = "colmap"
+format = "dji_rjpeg"
+values = "celsius"
+[bake]
+{bake}
+""")
+    return path

@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import dataset
+from conftest import dataset, real_survey
 
 from thermal_twin.thermal_addon import thermal_images
 from thermal_twin.thermal_addon.frame_cache import ENV, FrameCache
@@ -62,30 +62,14 @@ def test_a_frame_is_decoded_once_and_again_only_when_its_bytes_change(tmp_path, 
 @pytest.mark.blender
 def test_a_second_validate_into_a_new_folder_decodes_nothing(tmp_path, decodes, monkeypatch):
     from thermal_twin.thermal_addon.app.cli import main
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
 
     monkeypatch.delenv(ENV, raising=False)  # beside the survey, as a user gets it
-    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     images = tmp_path / "images"
     images.mkdir()
     files = _files(4, start=10)
     for f in files:
         (images / f.name).symlink_to(f)
-    terrain_from_model(sparse, tmp_path / "terrain.obj")
-    survey = tmp_path / "survey.toml"
-    survey.write_text(f"""[reconstruction]
-colmap = "{sparse}"
-mesh = "terrain.obj"
-[thermal]
-images = "images"
-pairing = "colmap"
-format = "dji_rjpeg"
-values = "celsius"
-[bake]
-resolution = 256
-fusion = "median"
-engine = "projection"
-""")
+    survey = real_survey(tmp_path, 'resolution = 256\nfusion = "median"\nengine = "projection"', images="images")
     figures = []
     for run, flags in (("a", []), ("b", []), ("c", ["--no-cache"])):
         before = len(decodes)

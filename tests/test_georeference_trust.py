@@ -4,15 +4,12 @@ control point 1 to 3 m wrong. The blunder is found in every placement, the fit i
 noise, and the CRS, the GCP file and the IFC are checked by independent readers (pyproj,
 IfcOpenShell's geolocation)."""
 
-import contextlib
-import io
-import json
 import re
 
 import numpy as np
 import pytest
 from conftest import ROOT
-from test_georeference import GCPS, _rotation
+from test_georeference import GCPS, _georeference, _rotation, _survey
 
 from thermal_twin.thermal_addon.app.cli import main
 from thermal_twin.thermal_addon.georeference import Similarity, fit
@@ -77,20 +74,11 @@ def write_gcps(path, truth: Similarity, rng, blunder: str, blunder_m: float, noi
 
 
 def survey(tmp_path, **geo):
-    text = (FACADE / "survey.toml").read_text()
-    for key in ("colmap/sparse/0", "mesh.obj", "thermal", "probes.csv"):
-        text = text.replace(f'"{key}"', f'"{FACADE / key}"')
-    extra = "\n[georeference]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in geo.items())
-    path = tmp_path / "survey.toml"
-    path.write_text(text + extra)
-    return path
+    return _survey(tmp_path, **geo)
 
 
 def georeference(survey_path):
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        code = main(["georeference", str(survey_path), "--json"])
-    return code, (json.loads(buf.getvalue()) if code == 0 else None)
+    return _georeference(survey_path)
 
 
 def _assert_fit(r, truth: Similarity, blunder: str):

@@ -8,20 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
-
-TINY = ROOT / "sample_scenes" / "tiny" / "pinhole"
-
-
-def run(capsys, *argv):
-    """The CLI in-process: (exit code, stdout, stderr), never a traceback."""
-    from thermal_twin.thermal_addon.app.cli import main
-
-    capsys.readouterr()
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err, err
-    return code, out, err
+from conftest import ROOT, TINY, run
 
 
 def _mesh_twin(folder: Path) -> Path:

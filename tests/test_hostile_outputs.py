@@ -13,28 +13,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ROOT
-
-TINY = ROOT / "sample_scenes" / "tiny" / "pinhole"
-MODEL = "colmap/sparse/0"
-
-
-@pytest.fixture
-def tiny(tmp_path):
-    dst = tmp_path / "tiny"
-    shutil.copytree(TINY, dst)
-    return dst
-
-
-def run(capsys, *argv):
-    """The CLI in-process: (exit code, stdout, stderr)."""
-    from thermal_twin.thermal_addon.app.cli import main
-
-    capsys.readouterr()
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err, err
-    return code, out, err
+from conftest import MODEL, ROOT, TINY, run
 
 
 def cli(*argv, timeout=300):

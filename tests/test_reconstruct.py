@@ -37,20 +37,32 @@ def test_reconstruct_a_flight_line_of_the_real_survey(tmp_path, capsys):
     assert summary["registered"] >= 10 and summary["points"] > 500
     assert summary["mean_reprojection_error_px"] < 1.5
     ours = pycolmap.Reconstruction(str(tmp_path / "out" / "sparse" / "0"))
-    ref = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
-    # the survey's model names the images .png (it was built from converted copies)
-    ref_centres = {im.name.rsplit(".", 1)[0]: im.projection_center() for im in ref.images.values()}
-    names = [im.name for im in ours.images.values() if im.name.rsplit(".", 1)[0] in ref_centres]
+    names = [im.name for im in ours.images.values()
+             if im.name.rsplit(".", 1)[0] in _reference_centres()]  # the reference names them .png
     assert len(names) >= 10
+    _assert_centres_match(ours, names)
+    terrain = (tmp_path / "out" / "terrain.obj").read_text()
+    assert terrain.count("\nf ") > 100 and "vt " in terrain
+    assert not (tmp_path / "out" / ".sfm").exists()
+
+
+def _reference_centres() -> dict:
+    """{image stem: camera centre} of the shared survey's careful model."""
+    import pycolmap
+
+    ref = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
+    return {im.name.rsplit(".", 1)[0]: im.projection_center() for im in ref.images.values()}
+
+
+def _assert_centres_match(ours, names):
+    """Our model's camera centres on the reference's within 2 % of its extent, after a similarity."""
+    ref_centres = _reference_centres()
     src = np.array([ours.find_image_with_name(n).projection_center() for n in names])
     dst = np.array([ref_centres[n.rsplit(".", 1)[0]] for n in names])
     s, r, t = _umeyama(src, dst)
     residual = np.linalg.norm((s * src @ r.T + t) - dst, axis=1)
     extent = np.linalg.norm(dst - dst.mean(0), axis=1).max()
     assert np.sqrt(np.mean(residual**2)) < 0.02 * extent
-    terrain = (tmp_path / "out" / "terrain.obj").read_text()
-    assert terrain.count("\nf ") > 100 and "vt " in terrain
-    assert not (tmp_path / "out" / ".sfm").exists()
 
 
 def test_reconstruct_refuses_too_few_images(tmp_path):
@@ -87,12 +99,5 @@ def test_init_on_float_exr_and_npy_frames_registers_them(tmp_path, capsys):
     ours = pycolmap.Reconstruction(str(tmp_path / "survey" / "reconstruction" / "sparse" / "0"))
     names = sorted(im.name for im in ours.images.values())
     assert len(names) >= 10 and all(n.endswith((".exr", ".npy")) for n in names)
-    ref = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
-    ref_centres = {im.name.rsplit(".", 1)[0]: im.projection_center() for im in ref.images.values()}
-    src = np.array([ours.find_image_with_name(n).projection_center() for n in names])
-    dst = np.array([ref_centres[n.rsplit(".", 1)[0]] for n in names])
-    s, r, t = _umeyama(src, dst)
-    residual = np.linalg.norm((s * src @ r.T + t) - dst, axis=1)
-    extent = np.linalg.norm(dst - dst.mean(0), axis=1).max()
-    assert np.sqrt(np.mean(residual**2)) < 0.02 * extent
+    _assert_centres_match(ours, names)
     assert main(["check", str(tmp_path / "survey" / "survey.toml")]) == 0

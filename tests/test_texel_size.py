@@ -4,30 +4,15 @@ survey against the nadir ground sampling distance (height over the ground / foca
 import numpy as np
 import pycolmap
 import pytest
-from conftest import dataset
+from conftest import dataset, real_survey
 
 from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.reconstruct import terrain_from_model
 from thermal_twin.thermal_addon.survey import load_survey
 from thermal_twin.thermal_addon.texel_size import memory_cap
 
 
 def _survey(folder, resolution):
-    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
-    terrain_from_model(sparse, folder / "terrain.obj")
-    path = folder / "survey.toml"
-    path.write_text(f"""[reconstruction]
-colmap = "{sparse}"
-mesh = "terrain.obj"
-[thermal]
-images = "{dataset("dji_m2ea_nadir", "images")}"
-pairing = "colmap"
-format = "dji_rjpeg"
-values = "celsius"
-[bake]
-resolution = {resolution}
-""")
-    return path
+    return real_survey(folder, f"resolution = {resolution}")
 
 
 @pytest.mark.slow
