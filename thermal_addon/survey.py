@@ -606,7 +606,9 @@ def _thermography(table: dict, path: Path, bake: dict | None = None, sequences=(
                          f"max), got {box}", path)
     # a texture size the survey gives: [thermography] resolution, else [bake] resolution; else automatic
     out["resolution"] = table.get("resolution", (bake or {}).get("resolution"))
-    if out["resolution"] is not None and not 16 <= out["resolution"] <= 16384:
+    if out["resolution"] == "auto":  # [bake] resolution = "auto": the sequence's own automatic size
+        out["resolution"] = None
+    if out["resolution"] is not None and not (isinstance(out["resolution"], int) and 16 <= out["resolution"] <= 16384):
         raise InputError(f"[thermography] resolution must be 16 to 16384, got {out['resolution']}", path)
     out["process"] = checked_processes(out["process"], "[thermography] process", path)
     if not 1 <= out["tsr_order"] <= 9:
