@@ -177,3 +177,20 @@ def test_a_large_point_twin_is_a_said_subset_whose_values_decode():
     q = np.frombuffer(blob, np.uint16, layout["length"], layout["offset"])[:len(shown)]
     decoded = meta["texture"]["min"] + (q.astype(float) - 1) * meta["texture"]["step"]
     assert np.abs(decoded - values[shown]).max() < 0.001
+
+
+def test_calibration_chart_with_a_probe_no_view_saw():
+    """A probe no view saw has no raw value and no residual of the fit: the chart draws the seen
+    ones, each with its own residual, and marks the fit's outlier on the right probe."""
+    radiometry = _report()["radiometry"]
+    readings = [dict(r) for r in radiometry["probe_readings"]]
+    readings[1]["raw"] = float("nan")  # not seen: the fit was made of the other 11
+    fit = {**radiometry, "probe_readings": readings, "outliers": [2],
+           "residuals_c": [r for k, r in enumerate(radiometry["residuals_c"]) if k != 1]}
+    svg = ET.fromstring(svg_charts.calibration_chart(fit))
+    probes = [c for c in svg.iter("circle") if c.get("class") == "probe"]
+    assert len(probes) == 11
+    (red,) = [p for p in probes if "(outlier)" in p.find("title").text]
+    assert red.find("title").text.startswith("probe 4:")  # the fit's 3rd seen probe is reading 4
+    t, raw = readings[3]["temperature_c"], readings[3]["raw"]
+    assert f"residual {t - (fit['slope'] * raw + fit['intercept']):.3f} C" in red.find("title").text

@@ -134,8 +134,10 @@ def calibration_chart(radiometry: dict) -> str | None:
     raw = np.array([r["raw"] for r in readings], float)
     t = np.array([r["temperature_c"] for r in readings], float)
     ok = np.isfinite(raw) & np.isfinite(t)
-    res = np.asarray(radiometry.get("residuals_c") or (t - (slope * raw + intercept)), float)
-    outliers = set(radiometry.get("outliers", []))
+    # per reading (the fit's own residuals and outliers count only the probes a view saw)
+    res = t - (slope * raw + intercept)
+    seen = np.flatnonzero(ok)
+    outliers = {int(seen[j]) for j in radiometry.get("outliers", []) if 0 <= j < len(seen)}
     rmse = radiometry.get("rmse_c", float("nan"))
     if not ok.any():
         return None
