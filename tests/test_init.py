@@ -13,9 +13,10 @@ from conftest import dataset
 from thermal_twin.thermal_addon.app.cli import main
 
 
-def _images(folder, n):
+def _images(folder, n, step=1):
+    """The flight's first n R-JPEGs (one leg), or with step every step-th (across its legs)."""
     folder.mkdir(parents=True)
-    for p in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[:n]:
+    for p in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[::step][:n]:
         shutil.copy(p, folder / p.name)
     return folder
 
@@ -56,9 +57,10 @@ def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
     # dji-thermal-cli reads these 12 files at medians of 17.3 to 20.4 C and 99th percentiles below 35 C
     assert 15 < np.median(finite) < 22 and np.percentile(finite, 99) < 36
     assert len(report["views"]["used"]) == 12 and report["radiometry"]["unit"] == "C"
-    # init's defaults for a real flight: texels of about one ground pixel, the flight in UTM
+    # init's defaults for a real flight: texels of about one ground pixel; these 12 shots are one
+    # straight leg, whose GPS cannot fix the roll about it: not georeferenced, and init says why
     assert data["bake"]["resolution"] == "auto" and 1 / 1.5 < report["texels"]["texel_over_footprint"] < 1.5
-    assert report["georeference"]["crs_name"].startswith("WGS 84 / UTM zone 49N")
+    assert "georeference" not in data and "georeference" not in report and "along one line" in text
 
 
 def test_init_refuses_what_it_cannot_use(tmp_path, capsys):
@@ -162,7 +164,7 @@ def test_init_defaults_for_a_real_flight(tmp_path):
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     terrain_from_model(sparse, tmp_path / "terrain.obj")
-    images = _images(tmp_path / "flight" / "images", 4)
+    images = _images(tmp_path / "flight" / "images", 6, step=6)  # across the flight's legs
     out = tmp_path / "dji"
     out.mkdir()
     plan = plan_survey(images, out, colmap=sparse, mesh=tmp_path / "terrain.obj")
@@ -183,3 +185,8 @@ def test_init_defaults_for_a_real_flight(tmp_path):
     plain = tomllib.loads(survey_text(plan_survey(floats, tmp_path / "f", colmap=sparse,
                                                   mesh=tmp_path / "terrain.obj"), tmp_path / "f"))
     assert "harmonise" not in plain["thermal"] and "georeference" not in plain
+    # four shots of one straight leg: their GPS cannot fix the roll about it, so no [georeference]
+    leg = plan_survey(_images(tmp_path / "leg" / "images", 4), tmp_path / "leg_out", colmap=sparse,
+                      mesh=tmp_path / "terrain.obj")
+    assert not leg.georeference and any("along one line" in note for note in leg.notes)
+    assert "georeference" not in tomllib.loads(survey_text(leg, tmp_path / "leg_out"))

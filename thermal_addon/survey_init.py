@@ -18,6 +18,7 @@ import numpy as np
 
 from .conventions import rotation_angle_deg
 from .errors import InputError
+from .georeference import ROTATION_REFUSE_DEG
 from .pose_hints import read_pose_hints
 from .survey_write import toml_comment, toml_string
 from .thermal_images import EXTENSIONS
@@ -39,6 +40,7 @@ class Inventory:
     first: str | None = None  # capture times
     last: str | None = None
     with_gps: int = 0
+    gps: list = field(default_factory=list)  # (longitude, latitude, height) of each image with a position
     with_time: int = 0  # images with an EXIF capture time (harmonisation in time needs every one)
     nadir: int = 0  # shots with the gimbal pointing down
     with_pitch: int = 0
@@ -163,6 +165,8 @@ def _read_metadata(inv: Inventory):
             inv.with_time += 1
         if hints.latitude_deg is not None:
             inv.with_gps += 1
+            height = hints.absolute_altitude_m if hints.absolute_altitude_m is not None else hints.gps_altitude_m
+            inv.gps.append((hints.longitude_deg, hints.latitude_deg, height or 0.0))
         if hints.gimbal_pitch_deg is not None:
             inv.with_pitch += 1
             inv.nadir += hints.gimbal_pitch_deg <= NADIR_PITCH_DEG
@@ -365,10 +369,38 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
     elif inv.kind == "dji_rjpeg":
         notes.append(f"capture times in {inv.with_time} of {len(inv.thermal)} images: no harmonisation in time")
     georeference = inv.with_gps >= 3  # a similarity needs three positions
-    if georeference:
+    roll = _gps_rotation_sigma_deg(inv.gps) if georeference else None
+    if roll is not None and roll > ROTATION_REFUSE_DEG:
+        georeference = False
+        notes.append(f"GPS in {inv.with_gps} images, but along one line: they would fix the rotation about it only "
+                     f"to +-{roll:.1f} deg, so no [georeference] (add gcps = ... to place this flight)")
+    elif georeference:
         notes.append(f"GPS in {inv.with_gps} images: georeferenced from it ([georeference] crs = \"auto-utm\")")
     return Plan(inv, colmap, Path(mesh), values, fmt, "auto", "median", notes, reconstruction, pairs,
                 harmonise=harmonise, georeference=georeference)
+
+
+GPS_NOISE_M = 0.5  # a drone's GNSS fixes within one flight, 1 sigma per axis (the real DJI survey's fit: 0.46 m)
+
+
+def _gps_rotation_sigma_deg(gps: list) -> float | None:
+    """How well a flight's GPS positions fix a georeference's rotation (1 sigma, degrees) at
+    GPS_NOISE_M: the same layout test `thermal georeference` refuses a fit by. One straight leg
+    leaves the roll about it to the noise. None where the positions cannot be projected."""
+    from .georeference import Similarity, precision, utm_zone
+
+    try:
+        from pyproj import Transformer
+    except ImportError:
+        return None
+    lonlat = np.asarray(gps, np.float64)
+    to_utm = Transformer.from_crs("EPSG:4979", f"EPSG:{utm_zone(*np.median(lonlat[:, :2], axis=0))}",
+                                  always_xy=True)
+    xyz = np.column_stack(to_utm.transform(lonlat[:, 0], lonlat[:, 1], lonlat[:, 2]))
+    if not np.all(np.isfinite(xyz)):
+        return None
+    identity = Similarity(1.0, np.eye(3), np.zeros(3))
+    return precision(xyz, xyz, identity, GPS_NOISE_M)[0]
 
 
 def _model_holds(colmap: Path, visible: list[Path]) -> bool:
