@@ -437,8 +437,9 @@ def pair_setup(inv: Inventory, rgb_model: Path, work: Path, matcher: str | None,
         if (b := _base(im.name)) is not None:
             rgb_poses[b[0]] = im.cam_from_world
             rgb_suffixes.append(b[1])
-    images8 = work / "images8"
+    images8 = work.parent / f"{work.name}_images8"  # beside the model: a reconstruction never writes into its images
     shutil.rmtree(work, ignore_errors=True)
+    shutil.rmtree(images8, ignore_errors=True)
     images8.mkdir(parents=True)
     say(f"init: thermal images for features ({len(inv.thermal)})")
     thermal_suffix = {}
