@@ -39,11 +39,8 @@ def sources() -> list[dict]:
 
 
 def sha256(path: Path) -> str:
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()  # the standard library's streamed digest
 
 
 def _download(url: str) -> bytes:

@@ -48,11 +48,8 @@ def _files(path: Path) -> list[Path]:
 
 
 def _digest(path: Path) -> str:
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()  # the standard library's streamed digest
 
 
 def code_fingerprint() -> str:
