@@ -61,7 +61,7 @@ def tiny_pixel_id():
     from sample_scenes.reference import reference_view, texel_truth
     from sample_scenes.tiny import generate as tiny
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     for variant in ("pinhole", "fisheye"):
         survey = load_survey(ROOT / "sample_scenes" / "tiny" / variant / "survey_pixel_id.toml")
@@ -92,7 +92,7 @@ def facade(resolution):
     from sample_scenes.facade import generate as fg
     from sample_scenes.reference import texel_truth
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     truth = texel_truth(fg, resolution)
     region = np.zeros(truth["on"].shape, bool)

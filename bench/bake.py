@@ -30,8 +30,8 @@ sys.path.insert(0, {root!r} + "/bench")
 import bpy
 from plain_cycles import plain_bake_seconds
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
-from thermal_twin.thermal_addon.survey import load_survey
-from thermal_twin.thermal_addon.views import parse_shard
+from thermal_twin.thermal_addon.survey.schema import load_survey
+from thermal_twin.thermal_addon.bake.pairing import parse_shard
 survey = load_survey({survey!r}).with_bake(resolution={res})
 bpy.ops.wm.read_homefile(use_empty=True)
 t = time.perf_counter()
@@ -50,9 +50,9 @@ sys.path.insert(0, {root!r})
 import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 import bpy
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
-from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.survey.schema import load_survey
 from thermal_twin.thermal_addon.scene.bake import bake_views
-from thermal_twin.thermal_addon.survey import BakeSettings
+from thermal_twin.thermal_addon.survey.schema import BakeSettings
 survey = load_survey({survey!r}).with_bake(resolution={res})
 bpy.ops.wm.read_homefile(use_empty=True)
 sd = survey_scene.build_scene(survey, progress=None)

@@ -31,8 +31,8 @@ from plain_cycles import plain_bake_seconds
 from sample_scenes.facade import generate as facade
 from sample_scenes.reference import texel_truth
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
-from thermal_twin.thermal_addon.compiled import kernels_in_use
-from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.base.compiled import kernels_in_use
+from thermal_twin.thermal_addon.survey.schema import load_survey
 
 survey = load_survey({survey!r}).with_bake(resolution={res}, engine={engine!r}, device={device!r})
 bpy.ops.wm.read_homefile(use_empty=True)

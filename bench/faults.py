@@ -66,8 +66,8 @@ def main(argv=None):
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
     from thermal_twin.thermal_addon.app.twin_outputs import write_outputs
-    from thermal_twin.thermal_addon.compiled import compiled_kernels
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "facade" / "survey.toml").with_bake(
         resolution=args.resolution, engine=args.engine, fusion=args.fusion)

@@ -28,7 +28,7 @@ if stage == "pycolmap":
     rec = pycolmap.Reconstruction(path)
     n = rec.num_points3D()
 elif stage == "library":
-    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.io.colmap import read_model
     t = time.perf_counter()
     n = len(read_model(path).points)
 else:

@@ -34,7 +34,7 @@ T_MIN, T_MAX = 6.0, 24.0  # the facade spans 8..22 C; the margin keeps noise fro
 def undistorted_8bit(camera, raw, slope, intercept):
     import cv2
 
-    from thermal_twin.thermal_addon.cameras import Camera
+    from thermal_twin.thermal_addon.camera.models import Camera
 
     fx, fy = camera.focal
     cx, cy = camera.principal_point

@@ -28,10 +28,10 @@ import numpy as np
 from pathlib import Path
 from sample_scenes.facade_points.generate import generate
 from thermal_twin.thermal_addon.app.point_bake import bake_points
-from thermal_twin.thermal_addon.colmap_io import read_model
-from thermal_twin.thermal_addon.point_clouds import read_cloud
-from thermal_twin.thermal_addon.survey import load_survey
-from thermal_twin.thermal_addon.views import pair_views
+from thermal_twin.thermal_addon.io.colmap import read_model
+from thermal_twin.thermal_addon.io.point_clouds import read_cloud
+from thermal_twin.thermal_addon.survey.schema import load_survey
+from thermal_twin.thermal_addon.bake.pairing import pair_views
 
 out = Path({out!r})
 generate(out, {spacing})

@@ -28,7 +28,7 @@ sys.path.insert(0, {root!r})
 import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
 import bpy
 from thermal_twin.thermal_addon.app import bake_run, survey_scene
-from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.survey.schema import load_survey
 survey = load_survey({survey!r}).with_bake(resolution={res}, fusion="mean", engine={engine!r})
 bpy.ops.wm.read_homefile(use_empty=True)
 sd = survey_scene.build_scene(survey, None, progress=None)

@@ -32,8 +32,8 @@ def main():
 
     import thermal_twin
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.harmonise import fill_offsets, fuse, kept_samples, view_offsets
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.radiometry.offsets import fill_offsets, fuse, kept_samples, view_offsets
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     thermal_twin.register()
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,6 +1,6 @@
 """Shared operator plumbing: library errors become ERROR reports, never tracebacks; modal jobs end alike."""
 
-from ..thermal_addon.errors import InputError, ThermalError
+from ..thermal_addon.base.errors import InputError, ThermalError
 
 
 def run_job(operator, job):

@@ -22,12 +22,12 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
 
     def execute(self, context):
         from ..thermal_addon.app import survey_scene
-        from ..thermal_addon.radiometry import read_probes
+        from ..thermal_addon.bake.pairing import MISSING_THERMAL
+        from ..thermal_addon.radiometry.probe_fit import read_probes
         from ..thermal_addon.scene.calibration import load_probes
         from ..thermal_addon.scene.projectors import projectors, set_display
         from ..thermal_addon.scene.survey_objects import replaced, survey_ids
-        from ..thermal_addon.survey import load_survey
-        from ..thermal_addon.views import MISSING_THERMAL
+        from ..thermal_addon.survey.schema import load_survey
 
         settings = context.scene.thermal
         first = not projectors(context.scene)  # the panel's bake settings are the user's after the first run

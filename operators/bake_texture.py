@@ -38,12 +38,12 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         return True
 
     def _start(self, context):
-        from ..thermal_addon.bake_checks import check_min_views
-        from ..thermal_addon.errors import InputError
-        from ..thermal_addon.harmonise import kept_samples
+        from ..thermal_addon.bake.checks import check_min_views
+        from ..thermal_addon.base.errors import InputError
+        from ..thermal_addon.radiometry.offsets import kept_samples
         from ..thermal_addon.scene.bake import iter_bake_views
         from ..thermal_addon.scene.projectors import check_projector_images, views_from_projectors
-        from ..thermal_addon.survey import BakeSettings
+        from ..thermal_addon.survey.schema import BakeSettings
 
         s = context.scene.thermal
         # the panel greys Device out for the projection engine, which runs on the CPU: it is not asked for
@@ -74,8 +74,8 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         s = context.scene.thermal
         target = bpy.data.objects[self._target_name]
         if self._harmonise != "none":  # as `thermal bake` does (app/harmonised.py), from the samples kept
-            from ..thermal_addon.app.harmonised import harmonise_samples, record_harmonisation
-            from ..thermal_addon.shading import sample_bases
+            from ..thermal_addon.radiometry.harmonise import harmonise_samples, record_harmonisation
+            from ..thermal_addon.radiometry.shading import sample_bases
 
             views = [v for v, _ in self._views]
             bases = sample_bases(views, result.positions, self._samples) if self._harmonise == "shading" else None
@@ -128,7 +128,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
     def modal(self, context, event):
         """One view per timer tick. Every way out (done, Esc, any error) ends the job: the timer,
         the progress bar and the scene's `running` flag, which would otherwise lock the panel."""
-        from ..thermal_addon.errors import Cancelled, InputError
+        from ..thermal_addon.base.errors import Cancelled, InputError
 
         if event.type not in ("ESC", "TIMER"):
             return {"PASS_THROUGH"}
@@ -173,8 +173,8 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 def _capture_seconds(views, mode):
     """Each projector's capture time in seconds since the first, for the modes that model the drift
     in time (None for the others); an InputError naming the first projector without one."""
-    from ..thermal_addon.errors import InputError
-    from ..thermal_addon.harmonise import TIMED_MODES, capture_seconds
+    from ..thermal_addon.base.errors import InputError
+    from ..thermal_addon.radiometry.offsets import TIMED_MODES, capture_seconds
 
     if mode not in TIMED_MODES:
         return None

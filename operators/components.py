@@ -3,7 +3,7 @@
 import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
-from ..thermal_addon.components import TYPES
+from ..thermal_addon.inspection.components import TYPES
 from ._run_job import run_job
 
 

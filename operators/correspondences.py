@@ -44,7 +44,7 @@ class THERMAL_OT_add_correspondence_point(bpy.types.Operator):
         return self.execute(context)
 
     def execute(self, context):
-        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.base.errors import InputError
         from ..thermal_addon.scene.correspondences import add_point
 
         def job():
@@ -87,7 +87,7 @@ class THERMAL_OT_pick_correspondence_pixel(bpy.types.Operator):
         return self.execute(context)
 
     def execute(self, context):
-        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.base.errors import InputError
         from ..thermal_addon.scene.correspondences import set_pixel
 
         def job():
@@ -171,7 +171,7 @@ class THERMAL_OT_solve_thermal_rig(bpy.types.Operator):
             s = context.scene.thermal
             msg = f"rig translation {', '.join(f'{t * 100:.1f}' for t in rig.translation)} cm"
             if self.write and s.survey_path:
-                from ..thermal_addon.survey_write import write_rig
+                from ..thermal_addon.survey.write import write_rig
 
                 write_rig(bpy.path.abspath(s.survey_path), rig)
                 msg += f"; written into {s.survey_path}"

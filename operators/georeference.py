@@ -26,9 +26,9 @@ class THERMAL_OT_place_in_crs(bpy.types.Operator):
 
     def execute(self, context):
         from ..thermal_addon.app.bake_run import georeference_section
-        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.base.errors import InputError
         from ..thermal_addon.scene.georeference import place
-        from ..thermal_addon.survey import load_survey
+        from ..thermal_addon.survey.schema import load_survey
 
         def job():
             survey = load_survey(bpy.path.abspath(context.scene.thermal.survey_path))

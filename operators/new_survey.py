@@ -47,8 +47,8 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
         return images, out
 
     def _plan(self, images, out, say):
-        from ..thermal_addon.errors import InputError
-        from ..thermal_addon.survey_init import plan_survey
+        from ..thermal_addon.base.errors import InputError
+        from ..thermal_addon.survey.init import plan_survey
 
         if (out / "survey.toml").exists() and not self.overwrite:
             raise InputError("a survey is already here (tick Overwrite to replace it)", out / "survey.toml")
@@ -56,11 +56,11 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
 
     def _finish(self, context, plan, out):
         from ..thermal_addon.app import survey_scene
-        from ..thermal_addon.errors import InputError
-        from ..thermal_addon.outputs import atomic_path
-        from ..thermal_addon.survey import load_survey
-        from ..thermal_addon.survey_check import check_survey
-        from ..thermal_addon.survey_init import survey_text
+        from ..thermal_addon.base.errors import InputError
+        from ..thermal_addon.io.outputs import atomic_path
+        from ..thermal_addon.survey.check import check_survey
+        from ..thermal_addon.survey.init import survey_text
+        from ..thermal_addon.survey.schema import load_survey
 
         path = out / "survey.toml"
         with atomic_path(path) as tmp:

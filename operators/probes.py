@@ -123,7 +123,7 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from ..thermal_addon.survey_write import write_radiometric_line
+        from ..thermal_addon.survey.write import write_radiometric_line
 
         s = context.scene.thermal
         path = bpy.path.abspath(s.survey_path)
@@ -131,7 +131,7 @@ class THERMAL_OT_write_radiometry(bpy.types.Operator):
         def job():
             import tomllib
 
-            from ..thermal_addon.errors import InputError
+            from ..thermal_addon.base.errors import InputError
 
             try:
                 probes = tomllib.loads(open(path, encoding="utf-8").read()).get("radiometry", {}).get("probes")

@@ -91,7 +91,7 @@ class THERMAL_OT_map_sequences(bpy.types.Operator):
         from types import SimpleNamespace
 
         from ..thermal_addon.app.sequence_run import run_sequence
-        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.base.errors import InputError
         from ..thermal_addon.scene.sequence_view import add_sequence_twin
 
         def job(progress):

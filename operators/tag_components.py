@@ -36,7 +36,7 @@ class THERMAL_OT_assign_faces(bpy.types.Operator):
         def job():
             sel = selected_faces(obj)
             if not sel.any():
-                from ..thermal_addon.errors import InputError
+                from ..thermal_addon.base.errors import InputError
 
                 raise InputError(f"no faces of {obj.name!r} are selected")
             return f"{tag_faces(obj, sel, row)} faces of {obj.name} -> {row.name}"
@@ -100,7 +100,7 @@ class THERMAL_OT_tag_by_obj_groups(bpy.types.Operator):
         return active_mesh(context) is not None
 
     def execute(self, context):
-        from ..thermal_addon.errors import InputError
+        from ..thermal_addon.base.errors import InputError
         from ..thermal_addon.scene.components import tag_by_obj_groups
 
         obj = active_mesh(context)

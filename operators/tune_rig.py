@@ -55,7 +55,7 @@ class THERMAL_OT_write_camera_rig(bpy.types.Operator):
 
     def execute(self, context):
         from ..thermal_addon.scene.correspondences import rig_of
-        from ..thermal_addon.survey_write import write_rig, write_thermal_camera
+        from ..thermal_addon.survey.write import write_rig, write_thermal_camera
 
         src = active_projector(context)
         path = bpy.path.abspath(context.scene.thermal.survey_path)

@@ -37,7 +37,7 @@ class THERMAL_OT_write_report(bpy.types.Operator):
 
         def job(progress):
             if not self.directory:
-                from ..thermal_addon.errors import InputError
+                from ..thermal_addon.base.errors import InputError
 
                 raise InputError("choose a folder for the report")
             report = write_scene_report(context.scene, active_mesh(context), bpy.path.abspath(self.directory),

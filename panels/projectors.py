@@ -1,6 +1,6 @@
 import bpy
 
-from ..thermal_addon.cameras import MODELS
+from ..thermal_addon.camera.models import MODELS
 from ..thermal_addon.scene.active import active_projector
 from ._base import ThermalPanel, has_projectors
 

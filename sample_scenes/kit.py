@@ -353,7 +353,7 @@ def surface_samples(charts: list[Chart], per_m2: float, rng):
 
 def look_at(centre, target, up=(0.0, 0.0, 1.0)):
     """cam_from_world (COLMAP axes: x right, y down, z forward) of a camera at centre looking at target."""
-    from thermal_twin.thermal_addon.conventions import Rigid3
+    from thermal_twin.thermal_addon.base.conventions import Rigid3
 
     centre = np.asarray(centre, dtype=np.float64)
     z = np.asarray(target, dtype=np.float64) - centre

@@ -99,7 +99,7 @@ def real_survey(folder: Path, bake: str, images=None) -> Path:
     """survey.toml in `folder` for the real DJI flight: its COLMAP model, the terrain made from its
     sparse points (terrain.obj beside the survey), the R-JPEGs in degrees C (`images`: another
     folder of them), and the given [bake] lines."""
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     terrain_from_model(sparse, folder / "terrain.obj")

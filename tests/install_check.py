@@ -55,8 +55,8 @@ def use_the_installed_extension(tiny_survey: str, dji_image: str, work: Path) ->
     import importlib
 
     cli = importlib.import_module(MODULE + ".thermal_addon.app.cli")
-    images = importlib.import_module(MODULE + ".thermal_addon.thermal_images")
-    errors = importlib.import_module(MODULE + ".thermal_addon.errors")
+    images = importlib.import_module(MODULE + ".thermal_addon.io.thermal_images")
+    errors = importlib.import_module(MODULE + ".thermal_addon.base.errors")
     seen = {}
     out = work / "twin"
     seen["bake"] = cli.main(["bake", tiny_survey, "--out", str(out), "--resolution", "64", "--no-cache"])

@@ -19,7 +19,7 @@ def _bake(survey_file, on_view=None, engine="cameralight"):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "facade" / survey_file).with_bake(resolution=RESOLUTION,
                                                                                   engine=engine)
@@ -140,7 +140,7 @@ def test_wall_under_the_balcony_is_not_painted_from_above(noisy, truth):
 
 def test_probe_fit_recovers_the_radiometric_line(noisy):
     """The same thermal images as survey.toml (probes): the fit on fused raw values at the probes."""
-    from thermal_twin.thermal_addon.radiometry import fit_line, read_probes, sample_at_probes
+    from thermal_twin.thermal_addon.radiometry.probe_fit import fit_line, read_probes, sample_at_probes
 
     _, result, _ = noisy
     raw = result.fusion.result("median").value.astype(np.float64)
@@ -173,7 +173,7 @@ def test_component_statistics_match_the_truth(inspected, truth):
     (nobody can measure the back half of the ground)."""
     found, comps, result = inspected
     truth_json = _truth_json()["components"]
-    from thermal_twin.thermal_addon.statistics import interior_mask
+    from thermal_twin.thermal_addon.inspection.statistics import interior_mask
 
     t_true = truth["truth"].reshape(-1)[result.covered]
     counts = result.fusion.result("median").count

@@ -49,7 +49,7 @@ def _offsets(scene_data):
 def test_the_operator_finds_a_planted_offset_as_the_bake_command(blender, monkeypatch):
     from thermal_twin.thermal_addon.app import bake_run
     from thermal_twin.thermal_addon.scene.projectors import IMAGE_NODE
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").with_bake(
         resolution=128, engine="projection", fusion="median")
@@ -84,7 +84,7 @@ def _same_twin(result, command):
 
 
 def test_a_timed_mode_without_capture_times_is_an_error_naming_the_projector(blender):
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").with_bake(
         resolution=64, engine="projection")
@@ -99,8 +99,8 @@ def test_the_operator_harmonises_real_views_in_capture_time_as_the_bake_command(
     """Ten DJI R-JPEGs: each projector keeps its EXIF capture time, and harmonise = "smooth" gives
     the operator the command's offsets and twin."""
     from thermal_twin.thermal_addon.app import bake_run
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     images = tmp_path / "images"

@@ -48,7 +48,7 @@ def snapshot(bpy):
 
 def _user_scene(bpy):
     from thermal_twin.thermal_addon.app import survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml")
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -107,7 +107,7 @@ def test_outputs_add_only_images_and_the_review(blender, tmp_path):
 
 def test_cancelled_bake_leaves_the_scene_as_it_was(blender):
     from thermal_twin.thermal_addon.app import bake_run
-    from thermal_twin.thermal_addon.errors import Cancelled
+    from thermal_twin.thermal_addon.base.errors import Cancelled
 
     scene_data = _user_scene(blender)
     before = snapshot(blender)

@@ -15,7 +15,7 @@ def bake_tiny(variant, survey_name, on_view=None, engine="cameralight"):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / variant / survey_name).with_bake(engine=engine)
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -80,7 +80,7 @@ def test_spatial_chunks_change_nothing_but_the_work(blender):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey_pixel_id.toml")
     results = {}
@@ -104,10 +104,10 @@ def test_spatial_chunks_change_nothing_but_the_work(blender):
 
 
 def test_chunk_culling_is_conservative():
-    from thermal_twin.thermal_addon.cameras import Camera
-    from thermal_twin.thermal_addon.conventions import Rigid3
+    from thermal_twin.thermal_addon.bake.pairing import ThermalView
+    from thermal_twin.thermal_addon.base.conventions import Rigid3
+    from thermal_twin.thermal_addon.camera.models import Camera
     from thermal_twin.thermal_addon.scene.chunks import chunk_in_view, image_extent
-    from thermal_twin.thermal_addon.views import ThermalView
 
     cam = Camera("OPENCV", 640, 512, (500.0, 500.0, 320.0, 256.0, -0.2, 0.05, 0.0, 0.0))
     view = ThermalView(0, "v", None, cam, Rigid3.identity(), "v", 0)
@@ -136,7 +136,7 @@ def test_harmonisation_recovers_view_drift(blender, tmp_path):
 
     from sample_scenes.reference import texel_truth
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     src = ROOT / "sample_scenes" / "tiny" / "pinhole"
     work = tmp_path / "pinhole"

@@ -217,7 +217,7 @@ def test_import_mesh_formats_keep_coordinates_uvs_and_names(blender, tmp_path, f
 
 @pytest.mark.parametrize("damage", ["missing", "empty", "garbled", "suffix"])
 def test_failed_mesh_import_leaves_nothing(blender, tmp_path, damage):
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
     from thermal_twin.thermal_addon.scene.mesh_import import import_mesh
 
     path = tmp_path / ("mesh.xyz" if damage == "suffix" else "mesh.ply")

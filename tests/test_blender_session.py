@@ -261,7 +261,7 @@ def test_every_operator_is_in_the_thermal_twin_menu(blender):
 
 
 def test_correspondences_refuse_nan_and_a_line_of_points(blender):
-    from thermal_twin.thermal_addon.conventions import cam_from_world_of_blender
+    from thermal_twin.thermal_addon.base.conventions import cam_from_world_of_blender
     from thermal_twin.thermal_addon.scene.projectors import projectors
 
     _load(blender)

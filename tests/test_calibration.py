@@ -6,13 +6,9 @@ import pytest
 from conftest import ROOT
 
 from sample_scenes.calibration import generate as boards
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.geometric_calibration import (
-    calibrate_camera,
-    pose_from_correspondences,
-    rig_from_poses,
-)
-from thermal_twin.thermal_addon.radiometry import emissivity_correct, fit_line
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.calibration.geometric import calibrate_camera, pose_from_correspondences, rig_from_poses
+from thermal_twin.thermal_addon.radiometry.probe_fit import emissivity_correct, fit_line
 
 
 @pytest.fixture(scope="module", params=[("full_opencv", "FULL_OPENCV"), ("fisheye", "OPENCV_FISHEYE")])
@@ -101,7 +97,7 @@ def test_pnp_over_the_facade_recovers_the_rig():
 def test_rig_average_drops_an_image_whose_rotation_is_wrong():
     """Nine images agree on the rig; a tenth has the right translation but a rotation 15 deg off
     (a bad PnP): the average is the nine images' rig, not pulled 1.5 deg towards the tenth."""
-    from thermal_twin.thermal_addon.conventions import Rigid3, rotation_from_quaternion_wxyz
+    from thermal_twin.thermal_addon.base.conventions import Rigid3, rotation_from_quaternion_wxyz
 
     def rot(axis, deg):
         axis = np.asarray(axis, float) / np.linalg.norm(axis)
@@ -129,8 +125,8 @@ def test_focal_and_k1_refinement_from_clicked_pairs():
     """A thermal camera 3 % off in focal length and 0.05 off in k1: a dozen clicked pairs in ten
     views bring both back (the poses re-solved with them)."""
     from sample_scenes.facade import generate as facade
-    from thermal_twin.thermal_addon.cameras import Camera
-    from thermal_twin.thermal_addon.geometric_calibration import refine_focal_k1
+    from thermal_twin.thermal_addon.calibration.geometric import refine_focal_k1
+    from thermal_twin.thermal_addon.camera.models import Camera
 
     true = facade.THERMAL_CAMERA
     p = list(true.params)

@@ -5,11 +5,11 @@ import numpy as np
 import pycolmap
 import pytest
 
-from thermal_twin.thermal_addon.cameras import MODELS, Camera
-from thermal_twin.thermal_addon.compiled import compiled_kernels
-from thermal_twin.thermal_addon.conventions import opencv_from_colmap_pixels
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.projection import COMPILED_MODELS, compiled_model
+from thermal_twin.thermal_addon.bake.projection import COMPILED_MODELS, compiled_model
+from thermal_twin.thermal_addon.base.compiled import compiled_kernels
+from thermal_twin.thermal_addon.base.conventions import opencv_from_colmap_pixels
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.camera.models import MODELS, Camera
 
 W, H = 640, 512
 # Realistic parameters per model: distortion strong enough to matter, invertible over the whole image.

@@ -15,7 +15,7 @@ def test_two_worker_local_cluster_matches_a_local_run(blender, tmp_path):
     from distributed import LocalCluster
 
     from thermal_twin.thermal_addon.app.cli import main
-    from thermal_twin.thermal_addon.outputs import read_exr
+    from thermal_twin.thermal_addon.io.outputs import read_exr
 
     assert main(["bake", str(TINY), "--out", str(tmp_path / "local"), "--resolution", "256", "--no-cache"]) == 0
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:

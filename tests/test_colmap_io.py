@@ -7,8 +7,8 @@ import pycolmap
 import pytest
 from conftest import dataset
 
-from thermal_twin.thermal_addon.colmap_io import mean_reprojection_error, read_model
-from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.io.colmap import mean_reprojection_error, read_model
 
 CASTLE = ("colmap_sceaux_castle",)
 
@@ -26,7 +26,7 @@ def test_castle_reads_like_pycolmap(variant):
         assert np.allclose(image.cam_from_world.translation, pose.translation, atol=1e-15)
         projected = np.array([ref.cameras[image.camera_id].img_from_cam(pose * ref.points3D[p].xyz)
                               for p in image.point3d_ids[:50]])
-        from thermal_twin.thermal_addon.colmap_io import project_points
+        from thermal_twin.thermal_addon.io.colmap import project_points
 
         index = {pid: i for i, pid in enumerate(model.points.ids)}
         rows = [index[p] for p in image.point3d_ids[:50]]

@@ -4,7 +4,7 @@ preview.png, the GLB, the report and Blender's review material."""
 import numpy as np
 import pytest
 
-from thermal_twin.thermal_addon import colormaps
+from thermal_twin.thermal_addon.io import colormaps
 
 
 @pytest.mark.parametrize("name", colormaps.NAMES)

@@ -5,17 +5,17 @@ import pytest
 
 from sample_scenes import kit
 from sample_scenes.facade import generate as facade
-from thermal_twin.thermal_addon.anomalies import find_anomalies
-from thermal_twin.thermal_addon.components import Component, apply_settings, emissivity_per_texel
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.radiometry import apparent_from_object, correct_per_texel, emissivity_correct
-from thermal_twin.thermal_addon.statistics import (
+from thermal_twin.thermal_addon.bake.voxels import connected_cells, connected_components, near_other_label
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.inspection.anomalies import find_anomalies
+from thermal_twin.thermal_addon.inspection.components import Component, apply_settings, emissivity_per_texel
+from thermal_twin.thermal_addon.inspection.statistics import (
     component_statistics,
     interior_mask,
     texel_area_m2,
     weighted_percentiles,
 )
-from thermal_twin.thermal_addon.voxels import connected_cells, connected_components, near_other_label
+from thermal_twin.thermal_addon.radiometry.probe_fit import apparent_from_object, correct_per_texel, emissivity_correct
 
 
 def test_connected_components_match_scipy():
@@ -143,8 +143,8 @@ def test_anomalies_of_the_facade_wall_field_match_the_truth():
 def test_the_split_between_spots_is_the_same_compiled_and_in_numpy(monkeypatch):
     """The facade wall's region of bridge and leak, split between its two spots: the compiled
     nearest-spot loop (kernels.nearest_set) and the numpy passes give every texel the same spot."""
-    from thermal_twin.thermal_addon import anomalies
-    from thermal_twin.thermal_addon.compiled import compiled_kernels
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
+    from thermal_twin.thermal_addon.inspection import anomalies
 
     assert compiled_kernels() is not None
     pos, t, area = _wall_samples()
@@ -153,7 +153,7 @@ def test_the_split_between_spots_is_the_same_compiled_and_in_numpy(monkeypatch):
     nearest = anomalies._nearest_spot
     monkeypatch.setattr(anomalies, "_nearest_spot", lambda *a: calls.append(len(a[0])) or nearest(*a))
     compiled = find_anomalies(pos, np.ones(len(t), int), t, area, [wall], min_area_m2=0.05)
-    monkeypatch.setattr("thermal_twin.thermal_addon.compiled.compiled_kernels", lambda: None)
+    monkeypatch.setattr("thermal_twin.thermal_addon.base.compiled.compiled_kernels", lambda: None)
     plain = find_anomalies(pos, np.ones(len(t), int), t, area, [wall], min_area_m2=0.05)
     assert calls and min(calls) > 100 and [a.to_dict() for a in compiled] == [a.to_dict() for a in plain]
 

@@ -148,8 +148,8 @@ def _bake_cli(survey, out, *flags):
 
 
 def test_emissivity_is_applied_per_component(blender, tmp_path):
-    from thermal_twin.thermal_addon.outputs import read_exr
-    from thermal_twin.thermal_addon.radiometry import emissivity_correct
+    from thermal_twin.thermal_addon.io.outputs import read_exr
+    from thermal_twin.thermal_addon.radiometry.probe_fit import emissivity_correct
 
     survey = tiny_survey_copy(tmp_path, '\n[components]\nemissivity = 0.9\nreflected_c = -10.0\n'
                                     '[components.ground]\nemissivity = 1.0\n')
@@ -191,8 +191,8 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     import cv2
     import trimesh
 
-    from thermal_twin.thermal_addon.colormaps import false_colour
-    from thermal_twin.thermal_addon.ifc import PSET, read_psets
+    from thermal_twin.thermal_addon.io.colormaps import false_colour
+    from thermal_twin.thermal_addon.report.ifc import PSET, read_psets
 
     _, out = tiny_twin
     report = json.loads((out / "report.json").read_text())
@@ -236,7 +236,7 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     glb = trimesh.load(out / "twin.glb", force="scene")
     (mesh,) = glb.geometry.values()
     tex = np.asarray(mesh.visual.material.emissiveTexture or mesh.visual.material.baseColorTexture)
-    from thermal_twin.thermal_addon.outputs import read_exr
+    from thermal_twin.thermal_addon.io.outputs import read_exr
 
     temp = read_exr(out / "temperature.exr")
     vmin, vmax = report["value_range_2_98"]
@@ -249,7 +249,7 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
 def test_ifc_copy_of_the_source_with_property_sets(blender, tmp_path):
     """Components tagged from an IFC: the written IFC is that file with Pset_ThermalInspection on
     each element (GlobalIds kept), and reopens with the values intact."""
-    from thermal_twin.thermal_addon.ifc import read_psets
+    from thermal_twin.thermal_addon.report.ifc import read_psets
     from thermal_twin.thermal_addon.scene.deliverables import write_inspection_ifc
 
     guids = _facade_ifc(tmp_path / "facade.ifc", blender)
@@ -279,7 +279,7 @@ def test_report_and_export_commands_on_a_baked_twin(blender, tiny_twin, tmp_path
     """`report` re-inspects the saved twin (here with tighter thresholds from a survey) without baking;
     `export` writes one deliverable; a folder without a twin is bad input (exit 2)."""
     from thermal_twin.thermal_addon.app.cli import main
-    from thermal_twin.thermal_addon.ifc import read_psets
+    from thermal_twin.thermal_addon.report.ifc import read_psets
 
     survey, out = tiny_twin
     first = json.loads((out / "report.json").read_text())
@@ -306,7 +306,7 @@ def test_report_and_export_commands_on_a_baked_twin(blender, tiny_twin, tmp_path
 def test_survey_components_from_ifc_end_to_end(blender, tmp_path):
     """[components] source = "ifc": the bake tags the mesh from the IFC, the statistics are per
     element, and inspection.ifc is the source file with Pset_ThermalInspection on each element."""
-    from thermal_twin.thermal_addon.ifc import read_psets
+    from thermal_twin.thermal_addon.report.ifc import read_psets
 
     guids = _facade_ifc(tmp_path / "tiny.ifc", blender, TINY / "mesh.obj")
     ifc = (tmp_path / "tiny.ifc").as_posix()

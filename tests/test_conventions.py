@@ -2,8 +2,7 @@
 
 import numpy as np
 
-from thermal_twin.thermal_addon.cameras import Camera
-from thermal_twin.thermal_addon.conventions import (
+from thermal_twin.thermal_addon.base.conventions import (
     Rigid3,
     blender_matrix_world,
     cam_from_world_of_blender,
@@ -11,6 +10,7 @@ from thermal_twin.thermal_addon.conventions import (
     rotation_from_quaternion_wxyz,
     thermal_from_world,
 )
+from thermal_twin.thermal_addon.camera.models import Camera
 
 
 def test_cam_from_world_maps_world_to_camera():

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import dataset, real_survey
 
-from thermal_twin.thermal_addon import thermal_images
-from thermal_twin.thermal_addon.frame_cache import ENV, FrameCache
+from thermal_twin.thermal_addon.io import thermal_images
+from thermal_twin.thermal_addon.io.frame_cache import ENV, FrameCache
 
 
 @pytest.fixture

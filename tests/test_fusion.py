@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from thermal_twin.thermal_addon.fusion import MEDIAN_EXACT_VIEWS, Fusion
-from thermal_twin.thermal_addon.harmonise import view_offsets
+from thermal_twin.thermal_addon.bake.fusion import MEDIAN_EXACT_VIEWS, Fusion
+from thermal_twin.thermal_addon.radiometry.offsets import view_offsets
 
 
 def test_modes_by_hand():
@@ -41,8 +41,8 @@ def test_median_is_numpys_nanmedian(monkeypatch):
     reservoir beyond 64), a few NaN values, more texels than one MEDIAN_CHUNK."""
     import warnings
 
-    import thermal_twin.thermal_addon.fusion as fusion
-    from thermal_twin.thermal_addon.compiled import compiled_kernels
+    import thermal_twin.thermal_addon.bake.fusion as fusion
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
 
     assert compiled_kernels() is not None
     rng = np.random.default_rng(3)
@@ -86,8 +86,8 @@ def test_compiled_offset_steps_equal_the_numpy_passes(monkeypatch):
     """OffsetSolver's steps through kernels.differences_to_others and segment_medians against its
     numpy passes: the same offsets, bit for bit, over views with NaN values, weights below the
     robust threshold, texels one estimated view sees alone and a view not estimated."""
-    import thermal_twin.thermal_addon.harmonise as harmonise
-    from thermal_twin.thermal_addon.compiled import compiled_kernels
+    import thermal_twin.thermal_addon.radiometry.offsets as harmonise
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
 
     assert compiled_kernels() is not None
     rng = np.random.default_rng(5)
@@ -169,7 +169,7 @@ def test_smooth_offsets_follow_a_drift_with_shutter_resets():
     """harmonise = "smooth": every view that shares enough samples keeps its own offset; one that
     does not (here a view overlapping the others on 60 texels) takes the drift at its capture time,
     linear between the shots before and after it, where "offset" gives it the survey's level."""
-    from thermal_twin.thermal_addon.harmonise import capture_seconds, fill_offsets
+    from thermal_twin.thermal_addon.radiometry.offsets import capture_seconds, fill_offsets
 
     rng = np.random.default_rng(4)
     stamps = [f"2025:01:17 11:{13 + (s // 60):02d}:{s % 60:02d}" for s in range(0, 92, 3)]
@@ -202,8 +202,8 @@ def test_compiled_accumulation_equals_the_numpy_passes(monkeypatch):
     with weights of 0, NaN, below and above the robust threshold, and texels seen more often than
     the median keeps exactly (the reservoir): every accumulator and the median's stack the same,
     bit for bit."""
-    import thermal_twin.thermal_addon.fusion as fusion
-    from thermal_twin.thermal_addon.compiled import compiled_kernels
+    import thermal_twin.thermal_addon.bake.fusion as fusion
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
 
     assert compiled_kernels() is not None
     rng = np.random.default_rng(7)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from test_cameras import H, W, params_for
 
-from thermal_twin.thermal_addon.cameras import MODELS, Camera
-from thermal_twin.thermal_addon.generic_model import generic_inputs, project_generic
+from thermal_twin.thermal_addon.camera.generic import generic_inputs, project_generic
+from thermal_twin.thermal_addon.camera.models import MODELS, Camera
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))

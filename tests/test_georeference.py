@@ -10,8 +10,8 @@ import pytest
 from conftest import ROOT, tiny_survey_copy
 
 from thermal_twin.thermal_addon.app.cli import main
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.georeference import Similarity, fit, umeyama
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.geo.georeference import Similarity, fit, umeyama
 
 FACADE = ROOT / "sample_scenes" / "facade"
 
@@ -32,7 +32,7 @@ GCPS = {"wall_sw": (0.3, 0.0, 0.3), "wall_se": (11.7, 0.0, 0.3), "wall_nw": (0.3
 
 
 def _gcp_csv(path, noise_px=1.0, blunder=None, seed=7):
-    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.io.colmap import read_model
 
     model = read_model(FACADE / "colmap" / "sparse" / "0")
     rng = np.random.default_rng(seed)
@@ -238,7 +238,7 @@ def test_a_georeferenced_bake_delivers_in_the_crs(blender, tmp_path):
 def test_a_gps_lag_along_the_flight_is_estimated():
     """A lawnmower flight whose GPS fixes lie 2.5 m ahead of the shutter (latency at a steady
     speed), with 0.3 m of noise: the along-track offset is found, and the similarity with it."""
-    from thermal_twin.thermal_addon.georeference import fit_along_track, flight_directions
+    from thermal_twin.thermal_addon.geo.georeference import fit_along_track, flight_directions
 
     rng = np.random.default_rng(4)
     # four legs of 12 shots, 90 m long and 20 m apart in the CRS (the fit's precision is the GPS
@@ -276,7 +276,7 @@ def test_a_georeferenced_point_twin_writes_las_in_the_crs(blender, tmp_path):
     import laspy
     from point_surveys import tiny_point_survey
 
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
 
     tiny = ROOT / "sample_scenes" / "tiny" / "pinhole"
     survey = tmp_path / "survey.toml"
@@ -298,7 +298,7 @@ def test_images_without_gps_are_named_and_the_rest_fit(tmp_path, monkeypatch):
     """The real flight with two images' GPS taken away: fitted from the other 31, the two named."""
     from conftest import dataset
 
-    from thermal_twin.thermal_addon import pose_hints
+    from thermal_twin.thermal_addon.io import pose_hints
 
     real = pose_hints.read_pose_hints
     files = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))

@@ -12,7 +12,7 @@ from conftest import ROOT
 from test_georeference import GCPS, _georeference, _rotation, _survey
 
 from thermal_twin.thermal_addon.app.cli import main
-from thermal_twin.thermal_addon.georeference import Similarity, fit
+from thermal_twin.thermal_addon.geo.georeference import Similarity, fit
 
 FACADE = ROOT / "sample_scenes" / "facade"
 CONTROL = [n for n in GCPS if not n.startswith("check")]
@@ -21,7 +21,7 @@ MARGIN_PX = 50
 
 
 def _model():
-    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.io.colmap import read_model
 
     return read_model(FACADE / "colmap" / "sparse" / "0")
 
@@ -140,7 +140,7 @@ def test_the_least_squares_trap_of_the_issue_is_not_fallen_into():
 def test_points_that_cannot_tell_a_blunder_are_refused_not_guessed():
     """Four control points, one 2 m wrong in a direction a similarity of three of them absorbs:
     two fits explain the points equally well, so the command says so instead of choosing."""
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
 
     pts = np.array([[0, 0, 0], [10, 0, 0], [0, 8, 0], [10, 8, 1.0]])
     truth = Similarity(1.0, np.eye(3), np.array([500000.0, 5.4e6, 100.0]))
@@ -161,8 +161,8 @@ def test_points_that_cannot_tell_a_blunder_are_refused_not_guessed():
 def test_gcps_clicked_in_the_thermal_images_fit_through_the_rig(tmp_path):
     """Markers clicked in the thermal frames (a heated target): each ray through the thermal
     camera's exact FULL_OPENCV model and the rig (5 cm, 0.5 deg off the RGB camera)."""
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.views import pair_views
+    from thermal_twin.thermal_addon.bake.pairing import pair_views
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     rng = np.random.default_rng(5)
     truth = random_similarity(rng)
@@ -318,7 +318,7 @@ def test_a_ragged_transform_and_coincident_points_are_named(tmp_path, capsys):
     assert main(["georeference", str(path)]) == 2
     err = capsys.readouterr().err
     assert "4 rows of 4 numbers" in err and "4 x 4 x 3 x 4" in err
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
 
     p = np.ones(3)
     with pytest.raises(InputError, match="coincide"):
@@ -345,7 +345,7 @@ def test_the_ifc_lands_where_the_twin_is(tmp_path):
     import ifcopenshell.util.placement
     import ifcopenshell.util.shape
 
-    from thermal_twin.thermal_addon.ifc import write_minimal
+    from thermal_twin.thermal_addon.report.ifc import write_minimal
 
     crs_points = TRUTH_33.apply(np.array([[x, y, z] for x in (0, 12) for y in (-1.2, 0) for z in (0, 7)], float))
     offset = np.floor(crs_points.mean(axis=0) / 1000) * 1000
@@ -377,8 +377,8 @@ def test_the_shipped_example_gcp_file_georeferences_the_sample_facade(tmp_path):
 
 
 def _thermal_poses(tmp_path):
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.views import pair_views
+    from thermal_twin.thermal_addon.bake.pairing import pair_views
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     (tmp_path / "gcps.csv").write_text("")
     path = survey(tmp_path, crs="EPSG:32633", gcps=str(tmp_path / "gcps.csv"))
@@ -461,7 +461,7 @@ def test_excel_separator_line_and_empty_rows_are_read(tmp_path):
 
 
 def test_coincident_control_points_are_named_as_such():
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
 
     a, b = np.zeros(3), np.array([10.0, 0, 0])
     pairs = [("A", a, a, "control"), ("B", a, a + 0.01, "control"), ("C", b, b, "control")]

@@ -298,7 +298,7 @@ def test_a_read_only_output_folder_is_named(tiny, tmp_path, capsys, monkeypatch)
 
 @pytest.mark.blender
 def test_a_full_disk_fails_in_one_line_and_leaves_no_temporary_file(tiny, tmp_path, capsys, monkeypatch):
-    from thermal_twin.thermal_addon import view_cache
+    from thermal_twin.thermal_addon.io import view_cache
 
     set_bake(tiny / "survey.toml", resolution=64)
     out = tmp_path / "out"
@@ -345,7 +345,7 @@ def test_objects_as_components_on_a_mesh_without_materials(tiny, tmp_path, capsy
 def test_an_interrupted_swap_leaves_a_marker_that_readers_refuse(baked, capsys, monkeypatch):
     """A run killed while its files are swapped in: the folder says INCOMPLETE, report and export
     refuse it, and the next run completes and leaves one run's files."""
-    from thermal_twin.thermal_addon import outputs
+    from thermal_twin.thermal_addon.io import outputs
 
     survey, out, _ = baked
     before = files_of(out)
@@ -437,7 +437,7 @@ def _scene_state(bpy):
 
 def _user_scene_without_materials(bpy):
     from thermal_twin.thermal_addon.app import survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     bpy.ops.wm.read_homefile(use_empty=True)
     survey = load_survey(TINY / "survey.toml").with_bake(resolution=64)
@@ -562,7 +562,7 @@ def test_gpu_device_selection_leaves_the_cycles_preferences_as_they_were(blender
 
 @pytest.mark.blender
 def test_no_gpu_here_is_a_clear_error(blender):
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
     from thermal_twin.thermal_addon.scene import bake
 
     with pytest.raises(InputError, match="finds no GPU"):
@@ -577,8 +577,8 @@ from pathlib import Path
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 import extension_package  # noqa: F401
-from thermal_twin.thermal_addon.colmap_io import read_model
-from thermal_twin.thermal_addon.errors import InputError
+from thermal_twin.thermal_addon.io.colmap import read_model
+from thermal_twin.thermal_addon.base.errors import InputError
 
 src, work = Path(sys.argv[2]), Path(sys.argv[3])
 rng = np.random.default_rng(0)

@@ -44,7 +44,7 @@ def test_ortho_is_sized_by_the_memory_it_needs(tmp_path, capsys):
     8 GB) is refused at once, with the memory it would need."""
     import time
 
-    from thermal_twin.thermal_addon.ortho import MEMORY_BUDGET, MOSAIC_BYTES_PER_PIXEL, grid_for
+    from thermal_twin.thermal_addon.geo.ortho import MEMORY_BUDGET, MOSAIC_BYTES_PER_PIXEL, grid_for
 
     twin = _mesh_twin(tmp_path / "twin")
     t = time.perf_counter()
@@ -56,7 +56,7 @@ def test_ortho_is_sized_by_the_memory_it_needs(tmp_path, capsys):
     # the largest grid the budget takes is made; one more row is refused
     side = int(np.sqrt(MEMORY_BUDGET / MOSAIC_BYTES_PER_PIXEL))
     assert grid_for((0, 0, side, side), 1.0).width == side
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
 
     with pytest.raises(InputError, match="too large"):
         grid_for((0, 0, side, side + side // 10), 1.0)
@@ -128,8 +128,8 @@ def _las(path, n=2000, seed=0):
 
 @pytest.mark.parametrize("fraction", [0.02, 0.5, 0.97])
 def test_a_laz_cut_short_is_named(tmp_path, fraction):
-    from thermal_twin.thermal_addon.errors import InputError
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
 
     whole = _las(tmp_path / "whole.laz").read_bytes()
     cut = tmp_path / "cut.laz"
@@ -146,8 +146,8 @@ def test_a_las_header_claiming_4_billion_points_is_refused_before_reading(tmp_pa
     import struct
     import tracemalloc
 
-    from thermal_twin.thermal_addon.errors import InputError
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
 
     path = _las(tmp_path / f"lying{suffix}")
     raw = bytearray(path.read_bytes())
@@ -369,7 +369,7 @@ def _occluder_scene():
 
 
 def _look_at(centre, target):
-    from thermal_twin.thermal_addon.conventions import Rigid3
+    from thermal_twin.thermal_addon.base.conventions import Rigid3
 
     z = (target - centre) / np.linalg.norm(target - centre)
     x = np.cross(z, [0.0, 0.0, 1.0])
@@ -392,8 +392,8 @@ def test_a_point_twin_paints_no_point_that_no_view_sees(monkeypatch):
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
     from thermal_twin.thermal_addon.app import point_bake
-    from thermal_twin.thermal_addon.cameras import Camera
-    from thermal_twin.thermal_addon.point_clouds import PointCloud
+    from thermal_twin.thermal_addon.camera.models import Camera
+    from thermal_twin.thermal_addon.io.point_clouds import PointCloud
 
     mesh = _occluder_scene()
     xyz = np.asarray(trimesh.sample.sample_surface(mesh, 120_000, seed=1)[0], np.float64)

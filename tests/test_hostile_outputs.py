@@ -134,7 +134,7 @@ sys.path.insert(0, sys.argv[1])
 import extension_package
 extension_package.load()
 from pathlib import Path
-from thermal_twin.thermal_addon.outputs import output_lock
+from thermal_twin.thermal_addon.io.outputs import output_lock
 with output_lock(Path(sys.argv[2])):
     print("held", flush=True)
     time.sleep(120)
@@ -173,7 +173,7 @@ def test_a_second_run_into_a_held_folder_is_refused_naming_the_run(tiny, tmp_pat
 
 
 def test_a_run_that_fails_leaves_no_folder_its_lock_made(tmp_path):
-    from thermal_twin.thermal_addon.outputs import output_lock
+    from thermal_twin.thermal_addon.io.outputs import output_lock
 
     out = tmp_path / "new" / "out"
     with pytest.raises(RuntimeError, match="the run failed"):
@@ -200,7 +200,7 @@ def _previous_set(folder):
 def test_a_set_of_files_whose_swap_fails_leaves_the_previous_set(tmp_path, monkeypatch):
     import errno
 
-    from thermal_twin.thermal_addon import outputs
+    from thermal_twin.thermal_addon.io import outputs
 
     folder = tmp_path / "mosaic"
     before = _previous_set(folder)
@@ -221,8 +221,8 @@ def test_a_set_of_files_whose_swap_fails_leaves_the_previous_set(tmp_path, monke
 
 
 def test_a_folder_in_the_set_appearing_while_it_is_made_leaves_the_previous_set(tmp_path):
-    from thermal_twin.thermal_addon import outputs
-    from thermal_twin.thermal_addon.errors import InputError
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.io import outputs
 
     folder = tmp_path / "mosaic"
     before = _previous_set(folder)
@@ -319,7 +319,7 @@ ODD_NAMES = ['we"ird', "back\\slash", 'both\\"', "new\nline", "tab\there", "trai
 def test_toml_strings_read_back_as_written(value):
     import tomllib
 
-    from thermal_twin.thermal_addon.survey_write import toml_string
+    from thermal_twin.thermal_addon.survey.write import toml_string
 
     assert tomllib.loads(f"key = {toml_string(value)}  # a comment\n") == {"key": value}
 

@@ -84,7 +84,7 @@ def test_init_refuses_what_it_cannot_use(tmp_path, capsys):
 
 
 def test_inventory_finds_the_rgb_twins_and_the_metadata(tmp_path):
-    from thermal_twin.thermal_addon.survey_init import inventory
+    from thermal_twin.thermal_addon.survey.init import inventory
 
     images = _images(tmp_path / "pairs", 4)
     for p in sorted(images.glob("*_T.JPG"))[:3]:
@@ -158,9 +158,9 @@ def test_init_defaults_for_a_real_flight(tmp_path):
     without EXIF get none of the flight's choices."""
     import tomllib
 
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.survey_init import plan_survey, survey_text
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.survey.init import plan_survey, survey_text
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     terrain_from_model(sparse, tmp_path / "terrain.obj")

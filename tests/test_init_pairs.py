@@ -16,9 +16,9 @@ from conftest import ROOT
 from sample_scenes import kit
 from sample_scenes.facade_pairs import generate as pairs
 from sample_scenes.reference import texel_truth
-from thermal_twin.thermal_addon.colmap_io import read_model
-from thermal_twin.thermal_addon.conventions import Rigid3
-from thermal_twin.thermal_addon.georeference import umeyama
+from thermal_twin.thermal_addon.base.conventions import Rigid3
+from thermal_twin.thermal_addon.geo.georeference import umeyama
+from thermal_twin.thermal_addon.io.colmap import read_model
 
 pytestmark = [pytest.mark.slow, pytest.mark.blender]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))

@@ -143,4 +143,63 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path):
     registration = imports_of(LIBRARY / "scene" / "registration.py")
     assert "thermal_addon.scene.properties" in registration and "bpy" in registration
     assert _kind("thermal_addon.app.cli") == "app" and _kind("mathutils") == "blender"
-    assert _layer("thermal_addon.survey") == "pure" and _layer("operators.bake_texture") == "door"
+    assert _layer("thermal_addon.survey.schema") == "pure" and _layer("operators.bake_texture") == "door"
+
+
+def stage_order(readme: Path = ROOT / "README.md") -> list[str]:
+    """The stages of the pure core, lowest first, as README's Layout section writes them."""
+    line = next(ln for ln in readme.read_text().splitlines() if ln.strip().startswith("Stages, lowest first:"))
+    return [name.strip() for name in line.split(":", 1)[1].split(",")]
+
+
+def _stage(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "thermal_addon" and len(parts) > 1 and _layer(module) == "pure" else None
+
+
+def stage_violations(root: Path = ROOT, order: list[str] | None = None) -> list[str]:
+    """Each pure module lives in a stage package, and imports only its own stage and those below."""
+    order = order or stage_order()
+    rank = {name: i for i, name in enumerate(order)}
+    wrong = []
+    for path in _library_files(root):
+        me = _module_name(path, root)
+        if _layer(me) != "pure" or me in ("thermal_addon", "thermal_addon.__main__"):
+            continue
+        mine = _stage(me)
+        if mine not in rank:
+            wrong.append(f"{me} is in no stage package of {order}")
+            continue
+        for target in sorted(imports_of(path, root)):
+            theirs = _stage(target)
+            if _layer(target) == "pure" and target.startswith("thermal_addon") and theirs not in rank:
+                wrong.append(f"{me} imports {target}, which is in no stage")
+            elif theirs is not None and rank[theirs] > rank[mine]:
+                wrong.append(f"{me} imports {target}: stage {theirs} is above {mine}")
+    return wrong
+
+
+def test_each_stage_imports_only_the_stages_below_it():
+    order = stage_order()
+    packages = sorted(p.name for p in LIBRARY.iterdir() if (p / "__init__.py").is_file()
+                      and p.name not in ("scene", "app"))
+    assert sorted(order) == packages, "README's stage line and the packages differ"
+    for name in order:  # each package says what it holds
+        doc = ast.get_docstring(ast.parse((LIBRARY / name / "__init__.py").read_text()))
+        assert doc and len(doc) > 40, f"thermal_addon/{name}/__init__.py needs a docstring"
+    wrong = stage_violations(ROOT, order)
+    assert not wrong, "stage imports running up:\n" + "\n".join(wrong)
+
+
+def test_the_stage_checker_finds_an_import_up_and_a_module_outside_the_stages(tmp_path):
+    lib = tmp_path / "thermal_addon"
+    for sub in ("", "base", "camera"):
+        (lib / sub).mkdir(parents=True, exist_ok=True)
+        (lib / sub / "__init__.py").write_text('"""x"""\n')
+    (lib / "base" / "errors.py").write_text("def f():\n    from ..camera.models import Camera\n")
+    (lib / "camera" / "models.py").write_text("from ..base import errors\n")
+    (lib / "loose.py").write_text("from .base import errors\n")
+    assert stage_violations(tmp_path, ["base", "camera"]) == [
+        "thermal_addon.base.errors imports thermal_addon.camera.models: stage camera is above base",
+        "thermal_addon.loose is in no stage package of ['base', 'camera']",
+    ]

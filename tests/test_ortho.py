@@ -17,9 +17,9 @@ import trimesh
 from conftest import ROOT, tiny_survey_copy
 from test_georeference import TRUTH
 
-from thermal_twin.thermal_addon import outputs  # noqa: F401  (lets OpenCV read EXR)
 from thermal_twin.thermal_addon.app.cli import main
 from thermal_twin.thermal_addon.app.profile_run import closest_on_triangles
+from thermal_twin.thermal_addon.io import outputs  # noqa: F401  (lets OpenCV read EXR)
 
 TINY = ROOT / "sample_scenes" / "tiny" / "pinhole"
 GSD = 0.02
@@ -216,7 +216,7 @@ def test_the_real_dji_flight_from_gps_alone(tmp_path):
     import pycolmap
     from conftest import dataset
 
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     terrain_from_model(sparse, tmp_path / "terrain.obj")
@@ -254,7 +254,7 @@ gps = "exif"
     assert 0.0 < np.nanmedian(temp) < 30.0  # a January afternoon in Guangzhou, degrees C
     # every view's footprint: its image corners through pycolmap's camera onto the ground plane
     # (the terrain's median height in the CRS)
-    from thermal_twin.thermal_addon.georeference import Similarity
+    from thermal_twin.thermal_addon.geo.georeference import Similarity
 
     transform = Similarity.from_matrix(geo["matrix"])
     vertices = _obj(tmp_path / "twin" / "mesh.obj")[0]

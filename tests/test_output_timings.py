@@ -18,7 +18,7 @@ def _bake(out):
 
 
 def test_report_says_what_each_output_cost(blender, tmp_path):
-    from thermal_twin.thermal_addon.outputs import read_exr
+    from thermal_twin.thermal_addon.io.outputs import read_exr
 
     assert _bake(tmp_path / "twin") == 0
     report = json.loads((tmp_path / "twin" / "report.json").read_text())

@@ -5,7 +5,7 @@ import stat
 
 import pytest
 
-from thermal_twin.thermal_addon import outputs
+from thermal_twin.thermal_addon.io import outputs
 
 
 def test_atomic_path_writes_whole_files_with_the_umask_permissions(tmp_path, monkeypatch):

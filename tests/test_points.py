@@ -100,9 +100,9 @@ def _profile_above_the_balcony(out, facade_cloud):
     assert report["median"] * facade.SLOPE + facade.INTERCEPT == pytest.approx(truth, abs=0.05)
     assert report["around"]["points"] > 10 and report["around"]["mean"] == pytest.approx(truth, abs=0.3)
     renderer = kit.Renderer(facade.charts(), facade.temperature, facade.SKY_C)
-    from thermal_twin.thermal_addon.colmap_io import read_model
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.views import pair_views
+    from thermal_twin.thermal_addon.bake.pairing import pair_views
+    from thermal_twin.thermal_addon.io.colmap import read_model
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(facade_cloud / "survey.toml")
     centres = {v.name: v.thermal_from_world.centre for v in pair_views(survey, read_model(survey.colmap))[0]}
@@ -156,10 +156,10 @@ def test_the_balcony_hides_the_wall_behind_it(facade_cloud):
     from sample_scenes import kit
     from sample_scenes.facade import generate as facade
     from thermal_twin.thermal_addon.app.point_bake import bake_points
-    from thermal_twin.thermal_addon.colmap_io import read_model
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.views import pair_views
+    from thermal_twin.thermal_addon.bake.pairing import pair_views
+    from thermal_twin.thermal_addon.io.colmap import read_model
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(facade_cloud / "survey.toml")
     cloud = read_cloud(facade_cloud / "cloud.ply")
@@ -244,7 +244,7 @@ def test_las_in_las_out_keeps_the_input_fields(facade_cloud, tmp_path):
     from plyfile import PlyData
 
     from sample_scenes.facade_points.generate import CLASSES, survey_text
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
 
     cloud = read_cloud(facade_cloud / "cloud.ply")
     keep = np.arange(0, len(cloud), 7)
@@ -278,9 +278,9 @@ def test_real_sparse_points_are_seen_by_the_images_that_observed_them():
     from conftest import dataset
 
     from thermal_twin.thermal_addon.app.point_bake import bake_points, load_points
-    from thermal_twin.thermal_addon.colmap_io import read_model
-    from thermal_twin.thermal_addon.survey import load_survey
-    from thermal_twin.thermal_addon.views import pair_views
+    from thermal_twin.thermal_addon.bake.pairing import pair_views
+    from thermal_twin.thermal_addon.io.colmap import read_model
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     root = dataset("dji_m2ea_nadir")
     text = f"""[reconstruction]
@@ -327,9 +327,9 @@ def test_components_from_boxes_and_classes(tmp_path):
     the code; a [components.NAME] that names nothing is an error, as on a mesh."""
     from types import SimpleNamespace
 
-    from thermal_twin.thermal_addon.errors import InputError
-    from thermal_twin.thermal_addon.point_clouds import PointCloud
-    from thermal_twin.thermal_addon.point_components import point_components
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.io.point_clouds import PointCloud
+    from thermal_twin.thermal_addon.points.components import point_components
 
     xyz = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [5.0, 5.0, 5.0], [0.9, 0.5, 0.5]])
     cloud = PointCloud(tmp_path / "c.ply", xyz, None, {"classification": np.array([6, 2, 6, 70], np.uint8)})
@@ -378,7 +378,7 @@ def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, tmp_pat
 
 def test_neighbours_are_exact_and_repeat():
     """FLANN's single k-d tree with unlimited checks against brute force (distances), twice alike."""
-    from thermal_twin.thermal_addon.point_twin import neighbours
+    from thermal_twin.thermal_addon.points.twin import neighbours
 
     rng = np.random.default_rng(5)
     points = rng.normal(size=(2000, 3)) * [5.0, 1.0, 0.2] + [3e2, -4e2, 10.0]
@@ -395,7 +395,7 @@ def test_an_e57_with_two_posed_scans_is_one_cloud(tmp_path, capsys):
     E57 is named."""
     import pye57
 
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
 
     rng = np.random.default_rng(2)
     local = [rng.uniform(-1, 1, (500, 3)), rng.uniform(-1, 1, (300, 3))]
@@ -422,8 +422,8 @@ def test_an_e57_with_two_posed_scans_is_one_cloud(tmp_path, capsys):
 def _labels_match(facade_cloud, source, **extra):
     from types import SimpleNamespace
 
-    from thermal_twin.thermal_addon.point_clouds import read_cloud
-    from thermal_twin.thermal_addon.point_components import point_components
+    from thermal_twin.thermal_addon.io.point_clouds import read_cloud
+    from thermal_twin.thermal_addon.points.components import point_components
 
     cloud = read_cloud(facade_cloud / "cloud.ply")
     truth = np.load(facade_cloud / "truth.npz")

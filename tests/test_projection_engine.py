@@ -12,7 +12,7 @@ def _per_view(survey_path, engine, resolution, shard=None):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(survey_path).with_bake(resolution=resolution, engine=engine)
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -29,7 +29,7 @@ def _near_occlusion_edge(view, positions, rays):
     reveal seen edge-on: the depth is continuous there, the visible component changes)."""
     import cv2
 
-    from thermal_twin.thermal_addon.edge_weights import discontinuities, label_changes
+    from thermal_twin.thermal_addon.bake.edge_weights import discontinuities, label_changes
 
     depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world)
     edge = discontinuities(depth) | label_changes(labels)
@@ -50,7 +50,7 @@ def _grazing(view, positions, normals, max_incidence_deg):
 
 
 def _compare(survey_path, resolution, value_scale=1.0, shard=None):
-    from thermal_twin.thermal_addon.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.bake.edge_weights import SceneRays
     from thermal_twin.thermal_addon.scene.mesh_arrays import triangle_components, world_triangles
 
     scene_a, a, views_a = _per_view(survey_path, "cameralight", resolution, shard)
@@ -106,9 +106,9 @@ def test_the_bake_takes_the_depth_maps_the_scene_build_cast(addon, monkeypatch):
     import bpy
 
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.bake.edge_weights import SceneRays
     from thermal_twin.thermal_addon.scene.bake import bake_views
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     casts = []
     depth_map = SceneRays.depth_map
@@ -143,8 +143,8 @@ def test_the_bake_takes_the_depth_maps_the_scene_build_cast(addon, monkeypatch):
 
 
 def test_engine_is_a_survey_setting_and_in_the_report(tmp_path):
-    from thermal_twin.thermal_addon.errors import InputError
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     text = (ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").read_text()
     survey = tmp_path / "survey.toml"
@@ -164,8 +164,8 @@ def test_the_camera_field_holds_every_point_that_lands_in_the_frame(name):
     angle and box, so culling never drops a texel the camera model would see."""
     from test_cameras import H, W, params_for
 
-    from thermal_twin.thermal_addon.cameras import Camera
-    from thermal_twin.thermal_addon.projection import CameraField
+    from thermal_twin.thermal_addon.bake.projection import CameraField
+    from thermal_twin.thermal_addon.camera.models import Camera
 
     camera = Camera(name, W, H, tuple(params_for(name)))
     field = CameraField.of(camera)
@@ -194,8 +194,8 @@ def test_tiles_in_the_field_hold_every_texel_in_the_frame(monkeypatch):
     compiled runs and the numpy ones give the same rows."""
     from sample_scenes import kit
     from sample_scenes.facade import generate as facade
-    from thermal_twin.thermal_addon import projection
-    from thermal_twin.thermal_addon.projection import CameraField, TexelTiles
+    from thermal_twin.thermal_addon.bake import projection
+    from thermal_twin.thermal_addon.bake.projection import CameraField, TexelTiles
 
     res = 256
     charts = facade.charts()

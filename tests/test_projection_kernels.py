@@ -6,11 +6,11 @@ applies itself, and a FOV camera, whose model pycolmap applies between two loops
 import numpy as np
 import pytest
 
-from thermal_twin.thermal_addon import projection
-from thermal_twin.thermal_addon.cameras import Camera
-from thermal_twin.thermal_addon.compiled import kernels_in_use
-from thermal_twin.thermal_addon.conventions import Rigid3
-from thermal_twin.thermal_addon.edge_weights import SceneRays
+from thermal_twin.thermal_addon.bake import projection
+from thermal_twin.thermal_addon.bake.edge_weights import SceneRays
+from thermal_twin.thermal_addon.base.compiled import kernels_in_use
+from thermal_twin.thermal_addon.base.conventions import Rigid3
+from thermal_twin.thermal_addon.camera.models import Camera
 
 
 def _scene():
@@ -106,7 +106,7 @@ def test_compiled_decode_equals_the_numpy_passes(dtype, monkeypatch):
 def test_numba_that_cannot_compile_falls_back_to_numpy(monkeypatch):
     """numba imports but its probe loop fails (as where llvmlite has no JIT for the CPU): the
     process runs the numpy passes and says so, instead of the first bake failing in numba."""
-    from thermal_twin.thermal_addon import compiled, kernels
+    from thermal_twin.thermal_addon.base import compiled, kernels
 
     def broken(out):
         raise RuntimeError("LLVM ERROR: no JIT for this target")

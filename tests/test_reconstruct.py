@@ -82,7 +82,7 @@ def test_init_on_float_exr_and_npy_frames_registers_them(tmp_path, capsys):
     import cv2
     import pycolmap
 
-    from thermal_twin.thermal_addon.rjpeg import read_dji_raw
+    from thermal_twin.thermal_addon.io.rjpeg import read_dji_raw
 
     folder = tmp_path / "floats"
     folder.mkdir()

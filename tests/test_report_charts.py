@@ -8,7 +8,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from thermal_twin.thermal_addon import report_html, report_viewer, svg_charts
+from thermal_twin.thermal_addon.report import html as report_html
+from thermal_twin.thermal_addon.report import svg_charts
+from thermal_twin.thermal_addon.report import viewer as report_viewer
 
 
 def test_numbers_as_people_write_them():

@@ -25,7 +25,7 @@ def _bake(survey, out, *extra):
 
 
 def _bits(path):
-    from thermal_twin.thermal_addon.outputs import read_exr
+    from thermal_twin.thermal_addon.io.outputs import read_exr
 
     return read_exr(path).view(np.uint32)  # bit for bit, NaNs included
 

@@ -35,7 +35,7 @@ def test_preview_shows_only_the_ramp_over_the_twin(tiny_twin):
     and the anomaly markers are not in it. At least 90 % of the twin's pixels are tested."""
     import cv2
 
-    from thermal_twin.thermal_addon import colormaps
+    from thermal_twin.thermal_addon.io import colormaps
 
     rgb = cv2.imread(str(tiny_twin / "preview.png"))[..., ::-1]
     render = np.ascontiguousarray(rgb[:, :800])  # preview_image renders 800 x 600, then adds the legend

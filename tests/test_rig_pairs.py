@@ -6,11 +6,11 @@ import pytest
 
 from sample_scenes import kit
 from sample_scenes.facade_pairs import generate as pairs
-from thermal_twin.thermal_addon.cameras import Camera
-from thermal_twin.thermal_addon.conventions import Rigid3
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.georeference import Similarity
-from thermal_twin.thermal_addon.rig_pairs import _rotation, refine_rig, rig_from_pairs
+from thermal_twin.thermal_addon.base.conventions import Rigid3
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.calibration.rig_pairs import _rotation, refine_rig, rig_from_pairs
+from thermal_twin.thermal_addon.camera.models import Camera
+from thermal_twin.thermal_addon.geo.georeference import Similarity
 
 TRUTH = pairs.THERMAL_FROM_RGB
 POSES = pairs.facade.rgb_poses()

@@ -12,13 +12,13 @@ import pytest
 from conftest import ROOT
 
 from sample_scenes.plate import generate as plate
-from thermal_twin.thermal_addon import outputs
 from thermal_twin.thermal_addon.app.cli import main
-from thermal_twin.thermal_addon.cameras import Camera
-from thermal_twin.thermal_addon.conventions import Rigid3
-from thermal_twin.thermal_addon.projection import decode_samples, prepared_image, project_view, view_taps
-from thermal_twin.thermal_addon.sequences import Stack
-from thermal_twin.thermal_addon.thermal_images import read_thermal
+from thermal_twin.thermal_addon.bake.projection import decode_samples, prepared_image, project_view, view_taps
+from thermal_twin.thermal_addon.base.conventions import Rigid3
+from thermal_twin.thermal_addon.camera.models import Camera
+from thermal_twin.thermal_addon.io import outputs
+from thermal_twin.thermal_addon.io.thermal_images import read_thermal
+from thermal_twin.thermal_addon.sequences.frames import Stack
 
 
 def _cli(args):

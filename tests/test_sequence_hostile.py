@@ -15,9 +15,9 @@ from conftest import ROOT
 
 from sample_scenes.plate import generate as plate
 from thermal_twin.thermal_addon.app.cli import main
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.survey import load_survey
-from thermal_twin.thermal_addon.survey_check import check_survey
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.survey.check import check_survey
+from thermal_twin.thermal_addon.survey.schema import load_survey
 
 
 @pytest.fixture(scope="module")
@@ -212,7 +212,7 @@ def test_a_modulated_plate_maps_lockin_phase_that_orders_the_depths(sample, tmp_
     survey.write_text(survey.read_text().replace("[thermography]\n", "[thermography]\nresolution = 128\n"))
     code, err = _cli(["sequence", str(survey), "--out", str(tmp_path / "out"), "--json"], capsys)
     assert code == 0, err
-    from thermal_twin.thermal_addon import outputs
+    from thermal_twin.thermal_addon.io import outputs
 
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["processes"] == ["lockin"] and report["maps"]["lockin_phase"]["unit"] == "rad"
@@ -262,7 +262,7 @@ def test_the_sound_area_can_be_a_component(sample, tmp_path, capsys):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     import test_sequence
 
-    from thermal_twin.thermal_addon.sequences import Stack
+    from thermal_twin.thermal_addon.sequences.frames import Stack
 
     with Stack(tmp_path / "out" / "pos_1.h5") as stack:
         xyz = test_sequence._texel_positions(None, stack.texels, 128)

@@ -4,8 +4,8 @@ views and predicted for a held-out view from its neighbours in capture time (sha
 import numpy as np
 import pytest
 
-from thermal_twin.thermal_addon.harmonise import fuse, predicted_offset, view_offsets
-from thermal_twin.thermal_addon.shading import (
+from thermal_twin.thermal_addon.radiometry.offsets import fuse, predicted_offset, view_offsets
+from thermal_twin.thermal_addon.radiometry.shading import (
     fill_shading,
     shaded,
     shading_at,

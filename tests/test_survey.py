@@ -5,8 +5,8 @@ import tomllib
 import pytest
 from conftest import ROOT
 
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.survey import load_survey
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.survey.schema import load_survey
 
 GOOD = """
 name = "Test"
@@ -79,12 +79,12 @@ def test_invalid_toml(folder):
 def test_the_survey_docs_and_json_schema_are_generated_from_the_parser():
     """docs/survey.md and docs/survey.schema.json are what tools/survey_docs.py writes from
     survey.SCHEMA now: regenerate them (the message says how) when a key changes."""
-    from thermal_twin.thermal_addon import survey_docs
+    from thermal_twin.thermal_addon.survey import docs as survey_docs
 
     docs = ROOT / "docs"
     assert (docs / "survey.md").read_text() == survey_docs.markdown(), "run tools/survey_docs.py"
     assert (docs / "survey.schema.json").read_text() == survey_docs.json_text(), "run tools/survey_docs.py"
-    from thermal_twin.thermal_addon.survey import SCHEMA
+    from thermal_twin.thermal_addon.survey.schema import SCHEMA
 
     for table, keys in SCHEMA.items():
         for key in keys:
@@ -95,7 +95,7 @@ def test_the_survey_docs_and_json_schema_are_generated_from_the_parser():
 def test_every_sample_survey_validates_against_the_json_schema_and_typos_do_not():
     import jsonschema
 
-    from thermal_twin.thermal_addon import survey_docs
+    from thermal_twin.thermal_addon.survey import docs as survey_docs
 
     schema = survey_docs.json_schema()
     jsonschema.Draft202012Validator.check_schema(schema)

@@ -3,8 +3,8 @@
 import numpy as np
 from conftest import dataset
 
-from thermal_twin.thermal_addon.colmap_io import read_model
-from thermal_twin.thermal_addon.terrain import reliable_points, terrain_mesh, write_obj
+from thermal_twin.thermal_addon.geo.terrain import reliable_points, terrain_mesh, write_obj
+from thermal_twin.thermal_addon.io.colmap import read_model
 
 
 def test_terrain_from_the_real_survey(tmp_path):
@@ -18,7 +18,7 @@ def test_terrain_from_the_real_survey(tmp_path):
     tri = vertices[faces]
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     # 2.5D: every face is counter-clockwise seen from the drone's side of the ground plane ...
-    from thermal_twin.thermal_addon.terrain import plane_frame
+    from thermal_twin.thermal_addon.geo.terrain import plane_frame
 
     _, axes = plane_frame(vertices, centres.mean(axis=0))
     assert np.all(normals @ axes[2] > 0)

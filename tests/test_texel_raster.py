@@ -15,7 +15,7 @@ def _both(survey_file, resolution):
 
     from thermal_twin.thermal_addon.app import survey_scene
     from thermal_twin.thermal_addon.scene.bake import bake_texel_geometry, rasterised_geometry
-    from thermal_twin.thermal_addon.survey import load_survey
+    from thermal_twin.thermal_addon.survey.schema import load_survey
 
     survey = load_survey(survey_file).with_bake(resolution=resolution)
     scene_data = survey_scene.build_scene(survey, slice(0, 1))

@@ -6,9 +6,9 @@ import pycolmap
 import pytest
 from conftest import dataset, real_survey
 
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.survey import load_survey
-from thermal_twin.thermal_addon.texel_size import memory_cap
+from thermal_twin.thermal_addon.bake.texel_size import memory_cap
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.survey.schema import load_survey
 
 
 def _survey(folder, resolution):
@@ -56,7 +56,7 @@ def test_auto_resolution_is_capped_by_memory_and_a_bad_value_refused(tmp_path):
 
 
 def test_uv_scale_of_a_known_square_and_of_meshes_it_cannot_use():
-    from thermal_twin.thermal_addon.texel_size import ASSUMED_UNWRAP_FILL, uv_scale
+    from thermal_twin.thermal_addon.bake.texel_size import ASSUMED_UNWRAP_FILL, uv_scale
 
     # a 4 x 2 rectangle mapped onto the whole unit square: a 1x1 texture's texel is 4 x 2
     tri = np.array([[[0, 0, 0], [4, 0, 0], [4, 2, 0]], [[0, 0, 0], [4, 2, 0], [0, 2, 0]]], float)
@@ -70,10 +70,10 @@ def test_uv_scale_of_a_known_square_and_of_meshes_it_cannot_use():
 
 
 def test_auto_resolution_without_a_view_that_sees_the_mesh_is_refused():
-    from thermal_twin.thermal_addon.cameras import Camera
-    from thermal_twin.thermal_addon.conventions import Rigid3
-    from thermal_twin.thermal_addon.edge_weights import SceneRays
-    from thermal_twin.thermal_addon.texel_size import auto_resolution
+    from thermal_twin.thermal_addon.bake.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.bake.texel_size import auto_resolution
+    from thermal_twin.thermal_addon.base.conventions import Rigid3
+    from thermal_twin.thermal_addon.camera.models import Camera
 
     tri = np.array([[[0, 0, 0], [4, 0, 0], [4, 2, 0]]], float)
     uv = np.array([[[0, 0], [1, 0], [1, 1]]], float)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import dataset
 
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.rjpeg import read_dji_raw
-from thermal_twin.thermal_addon.thermal_images import read_thermal
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.io.rjpeg import read_dji_raw
+from thermal_twin.thermal_addon.io.thermal_images import read_thermal
 
 SAMPLES = ("radiometric_samples",)
 DJI_APP3 = ["DJI_H20T.jpg", "H20T_DJI_0001_R.JPG", "M2EA_DJI_0001_R.JPG", "M30T_DJI_0001_R.JPG",
@@ -114,7 +114,7 @@ def test_capture_time_matches_pillow(name):
     dates and GPS disagree with the files, so Pillow's EXIF reader is the reference here.)"""
     from PIL import Image
 
-    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+    from thermal_twin.thermal_addon.io.pose_hints import read_pose_hints
 
     with Image.open(dataset(*SAMPLES, name)) as im:
         expected = im.getexif().get_ifd(0x8769).get(0x9003)
@@ -147,7 +147,7 @@ def _pillow_hints(path):
 
 
 def test_gps_and_gimbal_hints_of_the_real_survey_match_pillow():
-    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+    from thermal_twin.thermal_addon.io.pose_hints import read_pose_hints
 
     images = sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))
     assert len(images) >= 30
@@ -161,7 +161,7 @@ def test_gps_and_gimbal_hints_of_the_real_survey_match_pillow():
 
 
 def test_truncated_metadata_is_a_clear_error(tmp_path):
-    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+    from thermal_twin.thermal_addon.io.pose_hints import read_pose_hints
 
     data = dataset("dji_m2ea_nadir", "images").glob("*_T.JPG").__next__().read_bytes()
     cut = tmp_path / "cut.jpg"
@@ -223,7 +223,7 @@ def test_every_tiff_field_type_reads_and_matches_pillow(tmp_path):
     skipped, not a KeyError; the hints agree with Pillow's reading of the same EXIF bytes."""
     from PIL import Image
 
-    from thermal_twin.thermal_addon.pose_hints import read_pose_hints
+    from thermal_twin.thermal_addon.io.pose_hints import read_pose_hints
 
     tiff = _exif_with_every_tiff_type()
     app1 = b"Exif\0\0" + tiff

@@ -1,4 +1,4 @@
-"""Active thermography processing (thermal_addon/thermography.py) against analytic truth, without
+"""Active thermography processing (thermal_addon/sequences/thermography.py) against analytic truth, without
 Blender: the TSR peak time over the whole record, lock-in phase against the 1D thermal wave, the
 defect regions across a UV seam and against a chosen sound area."""
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sample_scenes.plate import generate as plate
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.thermography import Stream, find_defects, lockin_design
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.sequences.thermography import Stream, find_defects, lockin_design
 
 DEPTHS = (0.0006, 0.0010, 0.0015, 0.0020)  # the plate's delaminations, m
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from thermal_twin.thermal_addon import colormaps
 from thermal_twin.thermal_addon.app.cli import main
+from thermal_twin.thermal_addon.io import colormaps
 
 pytestmark = pytest.mark.blender
 

@@ -211,8 +211,8 @@ def test_probes_fit_apply_and_write_back(blender, tmp_path):
 
 
 def test_survey_write_keeps_the_rest(tmp_path):
-    from thermal_twin.thermal_addon.cameras import Camera
-    from thermal_twin.thermal_addon.survey_write import write_radiometric_line, write_thermal_camera
+    from thermal_twin.thermal_addon.camera.models import Camera
+    from thermal_twin.thermal_addon.survey.write import write_radiometric_line, write_thermal_camera
 
     path = tmp_path / "survey.toml"
     path.write_text('name = "x"  # keep me\n\n[thermal]\nimages = "t"\n\n[thermal.camera]\nmodel = "PINHOLE"\n'
@@ -231,7 +231,7 @@ def test_survey_write_keeps_the_rest(tmp_path):
 def test_correspondences_solve_the_pose_the_rig_and_the_focal_length(blender):
     """Clicked pairs (given as properties, as a click would set them) move a displaced projector back
     to its pose; the rig of the tiny survey (thermal = COLMAP cameras) comes out as the identity."""
-    from thermal_twin.thermal_addon.conventions import cam_from_world_of_blender
+    from thermal_twin.thermal_addon.base.conventions import cam_from_world_of_blender
     from thermal_twin.thermal_addon.scene.projectors import projectors
 
     target = _load(blender)

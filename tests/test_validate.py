@@ -8,9 +8,14 @@ import numpy as np
 import pytest
 from conftest import ROOT, dataset
 
-from thermal_twin.thermal_addon.errors import InputError
-from thermal_twin.thermal_addon.harmonise import predicted_offset
-from thermal_twin.thermal_addon.validation import chosen_views, holdout_indices, residual_picture, residual_summary
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.inspection.validation import (
+    chosen_views,
+    holdout_indices,
+    residual_picture,
+    residual_summary,
+)
+from thermal_twin.thermal_addon.radiometry.offsets import predicted_offset
 
 
 def test_held_out_views_are_spread_and_named():
@@ -124,7 +129,7 @@ def test_a_planted_offset_on_real_views_is_found(tmp_path):
     model finds +3 C in the bake, and the held-out twin reads 3 C below that view."""
     from dji_thermal_cli import api
 
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     images = tmp_path / "celsius"
@@ -179,7 +184,7 @@ def test_shading_on_real_views_predicts_held_out_views_better_than_offsets(tmp_p
     """Twelve real DJI R-JPEGs (EXIF capture times) with harmonise = "shading" and = "smooth":
     the shading predicted for two held-out views from their neighbours in time takes their
     error below what the predicted offset alone leaves, and every view's shading is reported."""
-    from thermal_twin.thermal_addon.reconstruct import terrain_from_model
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
 
     sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     images = tmp_path / "images"

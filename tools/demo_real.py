@@ -3,7 +3,7 @@
     .venv/bin/python tools/demo_real.py [--out out/dji_real] [--resolution 1024] [--holdout 8]
                                         [--harmonise none|offset|smooth|shading]
 
-1. A 2.5D terrain mesh from the COLMAP points (thermal_addon/terrain.py).
+1. A 2.5D terrain mesh from the COLMAP points (thermal_addon/geo/terrain.py).
 2. A survey.toml (pairing = "colmap": the thermal images are the COLMAP images; values in degrees
    C through dji-thermal-cli).
 3. `thermal validate`: the twin of all views, and each held-out view predicted by the twin of the
@@ -60,8 +60,8 @@ gps = "exif"
 
 
 def make_terrain(out: Path):
-    from thermal_twin.thermal_addon.colmap_io import read_model
-    from thermal_twin.thermal_addon.terrain import reliable_points, terrain_mesh, write_obj
+    from thermal_twin.thermal_addon.geo.terrain import reliable_points, terrain_mesh, write_obj
+    from thermal_twin.thermal_addon.io.colmap import read_model
 
     model = read_model(DATA / "colmap_sparse")
     centres = np.array([im.cam_from_world.centre for im in model.images.values()])

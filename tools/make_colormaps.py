@@ -1,4 +1,4 @@
-"""Write thermal_addon/colormap_data.py: the 256-entry sRGB tables of matplotlib's perceptually
+"""Write thermal_addon/io/colormap_data.py: the 256-entry sRGB tables of matplotlib's perceptually
 uniform colour maps (inferno, magma, plasma, viridis; by Nathaniel J. Smith, Stefan van der Walt
 and Eric Firing, released under CC0). The add-on ships the tables, not matplotlib.
 
@@ -25,7 +25,7 @@ def main():
             lines.append("        " + " ".join(f"({r:.8f},{g:.8f},{b:.8f})," for r, g, b in rgb[k:k + 3]))
         lines.append("    ),")
     lines += ["}", "# fmt: on", ""]
-    path = ROOT / "thermal_addon" / "colormap_data.py"
+    path = ROOT / "thermal_addon" / "io" / "colormap_data.py"
     path.write_text("\n".join(lines))
     print(f"wrote {path}")
 

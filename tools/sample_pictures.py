@@ -15,8 +15,8 @@ import cv2  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
-from thermal_twin.thermal_addon.colormaps import false_colour  # noqa: E402
-from thermal_twin.thermal_addon.outputs import add_legend  # noqa: E402
+from thermal_twin.thermal_addon.io.colormaps import false_colour  # noqa: E402
+from thermal_twin.thermal_addon.io.outputs import add_legend  # noqa: E402
 
 FACADE = ROOT / "sample_scenes" / "facade"
 

@@ -25,8 +25,8 @@ def main():
     import cv2
 
     from thermal_twin.thermal_addon.app.cli import main as cli
-    from thermal_twin.thermal_addon.charts import _text
-    from thermal_twin.thermal_addon.colmap_io import read_model
+    from thermal_twin.thermal_addon.io.colmap import read_model
+    from thermal_twin.thermal_addon.report.charts import _text
     from thermal_twin.thermal_addon.scene.registration import ensure_registered
     from thermal_twin.thermal_addon.scene.review import preview_image
     from thermal_twin.thermal_addon.scene.sequence_view import add_sequence_twin, profile_sequence, shown_values

@@ -9,7 +9,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import extension_package  # noqa: F401,E402  (the library as thermal_twin.thermal_addon)
-from thermal_twin.thermal_addon import survey_docs  # noqa: E402
+from thermal_twin.thermal_addon.survey import docs as survey_docs  # noqa: E402
 
 
 def main():

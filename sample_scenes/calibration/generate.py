@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sample_scenes import kit
-from thermal_twin.thermal_addon.cameras import Camera
+from thermal_twin.thermal_addon.camera.models import Camera
 
 SIZE = (9, 6)
 SQUARE = 0.05

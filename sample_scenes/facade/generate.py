@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from sample_scenes import kit
-from thermal_twin.thermal_addon.cameras import Camera
-from thermal_twin.thermal_addon.conventions import Rigid3
+from thermal_twin.thermal_addon.base.conventions import Rigid3
+from thermal_twin.thermal_addon.camera.models import Camera
 
 HERE = Path(__file__).resolve().parent
 SEED = 20261213

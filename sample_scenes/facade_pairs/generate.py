@@ -22,7 +22,7 @@ import numpy as np
 
 from sample_scenes import kit
 from sample_scenes.facade import generate as facade
-from thermal_twin.thermal_addon.cameras import Camera
+from thermal_twin.thermal_addon.camera.models import Camera
 
 HERE = Path(__file__).resolve().parent
 SEED = 20261216

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from sample_scenes import kit
-from thermal_twin.thermal_addon.cameras import Camera
+from thermal_twin.thermal_addon.camera.models import Camera
 
 HERE = Path(__file__).resolve().parent
 SEED = 11

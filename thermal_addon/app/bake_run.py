@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bake_checks import check_min_views
-from ..colmap_io import read_model
-from ..errors import InputError
-from ..fusion import MODES
-from ..harmonise import require_capture_times
-from ..outputs import holds_output
-from ..survey import load_survey
-from ..views import MISSING_THERMAL, pair_views, parse_shard
+from ..bake.checks import check_min_views
+from ..bake.fusion import MODES
+from ..bake.pairing import MISSING_THERMAL, pair_views, parse_shard
+from ..base.errors import InputError
+from ..io.colmap import read_model
+from ..io.outputs import holds_output
+from ..radiometry.offsets import require_capture_times
+from ..survey.schema import load_survey
 from .console import console
 from .survey_scene import SurveyScene, load_survey_scene
 from .twin_outputs import write_outputs
@@ -31,9 +31,9 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     median's stack is most of a bake's memory, and of its fusion time)."""
     import bpy
 
-    from ..harmonise import kept_samples
+    from ..radiometry.harmonise import harmonised, record_harmonisation
+    from ..radiometry.offsets import kept_samples
     from ..scene.bake import bake_views
-    from .harmonised import harmonised, record_harmonisation
 
     harmonise = scene_data.survey.harmonise != "none"
     views = [v for v, _ in scene_data.views]
@@ -86,8 +86,8 @@ def resolved_survey(survey):
         return survey.with_bake(resolution=2048), None
     import trimesh
 
-    from ..edge_weights import SceneRays
-    from ..texel_size import auto_resolution
+    from ..bake.edge_weights import SceneRays
+    from ..bake.texel_size import auto_resolution
 
     try:
         mesh = trimesh.load(str(survey.mesh), force="mesh", process=False)
@@ -103,7 +103,7 @@ def resolved_survey(survey):
 
 def survey_cache(survey, out: Path):
     """The view cache of this survey's bake settings under out/cache."""
-    from ..view_cache import ViewCache, bake_key, file_digest
+    from ..io.view_cache import ViewCache, bake_key, file_digest
 
     b = survey.bake
     settings = {"resolution": b.resolution, "fusion": b.fusion, "max_incidence_deg": b.max_incidence_deg,
@@ -119,7 +119,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     with require_cached, a view missing from the cache is an error instead (fuse never bakes).
     Warnings (views left out or seeing nothing, damaged cache entries) go to stderr at once and
     into report.json's "warnings"."""
-    from ..outputs import check_output_folder
+    from ..io.outputs import check_output_folder
     from .run_key import input_paths, run_key, up_to_date
 
     survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
@@ -192,7 +192,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
 def _say_why_views_are_blind(scene_data: SurveyScene, records, warn) -> None:
     """A warning per view that gave no sample, naming the cause where it is the image (no finite
     value); when no view gave one and the mesh faces away from every camera, an error saying so."""
-    from ..blind_views import blank_image_warning, check_mesh_faces_cameras, image_is_blank
+    from ..bake.blind_views import blank_image_warning, check_mesh_faces_cameras, image_is_blank
     from .survey_scene import view_values
 
     views = {view.name: view for view, _ in scene_data.views}
@@ -221,8 +221,8 @@ def run_fuse(args) -> dict:
     fusion, and the report says which and why."""
     import json
 
-    from ..outputs import check_output_folder
-    from ..view_cache import MANIFEST, gather
+    from ..io.outputs import check_output_folder
+    from ..io.view_cache import MANIFEST, gather
     from .run_key import input_paths
 
     out = Path(args.out)

@@ -16,9 +16,9 @@ import sys
 import traceback
 
 from .. import __version__
-from ..errors import Cancelled, InputError
-from ..fusion import MODES as FUSION_MODES
-from ..survey import ENGINES
+from ..bake.fusion import MODES as FUSION_MODES
+from ..base.errors import Cancelled, InputError
+from ..survey.schema import ENGINES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 # options whose value is a list of numbers, which may start with a minus sign ("--at -0.4,0,1")
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
 
 
 def _cmd_check(args) -> int:
-    from ..survey_check import check_survey
+    from ..survey.check import check_survey
     from .georeference_run import check_georeference
 
     survey, problems, warnings = check_survey(args.survey)
@@ -249,7 +249,7 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    from ..colmap_io import mean_reprojection_error, read_model
+    from ..io.colmap import mean_reprojection_error, read_model
 
     model = read_model(args.colmap)
     summary = {
@@ -272,9 +272,9 @@ def _cmd_info(args) -> int:
 def _cmd_calibrate(args) -> int:
     from pathlib import Path
 
-    from ..geometric_calibration import calibrate_camera
-    from ..survey_write import write_thermal_camera
-    from ..thermal_images import EXTENSIONS, read_thermal
+    from ..calibration.geometric import calibrate_camera
+    from ..io.thermal_images import EXTENSIONS, read_thermal
+    from ..survey.write import write_thermal_camera
 
     survey = Path(args.survey)
     if not survey.is_file():
@@ -307,7 +307,7 @@ def _cmd_calibrate(args) -> int:
 
 
 def _cmd_reconstruct(args) -> int:
-    from ..reconstruct import reconstruct
+    from ..geo.reconstruct import reconstruct
     from .console import console
 
     summary = reconstruct(args.images, args.out, args.matcher, args.camera_model, not args.per_image_camera,
@@ -330,9 +330,9 @@ def _resolution(text: str):
 def _cmd_init(args) -> int:
     from pathlib import Path
 
-    from ..outputs import atomic_path, check_output_folder
-    from ..survey_check import check_survey
-    from ..survey_init import plan_survey, survey_text
+    from ..io.outputs import atomic_path, check_output_folder
+    from ..survey.check import check_survey
+    from ..survey.init import plan_survey, survey_text
     from .console import console
 
     out = Path(args.out)

@@ -16,8 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import InputError
-from ..outputs import holds_output
+from ..base.errors import InputError
+from ..io.outputs import holds_output
 from .console import console
 
 LIBRARY_ROOT = Path(__file__).resolve().parents[2]  # the folder `python -m thermal_addon` runs from
@@ -45,9 +45,9 @@ def bake_on_cluster(args) -> dict:
         from distributed import Client, as_completed
     except ImportError:
         raise InputError('--cluster needs Dask: pip install "dask[distributed]"') from None
-    from ..colmap_io import read_model
-    from ..survey import load_survey
-    from ..views import pair_views
+    from ..bake.pairing import pair_views
+    from ..io.colmap import read_model
+    from ..survey.schema import load_survey
     from .bake_run import resolved_survey, run_fuse
 
     overrides = {k: getattr(args, k, None) for k in ("resolution", "fusion", "max_incidence_deg", "device", "engine")}

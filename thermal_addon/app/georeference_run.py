@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..colmap_io import read_model
-from ..errors import InputError
-from ..georeference import (
+from ..bake.pairing import pair_views
+from ..base.errors import InputError
+from ..geo.georeference import (
     ALONG_TRACK_MIN_CAMERAS,
     GeoFit,
     Similarity,
@@ -24,15 +24,15 @@ from ..georeference import (
     require_projected,
     resolve_crs,
 )
-from ..survey import load_survey
-from ..views import pair_views
+from ..io.colmap import read_model
+from ..survey.schema import load_survey
 
 
 def gps_pairs(survey, model) -> tuple[list, list]:
     """(view name, thermal camera centre in the reconstruction, GPS lon/lat/height, capture time) of every view
     whose image carries a position (EXIF GPS; DJI's XMP absolute altitude preferred), and the names
     of the views whose image has none (used where present, the rest named)."""
-    from ..pose_hints import read_pose_hints
+    from ..io.pose_hints import read_pose_hints
 
     out, without = [], []
     for view in pair_views(survey, model)[0]:

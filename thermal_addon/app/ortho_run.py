@@ -16,12 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..colormaps import DEFAULT, false_colour
-from ..edge_weights import SceneRays
-from ..errors import InputError
-from ..georeference import Similarity
-from ..json_files import read_json
-from ..ortho import (
+from ..bake.edge_weights import SceneRays
+from ..base.errors import InputError
+from ..base.packages import missing_package
+from ..geo.georeference import Similarity
+from ..geo.ortho import (
     Ortho,
     footprint_corners,
     grid_for,
@@ -32,7 +31,9 @@ from ..ortho import (
     union_bounds,
     world_file,
 )
-from ..outputs import (
+from ..io.colormaps import DEFAULT, false_colour
+from ..io.json_files import read_json
+from ..io.outputs import (
     add_legend,
     check_file_targets,
     display_range,
@@ -42,7 +43,6 @@ from ..outputs import (
     staged_files,
     write_png,
 )
-from ..packages import missing_package
 from .console import console
 
 TIFF_SUFFIXES = (".tif", ".tiff")
@@ -103,9 +103,9 @@ def _crs(spec: str, where):
 def _footprints(report: dict, vertices: np.ndarray, transform: Similarity):
     """The used views' ground footprints on the plane at the twin's median height, and why not
     when the survey it was baked from cannot be read (the mosaic then spans the mesh alone)."""
-    from ..colmap_io import read_model
-    from ..survey import load_survey
-    from ..views import pair_views
+    from ..bake.pairing import pair_views
+    from ..io.colmap import read_model
+    from ..survey.schema import load_survey
 
     try:
         survey = load_survey(report.get("survey", ""))

@@ -14,16 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import outputs
-from ..blind_views import blank_image_warning, check_cloud_near_cameras, image_is_blank
-from ..colmap_io import read_model
-from ..colormaps import false_colour
-from ..errors import InputError
-from ..fusion import MODES, Fusion
-from ..georeference import Similarity, add_crs_coordinates, resolve_crs, scale_of
-from ..harmonise import kept_samples
-from ..inspection import inspect_samples
-from ..point_clouds import (
+from ..bake.blind_views import blank_image_warning, check_cloud_near_cameras, image_is_blank
+from ..bake.fusion import MODES, Fusion
+from ..bake.projection import decode_samples
+from ..base.errors import InputError
+from ..geo.georeference import Similarity, add_crs_coordinates, resolve_crs, scale_of
+from ..inspection.summary import inspect_samples
+from ..io import outputs
+from ..io.colmap import read_model
+from ..io.colormaps import false_colour
+from ..io.point_clouds import (
     APPARENT_FIELD,
     COMPONENT_FIELD,
     RAW_FIELD,
@@ -35,8 +35,9 @@ from ..point_clouds import (
     write_las,
     write_ply,
 )
-from ..point_components import point_components
-from ..point_twin import (
+from ..io.pose_hints import views_metadata
+from ..points.components import point_components
+from ..points.twin import (
     NEIGHBOURS,
     local_spacing,
     neighbours,
@@ -48,12 +49,11 @@ from ..point_twin import (
     splat_spacing,
     view_votes,
 )
-from ..pose_hints import views_metadata
-from ..projection import decode_samples
-from ..radiometry import calibrate_fused
-from ..report_html import write_components_csv, write_html
+from ..radiometry.harmonise import harmonised, record_harmonisation
+from ..radiometry.offsets import kept_samples
+from ..radiometry.probe_fit import calibrate_fused
+from ..report.html import write_components_csv, write_html
 from .console import console
-from .harmonised import harmonised, record_harmonisation
 from .survey_scene import view_values
 
 # every file a point bake can write (a folder written before output manifests had these replaced)
@@ -125,14 +125,14 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
     records = []
     for k, view in enumerate(views):
         if cancelled is not None and cancelled():
-            from ..errors import Cancelled
+            from ..base.errors import Cancelled
 
             raise Cancelled(f"bake cancelled after {k} of {len(views)} views")
         tv = time.perf_counter()
         hit = cache.load(view, len(positions)) if cache is not None else None
         if hit is not None:
             rec, seen, sidx, value, weight, cos = hit
-            from ..projection import ViewRecord
+            from ..bake.projection import ViewRecord
 
             record = ViewRecord(**{**rec, "cached": True})
         else:
@@ -263,9 +263,9 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
 
 def point_twin_3d(xyz, values, ids, components, report: dict) -> dict:
     """The report's 3D view of a point twin (report_viewer.point_payload)."""
-    from ..colormaps import DEFAULT, table
-    from ..report_viewer import point_payload
-    from ..svg_charts import component_styles
+    from ..io.colormaps import DEFAULT, table
+    from ..report.svg_charts import component_styles
+    from ..report.viewer import point_payload
 
     vmin, vmax = report["value_range_2_98"]
     names = {c.id: c.name for c in components}
@@ -313,7 +313,7 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
     """The CLI's point bake (bake_run.run_bake hands over here): views `shard` of the survey's
     views; with cache_only, into DIR/cache only (a shard); with require_cached (fuse), every view
     from the cache. Normals are oriented by all the survey's views, so shards sample as one run."""
-    from ..view_cache import ViewCache, bake_key, file_digest
+    from ..io.view_cache import ViewCache, bake_key, file_digest
 
     t0 = time.perf_counter()
     cloud = load_points(survey)
@@ -359,10 +359,10 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
 def bake_point_twin_here(survey_path, out, progress=None):
     """Blender's Bake Point Twin: the command line's point bake into `out` (its cache, its files but
     the .blend), then the point twin added to the open scene (nothing else in it changes)."""
-    from ..outputs import check_output_folder
+    from ..bake.pairing import MISSING_THERMAL, pair_views
+    from ..io.outputs import check_output_folder
     from ..scene.point_twin import import_point_twin
-    from ..survey import load_survey
-    from ..views import MISSING_THERMAL, pair_views
+    from ..survey.schema import load_survey
     from .run_key import input_paths
 
     survey = load_survey(survey_path)

@@ -15,17 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..colmap_io import read_model
-from ..edge_weights import SceneRays, weight_image
-from ..errors import InputError
-from ..georeference import Similarity
-from ..json_files import read_json
-from ..outputs import require_complete
-from ..point_clouds import TEMPERATURE_FIELD, read_cloud
-from ..point_twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
-from ..profile import point_profile
-from ..survey import load_survey
-from ..views import pair_views
+from ..bake.edge_weights import SceneRays, weight_image
+from ..bake.pairing import pair_views
+from ..base.errors import InputError
+from ..geo.georeference import Similarity
+from ..inspection.profile import point_profile
+from ..io.colmap import read_model
+from ..io.json_files import read_json
+from ..io.outputs import require_complete
+from ..io.point_clouds import TEMPERATURE_FIELD, read_cloud
+from ..points.twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
+from ..survey.schema import load_survey
 from .survey_scene import view_values
 
 SELF_M = 1e-6  # a hit this close before the point (reconstruction units, relative) is the point itself
@@ -210,7 +210,7 @@ def point_twin_profile(scene, obj, point):
     point nearest to `point`; the chart image and the scene's JSON copy as for a mesh."""
     from types import SimpleNamespace
 
-    from ..profile import ProfileEntry, profile_chart
+    from ..inspection.profile import ProfileEntry, profile_chart
     from ..scene.point_profile import CHART_IMAGE
     from ..scene.review import chart_image
 

@@ -17,7 +17,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..outputs import INCOMPLETE, OUTPUTS_MANIFEST, intact_outputs
+from ..io.outputs import INCOMPLETE, OUTPUTS_MANIFEST, intact_outputs
 
 FORMAT = "thermal-twin-run-1"
 _PACKAGE = Path(__file__).resolve().parents[2]  # the extension: thermal_addon/, __init__.py, manifest

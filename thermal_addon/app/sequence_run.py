@@ -24,17 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import outputs
-from ..colmap_io import read_model
-from ..edge_weights import SceneRays, pixel_rays, weight_image
-from ..errors import InputError
-from ..projection import TexelTaps, view_taps
-from ..sequences import STACK_FORMAT, FrameSource, Stack, position_camera, write_stack
-from ..statistics import texel_area_m2
-from ..survey import load_survey
-from ..thermal_images import read_thermal
-from ..thermography import Stream, checked_processes, find_defects, post_flash
-from ..view_cache import file_digest
+from ..bake.edge_weights import SceneRays, pixel_rays, weight_image
+from ..bake.projection import TexelTaps, view_taps
+from ..base.errors import InputError
+from ..inspection.statistics import texel_area_m2
+from ..io import outputs
+from ..io.colmap import read_model
+from ..io.thermal_images import read_thermal
+from ..io.view_cache import file_digest
+from ..sequences.frames import STACK_FORMAT, FrameSource, Stack, position_camera, write_stack
+from ..sequences.thermography import Stream, checked_processes, find_defects, post_flash
+from ..survey.schema import load_survey
 from .console import console
 from .run_key import input_paths
 

@@ -11,12 +11,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..colmap_io import read_model
-from ..edge_weights import SceneRays, pixel_rays, weight_image
-from ..errors import InputError
-from ..frame_cache import FrameCache
-from ..survey import Survey
-from ..views import pair_views
+from ..bake.edge_weights import SceneRays, pixel_rays, weight_image
+from ..bake.pairing import pair_views
+from ..base.errors import InputError
+from ..io.colmap import read_model
+from ..io.frame_cache import FrameCache
+from ..survey.schema import Survey
 
 
 @dataclass

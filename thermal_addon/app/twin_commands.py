@@ -6,10 +6,10 @@ import json
 import shutil
 from pathlib import Path
 
-from .. import outputs
-from ..errors import InputError
-from ..json_files import read_json
-from ..validation import residual_file
+from ..base.errors import InputError
+from ..inspection.validation import residual_file
+from ..io import outputs
+from ..io.json_files import read_json
 
 EXPORT_FORMATS = ("glb", "ifc", "csv")
 
@@ -51,7 +51,7 @@ def run_report(args) -> dict:
     out = Path(args.out or args.twin)
     survey = None
     if args.survey:
-        from ..survey import load_survey
+        from ..survey.schema import load_survey
 
         survey = load_survey(args.survey)
     # the twin's own folder takes its report files again; any other must not hold the twin or the survey
@@ -84,7 +84,7 @@ def _validation_of(twin: Path) -> dict:
 
 
 def run_export(args) -> dict:
-    from ..report_html import write_components_csv
+    from ..report.html import write_components_csv
     from ..scene.bake_result import temperature_image
     from ..scene.deliverables import crs_extras, write_inspection_ifc
     from ..scene.georeference import placed_in_crs

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import outputs
-from ..bake_checks import EmptyTwin, check_seen  # noqa: F401  (EmptyTwin: point_bake imports it from here)
-from ..compiled import kernels_in_use
-from ..georeference import scale_of
-from ..pose_hints import views_metadata
-from ..radiometry import calibrate_fused
+from ..bake.checks import EmptyTwin, check_seen  # noqa: F401  (EmptyTwin: point_bake imports it from here)
+from ..base.compiled import kernels_in_use
+from ..geo.georeference import scale_of
+from ..io import outputs
+from ..io.pose_hints import views_metadata
+from ..radiometry.probe_fit import calibrate_fused
 from .survey_scene import SurveyScene
 
 # Every file a bake can write: a folder written before output manifests existed has these replaced.

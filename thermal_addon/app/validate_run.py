@@ -13,17 +13,24 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import outputs
-from ..colmap_io import read_model
-from ..edge_weights import SceneRays, pixel_rays
-from ..errors import InputError
-from ..harmonise import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
-from ..shading import sample_bases, shading_at, shading_image
-from ..survey import load_survey
-from ..validation import RESIDUAL_LIMIT_C, chosen_views, residual_file, residual_picture, residual_summary, twin_in_view
+from ..bake.edge_weights import SceneRays, pixel_rays
+from ..base.errors import InputError
+from ..inspection.validation import (
+    RESIDUAL_LIMIT_C,
+    chosen_views,
+    residual_file,
+    residual_picture,
+    residual_summary,
+    twin_in_view,
+)
+from ..io import outputs
+from ..io.colmap import read_model
+from ..radiometry.harmonise import harmonise_samples
+from ..radiometry.offsets import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
+from ..radiometry.shading import sample_bases, shading_at, shading_image
+from ..survey.schema import load_survey
 from .bake_run import bake_survey, georeference_section, resolved_survey, survey_cache
 from .console import console
-from .harmonised import harmonise_samples
 from .run_key import input_paths
 from .survey_scene import load_survey_scene, view_values
 from .twin_outputs import write_outputs
@@ -69,7 +76,7 @@ def run_validate(args) -> dict:
     if survey.bakes_points:
         return validate_points(args, survey, out)
     survey, texels = resolved_survey(survey)
-    from ..views import pair_views
+    from ..bake.pairing import pair_views
 
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     _check_views_left(survey, len(model_views))
@@ -200,8 +207,8 @@ class HeldOut:
 def validate_points(args, survey, out: Path) -> dict:
     """validate for a point twin: the held-out view against the points of the other views' twin
     that it sees, averaged per pixel (point_twin.points_in_view)."""
-    from ..point_twin import points_in_view
-    from ..views import pair_views
+    from ..bake.pairing import pair_views
+    from ..points.twin import points_in_view
     from .point_bake import bake_points, load_points, write_point_outputs
 
     t0 = time.perf_counter()

@@ -22,7 +22,7 @@ def clear_anomalies(scene):
 
 
 def show_anomalies(scene, anomalies):
-    """Replace the listed anomalies and their markers by these (thermal_addon.anomalies.Anomaly)."""
+    """Replace the listed anomalies and their markers by these (thermal_addon.inspection.anomalies.Anomaly)."""
     clear_anomalies(scene)
     coll = kind_collection(COLLECTION)
     for a in anomalies:

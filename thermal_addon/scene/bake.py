@@ -20,13 +20,13 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..compiled import compiled_kernels
-from ..components import ATTRIBUTE
-from ..edge_weights import pixel_rays
-from ..errors import Cancelled, InputError
-from ..fusion import MODES, Fusion
-from ..projection import CameraField, TexelTiles, ViewRecord, decode_samples, project_rows, texel_rows
-from ..survey import BakeSettings
+from ..bake.edge_weights import pixel_rays
+from ..bake.fusion import MODES, Fusion
+from ..bake.projection import CameraField, TexelTiles, ViewRecord, decode_samples, project_rows, texel_rows
+from ..base.compiled import compiled_kernels
+from ..base.errors import Cancelled, InputError
+from ..inspection.components import ATTRIBUTE
+from ..survey.schema import BakeSettings
 from .chunks import chunk_count, chunk_in_view, image_extent, make_chunks
 from .materials import emit, node_material
 from .projectors import is_review, projectors, set_display
@@ -387,7 +387,7 @@ def rasterised_geometry(target, resolution: int) -> TexelGeometry | None:
     """The same texels rasterised from the UV layout (texel_raster.py: one compiled loop, a small
     fraction of the three Cycles bakes' time and memory); None where that does not apply (no numba,
     or modifiers that would change the surface Cycles bakes) and Cycles bakes them instead."""
-    from ..texel_raster import rasterise
+    from ..bake.texel_raster import rasterise
     from .mesh_arrays import bake_triangles
 
     if any(m.show_render and m.name != REVIEW_MODIFIER for m in target.modifiers):
@@ -566,7 +566,7 @@ def _cycles_view(target, chunks, extents, view, proj, tex_node, readback):
 
 def _prepared(proj):
     """The projector's prepared thermal image (what its light shader samples), top-down R, G, B."""
-    from ..projection import prepared_from_blender
+    from ..bake.projection import prepared_from_blender
     from .projectors import IMAGE_NODE
 
     image = proj.data.node_tree.nodes[IMAGE_NODE].image
@@ -578,7 +578,7 @@ def _prepared(proj):
 def occluder_rays(scene, target):
     """Every surface that takes part in a bake (the target and the meshes left visible by
     _isolate), for the projection engine's visibility rays."""
-    from ..edge_weights import SceneRays
+    from ..bake.edge_weights import SceneRays
     from .mesh_arrays import world_triangles
 
     verts, faces, offset = [], [], 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..outputs import display_range
+from ..io.outputs import display_range
 from . import review
 
 BAKED_IMAGE = "Thermal Temperature"
@@ -45,7 +45,7 @@ def apply_result(scene, target, result, mode: str, min_views: int = 1, units: st
     """The bake operator's ending: fused values as images and the review material; a one-line summary.
     A twin no texel of which has min_views views is refused (EmptyTwin) before anything changes.
     units: what the values are ("C" for a survey in degrees C, "raw"), kept on the image."""
-    from ..bake_checks import check_seen
+    from ..bake.checks import check_seen
 
     fused = result.fusion.result(mode, min_views)
     check_seen(fused.value, min_views, key="Bake panel: Min Views")

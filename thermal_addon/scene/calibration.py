@@ -3,8 +3,8 @@
 import bpy
 import numpy as np
 
-from ..errors import InputError
-from ..radiometry import fit_line, plot_fit
+from ..base.errors import InputError
+from ..radiometry.probe_fit import fit_line, plot_fit
 from .bake_result import BAKED_IMAGE, CELSIUS_IMAGE
 from .collections import kind_collection
 from .review import chart_image, float_image, show_review

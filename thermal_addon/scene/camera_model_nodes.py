@@ -11,7 +11,7 @@ import math
 
 import bpy
 
-from ..generic_model import INPUT_NAMES
+from ..camera.generic import INPUT_NAMES
 from .node_math import NodeMath
 
 GROUP_NAME = "Thermal Camera Model"

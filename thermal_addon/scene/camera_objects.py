@@ -3,8 +3,8 @@
 import bpy
 from mathutils import Matrix
 
-from ..blender_camera import blender_intrinsics
-from ..conventions import blender_matrix_world
+from ..base.conventions import blender_matrix_world
+from ..camera.blender_camera import blender_intrinsics
 
 
 def apply_intrinsics(data, camera):

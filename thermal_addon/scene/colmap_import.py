@@ -6,8 +6,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..colmap_io import read_model
-from ..errors import InputError
+from ..base.errors import InputError
+from ..io.colmap import read_model
 from .camera_objects import create_camera
 from .collections import kind_collection
 from .transaction import atomic

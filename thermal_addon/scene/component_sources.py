@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..components import ATTRIBUTE, apply_settings
-from ..errors import InputError
+from ..base.errors import InputError
+from ..inspection.components import ATTRIBUTE, apply_settings
 from . import components as table
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..components import ATTRIBUTE, UNTAGGED, Component, distinct_colour, guess_type
-from ..errors import InputError
+from ..base.errors import InputError
+from ..inspection.components import ATTRIBUTE, UNTAGGED, Component, distinct_colour, guess_type
 
 
 def table(scene):

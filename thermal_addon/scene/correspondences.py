@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 from mathutils import Matrix
 
-from ..conventions import blender_matrix_world, cam_from_world_of_blender
-from ..errors import InputError
-from ..geometric_calibration import pose_from_correspondences, refine_focal_k1, rig_from_poses
+from ..base.conventions import blender_matrix_world, cam_from_world_of_blender
+from ..base.errors import InputError
+from ..calibration.geometric import pose_from_correspondences, refine_focal_k1, rig_from_poses
 from .projectors import projectors
 
 

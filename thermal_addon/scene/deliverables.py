@@ -12,11 +12,11 @@ import bpy
 import numpy as np
 
 from .. import __version__
-from ..colormaps import table
-from ..errors import InputError
-from ..georeference import add_crs_coordinates
-from ..ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
-from ..report_html import write_components_csv, write_html
+from ..base.errors import InputError
+from ..geo.georeference import add_crs_coordinates
+from ..io.colormaps import table
+from ..report.html import write_components_csv, write_html
+from ..report.ifc import pset_values, require_ifcopenshell, write_minimal, write_with_psets
 from . import georeference
 from .components import records
 from .mesh_arrays import component_meshes, triangle_components, triangle_uvs, world_triangles
@@ -78,8 +78,8 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
 def twin_3d(target, uv_name: str, report: dict, temp_img) -> dict:
     """The report's 3D view of the twin: its triangles in world space (the frame the GLB uses),
     UVs, components, the temperature texture and the anomalies (report_viewer.viewer_payload)."""
-    from ..report_viewer import viewer_payload
-    from ..svg_charts import component_styles
+    from ..report.svg_charts import component_styles
+    from ..report.viewer import viewer_payload
     from .false_colour import scene_colormap
 
     vertices, triangles = world_triangles(target)

@@ -6,7 +6,7 @@ Changing the scene's colour map rewrites that one image: every review updates wi
 import bpy
 import numpy as np
 
-from ..colormaps import DEFAULT, SIZE, srgb_to_linear, table
+from ..io.colormaps import DEFAULT, SIZE, srgb_to_linear, table
 
 LUT_IMAGE = "Thermal Colormap"
 

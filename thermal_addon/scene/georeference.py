@@ -17,7 +17,7 @@ from contextlib import contextmanager
 import bpy
 import numpy as np
 
-from ..georeference import Similarity
+from ..geo.georeference import Similarity
 
 ROOT_NAME = "Georeference"
 ROOT_KEY = "thermal_georeference"  # marks the empty (a user's object named Georeference is not it)

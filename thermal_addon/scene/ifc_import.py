@@ -11,8 +11,8 @@ import bpy
 import numpy as np
 from mathutils.bvhtree import BVHTree
 
-from ..errors import InputError
-from ..ifc import read_elements
+from ..base.errors import InputError
+from ..report.ifc import read_elements
 from .collections import kind_collection
 from .components import ensure_component, face_ids, set_face_ids
 from .transaction import atomic

@@ -6,9 +6,9 @@ import json
 
 import bpy
 
-from ..errors import InputError
-from ..georeference import scale_of
-from ..inspection import inspect
+from ..base.errors import InputError
+from ..geo.georeference import scale_of
+from ..inspection.summary import inspect
 from .anomaly_markers import show_anomalies
 from .bake_result import BAKED_IMAGE, VIEWS_IMAGE, image_units, temperature_image
 from .components import records

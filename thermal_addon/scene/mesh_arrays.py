@@ -64,7 +64,7 @@ def bake_triangles(obj, uv_name: str):
     """The object's loop triangles as Cycles bakes them (texel_raster.TriangleMesh): corner UVs of
     uv_name, world positions, world corner normals (Blender's own: sharp edges and custom normals
     included), which faces are smooth, and each triangle's component id."""
-    from ..texel_raster import TriangleMesh
+    from ..bake.texel_raster import TriangleMesh
 
     mesh = obj.data
     verts, tris = world_triangles(obj)

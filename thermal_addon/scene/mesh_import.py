@@ -11,7 +11,7 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix
 
-from ..errors import InputError
+from ..base.errors import InputError
 from .collections import kind_collection
 from .selection import selected_objects
 from .transaction import new_ids_since, remove_ids, snapshot_ids

@@ -8,8 +8,8 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from ..errors import InputError
-from ..profile import point_profile, profile_chart
+from ..base.errors import InputError
+from ..inspection.profile import point_profile, profile_chart
 from .projectors import views_from_projectors
 from .review import chart_image
 

@@ -58,10 +58,10 @@ def import_point_twin(folder):
     """A point twin folder (points.ply and report.json, as `thermal bake` writes them) as an object."""
     from pathlib import Path
 
-    from ..errors import InputError
-    from ..json_files import read_json
-    from ..outputs import require_complete
-    from ..point_clouds import read_cloud
+    from ..base.errors import InputError
+    from ..io.json_files import read_json
+    from ..io.outputs import require_complete
+    from ..io.point_clouds import read_cloud
 
     folder = Path(folder)
     if folder.is_file():
@@ -79,7 +79,7 @@ def import_point_twin(folder):
     obj = create_point_twin(report.get("name") or folder.name, cloud.xyz, fields, vmin, vmax, 0.5 * spacing)
     obj["thermal_twin_folder"] = str(folder.resolve())  # Point Profile reads the twin's survey and views
     if report.get("anomalies"):  # the list and a marker at each centroid, as for a mesh twin
-        from ..anomalies import Anomaly
+        from ..inspection.anomalies import Anomaly
         from .anomaly_markers import show_anomalies
 
         show_anomalies(bpy.context.scene, [Anomaly.from_dict(a) for a in report["anomalies"]])

@@ -14,10 +14,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ..conventions import blender_matrix_world, cam_from_world_of_blender
-from ..generic_model import generic_inputs
-from ..projection import prepared_image
-from ..views import ThermalView
+from ..bake.pairing import ThermalView
+from ..bake.projection import prepared_image
+from ..base.conventions import blender_matrix_world, cam_from_world_of_blender
+from ..camera.generic import generic_inputs
 from .camera_model_nodes import camera_model_group
 
 MODEL_NODE = "Thermal Camera Model"
@@ -185,8 +185,8 @@ def captured_at(image_path) -> str:
     not a file, no DateTimeOriginal)."""
     from pathlib import Path
 
-    from ..errors import InputError
-    from ..pose_hints import read_pose_hints
+    from ..base.errors import InputError
+    from ..io.pose_hints import read_pose_hints
 
     path = Path(image_path)
     if path.suffix.lower() not in (".jpg", ".jpeg") or not path.is_file():
@@ -219,7 +219,7 @@ def check_projector_images(views):
     """An InputError naming the projectors whose thermal image is gone (removed from the file) or
     blank (no pixel with data: a generated image whose pixels were lost, say by a .blend saved
     without packing it); a bake through them would finish and see nothing."""
-    from ..errors import InputError
+    from ..base.errors import InputError
 
     bad = []
     for _, obj in views:

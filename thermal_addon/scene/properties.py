@@ -15,11 +15,11 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..cameras import MODELS
-from ..colormaps import NAMES as COLORMAPS
-from ..components import TYPES as COMPONENT_TYPES
-from ..fusion import MODE_INFO as FUSION_MODE_INFO
-from ..harmonise import HARMONISE_INFO
+from ..bake.fusion import MODE_INFO as FUSION_MODE_INFO
+from ..camera.models import MODELS
+from ..inspection.components import TYPES as COMPONENT_TYPES
+from ..io.colormaps import NAMES as COLORMAPS
+from ..radiometry.offsets import HARMONISE_INFO
 
 MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
@@ -43,8 +43,8 @@ def _finite(name: str, fallback: float, then=None):
 def _on_params_edited(self, context):
     """A slider edit makes the float32 vector the truth, when it is a camera (finite, positive focal
     length); one that is not is put back to the last camera that was, as a bound would clamp it."""
-    from ..cameras import Camera
-    from ..errors import InputError
+    from ..base.errors import InputError
+    from ..camera.models import Camera
 
     if self.params_exact and _exact_matches_vector(self):
         return
@@ -74,8 +74,8 @@ def _push_to_projector(camera_model):
 def _on_model_edited(self, context):
     """The parameters follow the model: focal length and principal point carried over, the new
     model's distortion terms at zero (no distortion), so switching models keeps a valid camera."""
-    from ..cameras import Camera
-    from ..errors import InputError
+    from ..base.errors import InputError
+    from ..camera.models import Camera
 
     old = self.params_model if self.params_model in MODELS else self.model
     if old != self.model:
@@ -96,7 +96,7 @@ def _on_model_edited(self, context):
 def converted_camera(camera, model: str):
     """`camera` as a camera of another COLMAP model: the same focal lengths and principal point,
     no distortion (EUCM's beta 1 and the other terms 0 are the pinhole)."""
-    from ..cameras import Camera
+    from ..camera.models import Camera
 
     spec = MODELS[model]
     fx, fy = camera.focal if camera.spec.num_focal else (camera.width / 2, camera.height / 2)
@@ -175,7 +175,7 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
 
     def _camera_of(self, model):
         """The camera the parameters describe when read in `model`'s layout."""
-        from ..cameras import Camera
+        from ..camera.models import Camera
 
         n = MODELS[model].num_params
         exact = json.loads(self.params_exact) if self.params_exact else []
@@ -183,7 +183,7 @@ class ThermalCameraModel(bpy.types.PropertyGroup):
         return Camera(model, self.width, self.height, tuple(params))
 
     def to_camera(self):
-        from ..cameras import Camera
+        from ..camera.models import Camera
 
         n = MODELS[self.model].num_params
         if self.params_exact and _exact_matches_vector(self):

@@ -9,7 +9,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from .. import outputs
+from ..io import outputs
 from . import georeference
 from .bake_result import VIEWS_IMAGE
 from .deliverables import inspection_report, survey_date, write_deliverables

@@ -8,7 +8,7 @@ removing the modifier removes the review without loss.
 import bpy
 import numpy as np
 
-from ..colormaps import linear_to_srgb
+from ..io.colormaps import linear_to_srgb
 from .false_colour import false_colour_ramp
 from .materials import emit, node_material, uv_texture
 
@@ -144,7 +144,7 @@ def render_preview(scene, obj, camera_obj, width=800, height=600, also=()) -> np
 
 def preview_image(target, centres, vmin, vmax, unit):
     """A false-colour render of the target from the mean viewing direction, with a legend."""
-    from ..outputs import add_legend
+    from ..io.outputs import add_legend
     from .false_colour import scene_colormap
 
     scene = bpy.context.scene
@@ -164,7 +164,7 @@ def _frame_camera(cam, target, centres):
     """Look at the target's bounding box from the mean thermal viewing direction."""
     from mathutils import Matrix, Vector
 
-    from ..conventions import Rigid3, blender_matrix_world
+    from ..base.conventions import Rigid3, blender_matrix_world
 
     centres = np.asarray(centres, np.float64).reshape(-1, 3)
     corners = np.array([target.matrix_world @ Vector(c) for c in target.bound_box])

@@ -13,8 +13,8 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from ..errors import InputError
-from ..outputs import display_range, read_exr
+from ..base.errors import InputError
+from ..io.outputs import display_range, read_exr
 from . import review
 from .transaction import new_ids_since, remove_ids, snapshot_ids
 
@@ -36,7 +36,7 @@ def read_sequence_report(folder: Path) -> dict:
 
 def _stack(folder: Path, name: str):
     """The position's stored stack (sequences.Stack), kept open while the twin is shown."""
-    from ..sequences import Stack
+    from ..sequences.frames import Stack
 
     path = str(Path(folder) / f"{name}.h5")
     stack = _open.get(path)
@@ -178,7 +178,7 @@ def on_load(_dummy=None):
 def texel_curve(scene, texel: int, order: int) -> dict:
     """T(t) of one texel (Blender-row texture index) for every position that sees it: raw, the
     TSR reconstruction, and the position's sound-area reference (all as rises over the cold image)."""
-    from ..thermography import TSR, post_flash
+    from ..sequences.thermography import TSR, post_flash
 
     s = scene.thermal
     folder = Path(s.sequence_folder)
@@ -231,7 +231,7 @@ def texel_at(obj, point_world, resolution: int) -> int:
 
 def profile_sequence(scene, obj, point_world) -> dict:
     """The Point Profile of a sequence twin: the texel's curves, drawn into the profile chart image."""
-    from ..charts import curve_chart
+    from ..report.charts import curve_chart
     from .point_profile import CHART_IMAGE
 
     report = read_sequence_report(Path(scene.thermal.sequence_folder))

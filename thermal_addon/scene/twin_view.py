@@ -9,7 +9,7 @@ import contextlib
 import bpy
 import numpy as np
 
-from ..outputs import add_legend
+from ..io.outputs import add_legend
 from .collections import kind_collection
 from .false_colour import scene_colormap
 from .materials import emit, node_material
@@ -50,7 +50,7 @@ def make_review_ready(scene, target):
     """The GUI's review-ready step (Make Review Ready, and the end of a bake from the panel): what
     the CLI's thermal_twin.blend gets (prepare_for_review), kept, for the twin shown on `target`:
     its review range, its texture's units, framed from where the projectors look. Returns the camera."""
-    from ..errors import InputError
+    from ..base.errors import InputError
     from .bake_result import image_units, temperature_image
     from .projectors import projectors
     from .review import REVIEW_MATERIAL, REVIEW_MODIFIER

@@ -11,8 +11,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..colormaps import false_colour
-from ..outputs import atomic_path
+from ..io.colormaps import false_colour
+from ..io.outputs import atomic_path
 from .false_colour import scene_colormap
 from .materials import emit, node_material, uv_texture
 from .selection import select_only, selected_objects

@@ -1,0 +1,211 @@
+"""Per-view sample weights: 0 near depth discontinuities and the image border, rising smoothly to 1.
+
+A pixel next to a silhouette (a roof edge against a cold sky, a balcony edge in front of the wall)
+mixes two surfaces, and a projected texel sampling it inherits the mix. The depth map of the view
+(one ray per pixel centre, cast with trimesh/embree against the scene's triangles) marks those
+pixels; the weight is 0 within `margin_px` of them or of the border and rises with a smoothstep
+to 1 at 2 * margin_px.
+
+Component boundaries mix too (a pixel on the edge of a window frame reads part frame, part wall)
+without any depth jump. With per-triangle component ids, the pixels on either side of a change of
+component get weight 0 as well (`component_margin_px`, default half a pixel: only those pixels).
+The projector interpolates value * weight and weight alike, so a texel next to the edge averages
+only the pure pixels around its sample point; a texel right on the edge is seen by no view.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from functools import cached_property, lru_cache
+
+import numpy as np
+
+from ..base.conventions import Rigid3
+from ..camera.models import Camera
+
+DEPTH_JUMP = 0.03  # neighbours whose depths differ by more than 3 % are a discontinuity
+# embree's queries run without the GIL: a view's rays split over threads (a 640x512 depth map:
+# 35 ms on one thread, 22 ms on two); below RAY_SPLIT rays a thread's start costs more than it saves
+RAY_THREADS = min(os.cpu_count() or 1, 8)
+RAY_SPLIT = 1 << 15
+
+
+class SceneRays:
+    """Triangles of the whole scene (occluders included) for depth maps."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray | None = None):
+        import trimesh
+
+        self.labels = None if labels is None else np.asarray(labels, np.int64)  # component id per triangle
+
+        self.mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
+        try:
+            from trimesh.ray.ray_pyembree import RayMeshIntersector
+        except ImportError:
+            from trimesh.ray.ray_triangle import RayMeshIntersector
+        self.intersector = RayMeshIntersector(self.mesh)
+        self._embree = self._origin = None
+        try:  # first hits straight from embree: trimesh's wrapper around it costs 10x embree's own time
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+        except ImportError:
+            return
+        if len(self.mesh.faces):
+            # embree is float32: the scene relative to its corner keeps georeferenced coordinates exact
+            self._origin = self.mesh.vertices.min(axis=0)
+            self._embree = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene=self._embree, vertices=(self.mesh.vertices - self._origin).astype(np.float32),
+                         indices=self.mesh.faces.astype(np.int32))
+
+    @cached_property
+    def digest(self) -> str:
+        """What the depth maps depend on (the triangles, not their labels): two SceneRays with the
+        same digest give the same depth maps, so one cast can serve both (survey_scene, the bake)."""
+        import hashlib
+
+        h = hashlib.blake2b(digest_size=16)
+        h.update(np.ascontiguousarray(self.mesh.vertices, np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.mesh.faces, np.int64).tobytes())
+        return h.hexdigest()
+
+    def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False):
+        """(triangle or -1, distance or inf) of each ray's first hit (unit: the directions are).
+        origins: (n, 3), or one (3,) origin for all the rays."""
+        if self._embree is not None:
+            relative = np.asarray(origins, np.float64) - self._origin
+            tri, far = self._cast(np.ascontiguousarray(np.broadcast_to(relative.astype(np.float32), directions.shape)),
+                                  np.ascontiguousarray(directions, np.float32))
+            if not unit:
+                far = far * np.linalg.norm(directions, axis=1)  # in direction lengths
+            return tri, np.where(tri >= 0, far, np.inf)
+        origins = np.broadcast_to(origins, directions.shape)
+        tri = np.full(len(origins), -1, np.int64)
+        dist = np.full(len(origins), np.inf)
+        t, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
+        tri[ray] = t
+        dist[ray] = np.linalg.norm(loc - origins[ray], axis=1)
+        return tri, dist
+
+    def _cast(self, origins: np.ndarray, directions: np.ndarray):
+        """embree's (primID, tfar) of float32 rays relative to the scene's corner, over RAY_THREADS."""
+        n = len(directions)
+        if RAY_THREADS < 2 or n < 2 * RAY_SPLIT:
+            hit = self._embree.run(origins, directions, output=1)
+            return hit["primID"], hit["tfar"]
+        bounds = np.linspace(0, n, RAY_THREADS + 1).astype(np.int64)
+        with ThreadPoolExecutor(RAY_THREADS) as pool:
+            hits = list(pool.map(lambda k: self._embree.run(origins[bounds[k]:bounds[k + 1]],
+                                                            directions[bounds[k]:bounds[k + 1]], output=1),
+                                 range(RAY_THREADS)))
+        return np.concatenate([h["primID"] for h in hits]), np.concatenate([h["tfar"] for h in hits])
+
+    def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Distance along each (unit) ray to the first surface, inf where it hits none."""
+        if not len(origins):
+            return np.full(0, np.inf)
+        return self._first(np.asarray(origins, np.float64), np.asarray(directions, np.float64))[1]
+
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray):
+        """(ray index, triangle, barycentric coordinates (k, 3)) of each ray's first hit."""
+        import trimesh
+
+        tri, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
+        return ray, tri, trimesh.triangles.points_to_barycentric(self.mesh.triangles[tri], loc)
+
+    def depth_map(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None) -> np.ndarray:
+        """Distance along each pixel-centre ray to the first hit (inf where nothing is hit), (H, W)."""
+        return self.depth_and_labels(camera, cam_from_world, rays_cam)[0]
+
+    def depth_and_labels(self, camera: Camera, cam_from_world: Rigid3, rays_cam=None):
+        """Depth map and the label (component id) of the first hit per pixel (-1: none or no labels).
+        rays_cam: unit rays per pixel in the camera frame (pixel_rays), made here when not given."""
+        if rays_cam is None:
+            rays_cam = pixel_rays(camera)
+        world_from_cam = cam_from_world.inverse()
+        dirs = rays_cam @ world_from_cam.rotation.T
+        # a pixel the inverse model cannot map has a NaN ray, and a rotation spreads a NaN to every
+        # component: one column says which rays exist (all three: 3x the time, same answer)
+        ok = np.flatnonzero(np.isfinite(dirs[:, 0]))
+        depth = np.full(len(dirs), np.inf)
+        labels = np.full(len(dirs), -1, np.int64)
+        if ok.size:
+            tri, dist = self._first(world_from_cam.translation, dirs if ok.size == len(dirs) else dirs[ok], unit=True)
+            depth[ok] = dist
+            if self.labels is not None:
+                labels[ok[tri >= 0]] = self.labels[tri[tri >= 0]]
+        shape = (camera.height, camera.width)
+        return depth.reshape(shape), labels.reshape(shape)
+
+
+@lru_cache(maxsize=16)
+def pixel_rays(camera: Camera) -> np.ndarray:
+    """(H * W, 3) unit rays of the pixel centres in the camera frame, read-only. Kept per camera
+    for the process: the inverse model costs 0.35 s for a 640x512 frame (Newton iterations), and
+    the scene build's edge weights, the bake's depth maps and validate ask for the same rays."""
+    cols, rows = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
+    rays = camera.ray_from_img(np.column_stack([cols.ravel() + 0.5, rows.ravel() + 0.5]))
+    rays.setflags(write=False)
+    return rays
+
+
+def discontinuities(depth: np.ndarray, jump: float = DEPTH_JUMP) -> np.ndarray:
+    """Pixels on either side of a depth jump (a hit next to a miss counts too)."""
+    edge = np.zeros(depth.shape, dtype=bool)
+    for axis in (0, 1):
+        a = np.moveaxis(depth, axis, 0)
+        d1, d2 = a[:-1], a[1:]
+        with np.errstate(invalid="ignore"):
+            near = np.minimum(d1, d2)
+            jumpy = (np.isinf(d1) != np.isinf(d2)) | (np.abs(d1 - d2) > jump * near)
+        e = np.moveaxis(edge, axis, 0)
+        e[:-1] |= jumpy
+        e[1:] |= jumpy
+    return edge
+
+
+def label_changes(labels: np.ndarray) -> np.ndarray:
+    """Pixels on either side of a change of label (misses, -1, are the depth map's business)."""
+    edge = np.zeros(labels.shape, dtype=bool)
+    for axis in (0, 1):
+        a = np.moveaxis(labels, axis, 0)
+        d1, d2 = a[:-1], a[1:]
+        change = (d1 != d2) & (d1 >= 0) & (d2 >= 0)
+        e = np.moveaxis(edge, axis, 0)
+        e[:-1] |= change
+        e[1:] |= change
+    return edge
+
+
+def smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _ramp(edge: np.ndarray, margin_px: float, dist_border=None) -> np.ndarray:
+    """0 within margin_px of an edge pixel centre (or the border), smoothstep to 1 at twice that."""
+    import cv2
+
+    h, w = edge.shape
+    if edge.any():  # distance from each pixel centre to the nearest edge pixel centre
+        d = cv2.distanceTransform((~edge).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    else:
+        d = np.full((h, w), np.inf, np.float32)
+    if dist_border is not None:
+        d = np.minimum(d, dist_border)
+    return smoothstep((d - margin_px) / margin_px)
+
+
+def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None = None,
+                 component_margin_px: float = 0.0) -> np.ndarray:
+    """float32 (H, W) weights from a depth map (and component labels); all ones when both margins are 0."""
+    h, w = depth.shape
+    weight = np.ones((h, w), np.float64)
+    if margin_px > 0:
+        rows, cols = np.mgrid[0:h, 0:w]
+        dist_border = np.minimum.reduce([cols + 0.5, w - cols - 0.5, rows + 0.5, h - rows - 0.5]).astype(np.float32)
+        weight = _ramp(discontinuities(depth), margin_px, dist_border)
+        weight[np.isinf(depth)] = 0.0
+    if labels is not None and component_margin_px > 0:
+        weight = np.minimum(weight, _ramp(label_changes(labels), component_margin_px))
+    return weight.astype(np.float32)

@@ -1,0 +1,229 @@
+"""True orthophotos of a twin: each ground pixel of a north-up grid in the projected CRS takes the
+texel of the highest surface above it (a vertical ray, cast with embree through the mesh in its
+own reconstruction frame), so buildings stand where their footprint is, with no lean.
+
+The grid is GDAL's: pixel (row, col) covers [west + col gsd, west + (col + 1) gsd) in easting and
+(north - (row + 1) gsd, north - row gsd] in northing; its value is the surface at the pixel centre.
+Coordinates stay in float64 until the rays are in the reconstruction frame (metres to kilometres
+there), so a 5e6 m northing loses nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..base.errors import InputError
+from .georeference import Similarity
+
+# What a mosaic holds at once, per pixel (write_ortho): temperature and views (float32 each) and
+# the surface height (float64), 16 bytes; then the false-colour picture (float64 RGB, 24), its
+# BGRA stack before the cast (float64, 32) and after (uint8, 4), the seen mask (1) and the
+# GeoTIFF's two float32 bands in memory before the COG copy (8): 85 bytes.
+MOSAIC_BYTES_PER_PIXEL = 85
+MEMORY_BUDGET = 4 << 30  # 4 GiB for the mosaic: about 50 million pixels (7,100 x 7,100)
+MAX_PIXELS = MEMORY_BUDGET // MOSAIC_BYTES_PER_PIXEL
+RAY_CHUNK = 1 << 20  # rays per embree call: bounds the memory of a large mosaic
+ABOVE_M = 1.0  # the rays start this far above the highest vertex
+
+
+@dataclass(frozen=True)
+class Grid:
+    west: float
+    north: float
+    gsd: float
+    width: int
+    height: int
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(west, south, east, north)."""
+        return (self.west, self.north - self.height * self.gsd, self.west + self.width * self.gsd, self.north)
+
+    def geotransform(self) -> tuple[float, ...]:
+        """GDAL's six coefficients: x = c0 + col c1 + row c2, y = c3 + col c4 + row c5 (pixel corners)."""
+        return (self.west, self.gsd, 0.0, self.north, 0.0, -self.gsd)
+
+    def centres(self, rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        """Easting and northing of the pixel centres of `rows`, each (n_rows, width)."""
+        r = np.arange(self.height)[rows]
+        e = self.west + (np.arange(self.width) + 0.5) * self.gsd
+        n = self.north - (r + 0.5) * self.gsd
+        return np.broadcast_to(e, (len(r), self.width)), np.broadcast_to(n[:, None], (len(r), self.width))
+
+
+def grid_for(bounds, gsd: float, path=None) -> Grid:
+    """The grid covering bounds (west, south, east, north) at gsd, its corners on whole multiples of
+    gsd (so mosaics of one site at one gsd line up pixel for pixel)."""
+    if not (isinstance(gsd, (int, float)) and math.isfinite(gsd) and gsd > 0):
+        raise InputError(f"--gsd must be a positive ground distance in the CRS's units, got {gsd!r}", path)
+    west, south, east, north = (float(v) for v in bounds)
+    if not all(math.isfinite(v) for v in (west, south, east, north)) or not (east > west and north > south):
+        raise InputError(f"the bounds must be west,south,east,north with east > west and north > south, got "
+                         f"{west},{south},{east},{north}", path)
+    # in floats first: a tiny gsd or huge bounds overflow to inf, which math.floor cannot take
+    columns, rows = (east - west) / gsd, (north - south) / gsd
+    corners = (west / gsd, north / gsd)
+    too_large = (f"an orthomosaic of {columns:.6g} x {rows:.6g} pixels at gsd {gsd} is too large: it needs about "
+                 f"{MOSAIC_BYTES_PER_PIXEL} bytes a pixel, {columns * rows * MOSAIC_BYTES_PER_PIXEL / 2**30:.3g} GiB, "
+                 f"and the budget is {MEMORY_BUDGET / 2**30:g} GiB (at most {MAX_PIXELS:,} pixels): give a larger "
+                 "--gsd or smaller --bounds")
+    if not (math.isfinite(columns) and math.isfinite(rows)) or columns * rows > MAX_PIXELS:
+        raise InputError(too_large, path)
+    if not all(math.isfinite(c) and abs(c) < 2**52 for c in corners):
+        raise InputError(f"the bounds {west},{south},{east},{north} are too far from the CRS's origin for whole "
+                         f"multiples of gsd {gsd}: give a larger --gsd", path)
+    w0, n0 = math.floor(corners[0]) * gsd, math.ceil(corners[1]) * gsd
+    width, height = math.ceil((east - w0) / gsd - 1e-9), math.ceil((n0 - south) / gsd - 1e-9)
+    if width * height > MAX_PIXELS:
+        raise InputError(too_large.replace(f"{columns:.6g} x {rows:.6g}", f"{width} x {height}"), path)
+    return Grid(w0, n0, float(gsd), int(width), int(height))
+
+
+def parse_bounds(text: str) -> tuple[float, float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise InputError(f"--bounds takes west,south,east,north (four numbers in the CRS), got {text!r}")
+    return values
+
+
+def read_uv_mesh(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(vertices, faces, uv per vertex or None) of a mesh file, its parts concatenated as they are.
+    Not trimesh's force="mesh": that merges the parts' materials into one new atlas and moves the
+    UVs into it, and the twin's textures are laid out on the file's own UVs."""
+    import trimesh
+
+    scene = trimesh.load(str(path), force="scene", process=False)
+    vertices, faces, uvs = [], [], []
+    offset = 0
+    for part in scene.dump(concatenate=False):
+        if not isinstance(part, trimesh.Trimesh) or not len(part.faces):
+            continue
+        uv = getattr(part.visual, "uv", None)
+        vertices.append(np.asarray(part.vertices, np.float64))
+        faces.append(np.asarray(part.faces, np.int64) + offset)
+        uvs.append(None if uv is None or len(uv) != len(part.vertices) else np.asarray(uv, np.float64))
+        offset += len(part.vertices)
+    if not vertices:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), None
+    uv = None if any(u is None for u in uvs) else np.concatenate(uvs)
+    return np.concatenate(vertices), np.concatenate(faces), uv
+
+
+def mesh_bounds(vertices: np.ndarray, transform: Similarity) -> tuple[float, float, float, float]:
+    world = transform.apply(vertices)
+    return (float(world[:, 0].min()), float(world[:, 1].min()), float(world[:, 0].max()), float(world[:, 1].max()))
+
+
+DOWN_MIN = math.sin(math.radians(10.0))  # a corner ray this close to the horizon has no footprint
+
+
+def footprint_corners(views, transform: Similarity, ground_height: float) -> np.ndarray:
+    """Where the image corners of each view meet the horizontal plane at ground_height (CRS), (k, 2):
+    the views' ground footprints (for a nadir or oblique flight; rays at or above the horizon
+    have none)."""
+    out = []
+    for camera, thermal_from_world in views:
+        xy = np.array([[0, 0], [camera.width, 0], [camera.width, camera.height], [0, camera.height]], np.float64)
+        world_from_cam = thermal_from_world.inverse()
+        d = camera.ray_from_img(xy) @ world_from_cam.rotation.T @ transform.rotation.T
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        origin = transform.apply(world_from_cam.translation[None])[0]
+        down = np.isfinite(d).all(axis=1) & (d[:, 2] < -DOWN_MIN) & (origin[2] > ground_height)
+        t = (ground_height - origin[2]) / d[down, 2]
+        out.append(origin[:2] + t[:, None] * d[down, :2])
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+def union_bounds(a, b) -> tuple[float, float, float, float]:
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+@dataclass
+class Ortho:
+    grid: Grid
+    temperature: np.ndarray  # (height, width) float32, NaN: no surface, or a texel no view saw
+    views: np.ndarray  # (height, width) float32 views per pixel, NaN where no data (the GeoTIFF's nodata)
+    surface: np.ndarray  # (height, width) float64 height of the surface hit (CRS units), NaN where none
+
+
+def texel_of(uv: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) in Blender row order (row 0 at v = 0) of the texel whose square holds each uv."""
+    h, w = size
+    col = np.clip(np.floor(uv[:, 0] * w), 0, w - 1).astype(np.int64)
+    row = np.clip(np.floor(uv[:, 1] * h), 0, h - 1).astype(np.int64)
+    return row, col
+
+
+def seen_texel_of(uv: np.ndarray, texture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """texel_of, but where that texel holds no value, the nearest texel of the 3 x 3 around it that
+    does (by the distance from uv to its centre). A bake samples a texel at its centre, so the
+    texels along a UV chart's edge whose centre falls outside the chart hold nothing, while the
+    surface under them is seen: without this every chart edge would be a line of no-data."""
+    h, w = texture.shape
+    row, col = texel_of(uv, texture.shape)
+    empty = np.flatnonzero(~np.isfinite(texture[row, col]))
+    if not len(empty):
+        return row, col
+    best = np.full(len(empty), np.inf)
+    best_r, best_c = row[empty].copy(), col[empty].copy()
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            r = np.clip(row[empty] + dr, 0, h - 1)
+            c = np.clip(col[empty] + dc, 0, w - 1)
+            d = (uv[empty, 0] * w - (c + 0.5)) ** 2 + (uv[empty, 1] * h - (r + 0.5)) ** 2
+            better = np.isfinite(texture[r, c]) & (d < best)
+            best[better], best_r[better], best_c[better] = d[better], r[better], c[better]
+    row, col = row.copy(), col.copy()
+    row[empty], col[empty] = best_r, best_c
+    return row, col
+
+
+def orthophoto(rays, corner_uv: np.ndarray, transform: Similarity, grid: Grid,
+               temperature: np.ndarray, views: np.ndarray, progress=None) -> Ortho:
+    """Sample the twin's textures (Blender row order) straight down over the grid.
+
+    rays: an edge_weights.SceneRays of the mesh (reconstruction frame); corner_uv (m, 3, 2): the UV
+    of each corner of its triangles;
+    transform: reconstruction -> CRS. The texel is the one the hit's UV falls in (no filtering:
+    the mosaic holds the twin's own values, a texel of the twin larger than the gsd shows as a
+    block, and texels no view saw stay no-data rather than being blended into their neighbours),
+    or at a chart's edge its nearest seen neighbour (seen_texel_of)."""
+    inverse_r = transform.rotation.T
+    down_local = inverse_r @ np.array([0.0, 0.0, -1.0])
+    top = float(np.max(transform.apply(rays.mesh.vertices)[:, 2])) + ABOVE_M
+    out_t = np.full((grid.height, grid.width), np.nan, np.float32)
+    out_v = np.full((grid.height, grid.width), np.nan, np.float32)
+    out_z = np.full((grid.height, grid.width), np.nan, np.float64)
+    rows_per_chunk = max(1, RAY_CHUNK // grid.width)
+    for start in range(0, grid.height, rows_per_chunk):
+        rows = slice(start, min(start + rows_per_chunk, grid.height))
+        e, n = grid.centres(rows)
+        world = np.stack([e.ravel(), n.ravel(), np.full(e.size, top)], axis=1)
+        # local = R^T (world - t) / s, the centre subtracted in float64 before anything is rounded
+        origins = (world - transform.translation) @ inverse_r.T / transform.scale
+        hit, tri, bary = rays.first_hits(origins, np.broadcast_to(down_local, origins.shape).copy())
+        corners = rays.mesh.faces[tri]
+        r, c = seen_texel_of(np.einsum("kj,kjc->kc", bary, corner_uv[tri]), temperature)
+        value = temperature[r, c]
+        t_rows = np.full(e.size, np.nan, np.float32)
+        v_rows = np.full(e.size, np.nan, np.float32)
+        z_rows = np.full(e.size, np.nan)
+        t_rows[hit] = value
+        v_rows[hit] = np.where(np.isfinite(value), views[r, c], np.nan)  # one nodata for both bands
+        z_rows[hit] = transform.apply(np.einsum("kj,kjc->kc", bary, rays.mesh.vertices[corners]))[:, 2]
+        out_t[rows], out_v[rows], out_z[rows] = (a.reshape(-1, grid.width) for a in (t_rows, v_rows, z_rows))
+        if progress is not None:
+            progress(rows.stop, grid.height)
+    return Ortho(grid, out_t, out_v, out_z)
+
+
+def world_file(grid: Grid) -> str:
+    """An ESRI world file (.pgw): pixel size, rotations, the centre of the top-left pixel."""
+    g = grid.gsd
+    return "\n".join(f"{v:.10f}" for v in (g, 0.0, 0.0, -g, grid.west + g / 2, grid.north - g / 2)) + "\n"
