@@ -38,18 +38,18 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         return True
 
     def _start(self, context):
+        from ..thermal_addon.app.bake_run import bake_steps
         from ..thermal_addon.bake.checks import check_min_views
         from ..thermal_addon.base.errors import InputError
-        from ..thermal_addon.radiometry.offsets import kept_samples
-        from ..thermal_addon.scene.bake import iter_bake_views
-        from ..thermal_addon.scene.projectors import check_projector_images, views_from_projectors
-        from ..thermal_addon.survey.schema import BakeSettings
+        from ..thermal_addon.scene.projectors import (
+            check_projector_images,
+            projector_capture_seconds,
+            views_from_projectors,
+        )
+        from ..thermal_addon.scene.properties import panel_bake_settings
 
         s = context.scene.thermal
-        # the panel greys Device out for the projection engine, which runs on the CPU: it is not asked for
-        device = s.device if s.engine == "cameralight" else "CPU"
-        settings = BakeSettings(resolution=s.resolution, max_incidence_deg=s.max_incidence_deg,
-                                min_views=s.min_views, device=device, engine=s.engine).validated("Bake panel:")
+        settings = panel_bake_settings(s)
         target = active_mesh(context)
         if not target.data.polygons:
             raise InputError(f"mesh {target.name!r} has no faces: there is nothing to bake onto")
@@ -58,37 +58,21 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         check_projector_images(self._views)
         self._target_name = target.name
         self._fusion = s.fusion  # the mode chosen when the bake started: the only one accumulated
-        self._harmonise = s.harmonise  # likewise
-        self._seconds = _capture_seconds(self._views, self._harmonise)  # before any view: a missing time stops here
-        self._samples = []
-        keep = None
-        if self._harmonise != "none":
-            def keep(view, seen, idx, value, weight, cos):
-                self._samples.append(kept_samples(idx, value, weight, cos))
-        self._steps = iter_bake_views(context.scene, active_mesh(context), self._views, settings, on_view=keep,
-                                      modes=(self._fusion,))
+        # the projectors' own capture times (their images may be packed): a missing one stops here
+        seconds = projector_capture_seconds(self._views, s.harmonise)
+        self._steps = bake_steps(context.scene, target, self._views, settings, s.harmonise, seconds,
+                                 modes=(self._fusion,))
 
-    def _finish(self, context, result):
+    def _finish(self, context, outcome):
         from ..thermal_addon.scene.bake_result import apply_result
 
+        result, warnings = outcome
         s = context.scene.thermal
         target = bpy.data.objects[self._target_name]
-        if self._harmonise != "none":  # as `thermal bake` does (app/harmonised.py), from the samples kept
-            from ..thermal_addon.radiometry.harmonise import harmonise_samples, record_harmonisation
-            from ..thermal_addon.radiometry.shading import sample_bases
-
-            views = [v for v, _ in self._views]
-            bases = sample_bases(views, result.positions, self._samples) if self._harmonise == "shading" else None
-            result.fusion, offsets, shading = harmonise_samples(self._harmonise, self._samples, result.positions,
-                                                                result.fusion.modes, self._seconds, bases)
-            record_harmonisation(result.views, offsets, shading)
-        else:
-            offsets = None
         # refuses an empty twin before anything in the scene changes
         summary = apply_result(context.scene, target, result, self._fusion, s.min_views, s.values_unit)
-        if offsets is not None:
-            for (_, proj), offset in zip(self._views, offsets):
-                proj.data.thermal.offset = float(offset)  # shown in the Projectors panel
+        for message in warnings:  # what `thermal bake` prints, in the Info log
+            self.report({"WARNING"}, message)
         if s.review_after_bake:  # the scene as the CLI's thermal_twin.blend opens: F12 renders the review
             from ..thermal_addon.scene.twin_view import make_review_ready
 
@@ -168,21 +152,6 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
     def _end(self, context):
         end_modal(self, context)
-
-
-def _capture_seconds(views, mode):
-    """Each projector's capture time in seconds since the first, for the modes that model the drift
-    in time (None for the others); an InputError naming the first projector without one."""
-    from ..thermal_addon.base.errors import InputError
-    from ..thermal_addon.radiometry.offsets import TIMED_MODES, capture_seconds
-
-    if mode not in TIMED_MODES:
-        return None
-    for _, proj in views:
-        if not proj.data.thermal.captured_at:
-            raise InputError(f"Harmonise {mode!r} needs each view's capture time and projector {proj.name!r} has "
-                             "none (its image has no EXIF capture time): choose Offset, or None")
-    return capture_seconds([proj.data.thermal.captured_at for _, proj in views])
 
 
 classes = (THERMAL_OT_bake_texture,)

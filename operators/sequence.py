@@ -88,8 +88,9 @@ class THERMAL_OT_map_sequences(bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
-        from types import SimpleNamespace
+        from pathlib import Path
 
+        from ..thermal_addon.app.requests import SequenceRequest
         from ..thermal_addon.app.sequence_run import run_sequence
         from ..thermal_addon.base.errors import InputError
         from ..thermal_addon.scene.sequence_view import add_sequence_twin
@@ -98,9 +99,8 @@ class THERMAL_OT_map_sequences(bpy.types.Operator):
             if not self.out:
                 raise InputError("Map Thermography Sequences needs an output folder")
             out = bpy.path.abspath(self.out)
-            args = SimpleNamespace(survey=bpy.path.abspath(context.scene.thermal.survey_path), out=out, process=None,
-                                   resolution=None, no_cache=False)
-            report = run_sequence(args, progress=progress)
+            request = SequenceRequest(Path(bpy.path.abspath(context.scene.thermal.survey_path)), Path(out))
+            report = run_sequence(request, progress=progress)
             obj = add_sequence_twin(context.scene, out)
             context.view_layer.objects.active = obj
             found = len(report["defects"].get("tsr_d2_max", []))

@@ -20,41 +20,58 @@ from ..io.outputs import holds_output
 from ..radiometry.offsets import require_capture_times
 from ..survey.schema import load_survey
 from .console import console
+from .requests import BakeRequest, FuseRequest, Overrides
 from .survey_scene import SurveyScene, load_survey_scene
 from .twin_outputs import write_outputs
 
 
-def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None, modes=MODES):
-    """The bake; with [thermal] harmonise = "offset", each view's offset against the consensus is
-    estimated from the kept samples and removed before the final fusion (no second bake).
+def bake_steps(scene, target, views, settings, harmonise: str, seconds=None, cache=None, modes=MODES, depths=None,
+               values_of=None, mesh_path=None, on_view=None):
+    """The mesh bake, composed once for both doors (`thermal bake` through bake_survey, the Bake
+    panel through its modal operator): a generator that yields (views done, total, seconds) after
+    each view and returns (BakeResult, warnings).
+
+    Each view is baked (scene/bake.py), its samples kept for the survey's harmonisation (each
+    view's offset, and shading, removed before the final fusion: no second bake) and the offsets
+    shown on the projectors. warnings: a line per view that saw none of the mesh, naming the cause
+    where it is the image (values_of(view): its values, when the door can read them); when no view
+    saw any of it and the mesh faces away from every camera, an InputError naming mesh_path.
+    seconds: the views' capture times for the timed modes (default: their images' EXIF).
     modes: the fusion modes the result can give (a command that writes one passes that one: the
     median's stack is most of a bake's memory, and of its fusion time)."""
+    from ..radiometry.harmonise import Harmonisation
+    from ..scene.bake import iter_bake_views
+
+    harmonisation = Harmonisation(harmonise, [v for v, _ in views], seconds, then=on_view)
+    result = yield from iter_bake_views(scene, target, views, settings, on_view=harmonisation.keep, cache=cache,
+                                        modes=modes, depths=depths)
+    offsets = harmonisation.apply(result)
+    if harmonise != "none":
+        for (_, proj), offset in zip(views, offsets):
+            proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
+    return result, blind_view_warnings(target, views, result.views, values_of, mesh_path)
+
+
+def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None, modes=MODES,
+                warn=None):
+    """A survey's scene baked (bake_steps), blocking; each warning goes to warn(message) when given."""
     import bpy
 
-    from ..radiometry.harmonise import harmonised, record_harmonisation
-    from ..radiometry.offsets import kept_samples
-    from ..scene.bake import bake_views
+    from ..scene.bake import run_to_end
+    from .survey_scene import view_values
 
-    harmonise = scene_data.survey.harmonise != "none"
-    views = [v for v, _ in scene_data.views]
-    samples = []
-
-    def keep(view, seen, idx, value, weight, cos):
-        if harmonise:
-            samples.append(kept_samples(idx, value, weight, cos))
-        if on_view is not None:
-            on_view(view, seen, idx, value, weight, cos)
-
-    result = bake_views(bpy.context.scene, scene_data.target, scene_data.views, scene_data.survey.bake,
-                        progress=progress, cancelled=cancelled, on_view=keep, cache=cache, modes=modes,
-                        depths=(scene_data.depths_digest, scene_data.depths))
-    scene_data.depths = {}  # 1.3 MB a 640x512 view: not kept through the outputs (a later bake casts its own)
-    if harmonise:
-        result.fusion, offsets, shading = harmonised(scene_data.survey.harmonise, views, samples, result.positions,
-                                                     result.fusion.modes)
-        record_harmonisation(result.views, offsets, shading)
-        for (_, proj), offset in zip(scene_data.views, offsets):
-            proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
+    survey = scene_data.survey
+    steps = bake_steps(bpy.context.scene, scene_data.target, scene_data.views, survey.bake, survey.harmonise,
+                       cache=cache, modes=modes, depths=(scene_data.depths_digest, scene_data.depths),
+                       values_of=lambda view: view_values(survey, view), mesh_path=survey.mesh or survey.path,
+                       on_view=on_view)
+    try:
+        result, warnings = run_to_end(steps, progress, cancelled)
+    finally:
+        scene_data.depths = {}  # 1.3 MB a 640x512 view: not kept through the outputs (a later bake casts its own)
+    for message in warnings:
+        if warn is not None:
+            warn(message)
     return result
 
 
@@ -111,9 +128,10 @@ def survey_cache(survey, out: Path):
     return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
 
 
-@holds_output(lambda args, *_, **__: args.out)
-def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> dict:
-    """CLI entry: bake the survey into args.out; prints progress lines with ETA.
+@holds_output(lambda request, *_, **__: request.out)
+def run_bake(request: BakeRequest, require_cached: bool = False, extra: dict | None = None) -> dict:
+    """`thermal bake` (and init --bake, fuse, a cluster's shard): the survey into request.out;
+    prints progress lines with ETA.
 
     Views already in out/cache (a killed run, or shards gathered by `fuse`) are not baked again;
     with require_cached, a view missing from the cache is an error instead (fuse never bakes).
@@ -122,15 +140,13 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     from ..io.outputs import check_output_folder
     from .run_key import input_paths, run_key, up_to_date
 
-    survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
-                                                 max_incidence_deg=args.max_incidence_deg, device=args.device,
-                                                 engine=getattr(args, "engine", None))
-    out = Path(args.out)
+    survey = request.overrides.applied(load_survey(request.survey))
+    out = Path(request.out)
     check_output_folder(out, input_paths(survey))
-    if getattr(args, "views", None) is None and not getattr(args, "cache_only", False):  # a whole run
+    if request.whole_run:
         key = run_key(survey, {"command": "bake", **(extra or {})}, out)
         extra = {**(extra or {}), "run_key": key}
-        report = None if getattr(args, "force", False) or getattr(args, "no_cache", False) else up_to_date(out, key)
+        report = None if request.force or not request.use_cache else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
             return {**report, "up_to_date": True}
     survey, texels = resolved_survey(survey)
@@ -141,7 +157,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     empty_file()
     t0 = time.perf_counter()
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
-    shard = parse_shard(getattr(args, "views", None), len(model_views))
+    shard = parse_shard(request.views, len(model_views))
     check_min_views(survey.bake.min_views, len(model_views), path=survey.path)
     require_capture_times(model_views, survey.harmonise, survey.path)  # before any view is baked
     warnings = []
@@ -158,9 +174,9 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
             if r["kind"] == MISSING_THERMAL:
                 warn(f"{r['image']}: {r['reason']} (left out)")
         return run_point_bake(survey, out, model_views, shard, rejected, warnings, warn,
-                              getattr(args, "no_cache", False), {**(extra or {}), **georeference},
-                              require_cached=require_cached, cache_only=getattr(args, "cache_only", False))
-    cache = None if getattr(args, "no_cache", False) else survey_cache(survey, out)
+                              not request.use_cache, {**(extra or {}), **georeference},
+                              require_cached=require_cached, cache_only=request.cache_only)
+    cache = survey_cache(survey, out) if request.use_cache else None
     if cache is not None:
         cache.warn = warn
     if require_cached:
@@ -171,85 +187,84 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     started = time.perf_counter()
     scene_data = load_survey_scene(survey, shard, progress=lambda done, total, name: console.progress(
         "projectors", done, total, time.perf_counter() - started), cache=cache,
-        frames=not getattr(args, "no_cache", False))
+        frames=request.use_cache)
     for r in scene_data.rejected:
         if r["kind"] == MISSING_THERMAL:
             warn(f"{r['image']}: {r['reason']} (left out)")
     for note in scene_data.notes:
         warn(note)
 
-    result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
+    result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,), warn=warn,
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
-    _say_why_views_are_blind(scene_data, result.views, warn)
     extra = {**(extra or {}), "out": str(out), "warnings": warnings, **georeference}
     if cache is not None:
         extra["cache"] = cache.summary()
-    if getattr(args, "cache_only", False):  # a cluster shard: the fuse writes the outputs
+    if request.cache_only:  # a cluster shard: the fuse writes the outputs
         return extra
     return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
 
 
-def _say_why_views_are_blind(scene_data: SurveyScene, records, warn) -> None:
+def blind_view_warnings(target, views, records, values_of=None, mesh_path=None) -> list[str]:
     """A warning per view that gave no sample, naming the cause where it is the image (no finite
     value); when no view gave one and the mesh faces away from every camera, an error saying so."""
     from ..bake.blind_views import blank_image_warning, check_mesh_faces_cameras, image_is_blank
-    from .survey_scene import view_values
 
-    views = {view.name: view for view, _ in scene_data.views}
+    by_name = {view.name: view for view, _ in views}
     blind = [r for r in records if r.used_texels == 0]
     if blind and len(blind) == len(records):
         from ..scene.mesh_arrays import world_triangles
 
-        vertices, faces = world_triangles(scene_data.target)
-        check_mesh_faces_cameras(vertices, faces, [(v.camera, v.thermal_from_world) for v in views.values()],
-                                 scene_data.survey.mesh or scene_data.survey.path)
+        vertices, faces = world_triangles(target)
+        check_mesh_faces_cameras(vertices, faces, [(v.camera, v.thermal_from_world) for v in by_name.values()],
+                                 mesh_path)
+    warnings = []
     for record in blind:
-        view = views.get(record.name)
-        if view is not None and image_is_blank(view_values(scene_data.survey, view)):
-            warn(blank_image_warning(record.name, view.image_path.name))
+        view = by_name.get(record.name)
+        if view is not None and values_of is not None and image_is_blank(values_of(view)):
+            warnings.append(blank_image_warning(record.name, view.image_path.name))
         else:
-            warn(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
-                 f"{record.rejected}): check its pose, camera and the bake settings")
+            warnings.append(f"view {record.name} sees none of the mesh ({record.seen_texels} texels reached, "
+                            f"{record.rejected}): check its pose, camera and the bake settings")
+    return warnings
 
 
-@holds_output(lambda args: args.out)
-def run_fuse(args) -> dict:
-    """Gather the view caches of shard folders into args.out and fuse them as one run would.
+@holds_output(lambda request: request.out)
+def run_fuse(request: FuseRequest) -> dict:
+    """Gather the view caches of shard folders into request.out and fuse them as one run would.
 
-    The shards' bake flags are repeated (the same cache keys, the same samples). The fusion mode
-    is args.fusion when given; else the shards' mode when they agree; else the survey's [bake]
-    fusion, and the report says which and why."""
+    The shards' bake settings are taken from their cache manifests (the same cache keys, the same
+    samples). The fusion mode is request.fusion when given; else the shards' mode when they agree;
+    else the survey's [bake] fusion, and the report says which and why."""
     import json
 
     from ..io.outputs import check_output_folder
     from ..io.view_cache import MANIFEST, gather
     from .run_key import input_paths
 
-    out = Path(args.out)
-    named = args.survey
+    out = Path(request.out)
+    named = request.survey
     if not named:  # the survey the first shard names, when it can be read (gather names a damaged one)
         try:
-            named = json.loads((Path(args.shards[0]) / "cache" / MANIFEST).read_text()).get("survey")
+            named = json.loads((Path(request.shards[0]) / "cache" / MANIFEST).read_text()).get("survey")
         except (OSError, ValueError, AttributeError):
             named = None
     if named:  # before the shards' views are gathered into out/cache
         check_output_folder(out, input_paths(load_survey(named)))
-    manifests = gather(args.shards, out / "cache")
-    survey = args.survey or manifests[0].get("survey")
+    manifests = gather([str(s) for s in request.shards], out / "cache")
+    survey = request.survey or manifests[0].get("survey")
     if not survey:
         raise InputError("the shards do not name their survey: pass --survey")
-    args.survey = survey
-    wanted = getattr(args, "fusion", None)
-    for name, value in manifests[0].get("settings", {}).items():
-        setattr(args, name, value)  # the shards' flags: the same cache key, the same result
+    settings = manifests[0].get("settings", {})  # the shards' own: the same cache key, the same result
     modes = sorted({m.get("settings", {}).get("fusion") for m in manifests} - {None})
-    if wanted:
-        args.fusion, source = wanted, "--fusion"
+    if request.fusion:
+        fusion, source = request.fusion, "--fusion"
     elif len(modes) > 1:
-        args.fusion = None  # the survey's [bake] fusion
+        fusion = None  # the survey's [bake] fusion
         source = f"the survey's [bake] fusion (the shards were baked with {', '.join(modes)})"
         console.line(f"note: the shards were baked with fusion {', '.join(modes)}; fusing with the survey's [bake] "
                      "fusion (--fusion chooses)")
     else:
-        source = "the shards"
-    return run_bake(args, require_cached=True, extra={"fusion_from": source})
+        fusion, source = settings.get("fusion"), "the shards"
+    overrides = Overrides(**{k: settings.get(k) for k in ("resolution", "max_incidence_deg", "device", "engine")},
+                          fusion=fusion)
+    return run_bake(BakeRequest(Path(survey), out, overrides), require_cached=True, extra={"fusion_from": source})

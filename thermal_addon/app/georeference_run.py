@@ -26,6 +26,7 @@ from ..geo.georeference import (
 )
 from ..io.colmap import read_model
 from ..survey.schema import load_survey
+from .requests import GeoreferenceRequest
 
 
 def gps_pairs(survey, model) -> tuple[list, list]:
@@ -130,8 +131,8 @@ def check_georeference(survey) -> tuple[list[str], list[str]]:
     return [], list(result.warnings)
 
 
-def run_georeference(args) -> dict:
-    survey = load_survey(args.survey)
+def run_georeference(request: GeoreferenceRequest) -> dict:
+    survey = load_survey(request.survey)
     result, crs = survey_fit(survey)
     summary = result.summary()
     summary["crs"] = crs.to_string()

@@ -44,6 +44,7 @@ from ..io.outputs import (
     write_png,
 )
 from .console import console
+from .requests import OrthoRequest
 
 TIFF_SUFFIXES = (".tif", ".tiff")
 BLOCK = 512  # COG tile size (GDAL's default)
@@ -215,17 +216,18 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=N
             "files": [p.name for p in (out, png, pgw, prj, legend_png)], "seconds": time.perf_counter() - started}
 
 
-def run_ortho(args) -> dict:
+def run_ortho(request: OrthoRequest) -> dict:
     """`thermal ortho TWIN`: the mosaic of a twin folder."""
     started = time.perf_counter()
-    folder = Path(args.twin)
+    folder = Path(request.twin)
     report, vertices, faces, uv, temperature, views = _read_twin(folder)
     geo = report["georeference"]
     transform = Similarity.from_matrix(geo["matrix"])
     surface = TwinSurface(vertices, faces, uv[faces], temperature, views, transform,
                           report.get("radiometry", {}).get("unit", "C"), report.get("value_range_2_98"))
-    footprints, why = (None, None) if args.bounds else _footprints(report, vertices, transform)
-    summary = write_ortho(surface, geo, Path(args.out), args.gsd, parse_bounds(args.bounds) if args.bounds else None,
+    footprints, why = (None, None) if request.bounds else _footprints(report, vertices, transform)
+    summary = write_ortho(surface, geo, Path(request.out), request.gsd,
+                          parse_bounds(request.bounds) if request.bounds else None,
                           footprints, started)
     return {"twin": str(folder), **summary, "warnings": [why] if why else []}
 

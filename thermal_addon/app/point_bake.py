@@ -17,6 +17,7 @@ import numpy as np
 from ..bake.blind_views import blank_image_warning, check_cloud_near_cameras, image_is_blank
 from ..bake.fusion import MODES, Fusion
 from ..bake.projection import decode_samples
+from ..bake.view_stream import stream_views
 from ..base.errors import InputError
 from ..geo.georeference import Similarity, add_crs_coordinates, resolve_crs, scale_of
 from ..inspection.summary import inspect_samples
@@ -49,8 +50,7 @@ from ..points.twin import (
     splat_spacing,
     view_votes,
 )
-from ..radiometry.harmonise import harmonised, record_harmonisation
-from ..radiometry.offsets import kept_samples
+from ..radiometry.harmonise import Harmonisation
 from ..radiometry.probe_fit import calibrate_fused
 from ..report.html import write_components_csv, write_html
 from .console import console
@@ -87,7 +87,7 @@ def load_points(survey) -> PointCloud:
                        "track_length": np.asarray(model.points.track_lengths, np.int32)})
 
 
-def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, progress=None, cancelled=None,
+def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, progress=None,
                 modes=MODES, orient_views=None) -> PointResult:
     """Every view's samples at every point, streamed into the fusion (the per-view cache as a mesh
     bake's). Normals: the file's, else estimated and oriented by the views that see each point
@@ -122,37 +122,21 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
         cache.prepare(np.arange(len(positions)))
     fusion = Fusion(len(positions), modes)
     cos_min = math.cos(math.radians(survey.bake.max_incidence_deg))
-    records = []
-    for k, view in enumerate(views):
-        if cancelled is not None and cancelled():
-            from ..base.errors import Cancelled
-
-            raise Cancelled(f"bake cancelled after {k} of {len(views)} views")
+    def sample(view):
         tv = time.perf_counter()
-        hit = cache.load(view, len(positions)) if cache is not None else None
-        if hit is not None:
-            rec, seen, sidx, value, weight, cos = hit
-            from ..bake.projection import ViewRecord
+        oriented = timings.get("orientation_s", 0.0)
+        nrm = normals()
+        tv += timings.get("orientation_s", 0.0) - oriented  # the normals' one-off orientation: not this view's
+        px, _ = project_points(view.camera, view.thermal_from_world, positions, nrm, discs,
+                               view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup,
+                               state["noise"], state["rough"])
+        record, *samples = decode_samples(view, px, positions, nrm, cos_min)
+        record.engine = "points"
+        return record, samples, {"bake_s": time.perf_counter() - tv}
 
-            record = ViewRecord(**{**rec, "cached": True})
-        else:
-            oriented = timings.get("orientation_s", 0.0)
-            nrm = normals()
-            tv += timings.get("orientation_s", 0.0) - oriented  # the normals' one-off orientation: not this view's
-            px, _ = project_points(view.camera, view.thermal_from_world, positions, nrm, discs,
-                                   view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup,
-                                   state["noise"], state["rough"])
-            record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, nrm, cos_min)
-            record.engine = "points"
-            record.seconds = time.perf_counter() - tv
-            if cache is not None:
-                cache.store(view, record, seen, sidx, value, weight, cos)
-        timings["bake_s"] += time.perf_counter() - tv
-        tf = time.perf_counter()
-        fusion.add(sidx, value, weight, cos)
-        if on_view is not None:
-            on_view(view, seen, sidx, value, weight, cos)
-        timings["fusion_s"] += time.perf_counter() - tf
+    records = []
+    for k, record in stream_views(views, len(positions), fusion, sample, cache=cache, on_view=on_view,
+                                  timings=timings):
         records.append(record)
         if progress is not None:
             progress(k + 1, len(views), time.perf_counter() - t0)
@@ -162,16 +146,10 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
 
 def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_views=None) -> PointResult:
     """bake_points with the survey's harmonisation (offsets estimated from the kept samples)."""
-    samples = []
-    keep = None
-    if survey.harmonise != "none":
-        def keep(view, seen, idx, value, weight, cos):
-            samples.append(kept_samples(idx, value, weight, cos))
-    result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress, orient_views=orient_views)
-    if samples:
-        result.fusion, offsets, shading = harmonised(survey.harmonise, views, samples, result.positions,
-                                                     result.fusion.modes)
-        record_harmonisation(result.views, offsets, shading)
+    harmonisation = Harmonisation(survey.harmonise, views)
+    result = bake_points(survey, cloud, views, cache=cache, on_view=harmonisation.keep, progress=progress,
+                         orient_views=orient_views)
+    harmonisation.apply(result)
     return result
 
 

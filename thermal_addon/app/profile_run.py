@@ -26,6 +26,7 @@ from ..io.outputs import require_complete
 from ..io.point_clouds import TEMPERATURE_FIELD, read_cloud
 from ..points.twin import NEIGHBOURS, fill_holes, plane_normals, splat_depth
 from ..survey.schema import load_survey
+from .requests import ProfileRequest
 from .survey_scene import view_values
 
 SELF_M = 1e-6  # a hit this close before the point (reconstruction units, relative) is the point itself
@@ -161,27 +162,27 @@ def _point_twin(folder: Path, report: dict, radius: float | None):
     return locate, occluded, depth
 
 
-def run_profile(args) -> dict:
-    folder = Path(args.twin)
+def run_profile(request: ProfileRequest) -> dict:
+    folder = Path(request.twin)
     require_complete(folder)
     report_path = folder / "report.json"
     if not report_path.is_file():
         raise InputError("no report.json here: profile reads a folder that thermal bake wrote", folder)
     report = read_json(report_path, what="twin's report.json")
-    survey = load_survey(args.survey or report.get("survey", ""))
-    at = parse_point(args.at)
+    survey = load_survey(request.survey or report.get("survey", ""))
+    at = parse_point(request.at)
     geo = report.get("georeference") or {}
     to_crs = Similarity.from_matrix(geo["matrix"]) if geo.get("matrix") else None
-    if getattr(args, "crs", False):
+    if request.crs:
         if to_crs is None:
             raise InputError("--crs: the twin is not georeferenced (its survey has no [georeference])", report_path)
         at = (at[None] - to_crs.translation) @ to_crs.rotation / to_crs.scale  # the inverse similarity
         at = at[0]
-    if args.radius is not None and not args.radius > 0:
-        raise InputError(f"--radius must be a positive distance, got {args.radius}")
+    if request.radius is not None and not request.radius > 0:
+        raise InputError(f"--radius must be a positive distance, got {request.radius}")
     views = pair_views(survey, read_model(survey.colmap))[0]
     points = report.get("target") == "points"
-    locate, occluded, depth = (_point_twin(folder, report, args.radius) if points
+    locate, occluded, depth = (_point_twin(folder, report, request.radius) if points
                                else _mesh_twin(folder, report))
     point, normal, around = locate(at)
     # the normal's side: the one most views are on (a cloud's estimated normals have no sign)
@@ -208,8 +209,6 @@ def run_profile(args) -> dict:
 def point_twin_profile(scene, obj, point):
     """Blender's Point Profile on a point twin object: run_profile on the folder it came from, at the
     point nearest to `point`; the chart image and the scene's JSON copy as for a mesh."""
-    from types import SimpleNamespace
-
     from ..inspection.profile import ProfileEntry, profile_chart
     from ..scene.point_profile import CHART_IMAGE
     from ..scene.review import chart_image
@@ -217,8 +216,7 @@ def point_twin_profile(scene, obj, point):
     folder = obj.get("thermal_twin_folder")
     if not folder:
         raise InputError(f"{obj.name!r} does not say which point twin folder it came from (Add Point Twin again)")
-    result = run_profile(SimpleNamespace(twin=folder, at=",".join(repr(float(c)) for c in point), radius=None,
-                                         survey=None))
+    result = run_profile(ProfileRequest(Path(folder), ",".join(repr(float(c)) for c in point)))
     entries = [ProfileEntry(**{**e, "pixel": tuple(e["pixel"]) if e["pixel"] else None}) for e in result["entries"]]
     chart_image(CHART_IMAGE, profile_chart(entries, unit=result["units"]))
     scene.thermal["profile_json"] = json.dumps([vars(e) for e in entries])

@@ -36,6 +36,7 @@ from ..sequences.frames import STACK_FORMAT, FrameSource, Stack, position_camera
 from ..sequences.thermography import Stream, checked_processes, find_defects, post_flash
 from ..survey.schema import load_survey
 from .console import console
+from .requests import SequenceRequest
 from .run_key import input_paths
 
 GATHER_VALUES = 1 << 24  # texels x frames gathered at once (64 MB of float32): memory flat in frames
@@ -200,27 +201,27 @@ def process_position(stack: Stack, spec, processes, th: dict, progress=None, sou
     return maps, 0 if in_sound is None else int(len(in_sound))
 
 
-@outputs.holds_output(lambda args, *_, **__: args.out)
-def run_sequence(args, progress=None) -> dict:
+@outputs.holds_output(lambda request, *_, **__: request.out)
+def run_sequence(request: SequenceRequest, progress=None) -> dict:
     """progress(done, total), when given, after each position is mapped and each is processed."""
     from ..scene.bake import bake_texel_geometry
     from ..scene.mesh_arrays import world_triangles
 
     started = time.perf_counter()
-    survey = load_survey(args.survey)
+    survey = load_survey(request.survey)
     if not survey.sequences:
         raise InputError("the survey has no [[sequence]] tables (camera positions with their frames)", survey.path)
     if survey.mesh is None:
         raise InputError("[reconstruction] mesh is required: a sequence is mapped onto the mesh's texture",
                          survey.path)
-    processes = (checked_processes([p.strip() for p in args.process.split(",")], "--process (comma-separated)")
-                 if args.process else list(survey.thermography["process"]))
+    processes = (checked_processes(list(request.process), "--process (comma-separated)")
+                 if request.process else list(survey.thermography["process"]))
     if "lockin" in processes:
         plain = [s.name for s in survey.sequences if s.modulation_frequency_hz is None]
         if plain:
             raise InputError(f"lock-in processing needs modulation_frequency_hz in every [[sequence]]; "
                              f"{', '.join(plain)} have none", survey.path)
-    out = Path(args.out)
+    out = Path(request.out)
     outputs.check_output_folder(out, input_paths(survey))
     model = read_model(survey.colmap) if any(s.pose is None for s in survey.sequences) else None
     positions = []
@@ -243,11 +244,11 @@ def run_sequence(args, progress=None) -> dict:
         target = _mesh_target(survey)
         rays = SceneRays(*world_triangles(target))  # the survey's mesh is all the geometry there is
         # --resolution N; 'auto' (or none) is the sequence's own choice, a texel about a pixel
-        given = getattr(args, "resolution", None)
+        given = request.resolution
         resolution = given if isinstance(given, int) else _resolution(survey, target, positions, rays)
         geometry = bake_texel_geometry(bpy.context.scene, target, resolution, survey.bake.device)
         sound_id = _sound_component(survey)
-        return _run(args, survey, processes, positions, geometry, rays, out, started, resolution, progress,
+        return _run(request, survey, processes, positions, geometry, rays, out, started, resolution, progress,
                     sound_id)
     except BaseException:
         if made_out:  # a first run that failed leaves no folder behind
@@ -369,7 +370,8 @@ def _open_cached(h5: Path, spec) -> Stack | None:
         return None
 
 
-def _run(args, survey, processes, positions, geometry, rays, out: Path, started: float, resolution: int,
+def _run(request: SequenceRequest, survey, processes, positions, geometry, rays, out: Path, started: float,
+         resolution: int,
          progress=None, sound_id=None) -> dict:
     b = survey.bake
     cos_min = math.cos(math.radians(b.max_incidence_deg))
@@ -381,7 +383,7 @@ def _run(args, survey, processes, positions, geometry, rays, out: Path, started:
     for spec, camera, pose, source, times in positions:
         t0 = time.perf_counter()
         h5 = cache / f"sequence_{_key(survey, spec, camera, pose, mesh_digest, resolution)}.h5"
-        stack = None if getattr(args, "no_cache", False) else _open_cached(h5, spec)
+        stack = _open_cached(h5, spec) if request.use_cache else None
         cached = stack is not None
         spent = {}
         if not cached:
@@ -403,14 +405,15 @@ def _run(args, survey, processes, positions, geometry, rays, out: Path, started:
                         "last_s": float(times[-1]), "cached": cached, "map_s": time.perf_counter() - t0, **spent,
                         "image": spec.image, "source": str(spec.frames), "stack_bytes": h5.stat().st_size})
     try:
-        return _process_and_write(args, survey, processes, positions, records, stacks, geometry, out, started,
+        return _process_and_write(request, survey, processes, positions, records, stacks, geometry, out, started,
                                   resolution, unit, how, progress, sound_id)
     finally:
         for stack in stacks.values():
             stack.close()
 
 
-def _process_and_write(args, survey, processes, positions, records, stacks, geometry, out, started, resolution,
+def _process_and_write(request: SequenceRequest, survey, processes, positions, records, stacks, geometry, out, started,
+                       resolution,
                        unit, how, progress, sound_id=None):
     area = texel_area_m2(resolution, geometry.covered, geometry.positions)
     fused, weight_sum = {}, np.zeros(len(geometry.covered))

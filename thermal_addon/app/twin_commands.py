@@ -10,6 +10,7 @@ from ..base.errors import InputError
 from ..inspection.validation import residual_file
 from ..io import outputs
 from ..io.json_files import read_json
+from .requests import ExportRequest, ReportRequest
 
 EXPORT_FORMATS = ("glb", "ifc", "csv")
 
@@ -42,31 +43,31 @@ def open_twin(folder) -> tuple:
     return scene, targets[0]
 
 
-@outputs.holds_output(lambda args: args.out or args.twin)
-def run_report(args) -> dict:
+@outputs.holds_output(lambda request: request.out or request.twin)
+def run_report(request: ReportRequest) -> dict:
     """Statistics, anomalies and the report files again, e.g. after new thresholds in the survey."""
     from ..scene.report_from_scene import write_scene_report
     from .run_key import input_paths
 
-    out = Path(args.out or args.twin)
+    out = Path(request.out or request.twin)
     survey = None
-    if args.survey:
+    if request.survey:
         from ..survey.schema import load_survey
 
-        survey = load_survey(args.survey)
+        survey = load_survey(request.survey)
     # the twin's own folder takes its report files again; any other must not hold the twin or the survey
     inputs = (input_paths(survey) if survey is not None else []) + (
-        [Path(args.twin)] if out.resolve() != Path(args.twin).resolve() else [])
+        [Path(request.twin)] if out.resolve() != Path(request.twin).resolve() else [])
     outputs.check_output_folder(out, inputs)
-    scene, target = open_twin(args.twin)
+    scene, target = open_twin(request.twin)
     if survey is not None:
         from ..scene.component_sources import apply_survey_settings
 
         apply_survey_settings(scene, survey)
-    keep = _validation_of(Path(args.twin))
-    with outputs.staged_outputs(out, whole_run=out.resolve() != Path(args.twin).resolve()) as stage:
+    keep = _validation_of(Path(request.twin))
+    with outputs.staged_outputs(out, whole_run=out.resolve() != Path(request.twin).resolve()) as stage:
         for name in keep.get("validation", {}).get("held_out", []):  # its pictures, for report.html
-            picture = Path(args.twin) / residual_file(name)
+            picture = Path(request.twin) / residual_file(name)
             if picture.is_file():
                 shutil.copyfile(picture, stage / picture.name)
         report = write_scene_report(scene, target, stage, keep)
@@ -83,7 +84,7 @@ def _validation_of(twin: Path) -> dict:
     return {"validation": old["validation"]} if isinstance(old, dict) and "validation" in old else {}
 
 
-def run_export(args) -> dict:
+def run_export(request: ExportRequest) -> dict:
     from ..report.html import write_components_csv
     from ..scene.bake_result import temperature_image
     from ..scene.deliverables import crs_extras, write_inspection_ifc
@@ -91,25 +92,25 @@ def run_export(args) -> dict:
     from ..scene.surface_sampling import image_values
     from ..scene.viewer_export import export_false_colour_glb
 
-    if args.format not in EXPORT_FORMATS:
+    if request.format not in EXPORT_FORMATS:
         raise InputError(f"--format must be one of {', '.join(EXPORT_FORMATS)}")
-    outputs.require_complete(Path(args.twin))
-    report_path = Path(args.twin) / "report.json"
+    outputs.require_complete(Path(request.twin))
+    report_path = Path(request.twin) / "report.json"
     if not report_path.is_file():
-        raise InputError("no report.json here (bake or report into this folder first)", Path(args.twin))
+        raise InputError("no report.json here (bake or report into this folder first)", Path(request.twin))
     report = read_json(report_path, what="twin's report.json")
-    out = Path(args.out)
-    if args.format == "csv":
+    out = Path(request.out)
+    if request.format == "csv":
         write_components_csv(out, report)
         return {"out": str(out), "format": "csv"}
 
-    scene, target = open_twin(args.twin)
+    scene, target = open_twin(request.twin)
     geo = report.get("georeference")
     with placed_in_crs(scene, geo):  # a georeferenced twin's GLB and IFC are in its CRS, as the bake's
-        if args.format == "glb":
+        if request.format == "glb":
             image = temperature_image()
             if image is None:
-                raise InputError("the twin has no temperature texture", Path(args.twin) / "thermal_twin.blend")
+                raise InputError("the twin has no temperature texture", Path(request.twin) / "thermal_twin.blend")
             vmin, vmax = report.get("value_range_2_98", (0.0, 1.0))
             export_false_colour_glb(out, target, image_values(image), vmin, vmax, target.data.uv_layers.active.name,
                                     crs_extras(geo))

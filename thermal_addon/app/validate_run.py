@@ -31,6 +31,7 @@ from ..radiometry.shading import sample_bases, shading_at, shading_image
 from ..survey.schema import load_survey
 from .bake_run import bake_survey, georeference_section, resolved_survey, survey_cache
 from .console import console
+from .requests import ValidateRequest
 from .run_key import input_paths
 from .survey_scene import load_survey_scene, view_values
 from .twin_outputs import write_outputs
@@ -64,17 +65,16 @@ def _shading_of(camera, coef):
     return shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
 
 
-@outputs.holds_output(lambda args: args.out)
-def run_validate(args) -> dict:
+@outputs.holds_output(lambda request: request.out)
+def run_validate(request: ValidateRequest) -> dict:
     from ..scene.mesh_arrays import triangle_uvs, world_triangles
     from .blender_file import empty_file
 
-    survey = load_survey(args.survey).with_bake(resolution=args.resolution, fusion=args.fusion,
-                                                 engine=getattr(args, "engine", None), device=args.device)
-    out = Path(args.out)
+    survey = request.overrides.applied(load_survey(request.survey))
+    out = Path(request.out)
     outputs.check_output_folder(out, input_paths(survey))
     if survey.bakes_points:
-        return validate_points(args, survey, out)
+        return validate_points(request, survey, out)
     survey, texels = resolved_survey(survey)
     from ..bake.pairing import pair_views
 
@@ -84,12 +84,12 @@ def run_validate(args) -> dict:
     empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
-        "projectors", done, total, time.perf_counter() - t0), frames=not args.no_cache)
+        "projectors", done, total, time.perf_counter() - t0), frames=request.use_cache)
     views = [v for v, _ in scene_data.views]
     for note in scene_data.notes:
         console.warn(note)
-    held = chosen_views([v.name for v in views], args.holdout, args.views)
-    cache = None if args.no_cache else survey_cache(survey, out)
+    held = chosen_views([v.name for v in views], request.holdout, request.views)
+    cache = survey_cache(survey, out) if request.use_cache else None
     samples = []
     t_bake = time.perf_counter()
     result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
@@ -118,7 +118,7 @@ def run_validate(args) -> dict:
             flat[ok] = twin_in_view(result.texture(texel_values), tri_uv, ray, tri, bary, len(ok))
             return flat.reshape(shape)
 
-        own = view_values(survey, view, not args.no_cache).astype(np.float64)
+        own = view_values(survey, view, request.use_cache).astype(np.float64)
         in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
         held_out.add(view, k, render(value) - own, in_bake, predicted, len(held), predicted_shading)
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
@@ -204,7 +204,7 @@ class HeldOut:
         return write_validation
 
 
-def validate_points(args, survey, out: Path) -> dict:
+def validate_points(request: ValidateRequest, survey, out: Path) -> dict:
     """validate for a point twin: the held-out view against the points of the other views' twin
     that it sees, averaged per pixel (point_twin.points_in_view)."""
     from ..bake.pairing import pair_views
@@ -214,7 +214,7 @@ def validate_points(args, survey, out: Path) -> dict:
     t0 = time.perf_counter()
     cloud = load_points(survey)
     views, rejected = pair_views(survey, read_model(survey.colmap))
-    held = chosen_views([v.name for v in views], args.holdout, args.views)
+    held = chosen_views([v.name for v in views], request.holdout, request.views)
     _check_views_left(survey, len(views))
     require_capture_times(views, survey.harmonise, survey.path)
     samples = []
@@ -229,7 +229,7 @@ def validate_points(args, survey, out: Path) -> dict:
         view = views[k]
         value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
                                                             seconds, bases)
-        own = view_values(survey, view, not args.no_cache).astype(np.float64)
+        own = view_values(survey, view, request.use_cache).astype(np.float64)
         twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
                                          value, everyone)
         in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own

@@ -22,7 +22,8 @@ import numpy as np
 
 from ..bake.edge_weights import pixel_rays
 from ..bake.fusion import MODES, Fusion
-from ..bake.projection import CameraField, TexelTiles, ViewRecord, decode_samples, project_rows, texel_rows
+from ..bake.projection import CameraField, TexelTiles, decode_samples, project_rows, texel_rows
+from ..bake.view_stream import stream_views
 from ..base.compiled import compiled_kernels
 from ..base.errors import Cancelled, InputError
 from ..inspection.components import ATTRIBUTE
@@ -426,7 +427,14 @@ def bake_views(scene, target, views, settings: BakeSettings, progress=None, canc
     (covered-texel mask of what the light reached, and the indices/values/weights it fused).
     depths: see iter_bake_views.
     """
-    steps = iter_bake_views(scene, target, views, settings, on_view, cache, modes, depths)
+    return run_to_end(iter_bake_views(scene, target, views, settings, on_view, cache, modes, depths), progress,
+                      cancelled)
+
+
+def run_to_end(steps, progress=None, cancelled=None):
+    """A bake generator (iter_bake_views, or a composition of it) run to its end, blocking: its
+    return value. progress(done, total, seconds) after each view; cancelled() -> True stops it
+    between two views (the generator restores the scene)."""
     try:
         while True:
             if cancelled is not None and cancelled():
@@ -487,22 +495,12 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
             if chunks:
                 target.hide_render = True  # the chunks are the same surface, split up
             extents = {}
-            readback = None
             fusion = Fusion(len(covered), modes)
             cos_min = math.cos(math.radians(settings.max_incidence_deg))
             timings["setup_s"] = time.perf_counter() - t0
-            for k, (view, proj) in enumerate(views):
+            def sample(item):
+                view, proj = item
                 tv = time.perf_counter()
-                hit = cache.load(view, len(covered)) if cache is not None else None
-                if hit is not None:
-                    rec, seen, idx, value, weight, cos = hit
-                    fusion.add(idx, value, weight, cos)
-                    if on_view is not None:
-                        on_view(view, seen, idx, value, weight, cos)
-                    records.append(ViewRecord(**{**rec, "cached": True}))
-                    timings["fusion_s"] += time.perf_counter() - tv
-                    yield k + 1, len(views), time.perf_counter() - t0
-                    continue
                 if projection:  # the same numbers as the Cycles bake, computed (projection.py)
                     depth = known.get(view.name)
                     if depth is None:
@@ -517,22 +515,17 @@ def iter_bake_views(scene, target, views, settings: BakeSettings, on_view=None, 
                     baked = []
                 else:
                     rows = cos = None
-                    readback = readback or _Readback(image, covered)
-                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, readback)
-                record, seen, idx, value, weight, cos = decode_samples(view, px, positions, normals, cos_min, rows,
-                                                                       cos)
-                fusion.add(idx, value, weight, cos)
-                if on_view is not None:
-                    on_view(view, seen, idx, value, weight, cos)
-                tf = time.perf_counter()
-                timings["bake_s"] += tb - tv
-                timings["readback_s"] += tr - tb
-                timings["fusion_s"] += tf - tr
-                record.seconds = tf - tv
+                    state["readback"] = state["readback"] or _Readback(image, covered)
+                    px, tb, tr, baked = _cycles_view(target, chunks, extents, view, proj, tex_node, state["readback"])
+                record, *samples = decode_samples(view, px, positions, normals, cos_min, rows, cos)
                 record.chunks_baked = len(baked)
                 record.engine = settings.engine
-                if cache is not None:
-                    cache.store(view, record, seen, idx, value, weight, cos)
+                return record, samples, {"bake_s": tb - tv, "readback_s": tr - tb,
+                                         "fusion_s": time.perf_counter() - tr}  # the decoding, as before
+
+            state = {"readback": None}
+            for k, record in stream_views(views, len(covered), fusion, sample, view_of=lambda item: item[0],
+                                          cache=cache, on_view=on_view, timings=timings):
                 records.append(record)
                 yield k + 1, len(views), time.perf_counter() - t0
     except Cancelled:

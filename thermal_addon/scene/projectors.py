@@ -215,6 +215,22 @@ def views_from_projectors(scene) -> list:
     return out
 
 
+def projector_capture_seconds(views, mode: str):
+    """Each projector's capture time in seconds since the first, for the harmonise modes that model
+    the drift in time (None for the others); an InputError naming the first projector without one.
+    The projectors keep their images' EXIF time (captured_at), which a packed image has lost."""
+    from ..base.errors import InputError
+    from ..radiometry.offsets import TIMED_MODES, capture_seconds
+
+    if mode not in TIMED_MODES:
+        return None
+    for _, proj in views:
+        if not proj.data.thermal.captured_at:
+            raise InputError(f"Harmonise {mode!r} needs each view's capture time and projector {proj.name!r} has "
+                             "none (its image has no EXIF capture time): choose Offset, or None")
+    return capture_seconds([proj.data.thermal.captured_at for _, proj in views])
+
+
 def check_projector_images(views):
     """An InputError naming the projectors whose thermal image is gone (removed from the file) or
     blank (no pixel with data: a generated image whose pixels were lost, say by a .blend saved
