@@ -26,6 +26,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         from ..thermal_addon.radiometry.probe_fit import read_probes
         from ..thermal_addon.scene.calibration import load_probes
         from ..thermal_addon.scene.projectors import projectors, set_display
+        from ..thermal_addon.scene.properties import set_panel_bake_settings
         from ..thermal_addon.scene.survey_objects import replaced, survey_ids
         from ..thermal_addon.survey.schema import load_survey
 
@@ -42,11 +43,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
                 data = survey_scene.load_survey_scene(survey, progress=progress)
             loaded = load_probes(context.scene, probes)  # the survey's [radiometry] probes, ready to fit
             if first:  # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
-                b = survey.bake
-                settings.resolution, settings.fusion = b.resolution, b.fusion
-                settings.max_incidence_deg, settings.min_views, settings.device = (b.max_incidence_deg, b.min_views,
-                                                                                   b.device)
-                settings.engine = b.engine
+                set_panel_bake_settings(settings, survey)
             settings.values_unit = "C" if survey.values in ("celsius", "kelvin") else "raw"
             for _, obj in data.views:
                 set_display(obj.data, settings.projector_review, settings.display_min, settings.display_max)

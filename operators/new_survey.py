@@ -41,46 +41,39 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
             return False
         return True
 
-    def _folders(self):
+    def _request(self):
+        from ..thermal_addon.app.requests import InitRequest
+
         images = Path(bpy.path.abspath(self.directory))
         out = Path(bpy.path.abspath(self.out)) if self.out else images.parent / f"{images.name}_twin"
-        return images, out
+        return InitRequest(images, out, force=self.overwrite)
 
-    def _plan(self, images, out, say):
-        from ..thermal_addon.base.errors import InputError
-        from ..thermal_addon.survey.init import plan_survey
-
-        if (out / "survey.toml").exists() and not self.overwrite:
-            raise InputError("a survey is already here (tick Overwrite to replace it)", out / "survey.toml")
-        return plan_survey(images, out, progress=say)
-
-    def _finish(self, context, plan, out):
+    def _finish(self, context, request, plan):
         from ..thermal_addon.app import survey_scene
+        from ..thermal_addon.app.init_run import write_init
         from ..thermal_addon.base.errors import InputError
-        from ..thermal_addon.io.outputs import atomic_path
-        from ..thermal_addon.survey.check import check_survey
-        from ..thermal_addon.survey.init import survey_text
         from ..thermal_addon.survey.schema import load_survey
 
-        path = out / "survey.toml"
-        with atomic_path(path) as tmp:
-            tmp.write_text(survey_text(plan, out))
-        _, problems, _ = check_survey(path)
-        if problems:
-            raise InputError(f"the survey was written, but check finds a problem: {problems[0]}", path)
+        result = write_init(request, plan)
+        if result.problems:
+            raise InputError(f"the survey was written, but check finds a problem: {result.problems[0]}", result.survey)
+        for message in result.warnings:  # what `thermal init` prints, in the Info log
+            self.report({"WARNING"}, message)
         settings = context.scene.thermal
-        settings.survey_path = str(path)
-        data = survey_scene.load_survey_scene(load_survey(path))
+        settings.survey_path = str(result.survey)
+        data = survey_scene.load_survey_scene(load_survey(result.survey))
         context.view_layer.objects.active = data.target
         settings.last_result = f"{len(data.views)} projectors on {data.target.name}"
-        return f"New survey {path}: {len(data.views)} thermal projectors"
+        return f"New survey {result.survey}: {len(data.views)} thermal projectors"
 
     def execute(self, context):
         """Blocking headless; in the UI (after the folder browser) the modal job with progress."""
         if not bpy.app.background and context.window is not None:
             return self._start(context)
-        images, out = self._folders()
-        return run_job(self, lambda: self._finish(context, self._plan(images, out, say=None), out))
+        from ..thermal_addon.app.init_run import plan_init
+
+        request = self._request()
+        return run_job(self, lambda: self._finish(context, request, plan_init(request)))
 
     def invoke(self, context, event):
         if bpy.app.background:
@@ -89,7 +82,9 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def _start(self, context):
-        images, out = self._folders()
+        from ..thermal_addon.app.init_run import plan_init
+
+        request = self._request()
         self._state = {"stage": 0, "text": "looking at the images", "plan": None, "error": None, "stop": False}
 
         def say(text):
@@ -100,11 +95,11 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
 
         def work():
             try:
-                self._state["plan"] = self._plan(images, out, say)
+                self._state["plan"] = plan_init(request, progress=say)
             except BaseException as exc:  # handed to the main thread, which reports it
                 self._state["error"] = exc
 
-        self._out = out
+        self._init_request = request
         self._thread = threading.Thread(target=work, daemon=True)
         self._thread.start()
         wm = context.window_manager
@@ -133,7 +128,7 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
         if error is not None:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        return run_job(self, lambda: self._finish(context, self._state["plan"], self._out))
+        return run_job(self, lambda: self._finish(context, self._init_request, self._state["plan"]))
 
     def _end(self, context):
         end_modal(self, context)

@@ -24,6 +24,9 @@ class VIEW3D_PT_thermal_bake(ThermalPanel, bpy.types.Panel):
         row = col.row()
         row.enabled = settings.engine == "cameralight"  # the projection engine runs on the CPU
         row.prop(settings, "device")
+        more = col.column(heading="Sampling")  # the survey's [bake] keys the first Add Thermal Projectors set
+        for name in ("lookup", "edge_margin_px", "component_edge_px", "chunks"):
+            more.prop(settings, name)
         obj = context.active_object
         if obj is None or obj.type != "MESH":
             layout.label(text="Select the mesh to bake onto", icon="INFO")

@@ -42,6 +42,36 @@ def _operator_bake(bpy, monkeypatch):
     return seen[0]
 
 
+def _ten_real_views(tmp_path, harmonise: str, more_bake: str = ""):
+    """A survey of ten DJI R-JPEGs of the real flight (its COLMAP model, a terrain from its points)."""
+    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    images = tmp_path / "images"
+    images.mkdir()
+    for f in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[8:18]:
+        (images / f.name).symlink_to(f)
+    terrain_from_model(sparse, tmp_path / "terrain.obj")
+    survey = tmp_path / "survey.toml"
+    survey.write_text(f"""name = "gui"
+[reconstruction]
+colmap = "{sparse}"
+mesh = "terrain.obj"
+[thermal]
+images = "images"
+pairing = "colmap"
+format = "dji_rjpeg"
+values = "celsius"
+harmonise = "{harmonise}"
+[bake]
+resolution = 256
+fusion = "median"
+engine = "projection"
+max_incidence_deg = 70
+{more_bake}""")
+    return survey
+
+
 def _offsets(scene_data):
     return np.array([proj.data.thermal.offset for _, proj in scene_data.views])
 
@@ -99,31 +129,9 @@ def test_the_operator_harmonises_real_views_in_capture_time_as_the_bake_command(
     """Ten DJI R-JPEGs: each projector keeps its EXIF capture time, and harmonise = "smooth" gives
     the operator the command's offsets and twin."""
     from thermal_twin.thermal_addon.app import bake_run
-    from thermal_twin.thermal_addon.geo.reconstruct import terrain_from_model
     from thermal_twin.thermal_addon.survey.schema import load_survey
 
-    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
-    images = tmp_path / "images"
-    images.mkdir()
-    for f in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[8:18]:
-        (images / f.name).symlink_to(f)
-    terrain_from_model(sparse, tmp_path / "terrain.obj")
-    (tmp_path / "survey.toml").write_text(f"""name = "gui"
-[reconstruction]
-colmap = "{sparse}"
-mesh = "terrain.obj"
-[thermal]
-images = "images"
-pairing = "colmap"
-format = "dji_rjpeg"
-values = "celsius"
-harmonise = "smooth"
-[bake]
-resolution = 256
-fusion = "median"
-engine = "projection"
-max_incidence_deg = 70
-""")
+    _ten_real_views(tmp_path, "smooth")
     survey = load_survey(tmp_path / "survey.toml")
     scene_data = _scene(blender, survey)
     stamps = [proj.data.thermal.captured_at for _, proj in scene_data.views]
@@ -136,3 +144,37 @@ max_incidence_deg = 70
     result = _operator_bake(blender, monkeypatch)
     assert np.abs(_offsets(scene_data) - expected).max() < TOLERANCE
     _same_twin(result, command)
+
+
+def test_the_bake_panel_and_the_bake_command_make_the_same_twin_of_one_survey(blender, tmp_path):
+    """Through both doors as their users go (issue #32): `thermal bake SURVEY`, then Add Thermal
+    Projectors on the same survey and Bake Thermal Texture. The survey asks for what the panel
+    used to drop (lookup = "nearest") and for the composition both doors share (harmonise =
+    "shading", the projection engine); both give the same texture."""
+    from thermal_twin.thermal_addon.app.cli import main
+    from thermal_twin.thermal_addon.io.outputs import read_exr
+    from thermal_twin.thermal_addon.scene.bake_result import BAKED_IMAGE
+
+    survey = _ten_real_views(tmp_path, "shading", 'lookup = "nearest"\n')
+    assert main(["bake", str(survey), "--out", str(tmp_path / "cli")]) == 0
+    command = read_exr(tmp_path / "cli" / "temperature.exr")
+
+    blender.ops.wm.read_homefile(use_empty=True)
+    s = blender.context.scene.thermal
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert (s.lookup, s.harmonise, s.engine, s.fusion) == ("nearest", "shading", "projection", "median")
+    assert blender.ops.thermal.bake_texture() == {"FINISHED"}
+    image = blender.data.images[BAKED_IMAGE]
+    px = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(px)
+    panel = px.reshape(image.size[1], image.size[0], 4)[:, :, 0]  # the texture's rows as temperature.exr's
+    seen = np.isfinite(command)
+    assert seen.mean() > 0.3 and np.array_equal(seen, np.isfinite(panel))
+    # The panel poses each view from its projector's float32 matrix (about 1e-4 px off the model's
+    # float64 pose). The shading fit carries that into every texel (measured: median 1.8e-4 C, 99.9th
+    # percentile 9.8e-4 C), and with the nearest pixel a sample that close to a pixel's edge takes its
+    # neighbour, so a few texels differ by up to a pixel step of the images (measured: at most 0.71 C)
+    diff = np.abs(panel - command)[seen]
+    assert np.mean(diff < TOLERANCE) > 0.995, np.percentile(diff, [50, 99, 99.9, 100])
+    assert np.median(diff) < 5e-4 and diff.max() < 2.0

@@ -14,13 +14,30 @@ import errno
 import re
 import sys
 import traceback
+from pathlib import Path
 
 from .. import __version__
-from ..bake.fusion import MODES as FUSION_MODES
 from ..base.errors import Cancelled, InputError
-from ..survey.schema import ENGINES
+from ..survey.schema import SCHEMA
+from .requests import (
+    BakeRequest,
+    ClusterRequest,
+    ExportRequest,
+    FuseRequest,
+    GeoreferenceRequest,
+    InitRequest,
+    OrthoRequest,
+    Overrides,
+    ProfileRequest,
+    ReportRequest,
+    SequenceRequest,
+    ValidateRequest,
+    optional_path,
+)
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+# the [bake] flags' choices: the survey keys' own (survey/schema.py declares each setting once)
+FUSION_MODES, DEVICES, ENGINES = (SCHEMA["bake"][k].choices for k in ("fusion", "device", "engine"))
 # options whose value is a list of numbers, which may start with a minus sign ("--at -0.4,0,1")
 NUMBER_LISTS = ("--at", "--bounds")
 _NUMBER_LIST = re.compile(r"-[0-9.][0-9.eE+-]*(,[-+]?[0-9.][0-9.eE+-]*)*")
@@ -88,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--fusion", choices=FUSION_MODES)
     bake.add_argument("--max-incidence", type=float, dest="max_incidence_deg", metavar="DEG")
     bake.add_argument("--views", metavar="A:B", help="bake only views A..B-1 (a shard)")
-    bake.add_argument("--device", choices=("CPU", "GPU"))
+    bake.add_argument("--device", choices=DEVICES)
     bake.add_argument("--engine", choices=ENGINES,
                       help="cameralight: Cycles bakes each view (the reference); projection: computed on the CPU")
     bake.add_argument("--no-cache", action="store_true", dest="no_cache",
@@ -104,6 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="bake the views into DIR/cache only (a shard for fuse or a cluster)")
     bake.add_argument("--json", action="store_true", help="machine-readable summary")
 
+    shard = sub.add_parser("bake-request", help="run a bake request file (what bake --cluster's workers run)")
+    shard.add_argument("request", help="a BakeRequest as JSON (DIR/shards/NNNN/request.json)")
+    shard.add_argument("--json", action="store_true", help="machine-readable summary")
+
     val = sub.add_parser("validate", help="hold views out, predict them from the twin of the others, report the error")
     val.add_argument("survey", help="survey.toml")
     val.add_argument("--out", required=True, help="output folder: the twin, validation.json, residual pictures")
@@ -113,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--resolution", type=_resolution, help="texture size in texels, or 'auto' (overrides "
                      "[bake])")
     val.add_argument("--fusion", choices=FUSION_MODES)
-    val.add_argument("--device", choices=("CPU", "GPU"))
+    val.add_argument("--device", choices=DEVICES)
     val.add_argument("--engine", choices=ENGINES)
     val.add_argument("--no-cache", action="store_true", dest="no_cache", help="do not read or write DIR/cache")
     val.add_argument("--json", action="store_true", help="machine-readable summary")
@@ -270,7 +291,6 @@ def _cmd_info(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from pathlib import Path
 
     from ..calibration.geometric import calibrate_camera
     from ..io.thermal_images import EXTENSIONS, read_thermal
@@ -328,60 +348,48 @@ def _resolution(text: str):
 
 
 def _cmd_init(args) -> int:
-    from pathlib import Path
-
-    from ..io.outputs import atomic_path, check_output_folder
-    from ..survey.check import check_survey
-    from ..survey.init import plan_survey, survey_text
     from .console import console
+    from .init_run import plan_init, write_init
 
-    out = Path(args.out)
-    survey_path = out / "survey.toml"
-    if survey_path.exists() and not args.force:
-        raise InputError("a survey is already here (edit it, or --force to write a new one)", survey_path)
-    check_output_folder(out)
-    for given, label in ((args.colmap, "--colmap"), (args.mesh, "--mesh")):
-        if given and not Path(given).exists():
-            raise InputError(f"{label}: not found", Path(given))
-    plan = plan_survey(args.images, out, args.colmap, args.mesh, args.matcher, progress=console.line)
-    with atomic_path(survey_path) as tmp:
-        tmp.write_text(survey_text(plan, out))
-    _, problems, warnings = check_survey(survey_path)
-    for line in [f"error: {p}" for p in problems] + [f"warning: {w}" for w in warnings]:
+    request = InitRequest(Path(args.images), Path(args.out), optional_path(args.colmap), optional_path(args.mesh),
+                          args.matcher, bake=args.bake, force=args.force)
+    result = write_init(request, plan_init(request, progress=console.line))
+    for line in [f"error: {p}" for p in result.problems] + [f"warning: {w}" for w in result.warnings]:
         console.line(line)
-    command = f"thermal bake {survey_path} --out {out / 'twin'}"
-    summary = {"survey": str(survey_path), "ok": not problems, "problems": problems, "warnings": warnings,
-               "notes": plan.notes, "bake_command": command, "reconstruction": plan.reconstruction}
-    if problems:
+    survey_path, out, summary = result.survey, request.out, result.summary()
+    if result.problems:
         _emit(args, summary, f"wrote {survey_path}, but check finds problems (above)")
         return EXIT_BAD_INPUT
-    if not args.bake:
-        _emit(args, summary, "\n".join(plan.notes + [f"wrote {survey_path} (checked: ok)", "bake it with:",
-                                                       f"  {command}"]))
+    if not request.bake:
+        _emit(args, summary, "\n".join(result.notes + [f"wrote {survey_path} (checked: ok)", "bake it with:",
+                                                         f"  {result.bake_command}"]))
         return EXIT_OK
-    import argparse
-
     from .bake_run import run_bake
 
-    console.line("\n".join(plan.notes + [f"wrote {survey_path} (checked: ok); baking into {out / 'twin'}"]))
-    bake_args = argparse.Namespace(survey=str(survey_path), out=str(out / "twin"), resolution=None, fusion=None,
-                                   max_incidence_deg=None, device=None, views=None, no_cache=False, cache_only=False)
-    summary["twin"] = run_bake(bake_args)["out"]
+    console.line("\n".join(result.notes + [f"wrote {survey_path} (checked: ok); baking into {out / 'twin'}"]))
+    summary["twin"] = run_bake(BakeRequest(survey_path, out / "twin"))["out"]
     _emit(args, summary, f"outputs in {summary['twin']}")
     return EXIT_OK
 
 
+def _overrides(args) -> Overrides:
+    """The [bake] flags a command has (None where not given, or where the command has no such flag)."""
+    return Overrides(**{name: getattr(args, name, None) for name in Overrides.__dataclass_fields__})
+
+
 def _cmd_bake(args) -> int:
+    request = BakeRequest(Path(args.survey), Path(args.out), _overrides(args), views=args.views,
+                          use_cache=not args.no_cache, force=args.force, cache_only=args.cache_only)
     if args.cluster:
         if args.views or args.no_cache or args.cache_only:
             raise InputError("--cluster shards the views itself (no --views) and needs the cache (no --no-cache)")
         from .cluster import bake_on_cluster
 
-        report = bake_on_cluster(args)
+        report = bake_on_cluster(ClusterRequest(request, args.cluster, args.shard_size, args.worker_python))
     else:
         from .bake_run import run_bake
 
-        report = run_bake(args)
+        report = run_bake(request)
     if report.get("up_to_date"):
         _emit(args, report, f"{report['out']}: up to date (the survey, its inputs, the settings and the code are "
                             "those of its last run): nothing to do; --force bakes it again")
@@ -391,13 +399,29 @@ def _cmd_bake(args) -> int:
     return EXIT_OK
 
 
+def _cmd_bake_request(args) -> int:
+    from .bake_run import run_bake
+
+    path = Path(args.request)
+    try:
+        request = BakeRequest.from_json(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot be read: {exc.strerror or exc}", path) from None
+    except (ValueError, TypeError, KeyError) as exc:
+        raise InputError(f"not a bake request ({type(exc).__name__}: {exc})", path) from None
+    report = run_bake(request)
+    _emit(args, report, f"views {request.views or 'all'} baked into {request.out}")
+    return EXIT_OK
+
+
 PREDICTED = {"smooth": " + predicted offset", "shading": " + predicted offset and shading"}
 
 
 def _cmd_validate(args) -> int:
     from .validate_run import run_validate
 
-    report = run_validate(args)
+    report = run_validate(ValidateRequest(Path(args.survey), Path(args.out), _overrides(args), args.holdout,
+                                          args.views, use_cache=not args.no_cache))
     v = report["validation"]
     lines = [f"{'view':<32} {'pixels':>8} {'mean|e|':>8} {'median':>8} {'RMSE':>8} {'offset':>8}  ({v['units']}, "
              f"twin of the other views{PREDICTED.get(v['harmonise'], '')})"]
@@ -418,7 +442,7 @@ def _cmd_georeference(args) -> int:
 
     from .georeference_run import run_georeference
 
-    r = run_georeference(args)
+    r = run_georeference(GeoreferenceRequest(Path(args.survey)))
     rot = r["rotation"]
     yaw = math.degrees(math.atan2(rot[1][0], rot[0][0]))
     lines = [f"{r['crs_name']} ({r['crs']}); from {', '.join(r['sources'])}",
@@ -452,7 +476,9 @@ def _cmd_georeference(args) -> int:
 def _cmd_sequence(args) -> int:
     from .sequence_run import run_sequence
 
-    r = run_sequence(args)
+    process = tuple(p.strip() for p in args.process.split(",")) if args.process else None
+    r = run_sequence(SequenceRequest(Path(args.survey), Path(args.out), process, args.resolution,
+                                     use_cache=not args.no_cache))
     lines = [f"{p['name']}: {p['frames']} frames, {p['seen_texels']} texels"
              + (" (from the cache)" if p["cached"] else f", mapped in {p['map_s']:.1f} s") for p in r["positions"]]
     for name, found in r["defects"].items():
@@ -467,7 +493,7 @@ def _cmd_sequence(args) -> int:
 def _cmd_ortho(args) -> int:
     from .ortho_run import run_ortho
 
-    r = run_ortho(args)
+    r = run_ortho(OrthoRequest(Path(args.twin), Path(args.out), args.gsd, args.bounds))
     w, s, e, n = r["bounds"]
     _emit(args, r, f"{r['width']} x {r['height']} pixels at {r['gsd']:g} in {r['crs']}, {100 * r['coverage']:.1f} % "
                    f"with a temperature ({r['value_range'][0]:.2f} to {r['value_range'][1]:.2f} {r['units']})\n"
@@ -479,7 +505,7 @@ def _cmd_ortho(args) -> int:
 def _cmd_profile(args) -> int:
     from .profile_run import run_profile
 
-    r = run_profile(args)
+    r = run_profile(ProfileRequest(Path(args.twin), args.at, args.crs, args.radius, optional_path(args.survey)))
     u = r["units"]
     lines = [f"point {', '.join(f'{c:.3f}' for c in r['point'])} reconstruction frame ({r['target']} twin, "
              f"{r['distance']:.3f} from --at)"]
@@ -503,9 +529,8 @@ def _cmd_profile(args) -> int:
 def _cmd_fuse(args) -> int:
     from .bake_run import run_fuse
 
-    for name in ("resolution", "max_incidence_deg", "device", "views", "engine"):
-        setattr(args, name, None)  # the shards' own settings (in their cache manifest) decide
-    report = run_fuse(args)
+    report = run_fuse(FuseRequest(tuple(Path(s) for s in args.shards), Path(args.out), optional_path(args.survey),
+                                  args.fusion))
     _emit(args, report, f"fused {len(report['views']['used'])} views into {report['out']}")
     return EXIT_OK
 
@@ -513,7 +538,7 @@ def _cmd_fuse(args) -> int:
 def _cmd_report(args) -> int:
     from .twin_commands import run_report
 
-    report = run_report(args)
+    report = run_report(ReportRequest(Path(args.twin), optional_path(args.survey), optional_path(args.out)))
     _emit(args, report, f"report in {report['out']}: {len(report['components'])} components, "
                         f"{len(report['anomalies'])} anomalies")
     return EXIT_OK
@@ -522,7 +547,7 @@ def _cmd_report(args) -> int:
 def _cmd_export(args) -> int:
     from .twin_commands import run_export
 
-    summary = run_export(args)
+    summary = run_export(ExportRequest(Path(args.twin), args.format, Path(args.out)))
     _emit(args, summary, f"wrote {summary['out']}")
     return EXIT_OK
 
@@ -539,6 +564,7 @@ def _emit(args, data: dict, text: str):
 
 
 _COMMANDS = {"init": _cmd_init, "check": _cmd_check, "info": _cmd_info, "calibrate": _cmd_calibrate, "bake": _cmd_bake,
+             "bake-request": _cmd_bake_request,
              "reconstruct": _cmd_reconstruct,
              "validate": _cmd_validate, "profile": _cmd_profile, "georeference": _cmd_georeference,
              "ortho": _cmd_ortho, "sequence": _cmd_sequence,

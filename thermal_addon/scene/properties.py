@@ -40,6 +40,50 @@ def _finite(name: str, fallback: float, then=None):
     return update
 
 
+def schema_property(table: str, name: str, label: str, items=None, description: str | None = None, **extra):
+    """The Blender property of a survey key, declared once in survey.schema.SCHEMA: its default,
+    its choices (items: their labels and tooltips, in the key's order) and its bounds come from the
+    key, so the panel offers exactly what the survey file takes (the bake's validated() refuses
+    what the bounds cannot say, such as the exclusive 0 of max_incidence_deg)."""
+    from ..survey.schema import SCHEMA
+
+    key = SCHEMA[table][name]
+    description = description or key.text
+    if key.choices:
+        items = items or [(c, str(c).title(), str(c)) for c in key.choices]
+        assert [i[0] for i in items] == list(key.choices), f"{table}.{name}: the items are not the key's choices"
+        return EnumProperty(name=label, items=items, default=key.default, description=description, **extra)
+    bounds = {k: v for k, v in (("min", key.minimum), ("max", key.maximum)) if v is not None}
+    if key.type is int or (isinstance(key.type, tuple) and int in key.type and float not in key.type):
+        return IntProperty(name=label, default=key.default, description=description,
+                           **{k: int(v) for k, v in bounds.items()}, **extra)
+    return FloatProperty(name=label, default=float(key.default), description=description,
+                         update=extra.pop("update", _finite(name, float(key.default))), **bounds, **extra)
+
+
+def panel_bake_settings(settings):
+    """The Bake panel's settings (the scene's ThermalSettings) as the survey's [bake], checked as the
+    survey's are: every [bake] key the panel holds is taken, the rest keep their defaults."""
+    from dataclasses import fields
+
+    from ..survey.schema import BakeSettings
+
+    given = {f.name: getattr(settings, f.name) for f in fields(BakeSettings) if hasattr(settings, f.name)}
+    if given.get("engine") == "projection":  # the panel greys Device out: the projection engine runs on the CPU
+        given["device"] = "CPU"
+    return BakeSettings(**given).validated("Bake panel:")
+
+
+def set_panel_bake_settings(settings, survey) -> None:
+    """The survey's [bake] (and [thermal] harmonise) into the Bake panel: every key the panel holds."""
+    from dataclasses import fields
+
+    for f in fields(survey.bake):
+        if hasattr(settings, f.name):
+            setattr(settings, f.name, getattr(survey.bake, f.name))
+    settings.harmonise = survey.harmonise
+
+
 def _on_params_edited(self, context):
     """A slider edit makes the float32 vector the truth, when it is a camera (finite, positive focal
     length); one that is not is put back to the last camera that was, as a bound would clamp it."""
@@ -300,43 +344,35 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
         description="False colour of the review, the legend, preview.png and the GLB",
     )
     survey_path: StringProperty(name="Survey", subtype="FILE_PATH", description="survey.toml of this scene")
-    resolution: IntProperty(name="Resolution", default=2048, min=16, max=16384, description="Texture size in texels")
-    fusion: EnumProperty(
-        name="Fusion",
-        items=[(mode, label, text) for mode, (label, text) in FUSION_MODE_INFO.items()],
-        default="mean",
-        description="How values from many views are fused per texel",
-    )
-    max_incidence_deg: FloatProperty(
-        name="Max Incidence",
-        default=60.0,
-        update=_finite("max_incidence_deg", 60.0),
-        min=1.0,
-        max=90.0,
-        description="Reject views that see a surface more obliquely than this angle",
-    )
-    min_views: IntProperty(name="Min Views", default=1, min=1, description="Texels seen by fewer views are no data")
-    harmonise: EnumProperty(
-        name="Harmonise",
+    # the bake settings: each a survey key (schema_property), set from the survey's [bake] by the first
+    # Add Thermal Projectors; the Bake panel shows them and the bake takes all of them
+    resolution: schema_property("bake", "resolution", "Resolution", description="Texture size in texels")
+    fusion: schema_property("bake", "fusion", "Fusion", items=[(mode, label, text) for mode, (label, text)
+                                                               in FUSION_MODE_INFO.items()],
+                            description="How values from many views are fused per texel")
+    max_incidence_deg: schema_property("bake", "max_incidence_deg", "Max Incidence",
+                                       description="Reject views that see a surface more obliquely than this angle")
+    min_views: schema_property("bake", "min_views", "Min Views", description="Texels seen by fewer views are no data")
+    harmonise: schema_property(
+        "thermal", "harmonise", "Harmonise",
         items=[(mode, label, text) for mode, (label, text) in HARMONISE_INFO.items()],
-        default="none",
         description="Per-view radiometric offsets of uncooled cameras, estimated from the views themselves "
-                    "([thermal] harmonise)",
-    )
-    engine: EnumProperty(
-        name="Engine",
+                    "([thermal] harmonise)")
+    engine: schema_property(
+        "bake", "engine", "Engine",
         items=[("cameralight", "CameraLight (Cycles)", "Each view baked by Cycles through its CameraLight (the "
                 "reference)"),
                ("projection", "Projection (CPU)", "The same samples computed on the CPU: several times faster on "
                 "large textures")],
-        default="cameralight",
-        description="How each view's samples are made",
-    )
-    device: EnumProperty(
-        name="Device",
-        items=[("CPU", "CPU", "Bake on the CPU"), ("GPU", "GPU", "Bake on the GPU Cycles finds")],
-        default="CPU",
-    )
+        description="How each view's samples are made")
+    device: schema_property("bake", "device", "Device", items=[("CPU", "CPU", "Bake on the CPU"),
+                                                               ("GPU", "GPU", "Bake on the GPU Cycles finds")])
+    lookup: schema_property("bake", "lookup", "Lookup", items=[
+        ("linear", "Linear", "Bilinear interpolation of the thermal pixels"),
+        ("nearest", "Nearest", "The nearest thermal pixel (pixel-ID tests)")])
+    edge_margin_px: schema_property("bake", "edge_margin_px", "Edge Margin")
+    component_edge_px: schema_property("bake", "component_edge_px", "Component Edge")
+    chunks: schema_property("bake", "chunks", "Chunks")
     last_result: StringProperty(name="Last Result", description="Summary of the last job")
     values_unit: EnumProperty(
         name="Values", default="raw",

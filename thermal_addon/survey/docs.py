@@ -68,6 +68,7 @@ def markdown() -> str:
             lines += ["| key | type | default | meaning |", "|---|---|---|---|"]
             for k, key in values.items():
                 text = key.text + (f" ({', '.join(repr(c) for c in key.choices)})" if key.choices else "")
+                text += f" ({key.range_text()})" if key.range_text() else ""
                 unit = f" [{key.unit}]" if key.unit else ""
                 lines.append(f"| `{k}` | {_type_name(key)}{unit} | {_default(key)} | {text} |")
             lines.append("")
@@ -87,6 +88,10 @@ def _json_key(key: Key) -> dict:
         out["enum"] = list(key.choices)
     if key.default is not None and not key.required and _literal_default(key):
         out["default"] = key.default
+    if key.minimum is not None:  # JSON Schema's own bounds (a word such as 'auto' passes as a string)
+        out["exclusiveMinimum" if key.exclusive_minimum else "minimum"] = key.minimum
+    if key.maximum is not None:
+        out["maximum"] = key.maximum
     return out
 
 

@@ -10,7 +10,7 @@ import datetime
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from ..bake.fusion import MODES as FUSION_MODES
@@ -47,6 +47,38 @@ class Key:
     choices: tuple = ()
     required: bool = False
     unit: str = ""
+    minimum: float | None = None  # a number's bounds (the Blender properties and the CLI take them too)
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    words: tuple = ()  # words a number's key also takes ("auto")
+
+    def range_text(self) -> str:
+        """The bounds in words: "in (0, 90]", "16..16384", ">= 1"."""
+        if self.minimum is not None and self.maximum is not None:
+            if self.exclusive_minimum:
+                return f"in ({self.minimum:g}, {self.maximum:g}]"
+            return f"{self.minimum:g}..{self.maximum:g}"
+        if self.minimum is not None:
+            return f"{'>' if self.exclusive_minimum else '>='} {self.minimum:g}"
+        return f"<= {self.maximum:g}" if self.maximum is not None else ""
+
+    def check(self, name: str, value, where: str) -> None:
+        """An InputError naming `where` and the key when value is not one of the choices, or is
+        outside the bounds (NaN is outside any bounds)."""
+        if isinstance(value, str) and value in self.words:
+            return
+        if self.choices:
+            if value not in self.choices:
+                raise InputError(f"{where} {name} must be one of {', '.join(map(str, self.choices))}, got {value!r}")
+            return
+        if self.minimum is None and self.maximum is None:
+            return
+        words = "".join(f" or {w!r}" for w in self.words)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{where} {name} must be a number ({self.range_text()}){words}, got {value!r}")
+        low = self.minimum is None or (value > self.minimum if self.exclusive_minimum else value >= self.minimum)
+        if not (low and (self.maximum is None or value <= self.maximum)):  # NaN fails both
+            raise InputError(f"{where} {name} must be {self.range_text()}{words}, got {value}")
 
 
 _COMPONENT_SETTINGS = {
@@ -124,19 +156,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "air_temperature_c": Key(NUMBER, "Air temperature; the default reflected temperature", unit="C"),
     },
     "bake": {
-        "resolution": Key((int, str), "Texture size (16..16384), or 'auto': a texel about one image pixel on the "
+        "resolution": Key((int, str), "Texture size, or 'auto': a texel about one image pixel on the "
                           "surface (the views' median pixel footprint on the mesh), capped by memory", 2048,
-                          unit="texels"),
+                          unit="texels", minimum=16, maximum=16384, words=("auto",)),
         "fusion": Key(str, "How the views are fused per texel", "mean", FUSION_MODES),
-        "max_incidence_deg": Key(NUMBER, "Samples seen more obliquely than this are rejected (0 < a <= 90)", 60.0,
-                                 unit="deg"),
-        "min_views": Key(int, "A texel needs this many views, else it is no data", 1),
+        "max_incidence_deg": Key(NUMBER, "Samples seen more obliquely than this are rejected", 60.0,
+                                 unit="deg", minimum=0, maximum=90, exclusive_minimum=True),
+        "min_views": Key(int, "A texel needs this many views, else it is no data", 1, minimum=1),
         "device": Key(str, "Cycles device (GPU: whatever backend Cycles finds)", "CPU", DEVICES),
         "lookup": Key(str, "Thermal pixel lookup: bilinear, or nearest (pixel-ID tests)", "linear", LOOKUPS),
         "edge_margin_px": Key(NUMBER, "Samples this close to a depth edge or the image border get weight 0, rising "
-                              f"to 1 at twice the distance (0..{MAX_MARGIN_PX:g})", 2.0, unit="px"),
-        "component_edge_px": Key(NUMBER, "Pixels on a change of component get weight 0 (0: off)", 0.5, unit="px"),
-        "chunks": Key(int, "Spatial chunks of the mesh per view (0: automatic, 1: none)", 0),
+                              "to 1 at twice the distance", 2.0, unit="px", minimum=0, maximum=MAX_MARGIN_PX),
+        "component_edge_px": Key(NUMBER, "Pixels on a change of component get weight 0 (0: off)", 0.5, unit="px",
+                                 minimum=0, maximum=MAX_MARGIN_PX),
+        "chunks": Key(int, "Spatial chunks of the mesh per view (0: automatic, 1: none)", 0, minimum=0),
         "target": Key(str, "What the views are baked onto: 'auto' (the mesh, else [reconstruction] points), "
                       "'mesh', or 'points' (a point twin: a value per point, no texture)", "auto", TARGETS),
         "engine": Key(str, "cameralight: each view baked by Cycles through a CameraLight (the reference); "
@@ -226,32 +259,10 @@ class BakeSettings:
     target: str = "auto"  # auto: the mesh, else the points | mesh | points (point_twin.py)
 
     def validated(self, where: str = "[bake]") -> BakeSettings:
-        if isinstance(self.resolution, str):
-            if self.resolution != "auto":
-                raise InputError(f"{where} resolution must be a number (16..16384) or 'auto', got "
-                                 f"{self.resolution!r}")
-        elif not 16 <= self.resolution <= 16384:
-            raise InputError(f"{where} resolution must be 16..16384, got {self.resolution}")
-        if self.fusion not in FUSION_MODES:
-            raise InputError(f"{where} fusion must be one of {', '.join(FUSION_MODES)}, got {self.fusion!r}")
-        if not 0 < self.max_incidence_deg <= 90:
-            raise InputError(f"{where} max_incidence_deg must be in (0, 90], got {self.max_incidence_deg}")
-        if self.min_views < 1:
-            raise InputError(f"{where} min_views must be >= 1, got {self.min_views}")
-        if self.device not in DEVICES:
-            raise InputError(f"{where} device must be CPU or GPU, got {self.device!r}")
-        if self.lookup not in LOOKUPS:
-            raise InputError(f"{where} lookup must be linear or nearest, got {self.lookup!r}")
-        for key in ("edge_margin_px", "component_edge_px"):
-            value = getattr(self, key)
-            if not 0 <= value <= MAX_MARGIN_PX:  # NaN fails this too
-                raise InputError(f"{where} {key} must be a number from 0 to {MAX_MARGIN_PX} pixels, got {value}")
-        if self.engine not in ENGINES:
-            raise InputError(f"{where} engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
-        if self.chunks < 0:
-            raise InputError(f"{where} chunks must be >= 0 (0: automatic), got {self.chunks}")
-        if self.target not in TARGETS:
-            raise InputError(f"{where} target must be one of {', '.join(TARGETS)}, got {self.target!r}")
+        """Each setting checked against its key in SCHEMA["bake"] (choices and bounds are declared
+        there once; the Blender properties and the CLI flags are made from the same keys)."""
+        for f in fields(self):
+            SCHEMA["bake"][f.name].check(f.name, getattr(self, f.name), where)
         return self
 
 
