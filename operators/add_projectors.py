@@ -26,6 +26,7 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
         from ..thermal_addon.scene.calibration import load_probes
         from ..thermal_addon.scene.projectors import projectors, set_display
         from ..thermal_addon.scene.survey_objects import replaced, survey_ids
+        from ..thermal_addon.scene.transaction import settings_kept
         from ..thermal_addon.survey import load_survey
         from ..thermal_addon.views import MISSING_THERMAL
 
@@ -63,7 +64,11 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
             again = " (the cameras, points, mesh and projectors already in the scene were replaced)" if previous else ""
             return f"Added {len(data.views)} thermal projectors{with_probes} for {survey.name}{again}{kept}"
 
-        return run_with_progress(self, context, job)
+        def as_it_was_if_refused(progress):  # a failed run changes nothing: datablocks, settings, selection
+            with settings_kept(context.scene, context.view_layer):
+                return job(progress)
+
+        return run_with_progress(self, context, as_it_was_if_refused)
 
 
 classes = (THERMAL_OT_add_projectors,)

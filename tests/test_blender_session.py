@@ -459,3 +459,119 @@ def test_the_modal_bake_is_one_undo_step_and_refuses_an_empty_twin(blender):
     assert driver.run() == {"CANCELLED"}
     assert [kind for kind, _ in driver.reports] == ["ERROR"] and "no texel" in driver.reports[0][1]
     assert blender.context.scene.thermal.running is False and _scene_state(blender) == before
+
+
+def _rna(struct):
+    """Every property of an RNA struct, nested groups and collections as lists, datablocks by name
+    and floats by repr (so NaN, which several of ours mean, compares equal to itself)."""
+    out = {}
+    for prop in struct.bl_rna.properties:
+        key = prop.identifier
+        if key == "rna_type":
+            continue
+        value = getattr(struct, key)
+        if prop.type == "COLLECTION":
+            out[key] = [_rna(item) for item in value]
+        elif prop.type == "POINTER":
+            out[key] = getattr(value, "name", None) if isinstance(value, blender_id()) or value is None \
+                else _rna(value)
+        elif prop.type == "FLOAT":
+            out[key] = repr(tuple(value)) if getattr(prop, "is_array", False) else repr(value)
+        else:
+            out[key] = tuple(value) if getattr(prop, "is_array", False) else value
+    return out
+
+
+def blender_id():
+    import bpy
+
+    return bpy.types.ID
+
+
+def _whole_scene(bpy):
+    """All a failed run could have touched: every datablock by kind, each object's placement, data,
+    parent, collections, modifiers and visibility, each mesh's size, UV maps and materials, every
+    image's size and pixels, the projectors' settings, the scene's thermal settings (components,
+    probes, the Bake panel), the active object, the selection and the mode."""
+    import hashlib
+
+    kinds = ("objects", "cameras", "lights", "meshes", "pointclouds", "images", "materials", "node_groups",
+             "collections", "textures")
+    state = {kind: sorted(i.name for i in getattr(bpy.data, kind)) for kind in kinds}
+    state["objects_detail"] = {
+        o.name: (tuple(tuple(round(v, 9) for v in row) for row in o.matrix_world), o.data and o.data.name,
+                 o.parent and o.parent.name, sorted(c.name for c in o.users_collection),
+                 [m.name for m in o.modifiers], o.hide_render, o.hide_viewport)
+        for o in bpy.data.objects}
+    state["meshes_detail"] = {m.name: (len(m.vertices), len(m.polygons), [u.name for u in m.uv_layers],
+                                       [x and x.name for x in m.materials]) for m in bpy.data.meshes}
+    state["pixels"] = {i.name: (tuple(i.size), hashlib.sha256(_pixels(i).tobytes()).hexdigest())
+                       for i in bpy.data.images}
+    state["lights_detail"] = {lt.name: _rna(lt.thermal) for lt in bpy.data.lights}
+    state["collections_detail"] = {c.name: sorted(o.name for o in c.objects) for c in bpy.data.collections}
+    state["settings"] = _rna(bpy.context.scene.thermal)
+    layer = bpy.context.view_layer
+    state["active"] = layer.objects.active and layer.objects.active.name
+    state["selected"] = sorted(o.name for o in layer.objects if o.select_get())
+    state["mode"] = bpy.context.mode
+    return state
+
+
+def _spoil_image(survey):
+    (survey.parent / "thermal" / "view_05.exr").write_bytes(b"v/1\x01 cut short")  # the sixth of eight views
+
+
+def _spoil_mesh(survey):
+    (survey.parent / "mesh.obj").write_text("v 0 0 0\nf 1 7 9\n")  # a face on vertices that do not exist
+
+
+def _spoil_toml(survey):
+    survey.write_text(survey.read_text() + "\n[bake\n")
+
+
+def _spoil_probes(survey):
+    (survey.parent / "probes.csv").write_text("x,y,z,temperature_c\n0.5,-0.2,zero,20\n")
+
+
+@pytest.mark.parametrize("spoil, words", [
+    (_spoil_image, ["view_05.exr"]),
+    (_spoil_mesh, ["mesh.obj"]),
+    (_spoil_toml, ["survey.toml"]),
+    (_spoil_probes, ["probes.csv"]),
+])
+def test_a_failed_second_add_projectors_leaves_the_scene_as_it_was(blender, tiny, spoil, words):
+    """Add Thermal Projectors, a bake, some edits; the survey is then changed (new component
+    settings and air temperature, which a run applies as it goes) and one of its files spoiled:
+    the second run is an ERROR naming the file, and every datablock, pixel and setting is as it was."""
+    rows = "".join(f"{x},{y},{z},{20 + 3 * x - 2 * y + 4 * z}\n" for x, y, z in PROBES)
+    (tiny / "probes.csv").write_text("x,y,z,temperature_c\n" + rows)
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text() + '\n[radiometry]\nprobes = "probes.csv"\n')
+    blender.ops.ed.undo_push(message="initial")
+    s = blender.context.scene.thermal
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    s.resolution = 64
+    _bake(blender)
+    s.components[0].emissivity = 0.9  # the user's own edits since
+    s.min_anomaly_area = 0.02
+    survey.write_text(survey.read_text().replace("[radiometry]\n", "[radiometry]\nair_temperature_c = 7.5\n")
+                      + "\n[components]\nemissivity = 0.5\nmin_anomaly_area_m2 = 0.3\n")
+    spoil(survey)
+    before = _whole_scene(blender)
+    with pytest.raises(RuntimeError) as err:
+        blender.ops.thermal.add_projectors()
+    for word in words:
+        assert word in str(err.value), str(err.value)
+    assert "Traceback" not in str(err.value)
+    after = _whole_scene(blender)
+    assert after == before, _differences(before, after)
+
+
+def _differences(a, b, where=""):
+    """Where two nested states differ, as paths with both values (an assertion message)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b), key=str) for d in _differences(a.get(k), b.get(k), f"{where}/{k}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for k, (x, y) in enumerate(zip(a, b)) for d in _differences(x, y, f"{where}[{k}]")]
+    return [] if a == b else [(where, a, b)]

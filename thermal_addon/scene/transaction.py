@@ -82,3 +82,83 @@ def new_ids_since(before: dict) -> list:
         old = before[kind]
         created.extend(id_ for id_ in getattr(bpy.data, kind) if id_.as_pointer() not in old)
     return created
+
+
+# --- settings: what a failed job must put back besides datablocks ------------------------------------
+
+
+def group_state(struct) -> dict:
+    """Every writable value of a PropertyGroup, nested groups and collections included; datablocks
+    are kept as references (a failed job renames or removes only what it made)."""
+    state = {}
+    for prop in struct.bl_rna.properties:
+        key = prop.identifier
+        if key == "rna_type":
+            continue
+        value = getattr(struct, key)
+        if prop.type == "COLLECTION":
+            state[key] = [group_state(item) for item in value]
+        elif prop.type == "POINTER" and not isinstance(value, bpy.types.ID) and value is not None:
+            state[key] = group_state(value)
+        elif not prop.is_readonly:
+            state[key] = tuple(value) if getattr(prop, "is_array", False) else value
+    return state
+
+
+def restore_group(struct, state: dict):
+    """Put back what group_state() saved, setting only the values that differ (each set runs the
+    property's update callback, which may rebuild shaders)."""
+    for prop in struct.bl_rna.properties:
+        key = prop.identifier
+        if key not in state:
+            continue
+        saved = state[key]
+        if prop.type == "COLLECTION":
+            items = getattr(struct, key)
+            if not _same([group_state(item) for item in items], saved):
+                items.clear()
+                for item_state in saved:
+                    restore_group(items.add(), item_state)
+        elif isinstance(saved, dict):
+            restore_group(getattr(struct, key), saved)
+        else:
+            current = getattr(struct, key)
+            if not _same(tuple(current) if isinstance(saved, tuple) else current, saved):
+                setattr(struct, key, saved)
+
+
+def _same(a, b) -> bool:
+    """Equality in which NaN equals NaN: several settings mean 'none given' by NaN."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True
+    return a == b
+
+
+@contextlib.contextmanager
+def settings_kept(scene, view_layer):
+    """Context for a job that changes the scene's thermal settings (the component table, probes,
+    the panels' values) and the selection as it goes: when it raises, they are put back as they
+    were, so a refused run changes nothing the user set."""
+    state = group_state(scene.thermal)
+    active = view_layer.objects.active
+    selected = [o for o in view_layer.objects if o.select_get()]
+    try:
+        yield
+    except BaseException:
+        restore_group(scene.thermal, state)
+        for o in view_layer.objects:
+            o.select_set(False)
+        for o in selected:
+            try:
+                o.select_set(True)
+            except ReferenceError:
+                pass
+        try:
+            view_layer.objects.active = active
+        except ReferenceError:
+            view_layer.objects.active = None
+        raise
