@@ -575,3 +575,22 @@ def _differences(a, b, where=""):
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         return [d for k, (x, y) in enumerate(zip(a, b)) for d in _differences(x, y, f"{where}[{k}]")]
     return [] if a == b else [(where, a, b)]
+
+
+def test_a_bake_prints_no_baking_map_notice_per_view(blender, capsys):
+    """Cycles' bake reports 'Baking map saved to internal image' on every call, and bpy prints an
+    operator's reports to sys.stdout (11 lines for these 8 views before): the bake through the
+    operator prints its own summary once and none of those; whatever else is printed passes."""
+    from thermal_twin.thermal_addon.scene.bake import without_bake_notice
+
+    _load(blender)
+    assert blender.context.scene.thermal.engine == "cameralight"  # the engine that bakes with Cycles
+    capsys.readouterr()
+    _bake(blender)
+    out, err = capsys.readouterr()
+    assert "Baking map saved" not in out + err, out
+    assert out.count("Info: Baked 8 views") == 1, out
+    with without_bake_notice():
+        print("Info: Baking map saved to internal image, save it externally or pack it")
+        print("Warning: something else")
+    assert capsys.readouterr().out == "Warning: something else\n"

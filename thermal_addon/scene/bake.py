@@ -13,7 +13,9 @@ Cycles settings; a cancelled or failed bake also removes every image it made.
 from __future__ import annotations
 
 import contextlib
+import io
 import math
+import sys
 import time
 from dataclasses import dataclass
 
@@ -277,8 +279,30 @@ def _bake(targets, bake_type, tex_node, image, clear=True):
     select_only(targets)
     if tex_node is not None:
         tex_node.image = image
-    bpy.ops.object.bake(type=bake_type, pass_filter={"DIRECT"} if bake_type == "DIFFUSE" else set(), margin=0,
-                        use_clear=clear, target="IMAGE_TEXTURES", normal_space="OBJECT")
+    with without_bake_notice():
+        bpy.ops.object.bake(type=bake_type, pass_filter={"DIRECT"} if bake_type == "DIFFUSE" else set(), margin=0,
+                            use_clear=clear, target="IMAGE_TEXTURES", normal_space="OBJECT")
+
+
+# What Cycles' bake operator reports on every call. bpy holds the reports of an operator called from
+# Python (they never reach the Info editor) and prints them to sys.stdout instead.
+BAKE_NOTICE = "Info: Baking map saved to internal image"
+
+
+@contextlib.contextmanager
+def without_bake_notice():
+    """sys.stdout without BAKE_NOTICE while the context runs: one bake call per view and per
+    geometry pass printed it 45 times in one bake (issue 33), burying the job's own lines. Our
+    images are packed when the job ends, so its advice does not apply; any other line passes."""
+    real, buffer = sys.stdout, io.StringIO()
+    sys.stdout = buffer
+    try:
+        yield
+    finally:
+        sys.stdout = real
+        kept = [line for line in buffer.getvalue().splitlines(keepends=True) if not line.startswith(BAKE_NOTICE)]
+        if kept:
+            real.write("".join(kept))
 
 
 def _read(image, out: np.ndarray | None = None) -> np.ndarray:
