@@ -32,10 +32,17 @@ def keep_images():
     pack_changed()
 
 
+def progress_bar(context):
+    """Whose progress_begin/update/end a blocking job drives: the window manager's (the cursor's
+    counter in the UI). Looked up here, once, so a headless test, where those calls are silent,
+    can stand in a recorder of the calls."""
+    return context.window_manager
+
+
 def run_with_progress(operator, context, job):
     """run_job for a blocking job(progress) that reports progress(done, total): the window's
-    progress bar runs meanwhile and is ended however the job ends."""
-    wm = context.window_manager
+    progress bar runs meanwhile (in percent) and is ended however the job ends."""
+    wm = progress_bar(context)
 
     def framed():
         wm.progress_begin(0, 100)

@@ -4,7 +4,7 @@ import bpy
 
 from ..thermal_addon.scene.active import active_mesh
 from ._frame import reconstruction_frame
-from ._run_job import end_modal, keep_images, run_job
+from ._run_job import end_modal, keep_images, run_with_progress
 
 
 class THERMAL_OT_bake_texture(bpy.types.Operator):
@@ -99,15 +99,16 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
     def execute(self, context):
         """Blocking (background mode, scripts): run every view, then show the result."""
 
-        def job():
+        def job(progress):
             self._start(context)
             while True:
                 try:
-                    next(self._steps)
+                    done, total, _ = next(self._steps)
                 except StopIteration as stop:
                     return self._finish(context, stop.value)
+                progress(done, total)  # a script's bake in the UI shows the views done, as the modal one does
 
-        return run_job(self, job)
+        return run_with_progress(self, context, job)
 
     def invoke(self, context, event):
         if bpy.app.background:

@@ -126,14 +126,14 @@ class _ModalDriver:
     """Drives THERMAL_OT_bake_texture's modal steps as Blender's event loop would (background mode
     has no event loop): the operator's own methods on a stand-in instance that records reports."""
 
-    def __init__(self, bpy):
+    def __init__(self, bpy, context=None):
         from thermal_twin.operators.bake_texture import THERMAL_OT_bake_texture as op
 
         self.reports = []
         self._timer = None
         for name in ("_start", "_finish", "_end", "modal"):
             setattr(self, name, getattr(op, name).__get__(self))
-        self.context = bpy.context
+        self.context = context or bpy.context  # a stand-in may record the window manager's calls
 
     def report(self, kind, message):
         self.reports.append((next(iter(kind)), message))

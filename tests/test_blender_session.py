@@ -594,3 +594,105 @@ def test_a_bake_prints_no_baking_map_notice_per_view(blender, capsys):
         print("Info: Baking map saved to internal image, save it externally or pack it")
         print("Warning: something else")
     assert capsys.readouterr().out == "Warning: something else\n"
+
+
+class _ProgressBar:
+    """Records the progress calls a job makes on the window manager (silent in background mode)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def progress_begin(self, low, high):
+        self.calls.append(("begin", low, high))
+
+    def progress_update(self, value):
+        self.calls.append(("update", value))
+
+    def progress_end(self):
+        self.calls.append(("end",))
+
+    def status_text_set(self, text):
+        self.calls.append(("status", text))
+
+    def updates(self):
+        return [c[1] for c in self.calls if c[0] == "update"]
+
+
+@pytest.fixture
+def progress_bar(monkeypatch):
+    import thermal_twin.operators._run_job as run_job
+
+    bar = _ProgressBar()
+    monkeypatch.setattr(run_job, "progress_bar", lambda context: bar)
+    return bar
+
+
+def _framed(bar):
+    """The bar begun once (0-100 %), ended once, the last call; updates never going back."""
+    assert bar.calls[0] == ("begin", 0, 100) and bar.calls[-1] == ("end",), bar.calls
+    assert [c[0] for c in bar.calls].count("begin") == 1 and [c[0] for c in bar.calls].count("end") == 1
+    assert bar.updates() == sorted(bar.updates()), bar.calls
+
+
+def test_add_thermal_projectors_shows_progress_per_projector(blender, tiny, progress_bar):
+    blender.context.scene.thermal.survey_path = str(tiny / "survey.toml")
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    _framed(progress_bar)
+    assert progress_bar.updates() == [int(100 * k / 8) for k in range(1, 9)]  # one per projector, to 100 %
+    # a run that fails at the sixth image ends the bar where it stopped
+    (tiny / "thermal" / "view_05.exr").write_bytes(b"cut short")
+    progress_bar.calls.clear()
+    with pytest.raises(RuntimeError, match="view_05.exr"):
+        blender.ops.thermal.add_projectors()
+    _framed(progress_bar)
+    assert progress_bar.updates() == [int(100 * k / 8) for k in range(1, 6)]
+
+
+def test_write_report_shows_progress_per_stage(blender, tmp_path, progress_bar):
+    _load(blender)
+    _bake(blender)
+    progress_bar.calls.clear()  # the bake's own bar (below)
+    assert blender.ops.thermal.write_report(directory=str(tmp_path / "report")) == {"FINISHED"}
+    _framed(progress_bar)
+    assert progress_bar.updates() == [25, 50, 75, 100]  # inspection, textures, preview, deliverables
+    assert (tmp_path / "report" / "report.json").is_file()
+    progress_bar.calls.clear()  # refused before any stage: the bar still ends
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(RuntimeError, match="is a file"):
+        blender.ops.thermal.write_report(directory=str(tmp_path / "a_file"))
+    assert progress_bar.calls == [("begin", 0, 100), ("end",)]
+
+
+def test_the_bake_shows_progress_per_view_blocking_and_modal(blender, progress_bar):
+    from test_bake_scene_intact import _ModalDriver
+
+    _load(blender)
+    progress_bar.calls.clear()  # Add Thermal Projectors' bar
+    _bake(blender)  # blocking: a script's call, and every headless one
+    _framed(progress_bar)
+    assert progress_bar.updates() == [int(100 * k / 8) for k in range(1, 9)]
+
+    class Context:  # the panel's button path: what the modal steps tell the window and the panel
+        def __init__(self, real, bar):
+            self._real, self.window_manager, self.workspace = real, bar, bar
+
+        def __getattr__(self, name):
+            return getattr(self._real, name)
+
+    bar, seen = _ProgressBar(), []
+    driver = _ModalDriver(blender, Context(blender.context, bar))
+    modal = driver.modal
+
+    def step(context, event):  # the Bake panel's slider reads scene.thermal.progress while running
+        state = modal(context, event)
+        seen.append((blender.context.scene.thermal.running, round(blender.context.scene.thermal.progress, 6)))
+        return state
+
+    driver.modal = step
+    assert driver.run() == {"FINISHED"}
+    assert bar.updates() == list(range(1, 9))  # invoke begins it at (0, views)
+    statuses = [call[1] for call in bar.calls if call[0] == "status"]
+    assert [s.split(",")[0] for s in statuses[:-1]] == [f"Thermal bake: view {k}/8" for k in range(1, 9)]
+    assert statuses[-1] is None and bar.calls[-1] == ("status", None) and ("end",) in bar.calls
+    assert seen[:-1] == [(True, round(k / 8, 6)) for k in range(1, 9)]
+    assert seen[-1][0] is False  # the job ended: the panel free again
