@@ -696,3 +696,47 @@ def test_the_bake_shows_progress_per_view_blocking_and_modal(blender, progress_b
     assert statuses[-1] is None and bar.calls[-1] == ("status", None) and ("end",) in bar.calls
     assert seen[:-1] == [(True, round(k / 8, 6)) for k in range(1, 9)]
     assert seen[-1][0] is False  # the job ended: the panel free again
+
+
+def _click_pairs(bpy, proj, points):
+    """Each point and its true pixel in the projector's image, clicked as the panel's buttons do."""
+    from thermal_twin.thermal_addon.conventions import cam_from_world_of_blender
+
+    truth = cam_from_world_of_blender(np.array(proj.matrix_world))
+    pixels = proj.data.thermal.camera.to_camera().img_from_cam(truth.apply(np.asarray(points, float)))
+    assert np.isfinite(pixels).all()
+    bpy.context.view_layer.objects.active = proj
+    for point, pixel in zip(points, pixels):
+        assert bpy.ops.thermal.add_correspondence_point(location=tuple(point)) == {"FINISHED"}
+        assert bpy.ops.thermal.pick_correspondence_pixel(pixel=tuple(pixel)) == {"FINISHED"}
+
+
+def test_rig_and_focal_solves_refuse_a_line_of_points_and_move_nothing(blender, tmp_path):
+    """Projector 0 has six good pairs (and was moved 30 cm off), projector 1 six on one edge of the
+    cube: the rig and focal solves, which use every projector with pairs, refuse the line and leave
+    every projector, camera and the survey file as they were."""
+    from mathutils import Vector
+
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    survey = tiny_survey_copy(tmp_path)
+    blender.ops.ed.undo_push(message="initial")
+    blender.context.scene.thermal.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    target = blender.context.active_object
+    first, second = projectors(blender.context.scene)[:2]
+    corners = np.array([target.matrix_world @ v.co for v in target.data.vertices])
+    cam = np.array([first.matrix_world.inverted() @ Vector(p) for p in corners])  # Blender camera: -Z forward
+    _click_pairs(blender, first, corners[cam[:, 2] < 0][:8])
+    _click_pairs(blender, second, [(0.5, -0.5 + 0.2 * k, 1.0) for k in range(6)])
+    first.matrix_world.translation.x += 0.3
+    blender.context.view_layer.update()  # matrix_world as Blender evaluates it from the parent (float32)
+    text = survey.read_text()
+    for solve, kwargs in ((blender.ops.thermal.solve_thermal_rig, {"write": True}),
+                          (blender.ops.thermal.refine_thermal_camera, {"refine_k1": False})):
+        before = _whole_scene(blender)
+        with pytest.raises(RuntimeError, match="one line"):
+            solve(**kwargs)
+        after = _whole_scene(blender)
+        assert after == before, _differences(before, after)
+    assert survey.read_text() == text

@@ -57,11 +57,17 @@ def _reprojection_rms(camera, pose, pixels, points) -> float:
 
 def solve_pose(scene, projector) -> float:
     """The projector's pose from its image's pairs (>= 6); returns the reprojection RMS in pixels."""
+    pose, rms = _solved_pose(scene, projector)
+    _set_pose(projector, pose)
+    return rms
+
+
+def _solved_pose(scene, projector):
+    """(cam_from_world, reprojection RMS in pixels) from the projector's pairs; the projector is not moved."""
     camera = projector.data.thermal.camera.to_camera()
     pixels, points = pairs_of(scene, image_of(projector))
     pose = pose_from_correspondences(camera, pixels, points)
-    _set_pose(projector, pose)
-    return _reprojection_rms(camera, pose, pixels, points)
+    return pose, _reprojection_rms(camera, pose, pixels, points)
 
 
 def _solvable(scene):
@@ -110,9 +116,8 @@ def solve_rig(scene):
     solvable = [p for p in _solvable(scene) if p.parent is not None and p.parent.type == "CAMERA"]
     if not solvable:
         raise InputError("no projector with an RGB camera parent has 6 clicked pairs yet")
-    for p in solvable:
-        solve_pose(scene, p)
-    thermal = [cam_from_world_of_blender(np.array(p.matrix_world)) for p in solvable]
+    # every pose solved before any projector moves: one refused image (a line of points) moves none
+    thermal = [_solved_pose(scene, p)[0] for p in solvable]
     rgb = [cam_from_world_of_blender(np.array(p.parent.matrix_world)) for p in solvable]
     rig = rig_from_poses(thermal, rgb)
     place_by_rig(scene, rig)
