@@ -15,7 +15,8 @@ class THERMAL_OT_point_profile(bpy.types.Operator):
 
     bl_idname = "thermal.point_profile"
     bl_label = "Thermal Point Profile"
-    bl_options = {"REGISTER"}
+    # an undo step: its chart image is scene data, which Ctrl+Z of a later step would otherwise drop too
+    bl_options = {"REGISTER", "UNDO"}
 
     location: FloatVectorProperty(name="Location", size=3, subtype="TRANSLATION",
                                   description="Surface point (world); picked under the mouse in the viewport")

@@ -740,3 +740,42 @@ def test_rig_and_focal_solves_refuse_a_line_of_points_and_move_nothing(blender, 
         after = _whole_scene(blender)
         assert after == before, _differences(before, after)
     assert survey.read_text() == text
+
+
+def _thermal_images(bpy):
+    return {i.name: _pixels(i) for i in bpy.data.images if i.name.startswith("Thermal ")}
+
+
+def test_undo_and_redo_keep_the_calibration_plot_the_c_texture_and_the_profile_chart(blender):
+    """Each step that makes one of these images undone, then redone: every image of the add-on has
+    its pixels back at every state, not a blank of the same size."""
+    _load(blender)
+    s = blender.context.scene.thermal
+    s.probe_radius = 0.1
+    _bake(blender)
+    for x, y, z in PROBES:
+        assert blender.ops.thermal.add_probe(location=(x, y, z), temperature_c=20 + 3 * x - 2 * y + 4 * z) == {
+            "FINISHED"}
+        blender.ops.ed.undo_push(message="Add Thermal Probe")
+    states = [_thermal_images(blender)]
+    for step, made in ((blender.ops.thermal.fit_radiometry, "Thermal Calibration Plot"),
+                       (blender.ops.thermal.apply_radiometry, "Thermal Temperature C"),
+                       (lambda: blender.ops.thermal.point_profile(location=(0.5, 0.0, 0.5)), "Thermal Point Profile")):
+        assert made not in states[-1]
+        assert step() == {"FINISHED"}
+        blender.ops.ed.undo_push(message=made)  # each is an undo step of its own (UNDO in bl_options)
+        states.append(_thermal_images(blender))
+        assert made in states[-1] and np.isfinite(states[-1][made]).any() and np.nanmax(states[-1][made]) > 0
+
+    def same(expected):
+        now = _thermal_images(blender)
+        assert sorted(now) == sorted(expected)
+        for name, pixels in expected.items():
+            assert np.array_equal(now[name], pixels, equal_nan=True), name
+
+    for expected in states[-2::-1]:  # back to before the fit, one step at a time
+        assert blender.ops.ed.undo() == {"FINISHED"}
+        same(expected)
+    for expected in states[1:]:
+        assert blender.ops.ed.redo() == {"FINISHED"}
+        same(expected)
