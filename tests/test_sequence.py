@@ -267,6 +267,42 @@ def test_blender_scrubs_the_frames_on_the_twin(run, blender):
 
 
 @pytest.mark.blender
+def test_undo_and_redo_show_the_frame_the_timeline_is_on(run, blender):
+    """Add Sequence Twin, scrub to frame 100 and show the frame (a property edit, an undo step):
+    Undo goes back to the twin as added (frame 0's rise), Redo to frame 100's values, each in the
+    sequence image, never the pixels of another frame or a blank."""
+    from thermal_twin.thermal_addon.scene.sequence_view import SEQUENCE_IMAGE
+
+    bpy = blender
+    folder, _ = run
+    out = folder / "out"
+    bpy.ops.ed.undo_push(message="initial")
+    assert bpy.ops.thermal.add_sequence_twin(directory=str(out)) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Add Sequence Twin")
+
+    def shown():
+        image = bpy.data.images[SEQUENCE_IMAGE]
+        px = np.empty(len(image.pixels), np.float32)
+        image.pixels.foreach_get(px)
+        return px.reshape(-1, 4)[:, 0]
+
+    with Stack(out / "pos_1.h5") as stack:
+        texels, cold = stack.texels, stack.cold
+        first, later = stack.values(0)[0], stack.values(100)[0]
+    assert np.allclose(shown()[texels], first - cold, atol=1e-5)
+    bpy.context.scene.frame_set(100)  # scrubbing: no undo step of its own
+    bpy.context.scene.thermal.sequence_display = "FRAME"
+    bpy.ops.ed.undo_push(message="Display")  # the UI pushes one after a property edit
+    assert np.allclose(shown()[texels], later, atol=1e-4)
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    assert bpy.context.scene.frame_current == 0 and bpy.context.scene.thermal.sequence_display == "RISE"
+    assert np.allclose(shown()[texels], first - cold, atol=1e-5)
+    assert bpy.ops.ed.redo() == {"FINISHED"}
+    assert bpy.context.scene.frame_current == 100 and bpy.context.scene.thermal.sequence_display == "FRAME"
+    assert np.allclose(shown()[texels], later, atol=1e-4)
+
+
+@pytest.mark.blender
 def test_blender_maps_the_survey_sequences_and_leaves_the_scene_alone(run, blender, tmp_path):
     """Map Thermography Sequences: the command line's job from the Sequence panel; the survey's
     scaffolding (COLMAP cameras, projectors, the mesh it maps onto) does not stay in the scene."""

@@ -175,6 +175,18 @@ def on_load(_dummy=None):
     close_stacks()
 
 
+@persistent
+def on_undo_redo(*_):
+    """Undo and Redo put back the frame and the display settings, but the sequence image holds what
+    was drawn last (scrubbing rewrites it without an undo step): draw what the settings say again."""
+    scene = bpy.context.scene
+    if scene is not None and scene.thermal.sequence_folder and sequence_target(scene):
+        try:
+            show_sequence(scene)
+        except InputError as exc:
+            scene.thermal.last_result = str(exc)
+
+
 def texel_curve(scene, texel: int, order: int) -> dict:
     """T(t) of one texel (Blender-row texture index) for every position that sees it: raw, the
     TSR reconstruction, and the position's sound-area reference (all as rises over the cold image)."""
@@ -203,6 +215,9 @@ def register_handlers():
         bpy.app.handlers.frame_change_post.append(on_frame_change)
     if on_load not in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.append(on_load)
+    for handlers in (bpy.app.handlers.undo_post, bpy.app.handlers.redo_post):
+        if on_undo_redo not in handlers:
+            handlers.append(on_undo_redo)
 
 
 def unregister_handlers():
@@ -210,6 +225,9 @@ def unregister_handlers():
         bpy.app.handlers.frame_change_post.remove(on_frame_change)
     if on_load in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(on_load)
+    for handlers in (bpy.app.handlers.undo_post, bpy.app.handlers.redo_post):
+        if on_undo_redo in handlers:
+            handlers.remove(on_undo_redo)
     close_stacks()
 
 
