@@ -779,3 +779,59 @@ def test_undo_and_redo_keep_the_calibration_plot_the_c_texture_and_the_profile_c
     for expected in states[1:]:
         assert blender.ops.ed.redo() == {"FINISHED"}
         same(expected)
+
+
+def test_greyed_out_buttons_say_why(blender):
+    """The reason a greyed-out button's tooltip gives (poll_message_set), at each state a user
+    meets it: bpy puts that text in the error of a call whose poll fails."""
+    ops = blender.ops.thermal
+
+    def reason(op):
+        assert not op.poll()
+        with pytest.raises(RuntimeError) as err:
+            op()
+        return str(err.value).split(".poll() ", 1)[1]
+
+    # an empty file
+    assert reason(ops.bake_texture) == "Select the mesh to bake onto"
+    assert reason(ops.write_report) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.inspect_components) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.point_profile) == "Select the baked mesh (or point twin) to profile"
+    assert reason(ops.fit_radiometry) == "Select the baked mesh the probes touch"
+    # the survey loaded, nothing baked yet
+    _load(blender)
+    assert ops.bake_texture.poll() and ops.point_profile.poll()  # a profile reads the views, baked or not
+    assert reason(ops.write_report) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.inspect_components) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.fit_radiometry) == "A line needs at least 2 probes (Add Probe)"
+    blender.context.scene.thermal.running = True
+    assert reason(ops.bake_texture) == "A bake or survey job is running (Survey panel > Reset if it crashed)"
+    blender.context.scene.thermal.running = False
+    # baked: the report and the statistics are free, and the profile refuses no more
+    _bake(blender)
+    assert ops.write_report.poll() and ops.inspect_components.poll()
+    target = blender.context.active_object
+    blender.context.view_layer.objects.active = None
+    assert reason(ops.bake_texture) == "Select the mesh to bake onto"
+    blender.context.view_layer.objects.active = target
+    assert ops.bake_texture.poll()
+
+
+def test_add_thermal_projectors_names_the_images_it_left_out(blender, tiny, capsys):
+    """A COLMAP image whose thermal image was deleted gets no projector, and the run says which
+    (bpy prints an operator's WARNING to stdout); the bake then counts the projectors there are."""
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    (tiny / "thermal" / "view_03.exr").unlink()
+    blender.context.scene.thermal.survey_path = str(tiny / "survey.toml")
+    capsys.readouterr()
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    out = capsys.readouterr().out
+    warnings = [line for line in out.splitlines() if line.startswith("Warning:")]
+    assert len(warnings) == 1 and "view_03" in warnings[0] and "1 COLMAP image" in warnings[0], out
+    assert "Added 7 thermal projectors" in out
+    assert sorted(p.name for p in projectors(blender.context.scene)) == [
+        f"Projector view_0{k}" for k in range(8) if k != 3]
+    blender.context.scene.thermal.resolution = 64  # after the first run: it set the survey's [bake]
+    _bake(blender)
+    assert blender.context.scene.thermal.last_result.startswith("Baked 7 views")
