@@ -835,3 +835,36 @@ def test_add_thermal_projectors_names_the_images_it_left_out(blender, tiny, caps
     blender.context.scene.thermal.resolution = 64  # after the first run: it set the survey's [bake]
     _bake(blender)
     assert blender.context.scene.thermal.last_result.startswith("Baked 7 views")
+
+
+def test_a_degrees_c_survey_baked_from_the_panel_is_c_in_the_report_the_statistics_and_the_legend(
+        blender, tmp_path):
+    """What `thermal bake` says of a survey in degrees C, the panel's bake says too: Write Report's
+    report.json in C with the emissivity correction applied (from [components] and the air
+    temperature), the statistics in C, and the legend drawn for C, pixel for pixel."""
+    import json
+
+    from thermal_twin.thermal_addon.scene.false_colour import scene_colormap
+    from thermal_twin.thermal_addon.scene.twin_view import LEGEND, legend_image
+
+    survey = tiny_survey_copy(tmp_path, extra="\n[radiometry]\nair_temperature_c = 5.0\n"
+                                              "\n[components]\nemissivity = 0.9\n")
+    blender.context.scene.thermal.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    blender.context.scene.thermal.resolution = 64
+    _bake(blender)
+    report_dir = tmp_path / "report"
+    assert blender.ops.thermal.write_report(directory=str(report_dir)) == {"FINISHED"}
+    report = json.loads((report_dir / "report.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+    assert report["units"] == "C"
+    assert report["emissivity"]["applied"] is True and report["emissivity"]["texels_corrected"] > 0
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert blender.context.scene.thermal.statistics_units == "C"
+    mat = blender.data.materials["Thermal Review"]
+    vmin, vmax = (mat.node_tree.nodes["Range"].inputs[k].default_value for k in ("From Min", "From Max"))
+    image = blender.data.images[LEGEND]
+    shown = _pixels(image).reshape(image.size[1], image.size[0], 4)[::-1, :, :3]  # top row first
+    drawn = legend_image(vmin, vmax, "C", scene_colormap())
+    assert shown.shape == drawn.shape
+    assert np.abs(shown - drawn).max() <= 1.0 / 255 + 1e-6  # the packed PNG's 8 bits
+    assert np.abs(shown - legend_image(vmin, vmax, "raw", scene_colormap())).max() > 0.5  # the label differs
