@@ -868,3 +868,34 @@ def test_a_degrees_c_survey_baked_from_the_panel_is_c_in_the_report_the_statisti
     assert shown.shape == drawn.shape
     assert np.abs(shown - drawn).max() <= 1.0 / 255 + 1e-6  # the packed PNG's 8 bits
     assert np.abs(shown - legend_image(vmin, vmax, "raw", scene_colormap())).max() > 0.5  # the label differs
+
+
+def test_statistics_on_raw_values_say_raw_in_the_message_and_the_markers(blender, tmp_path, capsys):
+    """Before the radiometric line, Component Statistics says the values are raw and its anomaly
+    markers read raw; after Fit and Apply, the same in C."""
+    rows = "".join(f"{x},{y},{z},{20 + 3 * x - 2 * y + 4 * z}\n" for x, y, z in PROBES)
+    (tmp_path / "probes.csv").write_text("x,y,z,temperature_c\n" + rows)
+    survey = tiny_survey_copy(tmp_path)
+    survey.write_text(survey.read_text().replace('values = "celsius"', 'values = "raw"')
+                      + '\n[radiometry]\nprobes = "probes.csv"\n')
+    s = blender.context.scene.thermal
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    s.resolution, s.probe_radius = 64, 0.1
+    _bake(blender)
+    for row in s.components:
+        row.warm_c = row.cold_c = 0.2  # limits tight enough that the cube's sides give anomalies
+
+    def markers():
+        return [o.name for o in blender.data.objects if o.get("thermal_anomaly")]
+
+    capsys.readouterr()
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert "the values are raw, not degrees C" in capsys.readouterr().out
+    assert s.statistics_units == "raw" and markers()
+    assert all(" raw, " in name and " C, " not in name for name in markers()), markers()
+    assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
+    assert blender.ops.thermal.apply_radiometry() == {"FINISHED"}
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert "raw" not in capsys.readouterr().out.splitlines()[-1]
+    assert s.statistics_units == "C" and markers() and all(" C, " in name for name in markers()), markers()

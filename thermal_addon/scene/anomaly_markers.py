@@ -21,13 +21,16 @@ def clear_anomalies(scene):
     scene.thermal["active_anomaly_index"] = -1  # no update callback: nothing to frame
 
 
-def show_anomalies(scene, anomalies):
-    """Replace the listed anomalies and their markers by these (thermal_addon.anomalies.Anomaly)."""
+def show_anomalies(scene, anomalies, units: str = "C"):
+    """Replace the listed anomalies and their markers by these (thermal_addon.anomalies.Anomaly);
+    units: of their values, in the markers' names ("raw" before the radiometric line: a count
+    difference labelled C reads as a temperature it is not)."""
     clear_anomalies(scene)
     coll = kind_collection(COLLECTION)
+    unit = "C" if units == "C" else "raw"
     for a in anomalies:
         sign = "+" if a.peak_delta_c >= 0 else ""
-        marker = bpy.data.objects.new(f"{a.name} ({sign}{a.peak_delta_c:.1f} C, {a.area_m2:.2f} m2)", None)
+        marker = bpy.data.objects.new(f"{a.name} ({sign}{a.peak_delta_c:.1f} {unit}, {a.area_m2:.2f} m2)", None)
         marker.empty_display_type = "SPHERE"
         marker.empty_display_size = max(0.05, math.sqrt(a.area_m2 / math.pi))
         marker.location = a.centroid

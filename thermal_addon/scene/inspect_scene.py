@@ -32,7 +32,7 @@ def inspect_texels(scene, target, resolution, covered, positions, component, val
     found = inspect(resolution, covered, positions, component, values, counts, records(scene),
                     settings.boundary_margin, settings.min_anomaly_area, units, component_areas(target),
                     settings.extremes_min_views, length_scale)
-    show_anomalies(scene, found.anomalies)
+    show_anomalies(scene, found.anomalies, units)
     return found
 
 

@@ -82,5 +82,6 @@ def import_point_twin(folder):
         from ..anomalies import Anomaly
         from .anomaly_markers import show_anomalies
 
-        show_anomalies(bpy.context.scene, [Anomaly.from_dict(a) for a in report["anomalies"]])
+        show_anomalies(bpy.context.scene, [Anomaly.from_dict(a) for a in report["anomalies"]],
+                       report.get("units", "C"))
     return obj
