@@ -23,9 +23,10 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
     def execute(self, context):
         from ..thermal_addon.app import survey_scene
         from ..thermal_addon.radiometry import read_probes
+        from ..thermal_addon.scene.anomaly_markers import clear_anomalies
         from ..thermal_addon.scene.calibration import load_probes
         from ..thermal_addon.scene.projectors import projectors, set_display
-        from ..thermal_addon.scene.survey_objects import replaced, survey_ids
+        from ..thermal_addon.scene.survey_objects import bake_ids, replaced, survey_ids
         from ..thermal_addon.scene.transaction import settings_kept
         from ..thermal_addon.survey import load_survey
         from ..thermal_addon.views import MISSING_THERMAL
@@ -39,8 +40,11 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
             survey, _ = resolved_survey(load_survey(bpy.path.abspath(settings.survey_path)))  # 'auto' sized
             probes = read_probes(survey.probes) if survey.probes is not None else []  # a bad file stops here
             previous = survey_ids(context.scene)  # a run before this one, or Import COLMAP: replaced, not copied
-            with replaced(previous):
+            baked = bake_ids(previous)
+            with replaced(previous + baked):
                 data = survey_scene.load_survey_scene(survey, progress=progress)
+            if baked:  # the anomalies were found on that bake
+                clear_anomalies(context.scene)
             loaded = load_probes(context.scene, probes)  # the survey's [radiometry] probes, ready to fit
             if first:  # the survey's [bake] table becomes the scene's bake settings (the panel can change them)
                 b = survey.bake
@@ -62,6 +66,8 @@ class THERMAL_OT_add_projectors(bpy.types.Operator):
             kept = "" if first else "; the Bake panel's settings were kept (they are the survey's on the first run)"
             with_probes = f" and {loaded} probes from {survey.probes.name}" if loaded else ""
             again = " (the cameras, points, mesh and projectors already in the scene were replaced)" if previous else ""
+            if baked:
+                again += "; the bake on the replaced mesh was removed with it: bake again"
             return f"Added {len(data.views)} thermal projectors{with_probes} for {survey.name}{again}{kept}"
 
         def as_it_was_if_refused(progress):  # a failed run changes nothing: datablocks, settings, selection

@@ -430,6 +430,30 @@ def test_add_thermal_projectors_again_replaces_what_is_there(blender):
     assert _inventory(blender) == first
 
 
+def test_add_thermal_projectors_after_a_bake_removes_the_bake_with_the_mesh(blender, capsys):
+    """The bake's textures were made on the mesh a second run replaces: they go with it (and the
+    anomalies found on them), the run says so, the report and statistics wait for a new bake, and
+    the bake again gives the same texture."""
+    _load(blender)
+    _bake(blender)
+    texture = _pixels(blender.data.images["Thermal Temperature"])
+    for row in blender.context.scene.thermal.components:
+        row.warm_c = row.cold_c = 0.2  # some anomalies to find
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert len(blender.context.scene.thermal.anomalies) > 0
+    capsys.readouterr()
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert "the bake on the replaced mesh was removed with it: bake again" in capsys.readouterr().out
+    names = {i.name for i in blender.data.images} | {m.name for m in blender.data.materials}
+    assert not names & {"Thermal Temperature", "Thermal Views", "Thermal Review"}
+    assert not any(" (replaced)" in n for n in names)
+    assert len(blender.context.scene.thermal.anomalies) == 0
+    assert not [o for o in blender.data.objects if o.get("thermal_anomaly")]
+    assert not blender.ops.thermal.write_report.poll() and not blender.ops.thermal.inspect_components.poll()
+    _bake(blender)
+    assert np.array_equal(_pixels(blender.data.images["Thermal Temperature"]), texture, equal_nan=True)
+
+
 def test_the_bake_refuses_a_projector_whose_image_was_removed(blender):
     from thermal_twin.thermal_addon.scene.projectors import projectors
 

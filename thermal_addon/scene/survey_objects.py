@@ -1,6 +1,7 @@
 """What Add Thermal Projectors and Import COLMAP put in the scene (the objects of the Cameras,
 Points, Projectors and Mesh collections, their data, the projectors' images and the mesh's
-materials), so that a second run replaces them instead of adding copies with ".001" names."""
+materials), so that a second run replaces them instead of adding copies with ".001" names; and
+what a bake made on that mesh, which goes with it."""
 
 import contextlib
 
@@ -53,3 +54,16 @@ def replaced(old: list):
                 pass
         raise
     remove_ids(old)
+
+
+def bake_ids(old: list) -> list:
+    """The bake results (temperature, degrees C and views textures, the review material) when `old`
+    holds a mesh: they were baked on that mesh's UV map from the projectors replaced with it, and
+    left behind they would pass for the new mesh's in the report and the statistics."""
+    from .bake_result import BAKED_IMAGE, CELSIUS_IMAGE, VIEWS_IMAGE
+    from .review import REVIEW_MATERIAL
+
+    if not any(isinstance(idblock, bpy.types.Mesh) for idblock in old):
+        return []
+    images = [bpy.data.images.get(name) for name in (BAKED_IMAGE, CELSIUS_IMAGE, VIEWS_IMAGE)]
+    return [i for i in images + [bpy.data.materials.get(REVIEW_MATERIAL)] if i is not None]
