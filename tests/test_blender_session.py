@@ -375,6 +375,7 @@ def test_survey_probes_reach_the_calibration_panel_and_write_line_keeps_the_tabl
     # a second run does not load them twice, and keeps the Bake panel as the user set it
     assert blender.ops.thermal.add_projectors() == {"FINISHED"}
     assert len(s.probes) == len(PROBES) and s.resolution == 64
+    _bake(blender)  # the second run removed the bake with the mesh it replaced
     assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
     assert blender.ops.thermal.write_radiometry() == {"FINISHED"}
     text = survey.read_text()
