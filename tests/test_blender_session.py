@@ -375,6 +375,7 @@ def test_survey_probes_reach_the_calibration_panel_and_write_line_keeps_the_tabl
     # a second run does not load them twice, and keeps the Bake panel as the user set it
     assert blender.ops.thermal.add_projectors() == {"FINISHED"}
     assert len(s.probes) == len(PROBES) and s.resolution == 64
+    _bake(blender)  # the second run removed the bake with the mesh it replaced
     assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
     assert blender.ops.thermal.write_radiometry() == {"FINISHED"}
     text = survey.read_text()
@@ -430,6 +431,30 @@ def test_add_thermal_projectors_again_replaces_what_is_there(blender):
     assert _inventory(blender) == first
 
 
+def test_add_thermal_projectors_after_a_bake_removes_the_bake_with_the_mesh(blender, capsys):
+    """The bake's textures were made on the mesh a second run replaces: they go with it (and the
+    anomalies found on them), the run says so, the report and statistics wait for a new bake, and
+    the bake again gives the same texture."""
+    _load(blender)
+    _bake(blender)
+    texture = _pixels(blender.data.images["Thermal Temperature"])
+    for row in blender.context.scene.thermal.components:
+        row.warm_c = row.cold_c = 0.2  # some anomalies to find
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert len(blender.context.scene.thermal.anomalies) > 0
+    capsys.readouterr()
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    assert "the bake on the replaced mesh was removed with it: bake again" in capsys.readouterr().out
+    names = {i.name for i in blender.data.images} | {m.name for m in blender.data.materials}
+    assert not names & {"Thermal Temperature", "Thermal Views", "Thermal Review"}
+    assert not any(" (replaced)" in n for n in names)
+    assert len(blender.context.scene.thermal.anomalies) == 0
+    assert not [o for o in blender.data.objects if o.get("thermal_anomaly")]
+    assert not blender.ops.thermal.write_report.poll() and not blender.ops.thermal.inspect_components.poll()
+    _bake(blender)
+    assert np.array_equal(_pixels(blender.data.images["Thermal Temperature"]), texture, equal_nan=True)
+
+
 def test_the_bake_refuses_a_projector_whose_image_was_removed(blender):
     from thermal_twin.thermal_addon.scene.projectors import projectors
 
@@ -459,3 +484,443 @@ def test_the_modal_bake_is_one_undo_step_and_refuses_an_empty_twin(blender):
     assert driver.run() == {"CANCELLED"}
     assert [kind for kind, _ in driver.reports] == ["ERROR"] and "no texel" in driver.reports[0][1]
     assert blender.context.scene.thermal.running is False and _scene_state(blender) == before
+
+
+def _rna(struct):
+    """Every property of an RNA struct, nested groups and collections as lists, datablocks by name
+    and floats by repr (so NaN, which several of ours mean, compares equal to itself)."""
+    out = {}
+    for prop in struct.bl_rna.properties:
+        key = prop.identifier
+        if key == "rna_type":
+            continue
+        value = getattr(struct, key)
+        if prop.type == "COLLECTION":
+            out[key] = [_rna(item) for item in value]
+        elif prop.type == "POINTER":
+            out[key] = getattr(value, "name", None) if isinstance(value, blender_id()) or value is None \
+                else _rna(value)
+        elif prop.type == "FLOAT":
+            out[key] = repr(tuple(value)) if getattr(prop, "is_array", False) else repr(value)
+        else:
+            out[key] = tuple(value) if getattr(prop, "is_array", False) else value
+    return out
+
+
+def blender_id():
+    import bpy
+
+    return bpy.types.ID
+
+
+def _whole_scene(bpy):
+    """All a failed run could have touched: every datablock by kind, each object's placement, data,
+    parent, collections, modifiers and visibility, each mesh's size, UV maps and materials, every
+    image's size and pixels, the projectors' settings, the scene's thermal settings (components,
+    probes, the Bake panel), the active object, the selection and the mode."""
+    import hashlib
+
+    kinds = ("objects", "cameras", "lights", "meshes", "pointclouds", "images", "materials", "node_groups",
+             "collections", "textures")
+    state = {kind: sorted(i.name for i in getattr(bpy.data, kind)) for kind in kinds}
+    state["objects_detail"] = {
+        o.name: (tuple(tuple(round(v, 9) for v in row) for row in o.matrix_world), o.data and o.data.name,
+                 o.parent and o.parent.name, sorted(c.name for c in o.users_collection),
+                 [m.name for m in o.modifiers], o.hide_render, o.hide_viewport)
+        for o in bpy.data.objects}
+    state["meshes_detail"] = {m.name: (len(m.vertices), len(m.polygons), [u.name for u in m.uv_layers],
+                                       [x and x.name for x in m.materials]) for m in bpy.data.meshes}
+    state["pixels"] = {i.name: (tuple(i.size), hashlib.sha256(_pixels(i).tobytes()).hexdigest())
+                       for i in bpy.data.images}
+    state["lights_detail"] = {lt.name: _rna(lt.thermal) for lt in bpy.data.lights}
+    state["collections_detail"] = {c.name: sorted(o.name for o in c.objects) for c in bpy.data.collections}
+    state["settings"] = _rna(bpy.context.scene.thermal)
+    layer = bpy.context.view_layer
+    state["active"] = layer.objects.active and layer.objects.active.name
+    state["selected"] = sorted(o.name for o in layer.objects if o.select_get())
+    state["mode"] = bpy.context.mode
+    return state
+
+
+def _spoil_image(survey):
+    (survey.parent / "thermal" / "view_05.exr").write_bytes(b"v/1\x01 cut short")  # the sixth of eight views
+
+
+def _spoil_mesh(survey):
+    (survey.parent / "mesh.obj").write_text("v 0 0 0\nf 1 7 9\n")  # a face on vertices that do not exist
+
+
+def _spoil_toml(survey):
+    survey.write_text(survey.read_text() + "\n[bake\n")
+
+
+def _spoil_probes(survey):
+    (survey.parent / "probes.csv").write_text("x,y,z,temperature_c\n0.5,-0.2,zero,20\n")
+
+
+@pytest.mark.parametrize("spoil, words", [
+    (_spoil_image, ["view_05.exr"]),
+    (_spoil_mesh, ["mesh.obj"]),
+    (_spoil_toml, ["survey.toml"]),
+    (_spoil_probes, ["probes.csv"]),
+])
+def test_a_failed_second_add_projectors_leaves_the_scene_as_it_was(blender, tiny, spoil, words):
+    """Add Thermal Projectors, a bake, some edits; the survey is then changed (new component
+    settings and air temperature, which a run applies as it goes) and one of its files spoiled:
+    the second run is an ERROR naming the file, and every datablock, pixel and setting is as it was."""
+    rows = "".join(f"{x},{y},{z},{20 + 3 * x - 2 * y + 4 * z}\n" for x, y, z in PROBES)
+    (tiny / "probes.csv").write_text("x,y,z,temperature_c\n" + rows)
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text() + '\n[radiometry]\nprobes = "probes.csv"\n')
+    blender.ops.ed.undo_push(message="initial")
+    s = blender.context.scene.thermal
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    s.resolution = 64
+    _bake(blender)
+    s.components[0].emissivity = 0.9  # the user's own edits since
+    s.min_anomaly_area = 0.02
+    survey.write_text(survey.read_text().replace("[radiometry]\n", "[radiometry]\nair_temperature_c = 7.5\n")
+                      + "\n[components]\nemissivity = 0.5\nmin_anomaly_area_m2 = 0.3\n")
+    spoil(survey)
+    before = _whole_scene(blender)
+    with pytest.raises(RuntimeError) as err:
+        blender.ops.thermal.add_projectors()
+    for word in words:
+        assert word in str(err.value), str(err.value)
+    assert "Traceback" not in str(err.value)
+    after = _whole_scene(blender)
+    assert after == before, _differences(before, after)
+
+
+def _differences(a, b, where=""):
+    """Where two nested states differ, as paths with both values (an assertion message)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b), key=str) for d in _differences(a.get(k), b.get(k), f"{where}/{k}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for k, (x, y) in enumerate(zip(a, b)) for d in _differences(x, y, f"{where}[{k}]")]
+    return [] if a == b else [(where, a, b)]
+
+
+def test_a_bake_prints_no_baking_map_notice_per_view(blender, capsys):
+    """Cycles' bake reports 'Baking map saved to internal image' on every call, and bpy prints an
+    operator's reports to sys.stdout (11 lines for these 8 views before): the bake through the
+    operator prints its own summary once and none of those; whatever else is printed passes."""
+    from thermal_twin.thermal_addon.scene.bake import without_bake_notice
+
+    _load(blender)
+    assert blender.context.scene.thermal.engine == "cameralight"  # the engine that bakes with Cycles
+    capsys.readouterr()
+    _bake(blender)
+    out, err = capsys.readouterr()
+    assert "Baking map saved" not in out + err, out
+    assert out.count("Info: Baked 8 views") == 1, out
+    with without_bake_notice():
+        print("Info: Baking map saved to internal image, save it externally or pack it")
+        print("Warning: something else")
+    assert capsys.readouterr().out == "Warning: something else\n"
+
+
+class _ProgressBar:
+    """Records the progress calls a job makes on the window manager (silent in background mode)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def progress_begin(self, low, high):
+        self.calls.append(("begin", low, high))
+
+    def progress_update(self, value):
+        self.calls.append(("update", value))
+
+    def progress_end(self):
+        self.calls.append(("end",))
+
+    def status_text_set(self, text):
+        self.calls.append(("status", text))
+
+    def updates(self):
+        return [c[1] for c in self.calls if c[0] == "update"]
+
+
+@pytest.fixture
+def progress_bar(monkeypatch):
+    import thermal_twin.operators._run_job as run_job
+
+    bar = _ProgressBar()
+    monkeypatch.setattr(run_job, "progress_bar", lambda context: bar)
+    return bar
+
+
+def _framed(bar):
+    """The bar begun once (0-100 %), ended once, the last call; updates never going back."""
+    assert bar.calls[0] == ("begin", 0, 100) and bar.calls[-1] == ("end",), bar.calls
+    assert [c[0] for c in bar.calls].count("begin") == 1 and [c[0] for c in bar.calls].count("end") == 1
+    assert bar.updates() == sorted(bar.updates()), bar.calls
+
+
+def test_add_thermal_projectors_shows_progress_per_projector(blender, tiny, progress_bar):
+    blender.context.scene.thermal.survey_path = str(tiny / "survey.toml")
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    _framed(progress_bar)
+    assert progress_bar.updates() == [int(100 * k / 8) for k in range(1, 9)]  # one per projector, to 100 %
+    # a run that fails at the sixth image ends the bar where it stopped
+    (tiny / "thermal" / "view_05.exr").write_bytes(b"cut short")
+    progress_bar.calls.clear()
+    with pytest.raises(RuntimeError, match="view_05.exr"):
+        blender.ops.thermal.add_projectors()
+    _framed(progress_bar)
+    assert progress_bar.updates() == [int(100 * k / 8) for k in range(1, 6)]
+
+
+def test_write_report_shows_progress_per_stage(blender, tmp_path, progress_bar):
+    _load(blender)
+    _bake(blender)
+    progress_bar.calls.clear()  # the bake's own bar (below)
+    assert blender.ops.thermal.write_report(directory=str(tmp_path / "report")) == {"FINISHED"}
+    _framed(progress_bar)
+    assert progress_bar.updates() == [25, 50, 75, 100]  # inspection, textures, preview, deliverables
+    assert (tmp_path / "report" / "report.json").is_file()
+    progress_bar.calls.clear()  # refused before any stage: the bar still ends
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(RuntimeError, match="is a file"):
+        blender.ops.thermal.write_report(directory=str(tmp_path / "a_file"))
+    assert progress_bar.calls == [("begin", 0, 100), ("end",)]
+
+
+def test_the_bake_shows_progress_per_view_blocking_and_modal(blender, progress_bar):
+    from test_bake_scene_intact import _ModalDriver
+
+    _load(blender)
+    progress_bar.calls.clear()  # Add Thermal Projectors' bar
+    _bake(blender)  # blocking: a script's call, and every headless one
+    _framed(progress_bar)
+    assert progress_bar.updates() == [int(100 * k / 8) for k in range(1, 9)]
+
+    class Context:  # the panel's button path: what the modal steps tell the window and the panel
+        def __init__(self, real, bar):
+            self._real, self.window_manager, self.workspace = real, bar, bar
+
+        def __getattr__(self, name):
+            return getattr(self._real, name)
+
+    bar, seen = _ProgressBar(), []
+    driver = _ModalDriver(blender, Context(blender.context, bar))
+    modal = driver.modal
+
+    def step(context, event):  # the Bake panel's slider reads scene.thermal.progress while running
+        state = modal(context, event)
+        seen.append((blender.context.scene.thermal.running, round(blender.context.scene.thermal.progress, 6)))
+        return state
+
+    driver.modal = step
+    assert driver.run() == {"FINISHED"}
+    assert bar.updates() == list(range(1, 9))  # invoke begins it at (0, views)
+    statuses = [call[1] for call in bar.calls if call[0] == "status"]
+    assert [s.split(",")[0] for s in statuses[:-1]] == [f"Thermal bake: view {k}/8" for k in range(1, 9)]
+    assert statuses[-1] is None and bar.calls[-1] == ("status", None) and ("end",) in bar.calls
+    assert seen[:-1] == [(True, round(k / 8, 6)) for k in range(1, 9)]
+    assert seen[-1][0] is False  # the job ended: the panel free again
+
+
+def _click_pairs(bpy, proj, points):
+    """Each point and its true pixel in the projector's image, clicked as the panel's buttons do."""
+    from thermal_twin.thermal_addon.base.conventions import cam_from_world_of_blender
+
+    truth = cam_from_world_of_blender(np.array(proj.matrix_world))
+    pixels = proj.data.thermal.camera.to_camera().img_from_cam(truth.apply(np.asarray(points, float)))
+    assert np.isfinite(pixels).all()
+    bpy.context.view_layer.objects.active = proj
+    for point, pixel in zip(points, pixels):
+        assert bpy.ops.thermal.add_correspondence_point(location=tuple(point)) == {"FINISHED"}
+        assert bpy.ops.thermal.pick_correspondence_pixel(pixel=tuple(pixel)) == {"FINISHED"}
+
+
+def test_rig_and_focal_solves_refuse_a_line_of_points_and_move_nothing(blender, tmp_path):
+    """Projector 0 has six good pairs (and was moved 30 cm off), projector 1 six on one edge of the
+    cube: the rig and focal solves, which use every projector with pairs, refuse the line and leave
+    every projector, camera and the survey file as they were."""
+    from mathutils import Vector
+
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    survey = tiny_survey_copy(tmp_path)
+    blender.ops.ed.undo_push(message="initial")
+    blender.context.scene.thermal.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    target = blender.context.active_object
+    first, second = projectors(blender.context.scene)[:2]
+    corners = np.array([target.matrix_world @ v.co for v in target.data.vertices])
+    cam = np.array([first.matrix_world.inverted() @ Vector(p) for p in corners])  # Blender camera: -Z forward
+    _click_pairs(blender, first, corners[cam[:, 2] < 0][:8])
+    _click_pairs(blender, second, [(0.5, -0.5 + 0.2 * k, 1.0) for k in range(6)])
+    first.matrix_world.translation.x += 0.3
+    blender.context.view_layer.update()  # matrix_world as Blender evaluates it from the parent (float32)
+    text = survey.read_text()
+    for solve, kwargs in ((blender.ops.thermal.solve_thermal_rig, {"write": True}),
+                          (blender.ops.thermal.refine_thermal_camera, {"refine_k1": False})):
+        before = _whole_scene(blender)
+        with pytest.raises(RuntimeError, match="one line"):
+            solve(**kwargs)
+        after = _whole_scene(blender)
+        assert after == before, _differences(before, after)
+    assert survey.read_text() == text
+
+
+def _thermal_images(bpy):
+    return {i.name: _pixels(i) for i in bpy.data.images if i.name.startswith("Thermal ")}
+
+
+def test_undo_and_redo_keep_the_calibration_plot_the_c_texture_and_the_profile_chart(blender):
+    """Each step that makes one of these images undone, then redone: every image of the add-on has
+    its pixels back at every state, not a blank of the same size."""
+    _load(blender)
+    s = blender.context.scene.thermal
+    s.probe_radius = 0.1
+    _bake(blender)
+    for x, y, z in PROBES:
+        assert blender.ops.thermal.add_probe(location=(x, y, z), temperature_c=20 + 3 * x - 2 * y + 4 * z) == {
+            "FINISHED"}
+        blender.ops.ed.undo_push(message="Add Thermal Probe")
+    states = [_thermal_images(blender)]
+    for step, made in ((blender.ops.thermal.fit_radiometry, "Thermal Calibration Plot"),
+                       (blender.ops.thermal.apply_radiometry, "Thermal Temperature C"),
+                       (lambda: blender.ops.thermal.point_profile(location=(0.5, 0.0, 0.5)), "Thermal Point Profile")):
+        assert made not in states[-1]
+        assert step() == {"FINISHED"}
+        blender.ops.ed.undo_push(message=made)  # each is an undo step of its own (UNDO in bl_options)
+        states.append(_thermal_images(blender))
+        assert made in states[-1] and np.isfinite(states[-1][made]).any() and np.nanmax(states[-1][made]) > 0
+
+    def same(expected):
+        now = _thermal_images(blender)
+        assert sorted(now) == sorted(expected)
+        for name, pixels in expected.items():
+            assert np.array_equal(now[name], pixels, equal_nan=True), name
+
+    for expected in states[-2::-1]:  # back to before the fit, one step at a time
+        assert blender.ops.ed.undo() == {"FINISHED"}
+        same(expected)
+    for expected in states[1:]:
+        assert blender.ops.ed.redo() == {"FINISHED"}
+        same(expected)
+
+
+def test_greyed_out_buttons_say_why(blender):
+    """The reason a greyed-out button's tooltip gives (poll_message_set), at each state a user
+    meets it: bpy puts that text in the error of a call whose poll fails."""
+    ops = blender.ops.thermal
+
+    def reason(op):
+        assert not op.poll()
+        with pytest.raises(RuntimeError) as err:
+            op()
+        return str(err.value).split(".poll() ", 1)[1]
+
+    # an empty file
+    assert reason(ops.bake_texture) == "Select the mesh to bake onto"
+    assert reason(ops.write_report) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.inspect_components) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.point_profile) == "Select the baked mesh (or point twin) to profile"
+    assert reason(ops.fit_radiometry) == "Select the baked mesh the probes touch"
+    # the survey loaded, nothing baked yet
+    _load(blender)
+    assert ops.bake_texture.poll() and ops.point_profile.poll()  # a profile reads the views, baked or not
+    assert reason(ops.write_report) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.inspect_components) == "Bake the active mesh first (Bake panel)"
+    assert reason(ops.fit_radiometry) == "A line needs at least 2 probes (Add Probe)"
+    blender.context.scene.thermal.running = True
+    assert reason(ops.bake_texture) == "A bake or survey job is running (Survey panel > Reset if it crashed)"
+    blender.context.scene.thermal.running = False
+    # baked: the report and the statistics are free, and the profile refuses no more
+    _bake(blender)
+    assert ops.write_report.poll() and ops.inspect_components.poll()
+    target = blender.context.active_object
+    blender.context.view_layer.objects.active = None
+    assert reason(ops.bake_texture) == "Select the mesh to bake onto"
+    blender.context.view_layer.objects.active = target
+    assert ops.bake_texture.poll()
+
+
+def test_add_thermal_projectors_names_the_images_it_left_out(blender, tiny, capsys):
+    """A COLMAP image whose thermal image was deleted gets no projector, and the run says which
+    (bpy prints an operator's WARNING to stdout); the bake then counts the projectors there are."""
+    from thermal_twin.thermal_addon.scene.projectors import projectors
+
+    (tiny / "thermal" / "view_03.exr").unlink()
+    blender.context.scene.thermal.survey_path = str(tiny / "survey.toml")
+    capsys.readouterr()
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    out = capsys.readouterr().out
+    warnings = [line for line in out.splitlines() if line.startswith("Warning:")]
+    assert len(warnings) == 1 and "view_03" in warnings[0] and "1 COLMAP image" in warnings[0], out
+    assert "Added 7 thermal projectors" in out
+    assert sorted(p.name for p in projectors(blender.context.scene)) == [
+        f"Projector view_0{k}" for k in range(8) if k != 3]
+    blender.context.scene.thermal.resolution = 64  # after the first run: it set the survey's [bake]
+    _bake(blender)
+    assert blender.context.scene.thermal.last_result.startswith("Baked 7 views")
+
+
+def test_a_degrees_c_survey_baked_from_the_panel_is_c_in_the_report_the_statistics_and_the_legend(
+        blender, tmp_path):
+    """What `thermal bake` says of a survey in degrees C, the panel's bake says too: Write Report's
+    report.json in C with the emissivity correction applied (from [components] and the air
+    temperature), the statistics in C, and the legend drawn for C, pixel for pixel."""
+    import json
+
+    from thermal_twin.thermal_addon.scene.false_colour import scene_colormap
+    from thermal_twin.thermal_addon.scene.twin_view import LEGEND, legend_image
+
+    survey = tiny_survey_copy(tmp_path, extra="\n[radiometry]\nair_temperature_c = 5.0\n"
+                                              "\n[components]\nemissivity = 0.9\n")
+    blender.context.scene.thermal.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    blender.context.scene.thermal.resolution = 64
+    _bake(blender)
+    report_dir = tmp_path / "report"
+    assert blender.ops.thermal.write_report(directory=str(report_dir)) == {"FINISHED"}
+    report = json.loads((report_dir / "report.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+    assert report["units"] == "C"
+    assert report["emissivity"]["applied"] is True and report["emissivity"]["texels_corrected"] > 0
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert blender.context.scene.thermal.statistics_units == "C"
+    mat = blender.data.materials["Thermal Review"]
+    vmin, vmax = (mat.node_tree.nodes["Range"].inputs[k].default_value for k in ("From Min", "From Max"))
+    image = blender.data.images[LEGEND]
+    shown = _pixels(image).reshape(image.size[1], image.size[0], 4)[::-1, :, :3]  # top row first
+    drawn = legend_image(vmin, vmax, "C", scene_colormap())
+    assert shown.shape == drawn.shape
+    assert np.abs(shown - drawn).max() <= 1.0 / 255 + 1e-6  # the packed PNG's 8 bits
+    assert np.abs(shown - legend_image(vmin, vmax, "raw", scene_colormap())).max() > 0.5  # the label differs
+
+
+def test_statistics_on_raw_values_say_raw_in_the_message_and_the_markers(blender, tmp_path, capsys):
+    """Before the radiometric line, Component Statistics says the values are raw and its anomaly
+    markers read raw; after Fit and Apply, the same in C."""
+    rows = "".join(f"{x},{y},{z},{20 + 3 * x - 2 * y + 4 * z}\n" for x, y, z in PROBES)
+    (tmp_path / "probes.csv").write_text("x,y,z,temperature_c\n" + rows)
+    survey = tiny_survey_copy(tmp_path)
+    survey.write_text(survey.read_text().replace('values = "celsius"', 'values = "raw"')
+                      + '\n[radiometry]\nprobes = "probes.csv"\n')
+    s = blender.context.scene.thermal
+    s.survey_path = str(survey)
+    assert blender.ops.thermal.add_projectors() == {"FINISHED"}
+    s.resolution, s.probe_radius = 64, 0.1
+    _bake(blender)
+    for row in s.components:
+        row.warm_c = row.cold_c = 0.2  # limits tight enough that the cube's sides give anomalies
+
+    def markers():
+        return [o.name for o in blender.data.objects if o.get("thermal_anomaly")]
+
+    capsys.readouterr()
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert "the values are raw, not degrees C" in capsys.readouterr().out
+    assert s.statistics_units == "raw" and markers()
+    assert all(" raw, " in name and " C, " not in name for name in markers()), markers()
+    assert blender.ops.thermal.fit_radiometry() == {"FINISHED"}
+    assert blender.ops.thermal.apply_radiometry() == {"FINISHED"}
+    assert blender.ops.thermal.inspect_components() == {"FINISHED"}
+    assert "raw" not in capsys.readouterr().out.splitlines()[-1]
+    assert s.statistics_units == "C" and markers() and all(" C, " in name for name in markers()), markers()
