@@ -150,6 +150,9 @@ class Ortho:
     temperature: np.ndarray  # (height, width) float32, NaN: no surface, or a texel no view saw
     views: np.ndarray  # (height, width) float32 views per pixel, NaN where no data (the GeoTIFF's nodata)
     surface: np.ndarray  # (height, width) float64 height of the surface hit (CRS units), NaN where none
+    # (height, width) float32: 0 where the twin's texel is the value, k >= 1 where view k (1-based,
+    # in the order fill_from_views was given) is, NaN where no data; None before fill_from_views
+    source: np.ndarray | None = None
 
 
 def texel_of(uv: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -227,3 +230,204 @@ def world_file(grid: Grid) -> str:
     """An ESRI world file (.pgw): pixel size, rotations, the centre of the top-left pixel."""
     g = grid.gsd
     return "\n".join(f"{v:.10f}" for v in (g, 0.0, 0.0, -g, grid.west + g / 2, grid.north - g / 2)) + "\n"
+
+
+FILL_MAX_SIDE = 1024  # the surface's holes are filled on a grid at most this many cells a side
+FILL_MARGIN_PX = 0.5  # a view gives the points up to its outermost pixels' centres (its own values, not extrapolated)
+
+
+def filled_surface(surface: np.ndarray, max_side: int = FILL_MAX_SIDE) -> np.ndarray:
+    """The surface heights (CRS) with every NaN filled, where the twin's own height stays: a hole
+    in the twin linearly across from its rims, beyond the twin's edge the height of the nearest
+    edge (no slope extrapolated off a rim into the unknown). The ground a view's pixel is taken
+    through where the twin has no triangle: a hole in a slope lies on the slope, not on a plane
+    at one height.
+
+    Worked on a grid of at most max_side cells a side (the mean of each block's heights), then
+    brought back to the pixels bilinearly: the rims (known cells next to unknown ones) are
+    triangulated (Delaunay) and each unknown cell inside them takes the height of the triangle
+    over it (a vertical ray; linear, so exact for a plane), the others their nearest known cell."""
+    import cv2
+
+    have = np.isfinite(surface)
+    if have.all() or not have.any():
+        return surface.copy()
+    h, w = surface.shape
+    f = max(1, math.ceil(max(h, w) / max_side))
+    rows, cols = math.ceil(h / f), math.ceil(w / f)
+    padded = np.full((rows * f, cols * f), np.nan)
+    padded[:h, :w] = surface
+    blocks = padded.reshape(rows, f, cols, f)
+    count = np.isfinite(blocks).sum(axis=(1, 3))
+    with np.errstate(invalid="ignore"):
+        coarse = np.nansum(blocks, axis=(1, 3)) / count
+    hole = count == 0
+    level = float(np.median(coarse[~hole]))  # heights about their median: float32 rays keep millimetres
+    coarse = coarse - level
+    if hole.any():
+        coarse[hole] = _across_rims(coarse, hole)
+        still = hole & ~np.isfinite(coarse)
+        if still.any():
+            coarse[still] = _nearest_known(coarse, still)
+    if f > 1:
+        # about block centres (cv2's resize maps pixel centres), then cut to the grid
+        coarse = cv2.resize(coarse, (cols * f, rows * f), interpolation=cv2.INTER_LINEAR)[:h, :w]
+    return np.where(have, surface, coarse + level)
+
+
+def _across_rims(coarse: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The heights of the hole cells from the Delaunay triangles of the rim cells (NaN outside them)."""
+    import cv2
+
+    from .edge_weights import SceneRays
+    from .terrain import delaunay
+
+    known = (~hole).astype(np.uint8)
+    inner = cv2.erode(known, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    r, c = np.nonzero(known.astype(bool) & ~inner.astype(bool))
+    out = np.full(int(hole.sum()), np.nan)
+    if len(r) < 3:
+        return out
+    xy = np.column_stack([c + 0.5, r + 0.5])
+    faces = delaunay(xy)
+    if not len(faces):
+        return out  # the rim on one line
+    rays = SceneRays(np.column_stack([xy, coarse[r, c]]), faces)
+    hr, hc = np.nonzero(hole)
+    top = float(np.max(np.abs(coarse[~hole]))) + 1.0
+    origins = np.column_stack([hc + 0.5, hr + 0.5, np.full(len(hr), top)])
+    down = np.broadcast_to([0.0, 0.0, -1.0], origins.shape)
+    distance = rays.first_hit_distance(origins, down)
+    hit = np.isfinite(distance)
+    out[hit] = top - distance[hit]
+    return out
+
+
+def _nearest_known(coarse: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """The height of the nearest cell with a finite height, for each of `cells`."""
+    import cv2
+
+    known = np.isfinite(coarse)
+    _, labels = cv2.distanceTransformWithLabels((~known).astype(np.uint8), cv2.DIST_L2, 5,
+                                                labelType=cv2.DIST_LABEL_PIXEL)
+    lut = np.zeros(int(labels.max()) + 1)
+    lut[labels[known]] = coarse[known]
+    return lut[labels[cells]]
+
+
+def _field_cos(camera) -> float:
+    """The cosine of the widest angle between the optical axis and a ray through the frame's
+    edge: a point beyond it is outside the view, whatever a distortion polynomial, which can
+    fold far-off points back into the frame, says."""
+    w, h = camera.width, camera.height
+    edge = np.array([[x, y] for x in (0.0, w / 2, w) for y in (0.0, h / 2, h) if (x, y) != (w / 2, h / 2)])
+    rays = camera.ray_from_img(edge)
+    return float(np.nanmin(rays[:, 2]))
+
+
+def fill_from_views(ortho: Ortho, rays, transform: Similarity, views, read_view, margin_px: float = FILL_MARGIN_PX,
+                    progress=None) -> Ortho:
+    """The mosaic with every pixel the twin left without a value (no triangle under it, or a
+    texel no view saw) taken from the best view that sees it through the surface.
+
+    The surface: the twin's where it has one, else filled_surface's continuation of it. views:
+    [(camera, thermal_from_world)] in the reconstruction frame; read_view(k): view k's image in
+    the twin's units, harmonised as the twin's samples were (its offset and shading removed).
+    A view sees a pixel's ground point when the point projects into its frame (margin_px inside
+    the border) and no triangle of the twin lies between them or in front of its taps
+    (_unmixed). The best view is the one whose
+    ray to the point is nearest the vertical: a height error dz of the filled surface moves the
+    sample by dz tan(angle) on the ground, so the most nadir view misplaces it least. The
+    views band is 1 there, the source band the view's number (1-based)."""
+    temperature, views_band = ortho.temperature.copy(), ortho.views.copy()
+    source = np.where(np.isfinite(temperature), 0.0, np.nan).astype(np.float32)
+    todo = np.flatnonzero(~np.isfinite(temperature).ravel())
+    if not len(todo) or not len(views):
+        return Ortho(ortho.grid, temperature, views_band, ortho.surface, source)
+    height = filled_surface(ortho.surface).ravel()[todo]
+    rows, cols = np.divmod(todo, ortho.grid.width)
+    g = ortho.grid
+    world = np.column_stack([g.west + (cols + 0.5) * g.gsd, g.north - (rows + 0.5) * g.gsd, height])
+    inverse_r = transform.rotation.T
+    local = (world - transform.translation) @ inverse_r.T / transform.scale
+    up = inverse_r @ np.array([0.0, 0.0, 1.0])
+    best = np.full(len(todo), -np.inf)
+    value = np.full(len(todo), np.nan, np.float32)
+    chosen = np.full(len(todo), np.nan, np.float32)
+    for k, (camera, cam_from_world) in enumerate(views):
+        cam = cam_from_world.apply(local)
+        depth = np.linalg.norm(cam, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ahead = np.flatnonzero(cam[:, 2] / depth >= _field_cos(camera))
+        xy = camera.img_from_cam(cam[ahead])
+        inside = (np.isfinite(xy).all(axis=1) & (xy[:, 0] >= margin_px) & (xy[:, 1] >= margin_px)
+                  & (xy[:, 0] <= camera.width - margin_px) & (xy[:, 1] <= camera.height - margin_px))
+        at, xy = ahead[inside], xy[inside]
+        to_cam = cam_from_world.centre - local[at]
+        dist = np.linalg.norm(to_cam, axis=1)
+        steep = (to_cam / dist[:, None]) @ up
+        better = steep > best[at]
+        at, xy, dist, steep = at[better], xy[better], dist[better], steep[better]
+        if len(at):
+            keep = _unmixed(camera, cam_from_world, rays, local[at], xy, dist)
+            at, xy, steep = at[keep], xy[keep], steep[keep]
+        if len(at):
+            sample = _bilinear(read_view(k), xy)
+            ok = np.isfinite(sample)
+            at, sample, steep = at[ok], sample[ok], steep[ok]
+            best[at], value[at], chosen[at] = steep, sample, k + 1
+        if progress is not None:
+            progress(k + 1, len(views))
+    flat_t, flat_v, flat_s = temperature.reshape(-1), views_band.reshape(-1), source.reshape(-1)
+    got = np.isfinite(value)
+    flat_t[todo[got]], flat_v[todo[got]], flat_s[todo[got]] = value[got], 1.0, chosen[got]
+    return Ortho(ortho.grid, temperature, views_band, ortho.surface, source)
+
+
+def _unmixed(camera, cam_from_world, rays, points: np.ndarray, xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Which points the view sees unmixed: neither the ray from the camera to the point nor those
+    through its bilinear taps' corners (xy +- 1 px) meet the twin nearer than the point by more
+    than the bake's depth jump (edge_weights.DEPTH_JUMP). The first is occlusion; the others keep
+    a sample next to an occluder's silhouette from mixing the occluder in (the bake's edge
+    weights do that for its own samples)."""
+    from .edge_weights import DEPTH_JUMP
+
+    centre = cam_from_world.centre
+    world_from_cam = cam_from_world.rotation.T
+    near = (1.0 - DEPTH_JUMP) * dist
+    to_point = (points - centre) / dist[:, None]
+    ok = rays.first_hit_distance(np.broadcast_to(centre, points.shape), to_point) >= near
+    for dx, dy in ((-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)):
+        tap = camera.ray_from_img(xy + (dx, dy)) @ world_from_cam.T
+        ok &= ~(rays.first_hit_distance(np.broadcast_to(centre, tap.shape), tap) < near)
+    return ok
+
+
+def _bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear samples of an image at COLMAP pixel coordinates (pixel centres at +0.5), the taps
+    clamped to the frame; NaN where a tap is NaN."""
+    h, w = image.shape
+    fx, fy = xy[:, 0] - 0.5, xy[:, 1] - 0.5
+    x0 = np.clip(np.floor(fx).astype(np.int64), 0, w - 2)
+    y0 = np.clip(np.floor(fy).astype(np.int64), 0, h - 2)
+    ax, ay = np.clip(fx - x0, 0.0, 1.0), np.clip(fy - y0, 0.0, 1.0)
+    image = np.asarray(image, np.float64)
+    top = image[y0, x0] * (1 - ax) + image[y0, x0 + 1] * ax
+    bottom = image[y0 + 1, x0] * (1 - ax) + image[y0 + 1, x0 + 1] * ax
+    return (top * (1 - ay) + bottom * ay).astype(np.float32)
+
+
+def views_gsd(views, rays, scale: float) -> float | None:
+    """The views' ground sampling distance in the CRS: the median over the views of each view's
+    median pixel footprint on the twin (texel_size.pixel_footprint, the same measure
+    resolution = "auto" sizes texels by) times the georeference's scale, to two significant
+    figures (mosaics of one site at the default line up pixel for pixel). None: no view sees the
+    twin."""
+    from .texel_size import pixel_footprint
+
+    sizes = [pixel_footprint(camera, pose, rays) for camera, pose in views]
+    sizes = [s for s in sizes if s is not None and s > 0]
+    if not sizes:
+        return None
+    gsd = float(np.median(sizes)) * scale
+    return float(f"{gsd:.2g}")

@@ -134,14 +134,18 @@ def _jsonable(value):
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C", cmap: str = DEFAULT) -> np.ndarray:
-    """A colour bar with five labelled ticks on the right of a float sRGB image; returns BGR uint8."""
+def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C", cmap: str = DEFAULT,
+               note: str | None = None) -> np.ndarray:
+    """A colour bar with five labelled ticks on the right of a float sRGB image; returns BGR uint8.
+    note: a line under the bar saying what its range is (e.g. "2-98 %": percentiles, so values
+    beyond the ends exist and are drawn in the end colours)."""
     import cv2
 
     h, w = image_rgb.shape[:2]
     bar_w, pad = 28, 70
-    canvas = np.full((h, w + bar_w + pad + 20, 3), 1.0)
-    canvas[:, :w] = image_rgb
+    below = 22 if note else 0
+    canvas = np.full((h + below, w + bar_w + pad + 20, 3), 1.0)
+    canvas[:h, :w] = image_rgb
     ramp = np.linspace(vmax, vmin, h - 40)[:, None].repeat(bar_w, 1)
     canvas[20:h - 20, w + 10:w + 10 + bar_w] = false_colour(ramp, vmin, vmax, cmap)
     out = np.rint(np.clip(canvas, 0, 1) * 255).astype(np.uint8)[..., ::-1].copy()
@@ -150,6 +154,8 @@ def add_legend(image_rgb: np.ndarray, vmin: float, vmax: float, unit: str = "C",
         y = 20 + int(k * (h - 41) / 4)
         cv2.putText(out, f"{value:.1f} {unit}", (w + 14 + bar_w, y + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
                     cv2.LINE_AA)
+    if note:
+        cv2.putText(out, note, (w + 10, h + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     return out
 
 

@@ -147,7 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ortho = sub.add_parser("ortho", help="true orthophoto of a georeferenced twin: a temperature GeoTIFF (COG)")
     ortho.add_argument("twin", help="folder a bake of a survey with [georeference] wrote")
-    ortho.add_argument("--gsd", required=True, type=float, help="ground sample distance, in the CRS's units (metres)")
+    ortho.add_argument("--gsd", type=float, help="ground sample distance, in the CRS's units (metres; default: the "
+                       "views' own, the median pixel footprint on the twin, to two figures)")
     ortho.add_argument("--bounds", metavar="W,S,E,N", help="area in the CRS (default: the twin and "
                        "the views' ground footprints)")
     ortho.add_argument("--out", required=True, help="the GeoTIFF to write (ortho.png, .pgw, .prj and _legend.png "
@@ -470,7 +471,8 @@ def _cmd_ortho(args) -> int:
     r = run_ortho(args)
     w, s, e, n = r["bounds"]
     _emit(args, r, f"{r['width']} x {r['height']} pixels at {r['gsd']:g} in {r['crs']}, {100 * r['coverage']:.1f} % "
-                   f"with a temperature ({r['value_range'][0]:.2f} to {r['value_range'][1]:.2f} {r['units']})\n"
+                   f"with a temperature ({r['value_range'][0]:.2f} to {r['value_range'][1]:.2f} {r['units']}; "
+                   f"{r['twin_pixels']:,} from the twin, {r['view_pixels']:,} from the views where it has no texel)\n"
                    f"bounds W {w:.2f} S {s:.2f} E {e:.2f} N {n:.2f}\nwrote {r['out']} and "
                    + ", ".join(r["files"][1:]))
     return EXIT_OK

@@ -1,9 +1,10 @@
-"""`thermal ortho TWIN --gsd G --out ortho.tif`: the true orthophoto of a georeferenced twin.
+"""`thermal ortho TWIN [--gsd G] --out ortho.tif`: the true orthophoto of a georeferenced twin.
 
 Writes, all or nothing: ortho.tif (a Cloud-Optimised GeoTIFF through GDAL's COG driver: band 1
-the fused temperature, float32, NaN as no-data; band 2 the views per pixel; the CRS and the
-geotransform; overviews), ortho.png (false colour in the twin's own range) with its world file
-ortho.pgw and ortho.prj, and ortho_legend.png.
+the temperature, float32, NaN as no-data; band 2 the views per pixel; band 3 the source of each
+pixel: 0 the twin's texel, k the k-th view through the surface where the twin has no texel; the
+CRS and the geotransform; overviews), ortho.png (false colour from the 2nd to the 98th
+percentile of the mosaic) with its world file ortho.pgw and ortho.prj, and ortho_legend.png.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import errno
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +25,7 @@ from ..georeference import Similarity
 from ..json_files import read_json
 from ..ortho import (
     Ortho,
+    fill_from_views,
     footprint_corners,
     grid_for,
     mesh_bounds,
@@ -30,6 +33,7 @@ from ..ortho import (
     parse_bounds,
     read_uv_mesh,
     union_bounds,
+    views_gsd,
     world_file,
 )
 from ..outputs import (
@@ -100,9 +104,9 @@ def _crs(spec: str, where):
         raise InputError(f"the twin's CRS {spec!r} is not one GDAL knows ({exc})", where) from None
 
 
-def _footprints(report: dict, vertices: np.ndarray, transform: Similarity):
-    """The used views' ground footprints on the plane at the twin's median height, and why not
-    when the survey it was baked from cannot be read (the mosaic then spans the mesh alone)."""
+def _used_views(report: dict):
+    """(survey, the thermal views the twin was baked from) of report.json's survey, or (None,
+    why not) when the survey cannot be read (the mosaic is then the twin alone)."""
     from ..colmap_io import read_model
     from ..survey import load_survey
     from ..views import pair_views
@@ -111,16 +115,45 @@ def _footprints(report: dict, vertices: np.ndarray, transform: Similarity):
         survey = load_survey(report.get("survey", ""))
         views = pair_views(survey, read_model(survey.colmap))[0]
     except (InputError, OSError) as exc:
-        return np.zeros((0, 2)), f"the views' footprints are not in the bounds (cannot read the survey: {exc})"
+        return None, f"cannot read the survey the twin was baked from ({exc})"
     used = {v["name"] for v in report.get("views", {}).get("used", [])}
+    return survey, [v for v in views if not used or v.name in used]
+
+
+def _footprints(views, vertices: np.ndarray, transform: Similarity):
+    """The views' ground footprints on the plane at the twin's median height (CRS)."""
     ground = float(np.median(transform.apply(vertices)[:, 2]))
-    pairs = [(v.camera, v.thermal_from_world) for v in views if not used or v.name in used]
-    return footprint_corners(pairs, transform, ground), None
+    return footprint_corners([(v.camera, v.thermal_from_world) for v in views], transform, ground)
 
 
-def write_cog(path: Path, ortho: Ortho, crs, units: str):
-    """Both bands into a tiled GeoTIFF in memory, then GDAL's COG driver copies it out (the COG
-    driver creates by copy only): tiles, DEFLATE with the floating-point predictor, overviews."""
+def view_reader(survey, views, report: dict, frames: bool = True):
+    """read(k): view k's image as the twin's texels hold its values: decoded as the bake decoded
+    it (through the frame cache), its harmonisation offset and shading (report.json's view
+    records) taken off, then the radiometric line when the bake fitted or applied one."""
+    from ..shading import shading_image
+    from .survey_scene import view_values
+
+    records = {r["name"]: r for r in report.get("views", {}).get("used", [])}
+    line = report.get("radiometry", {})
+    slope, intercept = line.get("slope"), line.get("intercept")
+
+    def read(k: int) -> np.ndarray:
+        view = views[k]
+        values = np.asarray(view_values(survey, view, frames), np.float64)
+        record = records.get(view.name, {})
+        values = values - float(record.get("offset") or 0.0)
+        if record.get("shading"):
+            values = values - shading_image(record["shading"], view.camera.width, view.camera.height)
+        if slope is not None and intercept is not None:
+            values = float(slope) * values + float(intercept)
+        return values.astype(np.float32)
+
+    return read
+
+
+def write_cog(path: Path, ortho: Ortho, crs, units: str, source_names=()):
+    """The three bands into a tiled GeoTIFF in memory, then GDAL's COG driver copies it out (the
+    COG driver creates by copy only): tiles, DEFLATE with the floating-point predictor, overviews."""
     import rasterio
     import rasterio.shutil
     from rasterio._err import CPLE_BaseError
@@ -129,16 +162,21 @@ def write_cog(path: Path, ortho: Ortho, crs, units: str):
     from rasterio.transform import Affine
 
     g = ortho.grid
-    profile = {"driver": "GTiff", "width": g.width, "height": g.height, "count": 2, "dtype": "float32",
+    profile = {"driver": "GTiff", "width": g.width, "height": g.height, "count": 3, "dtype": "float32",
                "crs": crs, "transform": Affine.from_gdal(*g.geotransform()), "nodata": float("nan")}
+    source = ortho.source if ortho.source is not None else np.where(np.isfinite(ortho.temperature), 0.0, np.nan)
     with MemoryFile() as memory:
         with memory.open(**profile) as ds:
             ds.write(ortho.temperature, 1)
             ds.write(ortho.views, 2)
-            ds.set_band_description(1, f"temperature_{units}")
-            ds.set_band_description(2, "views")
+            ds.write(np.asarray(source, np.float32), 3)
+            for band, name in enumerate((f"temperature_{units}", "views", "source"), start=1):
+                ds.set_band_description(band, name)
             ds.update_tags(1, units=units)
-            ds.update_tags(source="Thermal Twin true orthophoto (texel of the highest surface per pixel)")
+            ds.update_tags(3, meaning="0: the twin's texel; k >= 1: the k-th view of source_views (a JSON list), "
+                                      "through the surface, where the twin has no texel")
+            ds.update_tags(source="Thermal Twin true orthophoto (the texel of the highest surface per pixel, else "
+                                  "the most nadir view that sees it)", source_views=json.dumps(list(source_names)))
         with memory.open() as src:
             try:
                 rasterio.shutil.copy(src, str(path), driver="COG", COMPRESS="DEFLATE", PREDICTOR="3",
@@ -164,14 +202,26 @@ class TwinSurface:
     views: np.ndarray
     transform: Similarity
     units: str
-    value_range: tuple | None = None  # the twin's own false-colour range
+
+
+@dataclass
+class ViewFill:
+    """The views that give the pixels where the twin has no texel: each one's (camera,
+    thermal_from_world) in the surface's frame, its name, and read(k), view k's image in the
+    twin's units (view_reader)."""
+
+    views: list
+    names: list
+    read: Callable[[int], np.ndarray]
 
 
 @holds_output(lambda surface, geo, out, *_, **__: Path(out).parent)  # no bake swaps files in there meanwhile
-def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=None, footprints=None,
-                started: float | None = None) -> dict:
+def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float | None, bounds=None, footprints=None,
+                started: float | None = None, fill: ViewFill | None = None) -> dict:
     """The mosaic of `surface` over bounds (default: the twin and the footprints (k, 2)) into `out`
-    and the files beside it, all or nothing. geo: report.json's georeference (crs, local_offset)."""
+    and the files beside it, all or nothing. geo: report.json's georeference (crs, local_offset).
+    gsd None: the views' ground sampling distance (fill's views, ortho.views_gsd). fill: where
+    the twin has no texel, the views through the surface (None: no-data there)."""
     started = time.perf_counter() if started is None else started
     out = Path(out)
     if out.suffix.lower() not in TIFF_SUFFIXES:
@@ -181,27 +231,39 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=N
     files = [out, *(out.with_suffix(s) for s in (".png", ".pgw", ".prj")), out.with_name(out.stem + "_legend.png")]
     check_file_targets(files)  # before the work, not after it
     crs = _crs(geo["crs"], out)
+    rays = SceneRays(surface.vertices, surface.faces)
+    if gsd is None:
+        gsd = views_gsd(fill.views, rays, surface.transform.scale) if fill is not None and fill.views else None
+        if gsd is None:
+            raise InputError("no ground sampling distance to default to (no view of the twin to measure it from): "
+                             "give --gsd", out)
     if bounds is None:
         bounds = mesh_bounds(surface.vertices, surface.transform)
         if footprints is not None and len(footprints):
             bounds = union_bounds(bounds, (*footprints.min(axis=0), *footprints.max(axis=0)))
     grid = grid_for(bounds, gsd)
-    rays = SceneRays(surface.vertices, surface.faces)
     ortho = orthophoto(rays, surface.corner_uv, surface.transform, grid, surface.temperature, surface.views,
                        progress=lambda done, total: console.progress("ortho rows", done, total,
                                                                      time.perf_counter() - started))
+    twin_pixels = int(np.isfinite(ortho.temperature).sum())
+    if fill is not None:
+        ortho = fill_from_views(ortho, rays, surface.transform, fill.views, fill.read,
+                                progress=lambda done, total: console.progress("ortho views", done, total,
+                                                                              time.perf_counter() - started))
     seen = np.isfinite(ortho.temperature)
     if not seen.any():
         raise InputError("no pixel of the orthomosaic has a temperature: the bounds miss the twin, or no view saw "
                          "what lies in them", out)
-    vmin, vmax = surface.value_range or display_range(ortho.temperature)
+    # the mosaic's own 2-98 %, not the twin's range nor its extremes: one hot roof must not put a
+    # whole forest into the bottom tenth of the ramp
+    vmin, vmax = display_range(ortho.temperature)
     picture = false_colour(ortho.temperature, vmin, vmax, DEFAULT)
     # BGRA: no-data is transparent, so the mosaic lies over a base map in a GIS
     rgba = np.dstack([np.rint(picture[..., ::-1] * 255), np.where(seen, 255, 0)]).astype(np.uint8)
-    legend = add_legend(np.ones((256, 1, 3)), vmin, vmax, surface.units)[:, 1:]
+    legend = add_legend(np.ones((256, 1, 3)), vmin, vmax, surface.units, note="2-98 %")[:, 1:]
     _, png, pgw, prj, legend_png = files
     with staged_files(files) as tmp:  # one staging folder, one swap: the whole set or the previous one
-        write_cog(tmp[out], ortho, crs, surface.units)
+        write_cog(tmp[out], ortho, crs, surface.units, fill.names if fill is not None else ())
         write_png(tmp[png], rgba)
         tmp[pgw].write_text(world_file(grid))
         tmp[prj].write_text(crs.to_wkt() + "\n")
@@ -209,9 +271,10 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float, bounds=N
     w, s, e, n = grid.bounds
     return {"out": str(out), "crs": crs.to_string(), "gsd": grid.gsd, "width": grid.width, "height": grid.height,
             "bounds": [w, s, e, n], "units": surface.units, "coverage": float(seen.mean()),
+            "twin_pixels": twin_pixels, "view_pixels": int(seen.sum()) - twin_pixels,
             "surface_coverage": float(np.isfinite(ortho.surface).mean()),
             "value_range": [float(np.nanmin(ortho.temperature)), float(np.nanmax(ortho.temperature))],
-            "local_offset": geo.get("local_offset"),
+            "colour_range_2_98": [vmin, vmax], "local_offset": geo.get("local_offset"),
             "files": [p.name for p in (out, png, pgw, prj, legend_png)], "seconds": time.perf_counter() - started}
 
 
@@ -223,11 +286,24 @@ def run_ortho(args) -> dict:
     geo = report["georeference"]
     transform = Similarity.from_matrix(geo["matrix"])
     surface = TwinSurface(vertices, faces, uv[faces], temperature, views, transform,
-                          report.get("radiometry", {}).get("unit", "C"), report.get("value_range_2_98"))
-    footprints, why = (None, None) if args.bounds else _footprints(report, vertices, transform)
+                          report.get("radiometry", {}).get("unit", "C"))
+    survey, used = _used_views(report)
+    warnings, footprints, fill = [], None, None
+    if survey is None:
+        if args.gsd is None:
+            raise InputError(f"{used}: give --gsd (the default is the views' ground sampling distance)", folder)
+        warnings.append(f"the mosaic is the twin alone, with no view where it has no texel and no footprint in the "
+                        f"bounds: {used}")
+    else:
+        footprints = None if args.bounds else _footprints(used, vertices, transform)
+        fill = ViewFill([(v.camera, v.thermal_from_world) for v in used], [v.name for v in used],
+                        view_reader(survey, used, report, not getattr(args, "no_cache", False)))
+        if report.get("emissivity", {}).get("applied"):
+            warnings.append("the pixels taken from the views (source band >= 1) are apparent temperatures: the "
+                            "twin's emissivity correction is per component, on its texels")
     summary = write_ortho(surface, geo, Path(args.out), args.gsd, parse_bounds(args.bounds) if args.bounds else None,
-                          footprints, started)
-    return {"twin": str(folder), **summary, "warnings": [why] if why else []}
+                          footprints, started, fill)
+    return {"twin": str(folder), **summary, "warnings": warnings}
 
 
 def scene_ortho(scene, target, out: Path, gsd: float) -> dict:
@@ -263,5 +339,10 @@ def scene_ortho(scene, target, out: Path, gsd: float) -> dict:
         ground = float(np.median(transform.apply(vertices)[:, 2]))
         footprints = footprint_corners([(v.camera, v.thermal_from_world) for v, _ in views], transform, ground)
     summary = write_ortho(surface, geo, Path(out), gsd, footprints=footprints)
-    return {**summary, "warnings": [] if footprints is not None else
-            ["the views' footprints are not in the bounds (the scene is placed in its CRS): the mosaic spans the mesh"]}
+    # the scene keeps no view's shading, so its views cannot give the twin's level off its texels
+    warnings = ["where the twin has no texel the mosaic has no value here (thermal ortho on the baked folder "
+                "takes those pixels from the views)"]
+    if footprints is None:
+        warnings.append("the views' footprints are not in the bounds (the scene is placed in its CRS): the mosaic "
+                        "spans the mesh")
+    return {**summary, "warnings": warnings}
