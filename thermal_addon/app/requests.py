@@ -127,8 +127,9 @@ class OrthoRequest:
 
     twin: Path
     out: Path
-    gsd: float
+    gsd: float | None = None  # default: the views' ground sampling distance
     bounds: str | None = None  # "W,S,E,N" in the CRS (default: the twin and the views' footprints)
+    use_cache: bool = True  # the views' decoded frames from the frame cache
 
 
 @dataclass(frozen=True)
