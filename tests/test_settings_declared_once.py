@@ -75,7 +75,7 @@ def test_the_bake_panel_properties_are_the_declared_keys(blender):
     default, its choices in order, and its bounds; the panel hands all of them to the bake."""
     from thermal_twin.thermal_addon.scene.properties import panel_bake_settings
 
-    rna = blender.types.ThermalSceneSettings.bl_rna.properties
+    rna = blender.context.scene.thermal.bl_rna.properties
     keys = {**{name: BAKE[name] for name in BAKE}, "harmonise": SCHEMA["thermal"]["harmonise"]}
     held = [name for name in keys if name in rna]
     assert set(held) >= {"resolution", "fusion", "max_incidence_deg", "min_views", "device", "lookup",
