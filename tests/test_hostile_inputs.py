@@ -383,9 +383,12 @@ def test_a_point_twin_paints_no_point_that_no_view_sees(monkeypatch):
     """A bare cloud (no normals, sampled at random: a scan or photogrammetry cloud has no grid) of
     a scene with occluders, 16 views around it: which views truly see each point comes from rays
     cast with embree against the exact surfaces, in frame by the pinhole matrix (no code of the
-    point twin). Before: 49 % of the never-seen points got values (ground under the block and the
+    point twin). Once 49 % of the never-seen points got values (ground under the block and the
     wall, the slab's underside: the flat splats' depth tolerance at grazing incidence, and holes
-    between discs of the mean spacing)."""
+    between discs of the mean spacing), then 13 % with a depth buffer of oriented discs (depths
+    compared at pixel centres: at a grazing view half a pixel is more depth than the few
+    centimetres the ground under the wall lies behind its face); now exact rays against the discs
+    (point_twin.Surfels)."""
     from types import SimpleNamespace
 
     import trimesh
@@ -438,13 +441,16 @@ def test_a_point_twin_paints_no_point_that_no_view_sees(monkeypatch):
     gap = np.sqrt(index.knnSearch(np.float32(xyz[never]), 1, params={"checks": -1})[1][:, 0])
     spacing = point_bake.local_spacing(point_bake.neighbours(xyz, point_bake.NEIGHBOURS)[0])[never]
     clear = gap > spacing
-    # measured: 9.5 % of these (47 % before), 13 % of all never-seen points (49 % before); the
-    # issue asks for 1 %: NOT reached. Without the crease guard (point_twin.NORMAL_TRUST) these
-    # are 1.8 % and 2.9 %, but the facade cloud then loses 3.7 % of its true samples at creases.
-    assert painted[never][clear].mean() <= 0.12, painted[never][clear].mean()
-    assert painted.sum() <= 0.16 * never.sum(), painted.sum() / never.sum()
-    # what the views see is still sampled: 70.4 % of the true (view, point) pairs (69.9 % before),
-    # and fewer samples of what they do not see: 0.36 % (1.4 % before)
+    # measured: 0.40 % of these, 0.85 % of all never-seen points (36; 13 % with the oriented depth
+    # buffer). Of the 36, 21 lie less than 1.3 cm behind the occluder's face along the ray (the
+    # ground at the wall's foot, the slab's underside at its edge: the rays' slack); the others are
+    # ground under the block's or the wall's vertical corners, whose planes the faces' points tilt
+    # by 4-12 degrees (the ground runs on under them), so the ray passes along the ground as the
+    # points' own surface.
+    assert painted[never][clear].mean() <= 0.01, painted[never][clear].mean()
+    assert painted.sum() <= 0.01 * never.sum(), painted.sum() / never.sum()
+    # what the views see is still sampled: 70.5 % of the true (view, point) pairs (70.4 % with the
+    # oriented buffer), and fewer samples of what they do not see: 0.016 % (0.36 % before)
     recall = (sampled & truth).sum() / truth.sum()
     wrong = (sampled & ~truth).sum() / sampled.sum()
-    assert recall > 0.69 and wrong < 0.005, (recall, wrong)
+    assert recall > 0.69 and wrong < 0.001, (recall, wrong)

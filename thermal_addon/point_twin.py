@@ -10,21 +10,27 @@ bake. What a mesh gave, a cloud has to give itself:
   seen at its incidence angle. A balcony in front of a wall covers the wall's pixels with nearer
   depths, so the wall behind it is hidden. That tolerance must allow for a flat disc's whole
   depth span at a grazing view, which lets the ground under a wall or a slab's underside pass
-  for the near surface; so each disc is also splatted oriented, in its point's tangent plane
-  (seen_on_surfaces), and a point must lie on the nearest of those planes along its pixel's ray.
-  The discs reach each point's 4th nearest neighbour (splat_spacing): with the mean spacing, a
-  cloud sampled at random leaves holes between discs that what lies behind shows through.
-  (A voxel ray march or a mesh reconstructed only for
-  occlusion were the alternatives; the splat buffer needs nothing the cloud does not have, and
-  its depth map also gives the edge weights, as a mesh's depth map does.)
+  for the near surface; so the points the buffer shows are then tested by exact rays (Surfels):
+  every point with a plane is a disc in its tangent plane, and a ray from the camera centre to a
+  point must meet no disc of another surface before it. A depth buffer of those oriented discs
+  (the previous test) compares depths at pixel centres, and at a grazing view half a pixel is
+  more depth along the ground than the few centimetres by which the ground under a wall lies
+  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 0.85 %
+  with the rays. What the rays need from the cloud: a plane at the creases (crease_planes: a
+  point at the foot of a wall takes the wall's plane or the ground's, whichever it lies on) and
+  discs that close the holes of a cloud sampled at random (plane_radii: the DISC_RANK-th
+  neighbour on the point's own plane, not among all its neighbours, which at a crease are half
+  the other surface's).
+  (A voxel ray march or a mesh reconstructed only for occlusion were the alternatives; the discs
+  need nothing the cloud does not have, and the flat buffer also gives the edge weights, as a
+  mesh's depth map does. Hidden point removal, Katz et al. 2007, as in Open3D, was measured on
+  the occluder test too: see Surfels.)
 - Normals: from the file, else the smallest principal axis of each point's NEIGHBOURS nearest
   points; their sign is voted by the views that see the point (a plane seen from one side).
 - Neighbours: OpenCV's FLANN single k-d tree (exact, deterministic), so no SciPy in the extension.
 """
 
 from __future__ import annotations
-
-from functools import lru_cache
 
 import numpy as np
 
@@ -37,20 +43,30 @@ NEIGHBOURS = 12  # points of the local plane fit (normals) and of the spacing es
 SPLAT_RADII_PX = (0, 1, 2, 3, 5, 8)  # disc radii a point is splatted at, rounded up to one of these
 DEPTH_SLACK = 1e-3  # relative depth a point may lie behind the buffer (float32 depths, camera noise)
 MAX_SLOPE = 4.0  # tan of the steepest incidence the depth tolerance allows for (76 deg)
-# how far behind the nearest oriented disc at its pixel a point may lie: SURFACE_SLACK of its disc
-# (spacing + one pixel's footprint), a flat part and a part per unit of its incidence's tangent
-# (the estimated normals' error, whose planes are tilted as they are), plus NOISE_SIGMAS times
+# how far in front of a point the first disc on its ray may lie (surface_slack): SURFACE_SLACK of
+# its spacing, a flat part and a part per unit of its incidence's tangent, plus NOISE_SIGMAS times
 # the cloud's median noise about its planes (0 on a clean scan; a sparse COLMAP model's points
 # scatter by decimetres), along the ray. Measured on a random cloud with occluders and on the
 # real survey's sparse points (tests/test_hostile_inputs.py, tests/test_points.py).
 SURFACE_SLACK = (0.05, 0.02)
 NOISE_SIGMAS = 10.0
-# a point whose neighbours lie farther than this (RMS, in spacings) from its fitted plane (at a
-# crease or an edge: a plane fit across two surfaces) keeps the flat test alone. On the facade
-# cloud the oriented test without this loses 3.7 % of the true samples, all at creases; with it,
-# 0.3 %, while the never-seen points painted in the occluder test rise from 2.9 % to 13 %.
+RAY_SLACK = 1e-5  # relative: embree's float32 depths (scene coordinates relative to its corner)
+# a point whose neighbours lie farther than this (RMS, in spacings, plus NOISE_TRUST times the
+# cloud's noise: a noisy cloud's every plane is that rough) from its fitted plane (at a crease or
+# an edge: a plane fit across two surfaces) has no plane of its own; it takes the plane of a
+# neighbour it lies on (crease_planes), else it is no occluder and gets the widest slack.
 NORMAL_TRUST = 0.3
-SUPERSAMPLE = 1  # sub-pixels per pixel side of the oriented buffer (2: 1.5 % for 1.8 %, at twice the time)
+NOISE_TRUST = 2.0
+# a disc hides a point unless the point lies on its plane (within that trust) facing within
+# SAME_SURFACE_DEG of it: its own surface, met first along a grazing ray by the normals' error
+# (3 % of the seen pairs of the occluder test were lost so); the ray goes on past at most
+# SURFACE_PASSES of them
+SAME_SURFACE_DEG = 30.0
+SURFACE_PASSES = 8
+# the rays' discs reach the DISC_RANK-th neighbour on their own plane: a cloud sampled at random
+# has holes past the 4th (the occluder test's never-seen points painted: 3.2 % at 4, 1.5 % at 6,
+# 0.85 % at 8; the seen pairs sampled 71.3 %, 70.8 %, 70.5 %)
+DISC_RANK = 8
 
 
 def neighbours(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -171,92 +187,143 @@ def seen_in_buffer(depth: np.ndarray, pixel: np.ndarray, dist: np.ndarray, spaci
     return out
 
 
-def _disc_offsets(r: int) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols) offsets of the pixels of a disc of radius r: the flat buffer's structuring element."""
-    import cv2
+def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, rough: np.ndarray,
+                  trust: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """(normals, roughness) with each point beyond NORMAL_TRUST (a plane fit across a crease or an
+    edge: neither surface's normal) given the plane of the trusted neighbour (idx) it lies on best,
+    when it lies within NORMAL_TRUST of it; its roughness is then its distance from that plane.
+    A point at the foot of a wall lies on the wall's plane or the ground's, and its disc must stand
+    in one of them: left out, it leaves the occluders a hole along every crease, through which the
+    ground under a wall or a block shows. The second pass reaches points whose neighbours were all
+    at the crease."""
+    normals, rough = np.array(normals, np.float64), np.array(rough, np.float64)
+    for _ in range(passes):
+        trusted = rough <= trust
+        bad = np.flatnonzero(~trusted)
+        for start in range(0, bad.size, 1 << 16):  # in blocks: (m, k, 3) neighbour normals
+            rows = bad[start:start + (1 << 16)]
+            hood = idx[rows]
+            off = np.abs(np.einsum("mkj,mkj->mk", normals[hood], points[rows, None, :] - points[hood]))
+            off[~trusted[hood]] = np.inf
+            best = np.argmin(off, axis=1)
+            dist = off[np.arange(rows.size), best]
+            ok = dist <= trust[rows]
+            normals[rows[ok]] = normals[hood[ok, best[ok]]]
+            rough[rows[ok]] = dist[ok]
+    return normals, rough
 
-    dy, dx = np.nonzero(cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    return dy - r, dx - r
 
+class Surfels:
+    """The cloud as occluders: each point with a plane (roughness within NORMAL_TRUST of its
+    spacing) a disc of its splat radius in its tangent plane (a hexagon around the disc, four
+    triangles), cast against with embree from each camera centre (edge_weights.SceneRays). A point
+    is hidden when a ray from the camera reaches a disc nearer than the point by more than its
+    slack (surface_slack). Exact rays, not a depth buffer: a buffer compares depths at pixel
+    centres, and at a grazing view half a pixel is decimetres of depth along the ground, more than
+    the few centimetres by which the ground under a wall lies behind the wall's face. The discs are
+    world-space, so one scene serves every view.
+    (Hidden point removal, Katz et al. 2007, in Open3D, was measured on the occluder test: see
+    tests/test_hostile_inputs.py; it needs no normals but its one radius parameter trades seen
+    points for hidden ones, and Open3D is not among the extension's wheels.)"""
 
-@lru_cache(maxsize=16)
-def subpixel_rays(camera: Camera, factor: int) -> np.ndarray:
-    """(H * factor * W * factor, 3) unit rays of the centres of each pixel's factor x factor
-    sub-pixels, camera frame, row-major; kept per camera (the inverse model is the slow part)."""
-    h, w = camera.height * factor, camera.width * factor
-    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
-    rays = camera.ray_from_img(np.column_stack([(cols.ravel() + 0.5) / factor, (rows.ravel() + 0.5) / factor]))
-    rays.setflags(write=False)
-    return rays
+    def __init__(self, positions: np.ndarray, normals: np.ndarray, radius: np.ndarray, planar: np.ndarray,
+                 trust: np.ndarray):
+        from .edge_weights import SceneRays
 
+        self.positions, self.normals = positions, np.asarray(normals, np.float64)
+        self.planar, self.trust = np.asarray(planar, bool), np.asarray(trust, np.float64)
+        self.owner = rows = np.flatnonzero(self.planar)  # the point of each disc (4 triangles each)
+        n = self.normals[rows]
+        # a tangent basis per disc: u across the axis least along the normal, v = n x u
+        axis = np.zeros_like(n)
+        axis[np.arange(len(n)), np.argmin(np.abs(n), axis=1)] = 1.0
+        u = np.cross(n, axis)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        v = np.cross(n, u)
+        corner = radius[rows] / np.cos(np.pi / 6)  # the hexagon around the disc, not inside it
+        angles = np.arange(6) * np.pi / 3
+        vertices = (positions[rows, None, :] + corner[:, None, None]
+                    * (np.cos(angles)[None, :, None] * u[:, None, :] + np.sin(angles)[None, :, None] * v[:, None, :]))
+        fan = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]])
+        faces = (fan[None] + 6 * np.arange(len(rows))[:, None, None]).reshape(-1, 3)
+        self.rays = SceneRays(vertices.reshape(-1, 3), faces) if len(rows) else None
 
-def seen_on_surfaces(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
-                     spacing: np.ndarray, xy: np.ndarray, dist: np.ndarray, slope: np.ndarray,
-                     rows: np.ndarray, noise: float = 0.0, rough: np.ndarray | None = None) -> np.ndarray:
-    """Which of the points `rows` (inside the frame) no oriented disc hides. Each point's disc
-    (of its spacing, as in the flat buffer) lies in the plane of its (unsigned) normal; its depth
-    at every sub-pixel centre (SUPERSAMPLE per pixel side) is that plane's along the sub-pixel's
-    ray, clipped to the depth the flat disc may span; a point is seen when, at its own
-    sub-pixel's centre, its own plane is no farther than the nearest disc there by more than
-    SURFACE_SLACK of its disc. The flat buffer's tolerance must allow for a disc's whole depth
-    span at the incidence, so behind a wall seen square-on the ground under it, or a slab's
-    underside, passes for the near surface at a grazing view; comparing planes along one ray
-    leaves only the error of the normals, and the sub-pixels a crease's straddling pixel. rough:
-    each point's roughness (roughness()); a point beyond NORMAL_TRUST has no plane to trust and
-    keeps the flat test's answer."""
-    out = np.zeros(len(positions), bool)
-    if not rows.size:
-        return out
-    if rough is not None:  # a plane fit across a crease or an edge is no plane to compare along a ray
-        out[rows[rough[rows] > NORMAL_TRUST * spacing[rows]]] = True
-        rows = rows[rough[rows] <= NORMAL_TRUST * spacing[rows]]
-        if not rows.size:
+    def same_surface(self, disc_points: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Whether each point lies on the disc of each disc point (pairwise): within the disc's
+        trust of its plane and, for a point with a plane of its own, facing as it does (within
+        SAME_SURFACE_DEG). A disc of the point's own surface, met first along the ray by the
+        normals' error at a grazing view, does not hide it; the wall's face, whose plane the ground
+        under the wall touches at the foot, faces another way and does."""
+        n = self.normals[disc_points]
+        off = np.abs(np.einsum("ij,ij->i", n, self.positions[points] - self.positions[disc_points]))
+        facing = np.abs(np.einsum("ij,ij->i", n, self.normals[points])) >= np.cos(np.radians(SAME_SURFACE_DEG))
+        return (off <= self.trust[disc_points]) & (facing | ~self.planar[points])
+
+    def unblocked(self, centre: np.ndarray, rows: np.ndarray, dist: np.ndarray, slack: np.ndarray) -> np.ndarray:
+        """Which points `rows`, at distances dist from centre, no disc hides by more than slack:
+        the ray from the camera is followed past the discs of each point's own surface
+        (same_surface), at most SURFACE_PASSES discs."""
+        out = np.ones(len(rows), bool)
+        if self.rays is None or not len(rows):
             return out
-    s = SUPERSAMPLE
-    h, w = camera.height * s, camera.width * s
-    f = float(np.mean(camera.focal))
-    rays = subpixel_rays(camera, s)
-    x_cam = cam_from_world.apply(positions[rows])
-    n_cam = np.asarray(normals[rows], np.float64) @ cam_from_world.rotation.T
-    offset = np.einsum("ij,ij->i", n_cam, x_cam)  # the plane: n . x = offset (camera frame)
-    d = dist[rows]
-    disc = spacing[rows] + d / f
-    span = disc * (1.0 + np.minimum(slope[rows], MAX_SLOPE)) + DEPTH_SLACK * d
-    lo, hi = d - span, d + span
-    row = np.clip(np.floor(xy[rows, 1] * s).astype(np.int64), 0, h - 1)
-    col = np.clip(np.floor(xy[rows, 0] * s).astype(np.int64), 0, w - 1)
+        direction = (self.positions[rows] - centre) / dist[:, None]
+        start = np.zeros(len(rows))
+        todo = np.arange(len(rows))
+        for _ in range(SURFACE_PASSES):
+            tri, far = self.rays._first(centre + start[todo, None] * direction[todo], direction[todo], unit=True)
+            reached = start[todo] + far
+            near = np.flatnonzero(reached < dist[todo] - slack[todo])
+            todo, reached, tri = todo[near], reached[near], tri[near]
+            own = self.same_surface(self.owner[tri // 4], rows[todo])
+            out[todo[~own]] = False
+            todo = todo[own]
+            if not todo.size:
+                break
+            start[todo] = reached[own] + RAY_SLACK * dist[todo]  # on, just past the own surface's disc
+        return out
 
-    def plane_depth(sel, at):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = offset[sel] / np.einsum("ij,ij->i", n_cam[sel], rays[at])
-        # edge-on or behind: the flat disc's far end (the plane says nothing nearer there)
-        t = np.where(np.isfinite(t) & (t > 0), t, hi[sel])
-        return np.clip(t, lo[sel], hi[sel])
 
-    buffer = np.full(h * w, np.inf)
-    # the flat buffer's disc radii (SPLAT_RADII_PX), in sub-pixels
-    level = np.searchsorted(np.asarray(SPLAT_RADII_PX, float),
-                            np.minimum(spacing[rows] * f / d, SPLAT_RADII_PX[-1]) - 0.5)
-    for k, r in enumerate(SPLAT_RADII_PX):
-        sel = np.flatnonzero(level == k)
-        if not sel.size:
-            continue
-        exact = (spacing[rows[sel]] * f / d[sel] * s + 0.5) ** 2  # each disc's own radius, not the level's
-        for dy, dx in zip(*_disc_offsets(r * s + (s - 1) // 2)):
-            rr, cc = row[sel] + dy, col[sel] + dx
-            ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-            if dy or dx:
-                ok &= dy * dy + dx * dx <= exact
-            at = rr[ok] * w + cc[ok]
-            np.minimum.at(buffer, at, plane_depth(sel[ok], at))
-    at = row * w + col
-    own = plane_depth(np.arange(rows.size), at)
-    tilt = np.minimum(slope[rows], MAX_SLOPE)
-    slack = disc * (SURFACE_SLACK[0] + SURFACE_SLACK[1] * tilt)
-    if noise:  # the cloud's own noise, along the ray
-        slack += NOISE_SIGMAS * noise * (1.0 + tilt)
-    out[rows] = own <= buffer[at] + slack + DEPTH_SLACK * d
+def plane_radii(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacing: np.ndarray,
+                trust: np.ndarray) -> np.ndarray:
+    """Each point's disc among the neighbours (idx) on its own plane (within `trust` of it): the
+    distance to the DISC_RANK-th of them, or to the farthest when fewer lie there, and never less
+    than spacing. At the foot of a wall a point's nearest
+    neighbours are half the ground's, so the splat spacing shrinks the wall's discs there just
+    where the ground under the wall must be covered by them."""
+    out = np.array(spacing, np.float64)
+    for start in range(0, len(points), 1 << 16):
+        rows = slice(start, start + (1 << 16))
+        hood = points[idx[rows]] - points[rows, None, :]
+        dist = np.linalg.norm(hood, axis=2)
+        off = np.abs(np.einsum("nkj,nj->nk", hood, normals[rows]))
+        on = np.where(off <= trust[rows, None], dist, np.inf)
+        on.sort(axis=1)
+        ranked = on[:, min(DISC_RANK, on.shape[1]) - 1] if on.shape[1] else np.full(len(on), np.inf)
+        farthest = np.max(np.where(np.isfinite(on), on, 0.0), axis=1, initial=0.0)
+        out[rows] = np.maximum(np.where(np.isfinite(ranked), ranked, farthest), out[rows])
     return out
+
+
+def occluders(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacing: np.ndarray):
+    """(normals with the crease points' planes, the cloud's noise, Surfels) of a cloud: its
+    neighbours idx, (unsigned) normals and splat spacing."""
+    rough = roughness(points, idx, normals)
+    noise = float(np.median(rough))  # the cloud's noise about its planes, before the creases take theirs
+    trust = NORMAL_TRUST * spacing + NOISE_TRUST * noise
+    planes, rough = crease_planes(points, idx, normals, rough, trust)
+    radii = plane_radii(points, idx, planes, spacing, trust)
+    return planes, noise, Surfels(points, planes, radii, rough <= trust, trust)
+
+
+def surface_slack(spacing: np.ndarray, dist: np.ndarray, slope: np.ndarray, noise: float = 0.0) -> np.ndarray:
+    """How far in front of a point the first disc on its ray may lie and the point still be seen:
+    SURFACE_SLACK of its spacing, a flat part and a part per unit of its incidence's tangent (the
+    normals' error: a neighbour's disc tilted by it, met along a grazing ray), NOISE_SIGMAS times
+    the cloud's noise about its planes along the ray, and float32's rounding of embree's depths
+    (RAY_SLACK of the distance)."""
+    tilt = np.minimum(slope, MAX_SLOPE)
+    return (spacing * (SURFACE_SLACK[0] + SURFACE_SLACK[1] * tilt) + NOISE_SIGMAS * noise * (1.0 + tilt)
+            + RAY_SLACK * dist)
 
 
 def incidence(cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray, dist: np.ndarray):
@@ -269,14 +336,19 @@ def incidence(cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray
     return cos, slope
 
 
-def visible(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing, noise: float = 0.0, rough=None):
-    """(seen, cos, depth buffer, xy) of one view: the points both the flat splat buffer and the
-    oriented discs show (normals unsigned: their incidence sizes the tolerances)."""
+def visible(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing, noise: float = 0.0,
+            surfels: Surfels | None = None):
+    """(seen, cos, depth buffer, xy) of one view: the points the flat splat buffer shows and, with
+    surfels, no disc hides along the ray from the camera (normals unsigned: their incidence sizes
+    the tolerances; a point without a plane of its own takes the widest)."""
     depth, pixel, xy, dist = splat_depth(camera, cam_from_world, positions, spacing)
     cos, slope = incidence(cam_from_world, positions, normals, dist)
     seen = seen_in_buffer(depth, pixel, dist, spacing, float(np.mean(camera.focal)), slope)
-    seen &= seen_on_surfaces(camera, cam_from_world, positions, normals, spacing, xy, dist, slope,
-                             np.flatnonzero(seen), noise, rough)
+    if surfels is not None:
+        rows = np.flatnonzero(seen)
+        tilt = np.where(surfels.planar[rows], slope[rows], MAX_SLOPE)
+        seen[rows] = surfels.unblocked(cam_from_world.centre, rows, dist[rows],
+                                       surface_slack(spacing[rows], dist[rows], tilt, noise))
     return seen, cos, depth, xy
 
 
@@ -287,22 +359,22 @@ def orient_normals(normals: np.ndarray, votes: np.ndarray) -> np.ndarray:
 
 
 def view_votes(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing,
-               noise: float = 0.0, rough=None) -> np.ndarray:
+               noise: float = 0.0, surfels: Surfels | None = None) -> np.ndarray:
     """+1 / -1 per point this view sees (normals: unsigned, as estimated), 0 elsewhere."""
-    seen, cos = visible(camera, cam_from_world, positions, normals, spacing, noise, rough)[:2]
+    seen, cos = visible(camera, cam_from_world, positions, normals, spacing, noise, surfels)[:2]
     return np.where(seen, np.sign(cos), 0).astype(np.int8)
 
 
 def project_points(camera: Camera, cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray,
                    spacing: np.ndarray, values: np.ndarray, edge_margin_px: float, lookup: str = "linear",
-                   noise: float = 0.0, rough=None):
+                   noise: float = 0.0, surfels: Surfels | None = None):
     """(N, 4) what a CameraLight bake of this view would write per point (the projection
     engine's layout: R, G, B of the prepared image's blend where the view sees the point's front
     inside the frame, else 0), and the view's splat depth buffer."""
     n = len(positions)
     px = np.zeros((n, 4), np.float64)
     px[:, 3] = 1.0
-    seen, cos, depth, xy = visible(camera, cam_from_world, positions, normals, spacing, noise, rough)
+    seen, cos, depth, xy = visible(camera, cam_from_world, positions, normals, spacing, noise, surfels)
     cand = np.flatnonzero(seen & (cos > 0))
     if cand.size:
         weights = weight_image(fill_holes(depth), edge_margin_px)

@@ -40,11 +40,11 @@ from ..point_twin import (
     NEIGHBOURS,
     local_spacing,
     neighbours,
+    occluders,
     orient_normals,
     plane_normals,
     point_picture,
     project_points,
-    roughness,
     splat_spacing,
     view_votes,
 )
@@ -104,18 +104,15 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
     def normals():
         if state["normals"] is None:  # the first view not in the cache needs them
             t = time.perf_counter()
-            estimate = plane_normals(positions, idx)
-            state["rough"] = roughness(positions, idx, estimate)
-            state["noise"] = float(np.median(state["rough"]))
+            estimate, state["noise"], state["surfels"] = occluders(positions, idx, plane_normals(positions, idx), discs)
             votes = np.zeros(len(positions), np.int32)
             for view in orient_views or views:
                 votes += view_votes(view.camera, view.thermal_from_world, positions, estimate, discs,
-                                    state["noise"], state["rough"])
+                                    state["noise"], state["surfels"])
             state["normals"] = orient_normals(estimate, votes)
             timings["orientation_s"] = time.perf_counter() - t
-        elif "noise" not in state:  # the file's normals: the noise about their planes
-            state["rough"] = roughness(positions, idx, state["normals"])
-            state["noise"] = float(np.median(state["rough"]))
+        elif "noise" not in state:  # the file's normals: the noise about their planes, and the discs
+            _, state["noise"], state["surfels"] = occluders(positions, idx, state["normals"], discs)
         return state["normals"]
 
     if cache is not None:
@@ -141,7 +138,7 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
             tv += timings.get("orientation_s", 0.0) - oriented  # the normals' one-off orientation: not this view's
             px, _ = project_points(view.camera, view.thermal_from_world, positions, nrm, discs,
                                    view_values(survey, view), survey.bake.edge_margin_px, survey.bake.lookup,
-                                   state["noise"], state["rough"])
+                                   state["noise"], state["surfels"])
             record, seen, sidx, value, weight, cos = decode_samples(view, px, positions, nrm, cos_min)
             record.engine = "points"
             record.seconds = time.perf_counter() - tv
