@@ -132,7 +132,7 @@ def test_new_survey_modal_job_stops_on_esc_and_leaves_nothing(blender, tmp_path)
     reports = []
     stub = _Stub(directory=str(images), out=str(tmp_path / "s"), overwrite=False, _timer=None,
                  report=lambda kind, text: reports.append((next(iter(kind)), text)))
-    for name in ("_folders", "_plan", "_finish", "_start", "modal", "_end"):
+    for name in ("_request", "_finish", "_start", "modal", "_end"):
         setattr(stub, name, getattr(op, name).__get__(stub))
     wm = _Stub(event_timer_add=lambda *a, **k: "timer", event_timer_remove=lambda t: None,
                modal_handler_add=lambda o: None, progress_begin=lambda a, b: None, progress_update=lambda v: None,
