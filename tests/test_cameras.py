@@ -53,24 +53,31 @@ def test_every_pycolmap_model_is_known():
 
 
 @pytest.mark.parametrize("name", sorted(set(MODELS) - {"EQUIRECTANGULAR"}))
-def test_parity_with_pycolmap(name):
+def test_every_model_round_trips_over_the_whole_image(name):
+    """Camera runs pycolmap's own models (camera/models.py); what is ours is the glue: the pixel
+    -> ray -> pixel round trip over the image, corners included, and 3D points at random depths."""
     rng = np.random.default_rng(7)
-    params = params_for(name)
-    ours = Camera(name, W, H, params)
-    ref = pycolmap.Camera(model=name, width=W, height=H, params=params)
+    ours = Camera(name, W, H, params_for(name))
     xy = image_pixels(rng)
-    f = ours.focal[0]
-    ref_norm = np.asarray(ref.cam_from_img(xy))
-    our_norm = ours.cam_from_img(xy)
-    assert np.isfinite(our_norm).all() and np.isfinite(ref_norm).all()
-    # unprojection, in pixels at the focal length
-    assert np.max(np.abs(our_norm - ref_norm)) * f <= 1e-6
-    # projection of 3D points at random depths that cover the whole image, corners included
+    norm = ours.cam_from_img(xy)
+    assert np.isfinite(norm).all()
+    assert np.max(np.abs(ours.img_from_normalized(norm) - xy)) <= 1e-6
     depth = rng.uniform(0.3, 50.0, (len(xy), 1))
-    points = np.hstack([ref_norm, np.ones((len(xy), 1))]) * depth
-    assert np.max(np.abs(ours.img_from_cam(points) - np.asarray(ref.img_from_cam(points)))) <= 1e-6
-    # our own round trip pixel -> ray -> pixel
-    assert np.max(np.abs(ours.img_from_normalized(our_norm) - xy)) <= 1e-6
+    assert np.max(np.abs(ours.img_from_cam(np.hstack([norm, np.ones((len(xy), 1))]) * depth) - xy)) <= 1e-6
+    rays = ours.ray_from_img(xy)
+    assert np.allclose(np.linalg.norm(rays, axis=1), 1.0) and np.max(np.abs(ours.img_from_cam(rays) - xy)) <= 1e-6
+
+
+def test_a_pixel_no_ray_reaches_is_nan():
+    """With k1 = -0.3 alone the distorted radius r - 0.3 r^3 peaks at r = 1/sqrt(0.9): no ray lands
+    farther than (2/3)/sqrt(0.9) = 0.7027 focal lengths (351.4 px at f = 500) from the centre."""
+    cam = Camera("OPENCV", W, H, [500.0, 500.0, 320.0, 256.0, -0.3, 0.0, 0.0, 0.0])
+    peak = 500.0 * (2.0 / 3.0) / np.sqrt(0.9)
+    xy = np.array([[320.0 + peak - 1.0, 256.0], [320.0, 256.0 - peak + 1.0], [320.0 + peak + 1.0, 256.0],
+                   [320.0, 256.0 + peak + 1.0]])
+    norm = cam.cam_from_img(xy)
+    assert np.isfinite(norm[:2]).all() and np.isnan(norm[2:]).all()
+    assert np.max(np.abs(cam.img_from_normalized(norm[:2]) - xy[:2])) <= 1e-6
 
 
 def test_parity_equirectangular_rays():
