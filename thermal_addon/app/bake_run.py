@@ -123,8 +123,7 @@ def survey_cache(survey, out: Path):
     from ..io.view_cache import ViewCache, bake_key, file_digest
 
     b = survey.bake
-    settings = {"resolution": b.resolution, "fusion": b.fusion, "max_incidence_deg": b.max_incidence_deg,
-                "device": b.device, "engine": b.engine}
+    settings = {name: getattr(b, name) for name in Overrides.names()}  # what a fuse of the shards re-applies
     return ViewCache(out / "cache", bake_key(survey, file_digest(survey.mesh)), survey.path, settings)
 
 
@@ -265,6 +264,5 @@ def run_fuse(request: FuseRequest) -> dict:
                      "fusion (--fusion chooses)")
     else:
         fusion, source = settings.get("fusion"), "the shards"
-    overrides = Overrides(**{k: settings.get(k) for k in ("resolution", "max_incidence_deg", "device", "engine")},
-                          fusion=fusion)
+    overrides = Overrides(**{**{k: settings.get(k) for k in Overrides.names()}, "fusion": fusion})
     return run_bake(BakeRequest(Path(survey), out, overrides), require_cached=True, extra={"fusion_from": source})

@@ -375,7 +375,7 @@ def _cmd_init(args) -> int:
 
 def _overrides(args) -> Overrides:
     """The [bake] flags a command has (None where not given, or where the command has no such flag)."""
-    return Overrides(**{name: getattr(args, name, None) for name in Overrides.__dataclass_fields__})
+    return Overrides(**{name: getattr(args, name, None) for name in Overrides.names()})
 
 
 def _cmd_bake(args) -> int:

@@ -25,6 +25,11 @@ class Overrides:
     device: str | None = None
     engine: str | None = None
 
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The [bake] keys a door can set (the CLI's flags; a shard's cache manifest records them)."""
+        return tuple(f.name for f in fields(cls))
+
     def given(self) -> dict:
         """The settings set here (the survey keeps the others)."""
         return {k: v for k, v in asdict(self).items() if v is not None}
