@@ -237,6 +237,8 @@ def test_every_operator_is_in_the_thermal_twin_menu(blender):
     listed = [idname for _, idnames in menu.SECTIONS for idname in idnames]
     assert len(listed) == len(set(listed))
     assert set(listed) == {cls.bl_idname for cls in operators.classes}
+    labels = [cls.bl_label for cls in operators.classes]  # F3 lists labels alone: each says what it does
+    assert len(labels) == len(set(labels)) and "Thermal Sequence Snapshot" in labels and "Snapshot" not in labels
     class Layout:  # records what a menu draws
         def __init__(self):
             self.drawn = []
@@ -924,3 +926,26 @@ def test_statistics_on_raw_values_say_raw_in_the_message_and_the_markers(blender
     assert blender.ops.thermal.inspect_components() == {"FINISHED"}
     assert "raw" not in capsys.readouterr().out.splitlines()[-1]
     assert s.statistics_units == "C" and markers() and all(" C, " in name for name in markers()), markers()
+
+
+def test_the_sparse_points_stay_out_of_the_reports_preview(blender, tmp_path):
+    """Write Report's preview.png renders the twin alone: with the sparse points set to render
+    (as a user may), it is the same picture as with the points deleted."""
+    import cv2
+
+    _load(blender)
+    _bake(blender)
+    points = [o for o in blender.data.objects if o.users_collection
+              and o.users_collection[0].get("thermal_kind") == "Points"]
+    assert points
+    for o in points:
+        o.hide_render = False
+    assert blender.ops.thermal.write_report(directory=str(tmp_path / "with")) == {"FINISHED"}
+    for o in points:
+        blender.data.objects.remove(o)
+    assert blender.ops.thermal.write_report(directory=str(tmp_path / "without")) == {"FINISHED"}
+    with_points = cv2.imread(str(tmp_path / "with" / "preview.png"))
+    without = cv2.imread(str(tmp_path / "without" / "preview.png"))
+    assert with_points is not None and with_points.shape == without.shape
+    assert np.array_equal(with_points, without)
+    assert with_points.std() > 10  # a picture, not a blank
