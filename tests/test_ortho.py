@@ -216,8 +216,8 @@ def test_the_real_dji_flight_from_gps_alone(tmp_path):
     within the drone's GPS accuracy, and the mosaic is in the right UTM zone, holds every view's
     ground footprint and has a value almost everywhere inside them."""
     import pycolmap
-    from shapely.geometry import Polygon
     from conftest import dataset
+    from shapely.geometry import Polygon
 
     from thermal_twin.thermal_addon.reconstruct import terrain_from_model
 
@@ -276,7 +276,7 @@ gps = "exif"
         assert np.all((feet[:, 1] >= b.bottom) & (feet[:, 1] <= b.top)), image.name
         polygons.append(Polygon(feet))
     # issue #34's acceptance: at least 95 % of the pixels inside the union of the footprints (on
-    # the plane at the median height) have a value; here XX (the twin alone: YY)
+    # the plane at the median height) have a value; here 96.9 % (the twin alone: 53.1 %)
     import shapely
     from shapely.ops import unary_union
 
@@ -285,8 +285,7 @@ gps = "exif"
         rows, cols = np.indices(temp.shape).reshape(2, -1)
         e, n = rasterio.transform.xy(ds.transform, rows, cols, offset="center")
     inside = shapely.contains_xy(unary_union(polygons), np.asarray(e), np.asarray(n)).reshape(temp.shape)
-    print("FULL", np.isfinite(temp[inside]).mean(), np.mean(source[inside] == 0))
-    assert np.isfinite(temp[inside]).mean() >= 0.95
+    assert np.isfinite(temp[inside]).mean() >= 0.95 and 0.3 < np.mean(source[inside] == 0) < 0.8
 
 
 @pytest.mark.blender
