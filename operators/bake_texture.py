@@ -59,7 +59,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         self._target_name = target.name
         self._fusion = s.fusion  # the mode chosen when the bake started: the only one accumulated
         self._harmonise = s.harmonise  # likewise
-        self._seconds = _capture_seconds(self._views, self._harmonise)  # before any view: a missing time stops here
+        self._seconds = _capture_seconds(self._views, self._harmonise)
         self._samples = []
         keep = None
         if self._harmonise != "none":
@@ -172,16 +172,13 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
 
 def _capture_seconds(views, mode):
     """Each projector's capture time in seconds since the first, for the modes that model the drift
-    in time (None for the others); an InputError naming the first projector without one."""
-    from ..thermal_addon.errors import InputError
+    in time; None for the other modes, and when a projector has none (its image had no EXIF
+    capture time): every view the bake holds is estimated without times, which only fill in the
+    views that share too little with the others (harmonise.fill_offsets)."""
     from ..thermal_addon.harmonise import TIMED_MODES, capture_seconds
 
-    if mode not in TIMED_MODES:
+    if mode not in TIMED_MODES or not all(proj.data.thermal.captured_at for _, proj in views):
         return None
-    for _, proj in views:
-        if not proj.data.thermal.captured_at:
-            raise InputError(f"Harmonise {mode!r} needs each view's capture time and projector {proj.name!r} has "
-                             "none (its image has no EXIF capture time): choose Offset, or None")
     return capture_seconds([proj.data.thermal.captured_at for _, proj in views])
 
 

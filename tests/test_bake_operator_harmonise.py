@@ -83,16 +83,32 @@ def _same_twin(result, command):
     assert np.nanmax(np.abs(a - b)) < TOLERANCE
 
 
-def test_a_timed_mode_without_capture_times_is_an_error_naming_the_projector(blender):
+def test_a_timed_mode_without_capture_times_estimates_the_views_as_the_bake_command(blender, monkeypatch):
+    """harmonise = "smooth" on EXRs (no EXIF capture time on any projector): the operator estimates
+    every view it bakes, as the command does, and finds the planted offset (times would only fill
+    in a view that shares too little with the others)."""
+    from thermal_twin.thermal_addon.app import bake_run
+    from thermal_twin.thermal_addon.scene.projectors import IMAGE_NODE
     from thermal_twin.thermal_addon.survey import load_survey
 
     survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").with_bake(
-        resolution=64, engine="projection")
+        resolution=128, engine="projection", fusion="median")
     scene_data = _scene(blender, dataclasses.replace(survey, harmonise="smooth"))
     assert not any(proj.data.thermal.captured_at for _, proj in scene_data.views)  # EXR images: no EXIF
-    with pytest.raises(RuntimeError, match=f"{scene_data.views[0][1].name!r} has none"):
-        blender.ops.thermal.bake_texture()
-    assert "Thermal Temperature" not in blender.data.images and not blender.context.scene.thermal.running
+    image = scene_data.views[3][1].data.node_tree.nodes[IMAGE_NODE].image
+    px = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(px)
+    px = px.reshape(-1, 4)
+    px[:, 0] += PLANTED * px[:, 1]
+    image.pixels.foreach_set(px.ravel())
+    command = bake_run.bake_survey(scene_data, modes=("median",))
+    expected = _offsets(scene_data)
+    result = _operator_bake(blender, monkeypatch)
+    offsets = _offsets(scene_data)
+    assert np.abs(offsets - expected).max() < TOLERANCE
+    others = np.delete(offsets, 3)
+    assert offsets[3] - np.median(others) == pytest.approx(PLANTED, abs=0.01) and np.abs(others).max() < 0.01
+    _same_twin(result, command)
 
 
 def test_the_operator_harmonises_real_views_in_capture_time_as_the_bake_command(blender, monkeypatch, tmp_path):

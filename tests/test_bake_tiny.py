@@ -3,7 +3,7 @@ conventions together (nearest lookup: each texel must read the index of the pixe
 
 import numpy as np
 import pytest
-from conftest import ROOT, tiny_survey_copy
+from conftest import ROOT
 
 from sample_scenes.reference import near_edge, reference_view, texel_truth
 from sample_scenes.tiny import generate as tiny
@@ -168,11 +168,3 @@ def test_harmonisation_recovers_view_drift(blender, tmp_path):
     assert offsets["view_03"] - base == pytest.approx(1.0, abs=0.05)
     assert offsets["view_06"] - base == pytest.approx(-0.5, abs=0.05)
     assert abs(errors["offset"]) < abs(errors["none"]) and abs(errors["offset"]) < 0.03
-
-
-def test_smooth_harmonisation_needs_capture_times(blender, tmp_path):
-    from thermal_twin.thermal_addon.app.cli import main
-
-    survey = tiny_survey_copy(tmp_path, thermal='harmonise = "smooth"\n')
-    assert main(["bake", str(survey), "--out", str(tmp_path / "out"), "--resolution", "64"]) == 2
-    assert not (tmp_path / "out" / "temperature.exr").exists()

@@ -375,20 +375,20 @@ def test_a_mesh_without_materials_is_one_component_with_a_note(tiny, tmp_path, c
 
 @pytest.mark.blender
 @pytest.mark.parametrize("mode", ["shading", "smooth"])
-def test_harmonising_in_time_without_capture_times_is_refused_before_the_bake(tiny, tmp_path, capsys, mode):
+def test_predicting_in_time_without_capture_times_is_refused_before_the_bake(tiny, tmp_path, capsys, mode):
+    """Only a view the bake does not hold needs a capture time (its offset is predicted from its
+    neighbours' at that time): check warns, validate refuses before its first view, and a bake
+    goes ahead (tests/test_harmonise_untimed.py checks what it estimates)."""
     survey = tiny / "survey.toml"
     add_to(survey, "thermal", f'harmonise = "{mode}"')
-    said = (f"{survey}: [thermal] harmonise = '{mode}' needs each thermal image's capture time (EXIF "
-            f"DateTimeOriginal), and 8 of 8 have none: view_00.exr, view_01.exr")
+    said = (f"[thermal] harmonise = '{mode}' needs each thermal image's capture time (EXIF DateTimeOriginal, or "
+            f"[thermal] capture_times = a CSV of name, seconds), and 8 of 8 have none: view_00.exr, view_01.exr")
     code, _, err = run(capsys, "check", survey)
-    assert code == 2 and said in err and "(3 more) in " + str(tiny / "thermal") in err
-    for command in ("bake", "validate"):
-        code, _, err = run(capsys, command, survey, "--out", tmp_path / command)
-        assert code == 2 and said in err and "bake views" not in err  # refused before the first view
-        assert not (tmp_path / command).exists()
-    add_to(survey, "bake", 'target = "points"')  # the point twin's bake too
-    code, _, err = run(capsys, "bake", survey, "--out", tmp_path / "points")
-    assert code == 2 and said in err and not (tmp_path / "points").exists()
+    assert code == 0 and f"warning: {said}" in err
+    assert "(3 more) in " + str(tiny / "thermal") in err and "thermal validate refuses" in err
+    code, _, err = run(capsys, "validate", survey, "--out", tmp_path / "validate")
+    assert code == 2 and f"{survey}: {said}" in err and "bake views" not in err  # refused before the first view
+    assert not (tmp_path / "validate").exists()
 
 
 def test_reconstruct_into_its_images_folder_is_refused(tiny, capsys):

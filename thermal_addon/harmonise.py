@@ -9,6 +9,8 @@ time (drift_at), which predicts the offset of a view outside the fit.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .compiled import KERNEL_LOCK, compiled_kernels
@@ -164,12 +166,13 @@ def _normal_matrix(group, starts, view, a, n_views):
 def fill_offsets(mode: str, offsets, seconds=None) -> np.ndarray:
     """The offsets a bake removes, from view_offsets' (NaN: not estimated). "offset": such a view
     keeps the survey's level (0); "smooth" or "shading": it takes the drift at its capture time
-    (drift_at)."""
+    (drift_at), or without capture times (seconds None) the survey's level too. A view in the
+    bake that shares enough with the others is estimated either way: times only predict."""
     offsets = np.asarray(offsets, np.float64)
     missing = ~np.isfinite(offsets)
     if not missing.any():
         return offsets
-    if mode in TIMED_MODES and not missing.all():
+    if mode in TIMED_MODES and seconds is not None and not missing.all():
         seconds = np.asarray(seconds, np.float64)
         return np.where(missing, drift_at(offsets[~missing], seconds[~missing], seconds), offsets)
     return np.where(missing, 0.0, offsets)
@@ -202,22 +205,88 @@ def capture_seconds(stamps) -> np.ndarray:
     return t - t.min()
 
 
-def capture_times(views, mode: str = "smooth") -> np.ndarray:
-    """Seconds since the first view, from each thermal image's EXIF capture time (mode: the
-    harmonise mode that needs them, for the message)."""
+def read_capture_csv(path: Path) -> dict[str, float]:
+    """{image name: seconds} of a capture-time CSV: one row per thermal image, its name (the file
+    name or its stem) then its capture time in seconds (any origin: only differences count); a
+    header row, `;` or tab separators and a UTF-8 BOM (Excel's) are read. The same table that
+    [[sequence]] timestamps takes per frame, here per image of a survey whose files carry no
+    EXIF (TIFF, PNG, EXR, NPY)."""
+    import csv
+
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the capture times ({exc})", path) from None
+    try:
+        dialect = csv.Sniffer().sniff(text[:4096], delimiters=",;\t")
+    except csv.Error:
+        dialect = csv.excel
+    table: dict[str, float] = {}
+    for line, row in enumerate(csv.reader(text.splitlines(), dialect), start=1):
+        cells = [c.strip() for c in row]
+        if not any(cells):
+            continue
+        if len(cells) < 2 or not cells[0]:
+            raise InputError(f"line {line}: a row is an image's name then its capture time in seconds, got "
+                             f"{row!r}", path)
+        try:
+            seconds = float(cells[1])
+        except ValueError:
+            if not table and line == 1:
+                continue  # a header
+            raise InputError(f"line {line}: the capture time of {cells[0]!r} must be a number of seconds, got "
+                             f"{cells[1]!r}", path) from None
+        if not np.isfinite(seconds):
+            raise InputError(f"line {line}: the capture time of {cells[0]!r} must be finite, got {cells[1]!r}", path)
+        for key in dict.fromkeys((cells[0], Path(cells[0]).stem)):
+            if key in table:
+                raise InputError(f"line {line}: {cells[0]!r} is in the file twice", path)
+            table[key] = seconds
+    if not table:
+        raise InputError("no capture time in the file (rows: image name, seconds)", path)
+    return table
+
+
+def capture_times(views, mode: str = "smooth", times_csv: Path | None = None) -> np.ndarray:
+    """Seconds since the first view, from times_csv ([thermal] capture_times) when given, else
+    from each thermal image's EXIF capture time (mode: the harmonise mode that needs them, for
+    the message)."""
+    if times_csv is not None:
+        table = read_capture_csv(times_csv)
+        missing = [v.image_path.name for v in views if v.name not in table and v.image_path.name not in table]
+        if missing:
+            names = ", ".join(missing[:5]) + (f", ... ({len(missing) - 5} more)" if len(missing) > 5 else "")
+            raise InputError(f"[thermal] capture_times has no row for {len(missing)} of the {len(views)} thermal "
+                             f"images: {names}", times_csv)
+        t = np.array([table.get(v.name, table.get(v.image_path.name)) for v in views], np.float64)
+        return t - t.min() if len(t) else t
     from .pose_hints import read_pose_hints
 
     stamps = []
     for view in views:
         if view.image_path.suffix.lower() not in (".jpg", ".jpeg"):
-            raise InputError(f"[thermal] harmonise = '{mode}' needs capture times, and this image has no EXIF",
-                             view.image_path)
+            raise InputError(f"[thermal] harmonise = '{mode}' needs capture times, and this image has no EXIF "
+                             "([thermal] capture_times takes them from a CSV)", view.image_path)
         stamp = read_pose_hints(view.image_path).captured_at
         if not stamp:
             raise InputError(f"[thermal] harmonise = '{mode}' needs capture times: no DateTimeOriginal here",
                              view.image_path)
         stamps.append(stamp)
     return capture_seconds(stamps)
+
+
+def known_capture_times(views, mode: str, times_csv: Path | None = None) -> np.ndarray | None:
+    """capture_times, or None when the images carry none and no CSV gives them: a bake estimates
+    every view it holds without them (an unreadable or incomplete CSV is still an error)."""
+    if times_csv is None and untimed_images(views):
+        return None
+    return capture_times(views, mode, times_csv)
+
+
+def check_times_csv(views, mode: str, times_csv: Path | None) -> None:
+    """A capture-times CSV that cannot give every view's time is an error before any view is baked."""
+    if mode in TIMED_MODES and times_csv is not None:
+        capture_times(views, mode, times_csv)
 
 
 def untimed_images(views) -> list:
@@ -228,18 +297,26 @@ def untimed_images(views) -> list:
             or not read_pose_hints(v.image_path).captured_at]
 
 
-def require_capture_times(views, mode: str, survey_path=None):
-    """harmonise = "smooth"/"shading" model the drift in capture time: refused up front (check, and
-    a bake before its first view) when any image has no capture time, naming them."""
+def require_capture_times(views, mode: str, survey_path=None, times_csv: Path | None = None):
+    """Predicting a view the bake does not hold (thermal validate's held-out views) with
+    harmonise = "smooth"/"shading" takes the drift at its capture time: refused up front, before
+    any view is baked, when an image has no capture time (naming them) or the CSV is wrong."""
     if mode not in TIMED_MODES:
+        return
+    if times_csv is not None:
+        capture_times(views, mode, times_csv)
         return
     missing = untimed_images(views)
     if missing:
-        names = ", ".join(p.name for p in missing[:5]) + (f", ... ({len(missing) - 5} more)" if len(missing) > 5
-                                                          else "")
-        raise InputError(f"[thermal] harmonise = '{mode}' needs each thermal image's capture time (EXIF "
-                         f"DateTimeOriginal), and {len(missing)} of {len(views)} have none: {names} in "
-                         f"{missing[0].parent} (harmonise = 'offset' needs no times)", survey_path)
+        raise InputError(untimed_message(views, mode, missing) + " (a held-out view's offset is predicted from its "
+                         "capture time)", survey_path)
+
+
+def untimed_message(views, mode: str, missing) -> str:
+    names = ", ".join(p.name for p in missing[:5]) + (f", ... ({len(missing) - 5} more)" if len(missing) > 5 else "")
+    return (f"[thermal] harmonise = '{mode}' needs each thermal image's capture time (EXIF DateTimeOriginal, or "
+            f"[thermal] capture_times = a CSV of name, seconds), and {len(missing)} of {len(views)} have none: "
+            f"{names} in {missing[0].parent}")
 
 
 def drift_at(offsets, seconds, at_seconds) -> np.ndarray:

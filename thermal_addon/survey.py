@@ -95,10 +95,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "values": Key(str, "What the pixels hold", "raw", VALUES),
         "nodata": Key(NUMBER, "Pixel value that means no data (besides NaN)"),
         "harmonise": Key(str, "Per-view radiometric offsets: none, 'offset' (each view's own, from the texels it "
-                         "shares), 'smooth' (the same, and the drift in EXIF capture time, linear between shots, "
-                         "for a view without one and for held-out views), 'shading' (as smooth, with each view's "
-                         "offset varying across its frame as a quadratic in image position)", "none",
+                         "shares), 'smooth' (the same, and the drift in capture time (EXIF, or capture_times), "
+                         "linear between shots, for a view without one and for held-out views), 'shading' (as "
+                         "smooth, with each view's offset varying across its frame as a quadratic in image "
+                         "position)", "none",
                          HARMONISE_MODES),
+        "capture_times": Key(str, "A CSV of each thermal image's capture time (name, seconds) instead of its EXIF, "
+                             "for harmonise = 'smooth' or 'shading' on frames without EXIF (TIFF, PNG, EXR, NPY): "
+                             "without times a bake still estimates every view it holds, and only a view it does not "
+                             "(thermal validate's held-out views) needs them"),
         "missing_images": Key(str, "A COLMAP image without its thermal image: 'warn' (named, left out) or 'error'",
                               "warn", MISSING_IMAGES),
         "camera": Key(None, "Intrinsics of the thermal camera (omit with pairing = 'colmap')"),
@@ -276,6 +281,7 @@ class Survey:
     air_temperature_c: float | None
     bake: BakeSettings = field(default_factory=BakeSettings)
     harmonise: str = "none"  # none | offset | smooth | shading: per-view offsets (own; and their drift in time)
+    capture_times: Path | None = None  # [thermal] capture_times: CSV of name, seconds (instead of EXIF)
     component_source: str = "materials"
     ifc: Path | None = None
     component_defaults: dict = field(default_factory=dict)  # [components] settings for every component
@@ -472,6 +478,7 @@ def _build(data: dict, path: Path, text: str = "") -> Survey:
         air_temperature_c=radiometry.get("air_temperature_c"),
         bake=bake,
         harmonise=harmonise,
+        capture_times=_path(root, thermal.get("capture_times"), "[thermal] capture_times"),
         component_source=source,
         ifc=_path(root, components.get("ifc"), "[components] ifc"),
         component_defaults={k: v for k, v in components.items() if k in COMPONENT_KEYS},

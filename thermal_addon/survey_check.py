@@ -36,12 +36,7 @@ def check_survey(path) -> tuple[object | None, list[str], list[str]]:
         except InputError as exc:
             problems.append(str(exc))
     if views:
-        from .harmonise import require_capture_times
-
-        try:
-            require_capture_times(views, survey.harmonise, survey.path)
-        except InputError as exc:
-            problems.append(str(exc))
+        problems += _capture_time_problems(survey, views, warnings)
     for view in views or []:
         try:
             from .thermal_images import read_thermal
@@ -82,4 +77,25 @@ def _mesh_problems(path) -> list[str]:
             return [f"{path}: no faces"]
     except Exception as exc:  # trimesh raises many kinds on broken files
         return [f"{path}: not a readable mesh ({type(exc).__name__}: {exc})"]
+    return []
+
+
+def _capture_time_problems(survey, views, warnings: list) -> list:
+    """harmonise = "smooth"/"shading": a capture-times CSV that cannot give every view's time is a
+    problem. Images without times are a warning (added to `warnings`), not a problem: a bake
+    estimates every view it holds without them, and thermal validate, which predicts held-out
+    views from their capture time, refuses them before its bake."""
+    from .harmonise import TIMED_MODES, check_times_csv, untimed_images, untimed_message
+
+    if survey.harmonise not in TIMED_MODES:
+        return []
+    try:
+        check_times_csv(views, survey.harmonise, survey.capture_times)
+    except InputError as exc:
+        return [str(exc)]
+    missing = [] if survey.capture_times is not None else untimed_images(views)
+    if missing:
+        warnings.append(f"{untimed_message(views, survey.harmonise, missing)}: a bake estimates every view it holds "
+                        "without them (a view that shares too little with the others keeps offset 0), and thermal "
+                        "validate refuses the survey (it predicts a held-out view from its capture time)")
     return []

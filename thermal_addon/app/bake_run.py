@@ -15,7 +15,7 @@ from ..bake_checks import check_min_views
 from ..colmap_io import read_model
 from ..errors import InputError
 from ..fusion import MODES
-from ..harmonise import require_capture_times
+from ..harmonise import check_times_csv
 from ..outputs import holds_output
 from ..survey import load_survey
 from ..views import MISSING_THERMAL, pair_views, parse_shard
@@ -51,7 +51,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     scene_data.depths = {}  # 1.3 MB a 640x512 view: not kept through the outputs (a later bake casts its own)
     if harmonise:
         result.fusion, offsets, shading = harmonised(scene_data.survey.harmonise, views, samples, result.positions,
-                                                     result.fusion.modes)
+                                                     result.fusion.modes, scene_data.survey.capture_times)
         record_harmonisation(result.views, offsets, shading)
         for (_, proj), offset in zip(scene_data.views, offsets):
             proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
@@ -143,7 +143,7 @@ def run_bake(args, require_cached: bool = False, extra: dict | None = None) -> d
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     shard = parse_shard(getattr(args, "views", None), len(model_views))
     check_min_views(survey.bake.min_views, len(model_views), path=survey.path)
-    require_capture_times(model_views, survey.harmonise, survey.path)  # before any view is baked
+    check_times_csv(model_views, survey.harmonise, survey.capture_times)  # before any view is baked
     warnings = []
     georeference = georeference_section(survey)
 

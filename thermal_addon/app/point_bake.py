@@ -170,7 +170,7 @@ def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_vi
     result = bake_points(survey, cloud, views, cache=cache, on_view=keep, progress=progress, orient_views=orient_views)
     if samples:
         result.fusion, offsets, shading = harmonised(survey.harmonise, views, samples, result.positions,
-                                                     result.fusion.modes)
+                                                     result.fusion.modes, survey.capture_times)
         record_harmonisation(result.views, offsets, shading)
     return result
 

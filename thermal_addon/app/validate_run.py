@@ -73,7 +73,7 @@ def run_validate(args) -> dict:
 
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     _check_views_left(survey, len(model_views))
-    require_capture_times(model_views, survey.harmonise, survey.path)
+    require_capture_times(model_views, survey.harmonise, survey.path, survey.capture_times)
     empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
@@ -90,7 +90,7 @@ def run_validate(args) -> dict:
                              kept_samples(idx, value, weight, cos)),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views, harmonise) if harmonise in TIMED_MODES else None
+    seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
     bases = _bases(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
     rays = SceneRays(*world_triangles(scene_data.target))
@@ -209,12 +209,12 @@ def validate_points(args, survey, out: Path) -> dict:
     views, rejected = pair_views(survey, read_model(survey.colmap))
     held = chosen_views([v.name for v in views], args.holdout, args.views)
     _check_views_left(survey, len(views))
-    require_capture_times(views, survey.harmonise, survey.path)
+    require_capture_times(views, survey.harmonise, survey.path, survey.capture_times)
     samples = []
     result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views, harmonise) if harmonise in TIMED_MODES else None
+    seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
     bases = _bases(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value
     held_out = HeldOut()
