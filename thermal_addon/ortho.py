@@ -18,11 +18,13 @@ import numpy as np
 from .errors import InputError
 from .georeference import Similarity
 
-# What a mosaic holds at once, per pixel (write_ortho): temperature and views (float32 each) and
-# the surface height (float64), 16 bytes; then the false-colour picture (float64 RGB, 24), its
-# BGRA stack before the cast (float64, 32) and after (uint8, 4), the seen mask (1) and the
-# GeoTIFF's two float32 bands in memory before the COG copy (8): 85 bytes.
-MOSAIC_BYTES_PER_PIXEL = 85
+# What a mosaic holds at once, per pixel (write_ortho): temperature, views and source (float32
+# each) and the surface height (float64), 20 bytes; the views' fill adds the continued surface
+# (float64, 8), the index of each pixel it fills with its value and view (int64 and 2 float32, 16),
+# its other work going by chunks of RAY_CHUNK pixels; then the false-colour picture (float64 RGB,
+# 24), its BGRA stack before the cast (float64, 32) and after (uint8, 4), the seen mask (1) and the
+# GeoTIFF's three float32 bands in memory before the COG copy (12): 117 bytes.
+MOSAIC_BYTES_PER_PIXEL = 117
 MEMORY_BUDGET = 4 << 30  # 4 GiB for the mosaic: about 50 million pixels (7,100 x 7,100)
 MAX_PIXELS = MEMORY_BUDGET // MOSAIC_BYTES_PER_PIXEL
 RAY_CHUNK = 1 << 20  # rays per embree call: bounds the memory of a large mosaic
@@ -332,7 +334,8 @@ def fill_from_views(ortho: Ortho, rays, transform: Similarity, views, read_view,
 
     The surface: the twin's where it has one, else filled_surface's continuation of it. views:
     [(camera, thermal_from_world)] in the reconstruction frame; read_view(k): view k's image in
-    the twin's units, harmonised as the twin's samples were (its offset and shading removed).
+    the twin's units, harmonised as the twin's samples were (its offset and shading removed),
+    called once per view for every RAY_CHUNK pixels to fill (the memory of the work is bounded).
     A view sees a pixel's ground point when the point projects into its frame (margin_px inside
     the border) and no triangle of the twin lies between them or in front of its taps
     (_unmixed). The best view is the one whose
@@ -344,16 +347,33 @@ def fill_from_views(ortho: Ortho, rays, transform: Similarity, views, read_view,
     todo = np.flatnonzero(~np.isfinite(temperature).ravel())
     if not len(todo) or not len(views):
         return Ortho(ortho.grid, temperature, views_band, ortho.surface, source)
-    height = filled_surface(ortho.surface).ravel()[todo]
-    rows, cols = np.divmod(todo, ortho.grid.width)
-    g = ortho.grid
+    height = filled_surface(ortho.surface).ravel()
+    value = np.full(len(todo), np.nan, np.float32)
+    chosen = np.full(len(todo), np.nan, np.float32)
+    for start in range(0, len(todo), RAY_CHUNK):
+        part = slice(start, min(start + RAY_CHUNK, len(todo)))
+        value[part], chosen[part] = _best_view_values(ortho.grid, todo[part], height[todo[part]], rays, transform,
+                                                      views, read_view, margin_px)
+        if progress is not None:
+            progress(part.stop, len(todo))
+    flat_t, flat_v, flat_s = temperature.reshape(-1), views_band.reshape(-1), source.reshape(-1)
+    got = np.isfinite(value)
+    flat_t[todo[got]], flat_v[todo[got]], flat_s[todo[got]] = value[got], 1.0, chosen[got]
+    return Ortho(ortho.grid, temperature, views_band, ortho.surface, source)
+
+
+def _best_view_values(g: Grid, pixels: np.ndarray, height: np.ndarray, rays, transform: Similarity, views,
+                      read_view, margin_px: float):
+    """(value, 1-based view) of the best view at each of `pixels` (flat indices into the grid),
+    whose surface heights are `height` (CRS); NaN where no view sees the point."""
+    rows, cols = np.divmod(pixels, g.width)
     world = np.column_stack([g.west + (cols + 0.5) * g.gsd, g.north - (rows + 0.5) * g.gsd, height])
     inverse_r = transform.rotation.T
     local = (world - transform.translation) @ inverse_r.T / transform.scale
     up = inverse_r @ np.array([0.0, 0.0, 1.0])
-    best = np.full(len(todo), -np.inf)
-    value = np.full(len(todo), np.nan, np.float32)
-    chosen = np.full(len(todo), np.nan, np.float32)
+    best = np.full(len(pixels), -np.inf)
+    value = np.full(len(pixels), np.nan, np.float32)
+    chosen = np.full(len(pixels), np.nan, np.float32)
     for k, (camera, cam_from_world) in enumerate(views):
         cam = cam_from_world.apply(local)
         depth = np.linalg.norm(cam, axis=1)
@@ -376,12 +396,7 @@ def fill_from_views(ortho: Ortho, rays, transform: Similarity, views, read_view,
             ok = np.isfinite(sample)
             at, sample, steep = at[ok], sample[ok], steep[ok]
             best[at], value[at], chosen[at] = steep, sample, k + 1
-        if progress is not None:
-            progress(k + 1, len(views))
-    flat_t, flat_v, flat_s = temperature.reshape(-1), views_band.reshape(-1), source.reshape(-1)
-    got = np.isfinite(value)
-    flat_t[todo[got]], flat_v[todo[got]], flat_s[todo[got]] = value[got], 1.0, chosen[got]
-    return Ortho(ortho.grid, temperature, views_band, ortho.surface, source)
+    return value, chosen
 
 
 def _unmixed(camera, cam_from_world, rays, points: np.ndarray, xy: np.ndarray, dist: np.ndarray) -> np.ndarray:

@@ -83,7 +83,8 @@ def main():
                         help="per-view offsets (and with shading, their variation across the frame) against the "
                              "other views, drifting in capture time, which predicts each held-out view's "
                              "(uncooled sensors drift)")
-    parser.add_argument("--gsd", type=float, default=0.25, help="orthomosaic ground sample distance, metres")
+    parser.add_argument("--gsd", type=float, help="orthomosaic ground sample distance, metres (default: the views' "
+                        "own)")
     args = parser.parse_args()
     from thermal_twin.thermal_addon.app.cli import main as cli
 
@@ -103,7 +104,8 @@ def main():
     code = cli(["validate", str(survey_path), "--out", str(out / "twin"), "--holdout", str(args.holdout),
                 "--engine", args.engine])
     if code == 0:
-        code = cli(["ortho", str(out / "twin"), "--gsd", str(args.gsd), "--out", str(out / "ortho" / "ortho.tif")])
+        gsd = ["--gsd", str(args.gsd)] if args.gsd else []
+        code = cli(["ortho", str(out / "twin"), *gsd, "--out", str(out / "ortho" / "ortho.tif")])
     raise SystemExit(code)
 
 

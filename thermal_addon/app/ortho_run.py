@@ -248,8 +248,8 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float | None, b
     twin_pixels = int(np.isfinite(ortho.temperature).sum())
     if fill is not None:
         ortho = fill_from_views(ortho, rays, surface.transform, fill.views, fill.read,
-                                progress=lambda done, total: console.progress("ortho views", done, total,
-                                                                              time.perf_counter() - started))
+                                progress=lambda done, total: console.progress(
+                                    "ortho pixels from the views", done, total, time.perf_counter() - started))
     seen = np.isfinite(ortho.temperature)
     if not seen.any():
         raise InputError("no pixel of the orthomosaic has a temperature: the bounds miss the twin, or no view saw "
