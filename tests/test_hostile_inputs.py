@@ -52,7 +52,7 @@ def test_ortho_is_sized_by_the_memory_it_needs(tmp_path, capsys):
                        "--bounds", f"0,0,{21058 * 0.001 - 1e-7},{18265 * 0.001 - 1e-7}")
     assert code == 2 and "21058 x 18265 pixels" in err and "GiB" in err, err
     assert time.perf_counter() - t < 5.0
-    assert f"{21058 * 18265 * 85 / 2**30:.3g} GiB" in err  # 30.4 GiB at 85 bytes a pixel
+    assert MOSAIC_BYTES_PER_PIXEL == 117 and f"{21058 * 18265 * 117 / 2**30:.3g} GiB" in err  # 41.9 GiB
     # the largest grid the budget takes is made; one more row is refused
     side = int(np.sqrt(MEMORY_BUDGET / MOSAIC_BYTES_PER_PIXEL))
     assert grid_for((0, 0, side, side), 1.0).width == side
