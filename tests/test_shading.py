@@ -6,6 +6,7 @@ import pytest
 
 from thermal_twin.thermal_addon.harmonise import fuse, predicted_offset, view_offsets
 from thermal_twin.thermal_addon.shading import (
+    WARM_PASSES,
     fill_shading,
     shaded,
     shading_at,
@@ -109,3 +110,29 @@ def test_fill_and_predict_shading_in_capture_time():
     assert np.array_equal(filled[[0, 2, 3]], shading[[0, 2, 3]])
     assert shading_at(shading, seconds, 100.0).tolist() == [4.0, 5.0, 0, 0, 0]  # held, not extrapolated
     assert shading_at(np.full((2, 5), np.nan), seconds[:2], 1.0).tolist() == [0.0] * 5
+
+
+def test_a_held_out_fit_started_from_the_fit_of_all_views_predicts_as_well():
+    """validate starts each held-out view's shading passes from the fit of all views (less that
+    view) and runs WARM_PASSES of them, instead of up to 8 from no shading. The passes do not
+    reach one fixed point from both starts (they creep along what the views cannot tell), so the
+    twins differ by a few hundredths; judged by the truth, the held-out view's residual is as
+    small from either (here 0.0442 to 0.0480 C warm against 0.0444 to 0.0481 C cold, five views)."""
+    positions, truth, seconds, offsets, shading, samples, bases = _survey()
+    n = len(positions)
+    all_offsets, all_shading = view_shading(samples, bases, positions)
+    for k in (1, 3, 5, 9, 12):
+        keep = [j for j in range(len(samples)) if j != k]
+        others, other_bases = [samples[j] for j in keep], [bases[j] for j in keep]
+        error = []
+        for start in (None, (all_offsets[keep], all_shading[keep])):
+            # from the start, validate's WARM_PASSES passes (from no shading, up to 8)
+            off, found = (view_shading(others, other_bases, positions) if start is None else
+                          view_shading(others, other_bases, positions, passes=WARM_PASSES, start=start))
+            twin = fuse(shaded(others, other_bases, found), off, n, ("mean",)).result("mean", 1).value
+            idx, value = samples[k][0], samples[k][1].astype(np.float64)
+            residual = (value - predicted_offset(off, seconds[keep], seconds[k])
+                        - bases[k] @ shading_at(found, seconds[keep], seconds[k]) - twin[idx])
+            error.append(np.mean(np.abs(residual[np.isfinite(residual)])))
+        cold, warm = error
+        assert warm < 0.1 and warm <= cold + 0.002, (k, cold, warm)  # the noise (0.05 C), twice at most

@@ -21,6 +21,9 @@ import numpy as np
 from .harmonise import OffsetSolver, fill_offsets, predicted_offset
 
 SHADING_TERMS = ("u", "v", "u^2", "uv", "v^2")
+# passes of a fit that starts from a nearby fit (a held-out view's twin from the twin of all views):
+# from no shading the passes run to their cap of 8 on the real survey, never under the tolerance
+WARM_PASSES = 2
 
 
 def shading_basis(xy, width: int, height: int) -> np.ndarray:
@@ -52,7 +55,7 @@ def shaded(samples, bases, shading) -> list:
 
 
 def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 1e-3,
-                 min_shared: int = 100) -> tuple[np.ndarray, np.ndarray]:
+                 min_shared: int = 100, start=None) -> tuple[np.ndarray, np.ndarray]:
     """(offsets (V,), shading (V, 5)) of the views against each other; NaN rows for views whose
     offset cannot be estimated (view_offsets). positions: (n_texels, 3), where each sample index
     lies in the world.
@@ -64,11 +67,17 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
     on its frame or `passes` are done. The passes creep along the one thing the views cannot
     tell (a ramp across the site, traded between the texels and the views' shading: on the real
     survey 0.6 C more ramp for every doubling of the passes), so after each pass that is pinned:
-    the shaded twin keeps the quadratic across the site that the unshaded one has (pin_site_quadratic)."""
+    the shaded twin keeps the quadratic across the site that the unshaded one has (pin_site_quadratic).
+
+    start: (offsets, shading) to begin the passes from instead of no shading, e.g. the fit of these
+    views with one more (a held-out view's twin starts from the twin of all views: a view less
+    moves the others' estimates a little, and the passes stop once none moves by `tolerance`)."""
     positions = np.asarray(positions, np.float64)
     n_texels = len(positions)
     n_views = len(samples)
     shading = np.zeros((n_views, len(SHADING_TERMS)))
+    if start is not None:
+        shading = np.nan_to_num(np.asarray(start[1], np.float64).reshape(n_views, len(SHADING_TERMS)))
     sizes = [len(s[0]) for s in samples]
     if n_views == 0 or sum(sizes) == 0:
         return np.full(n_views, np.nan), np.full((n_views, len(SHADING_TERMS)), np.nan)
@@ -80,7 +89,7 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
     bounds = np.concatenate([[0], np.cumsum(sizes)])
     solver = OffsetSolver(samples, n_texels, min_shared)
     plain = _consensus(samples, solver.solve(values), n_texels)
-    offsets = np.full(n_views, np.nan)
+    offsets = np.full(n_views, np.nan) if start is None else np.asarray(start[0], np.float64).copy()
     for _ in range(passes):
         offsets = solver.solve([s[1] for s in shaded(samples, bases, shading)], start=offsets)
         level = np.nan_to_num(offsets)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..harmonise import TIMED_MODES, fill_offsets, fuse, known_capture_times, view_offsets
-from ..shading import fill_shading, sample_bases, shaded, view_shading
+from ..shading import WARM_PASSES, fill_shading, sample_bases, shaded, view_shading
 from .console import console
 
 
@@ -23,10 +23,11 @@ def harmonised(mode: str, views, samples, positions, modes, times_csv=None):
     return harmonise_samples(mode, samples, positions, modes, seconds, bases)
 
 
-def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=None):
+def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=None, start=None):
     """harmonised() with the views' capture seconds (the timed modes; None: the images carry
     none) and shading terms at their samples (shading.sample_bases, for "shading") given; "none"
-    fuses the samples as they are."""
+    fuses the samples as they are. start: (offsets, shading) to begin the shading's passes from
+    (view_shading)."""
     n = len(positions)
     if mode == "none":
         offsets = np.zeros(len(samples))
@@ -36,7 +37,8 @@ def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=
         _say_unestimated(mode, estimated, seconds)
         offsets = fill_offsets(mode, estimated, seconds)
         return fuse(samples, offsets, n, modes), offsets, None
-    offsets, shading = view_shading(samples, bases, positions)
+    offsets, shading = (view_shading(samples, bases, positions) if start is None else
+                        view_shading(samples, bases, positions, passes=WARM_PASSES, start=start))
     _say_unestimated(mode, offsets, seconds)
     offsets, shading = fill_offsets(mode, offsets, seconds), fill_shading(shading, seconds)
     return fuse(shaded(samples, bases, shading), offsets, n, modes), offsets, shading

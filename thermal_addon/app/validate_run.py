@@ -31,20 +31,37 @@ from .twin_outputs import write_outputs
 VALIDATION_FILE = "validation.json"
 
 
-def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None):
+def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None,
+                  everyone=None):
     """The fused values of every view but k, the offset predicted for view k (0 unless the survey
     harmonises in capture time: then the others' drift at k's capture time) and, with
     harmonise = "shading", k's shading predicted the same way (else None). bases: every view's
-    shading terms at its samples (shading.sample_bases), for "shading"."""
+    shading terms at its samples (shading.sample_bases), for "shading". everyone: (offsets,
+    shading) of the fit of all views, where the others' shading passes start (a view less moves
+    them a little)."""
     others = [s for j, s in enumerate(samples) if j != k]
     t_others = np.delete(seconds, k) if harmonise in TIMED_MODES else None
     other_bases = [b for j, b in enumerate(bases) if j != k] if bases is not None else None
-    fusion, offsets, shading = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases)
+    start = None
+    if everyone is not None and harmonise == "shading":
+        start = (np.delete(np.asarray(everyone[0], np.float64), k), np.delete(np.asarray(everyone[1], np.float64), k,
+                                                                              axis=0))
+    fusion, offsets, shading = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases, start)
     # the drift through the filled offsets is the drift through the estimated ones: a filled view
     # sits on that piecewise-linear drift already
     predicted = predicted_offset(offsets, t_others, float(seconds[k])) if harmonise in TIMED_MODES else 0.0
     predicted_shading = shading_at(shading, t_others, float(seconds[k])) if shading is not None else None
     return fusion.result(mode, min_views).value, predicted, predicted_shading
+
+
+WARM_START = True  # the held-out fits start from the fit of all views (view_shading's start)
+
+
+def _fit_of_all(records):
+    """(offsets, shading) of the bake's fit of all views, from its view records (None without shading)."""
+    if not records or not all(len(r.shading) for r in records):
+        return None
+    return np.array([r.offset for r in records], np.float64), np.array([r.shading for r in records], np.float64)
 
 
 def _bases(harmonise: str, views, positions, samples):
@@ -96,10 +113,11 @@ def run_validate(args) -> dict:
     rays = SceneRays(*world_triangles(scene_data.target))
     tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
     held_out = HeldOut()
+    fit = _fit_of_all(result.views) if WARM_START else None
     for k in held:
         view = views[k]
         value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
-                                                            seconds, bases)
+                                                            seconds, bases, fit)
         world_from_cam = view.thermal_from_world.inverse()
         dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
         ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
