@@ -58,7 +58,7 @@ class THERMAL_OT_bake_texture(bpy.types.Operator):
         check_projector_images(self._views)
         self._target_name = target.name
         self._fusion = s.fusion  # the mode chosen when the bake started: the only one accumulated
-        # the projectors' own capture times (their images may be packed): a missing one stops here
+        # the projectors' own capture times (their images may be packed); None when one has none
         seconds = projector_capture_seconds(self._views, s.harmonise)
         self._steps = bake_steps(context.scene, target, self._views, settings, s.harmonise, seconds,
                                  modes=(self._fusion,))

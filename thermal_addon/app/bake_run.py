@@ -17,7 +17,8 @@ from ..bake.pairing import MISSING_THERMAL, pair_views, parse_shard
 from ..base.errors import InputError
 from ..io.colmap import read_model
 from ..io.outputs import holds_output
-from ..radiometry.offsets import require_capture_times
+from ..radiometry.harmonise import READ_TIMES
+from ..radiometry.offsets import check_times_csv
 from ..survey.schema import load_survey
 from .console import console
 from .requests import BakeRequest, FuseRequest, Overrides
@@ -25,8 +26,8 @@ from .survey_scene import SurveyScene, load_survey_scene
 from .twin_outputs import write_outputs
 
 
-def bake_steps(scene, target, views, settings, harmonise: str, seconds=None, cache=None, modes=MODES, depths=None,
-               values_of=None, mesh_path=None, on_view=None):
+def bake_steps(scene, target, views, settings, harmonise: str, seconds=READ_TIMES, cache=None, modes=MODES,
+               depths=None, values_of=None, mesh_path=None, on_view=None, times_csv=None):
     """The mesh bake, composed once for both doors (`thermal bake` through bake_survey, the Bake
     panel through its modal operator): a generator that yields (views done, total, seconds) after
     each view and returns (BakeResult, warnings).
@@ -36,20 +37,23 @@ def bake_steps(scene, target, views, settings, harmonise: str, seconds=None, cac
     shown on the projectors. warnings: a line per view that saw none of the mesh, naming the cause
     where it is the image (values_of(view): its values, when the door can read them); when no view
     saw any of it and the mesh faces away from every camera, an InputError naming mesh_path.
-    seconds: the views' capture times for the timed modes (default: their images' EXIF).
+    seconds: the views' capture times for the timed modes (None: none known); by default read
+    from times_csv ([thermal] capture_times) or the images' EXIF, where they have them (the
+    estimates need no times: times only fill in views that share too little with the others).
+    The harmonisation's own warnings (such views) come back with the others.
     modes: the fusion modes the result can give (a command that writes one passes that one: the
     median's stack is most of a bake's memory, and of its fusion time)."""
     from ..radiometry.harmonise import Harmonisation
     from ..scene.bake import iter_bake_views
 
-    harmonisation = Harmonisation(harmonise, [v for v, _ in views], seconds, then=on_view)
+    harmonisation = Harmonisation(harmonise, [v for v, _ in views], seconds, then=on_view, times_csv=times_csv)
     result = yield from iter_bake_views(scene, target, views, settings, on_view=harmonisation.keep, cache=cache,
                                         modes=modes, depths=depths)
     offsets = harmonisation.apply(result)
     if harmonise != "none":
         for (_, proj), offset in zip(views, offsets):
             proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
-    return result, blind_view_warnings(target, views, result.views, values_of, mesh_path)
+    return result, harmonisation.warnings + blind_view_warnings(target, views, result.views, values_of, mesh_path)
 
 
 def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=None, cache=None, modes=MODES,
@@ -64,7 +68,7 @@ def bake_survey(scene_data: SurveyScene, progress=None, cancelled=None, on_view=
     steps = bake_steps(bpy.context.scene, scene_data.target, scene_data.views, survey.bake, survey.harmonise,
                        cache=cache, modes=modes, depths=(scene_data.depths_digest, scene_data.depths),
                        values_of=lambda view: view_values(survey, view), mesh_path=survey.mesh or survey.path,
-                       on_view=on_view)
+                       on_view=on_view, times_csv=survey.capture_times)
     try:
         result, warnings = run_to_end(steps, progress, cancelled)
     finally:
@@ -158,7 +162,7 @@ def run_bake(request: BakeRequest, require_cached: bool = False, extra: dict | N
     model_views, rejected = pair_views(survey, read_model(survey.colmap))
     shard = parse_shard(request.views, len(model_views))
     check_min_views(survey.bake.min_views, len(model_views), path=survey.path)
-    require_capture_times(model_views, survey.harmonise, survey.path)  # before any view is baked
+    check_times_csv(model_views, survey.harmonise, survey.capture_times)  # before any view is baked
     warnings = []
     georeference = georeference_section(survey)
 

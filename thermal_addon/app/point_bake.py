@@ -141,12 +141,14 @@ def bake_points(survey, cloud: PointCloud, views, cache=None, on_view=None, prog
     return PointResult(fusion, records, positions, state["normals"], spacing, state["from"], timings)
 
 
-def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_views=None) -> PointResult:
+def bake_point_survey(survey, cloud, views, cache=None, progress=None, orient_views=None, warn=None) -> PointResult:
     """bake_points with the survey's harmonisation (offsets estimated from the kept samples)."""
-    harmonisation = Harmonisation(survey.harmonise, views)
+    harmonisation = Harmonisation(survey.harmonise, views, times_csv=survey.capture_times)
     result = bake_points(survey, cloud, views, cache=cache, on_view=harmonisation.keep, progress=progress,
                          orient_views=orient_views)
     harmonisation.apply(result)
+    for message in harmonisation.warnings:
+        (warn or console.warn)(message)
     return result
 
 
@@ -310,7 +312,7 @@ def run_point_bake(survey, out: Path, model_views, shard, rejected, warnings: li
         if missing:
             raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
-    result = bake_point_survey(survey, cloud, views, cache=cache, orient_views=model_views,
+    result = bake_point_survey(survey, cloud, views, cache=cache, orient_views=model_views, warn=warn,
                                progress=progress or (lambda done, total, elapsed: console.progress(
                                    "bake views", done, total, elapsed)))
     by_name = {view.name: view for view in views}

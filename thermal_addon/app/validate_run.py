@@ -39,20 +39,37 @@ from .twin_outputs import write_outputs
 VALIDATION_FILE = "validation.json"
 
 
-def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None):
+def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None,
+                  everyone=None):
     """The fused values of every view but k, the offset predicted for view k (0 unless the survey
     harmonises in capture time: then the others' drift at k's capture time) and, with
     harmonise = "shading", k's shading predicted the same way (else None). bases: every view's
-    shading terms at its samples (shading.sample_bases), for "shading"."""
+    shading terms at its samples (shading.sample_bases), for "shading". everyone: (offsets,
+    shading) of the fit of all views, where the others' shading passes start (a view less moves
+    them a little)."""
     others = [s for j, s in enumerate(samples) if j != k]
     t_others = np.delete(seconds, k) if harmonise in TIMED_MODES else None
     other_bases = [b for j, b in enumerate(bases) if j != k] if bases is not None else None
-    fusion, offsets, shading = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases)
+    start = None
+    if everyone is not None and harmonise == "shading":
+        start = (np.delete(np.asarray(everyone[0], np.float64), k), np.delete(np.asarray(everyone[1], np.float64), k,
+                                                                              axis=0))
+    fusion, offsets, shading = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases, start)
     # the drift through the filled offsets is the drift through the estimated ones: a filled view
     # sits on that piecewise-linear drift already
     predicted = predicted_offset(offsets, t_others, float(seconds[k])) if harmonise in TIMED_MODES else 0.0
     predicted_shading = shading_at(shading, t_others, float(seconds[k])) if shading is not None else None
     return fusion.result(mode, min_views).value, predicted, predicted_shading
+
+
+WARM_START = True  # the held-out fits start from the fit of all views (view_shading's start)
+
+
+def _fit_of_all(records):
+    """(offsets, shading) of the bake's fit of all views, from its view records (None without shading)."""
+    if not records or not all(len(r.shading) for r in records):
+        return None
+    return np.array([r.offset for r in records], np.float64), np.array([r.shading for r in records], np.float64)
 
 
 def _bases(harmonise: str, views, positions, samples):
@@ -80,7 +97,7 @@ def run_validate(request: ValidateRequest) -> dict:
 
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     _check_views_left(survey, len(model_views))
-    require_capture_times(model_views, survey.harmonise, survey.path)
+    require_capture_times(model_views, survey.harmonise, survey.path, survey.capture_times)
     empty_file()
     t0 = time.perf_counter()
     scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
@@ -97,16 +114,17 @@ def run_validate(request: ValidateRequest) -> dict:
                              kept_samples(idx, value, weight, cos)),
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views, harmonise) if harmonise in TIMED_MODES else None
+    seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
     bases = _bases(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
     rays = SceneRays(*world_triangles(scene_data.target))
     tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
     held_out = HeldOut()
+    fit = _fit_of_all(result.views) if WARM_START else None
     for k in held:
         view = views[k]
         value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
-                                                            seconds, bases)
+                                                            seconds, bases, fit)
         world_from_cam = view.thermal_from_world.inverse()
         dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
         ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
@@ -216,12 +234,12 @@ def validate_points(request: ValidateRequest, survey, out: Path) -> dict:
     views, rejected = pair_views(survey, read_model(survey.colmap))
     held = chosen_views([v.name for v in views], request.holdout, request.views)
     _check_views_left(survey, len(views))
-    require_capture_times(views, survey.harmonise, survey.path)
+    require_capture_times(views, survey.harmonise, survey.path, survey.capture_times)
     samples = []
     result = bake_points(survey, cloud, views, on_view=lambda view, seen, idx, value, weight, cos: samples.append(
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views, harmonise) if harmonise in TIMED_MODES else None
+    seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
     bases = _bases(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value
     held_out = HeldOut()

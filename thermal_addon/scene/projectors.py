@@ -217,17 +217,14 @@ def views_from_projectors(scene) -> list:
 
 def projector_capture_seconds(views, mode: str):
     """Each projector's capture time in seconds since the first, for the harmonise modes that model
-    the drift in time (None for the others); an InputError naming the first projector without one.
-    The projectors keep their images' EXIF time (captured_at), which a packed image has lost."""
-    from ..base.errors import InputError
+    the drift in time; None for the other modes, and when a projector has none (its image had no
+    EXIF capture time): every view the bake holds is estimated without times, which only fill in
+    the views that share too little with the others (radiometry.offsets.fill_offsets). The
+    projectors keep their images' EXIF time (captured_at), which a packed image has lost."""
     from ..radiometry.offsets import TIMED_MODES, capture_seconds
 
-    if mode not in TIMED_MODES:
+    if mode not in TIMED_MODES or not all(proj.data.thermal.captured_at for _, proj in views):
         return None
-    for _, proj in views:
-        if not proj.data.thermal.captured_at:
-            raise InputError(f"Harmonise {mode!r} needs each view's capture time and projector {proj.name!r} has "
-                             "none (its image has no EXIF capture time): choose Offset, or None")
     return capture_seconds([proj.data.thermal.captured_at for _, proj in views])
 
 
