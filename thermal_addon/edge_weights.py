@@ -55,8 +55,9 @@ class SceneRays:
             # embree is float32: the scene relative to its corner keeps georeferenced coordinates exact
             self._origin = self.mesh.vertices.min(axis=0)
             self._embree = rtcore_scene.EmbreeScene()
-            TriangleMesh(scene=self._embree, vertices=(self.mesh.vertices - self._origin).astype(np.float32),
-                         indices=self.mesh.faces.astype(np.int32))
+            # plain arrays: embreex reads trimesh's TrackedArray row by row (twice the time)
+            TriangleMesh(scene=self._embree, vertices=np.asarray(self.mesh.vertices - self._origin, np.float32),
+                         indices=np.asarray(self.mesh.faces, np.int32))
 
     @cached_property
     def digest(self) -> str:
@@ -69,13 +70,15 @@ class SceneRays:
         h.update(np.ascontiguousarray(self.mesh.faces, np.int64).tobytes())
         return h.hexdigest()
 
-    def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False):
+    def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False, within=None):
         """(triangle or -1, distance or inf) of each ray's first hit (unit: the directions are).
-        origins: (n, 3), or one (3,) origin for all the rays."""
+        origins: (n, 3), or one (3,) origin for all the rays; within: (n,) the farthest hit each
+        unit ray looks for (embree stops there: 5x fewer triangles tested on a cloud's discs)."""
         if self._embree is not None:
             relative = np.asarray(origins, np.float64) - self._origin
             tri, far = self._cast(np.ascontiguousarray(np.broadcast_to(relative.astype(np.float32), directions.shape)),
-                                  np.ascontiguousarray(directions, np.float32))
+                                  np.ascontiguousarray(directions, np.float32),
+                                  None if within is None else np.ascontiguousarray(within, np.float32))
             if not unit:
                 far = far * np.linalg.norm(directions, axis=1)  # in direction lengths
             return tri, np.where(tri >= 0, far, np.inf)
@@ -85,20 +88,27 @@ class SceneRays:
         t, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
         tri[ray] = t
         dist[ray] = np.linalg.norm(loc - origins[ray], axis=1)
+        if within is not None:
+            beyond = dist > within
+            tri[beyond], dist[beyond] = -1, np.inf
         return tri, dist
 
-    def _cast(self, origins: np.ndarray, directions: np.ndarray):
+    def _cast(self, origins: np.ndarray, directions: np.ndarray, within=None):
         """embree's (primID, tfar) of float32 rays relative to the scene's corner, over RAY_THREADS."""
         n = len(directions)
         if RAY_THREADS < 2 or n < 2 * RAY_SPLIT:
-            hit = self._embree.run(origins, directions, output=1)
+            hit = self._embree.run(origins, directions, dists=within, output=1)
             return hit["primID"], hit["tfar"]
         bounds = np.linspace(0, n, RAY_THREADS + 1).astype(np.int64)
         with ThreadPoolExecutor(RAY_THREADS) as pool:
-            hits = list(pool.map(lambda k: self._embree.run(origins[bounds[k]:bounds[k + 1]],
-                                                            directions[bounds[k]:bounds[k + 1]], output=1),
-                                 range(RAY_THREADS)))
+            hits = list(pool.map(lambda k: self._embree.run(
+                origins[bounds[k]:bounds[k + 1]], directions[bounds[k]:bounds[k + 1]],
+                dists=None if within is None else within[bounds[k]:bounds[k + 1]], output=1), range(RAY_THREADS)))
         return np.concatenate([h["primID"] for h in hits]), np.concatenate([h["tfar"] for h in hits])
+
+    def first_hits_within(self, origin: np.ndarray, directions: np.ndarray, within: np.ndarray):
+        """(triangle or -1, distance or inf) of each unit ray's first hit no farther than within."""
+        return self._first(np.asarray(origin, np.float64), np.asarray(directions, np.float64), True, within)
 
     def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Distance along each (unit) ray to the first surface, inf where it hits none."""

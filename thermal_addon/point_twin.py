@@ -67,6 +67,10 @@ SURFACE_PASSES = 8
 # has holes past the 4th (the occluder test's never-seen points painted: 3.2 % at 4, 1.5 % at 6,
 # 0.85 % at 8; the seen pairs sampled 71.3 %, 70.8 %, 70.5 %)
 DISC_RANK = 8
+# each disc a hexagon around it (4 triangles); a square (2) builds and casts faster but reaches
+# 41 % past the disc at its corners (occluder test: 0.59 % painted, 70.2 % of the seen pairs
+# sampled, against 0.85 % and 70.5 %)
+DISC_SIDES = 6
 
 
 def neighbours(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -240,12 +244,14 @@ class Surfels:
         u = np.cross(n, axis)
         u /= np.linalg.norm(u, axis=1, keepdims=True)
         v = np.cross(n, u)
-        corner = radius[rows] / np.cos(np.pi / 6)  # the hexagon around the disc, not inside it
-        angles = np.arange(6) * np.pi / 3
+        sides = DISC_SIDES
+        corner = radius[rows] / np.cos(np.pi / sides)  # the polygon around the disc, not inside it
+        angles = np.arange(sides) * 2 * np.pi / sides
         vertices = (positions[rows, None, :] + corner[:, None, None]
                     * (np.cos(angles)[None, :, None] * u[:, None, :] + np.sin(angles)[None, :, None] * v[:, None, :]))
-        fan = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]])
-        faces = (fan[None] + 6 * np.arange(len(rows))[:, None, None]).reshape(-1, 3)
+        fan = np.column_stack([np.zeros(sides - 2, int), np.arange(1, sides - 1), np.arange(2, sides)])
+        faces = (fan[None] + sides * np.arange(len(rows))[:, None, None]).reshape(-1, 3)
+        self.triangles = sides - 2  # per disc
         self.rays = SceneRays(vertices.reshape(-1, 3), faces) if len(rows) else None
 
     def same_surface(self, disc_points: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -270,11 +276,12 @@ class Surfels:
         start = np.zeros(len(rows))
         todo = np.arange(len(rows))
         for _ in range(SURFACE_PASSES):
-            tri, far = self.rays._first(centre + start[todo, None] * direction[todo], direction[todo], unit=True)
-            reached = start[todo] + far
-            near = np.flatnonzero(reached < dist[todo] - slack[todo])
-            todo, reached, tri = todo[near], reached[near], tri[near]
-            own = self.same_surface(self.owner[tri // 4], rows[todo])
+            # only hits nearer than the point's slack matter: embree looks no farther
+            tri, far = self.rays.first_hits_within(centre + start[todo, None] * direction[todo], direction[todo],
+                                                   dist[todo] - slack[todo] - start[todo])
+            near = np.flatnonzero(tri >= 0)
+            todo, reached, tri = todo[near], start[todo[near]] + far[near], tri[near]
+            own = self.same_surface(self.owner[tri // self.triangles], rows[todo])
             out[todo[~own]] = False
             todo = todo[own]
             if not todo.size:
