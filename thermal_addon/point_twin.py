@@ -15,7 +15,7 @@ bake. What a mesh gave, a cloud has to give itself:
   point must meet no disc of another surface before it. A depth buffer of those oriented discs
   (the previous test) compares depths at pixel centres, and at a grazing view half a pixel is
   more depth along the ground than the few centimetres by which the ground under a wall lies
-  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 0.85 %
+  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 0.89 %
   with the rays. What the rays need from the cloud: a plane at the creases (crease_planes: a
   point at the foot of a wall takes the wall's plane or the ground's, whichever it lies on) and
   discs that close the holes of a cloud sampled at random (plane_radii: the DISC_RANK-th
@@ -57,19 +57,27 @@ RAY_SLACK = 1e-5  # relative: embree's float32 depths (scene coordinates relativ
 # neighbour it lies on (crease_planes), else it is no occluder and gets the widest slack.
 NORMAL_TRUST = 0.3
 NOISE_TRUST = 2.0
+# a crease point takes a neighbour's plane only when it lies within INHERIT_TRUST spacings of it
+# (plus the noise's share): at the facade's eave the soffit's first row lies 1.7 cm (0.2 spacings)
+# off the roof's plane, and with the roof's plane it was painted by the views above the roof
+INHERIT_TRUST = 0.1
 # a disc hides a point unless the point lies on its plane (within that trust) facing within
 # SAME_SURFACE_DEG of it: its own surface, met first along a grazing ray by the normals' error
 # (3 % of the seen pairs of the occluder test were lost so); the ray goes on past at most
-# SURFACE_PASSES of them
-SAME_SURFACE_DEG = 30.0
+# SURFACE_PASSES of them. Not 30: the facade's soffit and roof meet at 29 degrees, and the views
+# from above read the soffit's first rows through the roof
+SAME_SURFACE_DEG = 15.0
 SURFACE_PASSES = 8
 # the rays' discs reach the DISC_RANK-th neighbour on their own plane: a cloud sampled at random
-# has holes past the 4th (the occluder test's never-seen points painted: 3.2 % at 4, 1.5 % at 6,
-# 0.85 % at 8; the seen pairs sampled 71.3 %, 70.8 %, 70.5 %)
+# has holes past the 4th (the occluder test's never-seen points painted, with the same-surface
+# rule at 30 degrees: 3.2 % at 4, 1.5 % at 6, 0.85 % at 8; the seen pairs sampled 71.3 %, 70.8 %,
+# 70.5 %). Their cost: past a surface's edge they reach as far, and on the facade cloud the
+# rims of the recessed windows and the door behind the wall's discs are lost (93.4 % of the
+# points seen, 95.0 % before)
 DISC_RANK = 8
 # each disc a hexagon around it (4 triangles); a square (2) builds and casts faster but reaches
-# 41 % past the disc at its corners (occluder test: 0.59 % painted, 70.2 % of the seen pairs
-# sampled, against 0.85 % and 70.5 %)
+# 41 % past the disc at its corners (occluder test, same-surface rule at 30 degrees: 0.59 %
+# painted, 70.2 % of the seen pairs sampled, against 0.85 % and 70.5 %)
 DISC_SIDES = 6
 
 
@@ -192,14 +200,16 @@ def seen_in_buffer(depth: np.ndarray, pixel: np.ndarray, dist: np.ndarray, spaci
 
 
 def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, rough: np.ndarray,
-                  trust: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.ndarray]:
+                  trust: np.ndarray, accept: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """(normals, roughness) with each point beyond NORMAL_TRUST (a plane fit across a crease or an
-    edge: neither surface's normal) given the plane of the trusted neighbour (idx) it lies on best,
-    when it lies within NORMAL_TRUST of it; its roughness is then its distance from that plane.
+    edge: neither surface's normal; beyond `trust`) given the plane of the trusted neighbour (idx)
+    it lies on best, when it lies within `accept` of it (INHERIT_TRUST: stricter than the trust, so
+    a point at a shallow crease waits for its own surface's plane rather than take the other's);
+    its roughness is then its distance from that plane.
     A point at the foot of a wall lies on the wall's plane or the ground's, and its disc must stand
     in one of them: left out, it leaves the occluders a hole along every crease, through which the
-    ground under a wall or a block shows. The second pass reaches points whose neighbours were all
-    at the crease."""
+    ground under a wall or a block shows. Later passes reach points whose neighbours were all at
+    the crease."""
     normals, rough = np.array(normals, np.float64), np.array(rough, np.float64)
     for _ in range(passes):
         trusted = rough <= trust
@@ -211,7 +221,7 @@ def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, roug
             off[~trusted[hood]] = np.inf
             best = np.argmin(off, axis=1)
             dist = off[np.arange(rows.size), best]
-            ok = dist <= trust[rows]
+            ok = dist <= accept[rows]
             normals[rows[ok]] = normals[hood[ok, best[ok]]]
             rough[rows[ok]] = dist[ok]
     return normals, rough
@@ -226,9 +236,13 @@ class Surfels:
     centres, and at a grazing view half a pixel is decimetres of depth along the ground, more than
     the few centimetres by which the ground under a wall lies behind the wall's face. The discs are
     world-space, so one scene serves every view.
-    (Hidden point removal, Katz et al. 2007, in Open3D, was measured on the occluder test: see
-    tests/test_hostile_inputs.py; it needs no normals but its one radius parameter trades seen
-    points for hidden ones, and Open3D is not among the extension's wheels.)"""
+    Hidden point removal (Katz, Tal and Basri 2007; Open3D's hidden_point_removal: spherical
+    flipping, then qhull's convex hull) was measured on the occluder test of
+    tests/test_hostile_inputs.py, through scipy's qhull: its one radius parameter trades the
+    seen points for the hidden ones, and at no radius does it come near these rays. Visibility
+    alone, before edge weights: radius 10x the farthest point, 1.0 % of the never-seen points
+    called seen, 41.5 % of the seen (view, point) pairs found; 100x, 4.6 % and 75.7 %; 1000x,
+    62 % and 92 %. The rays: 1.3 % and 87.2 %. (Nor is Open3D among the extension's wheels.)"""
 
     def __init__(self, positions: np.ndarray, normals: np.ndarray, radius: np.ndarray, planar: np.ndarray,
                  trust: np.ndarray):
@@ -317,7 +331,7 @@ def occluders(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacing:
     rough = roughness(points, idx, normals)
     noise = float(np.median(rough))  # the cloud's noise about its planes, before the creases take theirs
     trust = NORMAL_TRUST * spacing + NOISE_TRUST * noise
-    planes, rough = crease_planes(points, idx, normals, rough, trust)
+    planes, rough = crease_planes(points, idx, normals, rough, trust, INHERIT_TRUST * spacing + NOISE_TRUST * noise)
     radii = plane_radii(points, idx, planes, spacing, trust)
     return planes, noise, Surfels(points, planes, radii, rough <= trust, trust)
 
