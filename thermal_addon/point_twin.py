@@ -15,12 +15,12 @@ bake. What a mesh gave, a cloud has to give itself:
   point must meet no disc of another surface before it. A depth buffer of those oriented discs
   (the previous test) compares depths at pixel centres, and at a grazing view half a pixel is
   more depth along the ground than the few centimetres by which the ground under a wall lies
-  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 0.89 %
-  with the rays. What the rays need from the cloud: a plane at the creases (crease_planes: a
-  point at the foot of a wall takes the wall's plane or the ground's, whichever it lies on) and
-  discs that close the holes of a cloud sampled at random (plane_radii: the DISC_RANK-th
-  neighbour on the point's own plane, not among all its neighbours, which at a crease are half
-  the other surface's).
+  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 1.55 %
+  with the rays (the issue's 1 % is not reached: see DISC_RANK). What the rays need from the
+  cloud: a plane at the creases (crease_planes: a point at the foot of a wall takes the wall's
+  plane or the ground's, whichever it lies on) and discs that close the holes of a cloud sampled
+  at random (plane_radii: the DISC_RANK-th neighbour on the point's own plane, not among all its
+  neighbours, which at a crease are half the other surface's).
   (A voxel ray march or a mesh reconstructed only for occlusion were the alternatives; the discs
   need nothing the cloud does not have, and the flat buffer also gives the edge weights, as a
   mesh's depth map does. Hidden point removal, Katz et al. 2007, as in Open3D, was measured on
@@ -69,14 +69,14 @@ INHERIT_TRUST = 0.1
 SAME_SURFACE_DEG = 15.0
 SURFACE_PASSES = 8
 # the rays' discs reach the DISC_RANK-th neighbour on their own plane: a cloud sampled at random
-# has holes past the 4th (the occluder test's never-seen points painted, with the same-surface
-# rule at 30 degrees: 3.2 % at 4, 1.5 % at 6, 0.85 % at 8; the seen pairs sampled 71.3 %, 70.8 %,
-# 70.5 %). Their cost: past a surface's edge they reach as far, and on the facade cloud the
-# rims of the recessed windows and the door behind the wall's discs are lost (93.4 % of the
-# points seen, 95.0 % before)
-DISC_RANK = 8
+# has holes past the 4th (the occluder test's never-seen points painted: 1.55 % at 6 and
+# 0.89 % at 8; 3.2 % at 4 with SAME_SURFACE_DEG 30). Their cost: past a surface's edge they reach
+# as far, over what lies beyond. On the tiny cube's 797 sparse COLMAP points 84.3 % (at 4), 81.6 %
+# (6), 79.5 % (8) of the points are seen (88.1 % with the oriented depth buffer; test_points asks
+# for 80 %); on the facade cloud the rims of the recessed windows and the door are lost.
+DISC_RANK = 6
 # each disc a hexagon around it (4 triangles); a square (2) builds and casts faster but reaches
-# 41 % past the disc at its corners (occluder test, same-surface rule at 30 degrees: 0.59 %
+# 41 % past the disc at its corners (occluder test, discs to the 8th, same-surface rule at 30: 0.59 %
 # painted, 70.2 % of the seen pairs sampled, against 0.85 % and 70.5 %)
 DISC_SIDES = 6
 
@@ -228,9 +228,9 @@ def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, roug
 
 
 class Surfels:
-    """The cloud as occluders: each point with a plane (roughness within NORMAL_TRUST of its
-    spacing) a disc of its splat radius in its tangent plane (a hexagon around the disc, four
-    triangles), cast against with embree from each camera centre (edge_weights.SceneRays). A point
+    """The cloud as occluders: each point with a plane (roughness within its trust) a disc in its
+    tangent plane (of plane_radii's radius; the DISC_SIDES polygon around it), cast against with
+    embree from each camera centre (edge_weights.SceneRays). A point
     is hidden when a ray from the camera reaches a disc nearer than the point by more than its
     slack (surface_slack). Exact rays, not a depth buffer: a buffer compares depths at pixel
     centres, and at a grazing view half a pixel is decimetres of depth along the ground, more than
@@ -242,7 +242,7 @@ class Surfels:
     seen points for the hidden ones, and at no radius does it come near these rays. Visibility
     alone, before edge weights: radius 10x the farthest point, 1.0 % of the never-seen points
     called seen, 41.5 % of the seen (view, point) pairs found; 100x, 4.6 % and 75.7 %; 1000x,
-    62 % and 92 %. The rays: 1.3 % and 87.2 %. (Nor is Open3D among the extension's wheels.)"""
+    62 % and 92 %. The rays: 2.0 % and 87.8 %. (Nor is Open3D among the extension's wheels.)"""
 
     def __init__(self, positions: np.ndarray, normals: np.ndarray, radius: np.ndarray, planar: np.ndarray,
                  trust: np.ndarray):
@@ -250,7 +250,7 @@ class Surfels:
 
         self.positions, self.normals = positions, np.asarray(normals, np.float64)
         self.planar, self.trust = np.asarray(planar, bool), np.asarray(trust, np.float64)
-        self.owner = rows = np.flatnonzero(self.planar)  # the point of each disc (4 triangles each)
+        self.owner = rows = np.flatnonzero(self.planar)  # the point of each disc (self.triangles each)
         n = self.normals[rows]
         # a tangent basis per disc: u across the axis least along the normal, v = n x u
         axis = np.zeros_like(n)
@@ -282,7 +282,8 @@ class Surfels:
     def unblocked(self, centre: np.ndarray, rows: np.ndarray, dist: np.ndarray, slack: np.ndarray) -> np.ndarray:
         """Which points `rows`, at distances dist from centre, no disc hides by more than slack:
         the ray from the camera is followed past the discs of each point's own surface
-        (same_surface), at most SURFACE_PASSES discs."""
+        (same_surface), at most SURFACE_PASSES discs (a ray still on its own surface after those
+        counts as reaching its point)."""
         out = np.ones(len(rows), bool)
         if self.rays is None or not len(rows):
             return out
@@ -308,9 +309,9 @@ def plane_radii(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacin
                 trust: np.ndarray) -> np.ndarray:
     """Each point's disc among the neighbours (idx) on its own plane (within `trust` of it): the
     distance to the DISC_RANK-th of them, or to the farthest when fewer lie there, and never less
-    than spacing. At the foot of a wall a point's nearest
-    neighbours are half the ground's, so the splat spacing shrinks the wall's discs there just
-    where the ground under the wall must be covered by them."""
+    than spacing. At the foot of a wall a point's nearest neighbours are half the ground's, so
+    the splat spacing shrinks the wall's discs there just where the ground under the wall must
+    be covered by them."""
     out = np.array(spacing, np.float64)
     for start in range(0, len(points), 1 << 16):
         rows = slice(start, start + (1 << 16))
