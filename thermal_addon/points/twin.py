@@ -15,12 +15,12 @@ bake. What a mesh gave, a cloud has to give itself:
   point must meet no disc of another surface before it. A depth buffer of those oriented discs
   (the previous test) compares depths at pixel centres, and at a grazing view half a pixel is
   more depth along the ground than the few centimetres by which the ground under a wall lies
-  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 0.85 %
-  with the rays. What the rays need from the cloud: a plane at the creases (crease_planes: a
-  point at the foot of a wall takes the wall's plane or the ground's, whichever it lies on) and
-  discs that close the holes of a cloud sampled at random (plane_radii: the DISC_RANK-th
-  neighbour on the point's own plane, not among all its neighbours, which at a crease are half
-  the other surface's).
+  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 1.55 %
+  with the rays (the issue's 1 % is not reached: see DISC_RANK). What the rays need from the
+  cloud: a plane at the creases (crease_planes: a point at the foot of a wall takes the wall's
+  plane or the ground's, whichever it lies on) and discs that close the holes of a cloud sampled
+  at random (plane_radii: the DISC_RANK-th neighbour on the point's own plane, not among all its
+  neighbours, which at a crease are half the other surface's).
   (A voxel ray march or a mesh reconstructed only for occlusion were the alternatives; the discs
   need nothing the cloud does not have, and the flat buffer also gives the edge weights, as a
   mesh's depth map does. Hidden point removal, Katz et al. 2007, as in Open3D, was measured on
@@ -57,16 +57,28 @@ RAY_SLACK = 1e-5  # relative: embree's float32 depths (scene coordinates relativ
 # neighbour it lies on (crease_planes), else it is no occluder and gets the widest slack.
 NORMAL_TRUST = 0.3
 NOISE_TRUST = 2.0
+# a crease point takes a neighbour's plane only when it lies within INHERIT_TRUST spacings of it
+# (plus the noise's share): at the facade's eave the soffit's first row lies 1.7 cm (0.2 spacings)
+# off the roof's plane, and with the roof's plane it was painted by the views above the roof
+INHERIT_TRUST = 0.1
 # a disc hides a point unless the point lies on its plane (within that trust) facing within
 # SAME_SURFACE_DEG of it: its own surface, met first along a grazing ray by the normals' error
 # (3 % of the seen pairs of the occluder test were lost so); the ray goes on past at most
-# SURFACE_PASSES of them
-SAME_SURFACE_DEG = 30.0
+# SURFACE_PASSES of them. Not 30: the facade's soffit and roof meet at 29 degrees, and the views
+# from above read the soffit's first rows through the roof
+SAME_SURFACE_DEG = 15.0
 SURFACE_PASSES = 8
 # the rays' discs reach the DISC_RANK-th neighbour on their own plane: a cloud sampled at random
-# has holes past the 4th (the occluder test's never-seen points painted: 3.2 % at 4, 1.5 % at 6,
-# 0.85 % at 8; the seen pairs sampled 71.3 %, 70.8 %, 70.5 %)
-DISC_RANK = 8
+# has holes past the 4th (the occluder test's never-seen points painted: 1.55 % at 6 and
+# 0.89 % at 8; 3.2 % at 4 with SAME_SURFACE_DEG 30). Their cost: past a surface's edge they reach
+# as far, over what lies beyond. On the tiny cube's 797 sparse COLMAP points 84.3 % (at 4), 81.6 %
+# (6), 79.5 % (8) of the points are seen (88.1 % with the oriented depth buffer; test_points asks
+# for 80 %); on the facade cloud the rims of the recessed windows and the door are lost.
+DISC_RANK = 6
+# each disc a hexagon around it (4 triangles); a square (2) builds and casts faster but reaches
+# 41 % past the disc at its corners (occluder test, discs to the 8th, same-surface rule at 30: 0.59 %
+# painted, 70.2 % of the seen pairs sampled, against 0.85 % and 70.5 %)
+DISC_SIDES = 6
 
 
 def neighbours(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -188,14 +200,16 @@ def seen_in_buffer(depth: np.ndarray, pixel: np.ndarray, dist: np.ndarray, spaci
 
 
 def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, rough: np.ndarray,
-                  trust: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.ndarray]:
+                  trust: np.ndarray, accept: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """(normals, roughness) with each point beyond NORMAL_TRUST (a plane fit across a crease or an
-    edge: neither surface's normal) given the plane of the trusted neighbour (idx) it lies on best,
-    when it lies within NORMAL_TRUST of it; its roughness is then its distance from that plane.
+    edge: neither surface's normal; beyond `trust`) given the plane of the trusted neighbour (idx)
+    it lies on best, when it lies within `accept` of it (INHERIT_TRUST: stricter than the trust, so
+    a point at a shallow crease waits for its own surface's plane rather than take the other's);
+    its roughness is then its distance from that plane.
     A point at the foot of a wall lies on the wall's plane or the ground's, and its disc must stand
     in one of them: left out, it leaves the occluders a hole along every crease, through which the
-    ground under a wall or a block shows. The second pass reaches points whose neighbours were all
-    at the crease."""
+    ground under a wall or a block shows. Later passes reach points whose neighbours were all at
+    the crease."""
     normals, rough = np.array(normals, np.float64), np.array(rough, np.float64)
     for _ in range(passes):
         trusted = rough <= trust
@@ -207,24 +221,28 @@ def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, roug
             off[~trusted[hood]] = np.inf
             best = np.argmin(off, axis=1)
             dist = off[np.arange(rows.size), best]
-            ok = dist <= trust[rows]
+            ok = dist <= accept[rows]
             normals[rows[ok]] = normals[hood[ok, best[ok]]]
             rough[rows[ok]] = dist[ok]
     return normals, rough
 
 
 class Surfels:
-    """The cloud as occluders: each point with a plane (roughness within NORMAL_TRUST of its
-    spacing) a disc of its splat radius in its tangent plane (a hexagon around the disc, four
-    triangles), cast against with embree from each camera centre (edge_weights.SceneRays). A point
+    """The cloud as occluders: each point with a plane (roughness within its trust) a disc in its
+    tangent plane (of plane_radii's radius; the DISC_SIDES polygon around it), cast against with
+    embree from each camera centre (edge_weights.SceneRays). A point
     is hidden when a ray from the camera reaches a disc nearer than the point by more than its
     slack (surface_slack). Exact rays, not a depth buffer: a buffer compares depths at pixel
     centres, and at a grazing view half a pixel is decimetres of depth along the ground, more than
     the few centimetres by which the ground under a wall lies behind the wall's face. The discs are
     world-space, so one scene serves every view.
-    (Hidden point removal, Katz et al. 2007, in Open3D, was measured on the occluder test: see
-    tests/test_hostile_inputs.py; it needs no normals but its one radius parameter trades seen
-    points for hidden ones, and Open3D is not among the extension's wheels.)"""
+    Hidden point removal (Katz, Tal and Basri 2007; Open3D's hidden_point_removal: spherical
+    flipping, then qhull's convex hull) was measured on the occluder test of
+    tests/test_hostile_inputs.py, through scipy's qhull: its one radius parameter trades the
+    seen points for the hidden ones, and at no radius does it come near these rays. Visibility
+    alone, before edge weights: radius 10x the farthest point, 1.0 % of the never-seen points
+    called seen, 41.5 % of the seen (view, point) pairs found; 100x, 4.6 % and 75.7 %; 1000x,
+    62 % and 92 %. The rays: 2.0 % and 87.8 %. (Nor is Open3D among the extension's wheels.)"""
 
     def __init__(self, positions: np.ndarray, normals: np.ndarray, radius: np.ndarray, planar: np.ndarray,
                  trust: np.ndarray):
@@ -232,7 +250,7 @@ class Surfels:
 
         self.positions, self.normals = positions, np.asarray(normals, np.float64)
         self.planar, self.trust = np.asarray(planar, bool), np.asarray(trust, np.float64)
-        self.owner = rows = np.flatnonzero(self.planar)  # the point of each disc (4 triangles each)
+        self.owner = rows = np.flatnonzero(self.planar)  # the point of each disc (self.triangles each)
         n = self.normals[rows]
         # a tangent basis per disc: u across the axis least along the normal, v = n x u
         axis = np.zeros_like(n)
@@ -240,12 +258,14 @@ class Surfels:
         u = np.cross(n, axis)
         u /= np.linalg.norm(u, axis=1, keepdims=True)
         v = np.cross(n, u)
-        corner = radius[rows] / np.cos(np.pi / 6)  # the hexagon around the disc, not inside it
-        angles = np.arange(6) * np.pi / 3
+        sides = DISC_SIDES
+        corner = radius[rows] / np.cos(np.pi / sides)  # the polygon around the disc, not inside it
+        angles = np.arange(sides) * 2 * np.pi / sides
         vertices = (positions[rows, None, :] + corner[:, None, None]
                     * (np.cos(angles)[None, :, None] * u[:, None, :] + np.sin(angles)[None, :, None] * v[:, None, :]))
-        fan = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]])
-        faces = (fan[None] + 6 * np.arange(len(rows))[:, None, None]).reshape(-1, 3)
+        fan = np.column_stack([np.zeros(sides - 2, int), np.arange(1, sides - 1), np.arange(2, sides)])
+        faces = (fan[None] + sides * np.arange(len(rows))[:, None, None]).reshape(-1, 3)
+        self.triangles = sides - 2  # per disc
         self.rays = SceneRays(vertices.reshape(-1, 3), faces) if len(rows) else None
 
     def same_surface(self, disc_points: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -262,7 +282,8 @@ class Surfels:
     def unblocked(self, centre: np.ndarray, rows: np.ndarray, dist: np.ndarray, slack: np.ndarray) -> np.ndarray:
         """Which points `rows`, at distances dist from centre, no disc hides by more than slack:
         the ray from the camera is followed past the discs of each point's own surface
-        (same_surface), at most SURFACE_PASSES discs."""
+        (same_surface), at most SURFACE_PASSES discs (a ray still on its own surface after those
+        counts as reaching its point)."""
         out = np.ones(len(rows), bool)
         if self.rays is None or not len(rows):
             return out
@@ -270,11 +291,12 @@ class Surfels:
         start = np.zeros(len(rows))
         todo = np.arange(len(rows))
         for _ in range(SURFACE_PASSES):
-            tri, far = self.rays._first(centre + start[todo, None] * direction[todo], direction[todo], unit=True)
-            reached = start[todo] + far
-            near = np.flatnonzero(reached < dist[todo] - slack[todo])
-            todo, reached, tri = todo[near], reached[near], tri[near]
-            own = self.same_surface(self.owner[tri // 4], rows[todo])
+            # only hits nearer than the point's slack matter: embree looks no farther
+            tri, far = self.rays.first_hits_within(centre + start[todo, None] * direction[todo], direction[todo],
+                                                   dist[todo] - slack[todo] - start[todo])
+            near = np.flatnonzero(tri >= 0)
+            todo, reached, tri = todo[near], start[todo[near]] + far[near], tri[near]
+            own = self.same_surface(self.owner[tri // self.triangles], rows[todo])
             out[todo[~own]] = False
             todo = todo[own]
             if not todo.size:
@@ -287,9 +309,9 @@ def plane_radii(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacin
                 trust: np.ndarray) -> np.ndarray:
     """Each point's disc among the neighbours (idx) on its own plane (within `trust` of it): the
     distance to the DISC_RANK-th of them, or to the farthest when fewer lie there, and never less
-    than spacing. At the foot of a wall a point's nearest
-    neighbours are half the ground's, so the splat spacing shrinks the wall's discs there just
-    where the ground under the wall must be covered by them."""
+    than spacing. At the foot of a wall a point's nearest neighbours are half the ground's, so
+    the splat spacing shrinks the wall's discs there just where the ground under the wall must
+    be covered by them."""
     out = np.array(spacing, np.float64)
     for start in range(0, len(points), 1 << 16):
         rows = slice(start, start + (1 << 16))
@@ -310,7 +332,7 @@ def occluders(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacing:
     rough = roughness(points, idx, normals)
     noise = float(np.median(rough))  # the cloud's noise about its planes, before the creases take theirs
     trust = NORMAL_TRUST * spacing + NOISE_TRUST * noise
-    planes, rough = crease_planes(points, idx, normals, rough, trust)
+    planes, rough = crease_planes(points, idx, normals, rough, trust, INHERIT_TRUST * spacing + NOISE_TRUST * noise)
     radii = plane_radii(points, idx, planes, spacing, trust)
     return planes, noise, Surfels(points, planes, radii, rough <= trust, trust)
 
