@@ -49,22 +49,17 @@ class THERMAL_OT_new_survey_from_images(bpy.types.Operator):
         return InitRequest(images, out, force=self.overwrite)
 
     def _finish(self, context, request, plan):
-        from ..thermal_addon.app import survey_scene
         from ..thermal_addon.app.init_run import write_init
+        from ..thermal_addon.app.open_survey import open_survey
         from ..thermal_addon.base.errors import InputError
-        from ..thermal_addon.survey.schema import load_survey
 
         result = write_init(request, plan)
         if result.problems:
             raise InputError(f"the survey was written, but check finds a problem: {result.problems[0]}", result.survey)
-        for message in result.warnings:  # what `thermal init` prints, in the Info log
+        opened = open_survey(context.scene, context.view_layer, result.survey, set_path=True)  # as Add Projectors
+        for message in result.warnings + opened.warnings:  # what `thermal init` prints, in the Info log
             self.report({"WARNING"}, message)
-        settings = context.scene.thermal
-        settings.survey_path = str(result.survey)
-        data = survey_scene.load_survey_scene(load_survey(result.survey))
-        context.view_layer.objects.active = data.target
-        settings.last_result = f"{len(data.views)} projectors on {data.target.name}"
-        return f"New survey {result.survey}: {len(data.views)} thermal projectors"
+        return f"New survey {result.survey}: {opened.summary}"
 
     def execute(self, context):
         """Blocking headless; in the UI (after the folder browser) the modal job with progress."""
