@@ -290,10 +290,14 @@ def write_exr(path: Path, image: np.ndarray):
         raise OSError(f"could not write {path}")
 
 
-def write_png16(path: Path, counts: np.ndarray):
+def write_png16(path: Path, counts: np.ndarray, compression: int = 9):
+    """compression: zlib's level (PNG is lossless: the same counts at any level). 9 keeps the
+    committed samples small; images nobody commits (made by the tests) take 1: on a noisy 640x512
+    frame 0.05 s against 1.0 s, for a file 6 % larger."""
     import cv2
 
-    if not cv2.imwrite(str(path), np.ascontiguousarray(counts.astype(np.uint16)), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
+    if not cv2.imwrite(str(path), np.ascontiguousarray(counts.astype(np.uint16)),
+                       [cv2.IMWRITE_PNG_COMPRESSION, compression]):
         raise OSError(f"could not write {path}")
 
 

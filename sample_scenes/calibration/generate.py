@@ -94,7 +94,7 @@ def generate(out: Path, variant: str, views: int = 20, seed: int = 11):
     out.mkdir(parents=True, exist_ok=True)
     rays = subpixel_rays(camera)
     for i, pose in enumerate(poses(camera, views, rng)):
-        kit.write_png16(out / f"board_{i:02d}.png", render(camera, pose, rng, rays))
+        kit.write_png16(out / f"board_{i:02d}.png", render(camera, pose, rng, rays), compression=1)  # not committed
     (out / "truth.json").write_text(json.dumps({"model": camera.model, "width": camera.width, "height": camera.height,
                                                 "params": list(camera.params), "pattern": "chessboard",
                                                 "size": list(SIZE), "square_m": SQUARE}, indent=2) + "\n")

@@ -113,7 +113,7 @@ def generate(out: Path, views=None):
         cv2.imwrite(str(images / f"{name}_W.JPG"), colour[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
         t = renderer.render(THERMAL_CAMERA, THERMAL_FROM_RGB @ rgb_from_world)
         t = t + np.random.default_rng(SEED + i).normal(0.0, NOISE_C, t.shape)
-        kit.write_png16(images / f"{name}_T.png", facade.raw_counts(t))
+        kit.write_png16(images / f"{name}_T.png", facade.raw_counts(t), compression=1)  # not committed
     kit.dump_json(out / "truth.json", {
         "radiometric_line": {"slope": facade.SLOPE, "intercept": facade.INTERCEPT},
         "noise_sigma_c": NOISE_C,
