@@ -158,6 +158,9 @@ def test_modal_bake_failure_ends_the_job_and_reports(blender, monkeypatch, where
 
     scene_data = _user_scene(blender)
     blender.context.view_layer.objects.active = scene_data.target
+    # the survey's own 256 texels, not the panel's default 2048: the failure path is the same at any
+    # size, and eight Cycles views at 2048^2 cost a minute here for nothing it asserts
+    blender.context.scene.thermal.resolution = 256
     before = snapshot(blender)
     calls = []
 
