@@ -51,6 +51,20 @@ def tiny_survey_copy(folder: Path, extra: str = "", top: str = "", thermal: str 
     return survey
 
 
+@pytest.fixture(scope="session", autouse=True)
+def shared_frame_cache(tmp_path_factory):
+    """One folder of decoded frames for the whole run (frame_cache.py), made fresh by each run:
+    DJI's conversion to degrees C, which a dozen tests of the real flight each paid again for the
+    same files in their own tmp_path, runs once per file. An entry is keyed by the file's bytes and
+    the decoder's settings and holds the very floats a decode gives (tests/test_frame_cache.py,
+    which also undoes this where it counts the decodes of a survey's own folder). Subprocesses
+    inherit it; nothing is written to the user's cache."""
+    patch = pytest.MonkeyPatch()
+    patch.setenv("THERMAL_TWIN_FRAME_CACHE", str(tmp_path_factory.mktemp("thermal_frames")))
+    yield
+    patch.undo()
+
+
 @pytest.fixture(scope="session")
 def addon():
     """The whole extension (operators and panels too) registered in-process."""
