@@ -25,13 +25,21 @@ def _bake(survey, out, *extra):
     return main(["bake", str(survey), "--out", str(out), *extra])
 
 
+@pytest.fixture(scope="module")
+def facade_twin(facade_cloud, tmp_path_factory):
+    """The point twin of the whole cloud, baked once: the test of its accuracy and the shard test
+    (which compares its shards' fusion with it) ran the same bake each."""
+    out = tmp_path_factory.mktemp("facade_point_twin") / "twin"
+    assert _bake(facade_cloud / "survey.toml", out) == 0
+    return out
+
+
 @pytest.mark.slow
 @pytest.mark.blender
-def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blender):
+def test_point_twin_of_the_facade_against_its_truth(facade_cloud, facade_twin, blender):
     from plyfile import PlyData
 
-    out = tmp_path / "twin"
-    assert _bake(facade_cloud / "survey.toml", out) == 0
+    out = facade_twin
     vertex = PlyData.read(str(out / "points.ply"))["vertex"].data
     truth = np.load(facade_cloud / "truth.npz")
     assert len(vertex) == len(truth["temperature_c"])
@@ -355,7 +363,7 @@ def test_components_from_boxes_and_classes(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.blender
-def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, tmp_path):
+def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, facade_twin, tmp_path):
     from plyfile import PlyData
 
     survey = facade_cloud / "survey.toml"
@@ -367,9 +375,8 @@ def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, tmp_pat
     assert _bake(survey, tmp_path / "d", "--views", "30:42", "--cache-only") == 0
     assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "d"), "--out",
                  str(tmp_path / "c")]) == 0
-    assert _bake(survey, tmp_path / "all") == 0
     fused = PlyData.read(str(tmp_path / "c" / "points.ply"))["vertex"].data
-    whole = PlyData.read(str(tmp_path / "all" / "points.ply"))["vertex"].data
+    whole = PlyData.read(str(facade_twin / "points.ply"))["vertex"].data  # the same survey in one run
     for field in ("temperature_c", "raw", "views", "std_c", "component"):
         assert np.array_equal(np.asarray(fused[field]), np.asarray(whole[field]), equal_nan=True), field
     report = json.loads((tmp_path / "c" / "report.json").read_text())
