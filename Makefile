@@ -5,7 +5,7 @@ VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= out/facade
 
-.PHONY: venv test demo demo-real lint extension samples bench clean datasets
+.PHONY: venv test test-all demo demo-real lint extension samples bench clean datasets
 
 venv: $(STAMP)
 
@@ -21,7 +21,12 @@ $(STAMP): requirements.txt requirements-nodeps.txt
 datasets: venv
 	$(VPY) tools/datasets.py
 
+# make test leaves out the tests marked slow (pyproject.toml): long ones whose claims faster tests
+# in this run also hold (each says which). make test-all runs every test.
 test: venv datasets
+	$(VPY) -m pytest -m "not slow"
+
+test-all: venv datasets
 	$(VPY) -m pytest
 
 lint: venv

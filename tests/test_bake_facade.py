@@ -7,12 +7,16 @@ from conftest import ROOT
 from sample_scenes.facade import generate as facade
 from sample_scenes.reference import near_edge, reference_view, texel_truth
 
-pytestmark = [pytest.mark.blender, pytest.mark.slow]
+pytestmark = pytest.mark.blender
 RESOLUTION = 1024  # texels of 2.4 cm: the 3 cm interior margin still excludes every boundary texel
 HIGH_VIEWS = {f"IMG_{k:04d}_T" for k in range(27, 33)}  # from 9.5 m, above the balcony
 
 
-ENGINES = ["cameralight", "projection"]  # every facade acceptance holds for both engines
+# Every facade acceptance holds for both engines. The Cycles bake at 1024^2 (two of them, about
+# 110 s each) is left to `make test-all`: `make test` holds the projection engine to the same
+# bounds, and test_projection_engine.py holds the two engines to 0.002 C of each other, view by
+# view, on the tiny survey and on the facade's views past the balcony (occlusion).
+ENGINES = [pytest.param("cameralight", marks=pytest.mark.slow), "projection"]
 
 
 def _bake(survey_file, on_view=None, engine="cameralight"):

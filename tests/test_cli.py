@@ -93,7 +93,6 @@ OUR_LINES = (r"^(projectors|bake views): \d+/\d+, [\d.]+ s elapsed, ETA [\d.]+ s
              r"^warning: ", r"^note: ")
 
 
-@pytest.mark.slow
 def test_the_facade_bake_prints_only_our_lines(tmp_path):
     """No Blender, Cycles, OBJ importer or glTF exporter line reaches the terminal by default."""
     import re

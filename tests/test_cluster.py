@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-pytestmark = [pytest.mark.blender, pytest.mark.slow]
+pytestmark = pytest.mark.blender
 TINY = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, dataset
 
-pytestmark = [pytest.mark.blender, pytest.mark.slow]
+pytestmark = pytest.mark.blender
 
 
 def expected_classes():

@@ -58,7 +58,6 @@ def test_a_frame_is_decoded_once_and_again_only_when_its_bytes_change(tmp_path, 
     assert len(decodes) == 5
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_a_second_validate_into_a_new_folder_decodes_nothing(tmp_path, decodes, monkeypatch):
     from thermal_twin.thermal_addon.app.cli import main

@@ -378,7 +378,6 @@ def _look_at(centre, target):
     return Rigid3(rotation, -rotation @ centre)
 
 
-@pytest.mark.slow  # 30 s here: 120,000 points, 16 views
 def test_a_point_twin_paints_no_point_that_no_view_sees(monkeypatch):
     """A bare cloud (no normals, sampled at random: a scan or photogrammetry cloud has no grid) of
     a scene with occluders, 16 views around it: which views truly see each point comes from rays

@@ -72,7 +72,6 @@ def test_an_output_folder_holding_the_surveys_inputs_is_refused(tiny, tmp_path, 
     assert snapshot(tmp_path) == before  # nothing written, nothing removed
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_report_into_a_folder_holding_the_twin_or_the_survey_is_refused(tiny, tmp_path, capsys):
     survey = tiny / "survey.toml"
@@ -87,7 +86,6 @@ def test_report_into_a_folder_holding_the_twin_or_the_survey_is_refused(tiny, tm
     assert run(capsys, "report", twin, "--survey", survey)[0] == 0  # into the twin itself: what report is for
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_a_sequence_into_its_surveys_folder_is_refused(tmp_path, capsys):
     from sample_scenes.plate import generate as plate

@@ -21,7 +21,6 @@ def _images(folder, n, step=1):
     return folder
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_init_and_bake_from_real_dji_images_alone(tmp_path, capsys):
     """The command a user runs, in a process of its own, from nothing but the images."""
@@ -95,7 +94,6 @@ def test_inventory_finds_the_rgb_twins_and_the_metadata(tmp_path):
     assert inv.with_gps == 4 and inv.nadir_flight and inv.first.startswith("2025:01:17")
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_new_survey_from_images_operator_adds_the_projectors(blender, tmp_path):
     images = _images(tmp_path / "flight" / "images", 12)

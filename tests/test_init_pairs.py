@@ -20,6 +20,12 @@ from thermal_twin.thermal_addon.colmap_io import read_model
 from thermal_twin.thermal_addon.conventions import Rigid3
 from thermal_twin.thermal_addon.georeference import umeyama
 
+# Left to `make test-all` (rendering 84 images and two structures from motion: 270 s before any
+# assertion). `make test` covers the parts: tests/test_rig_pairs.py the hand-eye solve and the rig
+# bundle adjustment on the facade's own rig and tracks, tests/test_reconstruct.py the structure from
+# motion (real flight; float frames), tests/test_init.py the inventory finding the _W twins,
+# tests/test_survey.py the pairing by stem_replace, and
+# tests/test_bake_facade.py the accuracy bounds of the projection bake on the facade.
 pytestmark = [pytest.mark.slow, pytest.mark.blender]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 

@@ -207,7 +207,6 @@ def test_bad_ortho_requests_are_named(ortho, tmp_path, capsys):
     assert not list(tmp_path.glob("o*"))  # nothing half written
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_the_real_dji_flight_from_gps_alone(tmp_path):
     """The real M2EA survey georeferenced from its images' GPS (no GCP): the camera centres fit

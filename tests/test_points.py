@@ -34,7 +34,6 @@ def facade_twin(facade_cloud, tmp_path_factory):
     return out
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_point_twin_of_the_facade_against_its_truth(facade_cloud, facade_twin, blender):
     from plyfile import PlyData
@@ -156,7 +155,6 @@ def test_profile_of_a_mesh_twin_reads_the_truth(tmp_path):
         "on a depth or component edge, or the image border"}
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_the_balcony_hides_the_wall_behind_it(facade_cloud):
     """Per view, the wall points that the facade's ray-cast truth finds hidden behind the balcony
@@ -243,7 +241,6 @@ params = [500.0, 500.0, 320.0, 256.0]
         assert not (tmp_path / f"out_{name}" / "report.json").exists()
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_las_in_las_out_keeps_the_input_fields(facade_cloud, tmp_path):
     """A LAS cloud (intensity and classes, a few views): points.las is the input with the thermal
@@ -361,8 +358,8 @@ def test_components_from_boxes_and_classes(tmp_path):
         point_components(PointCloud(tmp_path / "c.ply", xyz), survey("classification"))
 
 
-@pytest.mark.slow
-@pytest.mark.blender
+@pytest.mark.slow  # four bakes of the cloud; make test keeps tests/test_resume.py's shards of a mesh twin (the same
+@pytest.mark.blender  # view cache and fuse command) and tests/test_hostile.py's fuse of shards
 def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, facade_twin, tmp_path):
     from plyfile import PlyData
 

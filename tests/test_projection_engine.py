@@ -89,7 +89,6 @@ def test_engines_agree_on_the_tiny_survey(addon, variant):
     assert _compare(ROOT / "sample_scenes" / "tiny" / variant / "survey.toml", 256) > 150000
 
 
-@pytest.mark.slow
 def test_engines_agree_on_the_facade_views_above_the_balcony(addon):
     """Views 25..32 (raw counts, 0.01 C each) look down past the balcony slab onto the wall: occlusion."""
     from sample_scenes.facade import generate as facade

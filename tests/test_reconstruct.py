@@ -5,7 +5,6 @@ import json
 import shutil
 
 import numpy as np
-import pytest
 from conftest import dataset
 
 from thermal_twin.thermal_addon.app.cli import main
@@ -72,7 +71,6 @@ def test_reconstruct_refuses_too_few_images(tmp_path):
     assert main(["reconstruct", str(tmp_path / "missing"), "--out", str(tmp_path / "out")]) == 2
 
 
-@pytest.mark.slow
 def test_init_on_float_exr_and_npy_frames_registers_them(tmp_path, capsys):
     """Float frames in degrees C, half EXR and half NPY, made from 12 of the real survey's R-JPEGs:
     init reconstructs them from their decoded values (it once failed: "no model could be

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-pytestmark = [pytest.mark.blender, pytest.mark.slow]
+pytestmark = pytest.mark.blender
 FACADE = ROOT / "sample_scenes" / "facade" / "survey_known_line.toml"
 TINY = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
 FLAGS = ["--resolution", "256"]

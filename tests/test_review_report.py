@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, tiny_survey_copy
 
-pytestmark = [pytest.mark.blender, pytest.mark.slow]  # one bake of the tiny survey (about 25 s)
+pytestmark = pytest.mark.blender  # one bake of the tiny survey (about 25 s)
 
 
 @pytest.fixture(scope="module")

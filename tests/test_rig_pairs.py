@@ -64,7 +64,6 @@ def test_hand_eye_needs_three_pairs():
         rig_from_pairs(dict(POSES[:2]), dict(POSES[:2]), depth=6.0)
 
 
-@pytest.mark.slow
 def test_rig_bundle_adjustment_recovers_rig_and_intrinsics_from_tracks():
     """Tracks of surface points seen through the true rig and camera with 0.3 px noise; the
     refinement starts 1.5 cm, 0.3 deg and 3 px (principal point) away, as the hand-eye solve of a

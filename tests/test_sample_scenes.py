@@ -50,7 +50,6 @@ def test_tiny_generator_is_deterministic_and_matches_the_committed_files(tmp_pat
     assert_same_outputs(committed, tmp_path / "a", files)
 
 
-@pytest.mark.slow
 def test_facade_generator_reproduces_committed_views(tmp_path):
     """Static files and three thermal views (one with reflections) regenerated: the 16-bit counts
     and masks exactly, doubles (poses, points, truth statistics) to 1e-9 relative, the float32

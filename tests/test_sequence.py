@@ -419,7 +419,6 @@ def _first_position(folder, path, resolution_line=True):
 
 
 @pytest.mark.blender
-@pytest.mark.slow
 def test_the_stack_at_1024_is_a_fraction_of_the_texel_stack(run, tmp_path):
     """At 1024^2 one position's 300 frames were stored as a texel-by-time stack of float32
     (frames x texels seen x 4 bytes: 373 MB for its 311,000 texels); the frames once and each

@@ -58,7 +58,6 @@ def test_the_tiny_cube_rasterises_as_cycles_bakes_it(blender, tmp_path):
     np.testing.assert_array_equal(raster.component, cycles.component)
 
 
-@pytest.mark.slow
 def test_the_facade_rasterises_as_cycles_bakes_it(blender):
     res = 1024
     scene_data, raster, cycles = _both(ROOT / "sample_scenes" / "facade" / "survey.toml", res)

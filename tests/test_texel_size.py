@@ -15,7 +15,6 @@ def _survey(folder, resolution):
     return real_survey(folder, f"resolution = {resolution}")
 
 
-@pytest.mark.slow
 def test_auto_resolution_gives_a_texel_of_one_ground_pixel(tmp_path):
     from thermal_twin.thermal_addon.app.bake_run import resolved_survey
 

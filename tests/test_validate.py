@@ -85,7 +85,6 @@ def _validate(args):
     return main(["validate", *args])
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_facade_held_out_views_err_by_the_sensor_noise(tmp_path):
     """The facade's geometry and camera model are exact, so a held-out view differs from the twin
@@ -117,7 +116,6 @@ def test_facade_held_out_views_err_by_the_sensor_noise(tmp_path):
     assert "Validation: held-out views" in html and html.count("data:image/png;base64,") >= 4
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_a_planted_offset_on_real_views_is_found(tmp_path):
     """Ten real DJI views in degrees C (dji-thermal-cli), one of them made 3 C warmer: the offset
@@ -152,7 +150,6 @@ def test_a_planted_offset_on_real_views_is_found(tmp_path):
     assert rows[planted]["own_offset_removed"]["mean_abs"] < rows[planted]["twin"]["mean_abs"]
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_point_twin_held_out_views_err_by_the_sensor_noise(tmp_path):
     """validate on a point twin (the facade cloud at 2 cm): the held-out view against the points
@@ -173,7 +170,6 @@ def test_point_twin_held_out_views_err_by_the_sensor_noise(tmp_path):
     assert json.loads((out / "report.json").read_text())["validation"]["pooled"] == v["pooled"]
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_shading_on_real_views_predicts_held_out_views_better_than_offsets(tmp_path):
     """Twelve real DJI R-JPEGs (EXIF capture times) with harmonise = "shading" and = "smooth":
