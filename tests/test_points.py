@@ -25,13 +25,20 @@ def _bake(survey, out, *extra):
     return main(["bake", str(survey), "--out", str(out), *extra])
 
 
-@pytest.mark.slow
+@pytest.fixture(scope="module")
+def facade_twin(facade_cloud, tmp_path_factory):
+    """The point twin of the whole cloud, baked once: the test of its accuracy and the shard test
+    (which compares its shards' fusion with it) ran the same bake each."""
+    out = tmp_path_factory.mktemp("facade_point_twin") / "twin"
+    assert _bake(facade_cloud / "survey.toml", out) == 0
+    return out
+
+
 @pytest.mark.blender
-def test_point_twin_of_the_facade_against_its_truth(facade_cloud, tmp_path, blender):
+def test_point_twin_of_the_facade_against_its_truth(facade_cloud, facade_twin, blender):
     from plyfile import PlyData
 
-    out = tmp_path / "twin"
-    assert _bake(facade_cloud / "survey.toml", out) == 0
+    out = facade_twin
     vertex = PlyData.read(str(out / "points.ply"))["vertex"].data
     truth = np.load(facade_cloud / "truth.npz")
     assert len(vertex) == len(truth["temperature_c"])
@@ -148,7 +155,6 @@ def test_profile_of_a_mesh_twin_reads_the_truth(tmp_path):
         "on a depth or component edge, or the image border"}
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_the_balcony_hides_the_wall_behind_it(facade_cloud):
     """Per view, the wall points that the facade's ray-cast truth finds hidden behind the balcony
@@ -235,7 +241,6 @@ params = [500.0, 500.0, 320.0, 256.0]
         assert not (tmp_path / f"out_{name}" / "report.json").exists()
 
 
-@pytest.mark.slow
 @pytest.mark.blender
 def test_las_in_las_out_keeps_the_input_fields(facade_cloud, tmp_path):
     """A LAS cloud (intensity and classes, a few views): points.las is the input with the thermal
@@ -353,9 +358,9 @@ def test_components_from_boxes_and_classes(tmp_path):
         point_components(PointCloud(tmp_path / "c.ply", xyz), survey("classification"))
 
 
-@pytest.mark.slow
-@pytest.mark.blender
-def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, tmp_path):
+@pytest.mark.slow  # four bakes of the cloud; make test keeps tests/test_resume.py's shards of a mesh twin (the same
+@pytest.mark.blender  # view cache and fuse command) and tests/test_hostile.py's fuse of shards
+def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, facade_twin, tmp_path):
     from plyfile import PlyData
 
     survey = facade_cloud / "survey.toml"
@@ -367,9 +372,8 @@ def test_point_shards_fuse_into_the_same_floats_as_one_run(facade_cloud, tmp_pat
     assert _bake(survey, tmp_path / "d", "--views", "30:42", "--cache-only") == 0
     assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "b"), str(tmp_path / "d"), "--out",
                  str(tmp_path / "c")]) == 0
-    assert _bake(survey, tmp_path / "all") == 0
     fused = PlyData.read(str(tmp_path / "c" / "points.ply"))["vertex"].data
-    whole = PlyData.read(str(tmp_path / "all" / "points.ply"))["vertex"].data
+    whole = PlyData.read(str(facade_twin / "points.ply"))["vertex"].data  # the same survey in one run
     for field in ("temperature_c", "raw", "views", "std_c", "component"):
         assert np.array_equal(np.asarray(fused[field]), np.asarray(whole[field]), equal_nan=True), field
     report = json.loads((tmp_path / "c" / "report.json").read_text())
