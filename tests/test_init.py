@@ -2,6 +2,7 @@
 check accepts and that bakes; and the folders it must refuse."""
 
 import json
+import re
 import shutil
 import tomllib
 
@@ -188,3 +189,60 @@ def test_init_defaults_for_a_real_flight(tmp_path):
                       mesh=tmp_path / "terrain.obj")
     assert not leg.georeference and any("along one line" in note for note in leg.notes)
     assert "georeference" not in tomllib.loads(survey_text(leg, tmp_path / "leg_out"))
+
+
+def test_init_meshes_a_nadir_flight_densely(tmp_path):
+    """Without --mesh a nadir flight's mesh is the dense surface (geo/dsm.py), its sparse terrain
+    kept beside it as the prior; --surface sparse keeps the terrain; frames without a gimbal pitch
+    (not known to be nadir) get the terrain; --surface with --mesh is refused."""
+    import tomllib
+
+    import trimesh
+
+    from thermal_twin.thermal_addon.app.init_run import plan_init
+    from thermal_twin.thermal_addon.app.requests import InitRequest
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.survey.init import plan_survey, survey_text
+
+    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
+    images = _images(tmp_path / "flight" / "images", 4)  # four shots in a row: 5 stereo pairs
+    out = tmp_path / "dense"
+    out.mkdir()
+    plan = plan_survey(images, out, colmap=sparse)
+    assert plan.surface == "dense" and plan.mesh == out / "dsm.obj" and (out / "terrain.obj").is_file()
+    data = tomllib.loads(text := survey_text(plan, out))
+    assert data["reconstruction"]["mesh"] == "dsm.obj" and "dense surface (DSM) from the thermal frames" in text
+    note = next(n for n in plan.notes if n.startswith("mesh: a dense surface"))
+    assert "5 stereo pairs" in note
+    lines = (out / "dsm.obj").read_text().splitlines()
+    vertices = np.array(" ".join(line[2:] for line in lines if line.startswith("v ")).split(), float).reshape(-1, 3)
+    assert sum(line.startswith("f ") for line in lines) > 1.9 * len(vertices)  # two faces a vertex
+    terrain = trimesh.load(out / "terrain.obj", process=False)
+    # the same ground (the DSM spans the terrain's footprint, a vertex per ground pixel) ...
+    assert np.allclose(vertices.min(axis=0)[:2], terrain.vertices.min(axis=0)[:2], atol=0.05)
+    assert np.allclose(vertices.max(axis=0)[:2], terrain.vertices.max(axis=0)[:2], atol=0.05)
+    assert len(vertices) > 50 * len(terrain.vertices)
+    # ... and not the terrain: the four frames' crowns and rows stand out of it
+    from scipy.interpolate import LinearNDInterpolator
+
+    centre = terrain.vertices.mean(axis=0)
+    axes = np.linalg.svd(terrain.vertices - centre, full_matrices=False)[2]  # the ground's plane, its normal last
+    ground, sample = (terrain.vertices - centre) @ axes.T, (vertices[::97] - centre) @ axes.T
+    gap = np.abs(LinearNDInterpolator(ground[:, :2], ground[:, 2])(sample[:, :2]) - sample[:, 2])
+    gap = gap[np.isfinite(gap)]
+    # the four frames see a fifth of the whole flight's footprint: there the DSM is the frames'
+    # own (the note's share of matched cells), elsewhere exactly the terrain
+    matched = float(re.search(r"(\d+)% of its cells matched", note).group(1)) / 100
+    off = gap > 1e-4
+    assert 0.1 < matched < 0.35 and off.mean() == pytest.approx(matched, abs=0.03)
+    assert np.median(gap[off]) > 0.01, np.median(gap[off])  # measured 0.019: 2.4 ground pixels of 0.0078
+    sparse_plan = plan_survey(images, tmp_path / "sparse", colmap=sparse, surface="sparse")
+    assert sparse_plan.surface == "sparse" and sparse_plan.mesh.name == "terrain.obj"
+    assert "2.5D terrain" in survey_text(sparse_plan, tmp_path / "sparse")
+    floats = tmp_path / "floats"
+    floats.mkdir()
+    for k in range(3):
+        np.save(floats / f"f{k}.npy", np.full((8, 8), 20.0 + k, np.float32))
+    assert plan_survey(floats, tmp_path / "f", colmap=sparse).surface == "sparse"
+    with pytest.raises(InputError, match="not both"):
+        plan_init(InitRequest(images, tmp_path / "both", colmap=sparse, mesh=out / "terrain.obj", surface="dense"))

@@ -91,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("--out", required=True, help="folder for survey.toml, the reconstruction and the twin")
     init.add_argument("--colmap", help="use this COLMAP model instead of running the structure from motion")
     init.add_argument("--mesh", help="use this mesh instead of a terrain from the sparse points")
+    init.add_argument("--surface", choices=("auto", "dense", "sparse"), default="auto",
+                      help="without --mesh: dense (a DSM from the thermal frames by SGBM, the sparse terrain where "
+                           "the matching is weak), sparse (the terrain over the sparse points), auto (dense for a "
+                           "nadir flight)")
     init.add_argument("--matcher", choices=("exhaustive", "sequential"),
                       help="SfM matching (default: exhaustive up to 60 images, sequential beyond)")
     init.add_argument("--bake", action="store_true", help="go on and bake the twin into OUT/twin")
@@ -353,7 +357,7 @@ def _cmd_init(args) -> int:
     from .init_run import plan_init, write_init
 
     request = InitRequest(Path(args.images), Path(args.out), optional_path(args.colmap), optional_path(args.mesh),
-                          args.matcher, bake=args.bake, force=args.force)
+                          args.matcher, bake=args.bake, force=args.force, surface=args.surface)
     result = write_init(request, plan_init(request, progress=console.line))
     for line in [f"error: {p}" for p in result.problems] + [f"warning: {w}" for w in result.warnings]:
         console.line(line)

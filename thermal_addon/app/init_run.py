@@ -49,7 +49,10 @@ def plan_init(request: InitRequest, progress=None):
     for given, label in ((request.colmap, "--colmap"), (request.mesh, "--mesh")):
         if given and not Path(given).exists():
             raise InputError(f"{label}: not found", Path(given))
-    return plan_survey(request.images, out, request.colmap, request.mesh, request.matcher, progress=progress)
+    if request.mesh and request.surface != "auto":
+        raise InputError(f"--surface {request.surface} makes the mesh, --mesh gives one: not both")
+    return plan_survey(request.images, out, request.colmap, request.mesh, request.matcher, progress=progress,
+                       surface=request.surface)
 
 
 def write_init(request: InitRequest, plan) -> InitResult:

@@ -113,6 +113,7 @@ class InitRequest:
     matcher: str | None = None  # None: exhaustive up to 60 images, sequential beyond
     bake: bool = False  # go on and bake into out/twin
     force: bool = False  # write over an existing out/survey.toml
+    surface: str = "auto"  # without a mesh: dense (a DSM from the frames), sparse (the terrain), auto
 
 
 @dataclass(frozen=True)

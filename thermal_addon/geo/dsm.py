@@ -362,16 +362,32 @@ def surface_mesh(surface: DenseSurface):
 
 
 def model_pictures(model, images_folder: Path, progress=None) -> dict:
-    """{name: 8-bit picture} of a model's frames, as init makes them for the SfM (the decoded
-    values equalised by rank: DJI raw counts give the picture degrees C would)."""
-    from ..io.thermal_images import read_thermal
+    """{model image name: 8-bit picture} of a model's frames, found in the folder by file stem
+    as the bake pairs them (a model made from PNG copies of the R-JPEGs names them .png), and
+    made as init makes them for the SfM (the decoded values equalised by rank: DJI raw counts
+    give the picture degrees C would)."""
+    from ..io.thermal_images import EXTENSIONS, read_thermal
     from .reconstruct import equalised_for_features
 
+    files = {p.stem: p for p in Path(images_folder).iterdir() if p.is_file() and p.suffix.lower() in EXTENSIONS}
     out = {}
     for image in model.images.values():
-        path = Path(images_folder) / image.name
-        if path.is_file():
+        path = files.get(Path(image.name).stem)
+        if path is not None:
             out[image.name] = equalised_for_features(read_thermal(path))
     if progress:
         progress(f"dense surface: {len(out)} pictures of {len(model.images)} frames")
     return out
+
+
+def dsm_from_model(sparse: Path, images_folder: Path, path: Path, progress=None) -> tuple[Path, DenseSurface]:
+    """The dense surface of a COLMAP model whose images are the thermal frames in images_folder,
+    meshed (OBJ with UVs) into `path`."""
+    from ..io.colmap import read_model
+    from .terrain import write_obj
+
+    model = read_model(sparse)
+    surface = dense_surface(model, model_pictures(model, images_folder, progress), progress=progress)
+    write_obj(path, *surface_mesh(surface), header="dense surface (DSM) from the thermal frames, the sparse "
+                                                   "terrain where the matching is weak (Thermal Twin)")
+    return path, surface

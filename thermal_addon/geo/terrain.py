@@ -93,13 +93,15 @@ def footprint_uv(plane: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.clip((turned - lo) / np.maximum(hi - lo, 1e-12), 0.0, 1.0)
 
 
-def write_obj(path, vertices, faces, uv):
+def write_obj(path, vertices, faces, uv, header: str = "terrain from sparse COLMAP points (Thermal Twin)"):
     """OBJ with per-vertex UVs (written here: trimesh would reorder vertices)."""
-    lines = ["# terrain from sparse COLMAP points (Thermal Twin)"]
-    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
-    lines += [f"vt {u:.7f} {v:.7f}" for u, v in uv]
+    lines = [f"# {header}"]
+    # from Python lists: formatting numpy scalars one by one is ten times slower (a DSM's two
+    # million faces took half a minute)
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.asarray(vertices, np.float64).tolist()]
+    lines += [f"vt {u:.7f} {v:.7f}" for u, v in np.asarray(uv, np.float64).tolist()]
     lines += ["g terrain", "usemtl terrain"]
-    lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in faces]
+    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in (np.asarray(faces, np.int64) + 1).tolist()]
     from pathlib import Path
 
     from ..io.outputs import atomic_path

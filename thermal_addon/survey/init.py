@@ -197,6 +197,7 @@ class Plan:
     pairs: PairSetup | None = None  # RGB-first: the RGB model is `colmap`, the thermal camera and rig estimated
     harmonise: str = "none"
     georeference: bool = False  # [georeference] from the images' GPS (auto-utm)
+    surface: str = "given"  # the mesh: "dense" (init's DSM), "sparse" (init's terrain) or "given" (--mesh)
 
 
 @dataclass
@@ -242,9 +243,7 @@ def survey_text(plan: Plan, out: Path) -> str:
               + ("  # given to init" if not plan.reconstruction else
                  f"  # made by init: pycolmap SfM on the {len(inv.visible)} RGB images ({pairs.rgb_suffix})"
                  if pairs else "  # made by init: pycolmap SfM on these images"),
-              f"mesh = {toml_string(_toml_path(plan.mesh, out))}"
-              + ("  # made by init: a 2.5D terrain over the sparse points" if plan.reconstruction or
-                 plan.mesh.name == "terrain.obj" else "  # given to init")]
+              f"mesh = {toml_string(_toml_path(plan.mesh, out))}  # " + SURFACE_COMMENTS[plan.surface]]
     if pairs:
         lines.append(f"rgb_images = {toml_string(_toml_path(inv.folder, out))}  # the RGB twins: review backgrounds")
     lines += ["", "[thermal]", f"images = {toml_string(_toml_path(inv.folder, out))}  # {n} thermal images "
@@ -294,10 +293,24 @@ def survey_text(plan: Plan, out: Path) -> str:
     return "\n".join(lines)
 
 
-def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None, progress=None) -> Plan:
+SURFACE_COMMENTS = {
+    "dense": "made by init: a dense surface (DSM) from the thermal frames, the sparse terrain where the "
+             "matching is weak (held-out error on the real DJI survey 0.67 C against 0.73 C for the terrain)",
+    "sparse": "made by init: a 2.5D terrain over the sparse points",
+    "given": "given to init"}
+SURFACES = ("auto", "dense", "sparse")
+
+
+def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None, progress=None,
+                surface: str = "auto") -> Plan:
     """Inventory, SfM and terrain as needed; returns the plan (writes DIR/reconstruction/ when it
-    reconstructs). progress(text) is told each stage."""
+    reconstructs). progress(text) is told each stage. surface, without a mesh: "dense" (a DSM from
+    the frames, geo/dsm.py), "sparse" (the terrain over the sparse points), or "auto": dense for a
+    nadir flight of thermal frames that are the model's images, else sparse."""
     from ..geo.reconstruct import reconstruct, terrain_from_model
+
+    if surface not in SURFACES:
+        raise InputError(f"--surface must be one of {', '.join(SURFACES)}, got {surface!r}")
 
     say = progress or (lambda text: None)
     out = Path(out)
@@ -356,9 +369,30 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
         notes.append(f"thermal camera: {pairs.camera.model} from {pairs.thermal_registered} thermal images; rig "
                      f"{pairs.source} ({len(pairs.solution.pairs)} pairs)"
                      + (f"; left out: {', '.join(sorted(pairs.solution.left_out))}" if pairs.solution.left_out else ""))
-    if mesh is None:
-        mesh = terrain_from_model(colmap, out / "terrain.obj")
-    if reconstruction is not None or Path(mesh).name == "terrain.obj":
+    made = "given"
+    if mesh is None or reconstruction is not None and Path(mesh) == Path(reconstruction.get("mesh", "")):
+        made = "sparse"
+        if mesh is None:
+            mesh = terrain_from_model(colmap, out / "terrain.obj")
+        if surface == "dense" or surface == "auto" and inv.nadir_flight and pairs is None:
+            if pairs is not None:
+                raise InputError("--surface dense needs the thermal frames to be the model's images; with RGB + "
+                                 "thermal pairs the model is the RGB images' (give --mesh, or --surface sparse)")
+            from ..geo.dsm import dsm_from_model
+
+            say("dense surface: SGBM on neighbouring frames")
+            try:
+                mesh, dense = dsm_from_model(colmap, inv.folder, Path(mesh).with_name("dsm.obj"), progress=say)
+            except InputError as exc:
+                if surface == "dense":
+                    raise
+                notes.append(f"no dense surface ({exc}): the sparse terrain instead")
+            else:
+                made = "dense"
+                notes.append(f"mesh: a dense surface (DSM) from the thermal frames, {len(dense.pairs)} stereo pairs, "
+                             f"{dense.used.sum() / max(1, np.isfinite(dense.height).sum()):.0%} of its cells matched, "
+                             "the sparse terrain in the rest (right for a nadir flight; for facades give --mesh)")
+    if made == "sparse":
         notes.append("mesh: a 2.5D terrain over the sparse points " + (
             "(right for a nadir flight)" if inv.nadir_flight else
             "(poor for facades and oblique views: give --mesh, e.g. a photogrammetry mesh)"))
@@ -377,7 +411,7 @@ def plan_survey(images, out, colmap=None, mesh=None, matcher: str | None = None,
     elif georeference:
         notes.append(f"GPS in {inv.with_gps} images: georeferenced from it ([georeference] crs = \"auto-utm\")")
     return Plan(inv, colmap, Path(mesh), values, fmt, "auto", "median", notes, reconstruction, pairs,
-                harmonise=harmonise, georeference=georeference)
+                harmonise=harmonise, georeference=georeference, surface=made)
 
 
 GPS_NOISE_M = 0.5  # a drone's GNSS fixes within one flight, 1 sigma per axis (the real DJI survey's fit: 0.46 m)
