@@ -38,6 +38,35 @@ def dataset(*parts) -> Path:
     return path
 
 
+def dji_frames(folder: Path, n: int, step: int = 1) -> Path:
+    """The real flight's first n R-JPEGs (one leg), or with step every step-th (across its legs),
+    copied into folder."""
+    import shutil
+
+    folder.mkdir(parents=True)
+    for p in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[::step][:n]:
+        shutil.copy(p, folder / p.name)
+    return folder
+
+
+def dji_model_of(images: Path, folder: Path) -> Path:
+    """The shared DJI model cut to the frames in `images` (by stem; its images are named .png)
+    and the points two of them see, written to folder: a model of the whole flight makes a
+    surface of its whole footprint for a few frames' share of it."""
+    import pycolmap
+
+    model = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
+    stems = {p.stem for p in images.iterdir()}
+    for image in list(model.images.values()):
+        if Path(image.name).stem not in stems:
+            model.deregister_frame(image.frame_id)
+    for point_id in [i for i, p in model.points3D.items() if p.track.length() < 2]:
+        model.delete_point3D(point_id)
+    folder.mkdir(parents=True)
+    model.write(str(folder))
+    return folder
+
+
 def tiny_survey_copy(folder: Path, extra: str = "", top: str = "", thermal: str = "") -> Path:
     """The tiny pinhole survey (degrees C) written into `folder` with its paths made absolute, plus
     TOML: `top` before every table, `thermal` inside [thermal], `extra` at the end."""

@@ -147,20 +147,18 @@ def test_the_dsm_mesh_is_the_heightfield(surface, tmp_path):
 
 def test_the_dsm_of_the_real_flight_meets_its_sparse_points(tmp_path):
     """The first 8 shots of the real DJI flight (one leg, 12 pairs), against the shared COLMAP
-    model's reliable points (pycolmap's triangulation, not used by the matching): in the cells
-    whose height is the pairs' own (not the prior's), the points lie within 2.5 ground sampling
-    distances of the surface at the median (measured 1.77) and 9 at the 90th percentile (6.8)."""
-    import shutil
-
-    from conftest import dataset
+    model's reliable points (pycolmap's triangulation, not used by the matching; the model cut
+    to these frames): in the cells whose height is the pairs' own (not the prior's), the points
+    lie within 2.5 ground sampling distances of the surface at the median (measured 1.53) and 9
+    at the 90th percentile (5.9)."""
+    from conftest import dji_frames, dji_model_of
 
     from thermal_twin.thermal_addon.geo.terrain import reliable_points
     from thermal_twin.thermal_addon.io.colmap import read_model
 
-    model = read_model(dataset("dji_m2ea_nadir", "colmap_sparse"))  # its images are named .png
-    for p in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[:8]:
-        shutil.copy(p, tmp_path / p.name)
-    pictures = dsm.model_pictures(model, tmp_path)
+    images = dji_frames(tmp_path / "images", 8)
+    model = read_model(dji_model_of(images, tmp_path / "model"))  # its images are named .png
+    pictures = dsm.model_pictures(model, images)
     assert len(pictures) == 8  # found by stem
     surface = dsm.dense_surface(model, pictures)
     assert len(surface.pairs) == 12
@@ -170,10 +168,10 @@ def test_the_dsm_of_the_real_flight_meets_its_sparse_points(tmp_path):
     cols = np.rint((local[:, 0] - surface.origin[0]) / surface.cell).astype(int)
     inside = (rows >= 0) & (rows < surface.height.shape[0]) & (cols >= 0) & (cols < surface.height.shape[1])
     inside[inside] &= surface.used[rows[inside], cols[inside]]
-    assert inside.sum() > 3000
+    assert inside.sum() > 1500  # 2,130 of the 2,207 reliable points
     height, own = surface.height_at(points[inside])
     error = np.abs(height - own) / surface.cell
-    # NaN beside the rim of the footprint and its holes, where a bilinear cell is outside (1.8 %)
+    # NaN beside the rim of the footprint and its holes, where a bilinear cell is outside (1.5 %)
     assert np.isfinite(error).mean() > 0.95
     error = error[np.isfinite(error)]
     assert np.median(error) < 2.5, np.median(error)

@@ -3,23 +3,19 @@ check accepts and that bakes; and the folders it must refuse."""
 
 import json
 import re
-import shutil
 import tomllib
 
 import cv2
 import numpy as np
 import pytest
-from conftest import dataset
+from conftest import dataset, dji_frames, dji_model_of
 
 from thermal_twin.thermal_addon.app.cli import main
 
 
 def _images(folder, n, step=1):
     """The flight's first n R-JPEGs (one leg), or with step every step-th (across its legs)."""
-    folder.mkdir(parents=True)
-    for p in sorted(dataset("dji_m2ea_nadir", "images").glob("*_T.JPG"))[::step][:n]:
-        shutil.copy(p, folder / p.name)
-    return folder
+    return dji_frames(folder, n, step)
 
 
 @pytest.mark.blender
@@ -198,14 +194,15 @@ def test_init_meshes_a_nadir_flight_densely(tmp_path):
     import tomllib
 
     import trimesh
+    from scipy.interpolate import LinearNDInterpolator
 
     from thermal_twin.thermal_addon.app.init_run import plan_init
     from thermal_twin.thermal_addon.app.requests import InitRequest
     from thermal_twin.thermal_addon.base.errors import InputError
     from thermal_twin.thermal_addon.survey.init import plan_survey, survey_text
 
-    sparse = dataset("dji_m2ea_nadir", "colmap_sparse")
     images = _images(tmp_path / "flight" / "images", 4)  # four shots in a row: 5 stereo pairs
+    sparse = dji_model_of(images, tmp_path / "model")
     out = tmp_path / "dense"
     out.mkdir()
     plan = plan_survey(images, out, colmap=sparse)
@@ -223,19 +220,17 @@ def test_init_meshes_a_nadir_flight_densely(tmp_path):
     assert np.allclose(vertices.max(axis=0)[:2], terrain.vertices.max(axis=0)[:2], atol=0.05)
     assert len(vertices) > 50 * len(terrain.vertices)
     # ... and not the terrain: the four frames' crowns and rows stand out of it
-    from scipy.interpolate import LinearNDInterpolator
-
     centre = terrain.vertices.mean(axis=0)
     axes = np.linalg.svd(terrain.vertices - centre, full_matrices=False)[2]  # the ground's plane, its normal last
     ground, sample = (terrain.vertices - centre) @ axes.T, (vertices[::97] - centre) @ axes.T
     gap = np.abs(LinearNDInterpolator(ground[:, :2], ground[:, 2])(sample[:, :2]) - sample[:, 2])
     gap = gap[np.isfinite(gap)]
-    # the four frames see a fifth of the whole flight's footprint: there the DSM is the frames'
-    # own (the note's share of matched cells), elsewhere exactly the terrain
+    # where pairs agree the DSM is the frames' own (the note's share of matched cells), elsewhere
+    # exactly the terrain
     matched = float(re.search(r"(\d+)% of its cells matched", note).group(1)) / 100
     off = gap > 1e-4
-    assert 0.1 < matched < 0.35 and off.mean() == pytest.approx(matched, abs=0.03)
-    assert np.median(gap[off]) > 0.01, np.median(gap[off])  # measured 0.019: 2.4 ground pixels of 0.0078
+    assert 0.8 < matched <= 1 and off.mean() == pytest.approx(matched, abs=0.03)  # measured 0.94, 0.925
+    assert np.median(gap[off]) > 0.01, np.median(gap[off])  # measured 0.023: 2.9 ground pixels of 0.0078
     sparse_plan = plan_survey(images, tmp_path / "sparse", colmap=sparse, surface="sparse")
     assert sparse_plan.surface == "sparse" and sparse_plan.mesh.name == "terrain.obj"
     assert "2.5D terrain" in survey_text(sparse_plan, tmp_path / "sparse")
