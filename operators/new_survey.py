@@ -14,7 +14,9 @@ from bpy.props import BoolProperty, StringProperty
 from ._frame import reconstruction_frame
 from ._run_job import end_modal, run_job
 
-_STAGES = 5  # inventory, features, matching, mapping, terrain
+# inventory, features, matching, mapping, terrain; then a nadir flight's dense surface: its start,
+# its pictures, each quarter of its stereo pairs and its cells
+_STAGES = 11
 
 
 class THERMAL_OT_new_survey_from_images(bpy.types.Operator):

@@ -303,7 +303,8 @@ def dense_surface(model, pictures: dict, max_error_px: float = 2.0, min_track: i
         xyz = pair_points(views[i], views[j], sparse)
         clouds.append(xyz)
         record.append((views[i].name, views[j].name, len(xyz)))
-        say(f"dense surface: pair {k + 1}/{len(pairs)} {views[i].name} + {views[j].name}: {len(xyz)} points")
+        if (k + 1) * 4 // len(pairs) > k * 4 // len(pairs):  # at each quarter: the UI counts messages as stages
+            say(f"dense surface: {k + 1} of {len(pairs)} stereo pairs matched ({sum(r[2] for r in record)} points)")
     plane = ((np.asarray(vertices) - centre) @ axes.T)[:, :2]
     lo, hi = plane.min(axis=0), plane.max(axis=0)
     shape = (int(np.floor((hi[1] - lo[1]) / cell)) + 1, int(np.floor((hi[0] - lo[0]) / cell)) + 1)
