@@ -50,7 +50,7 @@ def main():
     import cv2
 
     from thermal_twin.thermal_addon.geo import dsm
-    from thermal_twin.thermal_addon.geo.terrain import reliable_points, terrain_mesh, write_obj
+    from thermal_twin.thermal_addon.geo.terrain import reliable_points, terrain_mesh
     from thermal_twin.thermal_addon.io.colmap import read_model
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -74,13 +74,11 @@ def main():
         e = e[np.isfinite(e)]
         print(f"  {label:34s} median {np.median(e):.4f} / {np.median(e) / gsd:.2f}  p90 {np.percentile(e, 90):.4f} / "
               f"{np.percentile(e, 90) / gsd:.2f}  mean {e.mean():.4f}  ({len(e)} points)")
-    full = dsm.dense_surface(model, pictures, progress=print, **opts)
-    vertices, faces, uv = dsm.surface_mesh(full)
-    write_obj(args.out / "dsm.obj", vertices, faces, uv)
+    _, full = dsm.dsm_from_model(args.model, args.images, args.out / "dsm.obj", progress=print, **opts)
     count = np.clip(np.nan_to_num(full.count * 255.0 / max(1, np.nanpercentile(full.count, 99))), 0, 255)
     count[~full.used] = 0
     cv2.imwrite(str(args.out / "dsm.png"), np.hstack([relief(full.height, full.cell), count.astype(np.uint8)])[::-1])
-    print(f"{len(vertices)} vertices, {len(faces)} faces: {args.out / 'dsm.obj'}; {args.out / 'dsm.png'}")
+    print(f"{np.isfinite(full.height).sum()} vertices: {args.out / 'dsm.obj'}; {args.out / 'dsm.png'}")
 
 
 if __name__ == "__main__":

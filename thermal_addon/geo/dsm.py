@@ -52,11 +52,12 @@ class DenseSurface:
     count: np.ndarray  # (rows, cols) pairs within the tolerance of the median
     tolerance: float  # heights within this of the median count as agreeing
     pairs: list = field(default_factory=list)  # (name1, name2, points)
+    min_pairs: int = MIN_PAIRS  # agreeing pairs a cell's dense height needed
 
     @property
     def used(self) -> np.ndarray:
         """Cells whose height is the dense one (not the prior's)."""
-        return np.isfinite(self.height) & (self.count >= MIN_PAIRS)
+        return np.isfinite(self.height) & np.isfinite(self.dense) & (self.count >= self.min_pairs)
 
     def world(self, rows, cols, heights) -> np.ndarray:
         u = self.origin[0] + np.asarray(cols, np.float64) * self.cell
@@ -210,7 +211,7 @@ def pair_points(v1: View, v2: View, sparse_xyz: np.ndarray, block: int = 5, marg
 
 
 def _median_by_cell(cells: np.ndarray, heights: np.ndarray, n_cells: int):
-    """Per cell: the median of its heights (NaN where none) and the order used (for counts)."""
+    """Per cell (of n_cells): the median of its heights, NaN where it has none."""
     order = np.lexsort((heights, cells))
     c, hs = cells[order], heights[order]
     starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
@@ -318,14 +319,14 @@ def dense_surface(model, pictures: dict, max_error_px: float = 2.0, min_track: i
     surface = _despeckle(surface, use)
     say(f"dense surface: {shape[1]}x{shape[0]} cells of {cell:.4g} units, {use.sum()} of "
         f"{np.isfinite(prior).sum()} dense (>= {min_pairs} pairs within {tolerance:.3g}), the rest the sparse terrain")
-    return DenseSurface(centre, axes, lo, cell, surface, prior, dense, count, tolerance, record)
+    return DenseSurface(centre, axes, lo, cell, surface, prior, dense, count, tolerance, record, min_pairs)
 
 
 def _despeckle(height, dense_mask):
     """A 3x3 median over the dense cells (the prior's are smooth already): single-cell spikes
     of a mismatch go, edges of more than a cell stay. NaN neighbours (outside the footprint) do
     not count: numpy's nanmedian, by a sort (NaN last) and the middle of each cell's valid
-    values, five times faster on a million cells."""
+    values (the same values, 2.5 times faster on a million cells)."""
     rows, cols = height.shape
     pad = np.pad(height, 1, constant_values=np.nan)
     stack = np.sort(np.stack([pad[dr:dr + rows, dc:dc + cols] for dr in range(3) for dc in range(3)]), axis=0)
@@ -382,14 +383,15 @@ def model_pictures(model, images_folder: Path, progress=None) -> dict:
     return out
 
 
-def dsm_from_model(sparse: Path, images_folder: Path, path: Path, progress=None) -> tuple[Path, DenseSurface]:
+def dsm_from_model(sparse: Path, images_folder: Path, path: Path, progress=None,
+                   **options) -> tuple[Path, DenseSurface]:
     """The dense surface of a COLMAP model whose images are the thermal frames in images_folder,
-    meshed (OBJ with UVs) into `path`."""
+    meshed (OBJ with UVs) into `path`; options go to dense_surface."""
     from ..io.colmap import read_model
     from .terrain import write_obj
 
     model = read_model(sparse)
-    surface = dense_surface(model, model_pictures(model, images_folder, progress), progress=progress)
+    surface = dense_surface(model, model_pictures(model, images_folder, progress), progress=progress, **options)
     write_obj(path, *surface_mesh(surface), header="dense surface (DSM) from the thermal frames, the sparse "
                                                    "terrain where the matching is weak (Thermal Twin)")
     return path, surface
