@@ -73,7 +73,8 @@ class THERMAL_OT_back_to_reconstruction(bpy.types.Operator):
 
 class THERMAL_OT_write_ortho(bpy.types.Operator):
     """Write the true orthophoto of the baked twin in the scene's CRS: a temperature GeoTIFF (COG,
-    float32, views per pixel in band 2) with a false-colour PNG, world file and legend beside it"""
+    float32, views per pixel in band 2, the source in band 3: the twin, or the projector that fills a
+    pixel the twin has no texel for) with a false-colour PNG, world file and legend beside it"""
 
     bl_idname = "thermal.write_ortho"
     bl_label = "Write Thermal Orthomosaic"
@@ -107,7 +108,8 @@ class THERMAL_OT_write_ortho(bpy.types.Operator):
         def job():
             # the property is float32 (0.02 reads 0.0199999995): the gsd a person typed, so that
             # mosaics at one gsd share one pixel lattice
-            gsd = float(f"{context.scene.thermal.ortho_gsd:.6g}")
+            settings = context.scene.thermal
+            gsd = None if settings.ortho_gsd_auto else float(f"{settings.ortho_gsd:.6g}")
             r = scene_ortho(context.scene, active_mesh(context), bpy.path.abspath(self.filepath), gsd)
             for warning in r["warnings"]:
                 self.report({"WARNING"}, warning)

@@ -37,8 +37,11 @@ def _draw_georeference(context, box):
         box.operator("thermal.back_to_reconstruction", icon="LOOP_BACK")
     else:
         box.operator("thermal.place_in_crs", icon="ORIENTATION_GLOBAL")
+    box.prop(settings, "ortho_gsd_auto")
     row = box.row(align=True)
-    row.prop(settings, "ortho_gsd")
+    gsd = row.row(align=True)
+    gsd.enabled = not settings.ortho_gsd_auto
+    gsd.prop(settings, "ortho_gsd")
     row.operator("thermal.write_ortho", text="Orthomosaic", icon="IMAGE_DATA")
 
 

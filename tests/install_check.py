@@ -166,7 +166,7 @@ def orthomosaic(cli, tiny_survey: str, work: Path) -> dict:
     bpy.ops.wm.open_mainfile(filepath=str(work / "geo_twin" / "thermal_twin.blend"))
     twin = next(o for o in bpy.context.scene.objects if o.type == "MESH" and o.data.uv_layers and o.parent)
     bpy.context.view_layer.objects.active = twin
-    bpy.context.scene.thermal.ortho_gsd = 0.05
+    # the mosaic at the views' own GSD (the default), its holes filled from the projectors
     seen["ortho_operator"] = sorted(bpy.ops.thermal.write_ortho(filepath=str(work / "blender_ortho.tif")))
     return seen
 

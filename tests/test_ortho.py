@@ -290,8 +290,10 @@ gps = "exif"
 @pytest.mark.blender
 def test_blender_writes_the_mosaic_of_a_placed_twin(ortho, blender, tmp_path):
     """The saved .blend of a georeferenced bake opens placed in its CRS: Write Thermal Orthomosaic
-    makes the same mosaic as `thermal ortho` on the folder; the tools that compute in the
-    reconstruction frame refuse the placed scene until it is taken back."""
+    makes the same mosaic as `thermal ortho` on the folder, the pixels the twin has no texel for
+    filled from the projectors' images (each less the offset its bake removed) as thermal ortho
+    fills them from the survey's files; the tools that compute in the reconstruction frame refuse
+    the placed scene until it is taken back."""
     import bpy
 
     tmp, _ = ortho
@@ -301,24 +303,32 @@ def test_blender_writes_the_mosaic_of_a_placed_twin(ortho, blender, tmp_path):
     bpy.context.view_layer.objects.active = twin
     assert not bpy.ops.thermal.bake_texture.poll() and not bpy.ops.thermal.import_mesh.poll()
     assert bpy.ops.thermal.write_ortho.poll()
-    scene.thermal.ortho_gsd = GSD
+    assert scene.thermal.ortho_gsd_auto  # the default: the views' own, as thermal ortho without --gsd
+    scene.thermal.ortho_gsd_auto, scene.thermal.ortho_gsd = False, GSD
     out = tmp_path / "blender_ortho.tif"
     assert bpy.ops.thermal.write_ortho(filepath=str(out)) == {"FINISHED"}
     with rasterio.open(out) as a, rasterio.open(tmp / "mosaic" / "ortho.tif") as b:
-        # the twin's pixels of thermal ortho's mosaic: Blender's holds those alone (no view fills it)
-        mine, theirs = a.read(1), np.where(b.read(3) == 0, b.read(1), np.nan)
-        # the scene's mosaic spans the mesh (a placed scene's views are not in the reconstruction
-        # frame): compare where the grids overlap, pixel for pixel on the same whole-gsd lattice
         assert a.crs == b.crs and a.res == b.res
+        # both span the twin and the views' footprints: the same whole-gsd lattice, the bounds
+        # within a pixel (the scene's float32 projector poses against the survey's float64)
         col0 = round((a.bounds.left - b.bounds.left) / GSD)
         row0 = round((b.bounds.top - a.bounds.top) / GSD)
-        theirs = theirs[row0:row0 + mine.shape[0], col0:col0 + mine.shape[1]]
-    assert theirs.shape == mine.shape
-    both = np.isfinite(mine) & np.isfinite(theirs)
-    # float32 Blender coordinates (a few metres from the offset) against float64: a pixel centre
-    # within 1e-4 m of a texel edge may pick the neighbour texel
-    assert both.sum() > 0.99 * np.isfinite(theirs).sum()
-    assert np.mean(mine[both] == theirs[both]) > 0.999
+        assert abs(col0) <= 1 and abs(row0) <= 1 and abs(a.width - b.width) <= 2 and abs(a.height - b.height) <= 2
+        mine, theirs = np.full((b.height, b.width, 2), np.nan, np.float32), np.dstack([b.read(1), b.read(3)])
+        rows = slice(max(row0, 0), min(row0 + a.height, b.height))
+        cols = slice(max(col0, 0), min(col0 + a.width, b.width))
+        mine[rows, cols] = np.dstack([a.read(1), a.read(3)])[rows.start - row0:rows.stop - row0,
+                                                               cols.start - col0:cols.stop - col0]
+    filled = theirs[..., 1] >= 1
+    assert filled.sum() > 100  # the tiny survey's views reach past its ground plate
+    for part in (~filled & np.isfinite(theirs[..., 0]), filled):  # the twin's texels, then the views'
+        both = part & np.isfinite(mine[..., 0])
+        # float32 Blender coordinates (a few metres from the offset) against float64: a pixel centre
+        # within 1e-4 m of a texel edge may pick the neighbour texel, a view's sample its neighbour
+        assert both.sum() > 0.99 * part.sum()
+        assert np.mean(mine[both, 1] == theirs[both, 1]) > 0.99  # the same source: the twin, or the same view
+        close = np.abs(mine[both, 0] - theirs[both, 0]) < 1e-3
+        assert close.mean() > 0.99, close.mean()
     assert bpy.ops.thermal.back_to_reconstruction() == {"FINISHED"}
     assert bpy.ops.thermal.import_mesh.poll()
 
@@ -328,7 +338,7 @@ CORNER = [f"DJI_202501171114{s}_{n:04d}_T" for s, n in (("24", 165), ("27", 167)
 
 
 @pytest.mark.blender
-def test_the_mosaic_is_as_complete_as_the_flight(tmp_path):
+def test_the_mosaic_is_as_complete_as_the_flight(tmp_path, blender):
     """A crop of the real M2EA flight (the 7 frames around its turn, where the views reach past
     the terrain that the sparse points make): at least 95 % of the pixels inside the union of
     the views' ground footprints (the image corners through pycolmap onto the ground, united by
@@ -428,3 +438,79 @@ def test_the_mosaic_is_as_complete_as_the_flight(tmp_path):
     expected = np.rint(false_colour(temp, lo, hi, DEFAULT)[..., ::-1] * 255)
     assert np.max(np.abs(png[..., :3][seen].astype(float) - expected[seen])) <= 1
     assert (crop / "ortho_legend.png").is_file()
+    # Blender's Write Thermal Orthomosaic on the twin's .blend (placed in its CRS, the views' own
+    # GSD): the same mosaic, the holes filled from the projectors' images less each one's offset
+    # and shading (kept on the projectors by the bake) as thermal ortho fills them from the files
+    blender.ops.wm.open_mainfile(filepath=str(crop / "twin" / "thermal_twin.blend"))
+    scene = blender.context.scene
+    blender.context.view_layer.objects.active = next(o for o in scene.objects if o.type == "MESH"
+                                                     and o.data.uv_layers and o.parent is not None)
+    shading = [list(o.data.thermal.shading) for o in scene.objects if o.type == "LIGHT" and o.data.thermal.is_projector]
+    assert len(shading) == 7 and all(any(c) for c in shading)
+    assert blender.ops.thermal.write_ortho(filepath=str(crop / "blender.tif")) == {"FINISHED"}
+    with rasterio.open(crop / "blender.tif") as ds:
+        assert ds.res == (summary["gsd"], summary["gsd"]) and ds.shape == temp.shape
+        assert max(abs(a - b) for a, b in zip(ds.bounds, summary["bounds"])) < summary["gsd"]
+        theirs, their_source = ds.read(1), ds.read(3)
+    for part in (source == 0, source >= 1):  # the twin's texels, then the views'
+        both = part & np.isfinite(theirs) & (their_source == source)
+        assert both.sum() > 0.99 * part.sum(), both.sum() / part.sum()
+        # float32 Blender poses: a pixel on an edge may take its neighbour's texel or view sample
+        # (measured: the views' pixels within 0.0016 C, all of them; of the twin's 99.998 %)
+        close = np.abs(theirs[both] - temp[both]) < 0.01
+        assert close.mean() > 0.99, close.mean()
+
+
+@pytest.mark.blender
+def test_the_scene_mosaic_reads_each_view_in_the_twins_units(blender, tmp_path):
+    """What the scene's mosaic fills from: a projector's own values (kept in its image's alpha
+    beside what its light projects, through a save and reopen), and the line from them to the
+    twin's texture, composed with the Calibration panel's fit; a bake from before the scene kept
+    the line fills nothing (view_line says why) rather than mixing units."""
+    import bpy
+
+    from thermal_twin.thermal_addon.scene.bake_result import (
+        BAKED_IMAGE,
+        CELSIUS_IMAGE,
+        LINE_PROPERTY,
+        view_line,
+    )
+    from thermal_twin.thermal_addon.scene.projectors import VALUE_IN_ALPHA, projector_values, thermal_image
+    from thermal_twin.thermal_addon.scene.review import float_image
+
+    rng = np.random.default_rng(7)
+    values = rng.uniform(-30.0, 60.0, (48, 64)).astype(np.float32)
+    values[rng.random(values.shape) < 0.1] = np.nan  # no sensor data there
+    weights = np.where(rng.random(values.shape) < 0.3, 0.0, rng.uniform(0.05, 1.0, values.shape)).astype(np.float32)
+    light = bpy.data.lights.new("p", "SPOT")
+    light.use_nodes = True
+    node = light.node_tree.nodes.new("ShaderNodeTexImage")
+    node.name = "Thermal Image"
+    node.image = thermal_image("Thermal view", values, weights)
+    node.image.pack()
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new("Projector", light))
+    path = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    proj = bpy.data.objects["Projector"]
+    got = projector_values(proj)
+    # every value the sensor has, the weight-0 pixels too (R = value x weight lost them)
+    assert np.array_equal(np.isnan(got), np.isnan(values))
+    assert np.array_equal(got[np.isfinite(got)], values[np.isfinite(values)].astype(np.float64))
+    del proj.data.node_tree.nodes["Thermal Image"].image[VALUE_IN_ALPHA]  # an image made before: R / G
+    old = projector_values(proj)
+    kept = np.isfinite(values) & (weights > 0)
+    assert np.array_equal(np.isfinite(old), kept)
+    assert np.allclose(old[kept], values[kept], rtol=1e-6, atol=0)
+
+    scene = bpy.context.scene
+    baked = float_image(BAKED_IMAGE, np.zeros((4, 4), np.float32))
+    assert view_line(scene, baked)[0] is None and "bake it again" in view_line(scene, baked)[1]
+    baked[LINE_PROPERTY] = [0.04, -273.15]  # a known line, raw counts to C
+    assert view_line(scene, baked) == ((pytest.approx(0.04), pytest.approx(-273.15)), False)
+    celsius = float_image(CELSIUS_IMAGE, np.zeros((4, 4), np.float32))
+    assert view_line(scene, celsius)[0] is None  # the panel's fit is gone
+    scene.thermal.has_fit, scene.thermal.slope, scene.thermal.intercept = True, 1.1, -0.5
+    (slope, intercept), _ = view_line(scene, celsius)
+    raw = rng.uniform(6000, 9000, 5)
+    assert np.allclose(slope * raw + intercept, 1.1 * (0.04 * raw - 273.15) - 0.5, rtol=1e-6)

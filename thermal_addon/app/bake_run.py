@@ -50,9 +50,13 @@ def bake_steps(scene, target, views, settings, harmonise: str, seconds=READ_TIME
     result = yield from iter_bake_views(scene, target, views, settings, on_view=harmonisation.keep, cache=cache,
                                         modes=modes, depths=depths)
     offsets = harmonisation.apply(result)
-    if harmonise != "none":
-        for (_, proj), offset in zip(views, offsets):
-            proj.data.thermal.offset = float(offset)  # shown in the Projectors panel, saved in the twin
+    # what this bake removed from each view (zero with harmonise = "none": a previous bake's must not
+    # stay): shown in the Projectors panel, saved in the twin, and what the scene's orthomosaic takes
+    # off a view's pixels to give them the twin's level (scene_ortho)
+    for (_, proj), offset, record in zip(views, offsets, result.views):
+        proj.data.thermal.offset = float(offset)
+        terms = len(proj.data.thermal.shading)
+        proj.data.thermal.shading = list(getattr(record, "shading", None) or ()) or [0.0] * terms
     return result, harmonisation.warnings + blind_view_warnings(target, views, result.views, values_of, mesh_path)
 
 

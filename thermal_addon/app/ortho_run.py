@@ -307,17 +307,22 @@ def run_ortho(request: OrthoRequest) -> dict:
     return {"twin": str(folder), **summary, "warnings": warnings}
 
 
-def scene_ortho(scene, target, out: Path, gsd: float) -> dict:
+def scene_ortho(scene, target, out: Path, gsd: float | None) -> dict:
     """Blender's Write Thermal Orthomosaic: the mosaic of the scene's baked twin (its temperature
-    image on its active UV map) in the scene's georeference. A scene placed in its CRS is mapped
-    from Blender's frame (the offset added back), else from the reconstruction frame by the fit;
-    the views' footprints join the bounds only in the reconstruction frame (the projectors' poses)."""
+    image on its active UV map) in the scene's georeference, as `thermal ortho` makes it of the
+    baked folder: where the twin has no texel, the pixel comes from the projectors' images, each
+    with the offset and shading its bake removed (kept on the projector) and the line from its
+    values to the twin's (bake_result.view_line). A scene placed in its CRS is mapped from
+    Blender's frame (the offset added back), else from the reconstruction frame by the fit; the
+    projectors' poses are read in whichever frame the scene is (the Georeference empty's scale
+    drops out of a camera's pose). gsd None: the views' own."""
     import bpy
 
+    from ..radiometry.shading import shading_image
     from ..scene import georeference as scene_geo
-    from ..scene.bake_result import VIEWS_IMAGE, image_units, temperature_image
+    from ..scene.bake_result import VIEWS_IMAGE, image_units, temperature_image, view_line
     from ..scene.mesh_arrays import triangle_uvs, world_triangles
-    from ..scene.projectors import views_from_projectors
+    from ..scene.projectors import projector_values, views_from_projectors
     from ..scene.surface_sampling import image_values
 
     if not scene.thermal.georeference_json:
@@ -334,16 +339,30 @@ def scene_ortho(scene, target, out: Path, gsd: float) -> dict:
     surface = TwinSurface(vertices, faces, triangle_uvs(target, target.data.uv_layers.active.name),
                           image_values(image), image_values(bpy.data.images[VIEWS_IMAGE]), transform,
                           image_units(image))
-    footprints = None
-    if not placed:
-        views = views_from_projectors(scene)
-        ground = float(np.median(transform.apply(vertices)[:, 2]))
-        footprints = footprint_corners([(v.camera, v.thermal_from_world) for v, _ in views], transform, ground)
-    summary = write_ortho(surface, geo, Path(out), gsd, footprints=footprints)
-    # the scene keeps no view's shading, so its views cannot give the twin's level off its texels
-    warnings = ["where the twin has no texel the mosaic has no value here (thermal ortho on the baked folder "
-                "takes those pixels from the views)"]
-    if footprints is None:
-        warnings.append("the views' footprints are not in the bounds (the scene is placed in its CRS): the mosaic "
-                        "spans the mesh")
+    views = views_from_projectors(scene)
+    warnings, fill = [], None
+    line, emissivity = view_line(scene, image)
+    if not views:
+        warnings.append("the scene has no projectors: where the twin has no texel the mosaic has no value")
+    elif line is None:
+        warnings.append(f"where the twin has no texel the mosaic has no value: {emissivity}")
+    else:
+        slope, intercept = line
+
+        def read(k: int) -> np.ndarray:
+            view, proj = views[k]
+            values = projector_values(proj) - proj.data.thermal.offset
+            if any(proj.data.thermal.shading):
+                values = values - shading_image(proj.data.thermal.shading, view.camera.width, view.camera.height)
+            return (slope * values + intercept).astype(np.float32)
+
+        fill = ViewFill([(v.camera, v.thermal_from_world) for v, _ in views], [v.name for v, _ in views], read)
+        if emissivity:
+            warnings.append("the pixels taken from the views (source band >= 1) are apparent temperatures: the "
+                            "twin's emissivity correction is per component, on its texels")
+    if gsd is None and fill is None:
+        raise InputError("the orthomosaic's GSD defaults to the views' own, and there is none to measure it from "
+                         "here: untick GSD from the Views (Survey panel) and give the GSD")
+    footprints = _footprints([v for v, _ in views], vertices, transform) if views else None
+    summary = write_ortho(surface, geo, Path(out), gsd, footprints=footprints, fill=fill)
     return {**summary, "warnings": warnings}

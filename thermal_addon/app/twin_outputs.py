@@ -72,8 +72,11 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         timer.lap("textures (the EXRs' own time is beside)")
         mesh_file = _write_mesh(out, scene_data)
         timer.lap("mesh")
+        line = ((radiometry["slope"], radiometry["intercept"]) if radiometry.get("slope") is not None
+                and radiometry.get("intercept") is not None else (1.0, 0.0))
         vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
-                                 units=radiometry["unit"])
+                                 units=radiometry["unit"], line=line,
+                                 emissivity_applied=bool(found.emissivity["applied"]))
         timer.lap("review material")
         centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
         preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])

@@ -29,11 +29,18 @@ RANGE_NODE = "Display Range"
 OPACITY_NODE = "Opacity"
 
 
+VALUE_IN_ALPHA = "thermal_value_in_alpha"  # on a projector's image: A holds the view's own value
+
+
 def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """RGBA float32 in Blender row order (row 0 at the bottom) from top-down value and weight arrays."""
+    """RGBA float32 in Blender row order (row 0 at the bottom) from top-down value and weight arrays:
+    RGB the prepared image the light samples (projection.prepared_image), A the view's value itself
+    (0 where the sensor has none), which R = value * weight loses where the weight is 0 (depth
+    edges, and every pixel whose ray misses the mesh): what the scene's orthomosaic fills from."""
     rgb = prepared_image(values, weights)
-    rgba = np.ones(values.shape + (4,), np.float32)
+    rgba = np.empty(values.shape + (4,), np.float32)
     rgba[..., :3] = rgb
+    rgba[..., 3] = np.where(rgb[..., 2] > 0.5, values, 0.0)
     return rgba[::-1]
 
 
@@ -47,6 +54,7 @@ def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None):
     image.alpha_mode = "NONE"
     image.file_format = "OPEN_EXR"  # packing keeps float data
     image.pixels.foreach_set(prepared_pixels(values, weights).ravel())
+    image[VALUE_IN_ALPHA] = True
     image.update()
     return image
 
@@ -249,6 +257,22 @@ def check_projector_images(views):
         more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
         raise InputError(f"{len(bad)} projector(s) have no thermal image to project: {', '.join(bad[:5])}{more}; "
                          "run Add Thermal Projectors again to reload them from the survey")
+
+
+def projector_values(obj) -> np.ndarray:
+    """The projector's thermal image as its view's values, (height, width) top-down as the file's
+    rows, float64, NaN where the sensor has no data: A of the prepared image (prepared_pixels); an
+    image made before A held the value gives R / G, which is NaN where the edge weight is 0."""
+    image = obj.data.node_tree.nodes[IMAGE_NODE].image
+    w, h = image.size
+    buf = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(buf)
+    rgba = buf.reshape(h, w, 4)[::-1].astype(np.float64)
+    valid = rgba[..., 2] > 0.5
+    if image.get(VALUE_IN_ALPHA):
+        return np.where(valid, rgba[..., 3], np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(valid & (rgba[..., 1] > 0), rgba[..., 0] / rgba[..., 1], np.nan)
 
 
 def solo(scene, projector):

@@ -20,6 +20,7 @@ from ..camera.models import MODELS
 from ..inspection.components import TYPES as COMPONENT_TYPES
 from ..io.colormaps import NAMES as COLORMAPS
 from ..radiometry.offsets import HARMONISE_INFO
+from ..radiometry.shading import SHADING_TERMS
 
 MAX_PARAMS = 16  # RAD_TAN_THIN_PRISM_FISHEYE has the most parameters
 MODEL_ITEMS = [(name, name, f"COLMAP {name}: {', '.join(spec.params_info)}") for name, spec in MODELS.items()]
@@ -449,8 +450,12 @@ class ThermalSceneSettings(bpy.types.PropertyGroup):
     sequence_processing: StringProperty(name="Processing", description="What thermal sequence computed, and how")
     sequence_map: EnumProperty(name="Map", items=_sequence_maps, update=_sequence_display_changed,
                                description="The processed map shown (TSR, PPT, contrast)")
+    ortho_gsd_auto: BoolProperty(name="GSD from the Views", default=True,
+                                 description="The orthomosaic's ground sample distance is the views' own (the median "
+                                             "pixel footprint on the twin), as thermal ortho without --gsd")
     ortho_gsd: FloatProperty(name="GSD", default=0.25, min=0.001, subtype="DISTANCE", update=_finite("ortho_gsd", 0.25),
-                             description="Ground sample distance of the orthomosaic (CRS units)")
+                             description="Ground sample distance of the orthomosaic (CRS units), when not the "
+                                         "views' own")
     ifc_path: StringProperty(name="IFC", subtype="FILE_PATH",
                              description="IFC file the components were tagged from (reports write a copy of it "
                                          "with Pset_ThermalInspection)")
@@ -465,6 +470,10 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
     offset: FloatProperty(name="Harmonisation Offset", default=0.0, precision=3,
                           description="Offset estimated against the other views and removed from this view's "
                                       "values before fusion (survey units; [thermal] harmonise)")
+    shading: FloatVectorProperty(
+        name="Harmonisation Shading", size=len(SHADING_TERMS), default=(0.0,) * len(SHADING_TERMS),
+        description="The shading across the frame removed from this view's values before fusion ([thermal] "
+                    "harmonise = \"shading\": the coefficients of " + ", ".join(SHADING_TERMS) + "); zero otherwise")
     opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0,
                            update=_finite("opacity", 1.0, _on_opacity_edited),
                            description="Strength of this projector in the rendered viewport")
