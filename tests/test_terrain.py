@@ -1,6 +1,7 @@
 """Terrain from the real DJI survey's sparse points: a 2.5D mesh facing the cameras."""
 
 import numpy as np
+import pytest
 from conftest import dataset
 
 from thermal_twin.thermal_addon.geo.terrain import reliable_points, terrain_mesh, write_obj
@@ -29,7 +30,13 @@ def test_terrain_from_the_real_survey(tmp_path):
     assert len(vertices) == len(np.unique(points, axis=0))
     write_obj(tmp_path / "t.obj", vertices, faces, uv)
     text = (tmp_path / "t.obj").read_text()
-    assert text.count("\nf ") == len(faces) and text.count("\nvt ") == len(uv)
+    assert text.count("\nf ") == len(faces) and text.count("\nvt ") == len(np.unique(uv.reshape(-1, 2), axis=0))
+    # read back line by line (v, vt, f v/vt): the same positions and the same UV at every corner
+    from test_ortho import _obj
+
+    v, f, vt = _obj(tmp_path / "t.obj")
+    assert np.allclose(v[f[:, :, 0]], vertices[faces], atol=1e-6)
+    assert np.allclose(vt[f[:, :, 1]], uv, atol=1e-7)
 
 
 def test_terrain_faces_the_viewer_whatever_the_frame():
@@ -48,13 +55,33 @@ def test_terrain_faces_the_viewer_whatever_the_frame():
         assert np.all(np.einsum("ij,ij->i", normals, to_viewer) > 0), mirror
 
 
-def _filled(uv, faces, size=1024):
-    """Fraction of a size^2 texture that the faces cover, rasterised by OpenCV."""
+def _filled(uv, size=1024):
+    """Fraction of a size^2 texture that the faces (their corner UVs) cover, rasterised by OpenCV."""
     import cv2
 
     image = np.zeros((size, size), np.uint8)
-    cv2.fillPoly(image, list(np.round(uv[faces] * size * 16).astype(np.int32)), 1, shift=4)
+    cv2.fillPoly(image, list(np.round(uv * size * 16).astype(np.int32)), 1, shift=4)
     return float(image.mean())
+
+
+def _texel_sides(vertices, faces, uv):
+    """Per face, the ground lengths of a UV step along u and along v (the texel's two sides, up to a
+    common factor): the columns of the face's map from UV to the plane z = 0 (the strips' ground:
+    their heights' noise would tilt the small faces), by its Jacobian."""
+    tri = vertices[faces][:, :, :2]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    d1, d2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    du = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) / det[:, None]  # d position / d u
+    dv = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) / det[:, None]  # d position / d v
+    return np.linalg.norm(du, axis=1), np.linalg.norm(dv, axis=1)
+
+
+def _strip(rng, length, width, n, angle_deg):
+    along, across = rng.uniform(0, length, n), rng.uniform(0, width, n)
+    a = np.deg2rad(angle_deg)
+    return np.column_stack([along * np.cos(a) - across * np.sin(a), along * np.sin(a) + across * np.cos(a),
+                            rng.normal(0, 0.1, n)])
 
 
 def test_terrain_uvs_fill_the_texture():
@@ -65,14 +92,43 @@ def test_terrain_uvs_fill_the_texture():
     centres = np.array([im.cam_from_world.centre for im in model.images.values()])
     points = reliable_points(model.points.xyz, model.points.error, model.points.track_lengths)
     vertices, faces, uv = terrain_mesh(points, viewer=centres.mean(axis=0))
-    assert _filled(uv, faces) >= 0.60
+    assert _filled(uv) >= 0.60
     rng = np.random.default_rng(5)
-    along, across = rng.uniform(0, 40, 3000), rng.uniform(0, 10, 3000)
-    a = np.deg2rad(37.0)
-    strip = np.column_stack([along * np.cos(a) - across * np.sin(a), along * np.sin(a) + across * np.cos(a),
-                             rng.normal(0, 0.1, 3000)])
-    vertices, faces, uv = terrain_mesh(strip, viewer=[0, 0, 50])
-    assert _filled(uv, faces) >= 0.90
+    vertices, faces, uv = terrain_mesh(_strip(rng, 40, 10, 3000, 37.0), viewer=[0, 0, 50])
+    assert _filled(uv) >= 0.90
     # the UVs keep the faces' winding (no face flipped in the texture)
-    d1, d2 = uv[faces[:, 1]] - uv[faces[:, 0]], uv[faces[:, 2]] - uv[faces[:, 0]]
+    d1, d2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
     assert np.all(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0] > 0)
+
+
+def test_a_long_strip_is_cut_into_bands_with_square_texels():
+    """Strips of random length, width and direction: a strip up to 2.25 times longer than wide is
+    one island stretched to the square (its texel longer along the strip by the aspect ratio);
+    a longer one is cut into round(sqrt(aspect)) bands stacked in the texture, whose texels are
+    within a factor 1.8 of square, the same size on all of the ground, the bands apart by their
+    gutter, the texture still filled, no face flipped."""
+    from thermal_twin.thermal_addon.geo.terrain import BAND_GUTTER
+
+    rng = np.random.default_rng(11)
+    for aspect in (1.6, 3.0, 4.0, 9.0, 16.0, *rng.uniform(2.5, 12.0, 3)):
+        width = rng.uniform(5, 50)
+        n = int(300 * aspect)
+        vertices, faces, uv = terrain_mesh(_strip(rng, aspect * width, width, n, rng.uniform(0, 180)),
+                                           viewer=[0, 0, 500])
+        assert uv.min() >= 0 and uv.max() <= 1
+        d1, d2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+        assert np.all(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0] > 0), aspect
+        su, sv = _texel_sides(vertices, faces, uv)
+        ratio = np.median(np.maximum(su, sv) / np.minimum(su, sv))
+        bands = max(1, round(np.sqrt(aspect)))
+        # the footprint's rectangle is the sampled one within a few per cent
+        assert ratio == pytest.approx(max(aspect / bands**2, bands**2 / aspect), rel=0.12), (aspect, ratio)
+        assert ratio <= 1.8 * 1.12 or bands == 1
+        assert np.percentile(su, 95) / np.percentile(su, 5) < 1.05  # one texel size on all of the ground
+        assert _filled(uv, 512) >= 0.85, (aspect, _filled(uv, 512))
+        if bands > 1:
+            # each face's corners in one band's slot of the texture, with the gutter kept
+            slot = np.floor(uv[:, :, 1].mean(axis=1) * bands)
+            assert len(np.unique(slot)) == bands
+            low, high = slot / bands + BAND_GUTTER, (slot + 1) / bands - BAND_GUTTER
+            assert np.all((uv[:, :, 1] >= low[:, None] - 1e-9) & (uv[:, :, 1] <= high[:, None] + 1e-9))

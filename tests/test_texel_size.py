@@ -23,12 +23,12 @@ def test_auto_resolution_gives_a_texel_of_one_ground_pixel(tmp_path):
     assert isinstance(n, int) and n % 16 == 0 and texels["resolution"] == n
     # the truth, from the model alone: each camera's height over the ground plane (a plane fitted
     # to the terrain's vertices) over its focal length, the median over the views
-    vertices = np.array([[float(x) for x in line.split()[1:]] for line in (tmp_path / "terrain.obj").read_text()
-                         .splitlines() if line.startswith("v ")])
-    uv = np.array([[float(x) for x in line.split()[1:]] for line in (tmp_path / "terrain.obj").read_text()
-                   .splitlines() if line.startswith("vt ")])
-    centre = vertices.mean(axis=0)
-    normal = np.linalg.svd(vertices - centre)[2][2]
+    from test_ortho import _obj
+
+    v, f, vt = _obj(tmp_path / "terrain.obj")  # each face corner's position and UV
+    vertices, uv = v[f[:, :, 0]].reshape(-1, 3), vt[f[:, :, 1]].reshape(-1, 2)
+    centre = v.mean(axis=0)
+    normal = np.linalg.svd(v - centre)[2][2]
     model = pycolmap.Reconstruction(str(dataset("dji_m2ea_nadir", "colmap_sparse")))
     gsd = np.median([abs((im.projection_center() - centre) @ normal) / model.cameras[im.camera_id].params[0]
                      for im in model.images.values()])

@@ -6,7 +6,11 @@ slivers) are dropped. UVs are the plane coordinates turned to the footprint's pr
 minimum-area rectangle) and stretched to fill the square: a flight's footprint is a strip,
 often diagonal in the plane, and scaled as one it filled 7 to 30 % of the texture (issue #34).
 The texel is then a rectangle of the same size everywhere on the ground, longer along the
-footprint's long side by its aspect ratio.
+footprint's long side by its aspect ratio. A strip more than 2.25 times longer than wide is cut
+across into k = round(sqrt(aspect)) bands stacked in the texture, so the texel's sides differ by
+at most a factor 1.8 instead of the aspect ratio (a 4:1 strip: 1.0 instead of 4, and the same
+ground detail from a texture a quarter the size). Its UVs are then per face corner: the
+vertices on a cut keep one position and take a UV in each band.
 """
 
 from __future__ import annotations
@@ -61,7 +65,8 @@ def delaunay(uv: np.ndarray) -> np.ndarray:
 
 
 def terrain_mesh(points: np.ndarray, max_edge_factor: float = 4.0, viewer=None):
-    """(vertices (N, 3), faces (M, 3), uv (N, 2)) of a terrain through the points, facing `viewer`."""
+    """(vertices (N, 3), faces (M, 3), face-corner uv (M, 3, 2)) of a terrain through the points,
+    facing `viewer`."""
     points = np.unique(np.asarray(points, np.float64), axis=0)
     if len(points) < 3:
         raise InputError(f"a terrain needs at least 3 reliable points, got {len(points)}")
@@ -79,9 +84,14 @@ def terrain_mesh(points: np.ndarray, max_edge_factor: float = 4.0, viewer=None):
     return points, faces, footprint_uv(local[:, :2], faces)
 
 
+BAND_GUTTER = 1.0 / 512  # UV space kept empty around each band: 2 texels at 1024^2, so no lookup mixes bands
+
+
 def footprint_uv(plane: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """UVs in [0, 1] of points given in their plane (N, 2): turned so that the minimum-area
-    rectangle of the faces' vertices is axis-aligned, each side then scaled to 1."""
+    """Face-corner UVs (M, 3, 2) in [0, 1] of points given in their plane (N, 2): turned so that
+    the minimum-area rectangle of the faces' vertices is axis-aligned, each side then scaled to 1;
+    a strip cut into bands along its long side, stacked along v (the module's docstring).
+    Both keep the faces' winding."""
     import cv2
 
     used = plane[np.unique(faces)] if len(faces) else plane
@@ -89,17 +99,41 @@ def footprint_uv(plane: np.ndarray, faces: np.ndarray) -> np.ndarray:
     (_, _), (_, _), angle = cv2.minAreaRect((used - centre).astype(np.float32))
     a = np.deg2rad(angle)
     turned = (plane - centre) @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    lo, hi = turned[np.unique(faces)].min(axis=0), turned[np.unique(faces)].max(axis=0)
-    return np.clip((turned - lo) / np.maximum(hi - lo, 1e-12), 0.0, 1.0)
+    ids = np.unique(faces)
+    lo, hi = turned[ids].min(axis=0), turned[ids].max(axis=0)
+    extent = np.maximum(hi - lo, 1e-12)
+    bands = max(1, int(round(np.sqrt(extent.max() / extent.min()))))
+    if bands == 1:
+        return np.clip((turned[faces] - lo) / extent, 0.0, 1.0)
+    if extent[1] > extent[0]:  # the long side along u: a quarter turn (a mirror would flip the winding)
+        turned = turned @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+        lo, hi = turned[ids].min(axis=0), turned[ids].max(axis=0)
+        extent = np.maximum(hi - lo, 1e-12)
+    corners = turned[faces]  # (M, 3, 2)
+    # each face in the band of its centroid; a band's faces reach past its cut by up to an edge
+    band = np.clip(((corners[:, :, 0].mean(axis=1) - lo[0]) / extent[0] * bands).astype(np.int64), 0, bands - 1)
+    start = np.array([corners[band == b, :, 0].min() if np.any(band == b) else 0.0 for b in range(bands)])
+    width = max(float(corners[band == b, :, 0].max() - start[b]) for b in range(bands) if np.any(band == b))
+    slot = 1.0 / bands
+    # one scale for every band along u and one along v: the texel is the same on all of the ground
+    su, sv = (1.0 - 2 * BAND_GUTTER) / width, (slot - 2 * BAND_GUTTER) / extent[1]
+    u = BAND_GUTTER + (corners[:, :, 0] - start[band][:, None]) * su
+    v = band[:, None] * slot + BAND_GUTTER + (corners[:, :, 1] - lo[1]) * sv
+    return np.clip(np.stack([u, v], axis=2), 0.0, 1.0)
 
 
-def write_obj(path, vertices, faces, uv):
-    """OBJ with per-vertex UVs (written here: trimesh would reorder vertices)."""
+def write_obj(path, vertices, faces, corner_uv):
+    """OBJ with face-corner UVs (M, 3, 2), each distinct UV written once (written here: trimesh
+    would reorder vertices)."""
+    flat = np.asarray(corner_uv, np.float64).reshape(-1, 2)
+    uv, uv_index = np.unique(flat, axis=0, return_inverse=True)
+    uv_index = uv_index.reshape(-1, 3)
     lines = ["# terrain from sparse COLMAP points (Thermal Twin)"]
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
     lines += [f"vt {u:.7f} {v:.7f}" for u, v in uv]
     lines += ["g terrain", "usemtl terrain"]
-    lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in faces]
+    lines += [f"f {a + 1}/{ta + 1} {b + 1}/{tb + 1} {c + 1}/{tc + 1}"
+              for (a, b, c), (ta, tb, tc) in zip(faces, uv_index)]
     from pathlib import Path
 
     from ..io.outputs import atomic_path
