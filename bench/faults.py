@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/faults.py [--resolution 2048] [--engine projection] [--views 42] [--outputs]
 
-One process, the sample facade (noisy, median fusion unless --fusion, no view cache), as `thermal bake` runs it:
+One process, as the command line runs it (freed memory kept, base/process_memory.py; --glibc-default
+for glibc's own malloc), the sample facade (noisy, median fusion unless --fusion, no view cache), as `thermal bake` runs it:
 the scene build, the bake (its setup, then every view), the outputs with --outputs. For each
 phase, and each view, it prints the seconds, the minor page faults (getrusage's ru_minflt: a
 page of fresh memory the kernel hands out, 4 kB each) and the kernel's CPU seconds (ru_stime)
@@ -55,7 +56,13 @@ def main(argv=None):
     parser.add_argument("--fusion", default="median", help="the survey's fusion mode (median keeps a value stack)")
     parser.add_argument("--outputs", action="store_true", help="write the outputs too")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--glibc-default", action="store_true",
+                        help="leave glibc's malloc as it is (the command line keeps freed memory: process_memory.py)")
     args = parser.parse_args(argv)
+    if not args.glibc_default:  # as `python -m thermal_addon` runs: before anything large is allocated
+        from thermal_addon.base.process_memory import keep_freed_memory
+
+        keep_freed_memory()
 
     total = Meter()
     meter = Meter()
