@@ -2,13 +2,14 @@
 
     .venv/bin/python bench/faults.py [--resolution 2048] [--engine projection] [--views 42] [--outputs]
 
-One process, as the command line runs it (freed memory kept, base/process_memory.py; --glibc-default
-for glibc's own malloc), the sample facade (noisy, median fusion unless --fusion, no view cache), as `thermal bake` runs it:
-the scene build, the bake (its setup, then every view), the outputs with --outputs. For each
-phase, and each view, it prints the seconds, the minor page faults (getrusage's ru_minflt: a
-page of fresh memory the kernel hands out, 4 kB each) and the kernel's CPU seconds (ru_stime)
-beside the user's (ru_utime). Memory reused from view to view faults only once: after the first
-view the faults stay near zero. Page faults do not depend on the machine's load; seconds do.
+One process, as the command line runs it (freed memory kept, base/process_memory.py;
+--glibc-default for glibc's own malloc), the sample facade (noisy, median fusion unless --fusion, no
+view cache), as `thermal bake` runs it: the scene build, the bake (its setup, then every view),
+the outputs with --outputs. For each phase, and each view, it prints the seconds, the minor page
+faults (getrusage's ru_minflt: a page of fresh memory the kernel hands out, 4 kB each) and the
+kernel's CPU seconds (ru_stime) beside the user's (ru_utime). Memory reused from view to view
+faults only once: after the first view the faults stay near zero. Page faults do not depend on
+the machine's load; seconds do.
 """
 
 import argparse
