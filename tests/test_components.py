@@ -60,6 +60,34 @@ def test_near_other_label_flags_the_band_along_a_boundary():
     assert np.array_equal(interior_mask(pts, labels, 0.0), np.ones(len(pts), bool))
 
 
+def test_near_other_label_compiled_is_the_definition():
+    """The compiled merge (kernels.near_other_cells) flags what the definition does, checked by brute
+    force on random clouds of several labels and cell sizes: every sample whose own or neighbouring
+    cell (the same floor(x / size) cells, by integer arithmetic) holds another label; and the numpy
+    passes flag the same."""
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
+
+    assert compiled_kernels() is not None  # numba runs on this machine: the compiled path is under test
+    rng = np.random.default_rng(3)
+    for trial in range(6):
+        n = int(rng.integers(200, 1500))
+        pts = rng.uniform(-2, 2, (n, 3)) * rng.uniform(0.1, 10)
+        # components as slabs along a random direction, a few samples of another label strewn in
+        direction = rng.normal(size=3)
+        along = pts @ (direction / np.linalg.norm(direction))
+        labels = np.digitize(along, np.quantile(along, np.sort(rng.uniform(0, 1, int(rng.integers(1, 5))))))
+        stray = rng.random(n) < 0.02
+        labels[stray] = rng.integers(0, 6, stray.sum())
+        size = float(rng.uniform(0.02, 0.08)) * np.ptp(pts)
+        ijk = np.floor(pts / size).astype(np.int64)
+        near = np.all(np.abs(ijk[:, None, :] - ijk[None, :, :]) <= 1, axis=2)
+        truth = np.any(near & (labels[:, None] != labels[None, :]), axis=1)
+        got = near_other_label(pts, labels, size)
+        assert np.array_equal(got, truth), trial
+        assert np.array_equal(near_other_label(pts, labels, size, compiled=False), truth), trial
+        assert 0 < truth.sum() < n  # the trial tells flagged from not
+
+
 def _plane_texels(res, size_m):
     """A square of size_m mapped onto the whole texture: analytic texel area (size/res)^2."""
     j, i = np.meshgrid(np.arange(res), np.arange(res))
@@ -77,6 +105,31 @@ def test_texel_area_is_the_true_surface_area():
     pos2 = pos.copy()
     pos2[:, 0] = pos[:, 0] ** 2
     assert texel_area_m2(64, covered, pos2).sum() == pytest.approx(8.0, rel=2e-3)
+
+
+def test_texel_area_compiled_is_the_numpy_passes():
+    """The compiled loop over the covered texels (kernels.texel_areas) and the numpy passes over
+    the texture give the same areas on charts with holes, seams (a jump in position from one texel
+    to the next) and creases, and the same analytic area on a curved sheet."""
+    from thermal_twin.thermal_addon.base.compiled import compiled_kernels
+
+    assert compiled_kernels() is not None
+    rng = np.random.default_rng(9)
+    res = 96
+    j, i = np.meshgrid(np.arange(res), np.arange(res))
+    u, v = (j.ravel() + 0.5) / res, (i.ravel() + 0.5) / res
+    # a cylinder's quarter (radius 1.5, height 2): its area is 1.5 x pi/2 x 2
+    pos = np.c_[1.5 * np.cos(u * np.pi / 2), 1.5 * np.sin(u * np.pi / 2), 2.0 * v]
+    every = np.arange(res * res)
+    for compiled in (True, False):
+        assert texel_area_m2(res, every, pos, compiled).sum() == pytest.approx(1.5 * np.pi, rel=1e-3)
+    for trial in range(4):
+        keep = np.sort(rng.choice(res * res, int(rng.uniform(0.3, 0.9) * res * res), replace=False))
+        charts = pos[keep] + np.where((u[keep] > rng.uniform(0.2, 0.8))[:, None], [[5.0, 0.0, 0.0]], 0.0)  # a seam
+        charts[:, 2] += np.where(v[keep] > 0.5, 3 * (v[keep] - 0.5), 0.0)  # a crease
+        a = texel_area_m2(res, keep, charts, compiled=True)
+        b = texel_area_m2(res, keep, charts, compiled=False)
+        assert np.allclose(a, b, rtol=1e-12, atol=0), trial
 
 
 def test_statistics_are_area_weighted():

@@ -11,6 +11,8 @@ import itertools
 
 import numpy as np
 
+from ..base.compiled import compiled_kernels
+
 _BITS = 21
 _MASK = (1 << _BITS) - 1
 OFFSETS_27 = np.array(list(itertools.product((-1, 0, 1), repeat=3)), np.int64)
@@ -38,12 +40,26 @@ def find(sorted_keys: np.ndarray, query: np.ndarray) -> np.ndarray:
     return np.where(hit, pos, -1)
 
 
-def near_other_label(points: np.ndarray, labels: np.ndarray, size: float) -> np.ndarray:
+def near_other_label(points: np.ndarray, labels: np.ndarray, size: float, compiled=True) -> np.ndarray:
     """True for samples with a differently labelled sample in their own or a neighbouring cell of
-    `size` (so every sample closer than `size` to another label is flagged; none beyond 2*sqrt(3)*size)."""
+    `size` (so every sample closer than `size` to another label is flagged; none beyond 2*sqrt(3)*size).
+    compiled: the merge loop (kernels.near_other_cells) where numba runs, else the numpy passes
+    below (the same flags: tests/test_components.py)."""
     if len(points) == 0:
         return np.zeros(0, bool)
     keys = keys_of(cell_coordinates(points, size))
+    kernels = compiled_kernels() if compiled else None
+    if kernels is not None:
+        # a neighbour's key is the cell's own plus a constant: no coordinate leaves its 21 bits
+        # (cell_coordinates keeps them in 1 .. 2^21 - 2)
+        deltas = keys_of(OFFSETS_27 + 1) - keys_of(np.ones((1, 3), np.int64))
+        deltas = deltas[np.any(OFFSETS_27 != 0, axis=1)]
+        order = np.argsort(keys, kind="stable")
+        flagged = np.empty(len(keys), bool)
+        kernels.near_other_cells(keys[order], np.asarray(labels, np.int64)[order], deltas, flagged)
+        out = np.empty(len(keys), bool)
+        out[order] = flagged
+        return out
     cells, inverse = np.unique(keys, return_inverse=True)
     lo = np.full(len(cells), np.iinfo(np.int64).max)
     hi = np.full(len(cells), np.iinfo(np.int64).min)

@@ -485,3 +485,85 @@ def interpolate_texels(covered, tri, uv, resolution, corners, flat_normal, smoot
         normals_out[i, 0] = nx / length
         normals_out[i, 1] = ny / length
         normals_out[i, 2] = nz / length
+
+
+@_compiled(parallel=False)
+def near_other_cells(sorted_keys, sorted_labels, deltas, flagged_out):
+    """voxels.near_other_label's cell pass on samples sorted by cell key: flagged_out[k] (sample k
+    in that order) is True where its cell, or a cell whose key is its own plus one of `deltas`
+    (the 26 neighbours), holds a label other than its own. A cell's neighbour keys, taken over
+    the sorted cells, are sorted too, so each neighbour is one linear merge over the cells instead
+    of a binary search per cell (numpy's searchsorted: 4.5 of a 2048^2 facade's 9.3 s)."""
+    n = sorted_keys.size
+    cells = np.empty(n, np.int64)
+    lo = np.empty(n, np.int64)
+    hi = np.empty(n, np.int64)
+    cell_of = np.empty(n, np.int64)
+    m = -1
+    for k in range(n):
+        if m < 0 or sorted_keys[k] != cells[m]:
+            m += 1
+            cells[m] = sorted_keys[k]
+            lo[m] = sorted_labels[k]
+            hi[m] = sorted_labels[k]
+        else:
+            lo[m] = min(lo[m], sorted_labels[k])
+            hi[m] = max(hi[m], sorted_labels[k])
+        cell_of[k] = m
+    m += 1
+    flagged = np.empty(m, np.bool_)
+    for i in range(m):
+        flagged[i] = lo[i] != hi[i]  # a cell holding two labels is a boundary for both
+    for d in deltas:
+        j = 0
+        for i in range(m):
+            if flagged[i]:
+                continue
+            q = cells[i] + d
+            while j < m and cells[j] < q:
+                j += 1
+            if j < m and cells[j] == q and (lo[j] != lo[i] or hi[j] != lo[i]):
+                flagged[i] = True
+    for k in range(n):
+        flagged_out[k] = flagged[cell_of[k]]
+
+
+@_compiled(parallel=False)
+def _texel_step(positions, t, ahead, behind):
+    """statistics._difference at one texel along one texture axis, from its neighbours' slots
+    (-1: no texel there): the central difference inside a chart, the shorter one-sided one across
+    a seam or a crease, NaN where neither neighbour is covered."""
+    nan = np.nan
+    fx = fy = fz = bx = by = bz = nan
+    nf = nb = nan
+    if ahead >= 0:
+        fx, fy, fz = (positions[ahead, 0] - positions[t, 0], positions[ahead, 1] - positions[t, 1],
+                      positions[ahead, 2] - positions[t, 2])
+        nf = np.sqrt(fx * fx + fy * fy + fz * fz)
+    if behind >= 0:
+        bx, by, bz = (positions[t, 0] - positions[behind, 0], positions[t, 1] - positions[behind, 1],
+                      positions[t, 2] - positions[behind, 2])
+        nb = np.sqrt(bx * bx + by * by + bz * bz)
+    if ahead >= 0 and behind >= 0 and max(nf, nb) <= 2.0 * min(nf, nb):
+        return 0.5 * (fx + bx), 0.5 * (fy + by), 0.5 * (fz + bz)
+    if ahead < 0 or (behind >= 0 and nb < nf):
+        return bx, by, bz
+    return fx, fy, fz
+
+
+@_compiled
+def texel_areas(covered, resolution, slot, positions, out):
+    """statistics.texel_area_m2 on the covered texels alone: each one's |du x dv| from its four
+    neighbours' positions (slot: the flat texture's index into positions, -1 where not covered),
+    without the four texture-sized float64 grids the numpy passes make (100 MB each at 2048^2)."""
+    for t in numba.prange(covered.size):
+        r = covered[t] // resolution
+        c = covered[t] % resolution
+        right = slot[covered[t] + 1] if c + 1 < resolution else -1
+        left = slot[covered[t] - 1] if c > 0 else -1
+        up = slot[covered[t] + resolution] if r + 1 < resolution else -1
+        down = slot[covered[t] - resolution] if r > 0 else -1
+        ux, uy, uz = _texel_step(positions, t, right, left)
+        vx, vy, vz = _texel_step(positions, t, up, down)
+        cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        out[t] = np.sqrt(cx * cx + cy * cy + cz * cz)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..base.compiled import compiled_kernels
 from ..bake.voxels import near_other_label
 from .components import UNTAGGED
 
@@ -25,8 +26,20 @@ PERCENTILES = (5, 50, 95)
 HISTOGRAM_BINS = 32
 
 
-def texel_area_m2(resolution: int, covered: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Surface area of each covered texel from finite differences of the baked positions."""
+def texel_area_m2(resolution: int, covered: np.ndarray, positions: np.ndarray, compiled=True) -> np.ndarray:
+    """Surface area of each covered texel from finite differences of the baked positions: in one
+    compiled loop over the covered texels (kernels.texel_areas) where numba runs, else by the numpy
+    passes over the whole texture below (the same areas: tests/test_components.py)."""
+    kernels = compiled_kernels() if compiled else None
+    if kernels is not None:
+        covered = np.asarray(covered, np.int64)
+        slot = np.full(resolution * resolution, -1, np.int32)
+        slot[covered] = np.arange(len(covered))
+        area = np.empty(len(covered))
+        kernels.texel_areas(covered, resolution, slot, np.ascontiguousarray(positions, np.float64), area)
+        if not np.isfinite(area).any():
+            return np.zeros(len(covered))
+        return np.where(np.isfinite(area), area, np.nanmedian(area))
     grid = np.full((resolution, resolution, 3), np.nan)
     grid.reshape(-1, 3)[covered] = positions
     du = _difference(grid, axis=1)
