@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..base.compiled import compiled_kernels
 from ..bake.voxels import near_other_label
+from ..base.compiled import compiled_kernels
 from .components import UNTAGGED
 
 PERCENTILES = (5, 50, 95)
