@@ -64,9 +64,14 @@ def sample_at_probes(probes, positions, values, radius_m=0.03):
     """Mean fused value of the texels within radius_m of each probe (a surface disk, not one texel)."""
     ok = np.isfinite(values)
     pos, vals = positions[ok], values[ok]
+    x = np.ascontiguousarray(pos[:, 0])
     for p in probes:  # a dozen probes: a direct distance test beats building a tree
-        near = np.sum((pos - np.asarray(p.xyz)) ** 2, axis=1) <= radius_m * radius_m
-        p.texels = int(near.sum())
+        xyz = np.asarray(p.xyz, np.float64)
+        # the slab |x - x_p| <= r first (one column), the sphere on what is in it: a test of all
+        # three coordinates made a texel-sized array per probe (2.3 M x 3 at 2048^2)
+        slab = np.flatnonzero(np.abs(x - xyz[0]) <= radius_m)
+        near = slab[np.sum((pos[slab] - xyz) ** 2, axis=1) <= radius_m * radius_m]
+        p.texels = int(len(near))
         p.raw = float(vals[near].mean()) if p.texels else float("nan")
     return probes
 
