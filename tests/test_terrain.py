@@ -132,3 +132,51 @@ def test_a_long_strip_is_cut_into_bands_with_square_texels():
             assert len(np.unique(slot)) == bands
             low, high = slot / bands + BAND_GUTTER, (slot + 1) / bands - BAND_GUTTER
             assert np.all((uv[:, :, 1] >= low[:, None] - 1e-9) & (uv[:, :, 1] <= high[:, None] + 1e-9))
+
+
+@pytest.mark.blender
+def test_a_banded_terrain_bakes_what_one_island_bakes(tmp_path):
+    """The real flight's terrain cropped to a strip 4.4 times longer than wide, baked from the 33
+    real views twice: cut into its two bands, and as one island stretched to the square. Read
+    back by OpenCV at each face's centroid, the two twins agree on the faces along the cut as
+    well as on all the others: the cut leaves no seam."""
+    import cv2
+    from conftest import real_survey
+
+    from thermal_twin.thermal_addon.app.cli import main
+    from thermal_twin.thermal_addon.geo.terrain import footprint_uv, plane_frame
+
+    model = read_model(dataset("dji_m2ea_nadir", "colmap_sparse"))
+    centres = np.array([im.cam_from_world.centre for im in model.images.values()])
+    points = reliable_points(model.points.xyz, model.points.error, model.points.track_lengths)
+    centre, axes = plane_frame(points, centres.mean(axis=0))
+    local = (points - centre) @ axes.T
+    _, _, vt = np.linalg.svd(local[:, :2] - local[:, :2].mean(axis=0))  # the flight's long axis
+    along, across = local[:, :2] @ vt[0], local[:, :2] @ vt[1]
+    strip = points[np.abs(across - np.median(across)) < np.ptp(along) / 4.4 / 2]
+    vertices, faces, banded = terrain_mesh(strip, viewer=centres.mean(axis=0))
+    slot = np.floor(banded[:, :, 1].mean(axis=1) * 2)
+    assert set(np.unique(slot)) == {0.0, 1.0}  # two bands
+    centre, axes = plane_frame(vertices, centres.mean(axis=0))
+    single = footprint_uv(((vertices - centre) @ axes.T)[:, :2], faces, bands=1)
+    res = 512
+    twins = {}
+    for name, uv in (("banded", banded), ("single", single)):
+        write_obj(tmp_path / f"{name}.obj", vertices, faces, uv)
+        survey = real_survey(tmp_path, f'resolution = {res}\nengine = "projection"')
+        survey.write_text(survey.read_text().replace('mesh = "terrain.obj"', f'mesh = "{name}.obj"'))
+        assert main(["bake", str(survey), "--out", str(tmp_path / name)]) == 0
+        temp = cv2.imread(str(tmp_path / name / "temperature.exr"), cv2.IMREAD_UNCHANGED)
+        temp = temp if temp.ndim == 2 else temp[..., 2]
+        at = uv.mean(axis=1)  # each face's centroid; OpenCV's rows run top-down, v up
+        twins[name] = temp[res - 1 - np.clip((at[:, 1] * res).astype(int), 0, res - 1),
+                           np.clip((at[:, 0] * res).astype(int), 0, res - 1)]
+    # the faces along the cut: a vertex shared with a face of the other band
+    other = [set(faces[slot == b].ravel()) for b in (1.0, 0.0)]
+    on_cut = np.array([bool(set(f) & other[int(s)]) for f, s in zip(faces, slot)])
+    diff = np.abs(twins["banded"] - twins["single"])
+    ok = np.isfinite(diff)
+    assert on_cut.sum() > 40 and ok[on_cut].mean() > 0.5 and ok.mean() > 0.8
+    cut, rest = np.median(diff[on_cut & ok]), np.median(diff[~on_cut & ok])
+    print(f"{on_cut.sum()} faces along the cut: the twins {cut:.3f} C apart there (median), {rest:.3f} C elsewhere")
+    assert cut <= 1.5 * rest + 0.02, (cut, rest)

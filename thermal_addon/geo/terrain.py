@@ -87,11 +87,11 @@ def terrain_mesh(points: np.ndarray, max_edge_factor: float = 4.0, viewer=None):
 BAND_GUTTER = 1.0 / 512  # UV space kept empty around each band: 2 texels at 1024^2, so no lookup mixes bands
 
 
-def footprint_uv(plane: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def footprint_uv(plane: np.ndarray, faces: np.ndarray, bands: int | None = None) -> np.ndarray:
     """Face-corner UVs (M, 3, 2) in [0, 1] of points given in their plane (N, 2): turned so that
     the minimum-area rectangle of the faces' vertices is axis-aligned, each side then scaled to 1;
     a strip cut into bands along its long side, stacked along v (the module's docstring).
-    Both keep the faces' winding."""
+    Both keep the faces' winding. bands: how many (None: round(sqrt(aspect)))."""
     import cv2
 
     used = plane[np.unique(faces)] if len(faces) else plane
@@ -102,7 +102,8 @@ def footprint_uv(plane: np.ndarray, faces: np.ndarray) -> np.ndarray:
     ids = np.unique(faces)
     lo, hi = turned[ids].min(axis=0), turned[ids].max(axis=0)
     extent = np.maximum(hi - lo, 1e-12)
-    bands = max(1, int(round(np.sqrt(extent.max() / extent.min()))))
+    if bands is None:
+        bands = max(1, int(round(np.sqrt(extent.max() / extent.min()))))
     if bands == 1:
         return np.clip((turned[faces] - lo) / extent, 0.0, 1.0)
     if extent[1] > extent[0]:  # the long side along u: a quarter turn (a mirror would flip the winding)
