@@ -123,18 +123,27 @@ def footprint_uv(plane: np.ndarray, faces: np.ndarray, bands: int | None = None)
     return np.clip(np.stack([u, v], axis=2), 0.0, 1.0)
 
 
-def write_obj(path, vertices, faces, corner_uv):
+def write_obj(path, vertices, faces, corner_uv, header: str = "terrain from sparse COLMAP points (Thermal Twin)"):
     """OBJ with face-corner UVs (M, 3, 2), each distinct UV written once (written here: trimesh
     would reorder vertices)."""
-    flat = np.asarray(corner_uv, np.float64).reshape(-1, 2)
-    uv, uv_index = np.unique(flat, axis=0, return_inverse=True)
-    uv_index = uv_index.reshape(-1, 3)
-    lines = ["# terrain from sparse COLMAP points (Thermal Twin)"]
-    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
-    lines += [f"vt {u:.7f} {v:.7f}" for u, v in uv]
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    flat = np.ascontiguousarray(np.asarray(corner_uv, np.float64).reshape(-1, 2))
+    # one vt per distinct (vertex, UV): corners sorted by the vertex, then the UV's bits (integer
+    # keys: np.unique(axis=0) on the float rows took 5 s for a million faces)
+    bits = flat.view(np.int64)
+    order = np.lexsort((bits[:, 1], bits[:, 0], faces.ravel()))
+    step = np.ones(len(order), bool)
+    step[1:] = np.any(np.diff(np.column_stack([faces.ravel(), bits])[order], axis=0) != 0, axis=1)
+    uv_index = np.empty(len(order), np.int64)
+    uv_index[order] = np.cumsum(step) - 1
+    uv = flat[order[step]]
+    corners = np.column_stack([faces, uv_index.reshape(-1, 3)]) + 1
+    lines = [f"# {header}"]
+    # from Python lists: formatting numpy scalars one by one is ten times slower
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.asarray(vertices, np.float64).tolist()]
+    lines += [f"vt {u:.7f} {v:.7f}" for u, v in uv.tolist()]
     lines += ["g terrain", "usemtl terrain"]
-    lines += [f"f {a + 1}/{ta + 1} {b + 1}/{tb + 1} {c + 1}/{tc + 1}"
-              for (a, b, c), (ta, tb, tc) in zip(faces, uv_index)]
+    lines += [f"f {a}/{ta} {b}/{tb} {c}/{tc}" for a, b, c, ta, tb, tc in corners.tolist()]
     from pathlib import Path
 
     from ..io.outputs import atomic_path
