@@ -7,7 +7,8 @@ Bakes ../shared/datasets/dji_m2ea_nadir (the demo's terrain and survey, projecti
 each sample's residual against the median twin after its view's own offset (harmonise.view_offsets),
 and prints the median and mean residual per tenth of the normalised image radius (0: the centre,
 1: a corner). A flat field that darkens or brightens towards the border shows as a trend; what is
-flat is not vignetting.
+flat is not vignetting. Then the survey-wide flat field the harmonisation fits (flat_field.py:
+a r^2 + b r^4, with the offsets, from the shared texels) and what its rule decides.
 """
 
 import argparse
@@ -32,7 +33,15 @@ def main():
 
     import thermal_twin
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.radiometry.offsets import fill_offsets, fuse, kept_samples, view_offsets
+    from thermal_twin.thermal_addon.radiometry.flat_field import fit_flat_field, flat_field_line
+    from thermal_twin.thermal_addon.radiometry.harmonise import harmonisation_terms
+    from thermal_twin.thermal_addon.radiometry.offsets import (
+        OffsetSolver,
+        fill_offsets,
+        fuse,
+        kept_samples,
+        view_offsets,
+    )
     from thermal_twin.thermal_addon.survey.schema import load_survey
 
     thermal_twin.register()
@@ -66,6 +75,10 @@ def main():
         m = (radius >= lo) & (radius < lo + 0.1)
         if m.any():
             print(f"{lo:.1f}-{lo + 0.1:.1f} {m.sum():>9} {np.median(residual[m]):>+8.3f} {np.mean(residual[m]):>+8.3f}")
+    _, radial = harmonisation_terms("offset", views, result.positions, samples)
+    flat = fit_flat_field(samples, radial, OffsetSolver(samples, n))
+    print(flat_field_line(flat.to_dict()))
+    print("per view, the corner it shows:", " ".join(f"{c:+.2f}" for c in flat.view_corners()))
 
 
 if __name__ == "__main__":

@@ -396,8 +396,17 @@ def _cmd_bake(args) -> int:
                             "those of its last run): nothing to do; --force bakes it again")
         return EXIT_OK
     wall = report.get("timings", {}).get("wall_s")
-    _emit(args, report, f"outputs in {report['out']}" + (f" ({wall:.0f} s)" if wall is not None else ""))
+    _emit(args, report, _flat_field_lines(report) + f"outputs in {report['out']}"
+          + (f" ({wall:.0f} s)" if wall is not None else ""))
     return EXIT_OK
+
+
+def _flat_field_lines(report: dict) -> str:
+    """The harmonisation's flat-field line (flat_field.flat_field_line) and a newline, or ""."""
+    from ..radiometry.flat_field import flat_field_line
+
+    line = flat_field_line(report.get("harmonisation", {}).get("flat_field"))
+    return line + "\n" if line else ""
 
 
 def _cmd_bake_request(args) -> int:
@@ -433,7 +442,7 @@ def _cmd_validate(args) -> int:
     pooled = v["pooled"]
     lines.append(f"own offset removed: mean |e| {pooled['own_offset_removed'].get('mean_abs', float('nan')):.2f}; "
                  f"views in the bake: mean |e| {pooled['in_bake'].get('mean_abs', float('nan')):.2f}")
-    lines.append(f"outputs in {report['out']}")
+    lines.append(_flat_field_lines(report) + f"outputs in {report['out']}")
     _emit(args, report, "\n".join(lines))
     return EXIT_OK
 

@@ -129,8 +129,9 @@ def _footprints(views, vertices: np.ndarray, transform: Similarity):
 
 def view_reader(survey, views, report: dict, frames: bool = True):
     """read(k): view k's image as the twin's texels hold its values: decoded as the bake decoded
-    it (through the frame cache), its harmonisation offset and shading (report.json's view
-    records) taken off, then the radiometric line when the bake fitted or applied one."""
+    it (through the frame cache), its harmonisation offset, shading and flat field (report.json's
+    view records) taken off, then the radiometric line when the bake fitted or applied one."""
+    from ..radiometry.flat_field import flat_image
     from ..radiometry.shading import shading_image
     from .survey_scene import view_values
 
@@ -145,6 +146,8 @@ def view_reader(survey, views, report: dict, frames: bool = True):
         values = values - float(record.get("offset") or 0.0)
         if record.get("shading"):
             values = values - shading_image(record["shading"], view.camera.width, view.camera.height)
+        if record.get("flat_field"):
+            values = values - flat_image(record["flat_field"], view.camera.width, view.camera.height)
         if slope is not None and intercept is not None:
             values = float(slope) * values + float(intercept)
         return values.astype(np.float32)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +70,7 @@ class PointResult:
     spacing: np.ndarray
     normals_from: str  # "file" or "estimated"
     timings: dict
+    harmonisation: dict = field(default_factory=dict)  # report.json's "harmonisation" (Harmonisation.apply)
 
 
 def load_points(survey) -> PointCloud:
@@ -215,6 +216,7 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
             "views": {"used": [asdict(r) for r in result.views], "rejected": rejected,
                       "metadata": views_metadata(views)},
             "timings": result.timings, "value_range_2_98": [vmin, vmax], "files": files,
+            **({"harmonisation": result.harmonisation} if result.harmonisation else {}),
             "components": found.statistics, "component_table": [c.to_dict() for c in components],
             "anomalies": [a.to_dict() for a in found.anomalies], "emissivity": found.emissivity,
             "boundary_margin_m": found.boundary_margin_m, "extremes_min_views": found.extremes_min_views,

@@ -163,6 +163,7 @@ def _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin
         "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected,
                   "metadata": views_metadata([v for v, _ in scene_data.views])},
         "timings": {**scene_data.timings, **result.timings},
+        **({"harmonisation": result.harmonisation} if result.harmonisation else {}),
         "mesh": mesh_file,
         "value_range_2_98": [float(vmin), float(vmax)],
         **survey_date(survey.date),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,9 +26,10 @@ from ..inspection.validation import (
 )
 from ..io import outputs
 from ..io.colmap import read_model
-from ..radiometry.harmonise import harmonise_samples
+from ..radiometry.flat_field import RadialSamples, flat_image
+from ..radiometry.harmonise import harmonisation_terms, harmonise_samples
 from ..radiometry.offsets import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
-from ..radiometry.shading import sample_bases, shading_at, shading_image
+from ..radiometry.shading import shading_at, shading_image
 from ..survey.schema import load_survey
 from .bake_run import bake_survey, georeference_section, resolved_survey, survey_cache
 from .console import console
@@ -40,11 +42,13 @@ VALIDATION_FILE = "validation.json"
 
 
 def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None,
-                  everyone=None):
+                  everyone=None, radial=None):
     """The fused values of every view but k, the offset predicted for view k (0 unless the survey
-    harmonises in capture time: then the others' drift at k's capture time) and, with
-    harmonise = "shading", k's shading predicted the same way (else None). bases: every view's
-    shading terms at its samples (shading.sample_bases), for "shading". everyone: (offsets,
+    harmonises in capture time: then the others' drift at k's capture time), with
+    harmonise = "shading" k's shading predicted the same way (else None), and the flat field of
+    k's camera as the others estimated it (its a, b; zeros where left out). bases: every view's
+    shading terms at its samples (shading.sample_bases), for "shading"; radial: every view's
+    flat-field terms (flat_field.sample_radial; None: no flat field). everyone: (offsets,
     shading) of the fit of all views, where the others' shading passes start (a view less moves
     them a little)."""
     others = [s for j, s in enumerate(samples) if j != k]
@@ -54,12 +58,26 @@ def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmoni
     if everyone is not None and harmonise == "shading":
         start = (np.delete(np.asarray(everyone[0], np.float64), k), np.delete(np.asarray(everyone[1], np.float64), k,
                                                                               axis=0))
-    fusion, offsets, shading = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases, start)
+    other_radial = None if radial is None else RadialSamples([t for j, t in enumerate(radial.terms) if j != k],
+                                                              np.delete(radial.camera, k), radial.cameras)
+    fusion, offsets, shading, flat = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases,
+                                                       start, radial=other_radial)
     # the drift through the filled offsets is the drift through the estimated ones: a filled view
     # sits on that piecewise-linear drift already
     predicted = predicted_offset(offsets, t_others, float(seconds[k])) if harmonise in TIMED_MODES else 0.0
     predicted_shading = shading_at(shading, t_others, float(seconds[k])) if shading is not None else None
-    return fusion.result(mode, min_views).value, predicted, predicted_shading
+    predicted_flat = np.zeros(2)
+    if flat is not None:
+        chosen = flat.cameras[int(radial.camera[k])]
+        predicted_flat = np.asarray(chosen.coefficients if chosen.estimated else (0.0, 0.0), np.float64)
+    return HeldOutTwin(fusion.result(mode, min_views).value, predicted, predicted_shading, predicted_flat)
+
+
+class HeldOutTwin(NamedTuple):
+    value: np.ndarray  # the others' twin, per texel or point
+    offset: float  # the offset predicted for the held-out view
+    shading: np.ndarray | None  # its predicted shading (harmonise = "shading")
+    flat: np.ndarray  # its camera's flat field as the others estimated it (zeros: none)
 
 
 WARM_START = True  # the held-out fits start from the fit of all views (view_shading's start)
@@ -72,14 +90,12 @@ def _fit_of_all(records):
     return np.array([r.offset for r in records], np.float64), np.array([r.shading for r in records], np.float64)
 
 
-def _bases(harmonise: str, views, positions, samples):
-    """The views' shading terms at their samples, for harmonise = "shading" (else None)."""
-    return sample_bases(views, positions, samples) if harmonise == "shading" else None
-
-
-def _shading_of(camera, coef):
-    """A view's shading over its frame (0 without one)."""
-    return shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
+def _shading_of(camera, coef, flat=None):
+    """A view's shading over its frame, and its flat field (0 without them)."""
+    image = shading_image(coef, camera.width, camera.height) if coef is not None and len(coef) else 0.0
+    if flat is not None and len(flat) and np.any(flat):
+        image = image + flat_image(flat, camera.width, camera.height)
+    return image
 
 
 @outputs.holds_output(lambda request: request.out)
@@ -115,7 +131,7 @@ def run_validate(request: ValidateRequest) -> dict:
                          progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
     seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
-    bases = _bases(harmonise, views, result.positions, samples)
+    bases, radial = harmonisation_terms(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
     rays = SceneRays(*world_triangles(scene_data.target))
     tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
@@ -123,8 +139,7 @@ def run_validate(request: ValidateRequest) -> dict:
     fit = _fit_of_all(result.views) if WARM_START else None
     for k in held:
         view = views[k]
-        value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
-                                                            seconds, bases, fit)
+        twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases, fit, radial)
         world_from_cam = view.thermal_from_world.inverse()
         dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
         ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
@@ -137,8 +152,9 @@ def run_validate(request: ValidateRequest) -> dict:
             return flat.reshape(shape)
 
         own = view_values(survey, view, request.use_cache).astype(np.float64)
-        in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
-        held_out.add(view, k, render(value) - own, in_bake, predicted, len(held), predicted_shading)
+        in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading,
+                                                                          result.views[k].flat_field) - own
+        held_out.add(view, k, render(twin.value) - own, in_bake, twin, len(held))
     summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
                                resolution=result.resolution)
     _check_compared(survey, summary)
@@ -180,17 +196,19 @@ class HeldOut:
         self.pooled = {key: [] for key in self.KEYS}
         self.started = time.perf_counter()
 
-    def add(self, view, k: int, residual, in_bake, predicted: float, total: int, predicted_shading=None):
-        """residual: twin of the others minus the view; predicted: the view's predicted offset, and
-        predicted_shading its predicted shading's coefficients (harmonise = "shading")."""
+    def add(self, view, k: int, residual, in_bake, twin: HeldOutTwin, total: int):
+        """residual: twin of the others minus the view; twin: held_out_twin's, with the view's
+        predicted offset, shading (harmonise = "shading") and its camera's flat field."""
+        predicted, predicted_shading = twin.offset, twin.shading
         both = np.isfinite(residual)
-        predicted_residual = residual + predicted + _shading_of(view.camera, predicted_shading)
+        predicted_residual = residual + predicted + _shading_of(view.camera, predicted_shading, twin.flat)
         # the view's own offset instead of the predicted one (the predicted shading kept)
         own_median = float(np.median(predicted_residual[both])) if both.any() else 0.0
         sets = dict(zip(self.KEYS, (residual, predicted_residual, predicted_residual - own_median, in_bake)))
         row = {"view": view.name, "index": k, "predicted_offset": float(predicted),
                **({"predicted_shading": [float(c) for c in predicted_shading]} if predicted_shading is not None
                   else {}),
+               **({"flat_field": [float(c) for c in twin.flat]} if np.any(twin.flat) else {}),
                "covered_fraction": float(both.mean()), **{key: residual_summary(d) for key, d in sets.items()}}
         self.rows.append(row)
         for key, d in sets.items():
@@ -240,18 +258,19 @@ def validate_points(request: ValidateRequest, survey, out: Path) -> dict:
         kept_samples(idx, value, weight, cos)), progress=lambda d, n, e: console.progress("bake views", d, n, e))
     mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
     seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
-    bases = _bases(harmonise, views, result.positions, samples)
+    bases, radial = harmonisation_terms(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value
     held_out = HeldOut()
     for k in held:
         view = views[k]
-        value, predicted, predicted_shading = held_out_twin(samples, k, result.positions, mode, min_views, harmonise,
-                                                            seconds, bases)
+        held_twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases,
+                                  radial=radial)
         own = view_values(survey, view, request.use_cache).astype(np.float64)
         twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
-                                         value, everyone)
-        in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading) - own
-        held_out.add(view, k, twin - own, in_bake, predicted, len(held), predicted_shading)
+                                         held_twin.value, everyone)
+        in_bake = all_views + result.views[k].offset + _shading_of(view.camera, result.views[k].shading,
+                                                                   result.views[k].flat_field) - own
+        held_out.add(view, k, twin - own, in_bake, held_twin, len(held))
     summary = held_out.summary(survey, held_out.started - t0, engine="points", target="points")
     _check_compared(survey, summary)
     write_validation = held_out.writer(summary)

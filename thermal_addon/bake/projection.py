@@ -53,6 +53,7 @@ class ViewRecord:
     chunks_baked: int = 1
     offset: float = 0.0  # radiometric harmonisation: removed from this view's values before fusion
     shading: list = field(default_factory=list)  # harmonise = "shading": its terms' coefficients (shading.py)
+    flat_field: list = field(default_factory=list)  # its camera's flat field a, b taken off, if kept (flat_field.py)
     cached: bool = False  # taken from the view cache instead of baked
     engine: str = "cameralight"  # cameralight (Cycles) or projection (projection.py)
 

@@ -1,44 +1,75 @@
 """The survey's harmonisation, composed: [thermal] harmonise chooses offsets alone (offsets.py)
-or offsets with shading (shading.py). Harmonisation is what every bake runs (meshes and point
-clouds, the CLI and the Bake panel); each held-out twin of `thermal validate` uses
-harmonise_samples.
+or offsets with shading (shading.py); every mode that estimates offsets also tries a flat field
+common to each camera's views (flat_field.py), kept where the views show one. Harmonisation is
+what every bake runs (meshes and point clouds, the CLI and the Bake panel); each held-out twin of
+`thermal validate` uses harmonise_samples.
 
 The estimates need no capture times; the timed modes' drift in time (from the images' EXIF, or
 [thermal] capture_times) only fills in the views that share too little with the others."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from .offsets import TIMED_MODES, fill_offsets, fuse, kept_samples, known_capture_times, view_offsets
-from .shading import WARM_PASSES, fill_shading, sample_bases, shaded, view_shading
+from .flat_field import FlatField, RadialSamples, fit_flat_field, sample_radial
+from .offsets import TIMED_MODES, OffsetSolver, fill_offsets, fuse, kept_samples, known_capture_times
+from .shading import WARM_PASSES, fill_shading, sample_bases, sample_pixels, shaded, view_shading
 
 READ_TIMES = "read"  # Harmonisation's seconds: read them from the CSV or the images (the CLI's bake)
 
 
-def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=None, start=None, warn=None):
-    """(fusion, offsets, shading) for [thermal] harmonise = mode: each view's offset against the
-    others (and with "shading" its shading across the frame, shading.py), estimated from the kept
-    samples and removed before the final fusion (a view without an estimate: see fill_offsets).
-    seconds: the views' capture seconds (the timed modes; None: none known); bases: the shading
-    terms at their samples (shading.sample_bases, for "shading"); start: (offsets, shading) to
-    begin the shading's passes from (view_shading); warn(message): told of views a timed mode
-    without times cannot estimate. shading is None unless mode is "shading"; "none" fuses the
-    samples as they are. positions: (n, 3), where each sample index lies."""
+class Harmonised(NamedTuple):
+    fusion: object
+    offsets: np.ndarray
+    shading: np.ndarray | None  # (V, 5) with harmonise = "shading", else None
+    flat: FlatField | None  # None with harmonise = "none" or without the views' radial terms
+
+
+def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=None, start=None, warn=None,
+                      radial: RadialSamples | None = None) -> Harmonised:
+    """The fusion, offsets, shading and flat field for [thermal] harmonise = mode: each view's
+    offset against the others (and with "shading" its shading across the frame, shading.py),
+    estimated from the kept samples and removed before the final fusion (a view without an
+    estimate: see fill_offsets). seconds: the views' capture seconds (the timed modes; None:
+    none known); bases: the shading terms at their samples (shading.sample_bases, for
+    "shading"); start: (offsets, shading) to begin the shading's passes from (view_shading);
+    warn(message): told of views a timed mode without times cannot estimate; radial: the views'
+    flat-field terms (flat_field.sample_radial): the flat field is fitted with the offsets first,
+    and where the views show it (FlatField's rule) taken off before the offsets and shading are
+    estimated. "none" fuses the samples as they are. positions: (n, 3), where each sample index lies."""
     n = len(positions)
     if mode == "none":
         offsets = np.zeros(len(samples))
-        return fuse(samples, offsets, n, modes), offsets, None
+        return Harmonised(fuse(samples, offsets, n, modes), offsets, None, None)
+    solver = OffsetSolver(samples, n)  # built once: the flat field, the offsets and the shading's passes
+    flat = None
+    if radial is not None:
+        flat = fit_flat_field(samples, radial, solver)
+        if flat.any_estimated:
+            samples = flat.flattened(samples, radial)
     if mode != "shading":
-        estimated = view_offsets(samples, n)
+        estimated = solver.solve([s[1] for s in samples])
         _say_unestimated(mode, estimated, seconds, warn)
         offsets = fill_offsets(mode, estimated, seconds)
-        return fuse(samples, offsets, n, modes), offsets, None
-    offsets, shading = (view_shading(samples, bases, positions) if start is None else
-                        view_shading(samples, bases, positions, passes=WARM_PASSES, start=start))
+        return Harmonised(fuse(samples, offsets, n, modes), offsets, None, flat)
+    offsets, shading = (view_shading(samples, bases, positions, solver=solver) if start is None else
+                        view_shading(samples, bases, positions, passes=WARM_PASSES, start=start, solver=solver))
     _say_unestimated(mode, offsets, seconds, warn)
     offsets, shading = fill_offsets(mode, offsets, seconds), fill_shading(shading, seconds)
-    return fuse(shaded(samples, bases, shading), offsets, n, modes), offsets, shading
+    return Harmonised(fuse(shaded(samples, bases, shading), offsets, n, modes), offsets, shading, flat)
+
+
+def harmonisation_terms(mode: str, views, positions, samples):
+    """(bases, radial) of the views' samples for harmonise = mode: the shading terms (for
+    "shading", else None) and the flat-field terms (every mode but "none"), from one projection
+    of the samples into their views."""
+    if mode == "none":
+        return None, None
+    pixels = sample_pixels(views, positions, samples)
+    bases = sample_bases(views, positions, samples, pixels) if mode == "shading" else None
+    return bases, sample_radial(views, pixels)
 
 
 def _say_unestimated(mode: str, offsets, seconds, warn) -> None:
@@ -51,25 +82,30 @@ def _say_unestimated(mode: str, offsets, seconds, warn) -> None:
              "[thermal] capture_times gives their drift in time")
 
 
-def record_harmonisation(records, offsets, shading) -> None:
-    """Each view record's offset (and shading, with harmonise = "shading"), for report.json."""
+def record_harmonisation(records, offsets, shading, flat=None) -> None:
+    """Each view record's offset (and shading, with harmonise = "shading", and the flat field it
+    had taken off, where one was estimated), for report.json."""
     for k, record in enumerate(records):
         record.offset = float(offsets[k])
         record.shading = [] if shading is None else [float(c) for c in shading[k]]
+        record.flat_field = ([float(c) for c in flat.coefficients(k)] if flat is not None and flat.any_estimated
+                             else [])
 
 
 class Harmonisation:
     """The survey's harmonisation of one bake, composed once for every bake (mesh or points, the
     CLI or the Bake panel): it keeps each view's samples as the bake streams them (keep, as the
-    bake's on_view), then fuses them again with each view's offset (and shading) removed (apply).
+    bake's on_view), then fuses them again with each view's offset (and shading, and the flat
+    field where one is estimated) removed (apply).
 
     seconds: the views' capture times for the timed modes (None: none known); READ_TIMES reads
     them from times_csv ([thermal] capture_times) or the images' EXIF where they have them (the
-    panel gives its projectors' own). warnings: what apply found to say."""
+    panel gives its projectors' own). warnings: what apply found to say; flat: the flat field
+    apply estimated (None with harmonise = "none")."""
 
     def __init__(self, mode: str, views, seconds=READ_TIMES, then=None, times_csv=None):
         self.mode, self.views, self.then = mode, list(views), then
-        self.samples, self.warnings = [], []
+        self.samples, self.warnings, self.flat = [], [], None
         if isinstance(seconds, str):  # READ_TIMES; before any view is baked: a bad CSV stops here
             seconds = known_capture_times(self.views, mode, times_csv) if mode in TIMED_MODES else None
         self.seconds = seconds
@@ -81,14 +117,16 @@ class Harmonisation:
             self.then(view, seen, idx, value, weight, cos)
 
     def apply(self, result):
-        """result (a bake's, with .fusion, .positions and .views records) harmonised in place;
-        returns each view's offset (zeros with harmonise = "none", the fusion left as it is)."""
+        """result (a bake's, with .fusion, .positions and .views records) harmonised in place, its
+        .harmonisation the report's record of it; returns each view's offset (zeros with
+        harmonise = "none", the fusion left as it is)."""
         if self.mode == "none":
             return np.zeros(len(self.views))
-        bases = sample_bases(self.views, result.positions, self.samples) if self.mode == "shading" else None
-        result.fusion, offsets, shading = harmonise_samples(self.mode, self.samples, result.positions,
-                                                            result.fusion.modes, self.seconds, bases,
-                                                            warn=self.warnings.append)
-        record_harmonisation(result.views, offsets, shading)
+        bases, radial = harmonisation_terms(self.mode, self.views, result.positions, self.samples)
+        done = harmonise_samples(self.mode, self.samples, result.positions, result.fusion.modes, self.seconds, bases,
+                                 warn=self.warnings.append, radial=radial)
+        result.fusion, self.flat = done.fusion, done.flat
+        record_harmonisation(result.views, done.offsets, done.shading, done.flat)
+        result.harmonisation = {"mode": self.mode, "flat_field": done.flat.to_dict()}
         self.samples = []  # the bake's largest arrays after the fusion: not kept past it
-        return offsets
+        return done.offsets

@@ -21,7 +21,7 @@ from ..base.errors import InputError
 HARMONISE_INFO = {
     "none": ("None", "Each view's values as they are"),
     "offset": ("Offset", "Each view's offset against the other views on the texels they share, removed before "
-                         "fusion"),
+                         "fusion (and a lens flat field common to the views, where they show one)"),
     "smooth": ("Smooth", "As Offset, and the drift in capture time (EXIF) for a view without an estimate"),
     "shading": ("Shading", "As Smooth, with each view's offset varying across its frame (a quadratic in image "
                            "position)"),
@@ -97,10 +97,18 @@ class OffsetSolver:
     def solve(self, values, iterations: int = 30, tolerance: float = 1e-3, start=None) -> np.ndarray:
         """The offsets of these values (one array per view, in the samples' order). start: offsets
         to begin from (a solve of nearby values: each pass of view_shading starts from the last)."""
-        offsets = np.zeros(self.n_views) if start is None else np.nan_to_num(np.asarray(start, np.float64))
         if not self.estimated.any():
             return np.full(self.n_views, np.nan)
         value = np.concatenate([np.asarray(v, np.float64) for v in values])[self.order]
+        return self.solve_ordered(value, iterations, tolerance, start)
+
+    def solve_ordered(self, value, iterations: int = 30, tolerance: float = 1e-3, start=None) -> np.ndarray:
+        """solve for the values of the samples that tell, already in the solver's order (value[i]
+        is sample self.order[i]'s: flat_field's passes keep them so)."""
+        offsets = np.zeros(self.n_views) if start is None else np.nan_to_num(np.asarray(start, np.float64))
+        if not self.estimated.any():
+            return np.full(self.n_views, np.nan)
+        value = np.asarray(value, np.float64)
         kernels = compiled_kernels()
         for _ in range(iterations):
             step = self._steps(kernels, value, offsets)

@@ -34,14 +34,20 @@ def shading_basis(xy, width: int, height: int) -> np.ndarray:
     return np.stack([u, v, u * u, u * v, v * v], axis=1)
 
 
-def sample_bases(views, positions, samples) -> list[np.ndarray]:
-    """Each view's basis at its samples' image positions (the exact camera model of the view)."""
-    bases = []
+def sample_pixels(views, positions, samples) -> list[np.ndarray]:
+    """Each view's samples' image positions (COLMAP pixels, the exact camera model of the view)."""
+    pixels = []
     for view, (idx, *_rest) in zip(views, samples):
         points = np.asarray(positions)[np.asarray(idx, np.int64)]
-        xy = view.camera.img_from_cam(view.thermal_from_world.apply(points)) if len(points) else np.zeros((0, 2))
-        bases.append(shading_basis(xy, view.camera.width, view.camera.height))
-    return bases
+        pixels.append(view.camera.img_from_cam(view.thermal_from_world.apply(points)) if len(points)
+                      else np.zeros((0, 2)))
+    return pixels
+
+
+def sample_bases(views, positions, samples, pixels=None) -> list[np.ndarray]:
+    """Each view's basis at its samples' image positions (pixels: sample_pixels', when the caller has them)."""
+    pixels = sample_pixels(views, positions, samples) if pixels is None else pixels
+    return [shading_basis(xy, view.camera.width, view.camera.height) for view, xy in zip(views, pixels)]
 
 
 def shaded(samples, bases, shading) -> list:
@@ -55,7 +61,7 @@ def shaded(samples, bases, shading) -> list:
 
 
 def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 1e-3,
-                 min_shared: int = 100, start=None) -> tuple[np.ndarray, np.ndarray]:
+                 min_shared: int = 100, start=None, solver=None) -> tuple[np.ndarray, np.ndarray]:
     """(offsets (V,), shading (V, 5)) of the views against each other; NaN rows for views whose
     offset cannot be estimated (view_offsets). positions: (n_texels, 3), where each sample index
     lies in the world.
@@ -71,7 +77,8 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
 
     start: (offsets, shading) to begin the passes from instead of no shading, e.g. the fit of these
     views with one more (a held-out view's twin starts from the twin of all views: a view less
-    moves the others' estimates a little, and the passes stop once none moves by `tolerance`)."""
+    moves the others' estimates a little, and the passes stop once none moves by `tolerance`).
+    solver: the OffsetSolver of these samples (or of samples with the same NaNs), when the caller has it."""
     positions = np.asarray(positions, np.float64)
     n_texels = len(positions)
     n_views = len(samples)
@@ -87,7 +94,7 @@ def view_shading(samples, bases, positions, passes: int = 8, tolerance: float = 
     use = np.where((weight > 0) & np.isfinite(np.concatenate(values)), weight, 0.0)
     sum_w = np.bincount(idx, use, minlength=n_texels)
     bounds = np.concatenate([[0], np.cumsum(sizes)])
-    solver = OffsetSolver(samples, n_texels, min_shared)
+    solver = OffsetSolver(samples, n_texels, min_shared) if solver is None else solver
     plain = _consensus(samples, solver.solve(values), n_texels)
     offsets = np.full(n_views, np.nan) if start is None else np.asarray(start[0], np.float64).copy()
     for _ in range(passes):

@@ -17,7 +17,7 @@ import io
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -51,6 +51,7 @@ class BakeResult:
     positions: np.ndarray  # (n_covered, 3)
     normals: np.ndarray  # (n_covered, 3)
     component: np.ndarray  # (n_covered,) component id of each texel (0: untagged)
+    harmonisation: dict = field(default_factory=dict)  # report.json's "harmonisation" (Harmonisation.apply)
 
     def texture(self, values: np.ndarray, fill=np.nan) -> np.ndarray:
         """Scatter per-covered-texel values back into a (res, res) image, Blender row order."""

@@ -130,7 +130,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "shares), 'smooth' (the same, and the drift in capture time (EXIF, or capture_times), "
                          "linear between shots, for a view without one and for held-out views), 'shading' (as "
                          "smooth, with each view's offset varying across its frame as a quadratic in image "
-                         "position)", "none",
+                         "position); every mode but none also fits a lens flat field common to each camera's views "
+                         "(a r^2 + b r^4 in the image radius) and keeps it where the views show one", "none",
                          HARMONISE_MODES),
         "capture_times": Key(str, "A CSV of each thermal image's capture time (name, seconds) instead of its EXIF, "
                              "for harmonise = 'smooth' or 'shading' on frames without EXIF (TIFF, PNG, EXR, NPY): "
