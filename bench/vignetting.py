@@ -14,6 +14,7 @@ a r^2 + b r^4, with the offsets, from the shared texels) and what its rule decid
 import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -75,9 +76,16 @@ def main():
         m = (radius >= lo) & (radius < lo + 0.1)
         if m.any():
             print(f"{lo:.1f}-{lo + 0.1:.1f} {m.sum():>9} {np.median(residual[m]):>+8.3f} {np.mean(residual[m]):>+8.3f}")
+    t0 = time.perf_counter()
     _, radial = harmonisation_terms("offset", views, result.positions, samples)
-    flat = fit_flat_field(samples, radial, OffsetSolver(samples, n))
+    t1 = time.perf_counter()
+    solver = OffsetSolver(samples, n)
+    t2 = time.perf_counter()
+    flat = fit_flat_field(samples, radial, solver)
+    t3 = time.perf_counter()
     print(flat_field_line(flat.to_dict()))
+    print(f"seconds: the samples' radial terms {t1 - t0:.1f}, the offsets' solver {t2 - t1:.1f} (built once per bake "
+          f"either way), the flat field's fit {t3 - t2:.1f}")
     print("per view, the corner it shows:", " ".join(f"{c:+.2f}" for c in flat.view_corners()))
 
 

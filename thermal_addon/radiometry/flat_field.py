@@ -83,7 +83,8 @@ class CameraField:
     def to_dict(self) -> dict:
         return {"camera": self.camera, "views": self.views, "estimated": self.estimated,
                 "coefficients": [float(c) for c in self.coefficients], "corner": float(self.corner),
-                "standard_error": float(self.standard_error), "views_mean_corner": float(self.shown),
+                "standard_error": float(self.standard_error) if np.isfinite(self.standard_error) else None,
+                "views_mean_corner": float(self.shown),
                 "gain": float(self.gain), "reason": self.reason}
 
 
@@ -135,7 +136,8 @@ def flat_field_line(summary: dict) -> str:
     parts = []
     for c in (summary or {}).get("cameras", []):
         a, b = c["coefficients"]
-        fit = f"corner {c['corner']:+.3f} +- {c['standard_error']:.3f} (a {a:+.3f}, b {b:+.3f})"
+        se = "?" if c["standard_error"] is None else f"{c['standard_error']:.3f}"  # None: fewer than 3 views tell
+        fit = f"corner {c['corner']:+.3f} +- {se} (a {a:+.3f}, b {b:+.3f})"
         if c["estimated"]:
             parts.append(f"{c['camera']}: estimated, {fit}, {c['gain']:.0%} off the views' differences")
         else:
