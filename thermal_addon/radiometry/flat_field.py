@@ -23,7 +23,8 @@ FLAT_TERMS = ("r^2", "r^4")
 SELECT_T = 3.0  # the corner fall-off against its standard error across the views
 MIN_GAIN = 0.01  # the least fraction of the shared samples' mean absolute difference it must explain
 PASSES = 12  # joint steps of the offsets and the field; they stop once the corner moves < TOLERANCE
-TOLERANCE = 1e-4
+TOLERANCE = 1e-4  # and no offset by more than OFFSET_TOLERANCE (value units)
+OFFSET_TOLERANCE = 1e-3
 
 
 def radial_terms(xy, width: int, height: int) -> np.ndarray:
@@ -149,12 +150,14 @@ def fit_flat_field(samples, radial: RadialSamples, solver) -> FlatField:
     """The flat field of each camera, fitted jointly with the views' offsets against each other on
     the texels they share (solver: offsets.OffsetSolver of these samples), and the decision.
 
-    Each pass takes the robust offsets of the samples less the current field (the solver's), then
-    one joint least-squares step for the offsets and every camera's a, b (the texel values
-    eliminated, as the solver's normal equations do; the residuals clipped at 3 robust
-    deviations, as reflections and occlusion edges are), keeping the field's step. The joint step
-    is what makes it converge in a few passes: the offsets absorb each view's mean of the field,
-    and an alternation that left that out would creep.
+    From the robust offsets of the samples as they are (the solver's), each pass is one joint
+    least-squares step for the offsets and every camera's a, b (the texel values eliminated, as
+    the solver's normal equations do), of the residuals clipped at 3 robust deviations (as
+    reflections and occlusion edges are: Huber's estimate, by steps). The joint step is what
+    makes it converge in a few passes: the offsets absorb each view's mean of the field, and an
+    alternation of offsets and field would creep. (Solving the robust offsets again before every
+    step gave nearly the same field on the real survey at 1024^2, corner -0.863 against -0.879 C,
+    in 13 s instead of 9.)
 
     Then each view's own amplitude of the fitted field (its samples' difference to the other
     views, the others corrected, against the field at its own samples): the corner's standard
@@ -183,31 +186,31 @@ def fit_flat_field(samples, radial: RadialSamples, solver) -> FlatField:
         return np.column_stack([centred(x[:, j]) for j in range(x.shape[1])])
 
     p_design = centred(design)
+    weighted = design * a[:, None]
     # C: views x field columns; M: field columns x field columns (the joint normal equations' blocks)
     c_block = np.stack([np.bincount(view, a * p_design[:, j], minlength=n_views) for j in range(n_cols)], axis=1)
-    m_block = (design * a[:, None]).T @ p_design
     on = solver.on
     c_on = c_block[on]
-    schur = m_block - c_on.T @ solver.lap_on @ c_on
+    schur = weighted.T @ p_design - c_on.T @ solver.lap_on @ c_on
     coef = np.zeros(n_cols)
-    offsets, baseline = None, None
+    offsets = np.nan_to_num(solver.solve_ordered(values))  # the robust offsets of the field-free samples
+    baseline = None
     for _ in range(PASSES):
-        offsets = solver.solve_ordered(values - design @ coef, start=offsets)
-        r = centred(values - design @ coef - np.nan_to_num(offsets)[view])
+        r = centred(values - design @ coef - offsets[view])
         if baseline is None:
             baseline = _robust_abs(r, solver.robust)
         psi = _clipped(r, solver.robust)
         b_o = np.bincount(view, a * psi, minlength=n_views)[on]
-        b_c = (design * a[:, None]).T @ psi
-        step = np.linalg.lstsq(schur, b_c - c_on.T @ solver.lap_on @ b_o, rcond=1e-10)[0]
+        step = np.linalg.lstsq(schur, weighted.T @ psi - c_on.T @ solver.lap_on @ b_o, rcond=1e-10)[0]
+        move = solver.lap_on @ (b_o - c_on @ step)  # the offsets' part of the same joint step
         coef += step
-        corner_moves = np.abs(step[0::2] + step[1::2])
-        if corner_moves.max() < TOLERANCE:
+        offsets[on] += move
+        offsets[on] -= np.median(offsets[on])  # the survey's level, as the solver keeps it
+        if np.abs(step[0::2] + step[1::2]).max() < TOLERANCE and np.abs(move).max() < OFFSET_TOLERANCE:
             break
-    offsets = solver.solve_ordered(values - design @ coef, start=offsets)
-    residual = centred(values - design @ coef - np.nan_to_num(offsets)[view])
+    residual = centred(values - design @ coef - offsets[view])
     fitted = _robust_abs(residual, solver.robust)
-    amplitude = result.amplitude = _view_amplitudes(values - np.nan_to_num(offsets)[view], design @ coef, solver)
+    amplitude = result.amplitude = _view_amplitudes(values - offsets[view], design @ coef, solver)
     for g, c in enumerate(cameras):
         c.coefficients = (float(coef[2 * g]), float(coef[2 * g + 1]))
         c.corner = c.coefficients[0] + c.coefficients[1]
