@@ -34,7 +34,7 @@ def main():
 
     import thermal_twin
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.radiometry.flat_field import fit_flat_field, flat_field_line
+    from thermal_twin.thermal_addon.radiometry.flat_field import FIT_SAMPLES, flat_field_line, survey_flat_field
     from thermal_twin.thermal_addon.radiometry.harmonise import harmonisation_terms
     from thermal_twin.thermal_addon.radiometry.offsets import (
         OffsetSolver,
@@ -81,11 +81,11 @@ def main():
     t1 = time.perf_counter()
     solver = OffsetSolver(samples, n)
     t2 = time.perf_counter()
-    flat = fit_flat_field(samples, radial, solver)
+    flat = survey_flat_field(samples, radial, n, solver)
     t3 = time.perf_counter()
     print(flat_field_line(flat.to_dict()))
     print(f"seconds: the samples' radial terms {t1 - t0:.1f}, the offsets' solver {t2 - t1:.1f} (built once per bake "
-          f"either way), the flat field's fit {t3 - t2:.1f}")
+          f"either way), the flat field's fit {t3 - t2:.1f} (of a subset of about {FIT_SAMPLES:,} samples)")
     print("per view, the corner it shows:", " ".join(f"{c:+.2f}" for c in flat.view_corners()))
 
 

@@ -91,6 +91,20 @@ def test_a_random_common_fall_off_is_recovered(seed):
     assert errors[0] < 0.002 and errors[1] > 20 * errors[0], (a, b, errors)
 
 
+def test_a_subset_of_whole_texels_tells_the_same_field():
+    """Beyond FIT_SAMPLES the field is fitted from a fixed subset of whole texels. This survey is
+    small (15,789 samples; the real survey cuts 5.3 million to one): half of them give the corner
+    within 0.02 C (here -0.388 against -0.395 from all) and a, b within 0.03 (a fifth: 0.05, the
+    split of the corner between r^2 and r^4 is what fewer samples tell worst)."""
+    positions, truth, samples, radial = _survey(-0.3, -0.1)
+    total = sum(len(s[0]) for s in samples)
+    cut = flat_field.survey_flat_field(samples, radial, len(positions), max_samples=total // 2).cameras[0]
+    whole = flat_field.survey_flat_field(samples, radial, len(positions)).cameras[0]
+    assert cut.estimated and cut.corner == pytest.approx(-0.4, abs=0.02), cut
+    assert cut.coefficients == pytest.approx((-0.3, -0.1), abs=0.03), cut
+    assert cut.coefficients != whole.coefficients  # a fit of other samples
+
+
 def test_no_fall_off_is_left_out():
     positions, truth, samples, radial = _survey(0.0, 0.0)
     flat = fit_flat_field(samples, radial, OffsetSolver(samples, len(positions)))
@@ -226,3 +240,23 @@ def test_the_cli_line():
                                         "40% off the views' differences; B: left out, corner +0.010 +- 0.020 "
                                         "(a +0.010, b +0.000): why")
     assert flat_field_line({}) == ""
+
+
+def test_the_ortho_reads_a_view_with_its_flat_field_off(tmp_path):
+    """thermal ortho fills from the views as the twin's fusion saw them: the view record's offset
+    and flat field (report.json) taken off its decoded values."""
+    from thermal_twin.thermal_addon.app.ortho_run import view_reader
+    from thermal_twin.thermal_addon.app.survey_scene import view_values
+    from thermal_twin.thermal_addon.bake.pairing import pair_views
+    from thermal_twin.thermal_addon.io.colmap import read_model
+    from thermal_twin.thermal_addon.survey.schema import load_survey
+
+    survey = load_survey(tiny_survey_copy(tmp_path))
+    views, _ = pair_views(survey, read_model(survey.colmap))
+    coef = [-0.3, -0.1]
+    report = {"views": {"used": [{"name": views[1].name, "offset": 0.5, "shading": [], "flat_field": coef}]}}
+    got = view_reader(survey, views, report, frames=False)(1)
+    camera = views[1].camera
+    expected = view_values(survey, views[1], False) - 0.5 - flat_image(coef, camera.width, camera.height)
+    assert np.nanmax(np.abs(got - expected)) < 1e-5
+    assert np.nanmax(np.abs(got - view_values(survey, views[1], False) + 0.5)) > 0.35  # the corners: 0.4 C off

@@ -146,6 +146,29 @@ def flat_field_line(summary: dict) -> str:
     return "flat field " + "; ".join(parts) if parts else ""
 
 
+FIT_SAMPLES = 1_000_000  # the most samples the field is fitted from (a subset of whole texels beyond)
+
+
+def survey_flat_field(samples, radial: RadialSamples, n_texels: int, solver=None,
+                      max_samples: int = FIT_SAMPLES) -> FlatField:
+    """fit_flat_field of the survey's samples, or beyond max_samples of a fixed subset of whole
+    texels that holds about that many (the same texels every run: a hash of the texel index).
+    Two terms per camera are told as well by a million samples as by all of them (the standard
+    error is the views' spread, not the samples'), and the fit's time is the samples'. solver:
+    the OffsetSolver of all the samples, used when they are not cut."""
+    from .offsets import OffsetSolver
+
+    total = sum(len(s[0]) for s in samples)
+    if total <= max_samples:
+        return fit_flat_field(samples, radial, solver if solver is not None else OffsetSolver(samples, n_texels))
+    cut = np.uint64(int(2 ** 32 * max_samples / total))
+    keep = [((np.asarray(s[0], np.uint64) * np.uint64(2654435761)) % np.uint64(2 ** 32)) < cut for s in samples]
+    subset = [tuple(np.asarray(x)[k] for x in s) for s, k in zip(samples, keep)]
+    terms = [np.asarray(t)[k] for t, k in zip(radial.terms, keep)]
+    return fit_flat_field(subset, RadialSamples(terms, radial.camera, radial.cameras),
+                          OffsetSolver(subset, n_texels))
+
+
 def fit_flat_field(samples, radial: RadialSamples, solver) -> FlatField:
     """The flat field of each camera, fitted jointly with the views' offsets against each other on
     the texels they share (solver: offsets.OffsetSolver of these samples), and the decision.

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .flat_field import FlatField, RadialSamples, fit_flat_field, sample_radial
+from .flat_field import FlatField, RadialSamples, sample_radial, survey_flat_field
 from .offsets import TIMED_MODES, OffsetSolver, fill_offsets, fuse, kept_samples, known_capture_times
 from .shading import WARM_PASSES, fill_shading, sample_bases, sample_pixels, shaded, view_shading
 
@@ -46,7 +46,7 @@ def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=
     solver = OffsetSolver(samples, n)  # built once: the flat field, the offsets and the shading's passes
     flat = None
     if radial is not None:
-        flat = fit_flat_field(samples, radial, solver)
+        flat = survey_flat_field(samples, radial, n, solver)
         if flat.any_estimated:
             samples = flat.flattened(samples, radial)
     if mode != "shading":
