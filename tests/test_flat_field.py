@@ -173,7 +173,7 @@ def _spread(twin_folder, reference):
 def test_the_tiny_surveys_fall_off_is_estimated_and_taken_off(tmp_path, capsys, monkeypatch):
     """The tiny survey's 8 views with a 0.4 C fall-off at the corners, random offsets and noise,
     harmonise = "offset": report.json says the flat field was estimated (corner -0.4 within
-    0.01 C), the CLI line names it, and the twin is the clean images' twin to 0.02 C (measured
+    0.01 C), the CLI line and report.html name it, and the twin is the clean images' twin to 0.02 C (measured
     0.014 C: the noise); with the field left out (the rule made to refuse it, as before it
     existed) 0.058 C. The same views without the fall-off: left out."""
     clean = tiny_survey_copy(tmp_path)
@@ -187,6 +187,8 @@ def test_the_tiny_surveys_fall_off_is_estimated_and_taken_off(tmp_path, capsys, 
     (camera,) = report["harmonisation"]["flat_field"]["cameras"]
     assert camera["estimated"] and camera["corner"] == pytest.approx(-FALL_OFF_C, abs=0.01), camera
     assert "flat field PINHOLE 160x128: estimated, corner -0.40" in out
+    html = (tmp_path / "with" / "twin" / "report.html").read_text()
+    assert "flat field (PINHOLE 160x128): estimated, corner -0.40" in html
     assert all(v["flat_field"] == pytest.approx(camera["coefficients"]) for v in report["views"]["used"])
     with_field = _spread(tmp_path / "with" / "twin", reference)
     monkeypatch.setattr(flat_field, "SELECT_T", float("inf"))  # every field left out: the bake before it

@@ -183,6 +183,10 @@ def write_html(path, report: dict, preview_png: Path | None, views_texture: np.n
              f"points seen: {100 * cov.get('fraction_seen', 0):.1f} %" if points else
              f"surface seen: {seen:.1f} % of {cov.get('area_m2', 0):.1f} m2",
              f"survey date: {html.escape(str(report.get('survey_date', '')))}"]
+    harmonisation = report.get("harmonisation") or {}
+    for c in harmonisation.get("flat_field", {}).get("cameras", []):  # the lens flat field (flat_field.py)
+        facts.append(f"flat field ({html.escape(str(c['camera']))}): "
+                     f"{'estimated' if c['estimated'] else 'left out'}, corner {c['corner']:+.2f}")
     if radiometry.get("probe_readings"):
         calibration = _figure(calibration_plot(radiometry), "calibration plot")
     elif "slope" in radiometry:
