@@ -6,7 +6,7 @@ image centre over the half-diagonal (0 at the centre, 1 at a corner), so the fie
 centre (the offsets take any constant) and a + b at the corners. A vignetting or a housing's
 flat-field error is the same in every shot of a camera; an uncooled core's shading differs from
 shot to shot (shading.py). Which of the two a survey shows is decided from the data
-(FlatField.estimated): the corner fall-off must stand out of the spread of what each view shows
+(CameraField.estimated): the corner fall-off must stand out of the spread of what each view shows
 of it by SELECT_T standard errors (the views are the sample: a field that is the shots' own
 varies from shot to shot, so its mean over the views has a large standard error however many
 texels each view holds), and must take at least MIN_GAIN of the shared samples' mean absolute
@@ -61,6 +61,7 @@ def sample_radial(views, pixels) -> RadialSamples:
         camera.append(labels.index(c))
     terms = [radial_terms(xy, v.camera.width, v.camera.height) for v, xy in zip(views, pixels)]
     names = [f"{c.model} {c.width}x{c.height}" for c in labels]
+    names = [n if names.count(n) == 1 else f"{n} #{g + 1}" for g, n in enumerate(names)]  # two of one kind
     return RadialSamples(terms, np.asarray(camera, np.int64), names)
 
 
@@ -68,8 +69,8 @@ def sample_radial(views, pixels) -> RadialSamples:
 class CameraField:
     """One camera's fitted field and the decision. corner: a + b, the fall-off at a corner;
     standard_error: of the corner across the camera's views (each view's own amplitude of the
-    field, times the corner); gain: the fraction of the shared
-    samples' mean absolute difference to the other views the field takes off."""
+    field, times the corner); gain: the fraction of the shared samples' mean absolute difference
+    to the other views the field takes off."""
 
     camera: str
     views: int
@@ -91,8 +92,8 @@ class CameraField:
 
 @dataclass
 class FlatField:
-    """The survey's flat field: a CameraField per camera; applied(camera) is the field each view
-    of that camera has taken off (zeros where it was left out)."""
+    """The survey's flat field: a CameraField per camera, the camera of each view (an index into
+    cameras) and each view's amplitude of its camera's field (what the rule weighs)."""
 
     cameras: list = field(default_factory=list)
     camera: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
