@@ -31,21 +31,24 @@ def _survey(a, b, seed=5, n_views=14, noise=0.05, own=0.0):
     """A flat site on a 90 x 40 grid flown by two lines of nadir views (the second turned round);
     each view reads the truth, plus a random offset (+-1.5), plus the fall-off a r^2 + b r^4 (and
     with `own` a fall-off of each shot's own, its a and b drawn with that deviation around 0),
-    plus noise. Returns (positions, truth, samples, RadialSamples)."""
+    plus noise. Returns (positions, truth, samples, RadialSamples); survey.pixels: the samples'
+    image positions, per view, of the last survey made."""
     rng = np.random.default_rng(seed)
     gx, gy = np.meshgrid(np.arange(90.0), np.arange(40.0))
     positions = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
     truth = rng.uniform(10, 20, len(positions))
     offsets = rng.uniform(-1.5, 1.5, n_views)
     half = n_views // 2
-    samples, terms = [], []
+    samples, terms, _survey.pixels = [], [], []
     for k in range(n_views):
         line = k // half
         cx, cy = 20.0 + 50.0 * (k % half) / (half - 1), 14.0 + 12.0 * line
         sign = 1.0 if line == 0 else -1.0
         u, v = sign * (positions[:, 0] - cx) / 20.0, sign * (positions[:, 1] - cy) / 15.0
         idx = np.flatnonzero((np.abs(u) < 1) & (np.abs(v) < 1))
-        t = radial_terms(np.column_stack([(u[idx] + 1) / 2 * WIDTH, (v[idx] + 1) / 2 * HEIGHT]), WIDTH, HEIGHT)
+        xy = np.column_stack([(u[idx] + 1) / 2 * WIDTH, (v[idx] + 1) / 2 * HEIGHT])
+        _survey.pixels.append(xy)
+        t = radial_terms(xy, WIDTH, HEIGHT)
         coef = np.array([a, b]) + own * rng.normal(size=2)
         value = truth[idx] + offsets[k] + t @ coef + rng.normal(0, noise, idx.size)
         samples.append((idx, value.astype(np.float32), np.ones(idx.size, np.float32), np.ones(idx.size, np.float32)))
@@ -103,6 +106,22 @@ def test_a_subset_of_whole_texels_tells_the_same_field():
     assert cut.estimated and cut.corner == pytest.approx(-0.4, abs=0.02), cut
     assert cut.coefficients == pytest.approx((-0.3, -0.1), abs=0.03), cut
     assert cut.coefficients != whole.coefficients  # a fit of other samples
+
+
+def test_with_shading_the_field_is_taken_off_before_the_shots_own_shading():
+    """harmonise = "shading" on the survey with a -0.4 C corner: the flat field is fitted with the
+    offsets before the shading passes and kept (corner within 0.01 C), so the views' quadratic
+    shadings take only what is left: their u^2 and v^2 terms within 0.05 of 0 (here 0.015; the
+    fall-off is -0.26 u^2 - 0.14 v^2 in this frame, and without the flat field the shadings take
+    it in, means -0.22 and -0.10, up to 0.25)."""
+    from thermal_twin.thermal_addon.radiometry.shading import shading_basis
+
+    positions, truth, samples, radial = _survey(-0.4, 0.0)
+    bases = [shading_basis(xy, WIDTH, HEIGHT) for xy in _survey.pixels]
+    done = harmonise_samples("shading", samples, positions, ("mean",), bases=bases, radial=radial)
+    c = done.flat.cameras[0]
+    assert c.estimated and c.corner == pytest.approx(-0.4, abs=0.01), c
+    assert np.abs(done.shading[:, [2, 4]]).max() < 0.05, done.shading
 
 
 def test_no_fall_off_is_left_out():
