@@ -7,12 +7,14 @@ Bakes ../shared/datasets/dji_m2ea_nadir (the demo's terrain and survey, projecti
 each sample's residual against the median twin after its view's own offset (harmonise.view_offsets),
 and prints the median and mean residual per tenth of the normalised image radius (0: the centre,
 1: a corner). A flat field that darkens or brightens towards the border shows as a trend; what is
-flat is not vignetting.
+flat is not vignetting. Then the survey-wide flat field the harmonisation fits (flat_field.py:
+a r^2 + b r^4, with the offsets, from the shared texels) and what its rule decides.
 """
 
 import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +34,15 @@ def main():
 
     import thermal_twin
     from thermal_twin.thermal_addon.app import bake_run, survey_scene
-    from thermal_twin.thermal_addon.radiometry.offsets import fill_offsets, fuse, kept_samples, view_offsets
+    from thermal_twin.thermal_addon.radiometry.flat_field import FIT_SAMPLES, flat_field_line, survey_flat_field
+    from thermal_twin.thermal_addon.radiometry.harmonise import harmonisation_terms
+    from thermal_twin.thermal_addon.radiometry.offsets import (
+        OffsetSolver,
+        fill_offsets,
+        fuse,
+        kept_samples,
+        view_offsets,
+    )
     from thermal_twin.thermal_addon.survey.schema import load_survey
 
     thermal_twin.register()
@@ -66,6 +76,17 @@ def main():
         m = (radius >= lo) & (radius < lo + 0.1)
         if m.any():
             print(f"{lo:.1f}-{lo + 0.1:.1f} {m.sum():>9} {np.median(residual[m]):>+8.3f} {np.mean(residual[m]):>+8.3f}")
+    t0 = time.perf_counter()
+    _, radial = harmonisation_terms("offset", views, result.positions, samples)
+    t1 = time.perf_counter()
+    solver = OffsetSolver(samples, n)
+    t2 = time.perf_counter()
+    flat = survey_flat_field(samples, radial, n, solver)
+    t3 = time.perf_counter()
+    print(flat_field_line(flat.to_dict()))
+    print(f"seconds: the samples' radial terms {t1 - t0:.1f}, the offsets' solver {t2 - t1:.1f} (built once per bake "
+          f"either way), the flat field's fit {t3 - t2:.1f} (of a subset of about {FIT_SAMPLES:,} samples)")
+    print("per view, the corner it shows:", " ".join(f"{c:+.2f}" for c in flat.view_corners()))
 
 
 if __name__ == "__main__":
