@@ -57,6 +57,7 @@ def bake_steps(scene, target, views, settings, harmonise: str, seconds=READ_TIME
         proj.data.thermal.offset = float(offset)
         terms = len(proj.data.thermal.shading)
         proj.data.thermal.shading = list(getattr(record, "shading", None) or ()) or [0.0] * terms
+        proj.data.thermal.flat_field = list(getattr(record, "flat_field", None) or ()) or [0.0, 0.0]
     return result, harmonisation.warnings + blind_view_warnings(target, views, result.views, values_of, mesh_path)
 
 

@@ -314,13 +314,14 @@ def scene_ortho(scene, target, out: Path, gsd: float | None) -> dict:
     """Blender's Write Thermal Orthomosaic: the mosaic of the scene's baked twin (its temperature
     image on its active UV map) in the scene's georeference, as `thermal ortho` makes it of the
     baked folder: where the twin has no texel, the pixel comes from the projectors' images, each
-    with the offset and shading its bake removed (kept on the projector) and the line from its
+    with the offset, shading and flat field its bake removed (kept on the projector) and the line from its
     values to the twin's (bake_result.view_line). A scene placed in its CRS is mapped from
     Blender's frame (the offset added back), else from the reconstruction frame by the fit; the
     projectors' poses are read in whichever frame the scene is (the Georeference empty's scale
     drops out of a camera's pose). gsd None: the views' own."""
     import bpy
 
+    from ..radiometry.flat_field import flat_image
     from ..radiometry.shading import shading_image
     from ..scene import georeference as scene_geo
     from ..scene.bake_result import VIEWS_IMAGE, image_units, temperature_image, view_line
@@ -355,6 +356,8 @@ def scene_ortho(scene, target, out: Path, gsd: float | None) -> dict:
         def read(k: int) -> np.ndarray:
             view, proj = views[k]
             values = projector_values(proj) - proj.data.thermal.offset
+            if any(proj.data.thermal.flat_field):
+                values = values - flat_image(proj.data.thermal.flat_field, view.camera.width, view.camera.height)
             if any(proj.data.thermal.shading):
                 values = values - shading_image(proj.data.thermal.shading, view.camera.width, view.camera.height)
             return (slope * values + intercept).astype(np.float32)

@@ -474,6 +474,11 @@ class ThermalProjectorSettings(bpy.types.PropertyGroup):
         name="Harmonisation Shading", size=len(SHADING_TERMS), default=(0.0,) * len(SHADING_TERMS),
         description="The shading across the frame removed from this view's values before fusion ([thermal] "
                     "harmonise = \"shading\": the coefficients of " + ", ".join(SHADING_TERMS) + "); zero otherwise")
+    flat_field: FloatVectorProperty(
+        name="Flat Field", size=2, default=(0.0, 0.0),
+        description="The lens flat field of this view's camera removed from its values before fusion (a, b of "
+                    "a r^2 + b r^4, r from the image centre over the half-diagonal), where the survey's views "
+                    "showed one; zero otherwise")
     opacity: FloatProperty(name="Opacity", default=1.0, min=0.0, max=1.0,
                            update=_finite("opacity", 1.0, _on_opacity_edited),
                            description="Strength of this projector in the rendered viewport")
