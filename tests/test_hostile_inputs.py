@@ -387,7 +387,7 @@ def test_a_point_twin_paints_no_point_that_no_view_sees(monkeypatch):
     between discs of the mean spacing), then 13 % with a depth buffer of oriented discs (depths
     compared at pixel centres: at a grazing view half a pixel is more depth than the few
     centimetres the ground under the wall lies behind its face); now exact rays against the discs
-    (point_twin.Surfels)."""
+    (point_twin.Surfels), which hold the issue's 1 %."""
     from types import SimpleNamespace
 
     import trimesh
@@ -440,19 +440,22 @@ def test_a_point_twin_paints_no_point_that_no_view_sees(monkeypatch):
     gap = np.sqrt(index.knnSearch(np.float32(xyz[never]), 1, params={"checks": -1})[1][:, 0])
     spacing = point_bake.local_spacing(point_bake.neighbours(xyz, point_bake.NEIGHBOURS)[0])[never]
     clear = gap > spacing
-    # measured: 0.88 % of these, 1.55 % of all never-seen points (66; 13 % with the oriented
-    # depth buffer). The issue's 1 % is NOT reached for all of them. Of the 66, 29 lie within
-    # 1.3 cm of the occluder's face along the ray (the ground at the wall's foot, the slab's
-    # underside at its edge: the rays' slack); 12 are ground near the block's and the wall's
-    # vertical corners, whose planes the faces' points tilt; 25 show through holes between the
-    # discs of this cloud sampled at random. Discs to the 8th neighbour on their plane
-    # (point_twin.DISC_RANK) close those holes (0.89 %), but reach as far past every edge: on the
-    # tiny cube's 797 sparse COLMAP points 79.5 % of the points are then seen (88.1 % before the
-    # rays, 81.6 % at the 6th; test_points' blender bake asks for 80 %).
-    assert painted[never][clear].mean() <= 0.01, painted[never][clear].mean()
-    assert painted.sum() <= 0.016 * never.sum(), painted.sum() / never.sum()
-    # what the views see is still sampled: 70.6 % of the true (view, point) pairs (70.4 % with the
-    # oriented buffer), and fewer samples of what they do not see: 0.028 % (0.36 % before)
+    # measured: 0.33 % of these, 0.47 % of all never-seen points (20; 0.52 %, 0.47 % and 0.53 % with
+    # seed 2, 3 and 4; 13 % with the oriented depth buffer, 1.55 % with discs to the 6th neighbour
+    # whose planes were fitted to all 12 neighbours, with a slack of the spacing along the ray).
+    # Of the 20, 12 are ground under the block's and the wall's vertical corners, 6 lie within
+    # 1 cm of the occluder's face along the ray, 2 elsewhere under the wall and the block. What
+    # closed the rest: planes that most of the neighbours lie on (point_twin.robust_planes: the
+    # slab's sides and the wall's ends, 0.2 m strips, stood their discs across them), discs to
+    # the 8th neighbour on their plane (DISC_RANK: the holes of this cloud sampled at random) and
+    # no slack of the spacing along the ray (the ground within it behind the wall's face). The
+    # tiny cube's 797 sparse COLMAP points are 85.8 % seen so (81.6 % before; test_points'
+    # blender bake asks for 80 %).
+    assert painted[never][clear].mean() <= 0.006, painted[never][clear].mean()
+    assert painted.sum() <= 0.01 * never.sum(), painted.sum() / never.sum()
+    # what the views see is still sampled: 71.0 % of the true (view, point) pairs (70.6 % before,
+    # 70.4 % with the oriented buffer), and fewer samples of what they do not see: 0.009 % (0.028 %
+    # before, 0.36 % with the oriented buffer)
     recall = (sampled & truth).sum() / truth.sum()
     wrong = (sampled & ~truth).sum() / sampled.sum()
     assert recall > 0.69 and wrong < 0.001, (recall, wrong)

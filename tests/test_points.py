@@ -321,8 +321,10 @@ max_incidence_deg = 70
             reached += index[pid] in seen
             sampled += index[pid] in used
     assert observations > 45000
-    assert reached / observations > 0.97  # measured 0.990 (0.982 before the oriented discs)
-    assert sampled / observations > 0.94  # 0.970: the rest sit on edge-weighted or grazing pixels
+    # measured 0.981 (0.985 with discs to the 6th neighbour on planes fitted to all 12 neighbours,
+    # 0.990 with the oriented discs' depth buffer, 0.982 before it)
+    assert reached / observations > 0.97
+    assert sampled / observations > 0.94  # 0.962: the rest sit on edge-weighted or grazing pixels
     fused = result.fusion.result("mean")
     assert np.isfinite(fused.value).mean() > 0.99
 

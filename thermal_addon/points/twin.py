@@ -15,18 +15,21 @@ bake. What a mesh gave, a cloud has to give itself:
   point must meet no disc of another surface before it. A depth buffer of those oriented discs
   (the previous test) compares depths at pixel centres, and at a grazing view half a pixel is
   more depth along the ground than the few centimetres by which the ground under a wall lies
-  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 1.55 %
-  with the rays (the issue's 1 % is not reached: see DISC_RANK). What the rays need from the
-  cloud: a plane at the creases (crease_planes: a point at the foot of a wall takes the wall's
-  plane or the ground's, whichever it lies on) and discs that close the holes of a cloud sampled
-  at random (plane_radii: the DISC_RANK-th neighbour on the point's own plane, not among all its
-  neighbours, which at a crease are half the other surface's).
+  behind the wall's face: 13 % of the never-seen points of the occluder test were painted, 0.47 %
+  with the rays. What the rays need from the cloud: planes that do not straddle an edge
+  (robust_planes: the plane most of the neighbours lie on, not the fit to all of them, which on a
+  strip narrower than the neighbourhood tilts across it), a plane at the creases (crease_planes:
+  a point at the foot of a wall takes the wall's plane or the ground's, whichever it lies on) and
+  discs that close the holes of a cloud sampled at random (plane_radii: the DISC_RANK-th neighbour
+  on the point's own plane, not among all its neighbours, which at a crease are half the other
+  surface's).
   (A voxel ray march or a mesh reconstructed only for occlusion were the alternatives; the discs
   need nothing the cloud does not have, and the flat buffer also gives the edge weights, as a
   mesh's depth map does. Hidden point removal, Katz et al. 2007, as in Open3D, was measured on
   the occluder test too: see Surfels.)
 - Normals: from the file, else the smallest principal axis of each point's NEIGHBOURS nearest
-  points; their sign is voted by the views that see the point (a plane seen from one side).
+  points, then the plane most of them lie on (robust_planes: at an edge); their sign is voted
+  by the views that see the point (a plane seen from one side).
 - Neighbours: OpenCV's FLANN single k-d tree (exact, deterministic), so no SciPy in the extension.
 """
 
@@ -43,12 +46,14 @@ NEIGHBOURS = 12  # points of the local plane fit (normals) and of the spacing es
 SPLAT_RADII_PX = (0, 1, 2, 3, 5, 8)  # disc radii a point is splatted at, rounded up to one of these
 DEPTH_SLACK = 1e-3  # relative depth a point may lie behind the buffer (float32 depths, camera noise)
 MAX_SLOPE = 4.0  # tan of the steepest incidence the depth tolerance allows for (76 deg)
-# how far in front of a point the first disc on its ray may lie (surface_slack): SURFACE_SLACK of
-# its spacing, a flat part and a part per unit of its incidence's tangent, plus NOISE_SIGMAS times
+# how far in front of a point the first disc on its ray may lie (surface_slack): NOISE_SIGMAS times
 # the cloud's median noise about its planes (0 on a clean scan; a sparse COLMAP model's points
-# scatter by decimetres), along the ray. Measured on a random cloud with occluders and on the
-# real survey's sparse points (tests/test_hostile_inputs.py, tests/test_points.py).
-SURFACE_SLACK = (0.05, 0.02)
+# scatter by decimetres), along the ray. A part of the point's spacing as well (5 % plus 2 % per
+# unit of its incidence's tangent, for the normals' error) let the ground under the wall's and
+# the block's faces through (the occluder test, discs to the 8th, planes that took any better
+# candidate: 53 points painted with it, 24 without) and, with planes that do not straddle the
+# edges, bought no seen pair there (71.07 % of the seen pairs sampled with it and without) and
+# 0.5 % of the tiny cube's points (87.1 % seen with it, 86.6 % without).
 NOISE_SIGMAS = 10.0
 RAY_SLACK = 1e-5  # relative: embree's float32 depths (scene coordinates relative to its corner)
 # a point whose neighbours lie farther than this (RMS, in spacings, plus NOISE_TRUST times the
@@ -68,13 +73,32 @@ INHERIT_TRUST = 0.1
 # from above read the soffit's first rows through the roof
 SAME_SURFACE_DEG = 15.0
 SURFACE_PASSES = 8
+# each point's plane for the discs: of its given plane (the fit to all its neighbours, or the
+# file's) and those through it and two of its ROBUST_PAIRS nearest, the one with the most of its
+# neighbours within ROBUST_TRUST spacings (plus NOISE_TRUST times the noise), when it holds
+# ROBUST_GAIN more of them than the given one (robust_planes). On the occluder test's strips
+# 0.2 m wide (the slab's sides, the wall's ends and top) 56 to 73 % of the points had a plane
+# within 10 degrees of their face, 94 to 97 % now (84 % at most with NORMAL_TRUST's 0.3 as the
+# inliers' band: a point 1 cm below an edge lies within it of the top's plane). A plane tilted at
+# an edge stands its disc across the other face: the tiny cube's 797 sparse COLMAP points were
+# 77.4 % seen with discs to the 8th and the fits to all neighbours, 85.8 % with these planes.
+# The gain: any plane with more inliers (gain 1) costs the real survey's sparse points, which
+# scatter by decimetres, 0.5 % of their seen observations (97.7 % against 98.2 %); 3: 0.05 %.
+ROBUST_TRUST = 0.05
+ROBUST_GAIN = 3
+ROBUST_PAIRS = 8  # 28 candidate planes
 # the rays' discs reach the DISC_RANK-th neighbour on their own plane: a cloud sampled at random
-# has holes past the 4th (the occluder test's never-seen points painted: 1.55 % at 6 and
-# 0.89 % at 8; 3.2 % at 4 with SAME_SURFACE_DEG 30). Their cost: past a surface's edge they reach
-# as far, over what lies beyond. On the tiny cube's 797 sparse COLMAP points 84.3 % (at 4), 81.6 %
-# (6), 79.5 % (8) of the points are seen (88.1 % with the oriented depth buffer; test_points asks
-# for 80 %); on the facade cloud the rims of the recessed windows and the door are lost.
-DISC_RANK = 6
+# has holes past the 4th. The occluder test's never-seen points painted (tests/test_hostile_inputs
+# .py, with these planes): 0.73 % at 6, 0.47 % at 8 (0.47 to 0.53 % on three other samplings of
+# the scene). Their cost: past a surface's edge they reach as far, over what lies beyond: the
+# tiny cube's points are 86.8 % seen at 6, 85.8 % at 8 (test_points asks for 80 %), the real
+# survey's sparse observations 98.4 % and 98.1 % (test_points: 97 %); on the facade cloud the
+# rims of the recessed windows and the door are lost. (With planes that took any better
+# candidate and a slack of the spacing: 2.98 % painted at 4, 1.48 % at 6, 1.25 % at 8, 1.13 %
+# at 12. Fans of triangles to the neighbours sorted by angle, which stop at an edge's last
+# points, were measured too: with discs to the 4th, 2.37 % painted; alone they leave a random
+# cloud's wider gaps open, 3.4 % of a plane's area.)
+DISC_RANK = 8
 # each disc a hexagon around it (4 triangles); a square (2) builds and casts faster but reaches
 # 41 % past the disc at its corners (occluder test, discs to the 8th, same-surface rule at 30: 0.59 %
 # painted, 70.2 % of the seen pairs sampled, against 0.85 % and 70.5 %)
@@ -199,6 +223,43 @@ def seen_in_buffer(depth: np.ndarray, pixel: np.ndarray, dist: np.ndarray, spaci
     return out
 
 
+def robust_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, trust: np.ndarray) -> np.ndarray:
+    """Each point's plane among its neighbours (idx): of its given plane and those through it and
+    two of its ROBUST_PAIRS nearest neighbours, the one with the most of them within `trust`,
+    refitted to those, when it holds ROBUST_GAIN more than the given one (which stays otherwise).
+    On a strip narrower than the neighbourhood (a slab's side, a wall's end) a fit to all the
+    neighbours straddles the faces around it; on a noisy cloud it is the steadier fit."""
+    out = np.array(normals, np.float64)
+    k = min(ROBUST_PAIRS, idx.shape[1])
+    if k < 2:
+        return out
+    i, j = np.triu_indices(k, 1)
+    for start in range(0, len(points), 1 << 13):
+        rows = slice(start, start + (1 << 13))
+        hood = points[idx[rows]] - points[rows, None, :]
+        a, b = hood[:, i], hood[:, j]
+        cand = np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=2)  # np.cross: 3x slower here
+        size2 = np.einsum("mpj,mpj->mp", cand, cand)
+        r2 = np.einsum("mkj,mkj->mk", hood, hood)
+        ok = size2 > 0.04 * r2[:, i] * r2[:, j]  # pairs at 12 degrees or more apart about the point
+        cand = cand / np.sqrt(np.where(size2 > 0, size2, 1.0))[:, :, None]
+        cand = np.concatenate([out[rows, None, :], cand], axis=1)
+        ok = np.concatenate([np.ones((len(cand), 1), bool), ok], axis=1)
+        off = np.abs(cand @ hood.transpose(0, 2, 1))
+        inliers = off <= trust[rows, None, None]
+        count = np.where(ok, inliers.sum(axis=2), -1)
+        best = np.argmax(count, axis=1)
+        # the given plane stays unless another holds ROBUST_GAIN more of the neighbours
+        switch = np.flatnonzero(count[np.arange(len(cand)), best] >= count[:, 0] + ROBUST_GAIN)
+        mask = inliers[switch, best[switch]]
+        cov = (hood[switch] * mask[:, :, None]).transpose(0, 2, 1) @ hood[switch]
+        _, vectors = np.linalg.eigh(cov)
+        # two inliers span the plane with the point; fewer leave the candidate as it is
+        out[start + switch] = np.where((mask.sum(axis=1) >= 2)[:, None], vectors[:, :, 0], cand[switch, best[switch]])
+    return out
+
+
 def crease_planes(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, rough: np.ndarray,
                   trust: np.ndarray, accept: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """(normals, roughness) with each point beyond NORMAL_TRUST (a plane fit across a crease or an
@@ -242,7 +303,9 @@ class Surfels:
     seen points for the hidden ones, and at no radius does it come near these rays. Visibility
     alone, before edge weights: radius 10x the farthest point, 1.0 % of the never-seen points
     called seen, 41.5 % of the seen (view, point) pairs found; 100x, 4.6 % and 75.7 %; 1000x,
-    62 % and 92 %. The rays: 2.0 % and 87.8 %. (Nor is Open3D among the extension's wheels.)"""
+    62 % and 92 %. The rays: 0.56 % and 88.2 % (2.0 % and 87.8 % with the planes fitted to all the
+    neighbours, discs to the 6th and a slack of the spacing). (Nor is Open3D among the
+    extension's wheels.)"""
 
     def __init__(self, positions: np.ndarray, normals: np.ndarray, radius: np.ndarray, planar: np.ndarray,
                  trust: np.ndarray):
@@ -332,20 +395,20 @@ def occluders(points: np.ndarray, idx: np.ndarray, normals: np.ndarray, spacing:
     rough = roughness(points, idx, normals)
     noise = float(np.median(rough))  # the cloud's noise about its planes, before the creases take theirs
     trust = NORMAL_TRUST * spacing + NOISE_TRUST * noise
+    normals = robust_planes(points, idx, normals, ROBUST_TRUST * spacing + NOISE_TRUST * noise)
+    rough = roughness(points, idx, normals)
     planes, rough = crease_planes(points, idx, normals, rough, trust, INHERIT_TRUST * spacing + NOISE_TRUST * noise)
     radii = plane_radii(points, idx, planes, spacing, trust)
     return planes, noise, Surfels(points, planes, radii, rough <= trust, trust)
 
 
-def surface_slack(spacing: np.ndarray, dist: np.ndarray, slope: np.ndarray, noise: float = 0.0) -> np.ndarray:
+def surface_slack(dist: np.ndarray, slope: np.ndarray, noise: float = 0.0) -> np.ndarray:
     """How far in front of a point the first disc on its ray may lie and the point still be seen:
-    SURFACE_SLACK of its spacing, a flat part and a part per unit of its incidence's tangent (the
-    normals' error: a neighbour's disc tilted by it, met along a grazing ray), NOISE_SIGMAS times
-    the cloud's noise about its planes along the ray, and float32's rounding of embree's depths
-    (RAY_SLACK of the distance)."""
+    NOISE_SIGMAS times the cloud's noise about its planes along the ray (more at grazing
+    incidence: slope, the tan of it), and float32's rounding of embree's depths (RAY_SLACK of the
+    distance)."""
     tilt = np.minimum(slope, MAX_SLOPE)
-    return (spacing * (SURFACE_SLACK[0] + SURFACE_SLACK[1] * tilt) + NOISE_SIGMAS * noise * (1.0 + tilt)
-            + RAY_SLACK * dist)
+    return NOISE_SIGMAS * noise * (1.0 + tilt) + RAY_SLACK * dist
 
 
 def incidence(cam_from_world: Rigid3, positions: np.ndarray, normals: np.ndarray, dist: np.ndarray):
@@ -370,7 +433,7 @@ def visible(camera: Camera, cam_from_world: Rigid3, positions, normals, spacing,
         rows = np.flatnonzero(seen)
         tilt = np.where(surfels.planar[rows], slope[rows], MAX_SLOPE)
         seen[rows] = surfels.unblocked(cam_from_world.centre, rows, dist[rows],
-                                       surface_slack(spacing[rows], dist[rows], tilt, noise))
+                                       surface_slack(dist[rows], tilt, noise))
     return seen, cos, depth, xy
 
 
