@@ -394,6 +394,28 @@ def test_neighbours_are_exact_and_repeat():
     assert np.array_equal(idx, neighbours(points, 12)[1])
 
 
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_occluders_planes_follow_a_strip_narrower_than_the_neighbourhood(seed):
+    """A slab 2 x 2 x 0.2 m sampled at random (6,000 points, 4.7 cm apart): a side point's 12
+    neighbours reach the top and the bottom, and the plane fitted to all of them tilts across the
+    side (75 % of the side points within 10 degrees of their face, 96 % of the top's and bottom's);
+    the plane most of them lie on (point_twin.robust_planes) follows it: measured 98.2 % and
+    97.6 % (seeds 0 and 1), 99.7 %. Truth: the box's face normals."""
+    import trimesh
+
+    from thermal_twin.thermal_addon.points import twin
+
+    box = trimesh.creation.box(extents=(2.0, 2.0, 0.2))
+    xyz, face = trimesh.sample.sample_surface(box, 6000, seed=seed)
+    xyz, true_n = np.asarray(xyz, np.float64), box.face_normals[face]
+    dist, idx = twin.neighbours(xyz, twin.NEIGHBOURS)
+    planes, noise, surfels = twin.occluders(xyz, idx, twin.plane_normals(xyz, idx), twin.splat_spacing(dist))
+    assert noise < 1e-9  # a clean cloud: its noise about its planes is none
+    good = surfels.planar & (np.abs(np.einsum("ij,ij->i", planes, true_n)) > np.cos(np.radians(10)))
+    side = np.abs(true_n[:, 2]) < 0.5
+    assert good[side].mean() > 0.95 and good[~side].mean() > 0.99, (good[side].mean(), good[~side].mean())
+
 @pytest.mark.blender
 def test_an_e57_with_two_posed_scans_is_one_cloud(tmp_path, capsys):
     """Two scans of one E57, each with its own pose (pye57 writes them, a quaternion and a
