@@ -321,8 +321,10 @@ max_incidence_deg = 70
             reached += index[pid] in seen
             sampled += index[pid] in used
     assert observations > 45000
-    assert reached / observations > 0.97  # measured 0.990 (0.982 before the oriented discs)
-    assert sampled / observations > 0.94  # 0.970: the rest sit on edge-weighted or grazing pixels
+    # measured 0.981 (0.985 with discs to the 6th neighbour on planes fitted to all 12 neighbours,
+    # 0.990 with the oriented discs' depth buffer, 0.982 before it)
+    assert reached / observations > 0.97
+    assert sampled / observations > 0.94  # 0.962: the rest sit on edge-weighted or grazing pixels
     fused = result.fusion.result("mean")
     assert np.isfinite(fused.value).mean() > 0.99
 
@@ -391,6 +393,28 @@ def test_neighbours_are_exact_and_repeat():
     assert np.allclose(dist, brute, rtol=1e-5, atol=1e-6)  # float32 search coordinates
     assert np.array_equal(idx, neighbours(points, 12)[1])
 
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_occluders_planes_follow_a_strip_narrower_than_the_neighbourhood(seed):
+    """A slab 2 x 2 x 0.2 m sampled at random (6,000 points, 4.7 cm apart): a side point's 12
+    neighbours reach the top and the bottom, and the plane fitted to all of them tilts across the
+    side (75 % of the side points within 10 degrees of their face, 96 % of the top's and bottom's);
+    the plane most of them lie on (point_twin.robust_planes) follows it: measured 98.2 % and
+    97.6 % (seeds 0 and 1), 99.7 %. Truth: the box's face normals."""
+    import trimesh
+
+    from thermal_twin.thermal_addon.points import twin
+
+    box = trimesh.creation.box(extents=(2.0, 2.0, 0.2))
+    xyz, face = trimesh.sample.sample_surface(box, 6000, seed=seed)
+    xyz, true_n = np.asarray(xyz, np.float64), box.face_normals[face]
+    dist, idx = twin.neighbours(xyz, twin.NEIGHBOURS)
+    planes, noise, surfels = twin.occluders(xyz, idx, twin.plane_normals(xyz, idx), twin.splat_spacing(dist))
+    assert noise < 1e-9  # a clean cloud: its noise about its planes is none
+    good = surfels.planar & (np.abs(np.einsum("ij,ij->i", planes, true_n)) > np.cos(np.radians(10)))
+    side = np.abs(true_n[:, 2]) < 0.5
+    assert good[side].mean() > 0.95 and good[~side].mean() > 0.99, (good[side].mean(), good[~side].mean())
 
 @pytest.mark.blender
 def test_an_e57_with_two_posed_scans_is_one_cloud(tmp_path, capsys):

@@ -72,8 +72,11 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         timer.lap("textures (the EXRs' own time is beside)")
         mesh_file = _write_mesh(out, scene_data)
         timer.lap("mesh")
+        line = ((radiometry["slope"], radiometry["intercept"]) if radiometry.get("slope") is not None
+                and radiometry.get("intercept") is not None else (1.0, 0.0))
         vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
-                                 units=radiometry["unit"])
+                                 units=radiometry["unit"], line=line,
+                                 emissivity_applied=bool(found.emissivity["applied"]))
         timer.lap("review material")
         centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
         preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
@@ -163,6 +166,7 @@ def _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin
         "views": {"used": [vars(r) for r in result.views], "rejected": scene_data.rejected,
                   "metadata": views_metadata([v for v, _ in scene_data.views])},
         "timings": {**scene_data.timings, **result.timings},
+        **({"harmonisation": result.harmonisation} if result.harmonisation else {}),
         "mesh": mesh_file,
         "value_range_2_98": [float(vmin), float(vmax)],
         **survey_date(survey.date),
