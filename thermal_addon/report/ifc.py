@@ -19,6 +19,7 @@ from ..base.packages import missing_package
 from ..io.outputs import atomic_path
 
 PSET = "Pset_ThermalInspection"
+IFC_MAX_TRIANGLES = 100_000  # the minimal IFC's geometry, all components together (write_minimal)
 CLASS_TYPES = {"IfcWall": "wall", "IfcWallStandardCase": "wall", "IfcCurtainWall": "wall", "IfcWindow": "window",
                "IfcDoor": "door", "IfcRoof": "roof", "IfcRailing": "balcony", "IfcGeographicElement": "ground"}
 
@@ -105,9 +106,35 @@ def ifcopenshell_open(path):
         raise InputError(f"not a readable IFC file: {exc}", path) from None
 
 
+def decimated_geometry(geometry_by_name: dict, max_triangles: int = IFC_MAX_TRIANGLES):
+    """(geometry_by_name with at most about max_triangles in all, the triangles there were, the
+    clustering cell or None): each component's share of the budget by vertex clustering
+    (viewer.decimate, what report.html's page does), its unused vertices dropped."""
+    from .viewer import decimate
+
+    total = sum(len(tris) for _, tris in geometry_by_name.values())
+    if total <= max_triangles:
+        return geometry_by_name, total, None
+    out, cell = {}, 0.0
+    for name, (verts, tris) in geometry_by_name.items():
+        verts, tris = np.asarray(verts, np.float64), np.asarray(tris, np.int64)
+        if not len(tris):
+            out[name] = (verts, tris)
+            continue
+        snapped, keep, size = decimate(verts, tris, max(4, int(max_triangles * len(tris) / total)))
+        kept = tris[keep]
+        used, index = np.unique(kept, return_inverse=True)
+        out[name], cell = (snapped[used], index.reshape(-1, 3)), max(cell, size)
+    return out, total, cell
+
+
 def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: dict, name: str = "Thermal Twin",
-                  georeference: dict | None = None):
-    """IFC4 with one IfcBuildingElementProxy per component (geometry_by_name: (vertices, triangles)).
+                  georeference: dict | None = None, max_triangles: int = IFC_MAX_TRIANGLES) -> dict:
+    """IFC4 with one IfcBuildingElementProxy per component (geometry_by_name: (vertices, triangles)),
+    their geometry decimated to about max_triangles in all where it has more (a dense surface of
+    two million faces took 143 s through ifcopenshell's entities, and a BIM model has no use for
+    the texels' detail: the statistics in the property sets are the full twin's). Returns what
+    was written: {"triangles", "from_triangles", "cell"} (cell None: not decimated).
 
     georeference: {"crs": "EPSG:n" or a name, "crs_name", "local_offset": (E, N, H)} when the
     geometry is in the CRS less that offset: an IfcProjectedCRS and an IfcMapConversion that adds
@@ -117,6 +144,7 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
     from ifcopenshell.api import aggregate, context, geometry, project, root, spatial, unit
     from ifcopenshell.api import georeference as geo_api
 
+    geometry_by_name, from_triangles, cell = decimated_geometry(geometry_by_name, max_triangles)
     model = project.create_file(version="IFC4")
     root.create_entity(model, ifc_class="IfcProject", name=name)
     unit.assign_unit(model)
@@ -151,6 +179,8 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
             coordinate_operation={"Eastings": e, "Northings": n, "OrthogonalHeight": h, "XAxisAbscissa": 1.0,
                                   "XAxisOrdinate": 0.0, "Scale": unit_scale})
     _write(model, dst)
+    return {"triangles": int(sum(len(t) for _, t in geometry_by_name.values())), "from_triangles": int(from_triangles),
+            "cell": cell}
 
 
 def read_psets(path) -> dict:

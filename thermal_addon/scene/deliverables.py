@@ -114,5 +114,8 @@ def write_inspection_ifc(path: Path, target, report: dict) -> str:
         write_with_psets(source, path, by_guid)
         return f"copy of {Path(source).name} with Pset_ThermalInspection on {len(by_guid)} elements"
     geo = report.get("georeference") if georeference.placed(scene) else None
-    write_minimal(path, comps, psets, component_meshes(target, comps), report.get("name") or "Thermal Twin", geo)
-    return f"minimal IFC4, one IfcBuildingElementProxy per component ({len(comps)})"
+    written = write_minimal(path, comps, psets, component_meshes(target, comps), report.get("name") or "Thermal Twin",
+                            geo)
+    note = (f", its geometry decimated from {written['from_triangles']:,} to {written['triangles']:,} triangles "
+            f"(vertex clustering, {written['cell']:.3g} units)" if written["cell"] is not None else "")
+    return f"minimal IFC4, one IfcBuildingElementProxy per component ({len(comps)}){note}"
