@@ -65,3 +65,46 @@ def test_a_dense_surface_is_decimated_into_the_ifc_and_stays_on_the_surface(tmp_
     small = {"ground": _heightfield(10, 0.0, rng)}
     written = write_minimal(tmp_path / "small.ifc", comps[:1], {}, small, max_triangles=6000)
     assert written == {"triangles": 200, "from_triangles": 200, "cell": None}
+
+
+def test_a_dense_mesh_is_decimated_into_the_glb_with_its_uvs(blender, tmp_path):
+    """The viewer GLB of a mesh over the budget: read back by trimesh, at most the budget's
+    triangles, every vertex within a clustering cell of the original surface (embree from above),
+    the UVs the original corners had (so the false colours land where they were); under the
+    budget the mesh goes out whole."""
+    import bpy
+    import trimesh
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from thermal_twin.thermal_addon.scene.viewer_export import export_false_colour_glb
+
+    rng = np.random.default_rng(8)
+    vertices, faces = _heightfield(120, 0.0, rng)  # 28,800 faces
+    mesh = bpy.data.meshes.new("dense")
+    mesh.from_pydata(vertices.tolist(), [], faces.tolist())
+    layer = mesh.uv_layers.new(name="UVMap")
+    uv = (vertices[faces][:, :, :2] / 20.0).astype(np.float32)  # the plan view scaled to the square
+    layer.data.foreach_set("uv", uv.ravel())
+    obj = bpy.data.objects.new("dense", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    texture = np.tile(np.linspace(0.0, 30.0, 64), (64, 1))  # warmer to the east (u)
+    note = export_false_colour_glb(tmp_path / "twin.glb", obj, texture, 0.0, 30.0, "UVMap", max_triangles=3000)
+    assert "decimated for viewers from 28,800 to 3,000" in note
+    glb = trimesh.load(str(tmp_path / "twin.glb"), force="mesh", process=False)
+    assert 1000 < len(glb.faces) <= 3000
+    # glTF is y-up: Blender's exporter turns z-up into y-up (x, z, -y)
+    got = np.column_stack([glb.vertices[:, 0], -glb.vertices[:, 2], glb.vertices[:, 1]])
+    original = trimesh.Trimesh(vertices, faces, process=False)
+    origins = np.column_stack([got[:, :2], np.full(len(got), 100.0)])
+    _, ray, loc = RayMeshIntersector(original).intersects_id(origins, np.tile([0.0, 0.0, -1.0], (len(got), 1)),
+                                                             multiple_hits=False, return_locations=True)
+    assert len(ray) > 0.95 * len(got)
+    cell = 20.0 / np.sqrt(3000 / 2)  # decimate's first cell for this area: the budget's vertex spacing
+    assert np.abs(got[ray, 2] - loc[:, 2]).max() < 2 * cell
+    # the UVs are the original corners' (u = x / 20 there): after the snapping a vertex's u is
+    # within a couple of cells' span of its own x / 20
+    glb_uv = np.asarray(glb.visual.uv)
+    assert np.percentile(np.abs(glb_uv[:, 0] - got[:, 0] / 20.0), 99) < 2 * cell / 20.0
+    note = export_false_colour_glb(tmp_path / "whole.glb", obj, texture, 0.0, 30.0, "UVMap")
+    assert "decimated" not in note
+    assert len(trimesh.load(str(tmp_path / "whole.glb"), force="mesh", process=False).faces) == 28_800

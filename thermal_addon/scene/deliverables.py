@@ -64,8 +64,8 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     files["report.html"] = "self-contained report"
     vmin, vmax = report["value_range_2_98"]
     geo = report.get("georeference") if georeference.placed(bpy.context.scene) else None
-    export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name, crs_extras(geo))
-    files["twin.glb"] = "mesh with the false-colour texture (values in temperature.exr)"
+    files["twin.glb"] = export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name,
+                                                crs_extras(geo))
     try:
         require_ifcopenshell()
     except InputError as exc:

@@ -10,7 +10,8 @@ def select_only(objects, active=_FIRST):
     the active object."""
     view_layer = bpy.context.view_layer
     for o in view_layer.objects:
-        o.select_set(False)
+        if o is not None:  # an object removed a moment ago is listed as None until the layer updates
+            o.select_set(False)
     for o in objects:
         o.select_set(True)
     if active is _FIRST:

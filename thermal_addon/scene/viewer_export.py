@@ -15,13 +15,40 @@ from ..io.colormaps import false_colour
 from ..io.outputs import atomic_path
 from .false_colour import scene_colormap
 from .materials import emit, node_material, uv_texture
+from .mesh_arrays import triangle_uvs, world_triangles
 from .selection import select_only, selected_objects
+
+# a viewer's mesh: a dense surface's two million faces made a 214 MB GLB; 300,000 make about 32 MB
+GLB_MAX_TRIANGLES = 300_000
+
+
+def _decimated_copy(target, uv_name: str, budget: int):
+    """(a new mesh of the target decimated to `budget` triangles by vertex clustering, as
+    report.html's page is (report.viewer.decimate), each corner keeping its UV, the triangles it
+    had, the cell) or None when the target has no more than budget triangles."""
+    from ..report.viewer import decimate
+
+    world, tris = world_triangles(target)
+    if len(tris) <= budget:
+        return None
+    inverse = np.linalg.inv(np.array(target.matrix_world, np.float64))
+    local = world @ inverse[:3, :3].T + inverse[:3, 3]
+    snapped, keep, cell = decimate(local, tris, budget)
+    kept = tris[keep]
+    used, index = np.unique(kept, return_inverse=True)
+    mesh = bpy.data.meshes.new(f"{target.data.name} decimated")
+    mesh.from_pydata(snapped[used].tolist(), [], index.reshape(-1, 3).tolist())
+    layer = mesh.uv_layers.new(name=uv_name)
+    layer.data.foreach_set("uv", triangle_uvs(target, uv_name)[keep].astype(np.float32).ravel())
+    return mesh, len(tris), cell
 
 
 def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax: float, uv_name: str,
-                            extras: dict | None = None):
+                            extras: dict | None = None, max_triangles: int = GLB_MAX_TRIANGLES) -> str:
     """values: the temperature texture (Blender row order, NaN unseen, shown grey); extras: the
-    node's glTF extras (a georeferenced twin: its CRS and the local offset its coordinates lack)."""
+    node's glTF extras (a georeferenced twin: its CRS and the local offset its coordinates lack).
+    A mesh over max_triangles is decimated for the viewer (the texture and the EXRs stay whole).
+    Returns a note of what was written."""
     rgb = false_colour(values, vmin, vmax, scene_colormap())
     rgba = np.ones(values.shape + (4,), np.float32)
     rgba[..., :3] = rgb
@@ -38,7 +65,8 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
         mat = node_material("Thermal False Colour")
         made.append(mat)
         emit(mat, uv_texture(mat, image, uv_name).outputs["Color"])
-        mesh = target.data.copy()
+        decimated = _decimated_copy(target, uv_name, max_triangles)
+        mesh = target.data.copy() if decimated is None else decimated[0]
         made.append(mesh)
         mesh.materials.clear()
         mesh.materials.append(mat)
@@ -58,3 +86,7 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
                           bpy.types.Material: bpy.data.materials, bpy.types.Image: bpy.data.images}[type(idblock)]
             collection.remove(idblock)
         select_only(selected, active=active)
+    if decimated is None:
+        return "mesh with the false-colour texture (values in temperature.exr)"
+    return (f"mesh with the false-colour texture (values in temperature.exr), decimated for viewers from "
+            f"{decimated[1]:,} to {max_triangles:,} triangles at most (vertex clustering, {decimated[2]:.3g} units)")
