@@ -131,26 +131,20 @@ def view_reader(survey, views, report: dict, frames: bool = True):
     """read(k): view k's image as the twin's texels hold its values: decoded as the bake decoded
     it (through the frame cache), its harmonisation offset, shading and flat field (report.json's
     view records) taken off, then the radiometric line when the bake fitted or applied one."""
-    from ..radiometry.flat_field import flat_image
-    from ..radiometry.shading import shading_image
+    from ..radiometry.harmonise import as_the_twin_holds
     from .survey_scene import view_values
 
     records = {r["name"]: r for r in report.get("views", {}).get("used", [])}
     line = report.get("radiometry", {})
-    slope, intercept = line.get("slope"), line.get("intercept")
+    line = (line["slope"], line["intercept"]) if line.get("slope") is not None and line.get("intercept") is not None \
+        else None
 
     def read(k: int) -> np.ndarray:
         view = views[k]
-        values = np.asarray(view_values(survey, view, frames), np.float64)
         record = records.get(view.name, {})
-        values = values - float(record.get("offset") or 0.0)
-        if record.get("shading"):
-            values = values - shading_image(record["shading"], view.camera.width, view.camera.height)
-        if record.get("flat_field"):
-            values = values - flat_image(record["flat_field"], view.camera.width, view.camera.height)
-        if slope is not None and intercept is not None:
-            values = float(slope) * values + float(intercept)
-        return values.astype(np.float32)
+        return as_the_twin_holds(view_values(survey, view, frames), view.camera.width, view.camera.height,
+                                 record.get("offset"), record.get("shading") or (), record.get("flat_field") or (),
+                                 line)
 
     return read
 
@@ -321,8 +315,7 @@ def scene_ortho(scene, target, out: Path, gsd: float | None) -> dict:
     drops out of a camera's pose). gsd None: the views' own."""
     import bpy
 
-    from ..radiometry.flat_field import flat_image
-    from ..radiometry.shading import shading_image
+    from ..radiometry.harmonise import as_the_twin_holds
     from ..scene import georeference as scene_geo
     from ..scene.bake_result import VIEWS_IMAGE, image_units, temperature_image, view_line
     from ..scene.mesh_arrays import triangle_uvs, world_triangles
@@ -351,16 +344,11 @@ def scene_ortho(scene, target, out: Path, gsd: float | None) -> dict:
     elif line is None:
         warnings.append(f"where the twin has no texel the mosaic has no value: {emissivity}")
     else:
-        slope, intercept = line
-
         def read(k: int) -> np.ndarray:
             view, proj = views[k]
-            values = projector_values(proj) - proj.data.thermal.offset
-            if any(proj.data.thermal.flat_field):
-                values = values - flat_image(proj.data.thermal.flat_field, view.camera.width, view.camera.height)
-            if any(proj.data.thermal.shading):
-                values = values - shading_image(proj.data.thermal.shading, view.camera.width, view.camera.height)
-            return (slope * values + intercept).astype(np.float32)
+            props = proj.data.thermal
+            return as_the_twin_holds(projector_values(proj), view.camera.width, view.camera.height, props.offset,
+                                     tuple(props.shading), tuple(props.flat_field), line)
 
         fill = ViewFill([(v.camera, v.thermal_from_world) for v, _ in views], [v.name for v, _ in views], read)
         if emissivity:

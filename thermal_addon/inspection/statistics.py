@@ -37,14 +37,12 @@ def texel_area_m2(resolution: int, covered: np.ndarray, positions: np.ndarray, c
         slot[covered] = np.arange(len(covered))
         area = np.empty(len(covered))
         kernels.texel_areas(covered, resolution, slot, np.ascontiguousarray(positions, np.float64), area)
-        if not np.isfinite(area).any():
-            return np.zeros(len(covered))
-        return np.where(np.isfinite(area), area, np.nanmedian(area))
-    grid = np.full((resolution, resolution, 3), np.nan)
-    grid.reshape(-1, 3)[covered] = positions
-    du = _difference(grid, axis=1)
-    dv = _difference(grid, axis=0)
-    area = np.linalg.norm(np.cross(du, dv), axis=2).reshape(-1)[covered]
+    else:
+        grid = np.full((resolution, resolution, 3), np.nan)
+        grid.reshape(-1, 3)[covered] = positions
+        du = _difference(grid, axis=1)
+        dv = _difference(grid, axis=0)
+        area = np.linalg.norm(np.cross(du, dv), axis=2).reshape(-1)[covered]
     if not np.isfinite(area).any():
         return np.zeros(len(covered))
     return np.where(np.isfinite(area), area, np.nanmedian(area))

@@ -13,9 +13,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .flat_field import FlatField, RadialSamples, sample_radial, survey_flat_field
+from .flat_field import FlatField, RadialSamples, flat_image, sample_radial, survey_flat_field
 from .offsets import TIMED_MODES, OffsetSolver, fill_offsets, fuse, kept_samples, known_capture_times
-from .shading import WARM_PASSES, fill_shading, sample_bases, sample_pixels, shaded, view_shading
+from .shading import WARM_PASSES, fill_shading, sample_bases, sample_pixels, shaded, shading_image, view_shading
 
 READ_TIMES = "read"  # Harmonisation's seconds: read them from the CSV or the images (the CLI's bake)
 
@@ -80,6 +80,22 @@ def _say_unestimated(mode: str, offsets, seconds, warn) -> None:
         warn(f"harmonise = '{mode}': {missing} of {len(offsets)} views share too little with the others for an "
              "estimate and, without capture times, keep the survey's level (offset 0, no shading); "
              "[thermal] capture_times gives their drift in time")
+
+
+def as_the_twin_holds(values, width: int, height: int, offset: float = 0.0, shading=(), flat_field=(),
+                      line=None) -> np.ndarray:
+    """A view's image (height, width) as the twin's texels hold its values: the offset, shading
+    and flat field its bake removed taken off (empty or zero: none), then the radiometric line
+    (slope, intercept) from the views' values to the twin's, if any. float32. What an orthomosaic
+    fills from, whether the views come from the survey's files or from the scene's projectors."""
+    values = np.asarray(values, np.float64) - float(offset or 0.0)
+    if len(shading) and any(shading):
+        values = values - shading_image(shading, width, height)
+    if len(flat_field) and any(flat_field):
+        values = values - flat_image(flat_field, width, height)
+    if line is not None:
+        values = float(line[0]) * values + float(line[1])
+    return values.astype(np.float32)
 
 
 def record_harmonisation(records, offsets, shading, flat=None) -> None:

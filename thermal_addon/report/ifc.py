@@ -110,7 +110,7 @@ def decimated_geometry(geometry_by_name: dict, max_triangles: int = IFC_MAX_TRIA
     """(geometry_by_name with at most about max_triangles in all, the triangles there were, the
     clustering cell or None): each component's share of the budget by vertex clustering
     (viewer.decimate, what report.html's page does), its unused vertices dropped."""
-    from .viewer import decimate
+    from .viewer import decimated_mesh
 
     total = sum(len(tris) for _, tris in geometry_by_name.values())
     if total <= max_triangles:
@@ -121,10 +121,8 @@ def decimated_geometry(geometry_by_name: dict, max_triangles: int = IFC_MAX_TRIA
         if not len(tris):
             out[name] = (verts, tris)
             continue
-        snapped, keep, size = decimate(verts, tris, max(4, int(max_triangles * len(tris) / total)))
-        kept = tris[keep]
-        used, index = np.unique(kept, return_inverse=True)
-        out[name], cell = (snapped[used], index.reshape(-1, 3)), max(cell, size)
+        kept_verts, kept_tris, _, size = decimated_mesh(verts, tris, max(4, int(max_triangles * len(tris) / total)))
+        out[name], cell = (kept_verts, kept_tris), max(cell, size)
     return out, total, cell
 
 

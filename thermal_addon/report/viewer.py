@@ -63,6 +63,14 @@ def decimate(vertices: np.ndarray, triangles: np.ndarray, budget: int):
         cell *= 1.25
 
 
+def decimated_mesh(vertices: np.ndarray, triangles: np.ndarray, budget: int):
+    """decimate's result as a mesh of its own: (vertices, triangles) with the unused vertices
+    dropped, the kept triangles mask (for per-corner data) and the cell."""
+    snapped, keep, cell = decimate(vertices, triangles, budget)
+    used, index = np.unique(triangles[keep], return_inverse=True)
+    return snapped[used], index.reshape(-1, 3), keep, cell
+
+
 def _reduce_texture(texture: np.ndarray, limit: int):
     """A NaN-aware block mean down to at most `limit` texels a side (factor 1: unchanged)."""
     h, w = texture.shape

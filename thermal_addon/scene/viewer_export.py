@@ -26,18 +26,17 @@ def _decimated_copy(target, uv_name: str, budget: int):
     """(a new mesh of the target decimated to `budget` triangles by vertex clustering, as
     report.html's page is (report.viewer.decimate), each corner keeping its UV, the triangles it
     had, the cell) or None when the target has no more than budget triangles."""
-    from ..report.viewer import decimate
+    from ..report.viewer import decimated_mesh
 
-    world, tris = world_triangles(target)
-    if len(tris) <= budget:
+    target.data.calc_loop_triangles()
+    if len(target.data.loop_triangles) <= budget:  # counted first: most twins go out whole, unread
         return None
+    world, tris = world_triangles(target)
     inverse = np.linalg.inv(np.array(target.matrix_world, np.float64))
     local = world @ inverse[:3, :3].T + inverse[:3, 3]
-    snapped, keep, cell = decimate(local, tris, budget)
-    kept = tris[keep]
-    used, index = np.unique(kept, return_inverse=True)
+    verts, faces, keep, cell = decimated_mesh(local, tris, budget)
     mesh = bpy.data.meshes.new(f"{target.data.name} decimated")
-    mesh.from_pydata(snapped[used].tolist(), [], index.reshape(-1, 3).tolist())
+    mesh.from_pydata(verts.tolist(), [], faces.tolist())
     layer = mesh.uv_layers.new(name=uv_name)
     layer.data.foreach_set("uv", triangle_uvs(target, uv_name)[keep].astype(np.float32).ravel())
     return mesh, len(tris), cell
