@@ -136,3 +136,55 @@ def test_a_held_out_fit_started_from_the_fit_of_all_views_predicts_as_well():
             error.append(np.mean(np.abs(residual[np.isfinite(residual)])))
         cold, warm = error
         assert warm < 0.1 and warm <= cold + 0.002, (k, cold, warm)  # the noise (0.05 C), twice at most
+
+
+def test_a_twin_fused_only_where_a_view_looks_is_the_whole_twin_there():
+    """validate fuses each held-out twin only at the texels the held-out view sees (texels=): the
+    same estimates (they come from the fit's samples, not the fused ones) and, at those texels,
+    the same values as the fusion of every texel."""
+    from thermal_twin.thermal_addon.radiometry.harmonise import harmonise_samples
+
+    positions, truth, seconds, offsets, shading, samples, bases = _survey()
+    wanted = np.unique(samples[3][0])[::3]  # a third of one view's texels
+    whole = harmonise_samples("shading", samples, positions, ("median",), seconds, bases)
+    part = harmonise_samples("shading", samples, positions, ("median",), seconds, bases, texels=wanted)
+    assert np.array_equal(whole.offsets, part.offsets) and np.array_equal(whole.shading, part.shading)
+    assert part.fusion.n == len(wanted)
+    np.testing.assert_allclose(part.fusion.result("median", 1).value, whole.fusion.result("median", 1).value[wanted],
+                               rtol=0, atol=1e-6)
+
+
+def test_the_fit_takes_whole_texels_and_tells_the_same_twin():
+    """Beyond FIT_SAMPLES_PER_VIEW a view, the offsets and shading are fitted from a fixed subset
+    of whole texels (every view's sample of a kept texel is kept, the same texels in every run),
+    and the fused twin is as close to the truth as from all samples: here a third of them, 0.0414
+    C against 0.0416 C (the noise of a mean of a few views), beyond what the views cannot tell."""
+    from thermal_twin.thermal_addon.radiometry.harmonise import fit_samples, harmonise_samples
+
+    positions, truth, seconds, offsets, shading, samples, bases = _survey()
+    total = sum(len(s[0]) for s in samples)
+    per_view = total // (3 * len(samples))
+    fit = fit_samples(samples, positions, bases, per_view=per_view)
+    again = fit_samples(samples, positions, bases, per_view=per_view)
+    kept = sum(len(s[0]) for s in fit.samples)
+    assert 0.25 * total < kept < 0.42 * total
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(fit.samples, again.samples))
+    # whole texels: a kept texel keeps every view's sample of it (indices renumbered to the subset)
+    seen_by = np.bincount(np.concatenate([s[0] for s in samples]), minlength=len(positions))
+    kept_by = np.bincount(np.concatenate([s[0] for s in fit.samples]), minlength=len(fit.positions))
+    index_of = {tuple(p): i for i, p in enumerate(positions)}  # the grid's points are distinct
+    original = np.array([index_of[tuple(p)] for p in fit.positions])
+    assert np.array_equal(kept_by, seen_by[original])
+    for s, b, full, full_b in zip(fit.samples, fit.bases, samples, bases):  # each sample with its own basis
+        at = np.searchsorted(full[0], original[s[0]])
+        assert np.array_equal(full[1][at], s[1]) and np.array_equal(full_b[at], b)
+
+    errors = []
+    for done in (harmonise_samples("shading", samples, positions, ("mean",), seconds, bases, fit=fit),
+                 harmonise_samples("shading", samples, positions, ("mean",), seconds, bases,
+                                   fit=fit_samples(samples, positions, bases, per_view=total))):
+        twin = done.fusion.result("mean", 1).value
+        seen = np.isfinite(twin)
+        errors.append(np.sqrt(np.mean(_minus_site_quadratic((twin - truth)[seen], positions[seen]) ** 2)))
+    cut, whole = errors
+    assert whole < 0.05 and cut < 0.05 and cut < whole + 0.005, errors

@@ -22,12 +22,12 @@ from ..inspection.validation import (
     residual_file,
     residual_picture,
     residual_summary,
-    twin_in_view,
+    texels_in_view,
 )
 from ..io import outputs
 from ..io.colmap import read_model
 from ..radiometry.flat_field import RadialSamples, flat_image
-from ..radiometry.harmonise import harmonisation_terms, harmonise_samples
+from ..radiometry.harmonise import fit_samples, harmonisation_terms, harmonise_samples
 from ..radiometry.offsets import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
 from ..radiometry.shading import shading_at, shading_image
 from ..survey.schema import load_survey
@@ -42,7 +42,7 @@ VALIDATION_FILE = "validation.json"
 
 
 def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmonise: str, seconds, bases=None,
-                  everyone=None, radial=None):
+                  everyone=None, radial=None, fit=None, texels=None):
     """The fused values of every view but k, the offset predicted for view k (0 unless the survey
     harmonises in capture time: then the others' drift at k's capture time), with
     harmonise = "shading" k's shading predicted the same way (else None), and the flat field of
@@ -50,7 +50,8 @@ def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmoni
     shading terms at its samples (shading.sample_bases), for "shading"; radial: every view's
     flat-field terms (flat_field.sample_radial; None: no flat field). everyone: (offsets,
     shading) of the fit of all views, where the others' shading passes start (a view less moves
-    them a little)."""
+    them a little). fit: harmonise.fit_samples of all views (cut once for every held-out view);
+    texels: the texels whose values are wanted (the ones view k sees; NaN elsewhere), None: all."""
     others = [s for j, s in enumerate(samples) if j != k]
     t_others = np.delete(seconds, k) if harmonise in TIMED_MODES else None
     other_bases = [b for j, b in enumerate(bases) if j != k] if bases is not None else None
@@ -61,7 +62,12 @@ def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmoni
     other_radial = None if radial is None else RadialSamples([t for j, t in enumerate(radial.terms) if j != k],
                                                               np.delete(radial.camera, k), radial.cameras)
     fusion, offsets, shading, flat = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases,
-                                                       start, radial=other_radial)
+                                                       start, radial=other_radial,
+                                                       fit=None if fit is None else fit.without(k), texels=texels)
+    value = fusion.result(mode, min_views).value
+    if texels is not None:
+        value, held = np.full(len(positions), np.nan, np.float32), value
+        value[texels] = held
     # the drift through the filled offsets is the drift through the estimated ones: a filled view
     # sits on that piecewise-linear drift already
     predicted = predicted_offset(offsets, t_others, float(seconds[k])) if harmonise in TIMED_MODES else 0.0
@@ -70,7 +76,7 @@ def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmoni
     if flat is not None:
         chosen = flat.cameras[int(radial.camera[k])]
         predicted_flat = np.asarray(chosen.coefficients if chosen.estimated else (0.0, 0.0), np.float64)
-    return HeldOutTwin(fusion.result(mode, min_views).value, predicted, predicted_shading, predicted_flat)
+    return HeldOutTwin(value, predicted, predicted_shading, predicted_flat)
 
 
 class HeldOutTwin(NamedTuple):
@@ -135,21 +141,25 @@ def run_validate(request: ValidateRequest) -> dict:
     everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
     rays = SceneRays(*world_triangles(scene_data.target))
     tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
+    fit = fit_samples(samples, result.positions, bases, radial) if harmonise != "none" else None
     held_out = HeldOut()
-    fit = _fit_of_all(result.views) if WARM_START else None
+    start = _fit_of_all(result.views) if WARM_START else None
     for k in held:
         view = views[k]
-        twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases, fit, radial)
         world_from_cam = view.thermal_from_world.inverse()
         dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
         ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
         ray, tri, bary = rays.first_hits(np.repeat(world_from_cam.translation[None], len(ok), 0), dirs[ok])
+        # each pixel's texel: the twin of the others is fused only where the view looks
+        texel = texels_in_view(result.covered, result.resolution, tri_uv, tri, bary)
+        twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases, start, radial,
+                             fit, np.unique(texel[texel >= 0]))
         shape = (view.camera.height, view.camera.width)
 
-        def render(texel_values, ray=ray, tri=tri, bary=bary, ok=ok, shape=shape):
-            flat = np.full(shape[0] * shape[1], np.nan)
-            flat[ok] = twin_in_view(result.texture(texel_values), tri_uv, ray, tri, bary, len(ok))
-            return flat.reshape(shape)
+        def render(texel_values, ray=ray, texel=texel, ok=ok, shape=shape):
+            image = np.full(shape[0] * shape[1], np.nan)
+            image[ok[ray]] = np.where(texel >= 0, texel_values[np.maximum(texel, 0)], np.nan)
+            return image.reshape(shape)
 
         own = view_values(survey, view, request.use_cache).astype(np.float64)
         in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading,
@@ -260,11 +270,12 @@ def validate_points(request: ValidateRequest, survey, out: Path) -> dict:
     seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
     bases, radial = harmonisation_terms(harmonise, views, result.positions, samples)
     everyone = result.fusion.result(mode, min_views).value
+    fit = fit_samples(samples, result.positions, bases, radial) if harmonise != "none" else None
     held_out = HeldOut()
     for k in held:
         view = views[k]
         held_twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases,
-                                  radial=radial)
+                                  radial=radial, fit=fit)
         own = view_values(survey, view, request.use_cache).astype(np.float64)
         twin, all_views = points_in_view(view.camera, view.thermal_from_world, result.positions, result.spacing,
                                          held_twin.value, everyone)

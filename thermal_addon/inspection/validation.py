@@ -52,17 +52,21 @@ def chosen_views(names: list[str], holdout: int | None, views: str | None) -> li
     return holdout_indices(len(names), DEFAULT_HOLDOUT if holdout is None else holdout)
 
 
-def twin_in_view(texture: np.ndarray, tri_uv: np.ndarray, hit_ray, hit_tri, hit_bary, n_pixels: int) -> np.ndarray:
-    """Per pixel, the twin's texel under the pixel's first hit (NaN where the ray misses or the
-    texel was never seen). texture: (res, res) in Blender row order (row 0 at v = 0); tri_uv:
-    (m, 3, 2) UVs of each triangle's corners; hit_*: the hits (ray index, triangle, barycentric)."""
-    res = texture.shape[0]
+def texels_in_view(covered: np.ndarray, resolution: int, tri_uv: np.ndarray, hit_tri, hit_bary) -> np.ndarray:
+    """Per hit, the twin's texel under it (an index into the covered texels; -1 where the hit's
+    texel is not on the UV charts). covered: the covered texels' flat indices, sorted (Blender
+    row order, row 0 at v = 0); tri_uv: (m, 3, 2) UVs of each triangle's corners; hit_*: the
+    hits' triangles and barycentric coordinates (the texel is the one the UV falls in, as Blender
+    reads an image with closest interpolation)."""
     uv = np.einsum("ij,ijk->ik", hit_bary, tri_uv[hit_tri])
-    col = np.clip(np.floor(uv[:, 0] * res).astype(np.int64), 0, res - 1)
-    row = np.clip(np.floor(uv[:, 1] * res).astype(np.int64), 0, res - 1)
-    out = np.full(n_pixels, np.nan, np.float64)
-    out[hit_ray] = texture[row, col]
-    return out
+    col = np.clip(np.floor(uv[:, 0] * resolution).astype(np.int64), 0, resolution - 1)
+    row = np.clip(np.floor(uv[:, 1] * resolution).astype(np.int64), 0, resolution - 1)
+    flat = row * resolution + col
+    covered = np.asarray(covered, np.int64)
+    if not len(covered):
+        return np.full(len(flat), -1, np.int64)
+    at = np.minimum(np.searchsorted(covered, flat), len(covered) - 1)
+    return np.where(covered[at] == flat, at, -1)
 
 
 def residual_summary(residual: np.ndarray) -> dict:

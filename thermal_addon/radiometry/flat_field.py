@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .sample_subsets import subset_fraction, texel_subset
+
 FLAT_TERMS = ("r^2", "r^4")
 SELECT_T = 3.0  # the corner fall-off against its standard error across the views
 MIN_GAIN = 0.01  # the least fraction of the shared samples' mean absolute difference it must explain
@@ -153,19 +155,16 @@ FIT_SAMPLES = 1_000_000  # the most samples the field is fitted from (a subset o
 def survey_flat_field(samples, radial: RadialSamples, n_texels: int, solver=None,
                       max_samples: int = FIT_SAMPLES) -> FlatField:
     """fit_flat_field of the survey's samples, or beyond max_samples of a fixed subset of whole
-    texels that holds about that many (the same texels every run: a hash of the texel index).
+    texels that holds about that many (sample_subsets: the same texels every run).
     Two terms per camera are told as well by a million samples as by all of them (the standard
     error is the views' spread, not the samples'), and the fit's time is the samples'. solver:
     the OffsetSolver of all the samples, used when they are not cut."""
     from .offsets import OffsetSolver
 
-    total = sum(len(s[0]) for s in samples)
-    if total <= max_samples:
+    fraction = subset_fraction(samples, max_samples)
+    if fraction >= 1.0:
         return fit_flat_field(samples, radial, solver if solver is not None else OffsetSolver(samples, n_texels))
-    cut = np.uint64(int(2 ** 32 * max_samples / total))
-    keep = [((np.asarray(s[0], np.uint64) * np.uint64(2654435761)) % np.uint64(2 ** 32)) < cut for s in samples]
-    subset = [tuple(np.asarray(x)[k] for x in s) for s, k in zip(samples, keep)]
-    terms = [np.asarray(t)[k] for t, k in zip(radial.terms, keep)]
+    subset, (terms,) = texel_subset(samples, (radial.terms,), fraction)
     return fit_flat_field(subset, RadialSamples(terms, radial.camera, radial.cameras),
                           OffsetSolver(subset, n_texels))
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from .flat_field import FlatField, RadialSamples, flat_image, sample_radial, survey_flat_field
 from .offsets import TIMED_MODES, OffsetSolver, fill_offsets, fuse, kept_samples, known_capture_times
+from .sample_subsets import at_texels, subset_fraction, texel_subset
 from .shading import WARM_PASSES, fill_shading, sample_bases, sample_pixels, shaded, shading_image, view_shading
 
 READ_TIMES = "read"  # Harmonisation's seconds: read them from the CSV or the images (the CLI's bake)
@@ -27,8 +28,52 @@ class Harmonised(NamedTuple):
     flat: FlatField | None  # None with harmonise = "none" or without the views' radial terms
 
 
+# the most samples per view the offsets, shading and flat field are fitted from: beyond, a fixed
+# subset of whole texels (sample_subsets). Six numbers a view; on the real DJI survey at 1024^2
+# (about 190,000 samples a view) the held-out error is the same to 0.001 C from this subset
+FIT_SAMPLES_PER_VIEW = 100_000
+
+
+class FitSamples(NamedTuple):
+    """The samples a harmonisation is fitted from (fit_samples), with their shading bases and
+    flat-field terms cut alike (None where the mode has none), and where their texels lie."""
+    samples: list
+    bases: list | None
+    radial: RadialSamples | None
+    positions: np.ndarray  # (n, 3): where each of the samples' texel indices lies
+
+    def without(self, k: int) -> FitSamples:
+        """The same without view k (a held-out view's fit)."""
+        radial = self.radial
+        if radial is not None:
+            radial = RadialSamples([t for j, t in enumerate(radial.terms) if j != k], np.delete(radial.camera, k),
+                                   radial.cameras)
+        return FitSamples([s for j, s in enumerate(self.samples) if j != k],
+                          None if self.bases is None else [b for j, b in enumerate(self.bases) if j != k], radial,
+                          self.positions)
+
+
+def fit_samples(samples, positions, bases=None, radial: RadialSamples | None = None,
+                per_view: int = FIT_SAMPLES_PER_VIEW) -> FitSamples:
+    """The samples the fit takes: all of them up to per_view a view on average, beyond that a
+    fixed subset of whole texels holding about that many (sample_subsets.texel_subset),
+    renumbered to the subset's texels (the fit's passes sum over texels: at 4096^2 the whole
+    texture's are most of their time)."""
+    terms = None if radial is None else radial.terms
+    fraction = subset_fraction(samples, per_view * max(len(samples), 1))
+    if fraction >= 1.0:
+        return FitSamples(samples, bases, radial, np.asarray(positions))
+    cut, (cut_bases, cut_terms) = texel_subset(samples, (bases, terms), fraction)
+    texels = np.unique(np.concatenate([np.asarray(s[0], np.int64) for s in cut]))
+    cut, (cut_bases, cut_terms) = at_texels(cut, (cut_bases, cut_terms), texels, len(positions))
+    return FitSamples(cut, cut_bases, None if radial is None else RadialSamples(cut_terms, radial.camera,
+                                                                                radial.cameras),
+                      np.asarray(positions)[texels])
+
+
 def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=None, start=None, warn=None,
-                      radial: RadialSamples | None = None) -> Harmonised:
+                      radial: RadialSamples | None = None, fit: FitSamples | None = None,
+                      texels=None) -> Harmonised:
     """The fusion, offsets, shading and flat field for [thermal] harmonise = mode: each view's
     offset against the others (and with "shading" its shading across the frame, shading.py),
     estimated from the kept samples and removed before the final fusion (a view without an
@@ -38,27 +83,51 @@ def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=
     warn(message): told of views a timed mode without times cannot estimate; radial: the views'
     flat-field terms (flat_field.sample_radial): the flat field is fitted with the offsets first,
     and where the views show it (FlatField's rule) taken off before the offsets and shading are
-    estimated. "none" fuses the samples as they are. positions: (n, 3), where each sample index lies."""
+    estimated. "none" fuses the samples as they are. positions: (n, 3), where each sample index lies.
+
+    fit: fit_samples of these samples, when the caller has it (validate cuts once for all its
+    held-out fits); the estimates come from it, the fusion from every sample. texels: only these
+    texels are fused (the fusion's texel k is texels[k]); None: all n."""
     n = len(positions)
     if mode == "none":
         offsets = np.zeros(len(samples))
-        return Harmonised(fuse(samples, offsets, n, modes), offsets, None, None)
-    solver = OffsetSolver(samples, n)  # built once: the flat field, the offsets and the shading's passes
+        fused, _ = _fused_samples(samples, (), texels, n)
+        return Harmonised(fuse(fused, offsets, _fusion_size(texels, n), modes), offsets, None, None)
+    fit = fit_samples(samples, positions, bases, radial) if fit is None else fit
+    # built once: the flat field, the offsets and the shading's passes
+    solver = OffsetSolver(fit.samples, len(fit.positions))
+    told = fit.samples
     flat = None
-    if radial is not None:
-        flat = survey_flat_field(samples, radial, n, solver)
+    if fit.radial is not None:
+        flat = survey_flat_field(told, fit.radial, len(fit.positions), solver)
         if flat.any_estimated:
-            samples = flat.flattened(samples, radial)
+            told = flat.flattened(told, fit.radial)
+    fused, (fused_bases, fused_terms) = _fused_samples(samples, (bases, None if radial is None else radial.terms),
+                                                       texels, n)
+    if flat is not None and flat.any_estimated:
+        fused = flat.flattened(fused, RadialSamples(fused_terms, radial.camera, radial.cameras))
+    size = _fusion_size(texels, n)
     if mode != "shading":
-        estimated = solver.solve([s[1] for s in samples])
+        estimated = solver.solve([s[1] for s in told])
         _say_unestimated(mode, estimated, seconds, warn)
         offsets = fill_offsets(mode, estimated, seconds)
-        return Harmonised(fuse(samples, offsets, n, modes), offsets, None, flat)
-    offsets, shading = (view_shading(samples, bases, positions, solver=solver) if start is None else
-                        view_shading(samples, bases, positions, passes=WARM_PASSES, start=start, solver=solver))
+        return Harmonised(fuse(fused, offsets, size, modes), offsets, None, flat)
+    offsets, shading = (view_shading(told, fit.bases, fit.positions, solver=solver) if start is None else
+                        view_shading(told, fit.bases, fit.positions, passes=WARM_PASSES, start=start, solver=solver))
     _say_unestimated(mode, offsets, seconds, warn)
     offsets, shading = fill_offsets(mode, offsets, seconds), fill_shading(shading, seconds)
-    return Harmonised(fuse(shaded(samples, bases, shading), offsets, n, modes), offsets, shading, flat)
+    return Harmonised(fuse(shaded(fused, fused_bases, shading), offsets, size, modes), offsets, shading, flat)
+
+
+def _fused_samples(samples, per_view, texels, n: int):
+    """The samples (and per-view arrays) the fusion takes: all, or those of `texels` renumbered."""
+    if texels is None:
+        return samples, tuple(per_view)
+    return at_texels(samples, per_view, texels, n)
+
+
+def _fusion_size(texels, n: int) -> int:
+    return n if texels is None else len(texels)
 
 
 def harmonisation_terms(mode: str, views, positions, samples):
