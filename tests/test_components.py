@@ -242,3 +242,27 @@ def test_emissivity_per_texel_and_its_inverse():
     # apparent_from_object is the exact inverse (what the probe fit uses)
     t_obj = np.linspace(-20, 80, 11)
     assert np.allclose(emissivity_correct(apparent_from_object(t_obj, 0.84, 3.0), 0.84, 3.0), t_obj, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_nearest_spot_of_a_grid_search_is_brute_forces(seed, monkeypatch):
+    """kernels.nearest_set searches grid cells outwards from each texel; on texel lattices (ties
+    everywhere, a flat roof and a tilted one) between random spots, every texel gets brute force's
+    spot, the first on a tie."""
+    from thermal_twin.thermal_addon.base import compiled
+    from thermal_twin.thermal_addon.inspection import anomalies
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(160.0), np.arange(90.0)), -1).reshape(-1, 2) * 0.05
+    for tilt in (0.0, rng.uniform(0.2, 2.0)):
+        pts = np.column_stack([g, tilt * g[:, 0]])
+        spots = np.full(len(pts), -1)
+        for k, c in enumerate(rng.uniform(0, [8, 4.5], (int(rng.integers(2, 7)), 2))):
+            spots[np.linalg.norm(g - c, axis=1) < rng.uniform(0.2, 1.0)] = k
+        ids = np.unique(spots[spots >= 0])
+        query = pts[rng.permutation(len(pts))[:5000]] + rng.normal(0, 0.01, (5000, 3)) * (seed == 3)
+        grid = anomalies._nearest_spot(query, pts, spots, ids)
+        monkeypatch.setattr(compiled, "compiled_kernels", lambda: None)
+        brute = anomalies._nearest_spot(query, pts, spots, ids)
+        monkeypatch.undo()
+        assert len(ids) >= 2 and np.array_equal(grid, brute), (tilt, np.sum(grid != brute))

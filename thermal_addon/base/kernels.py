@@ -319,20 +319,59 @@ def push_values(idx, v, robust, robust_count, blocks, exact, full_at, full_slot)
     return deepest, n_full
 
 
+@_compiled(parallel=False)
+def _cell_of(q, origin, h, n):
+    return min(max(int(np.floor((q - origin) / h)), 0), n - 1)
+
+
 @_compiled
-def nearest_set(query, points, point_set, out):
-    """Per query point (N, 3), the set (point_set) of the nearest of the points (M, 3), the first
-    set on a tie: anomalies' nearest hot spot, by brute force on every core."""
+def nearest_set(query, points, point_set, rank, origin, h, dims, cell_start, out):
+    """Per query point (N, 3), the set (point_set) of the nearest of the points (M, 3), the set of
+    the lowest rank on a tie (rank: each point's place in the caller's order, so that the answer is
+    brute force's first nearest): anomalies' nearest hot spot, on every core. The points are
+    binned in a grid (cells of size h from origin, dims cells along x, y, z; the points sorted by
+    cell, cell_start[c] the first of cell c): each query searches the shells of cells around its
+    own, outwards, until no point beyond the shells searched can be nearer than the best found.
+    (Brute force over every pair took 141 s of a 4096^2 twin's outputs on the real survey.)"""
+    nx, ny, nz = dims[0], dims[1], dims[2]
     for i in numba.prange(query.shape[0]):
         qx, qy, qz = query[i, 0], query[i, 1], query[i, 2]
+        cx, cy, cz = _cell_of(qx, origin[0], h, nx), _cell_of(qy, origin[1], h, ny), _cell_of(qz, origin[2], h, nz)
         best = np.inf
+        best_rank = -1
         at = 0
-        for j in range(points.shape[0]):
-            dx, dy, dz = points[j, 0] - qx, points[j, 1] - qy, points[j, 2] - qz
-            d = dx * dx + dy * dy + dz * dz
-            if d < best:
-                best = d
-                at = point_set[j]
+        r = 0
+        while True:
+            for ix in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
+                for iy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                    for iz in range(max(cz - r, 0), min(cz + r, nz - 1) + 1):
+                        if max(abs(ix - cx), abs(iy - cy), abs(iz - cz)) != r:
+                            continue  # inside the shell: searched already
+                        cell = (ix * ny + iy) * nz + iz
+                        for j in range(cell_start[cell], cell_start[cell + 1]):
+                            dx, dy, dz = points[j, 0] - qx, points[j, 1] - qy, points[j, 2] - qz
+                            d = dx * dx + dy * dy + dz * dz
+                            if d < best or (d == best and rank[j] < best_rank):
+                                best, best_rank, at = d, rank[j], point_set[j]
+            # how near a point outside the cells searched can be: the cube's nearest open face
+            margin = np.inf
+            if cx - r > 0:
+                margin = min(margin, qx - (origin[0] + (cx - r) * h))
+            if cx + r < nx - 1:
+                margin = min(margin, origin[0] + (cx + r + 1) * h - qx)
+            if cy - r > 0:
+                margin = min(margin, qy - (origin[1] + (cy - r) * h))
+            if cy + r < ny - 1:
+                margin = min(margin, origin[1] + (cy + r + 1) * h - qy)
+            if cz - r > 0:
+                margin = min(margin, qz - (origin[2] + (cz - r) * h))
+            if cz + r < nz - 1:
+                margin = min(margin, origin[2] + (cz + r + 1) * h - qz)
+            # every cell searched, or none left that could hold a nearer point (or an equal one:
+            # strictly, with room for the rounding of the squared distances)
+            if margin == np.inf or best < margin * margin * (1.0 - 1e-9):
+                break
+            r += 1
         out[i] = at
 
 

@@ -123,10 +123,10 @@ def _split_by_spots(points, excess, step, cell):
 
 
 def _nearest_spot(query, points, spots, ids, chunk=1024):
-    """Index into ids of the spot nearest each query point (brute force over a spot subsample;
-    the first spot on a tie, which a texel grid makes common): compiled where numba is,
-    kernels.nearest_set, 10x the numpy passes' speed (the real survey's regions make 670 million
-    pairs)."""
+    """Index into ids of the spot nearest each query point (over a spot subsample; the first spot
+    on a tie, which a texel grid makes common): compiled where numba is (kernels.nearest_set,
+    a search of grid cells outwards from each query), else brute force in numpy passes (the real
+    survey's regions make 670 million pairs at 1024^2, sixteen times that at 4096^2)."""
     from ..base.compiled import KERNEL_LOCK, compiled_kernels
 
     reps = []
@@ -136,11 +136,15 @@ def _nearest_spot(query, points, spots, ids, chunk=1024):
         reps.append((pts[::step], k))
     kernels = compiled_kernels()
     if kernels is not None:
+        rep_points = np.concatenate([p for p, _ in reps]).astype(np.float64)
+        rep_set = np.repeat(np.arange(len(reps)), [len(p) for p, _ in reps])
+        origin, h, dims, key = _grid(np.asarray(query, np.float64), rep_points)
+        order = np.argsort(key, kind="stable")
+        cell_start = np.searchsorted(key[order], np.arange(int(np.prod(dims)) + 1)).astype(np.int64)
         best = np.empty(len(query), np.int64)
         with KERNEL_LOCK:
-            kernels.nearest_set(np.ascontiguousarray(query, np.float64),
-                                np.ascontiguousarray(np.concatenate([p for p, _ in reps]), np.float64),
-                                np.repeat(np.arange(len(reps)), [len(p) for p, _ in reps]), best)
+            kernels.nearest_set(np.ascontiguousarray(query, np.float64), np.ascontiguousarray(rep_points[order]),
+                                rep_set[order], order.astype(np.int64), origin, h, dims, cell_start, best)
         return best
     best = np.zeros(len(query), np.int64)
     dist = np.full(len(query), np.inf)
@@ -154,3 +158,29 @@ def _nearest_spot(query, points, spots, ids, chunk=1024):
             dist[s:s + chunk][closer] = d[closer]
             best[s:s + chunk][closer] = j
     return best
+
+
+GRID_CELLS_PER_POINT = 0.25  # nearest_set's grid: about four points a cell, at most MAX_GRID_CELLS
+MAX_GRID_CELLS = 1 << 22
+
+
+def _grid(query, points):
+    """(origin, cell size, cells along x, y, z, each point's cell) of a grid over the query and
+    points' bounding box for kernels.nearest_set."""
+    both = np.concatenate([query, points])
+    origin = both.min(axis=0)
+    extent = np.maximum(both.max(axis=0) - origin, 0.0)
+    cells = max(1.0, min(GRID_CELLS_PER_POINT * len(points), MAX_GRID_CELLS))
+    # the cell size that makes about `cells` cells over the box's occupied axes (a wall or a
+    # roof is thin along one of them)
+    h = float(extent.max()) or 1.0
+    for _ in range(3):  # an axis thinner than a cell does not count
+        used = extent[extent >= h] if np.any(extent >= h) else extent[extent > 0]
+        h = float((np.prod(used) / cells) ** (1.0 / len(used))) if len(used) else 1.0
+    dims = np.maximum(np.floor(extent / h).astype(np.int64) + 1, 1)
+    while np.prod(dims) > MAX_GRID_CELLS:
+        h *= 1.5
+        dims = np.maximum(np.floor(extent / h).astype(np.int64) + 1, 1)
+    ijk = np.minimum(np.floor((points - origin) / h).astype(np.int64), dims - 1)
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    return origin, h, dims, key

@@ -61,7 +61,7 @@ def sample_radial(views, pixels) -> RadialSamples:
         if c not in labels:
             labels.append(c)
         camera.append(labels.index(c))
-    terms = [radial_terms(xy, v.camera.width, v.camera.height) for v, xy in zip(views, pixels)]
+    terms = [radial_terms(xy, v.camera.width, v.camera.height).astype(np.float32) for v, xy in zip(views, pixels)]
     names = [f"{c.model} {c.width}x{c.height}" for c in labels]
     names = [n if names.count(n) == 1 else f"{n} #{g + 1}" for g, n in enumerate(names)]  # two of one kind
     return RadialSamples(terms, np.asarray(camera, np.int64), names)

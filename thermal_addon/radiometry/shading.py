@@ -39,15 +39,18 @@ def sample_pixels(views, positions, samples) -> list[np.ndarray]:
     pixels = []
     for view, (idx, *_rest) in zip(views, samples):
         points = np.asarray(positions)[np.asarray(idx, np.int64)]
-        pixels.append(view.camera.img_from_cam(view.thermal_from_world.apply(points)) if len(points)
-                      else np.zeros((0, 2)))
+        # float32 (a 20th of a pixel at 640 px is 1e-5 of its error): a fine bake holds a hundred million
+        pixels.append(view.camera.img_from_cam(view.thermal_from_world.apply(points)).astype(np.float32) if len(points)
+                      else np.zeros((0, 2), np.float32))
     return pixels
 
 
 def sample_bases(views, positions, samples, pixels=None) -> list[np.ndarray]:
     """Each view's basis at its samples' image positions (pixels: sample_pixels', when the caller has them)."""
     pixels = sample_pixels(views, positions, samples) if pixels is None else pixels
-    return [shading_basis(xy, view.camera.width, view.camera.height) for view, xy in zip(views, pixels)]
+    # float32, as the samples' values are (the fits take float64 of what they use)
+    return [shading_basis(xy, view.camera.width, view.camera.height).astype(np.float32)
+            for view, xy in zip(views, pixels)]
 
 
 def shaded(samples, bases, shading) -> list:
