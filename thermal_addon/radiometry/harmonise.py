@@ -29,8 +29,9 @@ class Harmonised(NamedTuple):
 
 
 # the most samples per view the offsets, shading and flat field are fitted from: beyond, a fixed
-# subset of whole texels (sample_subsets). Six numbers a view; on the real DJI survey at 1024^2
-# (about 190,000 samples a view) the held-out error is the same to 0.001 C from this subset
+# subset of whole texels (sample_subsets). Six numbers a view; on the real DJI survey's DSM at
+# 1024^2 (184,000 samples a view) validate's held-out error is 0.6987 C from all or from this
+# subset, and at 4096^2 (2.9 million a view, 3 % of them fitted) 0.6595 C
 FIT_SAMPLES_PER_VIEW = 100_000
 
 
