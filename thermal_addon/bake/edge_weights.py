@@ -93,18 +93,20 @@ class SceneRays:
             tri[beyond], dist[beyond] = -1, np.inf
         return tri, dist
 
-    def _cast(self, origins: np.ndarray, directions: np.ndarray, within=None):
-        """embree's (primID, tfar) of float32 rays relative to the scene's corner, over RAY_THREADS."""
+    def _cast(self, origins: np.ndarray, directions: np.ndarray, within=None, keys=("primID", "tfar")):
+        """embree's hit arrays `keys` (primID, tfar; u, v: the hit's barycentric coordinates on
+        its triangle's 2nd and 3rd corners) of float32 rays relative to the scene's corner, over
+        RAY_THREADS."""
         n = len(directions)
         if RAY_THREADS < 2 or n < 2 * RAY_SPLIT:
             hit = self._embree.run(origins, directions, dists=within, output=1)
-            return hit["primID"], hit["tfar"]
+            return tuple(hit[key] for key in keys)
         bounds = np.linspace(0, n, RAY_THREADS + 1).astype(np.int64)
         with ThreadPoolExecutor(RAY_THREADS) as pool:
             hits = list(pool.map(lambda k: self._embree.run(
                 origins[bounds[k]:bounds[k + 1]], directions[bounds[k]:bounds[k + 1]],
                 dists=None if within is None else within[bounds[k]:bounds[k + 1]], output=1), range(RAY_THREADS)))
-        return np.concatenate([h["primID"] for h in hits]), np.concatenate([h["tfar"] for h in hits])
+        return tuple(np.concatenate([h[key] for h in hits]) for key in keys)
 
     def first_hits_within(self, origin: np.ndarray, directions: np.ndarray, within: np.ndarray):
         """(triangle or -1, distance or inf) of each unit ray's first hit no farther than within."""
@@ -117,7 +119,16 @@ class SceneRays:
         return self._first(np.asarray(origins, np.float64), np.asarray(directions, np.float64))[1]
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray):
-        """(ray index, triangle, barycentric coordinates (k, 3)) of each ray's first hit."""
+        """(ray index, triangle, barycentric coordinates (k, 3)) of each ray's first hit: embree's
+        own hit and coordinates where it is (trimesh's wrapper and its barycentric solve took 1.7 s
+        of a 640 x 512 view on a 2-million-triangle surface), else trimesh's ray-triangle test."""
+        if self._embree is not None and len(directions):
+            relative = np.asarray(origins, np.float64) - self._origin
+            tri, u, v = self._cast(np.ascontiguousarray(np.broadcast_to(relative.astype(np.float32), directions.shape)),
+                                   np.ascontiguousarray(directions, np.float32), keys=("primID", "u", "v"))
+            ray = np.flatnonzero(tri >= 0)
+            u, v = u[ray].astype(np.float64), v[ray].astype(np.float64)
+            return ray, tri[ray].astype(np.int64), np.column_stack([1.0 - u - v, u, v])
         import trimesh
 
         tri, ray, loc = self.intersector.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
