@@ -219,3 +219,39 @@ def test_tiles_in_the_field_hold_every_texel_in_the_frame(monkeypatch):
         assert np.isin(lands, rows).all()
         culled.append(1 - len(rows) / len(positions))
     assert np.mean(culled) > 0.3
+
+
+def test_the_scene_keeps_depth_maps_up_to_a_budget_and_the_bake_casts_the_rest(addon, monkeypatch):
+    """A long flight's depth maps are not all held (survey_scene.DEPTHS_KEPT_BYTES): the scene keeps
+    as many as fit, the bake casts the others itself, and every view's samples are the same."""
+    import bpy
+
+    from thermal_twin.thermal_addon.app import survey_scene
+    from thermal_twin.thermal_addon.bake.edge_weights import SceneRays
+    from thermal_twin.thermal_addon.scene.bake import bake_views
+    from thermal_twin.thermal_addon.survey.schema import load_survey
+
+    survey = load_survey(ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml").with_bake(
+        resolution=256, engine="projection")
+
+    def bake(budget):
+        monkeypatch.setattr(survey_scene, "DEPTHS_KEPT_BYTES", budget)
+        bpy.ops.wm.read_homefile(use_empty=True)
+        scene_data = survey_scene.build_scene(survey, progress=None)
+        view = scene_data.views[0][0]
+        kept = len(scene_data.depths)
+        out, casts = {}, []
+        depth_map = SceneRays.depth_map
+        monkeypatch.setattr(SceneRays, "depth_map", lambda self, *a, **k: casts.append(1) or depth_map(self, *a, **k))
+        bake_views(bpy.context.scene, scene_data.target, scene_data.views, survey.bake,
+                   depths=(scene_data.depths_digest, scene_data.depths),
+                   on_view=lambda view, seen, idx, value, weight, cos: out.__setitem__(
+                       view.name, (idx.copy(), value.astype(np.float64))))
+        monkeypatch.setattr(SceneRays, "depth_map", depth_map)
+        return kept, len(casts), len(scene_data.views), view.camera.width * view.camera.height * 4, out
+
+    kept_all, cast_all, n, one_map, every = bake(survey_scene.DEPTHS_KEPT_BYTES)
+    kept, cast, _, _, some = bake(3 * one_map)
+    assert (kept_all, cast_all) == (n, 0) and (kept, cast) == (3, n - 3) and n > 4
+    for name, (idx, value) in every.items():
+        assert np.array_equal(idx, some[name][0]) and np.array_equal(value, some[name][1])

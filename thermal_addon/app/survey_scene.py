@@ -35,6 +35,12 @@ class SurveyScene:
     notes: list = field(default_factory=list)  # what the scene building chose for the user (a warning each)
 
 
+# the depth maps the scene build keeps for the bake (1.3 MB a 640 x 512 view): beyond this much
+# the bake casts the rest again (25 ms a view) rather than the scene holding every view's
+# (a flight of 1,300 views: 1.7 GB)
+DEPTHS_KEPT_BYTES = 512 * 2**20
+
+
 def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
                 keep=None, cache=None, frames: bool = True) -> SurveyScene:
     """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
@@ -78,7 +84,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
-        depths = {}
+        depths, kept_bytes = {}, 0
         with atomic() as txn:
             coll = kind_collection("Projectors", txn)
             made = []
@@ -89,7 +95,9 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
                 weights = cache.load_weights(view, values.shape) if cache is not None else None
                 if weights is None:
                     depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, pixel_rays(view.camera))
-                    depths[view.name] = depth.astype(np.float32)  # what the bake's engine reads (float32)
+                    if kept_bytes + depth.size * 4 <= DEPTHS_KEPT_BYTES:
+                        depths[view.name] = depth.astype(np.float32)  # what the bake's engine reads (float32)
+                        kept_bytes += depth.size * 4
                     weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
                     if cache is not None:
                         cache.store_weights(view, weights)
