@@ -158,10 +158,7 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
         proxy.ObjectType = comp.type
         mesh = geometry_by_name.get(comp.name)
         if mesh is not None and len(mesh[1]):
-            verts, tris = mesh
-            rep = geometry.add_mesh_representation(
-                model, context=body, vertices=[[tuple(map(float, v)) for v in verts]],
-                faces=[[tuple(map(int, t)) for t in tris]])
+            rep = _triangulated(model, body, *mesh)
             geometry.assign_representation(model, product=proxy, representation=rep)
         spatial.assign_container(model, products=[proxy], relating_structure=building)
         if comp.name in psets_by_name:
@@ -179,6 +176,23 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
     _write(model, dst)
     return {"triangles": int(sum(len(t) for _, t in geometry_by_name.values())), "from_triangles": int(from_triangles),
             "cell": cell}
+
+
+def _triangulated(model, body, vertices, triangles):
+    """An IfcShapeRepresentation holding one IfcTriangulatedFaceSet of the triangles (IFC4's
+    tessellated mesh: a point list and one index list, where ifcopenshell's add_mesh_representation
+    makes an IfcPolygonalFaceSet with an IfcIndexedPolygonalFace entity per triangle, which took
+    most of a 100,000-triangle file's writing). vertices in metres, the file's unit taken."""
+    import ifcopenshell.util.unit
+
+    scale = float(ifcopenshell.util.unit.calculate_unit_scale(model))  # metres per file length unit
+    coordinates = (np.asarray(vertices, np.float64) / scale).tolist()
+    points = model.create_entity("IfcCartesianPointList3D", CoordList=coordinates)
+    faces = model.create_entity("IfcTriangulatedFaceSet", Coordinates=points,
+                                CoordIndex=(np.asarray(triangles, np.int64) + 1).tolist())  # IFC counts from 1
+    return model.create_entity("IfcShapeRepresentation", ContextOfItems=body,
+                               RepresentationIdentifier=body.ContextIdentifier, RepresentationType="Tessellation",
+                               Items=[faces])
 
 
 def read_psets(path) -> dict:
