@@ -203,8 +203,19 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+@lru_cache(maxsize=16)
+def _border_distance(h: int, w: int) -> np.ndarray:
+    """float32 (h, w): each pixel centre's distance to the frame's border, read-only (kept per
+    frame size: the same for every view of a camera)."""
+    rows, cols = np.mgrid[0:h, 0:w]
+    d = np.minimum.reduce([cols + 0.5, w - cols - 0.5, rows + 0.5, h - rows - 0.5]).astype(np.float32)
+    d.setflags(write=False)
+    return d
+
+
 def _ramp(edge: np.ndarray, margin_px: float, dist_border=None) -> np.ndarray:
-    """0 within margin_px of an edge pixel centre (or the border), smoothstep to 1 at twice that."""
+    """float32: 0 within margin_px of an edge pixel centre (or the border), smoothstep to 1 at
+    twice that (in float32, the weights' own precision, as OpenCV's distances are)."""
     import cv2
 
     h, w = edge.shape
@@ -213,20 +224,19 @@ def _ramp(edge: np.ndarray, margin_px: float, dist_border=None) -> np.ndarray:
     else:
         d = np.full((h, w), np.inf, np.float32)
     if dist_border is not None:
-        d = np.minimum(d, dist_border)
-    return smoothstep((d - margin_px) / margin_px)
+        np.minimum(d, dist_border, out=d)
+    margin = np.float32(margin_px)
+    return smoothstep((d - margin) / margin)
 
 
 def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None = None,
                  component_margin_px: float = 0.0) -> np.ndarray:
     """float32 (H, W) weights from a depth map (and component labels); all ones when both margins are 0."""
     h, w = depth.shape
-    weight = np.ones((h, w), np.float64)
+    weight = np.ones((h, w), np.float32)
     if margin_px > 0:
-        rows, cols = np.mgrid[0:h, 0:w]
-        dist_border = np.minimum.reduce([cols + 0.5, w - cols - 0.5, rows + 0.5, h - rows - 0.5]).astype(np.float32)
-        weight = _ramp(discontinuities(depth), margin_px, dist_border)
+        weight = _ramp(discontinuities(depth), margin_px, _border_distance(h, w))
         weight[np.isinf(depth)] = 0.0
     if labels is not None and component_margin_px > 0:
-        weight = np.minimum(weight, _ramp(label_changes(labels), component_margin_px))
-    return weight.astype(np.float32)
+        np.minimum(weight, _ramp(label_changes(labels), component_margin_px), out=weight)
+    return weight.astype(np.float32, copy=False)
