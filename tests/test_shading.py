@@ -188,3 +188,32 @@ def test_the_fit_takes_whole_texels_and_tells_the_same_twin():
         errors.append(np.sqrt(np.mean(_minus_site_quadratic((twin - truth)[seen], positions[seen]) ** 2)))
     cut, whole = errors
     assert whole < 0.05 and cut < 0.05 and cut < whole + 0.005, errors
+
+
+def test_a_view_the_subset_leaves_few_samples_is_told_as_from_all():
+    """A view that overlaps the others little (a flight's last frame, here one that sees 450 of
+    the site's texels against the others' 1,200) keeps only its share of the fit's subset (under
+    120 samples here), and what the fit takes off its samples (its offset and shading) is within
+    0.02 C of the fit of every sample (0.011 C here). (Keeping all of such a view's texels for
+    every view instead was tried: the subset is then denser there, which pulls the other views'
+    shading towards that corner, and the edge view's correction moved by 0.17 C.)"""
+    from thermal_twin.thermal_addon.radiometry.harmonise import fit_samples, harmonise_samples
+
+    positions, truth, seconds, offsets, shading, samples, bases = _survey()
+    rng = np.random.default_rng(9)
+    edge = np.flatnonzero((positions[:, 0] >= 75) & (positions[:, 1] < 30))
+    value = truth[edge] + 0.7 + rng.normal(0, 0.05, edge.size)  # offset 0.7 C, no shading
+    samples = samples + [(edge, value.astype(np.float32), np.ones(edge.size, np.float32),
+                          np.ones(edge.size, np.float32))]
+    xy = np.column_stack([(positions[edge, 0] - 75) / 15 * WIDTH, positions[edge, 1] / 30 * HEIGHT])
+    bases = bases + [shading_basis(xy, WIDTH, HEIGHT)]
+    seconds = np.r_[seconds, seconds[-1] + 3.0]
+    fit = fit_samples(samples, positions, bases, per_view=300)  # about a quarter of every view's samples
+    assert edge.size == 450 and 100 <= len(fit.samples[-1][0]) < 200
+
+    def edge_correction(fit):  # what the fit takes off the edge view's samples: its offset and shading
+        done = harmonise_samples("shading", samples, positions, ("mean",), seconds, bases, fit=fit)
+        return done.offsets[-1] + bases[-1] @ done.shading[-1]
+
+    whole = edge_correction(fit_samples(samples, positions, bases, per_view=10 ** 9))
+    assert np.mean(np.abs(edge_correction(fit) - whole)) < 0.02
