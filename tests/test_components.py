@@ -252,6 +252,7 @@ def test_the_nearest_spot_of_a_grid_search_is_brute_forces(seed, monkeypatch):
     from thermal_twin.thermal_addon.base import compiled
     from thermal_twin.thermal_addon.inspection import anomalies
 
+    assert compiled.compiled_kernels() is not None  # else both sides would be the numpy passes
     rng = np.random.default_rng(seed)
     g = np.stack(np.meshgrid(np.arange(160.0), np.arange(90.0)), -1).reshape(-1, 2) * 0.05
     for tilt in (0.0, rng.uniform(0.2, 2.0)):

@@ -26,7 +26,7 @@ from ..inspection.validation import (
 )
 from ..io import outputs
 from ..io.colmap import read_model
-from ..radiometry.flat_field import RadialSamples, flat_image
+from ..radiometry.flat_field import flat_image
 from ..radiometry.harmonise import fit_samples, harmonisation_terms, harmonise_samples
 from ..radiometry.offsets import TIMED_MODES, capture_times, kept_samples, predicted_offset, require_capture_times
 from ..radiometry.shading import shading_at, shading_image
@@ -59,8 +59,7 @@ def held_out_twin(samples, k: int, positions, mode: str, min_views: int, harmoni
     if everyone is not None and harmonise == "shading":
         start = (np.delete(np.asarray(everyone[0], np.float64), k), np.delete(np.asarray(everyone[1], np.float64), k,
                                                                               axis=0))
-    other_radial = None if radial is None else RadialSamples([t for j, t in enumerate(radial.terms) if j != k],
-                                                              np.delete(radial.camera, k), radial.cameras)
+    other_radial = None if radial is None else radial.without(k)
     fusion, offsets, shading, flat = harmonise_samples(harmonise, others, positions, (mode,), t_others, other_bases,
                                                        start, radial=other_radial,
                                                        fit=None if fit is None else fit.without(k), texels=texels)

@@ -75,10 +75,7 @@ class SceneRays:
         origins: (n, 3), or one (3,) origin for all the rays; within: (n,) the farthest hit each
         unit ray looks for (embree stops there: 5x fewer triangles tested on a cloud's discs)."""
         if self._embree is not None:
-            relative = np.asarray(origins, np.float64) - self._origin
-            tri, far = self._cast(np.ascontiguousarray(np.broadcast_to(relative.astype(np.float32), directions.shape)),
-                                  np.ascontiguousarray(directions, np.float32),
-                                  None if within is None else np.ascontiguousarray(within, np.float32))
+            tri, far = self._cast(origins, directions, within)
             if not unit:
                 far = far * np.linalg.norm(directions, axis=1)  # in direction lengths
             return tri, np.where(tri >= 0, far, np.inf)
@@ -95,8 +92,12 @@ class SceneRays:
 
     def _cast(self, origins: np.ndarray, directions: np.ndarray, within=None, keys=("primID", "tfar")):
         """embree's hit arrays `keys` (primID, tfar; u, v: the hit's barycentric coordinates on
-        its triangle's 2nd and 3rd corners) of float32 rays relative to the scene's corner, over
-        RAY_THREADS."""
+        its triangle's 2nd and 3rd corners) of rays from origins ((n, 3) or one (3,), world) along
+        directions, cast in float32 relative to the scene's corner, over RAY_THREADS."""
+        relative = (np.asarray(origins, np.float64) - self._origin).astype(np.float32)
+        origins = np.ascontiguousarray(np.broadcast_to(relative, directions.shape))
+        directions = np.ascontiguousarray(directions, np.float32)
+        within = None if within is None else np.ascontiguousarray(within, np.float32)
         n = len(directions)
         if RAY_THREADS < 2 or n < 2 * RAY_SPLIT:
             hit = self._embree.run(origins, directions, dists=within, output=1)
@@ -123,9 +124,7 @@ class SceneRays:
         own hit and coordinates where it is (trimesh's wrapper and its barycentric solve took 1.7 s
         of a 640 x 512 view on a 2-million-triangle surface), else trimesh's ray-triangle test."""
         if self._embree is not None and len(directions):
-            relative = np.asarray(origins, np.float64) - self._origin
-            tri, u, v = self._cast(np.ascontiguousarray(np.broadcast_to(relative.astype(np.float32), directions.shape)),
-                                   np.ascontiguousarray(directions, np.float32), keys=("primID", "u", "v"))
+            tri, u, v = self._cast(origins, directions, keys=("primID", "u", "v"))
             ray = np.flatnonzero(tri >= 0)
             u, v = u[ray].astype(np.float64), v[ray].astype(np.float64)
             return ray, tri[ray].astype(np.int64), np.column_stack([1.0 - u - v, u, v])
@@ -239,4 +238,4 @@ def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None 
         weight[np.isinf(depth)] = 0.0
     if labels is not None and component_margin_px > 0:
         np.minimum(weight, _ramp(label_changes(labels), component_margin_px), out=weight)
-    return weight.astype(np.float32, copy=False)
+    return weight

@@ -52,6 +52,14 @@ class RadialSamples:
     camera: np.ndarray  # (V,) int
     cameras: list  # a label per camera
 
+    def with_terms(self, terms: list) -> RadialSamples:
+        """The same views and cameras with other terms (of a subset of each view's samples)."""
+        return RadialSamples(terms, self.camera, self.cameras)
+
+    def without(self, k: int) -> RadialSamples:
+        """The same without view k (a held-out view's fit)."""
+        return RadialSamples([t for j, t in enumerate(self.terms) if j != k], np.delete(self.camera, k), self.cameras)
+
 
 def sample_radial(views, pixels) -> RadialSamples:
     """RadialSamples of views from their samples' image positions (shading.sample_pixels)."""
@@ -165,7 +173,7 @@ def survey_flat_field(samples, radial: RadialSamples, n_texels: int, solver=None
     if fraction >= 1.0:
         return fit_flat_field(samples, radial, solver if solver is not None else OffsetSolver(samples, n_texels))
     subset, (terms,) = texel_subset(samples, (radial.terms,), fraction)
-    return fit_flat_field(subset, RadialSamples(terms, radial.camera, radial.cameras),
+    return fit_flat_field(subset, radial.with_terms(terms),
                           OffsetSolver(subset, n_texels))
 
 

@@ -45,13 +45,9 @@ class FitSamples(NamedTuple):
 
     def without(self, k: int) -> FitSamples:
         """The same without view k (a held-out view's fit)."""
-        radial = self.radial
-        if radial is not None:
-            radial = RadialSamples([t for j, t in enumerate(radial.terms) if j != k], np.delete(radial.camera, k),
-                                   radial.cameras)
         return FitSamples([s for j, s in enumerate(self.samples) if j != k],
-                          None if self.bases is None else [b for j, b in enumerate(self.bases) if j != k], radial,
-                          self.positions)
+                          None if self.bases is None else [b for j, b in enumerate(self.bases) if j != k],
+                          None if self.radial is None else self.radial.without(k), self.positions)
 
 
 def fit_samples(samples, positions, bases=None, radial: RadialSamples | None = None,
@@ -67,8 +63,7 @@ def fit_samples(samples, positions, bases=None, radial: RadialSamples | None = N
     cut, (cut_bases, cut_terms) = texel_subset(samples, (bases, terms), fraction)
     texels = np.unique(np.concatenate([np.asarray(s[0], np.int64) for s in cut]))
     cut, (cut_bases, cut_terms) = at_texels(cut, (cut_bases, cut_terms), texels, len(positions))
-    return FitSamples(cut, cut_bases, None if radial is None else RadialSamples(cut_terms, radial.camera,
-                                                                                radial.cameras),
+    return FitSamples(cut, cut_bases, None if radial is None else radial.with_terms(cut_terms),
                       np.asarray(positions)[texels])
 
 
@@ -106,7 +101,7 @@ def harmonise_samples(mode: str, samples, positions, modes, seconds=None, bases=
     fused, (fused_bases, fused_terms) = _fused_samples(samples, (bases, None if radial is None else radial.terms),
                                                        texels, n)
     if flat is not None and flat.any_estimated:
-        fused = flat.flattened(fused, RadialSamples(fused_terms, radial.camera, radial.cameras))
+        fused = flat.flattened(fused, radial.with_terms(fused_terms))
     size = _fusion_size(texels, n)
     if mode != "shading":
         estimated = solver.solve([s[1] for s in told])

@@ -139,6 +139,7 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
     it back (no rotation: the similarity is already in the vertices; its Scale takes the file's
     length unit, millimetres, to the CRS's metres, as IFC4 defines it)."""
     require_ifcopenshell()
+    import ifcopenshell.util.unit
     from ifcopenshell.api import aggregate, context, geometry, project, root, spatial, unit
     from ifcopenshell.api import georeference as geo_api
 
@@ -146,6 +147,7 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
     model = project.create_file(version="IFC4")
     root.create_entity(model, ifc_class="IfcProject", name=name)
     unit.assign_unit(model)
+    unit_scale = float(ifcopenshell.util.unit.calculate_unit_scale(model))  # metres per file length unit
     model_context = context.add_context(model, context_type="Model")
     body = context.add_context(model, context_type="Model", context_identifier="Body", target_view="MODEL_VIEW",
                                parent=model_context)
@@ -158,16 +160,13 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
         proxy.ObjectType = comp.type
         mesh = geometry_by_name.get(comp.name)
         if mesh is not None and len(mesh[1]):
-            rep = _triangulated(model, body, *mesh)
+            rep = _triangulated(model, body, *mesh, unit_scale)
             geometry.assign_representation(model, product=proxy, representation=rep)
         spatial.assign_container(model, products=[proxy], relating_structure=building)
         if comp.name in psets_by_name:
             _set_pset(model, proxy, psets_by_name[comp.name])
     if georeference is not None:
-        import ifcopenshell.util.unit
-
         e, n, h = (float(v) for v in georeference["local_offset"])
-        unit_scale = float(ifcopenshell.util.unit.calculate_unit_scale(model))  # metres per file length unit
         geo_api.add_georeferencing(model, name=georeference["crs"])
         geo_api.edit_georeferencing(
             model, projected_crs={"Name": georeference["crs"], "Description": georeference.get("crs_name", "")},
@@ -178,15 +177,13 @@ def write_minimal(dst, components: list, psets_by_name: dict, geometry_by_name: 
             "cell": cell}
 
 
-def _triangulated(model, body, vertices, triangles):
+def _triangulated(model, body, vertices, triangles, unit_scale: float):
     """An IfcShapeRepresentation holding one IfcTriangulatedFaceSet of the triangles (IFC4's
     tessellated mesh: a point list and one index list, where ifcopenshell's add_mesh_representation
     makes an IfcPolygonalFaceSet with an IfcIndexedPolygonalFace entity per triangle, which took
-    most of a 100,000-triangle file's writing). vertices in metres, the file's unit taken."""
-    import ifcopenshell.util.unit
-
-    scale = float(ifcopenshell.util.unit.calculate_unit_scale(model))  # metres per file length unit
-    coordinates = (np.asarray(vertices, np.float64) / scale).tolist()
+    most of a 100,000-triangle file's writing). vertices in metres; unit_scale: metres per the
+    file's length unit."""
+    coordinates = (np.asarray(vertices, np.float64) / unit_scale).tolist()
     points = model.create_entity("IfcCartesianPointList3D", CoordList=coordinates)
     faces = model.create_entity("IfcTriangulatedFaceSet", Coordinates=points,
                                 CoordIndex=(np.asarray(triangles, np.int64) + 1).tolist())  # IFC counts from 1
