@@ -226,36 +226,89 @@ def staged_outputs(out: Path, replaces=(), whole_run: bool = True):
     its files in and leaves the others. The swap itself is a few renames under an INCOMPLETE marker:
     a run killed then leaves the marker, and readers refuse the folder until a run completes."""
     out = Path(out)
+    with _private_stage(out) as stage:
+        yield stage
+        _swap_in(stage, out, replaces, whole_run)
+
+
+@contextmanager
+def run_stage(out: Path, folders=()):
+    """A private folder inside `out` for what a run makes before its outputs are staged (the
+    projector images of its scene build, which a bake reads from there): removed when the run
+    ends, whatever is left in it; the outputs' stage moves in what the run keeps. `folders`: the
+    output folders the run will swap in, refused now, before any work, if `out` holds a folder of
+    that name that no run of ours wrote (the swap would replace it)."""
+    out = Path(out)
+    check_output_folder(out)
+    ours = set(_previous_outputs(out))
+    for name in folders:
+        if (out / name).exists() and name not in ours:
+            raise InputError(f"holds {name}, which no earlier run wrote, and this run writes a folder of that name: "
+                             "move it, or give another --out", out / name)
+    with _private_stage(out) as stage:
+        yield stage
+
+
+_live: set[str] = set()  # this process's staging folders still in use (not a killed run's leftovers)
+
+
+@contextmanager
+def _private_stage(out: Path):
     check_output_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     for leftover in out.glob(".staging.*"):  # of runs killed before their swap: never part of the outputs
-        shutil.rmtree(leftover, ignore_errors=True)
+        if str(leftover) not in _live:
+            shutil.rmtree(leftover, ignore_errors=True)
     stage = Path(tempfile.mkdtemp(prefix=".staging.", dir=out))
+    _live.add(str(stage))
     try:
         yield stage
-        _swap_in(stage, out, replaces, whole_run)
     finally:
+        _live.discard(str(stage))
         shutil.rmtree(stage, ignore_errors=True)
 
 
 def _swap_in(stage: Path, out: Path, replaces, whole_run: bool):
+    """The stage's files and folders (a folder is one output, replaced whole) into `out`."""
     new = sorted(p.name for p in stage.iterdir())
-    folders = [n for n in new if (stage / n).is_dir()]
-    if folders:
-        raise RuntimeError(f"outputs must be files, found folders {folders}")
     previous = _previous_outputs(out)
+    for name in new:  # a run replaces its own outputs, never a user's folder
+        target = out / name
+        if target.is_dir() and not target.is_symlink() and not ((stage / name).is_dir() and name in previous):
+            raise InputError("is a folder, where this run writes its output of that name: move it or give another "
+                             "--out", target)
     old = previous + [n for n in replaces if (out / n).is_file()] if whole_run else []
     # each file's size and digest, so a rerun can tell a damaged or replaced output from the one written
     digests = {} if whole_run else _previous_digests(out)
-    digests.update({name: file_record(stage / name) for name in new})
+    digests.update({name: output_record(stage / name) for name in new})
     write_json(out / INCOMPLETE, {"files": new, "pid": os.getpid()})
+    retired = stage / ".retired"  # the previous run's folders, removed with the stage
+    retired.mkdir()
     for name in sorted(set(old) - set(new)):
-        (out / name).unlink(missing_ok=True)
+        _retire(out / name, retired)
     for name in new:
+        if (stage / name).is_dir():
+            _retire(out / name, retired)
         os.replace(stage / name, out / name)
     files = new if whole_run else sorted(set(previous) | set(new))
     write_json(out / OUTPUTS_MANIFEST, {"files": files, "digests": {n: digests[n] for n in files if n in digests}})
     (out / INCOMPLETE).unlink()
+
+
+def _retire(path: Path, retired: Path):
+    """An output of the previous run out of the way: a file deleted, a folder moved into `retired`."""
+    if path.is_dir() and not path.is_symlink():
+        os.replace(path, retired / path.name)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def output_record(path: Path) -> dict:
+    """A file's record (file_record), or a folder's: the record of each file in it, by relative path."""
+    path = Path(path)
+    if not path.is_dir():
+        return file_record(path)
+    return {"files": {f.relative_to(path).as_posix(): file_record(f) for f in sorted(path.rglob("*")) if f.is_file()}}
 
 
 def file_record(path: Path) -> dict:
@@ -281,12 +334,18 @@ def intact_outputs(out: Path) -> bool:
     if (out / INCOMPLETE).exists() or not isinstance(files, list) or not isinstance(digests, dict):
         return False
     for name in files:
-        path, want = out / str(name), digests.get(name)
-        if not isinstance(want, dict) or not path.is_file() or path.stat().st_size != want.get("size"):
-            return False  # the size first: a cut file is found without reading it
-        if file_record(path)["sha256"] != want.get("sha256"):
+        want = digests.get(name)
+        if not isinstance(want, dict) or not _intact(out / str(name), want):
             return False
     return True
+
+
+def _intact(path: Path, want: dict) -> bool:
+    if isinstance(want.get("files"), dict):  # a folder: each of its files as written
+        return path.is_dir() and all(isinstance(w, dict) and _intact(path / rel, w) for rel, w in want["files"].items())
+    if not path.is_file() or path.stat().st_size != want.get("size"):
+        return False  # the size first: a cut file is found without reading it
+    return file_record(path)["sha256"] == want.get("sha256")
 
 
 def _previous_digests(out: Path) -> dict:
