@@ -397,8 +397,9 @@ def test_a_killed_rebake_never_mixes_two_runs(baked, tmp_path):
         if report["fusion"] == "mean":
             assert (out / "report.json").read_bytes() == report_before
             assert (out / "temperature.exr").read_bytes() == first
-        assert set(json.loads((out / ".thermal_outputs.json").read_text())["files"]) == set(names) - {
-            ".thermal_outputs.json"}
+        # the manifest lists a folder output (projectors/) as one entry
+        assert set(json.loads((out / ".thermal_outputs.json").read_text())["files"]) == {
+            n.split("/")[0] for n in names} - {".thermal_outputs.json"}
 
 
 @pytest.mark.blender

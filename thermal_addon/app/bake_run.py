@@ -23,7 +23,7 @@ from ..survey.schema import load_survey
 from .console import console
 from .requests import BakeRequest, FuseRequest, Overrides
 from .survey_scene import SurveyScene, load_survey_scene
-from .twin_outputs import write_outputs
+from .twin_outputs import projector_stage, write_outputs
 
 
 def bake_steps(scene, target, views, settings, harmonise: str, seconds=READ_TIMES, cache=None, modes=MODES,
@@ -192,24 +192,25 @@ def run_bake(request: BakeRequest, require_cached: bool = False, extra: dict | N
         if missing:
             raise InputError(f"{len(missing)} views are in none of the shards ({', '.join(missing[:5])}"
                              f"{', ...' if len(missing) > 5 else ''}); bake them with --views first")
-    started = time.perf_counter()
-    scene_data = load_survey_scene(survey, shard, progress=lambda done, total, name: console.progress(
-        "projectors", done, total, time.perf_counter() - started), cache=cache,
-        frames=request.use_cache)
-    for r in scene_data.rejected:
-        if r["kind"] == MISSING_THERMAL:
-            warn(f"{r['image']}: {r['reason']} (left out)")
-    for note in scene_data.notes:
-        warn(note)
+    with projector_stage(out) as images:  # the projectors' images are files: memory flat in the views
+        started = time.perf_counter()
+        scene_data = load_survey_scene(survey, shard, progress=lambda done, total, name: console.progress(
+            "projectors", done, total, time.perf_counter() - started), cache=cache,
+            frames=request.use_cache, image_folder=images)
+        for r in scene_data.rejected:
+            if r["kind"] == MISSING_THERMAL:
+                warn(f"{r['image']}: {r['reason']} (left out)")
+        for note in scene_data.notes:
+            warn(note)
 
-    result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,), warn=warn,
-                         progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
-    extra = {**(extra or {}), "out": str(out), "warnings": warnings, **georeference}
-    if cache is not None:
-        extra["cache"] = cache.summary()
-    if request.cache_only:  # a cluster shard: the fuse writes the outputs
-        return extra
-    return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
+        result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,), warn=warn,
+                             progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
+        extra = {**(extra or {}), "out": str(out), "warnings": warnings, **georeference}
+        if cache is not None:
+            extra["cache"] = cache.summary()
+        if request.cache_only:  # a cluster shard: the fuse writes the outputs
+            return extra
+        return write_outputs(out, scene_data, result, survey.bake.fusion, extra=extra, started=t0)
 
 
 def blind_view_warnings(target, views, records, values_of=None, mesh_path=None) -> list[str]:

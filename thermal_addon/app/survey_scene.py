@@ -7,6 +7,7 @@ of it is made or, when anything fails, nothing is left behind.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,7 @@ class SurveyScene:
     depths: dict = field(default_factory=dict)
     depths_digest: str = ""
     notes: list = field(default_factory=list)  # what the scene building chose for the user (a warning each)
+    image_folder: object = None  # Path: where the projectors' images are files (build_scene's image_folder)
 
 
 # the depth maps the scene build keeps for the bake (1.3 MB a 640 x 512 view): beyond this much
@@ -42,7 +44,7 @@ DEPTHS_KEPT_BYTES = 512 * 2**20
 
 
 def build_scene(survey: Survey, shard: slice | None = None, progress=None, parents=None,
-                keep=None, cache=None, frames: bool = True) -> SurveyScene:
+                keep=None, cache=None, frames: bool = True, image_folder=None) -> SurveyScene:
     """Mesh, projectors (with edge-aware weights) in the current Blender file; all or nothing.
 
     parents maps COLMAP image names to camera objects: each projector is parented to the RGB
@@ -50,7 +52,9 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
     keep(view) -> bool, when given, picks views (e.g. leave-one-out: every view but one).
     progress(done, total, view name) after each projector. cache (a ViewCache): each view's edge
     weights are taken from it when there, and stored in it when made. frames: decode through the
-    decoded-frame cache (frame_cache.py).
+    decoded-frame cache (frame_cache.py). image_folder: the projectors' images are OpenEXR files
+    there (projectors.ImageFiles: a headless bake's memory does not grow with the views); without
+    it they are generated images, as a Blender session's are.
     """
     import bpy
 
@@ -85,7 +89,8 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
         depths, kept_bytes = {}, 0
-        with atomic() as txn:
+        files = proj.ImageFiles(image_folder) if image_folder is not None else None
+        with atomic() as txn, _closing(files):
             coll = kind_collection("Projectors", txn)
             made = []
             for k, view in enumerate(views):
@@ -103,7 +108,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
                         cache.store_weights(view, weights)
                 timings["decode_s"] += tw - tv
                 timings["weights_s"] += time.perf_counter() - tw
-                image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn)
+                image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn, files)
                 parent = (parents or {}).get(view.colmap_image)
                 obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
                                             lookup=survey.bake.lookup, parent=parent)
@@ -117,7 +122,17 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             rows.remove(len(rows) - 1)
         raise
     timings["scene_s"] = time.perf_counter() - t0  # all of it: mesh import, decoding, weights, projectors
-    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest, notes)
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest, notes,
+                       image_folder)
+
+
+@contextmanager
+def _closing(files):
+    try:
+        yield
+    finally:
+        if files is not None:
+            files.close()
 
 
 def view_values(survey: Survey, view, frames: bool = True):
@@ -133,7 +148,7 @@ def view_values(survey: Survey, view, frames: bool = True):
 
 
 def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None, cache=None,
-                      frames: bool = True) -> SurveyScene:
+                      frames: bool = True, image_folder=None) -> SurveyScene:
     """COLMAP cameras and points, the mesh, the projectors (each parented to its view's camera):
     what "Add Thermal Projectors" does in Blender, and what a bake saves in its .blend."""
     from ..scene.colmap_import import import_colmap
@@ -145,7 +160,8 @@ def load_survey_scene(survey: Survey, shard: slice | None = None, progress=None,
     imported = import_colmap(survey.colmap, survey.rgb_images)
     parents = {o.data.thermal.image_name: o for o in imported.cameras}
     try:
-        return build_scene(survey, shard, progress=progress, parents=parents, cache=cache, frames=frames)
+        return build_scene(survey, shard, progress=progress, parents=parents, cache=cache, frames=frames,
+                           image_folder=image_folder)
     except BaseException:
         remove_ids(new_ids_since(before))
         raise

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,17 @@ from .survey_scene import SurveyScene
 TWIN_FILES = ("temperature.exr", "raw.exr", "apparent.exr", "views.exr", "std.exr", "mesh.obj", "mesh.ply",
               "mesh.stl", "mesh.glb", "mesh.gltf", "preview.png", "report.json", "components.csv", "report.html",
               "twin.glb", "inspection.ifc", "thermal_twin.blend")
+# The folder of the projectors' images, beside the .blend that reads them (//projectors/...)
+PROJECTOR_IMAGES = "projectors"
+
+
+@contextmanager
+def projector_stage(out: Path):
+    """Where a headless run's scene build writes the projectors' images (build_scene's
+    image_folder): a private folder inside `out`, which write_outputs moves into the twin; removed
+    when the run ends, so a failed or shard-only run leaves none."""
+    with outputs.run_stage(out, folders=(PROJECTOR_IMAGES,)) as stage:
+        yield stage / PROJECTOR_IMAGES
 
 
 
@@ -33,12 +46,31 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
     fused = result.fusion.result(mode, scene_data.survey.bake.min_views)
     check_seen(fused.value, scene_data.survey.bake.min_views, path=scene_data.survey.path)
     with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage:
-        report = _write_files(stage, scene_data, result, mode, fused, extra, started, also)
+        images = _take_projector_images(stage, scene_data)
+        report = _write_files(stage, scene_data, result, mode, fused, extra, started, also, images)
+    if images:
+        from ..scene.projectors import relink_images
+
+        relink_images(images, out / PROJECTOR_IMAGES)  # where this session's images now lie
     return report
 
 
-def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None):
-    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend."""
+def _take_projector_images(stage: Path, scene_data: SurveyScene) -> list:
+    """The projectors' image files (build_scene's image_folder) moved into the twin's folder of
+    them, and their Blender images relinked there; [] when the projectors' images are generated."""
+    if scene_data.image_folder is None or not Path(scene_data.image_folder).is_dir():
+        return []
+    from ..scene.projectors import file_images, relink_images
+
+    images = file_images(scene_data.views)
+    os.replace(scene_data.image_folder, stage / PROJECTOR_IMAGES)
+    relink_images(images, stage / PROJECTOR_IMAGES)
+    return images
+
+
+def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None, images=()):
+    """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend
+    (which reads the projectors' `images`, files in out/projectors, by relative paths)."""
     import bpy
 
     from ..scene.bake_result import show_result
@@ -90,6 +122,9 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         with placed_in_crs(bpy.context.scene, geo):
             report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img,
                                                  views_img)
+        if images:
+            report["files"][PROJECTOR_IMAGES] = (f"the {len(images)} projectors' thermal images (OpenEXR), which "
+                                                 "thermal_twin.blend reads: keep the folder beside it")
         timer.lap("components.csv, report.html, twin.glb, inspection.ifc")
         if started is not None:
             report["timings"]["outputs_s"] = time.perf_counter() - t_outputs
@@ -97,7 +132,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax),
                           radiometry["unit"]):
             with placed_in_crs(bpy.context.scene, geo):
-                pack_and_save(out / "thermal_twin.blend")  # a copy made ready to review; this scene stays as it is
+                pack_and_save(out / "thermal_twin.blend", images)  # a copy made ready to review; this scene stays
         timer.lap("thermal_twin.blend")
     report["timings"]["outputs"] = timer.seconds
     if started is not None:
@@ -206,11 +241,20 @@ def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
     return dst.name
 
 
-def pack_and_save(path: Path):
+def pack_and_save(path: Path, images=()):
+    """The .blend, its generated float images packed; `images` (files in PROJECTOR_IMAGES beside
+    it) referenced by paths relative to it, so the folder can move with its twin."""
     import bpy
+
+    from ..scene.projectors import relink_images
 
     for image in bpy.data.images:
         if image.source == "GENERATED" and image.is_float and not image.packed_file:
             image.pack()
-    with outputs.atomic_path(path) as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
+    where = Path(path).parent / PROJECTOR_IMAGES
+    relink_images(images, "//" + PROJECTOR_IMAGES)
+    try:
+        with outputs.atomic_path(path) as tmp:  # (a temporary folder: Blender must not remap "//" to it)
+            bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True, relative_remap=False)
+    finally:
+        relink_images(images, where)

@@ -36,7 +36,7 @@ from .console import console
 from .requests import ValidateRequest
 from .run_key import input_paths
 from .survey_scene import load_survey_scene, view_values
-from .twin_outputs import write_outputs
+from .twin_outputs import projector_stage, write_outputs
 
 VALIDATION_FILE = "validation.json"
 
@@ -121,60 +121,61 @@ def run_validate(request: ValidateRequest) -> dict:
     require_capture_times(model_views, survey.harmonise, survey.path, survey.capture_times)
     empty_file()
     t0 = time.perf_counter()
-    scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
-        "projectors", done, total, time.perf_counter() - t0), frames=request.use_cache)
-    views = [v for v, _ in scene_data.views]
-    for note in scene_data.notes:
-        console.warn(note)
-    held = chosen_views([v.name for v in views], request.holdout, request.views)
-    cache = survey_cache(survey, out) if request.use_cache else None
-    samples = []
-    t_bake = time.perf_counter()
-    result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
-                         on_view=lambda view, seen, idx, value, weight, cos: samples.append(
-                             kept_samples(idx, value, weight, cos)),
-                         progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
-    mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
-    seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
-    bases, radial = harmonisation_terms(harmonise, views, result.positions, samples)
-    everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
-    rays = SceneRays(*world_triangles(scene_data.target))
-    tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
-    fit = fit_samples(samples, result.positions, bases, radial) if harmonise != "none" else None
-    held_out = HeldOut()
-    start = _fit_of_all(result.views) if WARM_START else None
-    for k in held:
-        view = views[k]
-        world_from_cam = view.thermal_from_world.inverse()
-        dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
-        ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
-        ray, tri, bary = rays.first_hits(np.repeat(world_from_cam.translation[None], len(ok), 0), dirs[ok])
-        # each pixel's texel: the twin of the others is fused only where the view looks
-        texel = texels_in_view(result.covered, result.resolution, tri_uv, tri, bary)
-        twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases, start, radial,
-                             fit, np.unique(texel[texel >= 0]))
-        shape = (view.camera.height, view.camera.width)
+    with projector_stage(out) as images:
+        scene_data = load_survey_scene(survey, progress=lambda done, total, name: console.progress(
+            "projectors", done, total, time.perf_counter() - t0), frames=request.use_cache, image_folder=images)
+        views = [v for v, _ in scene_data.views]
+        for note in scene_data.notes:
+            console.warn(note)
+        held = chosen_views([v.name for v in views], request.holdout, request.views)
+        cache = survey_cache(survey, out) if request.use_cache else None
+        samples = []
+        t_bake = time.perf_counter()
+        result = bake_survey(scene_data, cache=cache, modes=(survey.bake.fusion,),
+                             on_view=lambda view, seen, idx, value, weight, cos: samples.append(
+                                 kept_samples(idx, value, weight, cos)),
+                             progress=lambda done, total, elapsed: console.progress("bake views", done, total, elapsed))
+        mode, min_views, harmonise = survey.bake.fusion, survey.bake.min_views, survey.harmonise
+        seconds = capture_times(views, harmonise, survey.capture_times) if harmonise in TIMED_MODES else None
+        bases, radial = harmonisation_terms(harmonise, views, result.positions, samples)
+        everyone = result.fusion.result(mode, min_views).value  # the twin of all views (with their offsets)
+        rays = SceneRays(*world_triangles(scene_data.target))
+        tri_uv = triangle_uvs(scene_data.target, scene_data.uv_name)
+        fit = fit_samples(samples, result.positions, bases, radial) if harmonise != "none" else None
+        held_out = HeldOut()
+        start = _fit_of_all(result.views) if WARM_START else None
+        for k in held:
+            view = views[k]
+            world_from_cam = view.thermal_from_world.inverse()
+            dirs = pixel_rays(view.camera) @ world_from_cam.rotation.T
+            ok = np.flatnonzero(np.all(np.isfinite(dirs), axis=1))
+            ray, tri, bary = rays.first_hits(np.repeat(world_from_cam.translation[None], len(ok), 0), dirs[ok])
+            # each pixel's texel: the twin of the others is fused only where the view looks
+            texel = texels_in_view(result.covered, result.resolution, tri_uv, tri, bary)
+            twin = held_out_twin(samples, k, result.positions, mode, min_views, harmonise, seconds, bases, start,
+                                 radial, fit, np.unique(texel[texel >= 0]))
+            shape = (view.camera.height, view.camera.width)
 
-        def render(texel_values, ray=ray, texel=texel, ok=ok, shape=shape):
-            image = np.full(shape[0] * shape[1], np.nan)
-            image[ok[ray]] = np.where(texel >= 0, texel_values[np.maximum(texel, 0)], np.nan)
-            return image.reshape(shape)
+            def render(texel_values, ray=ray, texel=texel, ok=ok, shape=shape):
+                image = np.full(shape[0] * shape[1], np.nan)
+                image[ok[ray]] = np.where(texel >= 0, texel_values[np.maximum(texel, 0)], np.nan)
+                return image.reshape(shape)
 
-        own = view_values(survey, view, request.use_cache).astype(np.float64)
-        in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading,
-                                                                          result.views[k].flat_field) - own
-        held_out.add(view, k, render(twin.value) - own, in_bake, twin, len(held))
-    summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
-                               resolution=result.resolution)
-    _check_compared(survey, summary)
-    write_validation = held_out.writer(summary)
+            own = view_values(survey, view, request.use_cache).astype(np.float64)
+            in_bake = render(everyone) + result.views[k].offset + _shading_of(view.camera, result.views[k].shading,
+                                                                              result.views[k].flat_field) - own
+            held_out.add(view, k, render(twin.value) - own, in_bake, twin, len(held))
+        summary = held_out.summary(survey, held_out.started - t_bake, engine=survey.bake.engine,
+                                   resolution=result.resolution)
+        _check_compared(survey, summary)
+        write_validation = held_out.writer(summary)
 
-    extra = {"out": str(out), "warnings": list(scene_data.notes), **georeference_section(survey)}
-    if texels is not None:
-        extra["texels"] = texels
-    if cache is not None:
-        extra["cache"] = cache.summary()
-    report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
+        extra = {"out": str(out), "warnings": list(scene_data.notes), **georeference_section(survey)}
+        if texels is not None:
+            extra["texels"] = texels
+        if cache is not None:
+            extra["cache"] = cache.summary()
+        report = write_outputs(out, scene_data, result, mode, extra=extra, started=t0, also=write_validation)
     return report
 
 

@@ -574,9 +574,12 @@ def _cycles_view(target, chunks, extents, view, proj, tex_node, readback):
             extents[key] = image_extent(view.camera)
         baked = [obj for obj, corners in chunks if chunk_in_view(corners, view, extents[key])]
     if baked:
+        from .projectors import IMAGE_NODE, release_pixels
+
         proj.hide_render = False
         _bake(baked, "DIFFUSE", tex_node, image)
         proj.hide_render = True
+        release_pixels(proj.data.node_tree.nodes[IMAGE_NODE].image)  # a file image: read again if wanted
     tb = time.perf_counter()
     px = readback.covered_pixels() if baked else np.zeros((len(covered), 4), np.float32)
     return px, tb, time.perf_counter(), baked
@@ -585,12 +588,11 @@ def _cycles_view(target, chunks, extents, view, proj, tex_node, readback):
 def _prepared(proj):
     """The projector's prepared thermal image (what its light shader samples), top-down R, G, B."""
     from ..bake.projection import prepared_from_blender
-    from .projectors import IMAGE_NODE
+    from .projectors import IMAGE_NODE, image_pixels
 
     image = proj.data.node_tree.nodes[IMAGE_NODE].image
-    buf = np.empty(len(image.pixels), np.float32)
-    image.pixels.foreach_get(buf)
-    return prepared_from_blender(buf, image.size[0], image.size[1])
+    w, h = image.size
+    return prepared_from_blender(image_pixels(image), w, h)
 
 
 def occluder_rays(scene, target):

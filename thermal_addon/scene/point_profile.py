@@ -10,7 +10,7 @@ from mathutils import Vector
 
 from ..base.errors import InputError
 from ..inspection.profile import point_profile, profile_chart
-from .projectors import views_from_projectors
+from .projectors import image_pixels, views_from_projectors
 from .review import chart_image
 
 CHART_IMAGE = "Thermal Point Profile"
@@ -20,9 +20,7 @@ def _projector_images(lookup):
     def images(view):
         image = lookup[view.name].data.thermal.image
         w, h = image.size
-        px = np.empty(w * h * 4, np.float32)
-        image.pixels.foreach_get(px)
-        px = px.reshape(h, w, 4)[::-1]  # Blender rows are bottom-up
+        px = image_pixels(image).reshape(h, w, 4)[::-1]  # Blender rows are bottom-up
         weight = px[..., 1].astype(np.float64)
         with np.errstate(invalid="ignore", divide="ignore"):
             values = np.where(weight > 0, px[..., 0] / weight, np.nan)

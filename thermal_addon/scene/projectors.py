@@ -44,19 +44,127 @@ def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return rgba[::-1]
 
 
-def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None):
-    """A float, Non-Color Blender image holding a prepared thermal view (exact float32 values)."""
+def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, files=None):
+    """A float, Non-Color Blender image holding a prepared thermal view (exact float32 values).
+
+    files (ImageFiles): the image is written there as an OpenEXR and the Blender image reads it
+    from the file, holding no pixels until a bake reads them (and again none once it has:
+    release_pixels): a headless bake of 1,300 views does not keep 1,300 images in memory. Without
+    it the image is generated in memory, as a Blender session's projectors are (packed when saved)."""
+    if files is not None:
+        image = files.image(name, prepared_pixels(values, weights))
+        if txn is not None:
+            txn.track(image)
+        return image
     h, w = values.shape
     image = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True, is_data=True)
     if txn is not None:
         txn.track(image)
-    image.colorspace_settings.name = "Non-Color"
-    image.alpha_mode = "NONE"
-    image.file_format = "OPEN_EXR"  # packing keeps float data
+    _as_thermal(image)
     image.pixels.foreach_set(prepared_pixels(values, weights).ravel())
-    image[VALUE_IN_ALPHA] = True
     image.update()
     return image
+
+
+def _as_thermal(image):
+    image.colorspace_settings.name = "Non-Color"
+    image.alpha_mode = "NONE"  # A is the value (prepared_pixels), not a coverage to multiply by
+    image.file_format = "OPEN_EXR"  # packing keeps float data
+    image[VALUE_IN_ALPHA] = True
+
+
+class ImageFiles:
+    """Projector images written as OpenEXR files into one folder, each loaded back as a Blender
+    image that reads its file when its pixels are wanted.
+
+    Blender's own writer (Image.save_render, the scene's settings set for the write and put back)
+    encodes them: ZIP-compressed float32 in about 20 ms a 640 x 512 view, exact, where OpenCV's
+    single-threaded encoder takes 85 ms. One scratch image per frame size carries the pixels to
+    the writer, so the scene build touches one image's memory, not one per view."""
+
+    SCRATCH = "Thermal Bake Scratch Projector"  # kept_images never packs the "Thermal Bake Scratch" images
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._scratch = {}
+
+    def image(self, name: str, rgba: np.ndarray):
+        """rgba: (h, w, 4) float32 in Blender row order (prepared_pixels)."""
+        h, w = rgba.shape[:2]
+        scratch = self._scratch.get((w, h))
+        if scratch is None:
+            scratch = self._scratch[(w, h)] = bpy.data.images.new(f"{self.SCRATCH} {w}x{h}", w, h, alpha=True,
+                                                                  float_buffer=True, is_data=True)
+            scratch.colorspace_settings.name = "Non-Color"
+            scratch.alpha_mode = "NONE"
+        scratch.pixels.foreach_set(rgba.ravel())
+        path = self.folder / file_name(name)
+        scene = bpy.context.scene
+        with _exr_settings(scene.render.image_settings):
+            scratch.save_render(str(path), scene=scene)
+        image = bpy.data.images.load(str(path), check_existing=False)
+        image.name = name
+        _as_thermal(image)
+        return image
+
+    def close(self):
+        """Removes the scratch images (the files and their images stay)."""
+        for scratch in self._scratch.values():
+            bpy.data.images.remove(scratch)
+        self._scratch.clear()
+
+
+def file_name(image_name: str) -> str:
+    """The file of a projector image: its name, with what no file system takes replaced."""
+    return "".join(c if c.isalnum() or c in " ._-" else "_" for c in image_name).strip(" .") + ".exr"
+
+
+class _exr_settings:
+    """The scene's output settings as a float32 ZIP OpenEXR for one write, then as they were."""
+
+    WANT = (("file_format", "OPEN_EXR"), ("color_mode", "RGBA"), ("color_depth", "32"), ("exr_codec", "ZIP"))
+
+    def __init__(self, settings):
+        self.settings = settings
+
+    def __enter__(self):
+        self.before = [(k, getattr(self.settings, k)) for k, _ in self.WANT]
+        for k, v in self.WANT:
+            setattr(self.settings, k, v)
+
+    def __exit__(self, *exc):
+        for k, v in self.before:  # the format first: it says which depths and codecs the others may take
+            setattr(self.settings, k, v)
+
+
+def file_images(views) -> list:
+    """The projectors' images that are files (ImageFiles), not packed."""
+    images = [obj.data.node_tree.nodes[IMAGE_NODE].image for _, obj in views]
+    return [im for im in images if im is not None and im.source == "FILE" and im.packed_file is None]
+
+
+def relink_images(images, folder):
+    """Each file image read from `folder` (a path, or "//..." relative to the .blend), by its file's name."""
+    relative = str(folder).startswith("//")
+    for image in images:
+        name = Path(image.filepath).name
+        image.filepath = f"{folder}/{name}" if relative else str(Path(folder) / name)
+
+
+def release_pixels(image):
+    """Frees a file image's pixels once read (Blender reads the file again when they are wanted);
+    a generated image's pixels are its only copy and stay."""
+    if image is not None and image.source == "FILE":
+        image.buffers_free()
+
+
+def image_pixels(image) -> np.ndarray:
+    """The image's pixels as float32 RGBA, Blender row order, flat; a file image's then released."""
+    buf = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(buf)
+    release_pixels(image)
+    return buf
 
 
 def _use_nodes(idblock):
@@ -249,8 +357,11 @@ def check_projector_images(views):
         if image is None:
             bad.append(f"{obj.name} (no image)")
             continue
-        buf = np.empty(len(image.pixels), np.float32)
-        image.pixels.foreach_get(buf)
+        file = Path(bpy.path.abspath(image.filepath)) if image.source == "FILE" and not image.packed_file else None
+        if file is not None and not file.is_file():
+            bad.append(f"{obj.name} ({image.name!r}: its file {file} is missing)")
+            continue
+        buf = image_pixels(image)
         if not buf.size or not (buf[2::4] > 0.5).any():  # B is 1 where the sensor has data (prepared_pixels)
             bad.append(f"{obj.name} ({image.name!r} is blank)")
     if bad:
@@ -265,9 +376,7 @@ def projector_values(obj) -> np.ndarray:
     image made before A held the value gives R / G, which is NaN where the edge weight is 0."""
     image = obj.data.node_tree.nodes[IMAGE_NODE].image
     w, h = image.size
-    buf = np.empty(len(image.pixels), np.float32)
-    image.pixels.foreach_get(buf)
-    rgba = buf.reshape(h, w, 4)[::-1].astype(np.float64)
+    rgba = image_pixels(image).reshape(h, w, 4)[::-1].astype(np.float64)
     valid = rgba[..., 2] > 0.5
     if image.get(VALUE_IN_ALPHA):
         return np.where(valid, rgba[..., 3], np.nan)

@@ -1,0 +1,141 @@
+"""A headless bake's projector images are OpenEXR files in the twin's projectors/ folder, which
+thermal_twin.blend reads by relative paths (issue 36: memory flat in the views, where 1,300
+generated images of 5.2 MB each stayed in memory and were packed into the .blend).
+
+The folder is one output of the run: swapped in whole, listed in the manifest file by file, a
+damaged image found by the run key, a user's own folder of that name never replaced."""
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from conftest import TINY, run
+
+from thermal_twin.thermal_addon.base.errors import InputError
+from thermal_twin.thermal_addon.io import outputs
+
+
+def _stage(out, files, folder=None):
+    with outputs.staged_outputs(out) as stage:
+        for name, text in files.items():
+            (stage / name).write_text(text)
+        if folder is not None:
+            (stage / "imgs").mkdir()
+            for name, text in folder.items():
+                (stage / "imgs" / name).write_text(text)
+
+
+def test_a_folder_output_is_swapped_in_whole_and_checked_file_by_file(tmp_path):
+    out = tmp_path / "out"
+    _stage(out, {"a.txt": "1"}, {"v1.exr": "one", "v2.exr": "two"})
+    assert sorted(p.name for p in (out / "imgs").iterdir()) == ["v1.exr", "v2.exr"]
+    manifest = json.loads((out / outputs.OUTPUTS_MANIFEST).read_text())
+    assert manifest["files"] == ["a.txt", "imgs"]
+    assert manifest["digests"]["imgs"]["files"]["v2.exr"]["size"] == 3
+    assert outputs.intact_outputs(out)
+    _stage(out, {"a.txt": "2"}, {"v1.exr": "uno"})  # a run of fewer views: the folder is its own, whole
+    assert sorted(p.name for p in (out / "imgs").iterdir()) == ["v1.exr"] and outputs.intact_outputs(out)
+    assert not any(p.name.startswith(".staging") for p in out.iterdir())
+    (out / "imgs" / "v1.exr").write_text("unx")  # the same size: the digest tells
+    assert not outputs.intact_outputs(out)
+    _stage(out, {"a.txt": "3"}, {"v1.exr": "uno"})
+    shutil.rmtree(out / "imgs")
+    assert not outputs.intact_outputs(out)
+    _stage(out, {"a.txt": "4"})  # a run without the folder: the last run's goes
+    assert not (out / "imgs").exists() and outputs.intact_outputs(out)
+
+
+def test_a_users_folder_of_the_outputs_name_is_never_replaced(tmp_path):
+    out = tmp_path / "out"
+    (out / "imgs").mkdir(parents=True)
+    (out / "imgs" / "mine.txt").write_text("the user's")
+    with pytest.raises(InputError, match="which no earlier run wrote") as refused:
+        with outputs.run_stage(out, folders=("imgs",)):
+            pass
+    assert str(out / "imgs") in str(refused.value)
+    with pytest.raises(InputError, match="is a folder, where this run writes its output"):
+        _stage(out, {"a.txt": "1"}, {"v1.exr": "one"})
+    assert [p.name for p in (out / "imgs").iterdir()] == ["mine.txt"] and not (out / "a.txt").exists()
+
+
+def test_a_run_stage_is_not_a_leftover_to_the_outputs_stage(tmp_path):
+    """The scene build's stage lives through the outputs' own staging (which removes killed runs'
+    leftovers), and goes when the run ends."""
+    out = tmp_path / "out"
+    (out / ".staging.killed").mkdir(parents=True)
+    with outputs.run_stage(out) as early:
+        (early / "projectors").mkdir()
+        (early / "projectors" / "v.exr").write_text("x")
+        with outputs.staged_outputs(out) as stage:
+            assert not (out / ".staging.killed").exists() and (early / "projectors" / "v.exr").is_file()
+            (early / "projectors").rename(stage / "projectors")
+    assert not early.exists() and (out / "projectors" / "v.exr").read_text() == "x"
+
+
+def _projector_images(bpy):
+    lights = [o for o in bpy.context.scene.objects if o.type == "LIGHT" and o.data.thermal.is_projector]
+    return lights, [o.data.node_tree.nodes["Thermal Image"].image for o in lights]
+
+
+@pytest.mark.blender
+def test_the_twins_blend_reads_its_projector_images_from_the_folder_beside_it(blender, tmp_path, capsys):
+    from thermal_twin.thermal_addon.scene.projectors import check_projector_images, projector_values
+
+    out = tmp_path / "out"
+    code, said, err = run(capsys, "bake", TINY / "survey.toml", "--out", out, "--resolution", "64", "--no-cache")
+    assert code == 0, err
+    files = sorted(p.name for p in (out / "projectors").iterdir())
+    assert files == [f"Thermal view_{k:02d}.exr" for k in range(8)]
+    assert "projectors" in json.loads((out / "report.json").read_text())["files"]
+    lights, images = _projector_images(blender)
+    assert len(images) == 8
+    # the session's images: files where the twin now lies, no pixels held after the bake read them
+    assert all(im.source == "FILE" and im.packed_file is None and not im.has_data for im in images)
+    assert all((out / "projectors" / f"{im.name}.exr").samefile(im.filepath) for im in images)
+    moved = tmp_path / "moved here" / "twin (copy)"  # the twin's folder moved whole, to an odd name
+    moved.parent.mkdir()
+    shutil.move(out, moved)
+    blender.ops.wm.open_mainfile(filepath=str(moved / "thermal_twin.blend"))
+    lights, images = _projector_images(blender)
+    assert len(images) == 8
+    assert all(im.packed_file is None and im.filepath.startswith("//projectors/") for im in images)
+    views = [(None, light) for light in lights]
+    check_projector_images(views)  # every image found, none blank
+    for light, image in zip(lights, images):
+        stem = image.name.removeprefix("Thermal ")
+        truth = cv2.imread(str(TINY / "thermal" / f"{stem}.exr"), cv2.IMREAD_UNCHANGED).astype(np.float64)
+        got = projector_values(light)
+        assert got.shape == truth.shape and np.array_equal(np.isnan(got), np.isnan(truth)), stem
+        assert np.max(np.abs(got[np.isfinite(got)] - truth[np.isfinite(truth)])) <= 1e-6 * np.nanmax(np.abs(truth))
+        assert not image.has_data  # read, then let go
+    # File > Save As elsewhere (Blender's default: relative paths remapped): still found
+    other = tmp_path / "elsewhere" / "copy.blend"
+    other.parent.mkdir()
+    blender.ops.wm.save_as_mainfile(filepath=str(other))
+    blender.ops.wm.open_mainfile(filepath=str(other))
+    lights, images = _projector_images(blender)
+    check_projector_images([(None, light) for light in lights])
+    assert all(im.packed_file is None for im in images)
+
+
+@pytest.mark.blender
+def test_a_damaged_projector_image_is_baked_again_and_a_users_folder_is_refused(blender, tiny, tmp_path, capsys):
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    out = tmp_path / "out"
+    assert run(capsys, "bake", survey, "--out", out)[0] == 0
+    image = out / "projectors" / "Thermal view_03.exr"
+    first = image.read_bytes()
+    image.write_bytes(first[:-1] + bytes([first[-1] ^ 1]))  # the same size: only the digest tells
+    code, said, _ = run(capsys, "bake", survey, "--out", out)
+    assert code == 0 and "up to date" not in said and "outputs in" in said
+    assert image.read_bytes() == first
+    mine = tmp_path / "mine"
+    (mine / "projectors").mkdir(parents=True)
+    (mine / "projectors" / "notes.txt").write_text("my own projector notes")
+    code, _, err = run(capsys, "bake", survey, "--out", mine)
+    assert code == 2 and str(mine / "projectors") in err and "which no earlier run wrote" in err
+    assert [p.name for p in (mine / "projectors").iterdir()] == ["notes.txt"]
+    assert sorted(p.name for p in mine.iterdir()) == ["projectors"]  # nothing else made
