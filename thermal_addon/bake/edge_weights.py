@@ -35,29 +35,38 @@ class SceneRays:
     """Triangles of the whole scene (occluders included) for depth maps."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray | None = None):
-        import trimesh
-
         self.labels = None if labels is None else np.asarray(labels, np.int64)  # component id per triangle
-
-        self.mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
-        try:
-            from trimesh.ray.ray_pyembree import RayMeshIntersector
-        except ImportError:
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-        self.intersector = RayMeshIntersector(self.mesh)
+        self.vertices = np.asarray(vertices, np.float64)
+        self.faces = np.asarray(faces, np.int64)
         self._embree = self._origin = None
         try:  # first hits straight from embree: trimesh's wrapper around it costs 10x embree's own time
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
         except ImportError:
             return
-        if len(self.mesh.faces):
+        if len(self.faces):
             # embree is float32: the scene relative to its corner keeps georeferenced coordinates exact
-            self._origin = self.mesh.vertices.min(axis=0)
+            self._origin = self.vertices.min(axis=0)
             self._embree = rtcore_scene.EmbreeScene()
-            # plain arrays: embreex reads trimesh's TrackedArray row by row (twice the time)
-            TriangleMesh(scene=self._embree, vertices=np.asarray(self.mesh.vertices - self._origin, np.float32),
-                         indices=np.asarray(self.mesh.faces, np.int32))
+            TriangleMesh(scene=self._embree, vertices=np.asarray(self.vertices - self._origin, np.float32),
+                         indices=np.asarray(self.faces, np.int32))
+
+    @cached_property
+    def mesh(self):
+        """The triangles as a trimesh (its triangles, face normals), made when asked: importing
+        trimesh costs 1.6 s (scipy with it), which a bake whose rays embree casts never needs."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    @cached_property
+    def intersector(self):
+        """trimesh's ray test, for a machine without embree (embreex) or a scene without triangles."""
+        try:
+            from trimesh.ray.ray_pyembree import RayMeshIntersector
+        except ImportError:
+            from trimesh.ray.ray_triangle import RayMeshIntersector
+        return RayMeshIntersector(self.mesh)
 
     @cached_property
     def digest(self) -> str:
@@ -66,8 +75,8 @@ class SceneRays:
         import hashlib
 
         h = hashlib.blake2b(digest_size=16)
-        h.update(np.ascontiguousarray(self.mesh.vertices, np.float64).tobytes())
-        h.update(np.ascontiguousarray(self.mesh.faces, np.int64).tobytes())
+        h.update(np.ascontiguousarray(self.vertices, np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.faces, np.int64).tobytes())
         return h.hexdigest()
 
     def _first(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False, within=None):
