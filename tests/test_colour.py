@@ -52,3 +52,29 @@ def test_blenders_review_render_shows_the_legends_colours(blender, name):
     got = np.rint(rendered[16, 1::4] * 255)  # the middle of each column (pixels 1, 2 of its 4)
     expect = np.rint(colormaps.false_colour(values, -5.0, 25.0, name) * 255)
     assert np.abs(got - expect).max() <= 1, np.abs(got - expect).max()
+
+
+@pytest.mark.blender
+def test_the_review_is_no_light_and_the_preview_leaves_materials_as_they_were(blender):
+    """The review material is looked at, never sampled as a light (Cycles would build a light tree
+    over every triangle of the twin first: 11.5 s of a 2-million-triangle preview); a material
+    of ours saved before it said so renders the preview without one too, and keeps its setting."""
+    from thermal_twin.thermal_addon.scene import review
+
+    blender.ops.mesh.primitive_plane_add(size=2.0)
+    plane = blender.context.active_object
+    image = review.float_image("Thermal Temperature", np.full((8, 8), 3.0, np.float32))
+    review.show_review(plane, image, 0.0, 10.0, plane.data.uv_layers.active.name)
+    material = blender.data.materials[review.REVIEW_MATERIAL]
+    assert material.cycles.emission_sampling == "NONE"
+    material.cycles.emission_sampling = "AUTO"  # as an older twin's
+    seen = []
+    blender.app.handlers.render_pre.append(lambda *_: seen.append(material.cycles.emission_sampling))
+    try:
+        cam = blender.data.objects.new("cam", blender.data.cameras.new("cam"))
+        blender.context.scene.collection.objects.link(cam)
+        cam.location = (0.0, 0.0, 2.0)
+        review.render_preview(blender.context.scene, plane, cam, width=16, height=16)
+    finally:
+        blender.app.handlers.render_pre.pop()
+    assert seen == ["NONE"] and material.cycles.emission_sampling == "AUTO"

@@ -31,4 +31,9 @@ def emit(material, colour_socket):
     links.new(colour_socket, emission.inputs["Color"])
     out = nodes.new("ShaderNodeOutputMaterial")
     links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    # what the add-on emits (false colours, data for a bake) is looked at, never a light on anything:
+    # without this Cycles builds a light tree over every emissive triangle before it renders (11.5 s
+    # of the 18 s preview of a 2-million-triangle twin)
+    if getattr(material, "cycles", None) is not None:
+        material.cycles.emission_sampling = "NONE"
     return emission

@@ -108,7 +108,13 @@ def render_preview(scene, obj, camera_obj, width=800, height=600, also=()) -> np
     hidden = {o.name: o.hide_render for o in scene.objects}
     shown = {obj.name, *(o.name for o in also)}
     had_result = "Render Result" in bpy.data.images
+    # the add-on's emissive materials are not lights (materials.emit): a twin saved before they
+    # said so renders its preview without Cycles' light tree over its triangles all the same
+    sampled = {m.name: m.cycles.emission_sampling for m in bpy.data.materials
+               if m.name.startswith("Thermal ") and getattr(m, "cycles", None) is not None}
     try:
+        for name in sampled:
+            bpy.data.materials[name].cycles.emission_sampling = "NONE"
         for o in scene.objects:  # the review is emission only: projectors would only cost time
             o.hide_render = o.name not in shown
         scene.render.engine = "CYCLES"
@@ -137,6 +143,8 @@ def render_preview(scene, obj, camera_obj, width=800, height=600, also=()) -> np
         for name, was in hidden.items():
             if name in scene.objects:
                 scene.objects[name].hide_render = was
+        for name, was in sampled.items():
+            bpy.data.materials[name].cycles.emission_sampling = was
         if not had_result and "Render Result" in bpy.data.images:
             bpy.data.images.remove(bpy.data.images["Render Result"])
         os.remove(path)
