@@ -31,6 +31,11 @@ def test_a_dense_surface_is_decimated_into_the_ifc_and_stays_on_the_surface(tmp_
     written = write_minimal(tmp_path / "inspection.ifc", comps, {}, meshes, max_triangles=6000)
     assert written["from_triangles"] == 52_200 and written["triangles"] <= 6000 and written["cell"] > 0
     model = ifcopenshell.open(str(tmp_path / "inspection.ifc"))
+    # welded: one vertex a clustering cell, no two at one place (a heightfield has about half as
+    # many vertices as triangles; each kept triangle's own original corners made 1.9 times as many)
+    for faces in model.by_type("IfcTriangulatedFaceSet"):
+        coords = np.asarray(faces.Coordinates.CoordList)
+        assert len(np.unique(coords, axis=0)) == len(coords) < 0.6 * len(faces.CoordIndex)
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)  # in metres (IfcOpenShell converts from the file's millimetres)
     got = {}

@@ -110,7 +110,7 @@ def decimated_geometry(geometry_by_name: dict, max_triangles: int = IFC_MAX_TRIA
     """(geometry_by_name with at most about max_triangles in all, the triangles there were, the
     clustering cell or None): each component's share of the budget by vertex clustering
     (viewer.decimate, what report.html's page does), its unused vertices dropped."""
-    from .viewer import decimated_mesh
+    from .viewer import decimate
 
     total = sum(len(tris) for _, tris in geometry_by_name.values())
     if total <= max_triangles:
@@ -121,7 +121,7 @@ def decimated_geometry(geometry_by_name: dict, max_triangles: int = IFC_MAX_TRIA
         if not len(tris):
             out[name] = (verts, tris)
             continue
-        kept_verts, kept_tris, _, size = decimated_mesh(verts, tris, max(4, int(max_triangles * len(tris) / total)))
+        kept_verts, kept_tris, _, size = decimate(verts, tris, max(4, int(max_triangles * len(tris) / total)))
         out[name], cell = (kept_verts, kept_tris), max(cell, size)
     return out, total, cell
 

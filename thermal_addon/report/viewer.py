@@ -44,31 +44,46 @@ def _indexed(vertices: np.ndarray, triangles: np.ndarray, uvs: np.ndarray):
 
 
 def decimate(vertices: np.ndarray, triangles: np.ndarray, budget: int):
-    """(vertices, kept triangles mask, cell size) with at most `budget` triangles: vertices snapped
-    to the mean of their cell of a grid, collapsed triangles dropped. The first cell is the one
-    that leaves a surface of this area about budget / 2 vertices; it grows by 1.25 until it fits."""
+    """(cell vertices (k, 3), kept triangles (m, 3) as indices of them, kept triangles mask, cell
+    size) with at most `budget` triangles: the vertices of each cell of a grid merged into one
+    at their mean (so the decimated surface is welded: one vertex a cell, not one per original
+    vertex at the same place), collapsed triangles dropped. The first cell is the one that leaves
+    a surface of this area about budget / 2 vertices; it grows by 1.25 until it fits."""
+    vertices = np.asarray(vertices, np.float64)
+    triangles = np.asarray(triangles, np.int64)
     corners = vertices[triangles]
     area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
     cell = max(np.sqrt(area / (budget / 2)), float(np.ptp(vertices, axis=0).max()) / 4096 or 1.0)
     origin = vertices.min(axis=0)
     while True:
-        _, cluster = _rows_unique(np.floor((vertices - origin) / cell).astype(np.int64))
+        cluster = _cells(vertices, origin, cell)
         t = cluster[triangles]
         keep = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
         if keep.sum() <= budget:
-            means = np.zeros((cluster.max() + 1, 3))
-            np.add.at(means, cluster, vertices)
-            means /= np.bincount(cluster)[:, None]
-            return means[cluster], keep, cell
+            break
         cell *= 1.25
+    used, index = np.unique(t[keep], return_inverse=True)
+    sums = np.zeros((cluster.max() + 1, 3))
+    np.add.at(sums, cluster, vertices)
+    means = sums / np.bincount(cluster)[:, None]
+    return means[used], index.reshape(-1, 3), keep, cell
 
 
-def decimated_mesh(vertices: np.ndarray, triangles: np.ndarray, budget: int):
-    """decimate's result as a mesh of its own: (vertices, triangles) with the unused vertices
-    dropped, the kept triangles mask (for per-corner data) and the cell."""
-    snapped, keep, cell = decimate(vertices, triangles, budget)
-    used, index = np.unique(triangles[keep], return_inverse=True)
-    return snapped[used], index.reshape(-1, 3), keep, cell
+def _cells(vertices: np.ndarray, origin: np.ndarray, cell: float) -> np.ndarray:
+    """Each vertex's grid cell as one id, 0..k-1 (k the cells with a vertex): one int64 key a
+    cell and np.unique of them, several times faster than unique rows of three indices."""
+    _, cluster = np.unique(_row_keys(np.floor((vertices - origin) / cell).astype(np.int64)), return_inverse=True)
+    return cluster.reshape(-1)
+
+
+def _row_keys(rows: np.ndarray) -> np.ndarray:
+    """One int64 per row of three non-negative ints, equal only for equal rows (a grid of at most
+    4097 cells a side fits 63 bits; bigger rows fall back to unique rows)."""
+    rows = np.asarray(rows, np.int64)
+    span = int(rows.max()) + 1 if rows.size else 1
+    if span ** 3 >= 2 ** 63:
+        return _rows_unique(rows)[1]
+    return (rows[:, 0] * span + rows[:, 1]) * span + rows[:, 2]
 
 
 def _reduce_texture(texture: np.ndarray, limit: int):
@@ -104,8 +119,8 @@ def viewer_payload(vertices, triangles, uvs, components, texture, component_name
     while True:  # a mesh whose UV charts split most vertices needs fewer triangles for the same bytes
         v, t, u, c, notes = vertices, triangles, uvs, components, []
         if full > budget:
-            v, keep, cell = decimate(vertices, triangles, budget)
-            t, u, c = triangles[keep], uvs[keep], components[keep]
+            v, t, keep, cell = decimate(vertices, triangles, budget)
+            u, c = uvs[keep], components[keep]
             notes.append(f"The mesh is shown decimated, {len(t):,} of its {full:,} triangles (vertices merged on a "
                          f"{cell * 100:.1f} cm grid); the statistics above come from the full twin.")
         order = np.argsort(c, kind="stable")

@@ -26,7 +26,7 @@ def _decimated_copy(target, uv_name: str, budget: int):
     """(a new mesh of the target decimated to `budget` triangles by vertex clustering, as
     report.html's page is (report.viewer.decimate), each corner keeping its UV, the triangles it
     had, the cell) or None when the target has no more than budget triangles."""
-    from ..report.viewer import decimated_mesh
+    from ..report.viewer import decimate
 
     target.data.calc_loop_triangles()
     if len(target.data.loop_triangles) <= budget:  # counted first: most twins go out whole, unread
@@ -34,7 +34,7 @@ def _decimated_copy(target, uv_name: str, budget: int):
     world, tris = world_triangles(target)
     inverse = np.linalg.inv(np.array(target.matrix_world, np.float64))
     local = world @ inverse[:3, :3].T + inverse[:3, 3]
-    verts, faces, keep, cell = decimated_mesh(local, tris, budget)
+    verts, faces, keep, cell = decimate(local, tris, budget)
     mesh = bpy.data.meshes.new(f"{target.data.name} decimated")
     mesh.from_pydata(verts.tolist(), [], faces.tolist())
     layer = mesh.uv_layers.new(name=uv_name)
@@ -80,11 +80,13 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
             bpy.ops.export_scene.gltf(filepath=str(tmp), export_format="GLB", use_selection=True,
                                       export_materials="EXPORT", export_apply=False, export_extras=bool(extras))
     finally:
+        # the selection back first: the view layer lists an object removed a moment ago until it is
+        # updated, and reading that entry crashed Blender now and then
+        select_only(selected, active=active)
         for idblock in made:
             collection = {bpy.types.Object: bpy.data.objects, bpy.types.Mesh: bpy.data.meshes,
                           bpy.types.Material: bpy.data.materials, bpy.types.Image: bpy.data.images}[type(idblock)]
             collection.remove(idblock)
-        select_only(selected, active=active)
     if decimated is None:
         return "mesh with the false-colour texture (values in temperature.exr)"
     return (f"mesh with the false-colour texture (values in temperature.exr), decimated for viewers from "
