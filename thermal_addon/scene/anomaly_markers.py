@@ -13,11 +13,12 @@ COLLECTION = "Anomalies"
 
 
 def clear_anomalies(scene):
-    for item in scene.thermal.anomalies:
-        marker = item.marker
-        if marker is not None and marker.get("thermal_anomaly"):
-            bpy.data.objects.remove(marker)
+    markers = {item.marker for item in scene.thermal.anomalies
+               if item.marker is not None and item.marker.get("thermal_anomaly")}
     scene.thermal.anomalies.clear()
+    # in one call: removing them one by one costs a pass over the file's data each (a re-inspected
+    # dense twin's 2,433 markers took 5 s)
+    bpy.data.batch_remove(markers)
     scene.thermal["active_anomaly_index"] = -1  # no update callback: nothing to frame
 
 
