@@ -203,7 +203,7 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     assert [k for k in seen_component if not documented(k)] == []
     assert [k for a in report["anomalies"] for k in a if not documented(k)] == []
     assert report["survey_date"] == "2026-11-30"
-    assert set(report["files"]) == {"components.csv", "report.html", "twin.glb", "inspection.ifc"}
+    assert set(report["files"]) == {"components.csv", "report.html", "twin.glb", "inspection.ifc", "projectors"}
     rows = list(csv.DictReader(open(out / "components.csv")))
     assert {r["component"] for r in rows} == set(report["components"])
     for r in rows:

@@ -45,7 +45,10 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
     also(folder) -> dict: writes a command's own files beside the twin's and returns report keys."""
     fused = result.fusion.result(mode, scene_data.survey.bake.min_views)
     check_seen(fused.value, scene_data.survey.bake.min_views, path=scene_data.survey.path)
-    with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage:
+    from ..scene.mesh_arrays import arrays_held
+
+    # the target's arrays read once for the statistics, the page, the GLB and the IFC
+    with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage, arrays_held():
         images = _take_projector_images(stage, scene_data)
         report = _write_files(stage, scene_data, result, mode, fused, extra, started, also, images)
     if images:

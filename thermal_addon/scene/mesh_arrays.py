@@ -1,12 +1,48 @@
 """A mesh object's triangles as numpy arrays (world coordinates) and their component ids."""
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from .components import face_ids
 
+_held: dict | None = None  # the arrays read inside arrays_held(), by object, transform and what
+
+
+@contextmanager
+def arrays_held():
+    """Inside the block each object's triangles, UVs and component ids are read from Blender once
+    and handed out read-only: a twin's outputs read the same mesh's arrays some ten times (the
+    statistics, the page, the GLB, the IFC), and a dense surface of two million faces takes about
+    a second a read. The meshes must not change inside; a moved object is read again."""
+    global _held
+    outer = _held
+    if _held is None:
+        _held = {}
+    try:
+        yield
+    finally:
+        _held = outer
+
+
+def _once(obj, what, read):
+    if _held is None:
+        return read()
+    key = (obj.as_pointer(), obj.data.as_pointer(), tuple(map(tuple, obj.matrix_world)), what)
+    if key not in _held:
+        arrays = read()
+        for a in arrays if isinstance(arrays, tuple) else (arrays,):
+            a.setflags(write=False)
+        _held[key] = arrays
+    return _held[key]
+
 
 def world_triangles(obj):
     """(vertices (n, 3) world, triangles (m, 3)) of the object's loop triangles."""
+    return _once(obj, "world", lambda: _world_triangles(obj))
+
+
+def _world_triangles(obj):
     mesh = obj.data
     mesh.calc_loop_triangles()
     verts = np.empty(len(mesh.vertices) * 3, np.float64)
@@ -21,6 +57,10 @@ def world_triangles(obj):
 
 def triangle_uvs(obj, uv_name: str) -> np.ndarray:
     """(m, 3, 2) UVs of each loop triangle's corners, in the order world_triangles uses."""
+    return _once(obj, ("uv", uv_name), lambda: _triangle_uvs(obj, uv_name))
+
+
+def _triangle_uvs(obj, uv_name: str) -> np.ndarray:
     mesh = obj.data
     mesh.calc_loop_triangles()
     loops = np.empty(len(mesh.loop_triangles) * 3, np.int64)
@@ -32,6 +72,10 @@ def triangle_uvs(obj, uv_name: str) -> np.ndarray:
 
 def triangle_components(obj):
     """Component id of each loop triangle, in the order world_triangles uses."""
+    return _once(obj, "components", lambda: _triangle_components(obj))
+
+
+def _triangle_components(obj):
     mesh = obj.data
     mesh.calc_loop_triangles()
     poly = np.empty(len(mesh.loop_triangles), np.int64)

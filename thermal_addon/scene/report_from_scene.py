@@ -35,6 +35,13 @@ def write_scene_report(scene, target, out, keep: dict | None = None, progress=No
     keys of an earlier run that this one cannot make again (a validate run's `validation`).
     progress(done, total) after each of its stages. A folder that cannot be written is an InputError
     naming it, before anything is computed."""
+    from .mesh_arrays import arrays_held
+
+    with arrays_held():  # the target's arrays read once for the statistics, the page, the GLB and the IFC
+        return _write_scene_report(scene, target, out, keep, progress)
+
+
+def _write_scene_report(scene, target, out, keep, progress) -> dict:
     out = Path(out)
     outputs.check_output_folder(out)
     step = (lambda done: progress(done, 4)) if progress is not None else (lambda done: None)
