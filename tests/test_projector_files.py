@@ -7,6 +7,7 @@ damaged image found by the run key, a user's own folder of that name never repla
 
 import json
 import shutil
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -139,3 +140,26 @@ def test_a_damaged_projector_image_is_baked_again_and_a_users_folder_is_refused(
     assert code == 2 and str(mine / "projectors") in err and "which no earlier run wrote" in err
     assert [p.name for p in (mine / "projectors").iterdir()] == ["notes.txt"]
     assert sorted(p.name for p in mine.iterdir()) == ["projectors"]  # nothing else made
+
+
+@pytest.mark.blender
+def test_views_whose_names_make_one_file_name_get_a_file_each(blender, tmp_path):
+    """Two views named apart only by characters a file system refuses, or by case: each image its
+    own file, each read back as its own values."""
+    from thermal_twin.thermal_addon.scene.projectors import ImageFiles, image_pixels, prepared_pixels
+
+    files = ImageFiles(tmp_path / "projectors")
+    rng = np.random.default_rng(3)
+    made = {}
+    try:
+        for name in ("Thermal a:b", "Thermal a?b", "Thermal A_B", "Thermal a_b"):
+            values = rng.uniform(-10, 40, (6, 8)).astype(np.float32)
+            made[name] = (files.image(name, prepared_pixels(values, np.ones_like(values))), values)
+    finally:
+        files.close()
+    assert len({Path(im.filepath).name.lower() for im, _ in made.values()}) == 4
+    assert len(list((tmp_path / "projectors").iterdir())) == 4
+    for image, values in made.values():
+        got = image_pixels(image).reshape(6, 8, 4)[::-1, :, 3]
+        assert np.array_equal(got, values)
+    assert not [im for im in blender.data.images if im.name.startswith(ImageFiles.SCRATCH)]

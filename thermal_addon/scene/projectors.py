@@ -88,6 +88,7 @@ class ImageFiles:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self._scratch = {}
+        self._names = set()  # the files written, lower case: two views never share one
 
     def image(self, name: str, rgba: np.ndarray):
         """rgba: (h, w, 4) float32 in Blender row order (prepared_pixels)."""
@@ -99,7 +100,7 @@ class ImageFiles:
             scratch.colorspace_settings.name = "Non-Color"
             scratch.alpha_mode = "NONE"
         scratch.pixels.foreach_set(rgba.ravel())
-        path = self.folder / file_name(name)
+        path = self.folder / self._file_for(name)
         scene = bpy.context.scene
         with _exr_settings(scene.render.image_settings):
             scratch.save_render(str(path), scene=scene)
@@ -107,6 +108,17 @@ class ImageFiles:
         image.name = name
         _as_thermal(image)
         return image
+
+    def _file_for(self, name: str) -> str:
+        """The image's file name, numbered where another view's name came out the same (names
+        that differ only in characters a file system refuses, or in case on one that ignores it)."""
+        base = file = file_name(name)
+        k = 1
+        while file.lower() in self._names:
+            k += 1
+            file = f"{base[:-4]} ({k}).exr"
+        self._names.add(file.lower())
+        return file
 
     def close(self):
         """Removes the scratch images (the files and their images stay)."""
