@@ -143,23 +143,23 @@ def test_a_damaged_projector_image_is_baked_again_and_a_users_folder_is_refused(
 
 
 @pytest.mark.blender
-def test_views_whose_names_make_one_file_name_get_a_file_each(blender, tmp_path):
+@pytest.mark.parametrize("kept_bytes", [0, 10**9])  # each written as made; all kept until the flush
+def test_views_whose_names_make_one_file_name_get_a_file_each(blender, tmp_path, kept_bytes):
     """Two views named apart only by characters a file system refuses, or by case: each image its
-    own file, each read back as its own values."""
-    from thermal_twin.thermal_addon.scene.projectors import ImageFiles, image_pixels, prepared_pixels
+    own file, each read back from it as its own values, none holding pixels once written."""
+    from thermal_twin.thermal_addon.scene.projectors import ImageFiles, image_pixels, thermal_image
 
-    files = ImageFiles(tmp_path / "projectors")
+    files = ImageFiles(tmp_path / "projectors", kept_bytes)
     rng = np.random.default_rng(3)
-    made = {}
-    try:
-        for name in ("Thermal a:b", "Thermal a?b", "Thermal A_B", "Thermal a_b"):
-            values = rng.uniform(-10, 40, (6, 8)).astype(np.float32)
-            made[name] = (files.image(name, prepared_pixels(values, np.ones_like(values))), values)
-    finally:
-        files.close()
-    assert len({Path(im.filepath).name.lower() for im, _ in made.values()}) == 4
+    made = []
+    for name in ("Thermal a:b", "Thermal a?b", "Thermal A_B", "Thermal a_b"):
+        values = rng.uniform(-10, 40, (6, 8)).astype(np.float32)
+        made.append((thermal_image(name, values, np.ones_like(values), files=files), values))
+    assert all(im.source == ("FILE" if kept_bytes == 0 else "GENERATED") for im, _ in made)
+    files.flush()
+    assert all(im.source == "FILE" and not im.has_data for im, _ in made)
+    assert len({Path(im.filepath).name.lower() for im, _ in made}) == 4
     assert len(list((tmp_path / "projectors").iterdir())) == 4
-    for image, values in made.values():
+    for image, values in made:
         got = image_pixels(image).reshape(6, 8, 4)[::-1, :, 3]
-        assert np.array_equal(got, values)
-    assert not [im for im in blender.data.images if im.name.startswith(ImageFiles.SCRATCH)]
+        assert np.array_equal(got, values) and not image.has_data

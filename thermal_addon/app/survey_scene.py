@@ -7,7 +7,6 @@ of it is made or, when anything fails, nothing is left behind.
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,7 +33,7 @@ class SurveyScene:
     depths: dict = field(default_factory=dict)
     depths_digest: str = ""
     notes: list = field(default_factory=list)  # what the scene building chose for the user (a warning each)
-    image_folder: object = None  # Path: where the projectors' images are files (build_scene's image_folder)
+    image_files: object = None  # projectors.ImageFiles: the projectors' images as files (build_scene's image_folder)
 
 
 # the depth maps the scene build keeps for the bake (1.3 MB a 640 x 512 view): beyond this much
@@ -90,7 +89,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
         depths, kept_bytes = {}, 0
         files = proj.ImageFiles(image_folder) if image_folder is not None else None
-        with atomic() as txn, _closing(files):
+        with atomic() as txn:
             coll = kind_collection("Projectors", txn)
             made = []
             for k, view in enumerate(views):
@@ -122,17 +121,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
             rows.remove(len(rows) - 1)
         raise
     timings["scene_s"] = time.perf_counter() - t0  # all of it: mesh import, decoding, weights, projectors
-    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest, notes,
-                       image_folder)
-
-
-@contextmanager
-def _closing(files):
-    try:
-        yield
-    finally:
-        if files is not None:
-            files.close()
+    return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest, notes, files)
 
 
 def view_values(survey: Survey, view, frames: bool = True):

@@ -59,14 +59,17 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
 
 
 def _take_projector_images(stage: Path, scene_data: SurveyScene) -> list:
-    """The projectors' image files (build_scene's image_folder) moved into the twin's folder of
-    them, and their Blender images relinked there; [] when the projectors' images are generated."""
-    if scene_data.image_folder is None or not Path(scene_data.image_folder).is_dir():
+    """The projectors' images written to their files (those still in memory), the files moved into
+    the twin's folder of them, and their Blender images relinked there; [] when the projectors'
+    images are generated (a Blender session's)."""
+    files = scene_data.image_files
+    if files is None or not files.folder.is_dir():
         return []
     from ..scene.projectors import file_images, relink_images
 
+    files.flush()
     images = file_images(scene_data.views)
-    os.replace(scene_data.image_folder, stage / PROJECTOR_IMAGES)
+    os.replace(files.folder, stage / PROJECTOR_IMAGES)
     relink_images(images, stage / PROJECTOR_IMAGES)
     return images
 

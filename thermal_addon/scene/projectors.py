@@ -47,22 +47,20 @@ def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
 def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, files=None):
     """A float, Non-Color Blender image holding a prepared thermal view (exact float32 values).
 
-    files (ImageFiles): the image is written there as an OpenEXR and the Blender image reads it
-    from the file, holding no pixels until a bake reads them (and again none once it has:
-    release_pixels): a headless bake of 1,300 views does not keep 1,300 images in memory. Without
-    it the image is generated in memory, as a Blender session's projectors are (packed when saved)."""
-    if files is not None:
-        image = files.image(name, prepared_pixels(values, weights))
-        if txn is not None:
-            txn.track(image)
-        return image
+    files (ImageFiles): the image becomes an OpenEXR file there, which the Blender image reads when
+    its pixels are wanted and lets go of after (release_pixels): a headless bake of 1,300 views does
+    not keep 1,300 images in memory. Without it the image stays generated in memory, as a Blender
+    session's projectors do (packed when saved)."""
     h, w = values.shape
     image = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True, is_data=True)
     if txn is not None:
         txn.track(image)
     _as_thermal(image)
-    image.pixels.foreach_set(prepared_pixels(values, weights).ravel())
+    rgba = prepared_pixels(values, weights)
+    image.pixels.foreach_set(rgba.ravel())
     image.update()
+    if files is not None:
+        files.add(image, name, rgba.nbytes)
     return image
 
 
@@ -73,41 +71,48 @@ def _as_thermal(image):
     image[VALUE_IN_ALPHA] = True
 
 
+# the projector images a headless scene build keeps in memory before it writes the oldest to their
+# files (about 50 views of 640 x 512): a survey of that size is baked from memory and written once
+# at the end, a flight of 1,300 views holds no more than this
+IMAGES_KEPT_BYTES = 256 * 2**20
+
+
 class ImageFiles:
-    """Projector images written as OpenEXR files into one folder, each loaded back as a Blender
-    image that reads its file when its pixels are wanted.
+    """Projector images that end as OpenEXR files in one folder, each then read by its Blender
+    image from the file when its pixels are wanted.
 
-    Blender's own writer (Image.save_render, the scene's settings set for the write and put back)
-    encodes them: ZIP-compressed float32 in about 20 ms a 640 x 512 view, exact, where OpenCV's
-    single-threaded encoder takes 85 ms. One scratch image per frame size carries the pixels to
-    the writer, so the scene build touches one image's memory, not one per view."""
+    The images are made in memory; once they hold more than kept_bytes the oldest is written and
+    turned into a file image (it holds no pixels until read), and flush() writes the rest (what
+    the .blend references). Blender's own writer encodes them (Image.save_render, the scene's
+    settings set for the write and put back): ZIP-compressed float32, exact, in 20-40 ms a 640 x
+    512 view, where OpenCV's single-threaded encoder takes 85 ms."""
 
-    SCRATCH = "Thermal Bake Scratch Projector"  # kept_images never packs the "Thermal Bake Scratch" images
-
-    def __init__(self, folder: Path):
+    def __init__(self, folder: Path, kept_bytes: int = IMAGES_KEPT_BYTES):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._scratch = {}
+        self.kept_bytes = kept_bytes
+        self._kept = []  # [(image, its file, bytes)]: in memory, not written yet
+        self._bytes = 0  # theirs
         self._names = set()  # the files written, lower case: two views never share one
 
-    def image(self, name: str, rgba: np.ndarray):
-        """rgba: (h, w, 4) float32 in Blender row order (prepared_pixels)."""
-        h, w = rgba.shape[:2]
-        scratch = self._scratch.get((w, h))
-        if scratch is None:
-            scratch = self._scratch[(w, h)] = bpy.data.images.new(f"{self.SCRATCH} {w}x{h}", w, h, alpha=True,
-                                                                  float_buffer=True, is_data=True)
-            scratch.colorspace_settings.name = "Non-Color"
-            scratch.alpha_mode = "NONE"
-        scratch.pixels.foreach_set(rgba.ravel())
-        path = self.folder / self._file_for(name)
+    def add(self, image, name: str, nbytes: int):
+        self._kept.append((image, self.folder / self._file_for(name), nbytes))
+        self._bytes += nbytes
+        while self._bytes > self.kept_bytes:
+            self._write(*self._kept.pop(0))
+
+    def flush(self):
+        """Every image written to its file and read from it from now on."""
+        while self._kept:
+            self._write(*self._kept.pop(0))
+
+    def _write(self, image, path: Path, nbytes: int):
+        self._bytes -= nbytes
         scene = bpy.context.scene
         with _exr_settings(scene.render.image_settings):
-            scratch.save_render(str(path), scene=scene)
-        image = bpy.data.images.load(str(path), check_existing=False)
-        image.name = name
-        _as_thermal(image)
-        return image
+            image.save_render(str(path), scene=scene)
+        image.source = "FILE"  # read from the file from now on: its pixels in memory go
+        image.filepath = str(path)
 
     def _file_for(self, name: str) -> str:
         """The image's file name, numbered where another view's name came out the same (names
@@ -119,12 +124,6 @@ class ImageFiles:
             file = f"{base[:-4]} ({k}).exr"
         self._names.add(file.lower())
         return file
-
-    def close(self):
-        """Removes the scratch images (the files and their images stay)."""
-        for scratch in self._scratch.values():
-            bpy.data.images.remove(scratch)
-        self._scratch.clear()
 
 
 def file_name(image_name: str) -> str:
