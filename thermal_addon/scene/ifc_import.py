@@ -15,6 +15,7 @@ from ..base.errors import InputError
 from ..report.ifc import read_elements
 from .collections import kind_collection
 from .components import ensure_component, face_ids, set_face_ids
+from .mesh_arrays import fill_triangles
 from .transaction import atomic
 
 COLLECTION = "IFC Elements"
@@ -29,7 +30,7 @@ def import_ifc(path) -> list:
         for el in elements:
             mesh = bpy.data.meshes.new(el.name)
             txn.track(mesh)
-            mesh.from_pydata(el.vertices.tolist(), [], el.triangles.tolist())
+            fill_triangles(mesh, el.vertices, el.triangles)
             mesh.validate()
             obj = bpy.data.objects.new(el.name, mesh)
             txn.track(obj)

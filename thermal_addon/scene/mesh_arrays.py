@@ -129,3 +129,20 @@ def bake_triangles(obj, uv_name: str):
     if np.linalg.det(m[:3, :3]) < 0:  # a mirroring transform turns the triangles' winding, not their front
         loops, tris = loops[:, ::-1], tris[:, ::-1]
     return TriangleMesh(uv.reshape(-1, 2)[loops], verts[tris], corner[loops], smooth[poly], face_ids(mesh)[poly])
+
+
+def fill_triangles(mesh, vertices: np.ndarray, triangles: np.ndarray):
+    """An empty mesh filled with these triangles through foreach_set: from_pydata's Python lists
+    took about a second for a 300,000-triangle viewer mesh. Loop k is corner k % 3 of triangle
+    k // 3, as from_pydata orders them (per-corner layers, UVs, follow that order)."""
+    vertices = np.asarray(vertices, np.float32).reshape(-1, 3)
+    triangles = np.asarray(triangles, np.int32).reshape(-1, 3)
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", vertices.ravel())
+    mesh.loops.add(3 * len(triangles))
+    mesh.loops.foreach_set("vertex_index", triangles.ravel())
+    mesh.polygons.add(len(triangles))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * len(triangles), 3, dtype=np.int32))
+    mesh.update(calc_edges=True)
+    return mesh
+

@@ -15,7 +15,7 @@ from ..io.colormaps import false_colour
 from ..io.outputs import atomic_path
 from .false_colour import scene_colormap
 from .materials import emit, node_material, uv_texture
-from .mesh_arrays import triangle_uvs, world_triangles
+from .mesh_arrays import fill_triangles, triangle_uvs, world_triangles
 from .selection import select_only, selected_objects
 
 # a viewer's mesh: a dense surface's two million faces made a 214 MB GLB; 300,000 make about 32 MB
@@ -36,7 +36,7 @@ def _decimated_copy(target, uv_name: str, budget: int):
     local = world @ inverse[:3, :3].T + inverse[:3, 3]
     verts, faces, keep, cell = decimate(local, tris, budget)
     mesh = bpy.data.meshes.new(f"{target.data.name} decimated")
-    mesh.from_pydata(verts.tolist(), [], faces.tolist())
+    fill_triangles(mesh, verts, faces)
     layer = mesh.uv_layers.new(name=uv_name)
     layer.data.foreach_set("uv", triangle_uvs(target, uv_name)[keep].astype(np.float32).ravel())
     return mesh, len(tris), cell
