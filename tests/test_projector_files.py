@@ -119,6 +119,12 @@ def test_the_twins_blend_reads_its_projector_images_from_the_folder_beside_it(bl
     lights, images = _projector_images(blender)
     check_projector_images([(None, light) for light in lights])
     assert all(im.packed_file is None for im in images)
+    # an image file gone (the .blend copied without its folder, say): named, not baked as blank
+    gone = moved / "projectors" / "Thermal view_05.exr"
+    gone.unlink()
+    with pytest.raises(InputError, match="1 projector") as refused:
+        check_projector_images([(None, light) for light in lights])
+    assert f"its file {gone} is missing" in str(refused.value)
 
 
 @pytest.mark.blender

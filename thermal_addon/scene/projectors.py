@@ -8,6 +8,7 @@ visibility. The prepared image holds R = value * w, G = w, B = 1 where the senso
 """
 
 import math
+import os
 from pathlib import Path
 
 import bpy
@@ -368,7 +369,8 @@ def check_projector_images(views):
         if image is None:
             bad.append(f"{obj.name} (no image)")
             continue
-        file = Path(bpy.path.abspath(image.filepath)) if image.source == "FILE" and not image.packed_file else None
+        file = Path(os.path.normpath(bpy.path.abspath(image.filepath))) if image.source == "FILE" and \
+            not image.packed_file else None  # (normpath: a path Save As remapped reads "elsewhere/../twin")
         if file is not None and not file.is_file():
             bad.append(f"{obj.name} ({image.name!r}: its file {file} is missing)")
             continue
