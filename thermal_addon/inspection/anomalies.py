@@ -110,8 +110,13 @@ def _split_by_spots(points, excess, step, cell):
     spots[strong] = connected_cells(points[strong], cell)
     out = labels * 0 - 1
     next_label = 0
-    for region in np.unique(labels):
-        members = np.flatnonzero(labels == region)
+    # each region's members from one sort (ascending within a region, as flatnonzero gives them):
+    # a comparison of every texel per region made thousands of regions cost seconds
+    order = np.argsort(labels, kind="stable")
+    ranked = labels[order]
+    starts = np.flatnonzero(np.r_[True, ranked[1:] != ranked[:-1]])
+    for start, end in zip(starts, np.r_[starts[1:], len(order)]):
+        members = order[start:end]
         ids = np.unique(spots[members][spots[members] >= 0])
         if len(ids) < 2:
             out[members] = next_label
