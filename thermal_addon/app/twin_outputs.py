@@ -63,7 +63,7 @@ def _take_projector_images(stage: Path, scene_data: SurveyScene) -> list:
     the twin's folder of them, and their Blender images relinked there; [] when the projectors'
     images are generated (a Blender session's)."""
     files = scene_data.image_files
-    if files is None or not files.folder.is_dir():
+    if files is None:
         return []
     from ..scene.projectors import file_images, relink_images
 

@@ -239,8 +239,7 @@ def run_stage(out: Path, folders=()):
     output folders the run will swap in, refused now, before any work, if `out` holds a folder of
     that name that no run of ours wrote (the swap would replace it)."""
     out = Path(out)
-    check_output_folder(out)
-    ours = set(_previous_outputs(out))
+    ours = set(_previous_outputs(out))  # (the folder itself is checked by _private_stage)
     for name in folders:
         if (out / name).exists() and name not in ours:
             raise InputError(f"holds {name}, which no earlier run wrote, and this run writes a folder of that name: "

@@ -70,20 +70,13 @@ def decimate(vertices: np.ndarray, triangles: np.ndarray, budget: int):
 
 
 def _cells(vertices: np.ndarray, origin: np.ndarray, cell: float) -> np.ndarray:
-    """Each vertex's grid cell as one id, 0..k-1 (k the cells with a vertex): one int64 key a
-    cell and np.unique of them, several times faster than unique rows of three indices."""
-    _, cluster = np.unique(_row_keys(np.floor((vertices - origin) / cell).astype(np.int64)), return_inverse=True)
+    """Each vertex's grid cell as one id, 0..k-1 (k the cells with a vertex), from one int64 key a
+    cell (several times faster than unique rows of three indices; decimate's cell spans at most
+    4097 cells a side, so the key fits easily)."""
+    index = np.floor((vertices - origin) / cell).astype(np.int64)
+    ny, nz = int(index[:, 1].max()) + 1, int(index[:, 2].max()) + 1
+    _, cluster = np.unique((index[:, 0] * ny + index[:, 1]) * nz + index[:, 2], return_inverse=True)
     return cluster.reshape(-1)
-
-
-def _row_keys(rows: np.ndarray) -> np.ndarray:
-    """One int64 per row of three non-negative ints, equal only for equal rows (a grid of at most
-    4097 cells a side fits 63 bits; bigger rows fall back to unique rows)."""
-    rows = np.asarray(rows, np.int64)
-    span = int(rows.max()) + 1 if rows.size else 1
-    if span ** 3 >= 2 ** 63:
-        return _rows_unique(rows)[1]
-    return (rows[:, 0] * span + rows[:, 1]) * span + rows[:, 2]
 
 
 def _reduce_texture(texture: np.ndarray, limit: int):

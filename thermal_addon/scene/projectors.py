@@ -9,6 +9,7 @@ visibility. The prepared image holds R = value * w, G = w, B = 1 where the senso
 
 import math
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import bpy
@@ -132,22 +133,18 @@ def file_name(image_name: str) -> str:
     return "".join(c if c.isalnum() or c in " ._-" else "_" for c in image_name).strip(" .") + ".exr"
 
 
-class _exr_settings:
+@contextmanager
+def _exr_settings(settings):
     """The scene's output settings as a float32 ZIP OpenEXR for one write, then as they were."""
-
-    WANT = (("file_format", "OPEN_EXR"), ("color_mode", "RGBA"), ("color_depth", "32"), ("exr_codec", "ZIP"))
-
-    def __init__(self, settings):
-        self.settings = settings
-
-    def __enter__(self):
-        self.before = [(k, getattr(self.settings, k)) for k, _ in self.WANT]
-        for k, v in self.WANT:
-            setattr(self.settings, k, v)
-
-    def __exit__(self, *exc):
-        for k, v in self.before:  # the format first: it says which depths and codecs the others may take
-            setattr(self.settings, k, v)
+    want = (("file_format", "OPEN_EXR"), ("color_mode", "RGBA"), ("color_depth", "32"), ("exr_codec", "ZIP"))
+    before = [(k, getattr(settings, k)) for k, _ in want]
+    for k, v in want:
+        setattr(settings, k, v)
+    try:
+        yield
+    finally:
+        for k, v in before:  # the format first: it says which depths and codecs the others may take
+            setattr(settings, k, v)
 
 
 def file_images(views) -> list:
