@@ -21,6 +21,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from ..base.compiled import KERNEL_LOCK, compiled_kernels
 from ..base.conventions import Rigid3
 from ..camera.models import Camera
 
@@ -104,7 +105,12 @@ class SceneRays:
         its triangle's 2nd and 3rd corners) of rays from origins ((n, 3) or one (3,), world) along
         directions, cast in float32 relative to the scene's corner, over RAY_THREADS."""
         relative = (np.asarray(origins, np.float64) - self._origin).astype(np.float32)
-        origins = np.ascontiguousarray(np.broadcast_to(relative, directions.shape))
+        if relative.ndim == 1:  # one origin for all: filled a column at a time (a broadcast copy takes 10x as long)
+            origins = np.empty((len(directions), 3), np.float32)
+            for k in range(3):
+                origins[:, k] = relative[k]
+        else:
+            origins = np.ascontiguousarray(np.broadcast_to(relative, directions.shape))
         directions = np.ascontiguousarray(directions, np.float32)
         within = None if within is None else np.ascontiguousarray(within, np.float32)
         n = len(directions)
@@ -155,14 +161,21 @@ class SceneRays:
         dirs = rays_cam @ world_from_cam.rotation.T
         # a pixel the inverse model cannot map has a NaN ray, and a rotation spreads a NaN to every
         # component: one column says which rays exist (all three: 3x the time, same answer)
-        ok = np.flatnonzero(np.isfinite(dirs[:, 0]))
-        depth = np.full(len(dirs), np.inf)
-        labels = np.full(len(dirs), -1, np.int64)
-        if ok.size:
-            tri, dist = self._first(world_from_cam.translation, dirs if ok.size == len(dirs) else dirs[ok], unit=True)
-            depth[ok] = dist
-            if self.labels is not None:
-                labels[ok[tri >= 0]] = self.labels[tri[tri >= 0]]
+        ok = np.isfinite(dirs[:, 0])
+        if ok.all():  # every pixel has a ray (the usual case): the hits are the map, no scatter
+            tri, dist = self._first(world_from_cam.translation, dirs, unit=True)
+            depth = np.asarray(dist, np.float64)
+        else:
+            ok = np.flatnonzero(ok)
+            depth = np.full(len(dirs), np.inf)
+            tri = np.full(len(dirs), -1, np.int64)
+            if ok.size:
+                tri[ok], depth[ok] = self._first(world_from_cam.translation, dirs[ok], unit=True)
+        if self.labels is not None and len(self.labels):
+            labels = np.take(self.labels, tri, mode="clip")
+            labels[tri < 0] = -1
+        else:
+            labels = np.full(len(dirs), -1, np.int64)
         shape = (camera.height, camera.width)
         return depth.reshape(shape), labels.reshape(shape)
 
@@ -240,6 +253,44 @@ def _ramp(edge: np.ndarray, margin_px: float, dist_border=None) -> np.ndarray:
 def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None = None,
                  component_margin_px: float = 0.0) -> np.ndarray:
     """float32 (H, W) weights from a depth map (and component labels); all ones when both margins are 0."""
+    kernels = compiled_kernels()
+    if kernels is not None:
+        return _weights_compiled(kernels, depth, margin_px, labels, component_margin_px)
+    return weights_numpy(depth, margin_px, labels, component_margin_px)
+
+
+def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
+    """weights_numpy's numbers from two compiled passes and OpenCV's distance transform (a view's
+    numpy passes took 15-20 ms of the scene build's 640 x 512 view, these 4-6)."""
+    import cv2
+
+    h, w = depth.shape
+    use_labels = labels is not None and component_margin_px > 0
+    free = np.empty((h, w), np.uint8)
+    label_edge = np.zeros((h, w) if use_labels else (1, 1), bool)
+    with KERNEL_LOCK:
+        kernels.edge_pixels(depth, labels if use_labels else np.zeros((1, 1), np.int64), depth.dtype.type(DEPTH_JUMP),
+                            use_labels, free, label_edge)
+    weight = np.ones((h, w), np.float32)
+    if margin_px > 0:
+        if free.all():
+            dist = np.full((h, w), np.inf, np.float32)
+        else:  # distance from each pixel centre to the nearest edge pixel centre
+            dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        np.minimum(dist, _border_distance(h, w), out=dist)
+        with KERNEL_LOCK:
+            kernels.ramp_weights(dist, np.float32(margin_px), depth, weight)
+    if use_labels:
+        if 2 * component_margin_px <= 1:  # the ramp ends within a pixel: 0 on the edge's pixels, 1 beyond
+            weight[label_edge] = 0.0
+        else:
+            np.minimum(weight, _ramp(label_edge, component_margin_px), out=weight)
+    return weight
+
+
+def weights_numpy(depth: np.ndarray, margin_px: float, labels: np.ndarray | None = None,
+                  component_margin_px: float = 0.0) -> np.ndarray:
+    """weight_image's numpy passes: where numba cannot run, and what the compiled passes are held to."""
     h, w = depth.shape
     weight = np.ones((h, w), np.float32)
     if margin_px > 0:

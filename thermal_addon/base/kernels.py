@@ -606,3 +606,50 @@ def texel_areas(covered, resolution, slot, positions, out):
         vx, vy, vz = _texel_step(positions, t, up, down)
         cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
         out[t] = np.sqrt(cx * cx + cy * cy + cz * cz)
+
+
+@_compiled(parallel=False)
+def _jumpy(d1, d2, jump):
+    """edge_weights.discontinuities' test of two neighbouring depths: a hit next to a miss, or
+    depths more than `jump` of the nearer apart (two misses are no jump)."""
+    if np.isinf(d1) != np.isinf(d2):
+        return True
+    return abs(d1 - d2) > jump * min(d1, d2)
+
+
+@_compiled(parallel=False)
+def _label_change(a, b):
+    return a != b and a >= 0 and b >= 0
+
+
+@_compiled
+def edge_pixels(depth, labels, jump, use_labels, free, label_edge):
+    """edge_weights.discontinuities and label_changes in one pass over a view's pixels: free is 0
+    on a pixel with a depth jump to one of its four neighbours and 1 elsewhere (what OpenCV's
+    distance transform measures from); label_edge is True on a pixel whose label differs from a
+    neighbour's (both >= 0), where use_labels. jump has the depth's type, as numpy computes it."""
+    h, w = depth.shape
+    for r in numba.prange(h):
+        for c in range(w):
+            d = depth[r, c]
+            edge = (r > 0 and _jumpy(d, depth[r - 1, c], jump)) or (r < h - 1 and _jumpy(d, depth[r + 1, c], jump)) \
+                or (c > 0 and _jumpy(d, depth[r, c - 1], jump)) or (c < w - 1 and _jumpy(d, depth[r, c + 1], jump))
+            free[r, c] = 0 if edge else 1
+            if use_labels:
+                a = labels[r, c]
+                label_edge[r, c] = (r > 0 and _label_change(a, labels[r - 1, c])) \
+                    or (r < h - 1 and _label_change(a, labels[r + 1, c])) \
+                    or (c > 0 and _label_change(a, labels[r, c - 1])) \
+                    or (c < w - 1 and _label_change(a, labels[r, c + 1]))
+
+
+@_compiled
+def ramp_weights(dist, margin, depth, out):
+    """edge_weights' ramp in float32: out = smoothstep((dist - margin) / margin), and 0 where the
+    depth is a miss (inf)."""
+    zero, one, two, three = np.float32(0.0), np.float32(1.0), np.float32(2.0), np.float32(3.0)
+    h, w = dist.shape
+    for r in numba.prange(h):
+        for c in range(w):
+            x = min(max((dist[r, c] - margin) / margin, zero), one)
+            out[r, c] = zero if np.isinf(depth[r, c]) else x * x * (three - two * x)
