@@ -25,6 +25,9 @@ CELL = r"""
 import json, sys, time
 sys.path.insert(0, {root!r})
 import extension_package  # noqa: F401
+from thermal_twin.thermal_addon.base.blas_threads import serial_blas
+from thermal_twin.thermal_addon.base.process_memory import keep_freed_memory
+keep_freed_memory(), serial_blas()  # as the command line runs
 sys.path.insert(0, {root!r} + "/bench")
 import bpy, numpy as np
 from plain_cycles import plain_bake_seconds
@@ -52,6 +55,7 @@ plain = plain_bake_seconds(sd, {res}, {device!r}) if {plain} else None  # bench/
 print(json.dumps({{"views": len(result.views), "build_s": build_s,
                    "median_view_s": float(np.median([r.seconds for r in result.views])),
                    "kernels": kernels_in_use(), "timings": result.timings, "plain_s": plain, "median_s": median_s,
+                   "scene_timings": {{k: sd.timings[k] for k in ("decode_s", "weights_s")}},
                    "rmse_c": float(np.sqrt(np.mean(e ** 2))), "p99_c": float(np.percentile(np.abs(e), 99)),
                    "interior_texels": int(interior.sum())}}))
 """
@@ -89,6 +93,12 @@ def main():
                   f"setup {c['timings']['setup_s']:.1f} s, scene "
                   f"{c['build_s']:.1f} s; interior RMSE {c['rmse_c']:.4f} C, p99 {c['p99_c']:.4f} C "
                   f"({c['interior_texels']} texels)")
+        print("    per view, the issue's split (seconds: the view's bake + depth map and edge weights + "
+              "decoding its samples and fusing them + reading its image = all of it):")
+        for engine, c in cells.items():
+            n, t, st = c["views"], c["timings"], c["scene_timings"]
+            split = [t["bake_s"] / n, st["weights_s"] / n, t["fusion_s"] / n, st["decode_s"] / n]
+            print(f"    {engine:<12} " + " + ".join(f"{x:.3f}" for x in split) + f" = {sum(split):.3f} s")
         speedup = cells["cameralight"]["timings"]["bake_s"] / max(cells["projection"]["timings"]["bake_s"], 1e-9)
         print(f"    projection engine: {speedup:.1f}x faster per view than the CameraLight bake")
     if args.meshlab:

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..bake.edge_weights import SceneRays, pixel_rays, weight_image
 from ..bake.pairing import pair_views
+from ..base.compiled import compiled_kernels
 from ..base.errors import InputError
 from ..io.colmap import read_model
 from ..io.frame_cache import FrameCache
@@ -87,6 +88,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
+        compiled_kernels()  # numba's import and probe (about 1.5 s, once a process): not a view's weights
         depths, kept_bytes = {}, 0
         files = proj.ImageFiles(image_folder) if image_folder is not None else None
         with atomic() as txn:
