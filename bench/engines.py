@@ -10,7 +10,7 @@ object (one point light), the ratios, one-off setup ("with decode and fusion" in
 medians taken at the end, shared out over the views), and
 the accuracy of each engine against the facade's analytic truth (noisy survey, median fusion,
 interior texels fused from >= 3 views: RMSE and p99). With --meshlab, MeshLab's raster
-projection of the same views runs too (bench/meshlab_project.py, needs pymeshlab under xvfb).
+projection of the same views at each size runs too (bench/meshlab_project.py, needs pymeshlab under xvfb).
 """
 
 import argparse
@@ -101,8 +101,9 @@ def main():
             print(f"    {engine:<12} " + " + ".join(f"{x:.3f}" for x in split) + f" = {sum(split):.3f} s")
         speedup = cells["cameralight"]["timings"]["bake_s"] / max(cells["projection"]["timings"]["bake_s"], 1e-9)
         print(f"    projection engine: {speedup:.1f}x faster per view than the CameraLight bake")
-    if args.meshlab:
-        subprocess.run([sys.executable, str(ROOT / "bench" / "meshlab_project.py")], check=True)
+        if args.meshlab:  # the same views at the same texture size
+            subprocess.run([sys.executable, str(ROOT / "bench" / "meshlab_project.py"), "--resolution", str(res),
+                            "--views", str(args.views)], check=True)
 
 
 if __name__ == "__main__":

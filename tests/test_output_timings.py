@@ -24,7 +24,7 @@ def test_report_says_what_each_output_cost(blender, tmp_path):
     report = json.loads((tmp_path / "twin" / "report.json").read_text())
     seconds = report["timings"]["outputs"]
     for name in ("temperature.exr", "views.exr", "std.exr", "statistics and anomalies", "preview.png",
-                 "components.csv, report.html, twin.glb, inspection.ifc", "thermal_twin.blend"):
+                 "components.csv, report.html, twin.glb, inspection.ifc", "thermal_twin.blend", "projectors/"):
         assert name in seconds and seconds[name] >= 0.0, name
     # the files written on the thread are whole and readable
     views = read_exr(tmp_path / "twin" / "views.exr")

@@ -49,8 +49,10 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
 
     # the target's arrays read once for the statistics, the page, the GLB and the IFC
     with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage, arrays_held():
+        t = time.perf_counter()
         images = _take_projector_images(stage, scene_data)
-        report = _write_files(stage, scene_data, result, mode, fused, extra, started, also, images)
+        report = _write_files(stage, scene_data, result, mode, fused, extra, started, also, images,
+                              time.perf_counter() - t)
     if images:
         from ..scene.projectors import relink_images
 
@@ -74,9 +76,11 @@ def _take_projector_images(stage: Path, scene_data: SurveyScene) -> list:
     return images
 
 
-def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None, images=()):
+def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None, images=(),
+                 images_s: float = 0.0):
     """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend
-    (which reads the projectors' `images`, files in out/projectors, by relative paths)."""
+    (which reads the projectors' `images`, files in out/projectors, by relative paths; images_s: the
+    seconds their files took, counted with the outputs)."""
     import bpy
 
     from ..scene.bake_result import show_result
@@ -86,8 +90,10 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     from ..scene.twin_view import review_ready
 
     survey = scene_data.survey
-    t_outputs = time.perf_counter()
+    t_outputs = time.perf_counter() - images_s
     with _OutputTimer() as timer:
+        if images:
+            timer.seconds[f"{PROJECTOR_IMAGES}/"] = images_s
         temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
         temperature = temperature.astype(np.float32)
         std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
