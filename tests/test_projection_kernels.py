@@ -119,3 +119,25 @@ def test_numba_that_cannot_compile_falls_back_to_numpy(monkeypatch):
         compiled.compiled_kernels.cache_clear()
     monkeypatch.undo()
     assert compiled.kernels_in_use().startswith("numba ")
+
+
+def test_the_padded_image_is_the_numpy_passes_from_blenders_rows():
+    """The bake reads a projector's image as Blender holds it (RGBA, rows bottom-up) through a view,
+    and pads it beside the depth map in one compiled pass: the same values as _with_depth's copy
+    of a top-down image (copies only, so equal exactly), inf beyond the frame."""
+    kernels = projection.compiled_kernels()
+    rng = np.random.default_rng(4)
+    h, w = 37, 53
+    top_down = rng.uniform(0.0, 2.0, (h, w, 3)).astype(np.float32)
+    depth = rng.uniform(1.0, 9.0, (h, w))
+    depth[rng.uniform(size=(h, w)) < 0.1] = np.inf
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = top_down
+    blender = rgba[::-1].ravel()  # Blender's order: the bottom row first
+    view = projection.prepared_from_blender(blender, w, h)
+    assert np.array_equal(view, top_down)
+    out = np.full(((h + 2) * (w + 2), 4), -7.0, np.float32)
+    kernels.pad_with_depth(view, depth, out)
+    assert np.array_equal(out, projection._with_depth(top_down, depth))
+    padded = out.reshape(h + 2, w + 2, 4)
+    assert np.all(padded[0, :, 3] == np.inf) and np.all(padded[:, -1, :3] == 0)

@@ -105,9 +105,9 @@ def prepared_image(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 
 def prepared_from_blender(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
-    """A projector's prepared image (Blender RGBA, rows bottom-up) as (H, W, 3) top-down R, G, B."""
-    rgba = np.asarray(pixels, np.float32).reshape(height, width, 4)
-    return np.ascontiguousarray(rgba[::-1, :, :3])
+    """A projector's prepared image (Blender RGBA, rows bottom-up) as (H, W, 3) top-down R, G, B: a
+    view of the pixels, not a copy (the bake copies it once, padded beside the depth map)."""
+    return np.asarray(pixels, np.float32).reshape(height, width, 4)[::-1, :, :3]
 
 
 def _taps(xy: np.ndarray, width: int):
@@ -474,7 +474,8 @@ def _project_compiled(kernels, camera, cam_from_world, texels, prepared, depth, 
     translation = np.asarray(cam_from_world.translation, np.float64)
     model = compiled_model(camera)
     with KERNEL_LOCK:
-        both = _with_depth(prepared, depth, _scratch("both", (shape[0] + 2) * (shape[1] + 2), np.float32, 4))
+        both = _scratch("both", (shape[0] + 2) * (shape[1] + 2), np.float32, 4)
+        kernels.pad_with_depth(prepared, depth, both)  # _with_depth's copy in one pass
         if model is not None:  # one loop over the rows: frame test, camera model, blend, depth test
             at = rows
             rgb, dist = _scratch("rgb", n, np.float64, 3), _scratch("dist", n, np.float64)

@@ -653,3 +653,23 @@ def ramp_weights(dist, margin, depth, out):
         for c in range(w):
             x = min(max((dist[r, c] - margin) / margin, zero), one)
             out[r, c] = zero if np.isinf(depth[r, c]) else x * x * (three - two * x)
+
+
+@_compiled
+def pad_with_depth(prepared, depth, out):
+    """projection._with_depth in one pass: out ((H + 2) * (W + 2), 4) holds the prepared image's
+    R, G, B (prepared: (H, W, 3), any strides, such as a view of Blender's rows bottom-up) padded
+    with 0 and the depth map padded with inf, a pixel's four values side by side."""
+    h, w = depth.shape
+    stride = w + 2
+    for r in numba.prange(h + 2):
+        for c in range(stride):
+            i = r * stride + c
+            if r == 0 or r == h + 1 or c == 0 or c == w + 1:
+                out[i, 0] = out[i, 1] = out[i, 2] = 0.0
+                out[i, 3] = np.inf
+            else:
+                out[i, 0] = prepared[r - 1, c - 1, 0]
+                out[i, 1] = prepared[r - 1, c - 1, 1]
+                out[i, 2] = prepared[r - 1, c - 1, 2]
+                out[i, 3] = depth[r - 1, c - 1]
