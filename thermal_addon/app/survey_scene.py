@@ -91,24 +91,20 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         compiled_kernels()  # numba's import and probe (about 1.5 s, once a process): not a view's weights
         depths, kept_bytes = {}, 0
         files = proj.ImageFiles(image_folder) if image_folder is not None else None
-        with atomic() as txn:
+        weights_ahead = _WeightsAhead(rays, survey, cache)
+        with atomic() as txn, weights_ahead:
             coll = kind_collection("Projectors", txn)
             made = []
+            weights_ahead.start(views[:1])
             for k, view in enumerate(views):
+                weights_ahead.start(views[k + 1:k + 2])  # the next view's rays cast while this one is made
                 tv = time.perf_counter()
                 values = view_values(survey, view, frames)
-                tw = time.perf_counter()
-                weights = cache.load_weights(view, values.shape) if cache is not None else None
-                if weights is None:
-                    depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, pixel_rays(view.camera))
-                    if kept_bytes + depth.size * 4 <= DEPTHS_KEPT_BYTES:
-                        depths[view.name] = depth.astype(np.float32)  # what the bake's engine reads (float32)
-                        kept_bytes += depth.size * 4
-                    weights = weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
-                    if cache is not None:
-                        cache.store_weights(view, weights)
-                timings["decode_s"] += tw - tv
-                timings["weights_s"] += time.perf_counter() - tw
+                timings["decode_s"] += time.perf_counter() - tv
+                weights, depth = weights_ahead.take(view)
+                if depth is not None and kept_bytes + depth.size * 4 <= DEPTHS_KEPT_BYTES:
+                    depths[view.name] = depth.astype(np.float32)  # what the bake's engine reads (float32)
+                    kept_bytes += depth.size * 4
                 image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn, files)
                 parent = (parents or {}).get(view.colmap_image)
                 obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
@@ -122,8 +118,56 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         while len(rows) > rows_before:
             rows.remove(len(rows) - 1)
         raise
+    timings["weights_s"] = weights_ahead.seconds
     timings["scene_s"] = time.perf_counter() - t0  # all of it: mesh import, decoding, weights, projectors
     return SurveyScene(survey, target, made, rejected, uv_name, had_uv, timings, depths, rays.digest, notes, files)
+
+
+class _WeightsAhead:
+    """Each view's edge weights (from the cache, or its depth map cast and weighed) on a thread of
+    their own, a view ahead of the main thread, which decodes the images and makes the projectors
+    in Blender meanwhile: embree's rays and the compiled passes leave the main thread free for
+    about half the work (the facade's 42 views: 45 ms a view of weights beside 35 ms of
+    decoding, image and projector). take(view) waits for a view's (weights, its depth map or None
+    when cached); leaving the block waits for what is still running. seconds: the weights' own."""
+
+    def __init__(self, rays, survey: Survey, cache):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._rays, self._bake, self._cache = rays, survey.bake, cache
+        self._pool = ThreadPoolExecutor(1)
+        self._pending = {}
+        self.seconds = 0.0
+
+    def _weights(self, view):
+        t = time.perf_counter()
+        shape = (view.camera.height, view.camera.width)  # view_values holds the image to it
+        weights = self._cache.load_weights(view, shape) if self._cache is not None else None
+        depth = None
+        if weights is None:
+            depth, labels = self._rays.depth_and_labels(view.camera, view.thermal_from_world, pixel_rays(view.camera))
+            weights = weight_image(depth, self._bake.edge_margin_px, labels, self._bake.component_edge_px)
+            if self._cache is not None:
+                self._cache.store_weights(view, weights)
+        return weights, depth, time.perf_counter() - t
+
+    def start(self, views):
+        for view in views:
+            if id(view) not in self._pending:
+                self._pending[id(view)] = self._pool.submit(self._weights, view)
+
+    def take(self, view):
+        self.start([view])
+        weights, depth, seconds = self._pending.pop(id(view)).result()
+        self.seconds += seconds
+        return weights, depth
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        return False
 
 
 def view_values(survey: Survey, view, frames: bool = True):
