@@ -18,7 +18,7 @@ def _random_depths(rng, h, w, dtype):
     rectangle with some unlabelled (-1) pixels."""
     depth = np.full((h, w), 10.0)
     labels = np.zeros((h, w), np.int64)
-    for k in range(rng.integers(3, 12)):
+    for _ in range(rng.integers(3, 12)):
         r0, c0 = rng.integers(0, h - 5), rng.integers(0, w - 5)
         r1, c1 = r0 + rng.integers(2, h // 2), c0 + rng.integers(2, w // 2)
         depth[r0:r1, c0:c1] = rng.uniform(2.0, 20.0)
