@@ -83,7 +83,7 @@ def test_depth_and_labels_are_the_ray_triangle_tests(seed):
     rng = np.random.default_rng(seed)
     vertices, faces = _terrain(rng)
     labels = rng.integers(0, 7, len(faces))
-    fast, slow = SceneRaysPair(vertices, faces, labels)
+    fast, slow = _ray_pair(vertices, faces, labels)
     camera = Camera("OPENCV", 160, 120, (120.0, 121.0, 80.0, 60.0, -0.1, 0.02, 0.001, -0.001))
     angle = rng.uniform(0.3, 0.5)  # about x: the top of the frame looks over the terrain's edge
     c, s = np.cos(angle), np.sin(angle)
@@ -101,7 +101,7 @@ def test_depth_and_labels_are_the_ray_triangle_tests(seed):
     assert (labels_f[hit] == labels_s[hit]).mean() > 0.995  # a ray through a shared edge may take either
 
 
-def SceneRaysPair(vertices, faces, labels):
+def _ray_pair(vertices, faces, labels):
     fast, slow = ew.SceneRays(vertices, faces, labels), ew.SceneRays(vertices, faces, labels)
     assert fast._embree is not None
     slow._embree = None  # trimesh's path

@@ -91,17 +91,15 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         compiled_kernels()  # numba's import and probe (about 1.5 s, once a process): not a view's weights
         depths, kept_bytes = {}, 0
         files = proj.ImageFiles(image_folder) if image_folder is not None else None
-        weights_ahead = _WeightsAhead(rays, survey, cache)
+        weights_ahead = _WeightsAhead(rays, survey, cache, views)
         with atomic() as txn, weights_ahead:
             coll = kind_collection("Projectors", txn)
             made = []
-            weights_ahead.start(views[:1])
             for k, view in enumerate(views):
-                weights_ahead.start(views[k + 1:k + 2])  # the next view's rays cast while this one is made
                 tv = time.perf_counter()
                 values = view_values(survey, view, frames)
                 timings["decode_s"] += time.perf_counter() - tv
-                weights, depth = weights_ahead.take(view)
+                weights, depth = weights_ahead.take(k)  # and the next view's rays cast while this one is made
                 if depth is not None and kept_bytes + depth.size * 4 <= DEPTHS_KEPT_BYTES:
                     depths[view.name] = depth.astype(np.float32)  # what the bake's engine reads (float32)
                     kept_bytes += depth.size * 4
@@ -128,13 +126,14 @@ class _WeightsAhead:
     their own, a view ahead of the main thread, which decodes the images and makes the projectors
     in Blender meanwhile: embree's rays and the compiled passes leave the main thread free for
     about half the work (the facade's 42 views: 45 ms a view of weights beside 35 ms of
-    decoding, image and projector). take(view) waits for a view's (weights, its depth map or None
-    when cached); leaving the block waits for what is still running. seconds: the weights' own."""
+    decoding, image and projector). take(k) starts view k + 1's and waits for view k's (weights,
+    its depth map or None when cached); leaving the block waits for what is still running.
+    seconds: the weights' own."""
 
-    def __init__(self, rays, survey: Survey, cache):
+    def __init__(self, rays, survey: Survey, cache, views):
         from concurrent.futures import ThreadPoolExecutor
 
-        self._rays, self._bake, self._cache = rays, survey.bake, cache
+        self._rays, self._bake, self._cache, self._views = rays, survey.bake, cache, views
         self._pool = ThreadPoolExecutor(1)
         self._pending = {}
         self.seconds = 0.0
@@ -151,14 +150,14 @@ class _WeightsAhead:
                 self._cache.store_weights(view, weights)
         return weights, depth, time.perf_counter() - t
 
-    def start(self, views):
-        for view in views:
-            if id(view) not in self._pending:
-                self._pending[id(view)] = self._pool.submit(self._weights, view)
+    def _start(self, k):
+        if k < len(self._views) and k not in self._pending:
+            self._pending[k] = self._pool.submit(self._weights, self._views[k])
 
-    def take(self, view):
-        self.start([view])
-        weights, depth, seconds = self._pending.pop(id(view)).result()
+    def take(self, k):
+        self._start(k)
+        self._start(k + 1)
+        weights, depth, seconds = self._pending.pop(k).result()
         self.seconds += seconds
         return weights, depth
 

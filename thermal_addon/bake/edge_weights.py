@@ -234,16 +234,20 @@ def _border_distance(h: int, w: int) -> np.ndarray:
     return d
 
 
+def _edge_distance(free: np.ndarray) -> np.ndarray:
+    """float32: each pixel centre's distance to the nearest pixel where free is 0 (an edge pixel;
+    inf where there is none)."""
+    import cv2
+
+    if free.all():
+        return np.full(free.shape, np.inf, np.float32)
+    return cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+
 def _ramp(edge: np.ndarray, margin_px: float, dist_border=None) -> np.ndarray:
     """float32: 0 within margin_px of an edge pixel centre (or the border), smoothstep to 1 at
     twice that (in float32, the weights' own precision, as OpenCV's distances are)."""
-    import cv2
-
-    h, w = edge.shape
-    if edge.any():  # distance from each pixel centre to the nearest edge pixel centre
-        d = cv2.distanceTransform((~edge).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    else:
-        d = np.full((h, w), np.inf, np.float32)
+    d = _edge_distance((~edge).astype(np.uint8))
     if dist_border is not None:
         np.minimum(d, dist_border, out=d)
     margin = np.float32(margin_px)
@@ -262,8 +266,6 @@ def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None 
 def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
     """weights_numpy's numbers from two compiled passes and OpenCV's distance transform (a view's
     numpy passes took 15-20 ms of the scene build's 640 x 512 view, these 4-6)."""
-    import cv2
-
     h, w = depth.shape
     use_labels = labels is not None and component_margin_px > 0
     free = np.empty((h, w), np.uint8)
@@ -273,10 +275,7 @@ def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
                             use_labels, free, label_edge)
     weight = np.ones((h, w), np.float32)
     if margin_px > 0:
-        if free.all():
-            dist = np.full((h, w), np.inf, np.float32)
-        else:  # distance from each pixel centre to the nearest edge pixel centre
-            dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = _edge_distance(free)
         np.minimum(dist, _border_distance(h, w), out=dist)
         with KERNEL_LOCK:
             kernels.ramp_weights(dist, np.float32(margin_px), depth, weight)
