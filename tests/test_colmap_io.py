@@ -136,3 +136,27 @@ def test_camera_size_mismatch(tmp_path):
     (copy / "cameras.txt").write_text(text + "\n")
     with pytest.raises(InputError, match="outside"):
         read_model(copy)
+
+
+def test_a_model_read_again_is_read_again_only_when_its_files_changed(tmp_path):
+    """read_model gives the model it read last while the folder's files are as they were (a bake
+    reads its model three times), and reads the files again once one of them is rewritten: the
+    pose pycolmap wrote is the pose read, never the one remembered."""
+    folder = tmp_path / "odd name (copy)" / "0"
+    shutil.copytree(dataset(*CASTLE, "bin"), folder)
+    first = read_model(folder)
+    assert read_model(folder) is first
+    assert read_model(tmp_path / "odd name (copy)" / ".." / "odd name (copy)" / "0") is first  # the same folder
+    ref = pycolmap.Reconstruction(str(folder))
+    iid = sorted(ref.images)[0]
+    rng = np.random.default_rng(5)
+    image = ref.images[iid]
+    moved = pycolmap.Rigid3d(image.cam_from_world().rotation, image.cam_from_world().translation + rng.normal(0, 1, 3))
+    ref.frames[image.frame_id].set_cam_from_world(image.camera_id, moved)
+    ref.write_binary(str(folder))
+    again = read_model(folder)
+    assert again is not first
+    assert np.allclose(again.images[iid].cam_from_world.translation, moved.translation, atol=1e-12)
+    assert not np.allclose(first.images[iid].cam_from_world.translation, moved.translation, atol=1e-3)
+    other = read_model(dataset(*CASTLE, "txt"))
+    assert other is not again and other.format == "text"

@@ -14,6 +14,7 @@ import numpy as np
 from ..bake.checks import check_min_views
 from ..bake.fusion import MODES
 from ..bake.pairing import MISSING_THERMAL, pair_views, parse_shard
+from ..base.compiled import kernels_loading
 from ..base.errors import InputError
 from ..io.colmap import read_model
 from ..io.outputs import holds_output
@@ -157,6 +158,13 @@ def run_bake(request: BakeRequest, require_cached: bool = False, extra: dict | N
         report = None if request.force or not request.use_cache else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
             return {**report, "up_to_date": True}
+    with kernels_loading():  # numba loads while Blender starts and the scene is read
+        return _bake_into(request, survey, out, require_cached, extra)
+
+
+def _bake_into(request: BakeRequest, survey, out: Path, require_cached: bool, extra: dict | None) -> dict:
+    """run_bake once it is known that the survey is baked: the views paired, baked (or taken from
+    the cache) and the twin written."""
     survey, texels = resolved_survey(survey)
     if texels is not None:
         extra = {**(extra or {}), "texels": texels}

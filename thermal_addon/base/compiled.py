@@ -4,6 +4,7 @@ and fusion use them where numba imports, and their numpy passes (the same number
 from __future__ import annotations
 
 import threading
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
@@ -34,3 +35,17 @@ def kernels_in_use() -> str:
     """What runs the per-texel loops here: "numba <version>" or "numpy"."""
     kernels = compiled_kernels()
     return f"numba {kernels.numba.__version__}" if kernels is not None else "numpy"
+
+
+@contextmanager
+def kernels_loading():
+    """compiled_kernels() on a thread of its own while the block runs (and waited for when it
+    ends, so no import is left half done): numba's import and its cached loops' first load
+    (1-1.5 s, held by the GIL) overlap what the block does without the GIL, Blender's operators
+    (its home file, the mesh import) and pycolmap's and embree's compiled code."""
+    thread = threading.Thread(target=compiled_kernels, name="numba load", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        thread.join()

@@ -91,8 +91,45 @@ def model_format(folder: Path) -> str:
     )
 
 
+# the model read last and what its files were then (read_model): a bake reads its survey's model
+# three times (pairing the views, building the scene, importing the cameras), 0.2 s each on the
+# sample facade, most of it pycolmap's objects walked point by point in Python
+_LAST_READ: list = [None, None]
+
+
+def _files_state(folder: Path) -> tuple:
+    """What tells a model's files apart from what they were: each file's name and a digest of its
+    bytes (not its mtime, which a coarse file system keeps to the second or two; hashing is
+    some 20 times faster than reading the model)."""
+    import hashlib
+
+    state = []
+    for entry in sorted(folder.iterdir()):
+        if entry.is_file():
+            state.append((entry.name, hashlib.blake2b(entry.read_bytes(), digest_size=16).digest()))
+    return (str(folder.resolve()), tuple(state))
+
+
 def read_model(folder) -> ColmapModel:
-    """Read a COLMAP sparse model; every failure is an InputError naming the folder and the cause."""
+    """Read a COLMAP sparse model; every failure is an InputError naming the folder and the cause.
+
+    The model read last is given again while none of its folder's files has changed (their
+    bytes); callers treat the model as read-only."""
+    if folder is None:
+        return _read_model(folder)
+    folder = Path(folder)
+    try:
+        state = _files_state(folder)
+    except OSError:
+        return _read_model(folder)  # (it names what is wrong with the folder)
+    if _LAST_READ[0] == state:
+        return _LAST_READ[1]
+    model = _read_model(folder)
+    _LAST_READ[:] = [state, model]
+    return model
+
+
+def _read_model(folder) -> ColmapModel:
     import pycolmap
 
     if folder is None:  # a survey of explicit sequence poses has none; every other command needs one
