@@ -52,3 +52,36 @@ def test_a_user_tuned_malloc_is_left_alone():
     env = dict(os.environ, GLIBC_TUNABLES="glibc.malloc.check=0")
     kept, _ = _faults(True, env)
     assert not kept
+
+
+# cyclic garbage made in a loop, never collected by hand: how many of its objects are still alive
+CYCLES = """
+import gc, sys, weakref
+sys.path.insert(0, {root!r})
+import extension_package
+from thermal_twin.thermal_addon.base.process_memory import GC_THRESHOLDS, fewer_collections
+if {fewer}:
+    fewer_collections()
+class Node:
+    pass
+alive = []
+for i in range(200_000):
+    a, b = Node(), Node()
+    a.other, b.other = b, a  # a cycle: reference counting never frees it
+    if i % 100 == 0:
+        alive.append(weakref.ref(a))
+print(gc.get_threshold() == GC_THRESHOLDS, sum(r() is not None for r in alive), len(alive))
+"""
+
+
+@pytest.mark.parametrize("fewer", [True, False])
+def test_cycles_are_still_collected_with_fewer_collections(fewer):
+    """The one-job process's thresholds (fewer_collections) still free cyclic garbage as it is
+    made: of 200,000 cycles, the ones still alive at the end are no more than the young
+    generation's few batches, as with the default."""
+    out = subprocess.run([sys.executable, "-c", CYCLES.format(root=str(ROOT), fewer=fewer)], capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert (out[0] == "True") == fewer
+    alive, made = int(out[1]), int(out[2])
+    assert made == 2000
+    assert alive < 0.1 * made  # 200,000 cycles x 2 objects: the thresholds' 20,000 x 50 reach them
