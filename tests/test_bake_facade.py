@@ -54,13 +54,14 @@ def inspected(noisy):
     """Statistics and anomalies of the noisy median bake in degrees C (the known line)."""
     import bpy
 
-    from thermal_twin.thermal_addon.app import twin_outputs
     from thermal_twin.thermal_addon.scene.components import records
+    from thermal_twin.thermal_addon.scene.inspect_scene import inspect_texels
 
     scene_data, result, _ = noisy
     fused = result.fusion.result("median")
     celsius = fused.value.astype(np.float64) * facade.SLOPE + facade.INTERCEPT
-    found = twin_outputs.inspect_result(scene_data, result, celsius, fused.count, "C")
+    found = inspect_texels(bpy.context.scene, scene_data.target, result.resolution, result.covered, result.positions,
+                           result.component, celsius, fused.count, "C", 1.0)
     return found, records(bpy.context.scene), result
 
 

@@ -23,8 +23,9 @@ def test_report_says_what_each_output_cost(blender, tmp_path):
     assert _bake(tmp_path / "twin") == 0
     report = json.loads((tmp_path / "twin" / "report.json").read_text())
     seconds = report["timings"]["outputs"]
-    for name in ("temperature.exr", "views.exr", "std.exr", "statistics and anomalies", "preview.png",
-                 "components.csv, report.html, twin.glb, inspection.ifc", "thermal_twin.blend", "projectors/"):
+    for name in ("temperature.exr", "views.exr", "std.exr", "statistics and anomalies", "preview.png", "twin.glb",
+                 "waiting for the statistics", "components.csv, report.html, inspection.ifc", "thermal_twin.blend",
+                 "projectors/"):
         assert name in seconds and seconds[name] >= 0.0, name
     # the files written on the thread are whole and readable
     views = read_exr(tmp_path / "twin" / "views.exr")
@@ -45,3 +46,17 @@ def test_a_texture_that_cannot_be_written_fails_the_run(blender, tmp_path, monke
     assert _bake(tmp_path / "twin") == 1  # failed while running, not a silent twin without std.exr
     assert not (tmp_path / "twin" / "report.json").exists()
     assert not (tmp_path / "twin" / "std.exr").exists()
+
+
+def test_statistics_that_fail_on_their_thread_fail_the_run(blender, tmp_path, monkeypatch):
+    """The statistics run beside the preview and the GLB: their failure is the run's, with no
+    report.json and no twin left in the folder, as when they ran in line."""
+    from thermal_twin.thermal_addon.inspection import summary
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the statistics broke")
+
+    monkeypatch.setattr(summary, "find_anomalies", broken)
+    assert _bake(tmp_path / "twin") == 1
+    assert not (tmp_path / "twin" / "report.json").exists()
+    assert not (tmp_path / "twin" / "temperature.exr").exists()

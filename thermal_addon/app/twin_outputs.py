@@ -6,6 +6,7 @@ import os
 import shutil
 import time
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +85,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     import bpy
 
     from ..scene.bake_result import show_result
-    from ..scene.deliverables import write_deliverables
+    from ..scene.deliverables import write_deliverables, write_viewer_glb
     from ..scene.georeference import placed_in_crs
     from ..scene.review import preview_image
     from ..scene.twin_view import review_ready
@@ -101,11 +102,12 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
             std = fused.std * abs(radiometry["slope"])
         geo = (extra or {}).get("georeference")
         timer.lap("radiometry")
-        found = inspect_result(scene_data, result, temperature, fused.count, radiometry["unit"], scale_of(geo))
-        timer.lap("statistics and anomalies")
-        if found.emissivity["applied"]:  # keep what the camera saw beside the object temperature
+        inspection = _PendingInspection(timer, scene_data, result, temperature, fused.count, radiometry["unit"],
+                                        scale_of(geo))
+        timer.lap("emissivity")
+        if inspection.emissivity["applied"]:  # keep what the camera saw beside the object temperature
             timer.write("apparent.exr", outputs.write_exr, out / "apparent.exr", result.texture(temperature))
-            temperature = found.temperature.astype(np.float32)
+            temperature = inspection.temperature.astype(np.float32)
         temp_img = result.texture(temperature)
         timer.write("temperature.exr", outputs.write_exr, out / "temperature.exr", temp_img)
         if survey.values == "raw" and radiometry["unit"] == "C":
@@ -120,12 +122,17 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
                 and radiometry.get("intercept") is not None else (1.0, 0.0))
         vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
                                  units=radiometry["unit"], line=line,
-                                 emissivity_applied=bool(found.emissivity["applied"]))
+                                 emissivity_applied=bool(inspection.emissivity["applied"]))
         timer.lap("review material")
         centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
         preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
         outputs.write_png(out / "preview.png", preview)  # report.html embeds it: written before
         timer.lap("preview.png")
+        with placed_in_crs(bpy.context.scene, geo):  # (the statistics still running beside it)
+            glb = write_viewer_glb(out, scene_data.target, scene_data.uv_name, temp_img, vmin, vmax, geo)
+        timer.lap("twin.glb")
+        found = inspection.result()
+        timer.lap("waiting for the statistics")
         report = _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin, vmax, extra)
         if also is not None:
             report.update(also(out))
@@ -133,11 +140,11 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         # deliverables with geometry (GLB, IFC, the .blend) go into the CRS
         with placed_in_crs(bpy.context.scene, geo):
             report["files"] = write_deliverables(out, scene_data.target, scene_data.uv_name, report, temp_img,
-                                                 views_img)
+                                                 views_img, glb=glb)
         if images:
             report["files"][PROJECTOR_IMAGES] = (f"the {len(images)} projectors' thermal images (OpenEXR), which "
                                                  "thermal_twin.blend reads: keep the folder beside it")
-        timer.lap("components.csv, report.html, twin.glb, inspection.ifc")
+        timer.lap("components.csv, report.html, inspection.ifc")
         if started is not None:
             report["timings"]["outputs_s"] = time.perf_counter() - t_outputs
         # the .blend before report.json, so that the report can say what it cost
@@ -154,17 +161,18 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
 
 
 class _OutputTimer:
-    """Seconds per output for report.json's timings.outputs, and the texture files written on a
-    thread of their own: OpenCV's EXR encoder (ZIP compression) runs without the GIL, so it
-    overlaps the Blender work that follows (mesh, review material, preview render, deliverables).
-    Leaving the block waits for every write and raises the first failure."""
+    """Seconds per output for report.json's timings.outputs, and the work done on threads beside
+    the Blender work that follows (mesh, review material, preview render, GLB): the texture files
+    (OpenCV's EXR encoder, ZIP compression, runs without the GIL) and the statistics (numpy's
+    sorts and reductions, and the compiled loops, mostly without it). Leaving the block waits for
+    all of it and raises the first failure."""
 
     def __init__(self):
         from concurrent.futures import ThreadPoolExecutor
 
         self.seconds = {}
         self._pool = ThreadPoolExecutor(2)
-        self._writes = []
+        self._running = []
         self._last = time.perf_counter()
 
     def lap(self, name: str):
@@ -172,27 +180,63 @@ class _OutputTimer:
         self.seconds[name] = now - self._last
         self._last = now
 
-    def write(self, name: str, writer, *args):
+    def start(self, name: str, work, *args):
+        """work(*args) on a thread; its own seconds under `name`. Returns its future."""
         def timed():
             t = time.perf_counter()
-            writer(*args)
-            return time.perf_counter() - t
+            try:
+                return work(*args)
+            finally:
+                self.seconds[name] = time.perf_counter() - t
 
-        self._writes.append((name, self._pool.submit(timed)))
+        future = self._pool.submit(timed)
+        self._running.append(future)
+        return future
+
+    def write(self, name: str, writer, *args):
+        self.start(name, writer, *args)
 
     def __enter__(self):
         return self
 
     def __exit__(self, exc_type, *exc):
         try:
-            for name, future in self._writes:
+            for future in self._running:
                 if exc_type is None:
-                    self.seconds[name] = future.result()
-                else:  # the block failed first: wait for the writes, report the block's failure
+                    future.result()
+                else:  # the block failed first: wait for the threads, report the block's failure
                     future.exception()
         finally:
             self._pool.shutdown(wait=True)
         return False
+
+
+class _PendingInspection:
+    """A bake's inspection: the emissivity correction made at once (the textures need the object
+    temperatures), the statistics and anomalies on a thread (1-1.5 s at 2048^2, beside the
+    preview render and the GLB); result() waits for them and puts the anomalies in the scene."""
+
+    def __init__(self, timer: _OutputTimer, scene_data: SurveyScene, result, apparent, counts, units: str,
+                 length_scale: float):
+        import bpy
+
+        from ..inspection.summary import emissivity_corrected, inspect
+        from ..scene.inspect_scene import inspection_settings
+
+        self._scene, self._units = bpy.context.scene, units
+        settings = inspection_settings(self._scene, scene_data.target, length_scale)  # Blender's data: read here
+        corrected = emissivity_corrected(result.component, apparent, settings["components"], units)
+        self.temperature, self.emissivity = corrected
+        self._future = timer.start("statistics and anomalies", partial(
+            inspect, result.resolution, result.covered, result.positions, result.component, apparent, counts,
+            units=units, corrected=corrected, **settings))
+
+    def result(self):
+        from ..scene.anomaly_markers import show_anomalies
+
+        found = self._future.result()
+        show_anomalies(self._scene, found.anomalies, self._units)
+        return found
 
 
 def _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin, vmax, extra) -> dict:
@@ -220,16 +264,6 @@ def _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin
     }
     report.update(extra or {})
     return report
-
-
-def inspect_result(scene_data: SurveyScene, result, apparent, counts, units, length_scale: float = 1.0):
-    """Emissivity, statistics and anomalies of a bake; anomalies also go to the scene (list, markers)."""
-    import bpy
-
-    from ..scene.inspect_scene import inspect_texels
-
-    return inspect_texels(bpy.context.scene, scene_data.target, result.resolution, result.covered, result.positions,
-                          result.component, apparent, counts, units, length_scale)
 
 
 def _write_mesh(out: Path, scene_data: SurveyScene) -> str:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..bake.voxels import near_other_label
-from ..base.compiled import compiled_kernels
+from ..base.compiled import KERNEL_LOCK, compiled_kernels
 from .components import UNTAGGED
 
 PERCENTILES = (5, 50, 95)
@@ -36,7 +36,9 @@ def texel_area_m2(resolution: int, covered: np.ndarray, positions: np.ndarray, c
         slot = np.full(resolution * resolution, -1, np.int32)
         slot[covered] = np.arange(len(covered))
         area = np.empty(len(covered))
-        kernels.texel_areas(covered, resolution, slot, np.ascontiguousarray(positions, np.float64), area)
+        positions = np.ascontiguousarray(positions, np.float64)
+        with KERNEL_LOCK:  # a parallel loop: a bake runs the statistics on a thread of their own
+            kernels.texel_areas(covered, resolution, slot, positions, area)
     else:
         grid = np.full((resolution, resolution, 3), np.nan)
         grid.reshape(-1, 3)[covered] = positions

@@ -29,28 +29,21 @@ class Inspection:
 
 def inspect(resolution, covered, positions, ids, apparent, views_count, components, boundary_margin_m=0.0,
             min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3,
-            length_scale: float = 1.0) -> Inspection:
+            length_scale: float = 1.0, corrected=None) -> Inspection:
     """Emissivity correction per component (degrees C only), statistics and anomalies.
 
     surface_m2: {component id: exact surface area from the mesh faces}; length_scale: metres per
-    unit of the positions (a georeferenced survey's scale; areas, margins and limits are metric)."""
+    unit of the positions (a georeferenced survey's scale; areas, margins and limits are metric);
+    corrected: emissivity_corrected(ids, apparent, components, units) when it was made already."""
     area = texel_area_m2(resolution, covered, positions)
     return inspect_samples(positions, ids, apparent, area, views_count, components, boundary_margin_m,
-                           min_anomaly_area_m2, units, surface_m2, extremes_min_views, length_scale)
+                           min_anomaly_area_m2, units, surface_m2, extremes_min_views, length_scale, corrected)
 
 
-def inspect_samples(positions, ids, apparent, area, views_count, components, boundary_margin_m=0.0,
-                    min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3,
-                    length_scale: float = 1.0) -> Inspection:
-    """inspect() on any surface samples (texels, or a cloud's points) with the area each stands for
-    (in units of the positions, squared). With length_scale (metres per unit) everything is done
-    on the positions scaled to metres, and the anomalies' centroids are given back in the
-    positions' own frame."""
-    s = float(length_scale)
-    positions = np.asarray(positions, np.float64) * s
-    area = np.asarray(area, np.float64) * s * s
-    if surface_m2 is not None:
-        surface_m2 = {k: v * s * s for k, v in surface_m2.items()}
+def emissivity_corrected(ids, apparent, components, units: str) -> tuple[np.ndarray, dict]:
+    """(object temperature per sample, float64: each component's emissivity applied where it has
+    a reflected temperature; what the correction did, for the report). Only degrees C are
+    corrected."""
     temperature = np.asarray(apparent, np.float64)
     emissivity = {"applied": False, "reason": "values are not degrees C" if units != "C" else ""}
     if units == "C" and components:
@@ -62,6 +55,23 @@ def inspect_samples(positions, ids, apparent, area, views_count, components, bou
                       "texels_corrected": int(can.sum()), "texels_uncorrected_no_reflected": int((needs & ~can).sum()),
                       "reason": "" if can.any() or not needs.any() else
                       "no reflected temperature (set [components] reflected_c or [radiometry] air_temperature_c)"}
+    return temperature, emissivity
+
+
+def inspect_samples(positions, ids, apparent, area, views_count, components, boundary_margin_m=0.0,
+                    min_anomaly_area_m2=0.01, units="C", surface_m2=None, extremes_min_views=3,
+                    length_scale: float = 1.0, corrected=None) -> Inspection:
+    """inspect() on any surface samples (texels, or a cloud's points) with the area each stands for
+    (in units of the positions, squared). With length_scale (metres per unit) everything is done
+    on the positions scaled to metres, and the anomalies' centroids are given back in the
+    positions' own frame."""
+    s = float(length_scale)
+    positions = np.asarray(positions, np.float64) * s
+    area = np.asarray(area, np.float64) * s * s
+    if surface_m2 is not None:
+        surface_m2 = {k: v * s * s for k, v in surface_m2.items()}
+    temperature, emissivity = corrected if corrected is not None else emissivity_corrected(ids, apparent, components,
+                                                                                            units)
     margin = boundary_margin_m or 0.5 * texel_spacing_m(area)
     interior = interior_mask(positions, ids, margin)
     stats = component_statistics(ids, temperature, area, views_count, components, interior, surface_m2,

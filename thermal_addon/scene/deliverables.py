@@ -53,8 +53,17 @@ def crs_extras(geo: dict | None) -> dict | None:
     return {"thermal_crs": geo["crs"], "thermal_local_offset": list(geo["local_offset"])} if geo else None
 
 
-def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, views_img) -> dict:
-    """{file name: what it holds, or why it was skipped}."""
+def write_viewer_glb(out: Path, target, uv_name: str, temp_img, vmin: float, vmax: float, geo: dict | None) -> str:
+    """twin.glb (the false-colour mesh for viewers) into `out`; what it holds. geo: the report's
+    georeference (its CRS goes into the node's extras where the scene is placed in it)."""
+    geo = geo if georeference.placed(bpy.context.scene) else None
+    return export_false_colour_glb(Path(out) / "twin.glb", target, temp_img, vmin, vmax, uv_name, crs_extras(geo))
+
+
+def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, views_img,
+                       glb: str | None = None) -> dict:
+    """{file name: what it holds, or why it was skipped}. glb: what twin.glb holds when it was
+    written already (write_viewer_glb), else it is written here."""
     out = Path(out)
     files = {}
     add_crs_coordinates(report)
@@ -63,9 +72,8 @@ def write_deliverables(out: Path, target, uv_name: str, report: dict, temp_img, 
     write_html(out / "report.html", report, out / "preview.png", views_img, twin_3d(target, uv_name, report, temp_img))
     files["report.html"] = "self-contained report"
     vmin, vmax = report["value_range_2_98"]
-    geo = report.get("georeference") if georeference.placed(bpy.context.scene) else None
-    files["twin.glb"] = export_false_colour_glb(out / "twin.glb", target, temp_img, vmin, vmax, uv_name,
-                                                crs_extras(geo))
+    files["twin.glb"] = glb if glb is not None else write_viewer_glb(out, target, uv_name, temp_img, vmin, vmax,
+                                                                     report.get("georeference"))
     try:
         require_ifcopenshell()
     except InputError as exc:

@@ -26,14 +26,20 @@ def inspect_texels(scene, target, resolution, covered, positions, component, val
     """Emissivity, statistics and anomalies with the scene's component table and settings; the
     anomalies go to the scene (list and markers). length_scale: metres per scene unit (default:
     the scale of the scene's georeference, else 1: a survey not georeferenced is taken as metric)."""
-    settings = scene.thermal
-    if length_scale is None:
-        length_scale = georeference_scale(scene)
-    found = inspect(resolution, covered, positions, component, values, counts, records(scene),
-                    settings.boundary_margin, settings.min_anomaly_area, units, component_areas(target),
-                    settings.extremes_min_views, length_scale)
+    found = inspect(resolution, covered, positions, component, values, counts, units=units,
+                    **inspection_settings(scene, target, length_scale))
     show_anomalies(scene, found.anomalies, units)
     return found
+
+
+def inspection_settings(scene, target, length_scale: float | None = None) -> dict:
+    """inspect()'s keywords that come from the scene: the component table and the inspection
+    settings, the components' areas on the mesh, the length scale (default: the georeference's)."""
+    settings = scene.thermal
+    return {"components": records(scene), "boundary_margin_m": settings.boundary_margin,
+            "min_anomaly_area_m2": settings.min_anomaly_area, "surface_m2": component_areas(target),
+            "extremes_min_views": settings.extremes_min_views,
+            "length_scale": georeference_scale(scene) if length_scale is None else length_scale}
 
 
 def georeference_scale(scene) -> float:
