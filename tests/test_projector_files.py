@@ -169,3 +169,49 @@ def test_views_whose_names_make_one_file_name_get_a_file_each(blender, tmp_path,
     for image, values in made:
         got = image_pixels(image).reshape(6, 8, 4)[::-1, :, 3]
         assert np.array_equal(got, values) and not image.has_data
+
+
+@pytest.mark.blender
+def test_projectors_copied_from_a_template_are_the_projectors_built_one_by_one(blender, tmp_path):
+    """A scene build copies each camera's template light: the copy's node tree is the tree
+    build_light_tree makes (every node, its settings and inputs, every link), it reads its own
+    view's image, and no template is left in the file."""
+    import bpy
+
+    from thermal_twin.thermal_addon.camera.models import Camera
+    from thermal_twin.thermal_addon.scene import projectors as proj
+    from thermal_twin.thermal_addon.scene.transaction import atomic
+
+    rng = np.random.default_rng(8)
+    cameras = [Camera("OPENCV_FISHEYE", 640, 512, (520.0, 521.0, 320.5, 255.5, -0.02, 0.003, 0.0, 0.0)),
+               Camera("PINHOLE", 160, 120, (150.0, 151.0, 80.0, 60.0))]
+
+    def tree(light):
+        nodes = light.node_tree.nodes
+        out = {}
+        for n in nodes:
+            inputs = []
+            for sock in n.inputs:
+                v = getattr(sock, "default_value", None)
+                inputs.append((sock.identifier, tuple(v) if hasattr(v, "__len__") else v))
+            out[n.name] = (n.bl_idname, getattr(n, "operation", None), getattr(n, "interpolation", None),
+                           getattr(n, "node_tree", None) and n.node_tree.name, tuple(inputs))
+        links = sorted((ln.from_node.name, ln.from_socket.identifier, ln.to_node.name, ln.to_socket.identifier)
+                       for ln in light.node_tree.links)
+        return out, links, light.spot_size, light.energy, light.shadow_soft_size
+
+    lights_before = set(bpy.data.lights.keys())
+    templates = proj.LightTemplates()
+    with atomic() as txn:
+        for k in range(6):
+            camera = cameras[int(rng.integers(2))]
+            lookup = ("linear", "nearest")[int(rng.integers(2))]
+            values = rng.uniform(0, 40, (camera.height, camera.width)).astype(np.float32)
+            image = proj.thermal_image(f"Thermal t{k}", values, np.ones_like(values), txn)
+            copied = txn.track(templates.light(f"Projector t{k}", camera, image, lookup))
+            built = txn.track(proj._projector_light(f"Projector b{k}", camera, image, lookup))
+            assert tree(copied) == tree(built)
+            assert copied.node_tree.nodes[proj.IMAGE_NODE].image == image and copied.name == f"Projector t{k}"
+            assert copied.node_tree is not built.node_tree
+    templates.remove()
+    assert not [n for n in bpy.data.lights.keys() if n not in lights_before and "template" in n]

@@ -93,6 +93,7 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         depths, kept_bytes = {}, 0
         files = proj.ImageFiles(image_folder) if image_folder is not None else None
         weights_ahead = _WeightsAhead(rays, survey, cache, views)
+        templates = proj.LightTemplates()
         with atomic() as txn, weights_ahead:
             coll = kind_collection("Projectors", txn)
             made = []
@@ -107,10 +108,11 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
                 image = proj.thermal_image(f"Thermal {view.name}", values, weights, txn, files)
                 parent = (parents or {}).get(view.colmap_image)
                 obj = proj.create_projector(f"Projector {view.name}", view, image, coll, txn,
-                                            lookup=survey.bake.lookup, parent=parent)
+                                            lookup=survey.bake.lookup, parent=parent, templates=templates)
                 made.append((view, obj))
                 if progress:
                     progress(k + 1, len(views), view.name)
+        templates.remove()
     except BaseException:
         remove_ids(new_ids_since(before))
         rows = bpy.context.scene.thermal.components

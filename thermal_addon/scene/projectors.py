@@ -278,8 +278,8 @@ def set_model_inputs(model_node, camera):
         model_node.inputs[name].default_value = value
 
 
-def create_projector(name, view, image, collection, txn, lookup="linear", parent=None):
-    light = txn.track(bpy.data.lights.new(name, "SPOT"))
+def _projector_light(name: str, camera, image, lookup: str):
+    light = bpy.data.lights.new(name, "SPOT")
     light.spot_size = math.pi
     light.spot_blend = 0.0
     light.shadow_soft_size = 0.0
@@ -287,7 +287,41 @@ def create_projector(name, view, image, collection, txn, lookup="linear", parent
     if hasattr(light, "use_soft_falloff"):
         light.use_soft_falloff = False
     light.show_cone = False
-    build_light_tree(light, view.camera, image, lookup)
+    build_light_tree(light, camera, image, lookup)
+    return light
+
+
+class LightTemplates:
+    """One projector light per camera and lookup, its node tree built once, that the projectors of
+    a scene build copy (2 ms a view instead of 8-9 ms building the tree's 20 nodes and links
+    through Python). remove() deletes the templates; a failed build's cleanup removes them with
+    everything else it made."""
+
+    def __init__(self):
+        self._lights = {}
+
+    def light(self, name: str, camera, image, lookup: str):
+        key = (camera, lookup)
+        template = self._lights.get(key)
+        if template is None:
+            template = self._lights[key] = _projector_light("Thermal projector template", camera, None, lookup)
+        light = template.copy()
+        light.name = name
+        light.node_tree.nodes[IMAGE_NODE].image = image
+        return light
+
+    def remove(self):
+        for light in self._lights.values():
+            bpy.data.lights.remove(light)
+        self._lights.clear()
+
+
+def create_projector(name, view, image, collection, txn, lookup="linear", parent=None, templates=None):
+    """templates (LightTemplates): the light copied from its camera's template, else built."""
+    if templates is not None:
+        light = txn.track(templates.light(name, view.camera, image, lookup))
+    else:
+        light = txn.track(_projector_light(name, view.camera, image, lookup))
     props = light.thermal
     props.is_projector = True
     props.camera.set_camera(view.camera)
