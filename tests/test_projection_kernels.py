@@ -141,3 +141,28 @@ def test_the_padded_image_is_the_numpy_passes_from_blenders_rows():
     assert np.array_equal(out, projection._with_depth(top_down, depth))
     padded = out.reshape(h + 2, w + 2, 4)
     assert np.all(padded[0, :, 3] == np.inf) and np.all(padded[:, -1, :3] == 0)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_a_projectors_pixels_in_one_pass_are_the_numpy_passes(dtype):
+    """prepared_rgba's compiled pass against numpy's passes on random views with NaN and inf
+    values and weights of either precision: the same float32 numbers (the products are made in
+    the values' precision both ways), rows bottom-up, and read back through
+    prepared_from_blender they are prepared_image's top-down R, G, B."""
+    rng = np.random.default_rng(12)
+    for _ in range(5):
+        h, w = (int(n) for n in rng.integers(1, 90, 2))
+        values = rng.uniform(-40.0, 12000.0, (h, w)).astype(dtype)
+        values[rng.uniform(size=(h, w)) < 0.1] = np.nan
+        values[rng.uniform(size=(h, w)) < 0.02] = np.inf
+        weights = rng.uniform(0.0, 1.0, (h, w)).astype(rng.choice([np.float32, np.float64]))
+        weights[rng.uniform(size=(h, w)) < 0.2] = 0.0
+        compiled = projection.prepared_rgba(values, weights)
+        numpy_passes = projection.prepared_rgba(values, weights, compiled=False)
+        assert compiled.dtype == numpy_passes.dtype == np.float32 and compiled.flags.c_contiguous
+        assert np.array_equal(compiled, numpy_passes)
+        view = projection.prepared_from_blender(compiled.ravel(), w, h)
+        assert np.array_equal(view, projection.prepared_image(values, weights))
+        finite = np.isfinite(values)
+        assert np.array_equal(compiled[::-1][..., 3][finite], values[finite].astype(np.float32))
+        assert np.all(compiled[::-1][..., 3][~finite] == 0)

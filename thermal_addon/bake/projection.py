@@ -104,6 +104,25 @@ def prepared_image(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return out
 
 
+def prepared_rgba(values: np.ndarray, weights: np.ndarray, compiled: bool = True) -> np.ndarray:
+    """A projector image's pixels, (H, W, 4) float32 C-contiguous with rows bottom-up (Blender's
+    order): RGB the prepared image (prepared_image), A the value itself where the sensor has one
+    (0 elsewhere), which R = value * w loses where w is 0. In one compiled pass where numba
+    runs (kernels.prepared_rgba, 1 ms a 640 x 512 view), else numpy's passes (12 ms with the
+    flip's copy); the same float32 numbers either way."""
+    kernels = compiled_kernels() if compiled else None
+    if kernels is not None and values.ndim == 2 and weights.shape == values.shape:
+        out = np.empty(values.shape + (4,), np.float32)
+        with KERNEL_LOCK:
+            kernels.prepared_rgba(np.ascontiguousarray(values), np.ascontiguousarray(weights), out)
+        return out
+    rgb = prepared_image(values, weights)
+    rgba = np.empty(values.shape + (4,), np.float32)
+    rgba[..., :3] = rgb
+    rgba[..., 3] = np.where(rgb[..., 2] > 0.5, values, 0.0)
+    return np.ascontiguousarray(rgba[::-1])
+
+
 def prepared_from_blender(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
     """A projector's prepared image (Blender RGBA, rows bottom-up) as (H, W, 3) top-down R, G, B: a
     view of the pixels, not a copy (the bake copies it once, padded beside the depth map)."""

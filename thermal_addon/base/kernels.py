@@ -673,3 +673,24 @@ def pad_with_depth(prepared, depth, out):
                 out[i, 1] = prepared[r - 1, c - 1, 1]
                 out[i, 2] = prepared[r - 1, c - 1, 2]
                 out[i, 3] = depth[r - 1, c - 1]
+
+
+@_compiled
+def prepared_rgba(values, weights, out):
+    """projection.prepared_rgba in one pass: out (H, W, 4) float32, rows bottom-up (Blender's
+    order), R = value * w, G = w, B = 1 where the value is finite (0 elsewhere, R and G too),
+    A = the value there; the product in the values' own precision, as numpy's passes make it."""
+    h, w = values.shape
+    zero = np.float32(0.0)
+    for r in numba.prange(h):
+        o = h - 1 - r
+        for c in range(w):
+            v = values[r, c]
+            if np.isfinite(v):
+                wt = np.float32(weights[r, c])
+                out[o, c, 0] = v * wt
+                out[o, c, 1] = wt
+                out[o, c, 2] = np.float32(1.0)
+                out[o, c, 3] = v
+            else:
+                out[o, c, 0] = out[o, c, 1] = out[o, c, 2] = out[o, c, 3] = zero

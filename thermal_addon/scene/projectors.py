@@ -17,7 +17,7 @@ import numpy as np
 from mathutils import Matrix
 
 from ..bake.pairing import ThermalView
-from ..bake.projection import prepared_image
+from ..bake.projection import prepared_rgba
 from ..base.conventions import blender_matrix_world, cam_from_world_of_blender
 from ..camera.generic import generic_inputs
 from .camera_model_nodes import camera_model_group
@@ -39,11 +39,7 @@ def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     RGB the prepared image the light samples (projection.prepared_image), A the view's value itself
     (0 where the sensor has none), which R = value * weight loses where the weight is 0 (depth
     edges, and every pixel whose ray misses the mesh): what the scene's orthomosaic fills from."""
-    rgb = prepared_image(values, weights)
-    rgba = np.empty(values.shape + (4,), np.float32)
-    rgba[..., :3] = rgb
-    rgba[..., 3] = np.where(rgb[..., 2] > 0.5, values, 0.0)
-    return rgba[::-1]
+    return prepared_rgba(values, weights)
 
 
 def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, files=None):
