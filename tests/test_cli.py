@@ -162,3 +162,29 @@ def test_progress_in_a_log_is_a_line_per_tenth_or_ten_seconds_and_the_end(monkey
     lines = stream.getvalue().splitlines()
     assert [ln.split(", ")[0] for ln in lines] == ["held-out views: 2/100", "held-out views: 4/100",
                                                   "held-out views: 12/100", "held-out views: 100/100"]
+
+
+@pytest.mark.blender
+def test_a_run_ends_with_its_code_its_last_line_and_no_blender_folder_left(tmp_path):
+    """The process skips Python's teardown (app/process_exit.py): its exit code is the command's,
+    everything it printed arrives (the last line included, through a pipe), the twin's files are
+    whole, and Blender's session folder in the temporary directory is gone, as after a normal exit;
+    a refused survey still exits 2 with its message."""
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(temp))
+    survey = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+    out = subprocess.run([sys.executable, "-m", "thermal_addon", "bake", str(survey), "--out", str(tmp_path / "twin"),
+                          "--resolution", "64", "--no-cache"], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.rstrip().splitlines()[-1].startswith("outputs in"), out.stdout[-500:]
+    report = json.loads((tmp_path / "twin" / "report.json").read_text())
+    assert report["resolution"] == 64 and len(report["views"]["used"]) == 8
+    assert list(temp.iterdir()) == []  # no blender_* session folder left
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[reconstruction]\ncolmap = "nowhere"\n')
+    out = subprocess.run([sys.executable, "-m", "thermal_addon", "bake", str(bad), "--out", str(tmp_path / "x")],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and str(bad) in out.stderr, out.stderr
+    assert list(temp.iterdir()) == []

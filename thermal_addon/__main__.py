@@ -8,5 +8,6 @@ fewer_collections()
 serial_blas()  # numpy's OpenBLAS threads would spin on the cores numba, embree and Cycles work on
 
 from .app.cli import main  # noqa: E402
+from .app.process_exit import end_process  # noqa: E402
 
-sys.exit(main(sys.argv[1:]))
+end_process(main(sys.argv[1:]))
