@@ -166,3 +166,9 @@ def test_a_projectors_pixels_in_one_pass_are_the_numpy_passes(dtype):
         finite = np.isfinite(values)
         assert np.array_equal(compiled[::-1][..., 3][finite], values[finite].astype(np.float32))
         assert np.all(compiled[::-1][..., 3][~finite] == 0)
+        reused = projection.prepared_rgba(values, weights, reuse=True)  # one buffer from view to view
+        assert np.array_equal(reused, numpy_passes) and reused.shape == (h, w, 4)
+        flipped, flipped_w = values[::-1].copy(), weights[::-1].copy()
+        again = projection.prepared_rgba(flipped, flipped_w, reuse=True)
+        assert np.shares_memory(again, projection._SCRATCH["prepared_rgba"])
+        assert np.array_equal(again, projection.prepared_rgba(flipped, flipped_w, compiled=False))

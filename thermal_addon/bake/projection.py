@@ -104,17 +104,22 @@ def prepared_image(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return out
 
 
-def prepared_rgba(values: np.ndarray, weights: np.ndarray, compiled: bool = True) -> np.ndarray:
+def prepared_rgba(values: np.ndarray, weights: np.ndarray, compiled: bool = True, reuse: bool = False) -> np.ndarray:
     """A projector image's pixels, (H, W, 4) float32 C-contiguous with rows bottom-up (Blender's
     order): RGB the prepared image (prepared_image), A the value itself where the sensor has one
     (0 elsewhere), which R = value * w loses where w is 0. In one compiled pass where numba
     runs (kernels.prepared_rgba, 1 ms a 640 x 512 view), else numpy's passes (12 ms with the
-    flip's copy); the same float32 numbers either way."""
+    flip's copy); the same float32 numbers either way. reuse: the compiled pass writes one buffer
+    kept from call to call (a scene build copies each view's pixels into Blender at once): no
+    fresh memory per view, which made 30,000 page faults of the facade's 42 views at 2048^2."""
     kernels = compiled_kernels() if compiled else None
     if kernels is not None and values.ndim == 2 and weights.shape == values.shape:
-        out = np.empty(values.shape + (4,), np.float32)
+        h, w = values.shape
+        values, weights = np.ascontiguousarray(values), np.ascontiguousarray(weights)
         with KERNEL_LOCK:
-            kernels.prepared_rgba(np.ascontiguousarray(values), np.ascontiguousarray(weights), out)
+            out = _scratch("prepared_rgba", h * w, np.float32, 4) if reuse else np.empty((h * w, 4), np.float32)
+            out = out.reshape(h, w, 4)
+            kernels.prepared_rgba(values, weights, out)
         return out
     rgb = prepared_image(values, weights)
     rgba = np.empty(values.shape + (4,), np.float32)

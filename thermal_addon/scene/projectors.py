@@ -34,12 +34,13 @@ OPACITY_NODE = "Opacity"
 VALUE_IN_ALPHA = "thermal_value_in_alpha"  # on a projector's image: A holds the view's own value
 
 
-def prepared_pixels(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def prepared_pixels(values: np.ndarray, weights: np.ndarray, reuse: bool = False) -> np.ndarray:
     """RGBA float32 in Blender row order (row 0 at the bottom) from top-down value and weight arrays:
     RGB the prepared image the light samples (projection.prepared_image), A the view's value itself
     (0 where the sensor has none), which R = value * weight loses where the weight is 0 (depth
-    edges, and every pixel whose ray misses the mesh): what the scene's orthomosaic fills from."""
-    return prepared_rgba(values, weights)
+    edges, and every pixel whose ray misses the mesh): what the scene's orthomosaic fills from.
+    reuse: one buffer from call to call (the next call overwrites it)."""
+    return prepared_rgba(values, weights, reuse=reuse)
 
 
 def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, files=None):
@@ -54,7 +55,7 @@ def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, 
     if txn is not None:
         txn.track(image)
     _as_thermal(image)
-    rgba = prepared_pixels(values, weights)
+    rgba = prepared_pixels(values, weights, reuse=True)  # copied into Blender's buffer at once
     image.pixels.foreach_set(rgba.ravel())
     image.update()
     if files is not None:
