@@ -110,8 +110,8 @@ def prepared_rgba(values: np.ndarray, weights: np.ndarray, compiled: bool = True
     (0 elsewhere), which R = value * w loses where w is 0. In one compiled pass where numba
     runs (kernels.prepared_rgba, 1 ms a 640 x 512 view), else numpy's passes (12 ms with the
     flip's copy); the same float32 numbers either way. reuse: the compiled pass writes one buffer
-    kept from call to call (a scene build copies each view's pixels into Blender at once): no
-    fresh memory per view, which made 30,000 page faults of the facade's 42 views at 2048^2."""
+    kept from call to call (a scene build copies each view's pixels into Blender at once), not a
+    fresh array a view."""
     kernels = compiled_kernels() if compiled else None
     if kernels is not None and values.ndim == 2 and weights.shape == values.shape:
         h, w = values.shape
