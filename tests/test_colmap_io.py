@@ -147,6 +147,8 @@ def test_a_model_read_again_is_read_again_only_when_its_files_changed(tmp_path):
     first = read_model(folder)
     assert read_model(folder) is first
     assert read_model(tmp_path / "odd name (copy)" / ".." / "odd name (copy)" / "0") is first  # the same folder
+    (folder / "notes.txt").write_text("a file of the user's, not the model's")
+    assert read_model(folder) is first  # only the model's own files are compared
     ref = pycolmap.Reconstruction(str(folder))
     iid = sorted(ref.images)[0]
     rng = np.random.default_rng(5)

@@ -24,8 +24,7 @@ def end_process(code: int):
     """Exit with `code` once the atexit functions ran and Blender's session folder is gone."""
     try:
         atexit._run_exitfuncs()  # noqa: SLF001 - the documented cleanups, without the teardown after them
-        bpy = sys.modules.get("bpy")
-        tempdir = getattr(getattr(bpy, "app", None), "tempdir", "") if bpy is not None else ""
+        tempdir = getattr(getattr(sys.modules.get("bpy"), "app", None), "tempdir", "")  # "" without Blender
         if tempdir and os.path.basename(os.path.normpath(tempdir)).startswith("blender_"):
             shutil.rmtree(tempdir, ignore_errors=True)
         for stream in (sys.stdout, sys.stderr):

@@ -88,8 +88,9 @@ def build_scene(survey: Survey, shard: slice | None = None, progress=None, paren
         had_uv = bool(target.data.uv_layers)
         uv_name = ensure_uv(target)
         rays = SceneRays(*world_triangles(target), labels=triangle_components(target))
-        compiled_kernels()  # numba's import and probe (1-1.5 s, once a process; a bake's started on a thread
-        # at its start, base.compiled.kernels_loading): waited for here, not in the first view's weights
+        # numba's import and probe (1-1.5 s, once a process; a bake starts them on a thread when it
+        # starts, base.compiled.kernels_loading): waited for here, not in the first view's weights
+        compiled_kernels()
         depths, kept_bytes = {}, 0
         files = proj.ImageFiles(image_folder) if image_folder is not None else None
         weights_ahead = _WeightsAhead(rays, survey, cache, views)

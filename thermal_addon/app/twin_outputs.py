@@ -106,15 +106,15 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
                                         scale_of(geo))
         timer.lap("emissivity")
         if inspection.emissivity["applied"]:  # keep what the camera saw beside the object temperature
-            timer.write("apparent.exr", outputs.write_exr, out / "apparent.exr", result.texture(temperature))
+            timer.start("apparent.exr", outputs.write_exr, out / "apparent.exr", result.texture(temperature))
             temperature = inspection.temperature.astype(np.float32)
         temp_img = result.texture(temperature)
-        timer.write("temperature.exr", outputs.write_exr, out / "temperature.exr", temp_img)
+        timer.start("temperature.exr", outputs.write_exr, out / "temperature.exr", temp_img)
         if survey.values == "raw" and radiometry["unit"] == "C":
-            timer.write("raw.exr", outputs.write_exr, out / "raw.exr", result.texture(fused.value))
+            timer.start("raw.exr", outputs.write_exr, out / "raw.exr", result.texture(fused.value))
         views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
-        timer.write("views.exr", outputs.write_exr, out / "views.exr", views_img)
-        timer.write("std.exr", outputs.write_exr, out / "std.exr", result.texture(std))
+        timer.start("views.exr", outputs.write_exr, out / "views.exr", views_img)
+        timer.start("std.exr", outputs.write_exr, out / "std.exr", result.texture(std))
         timer.lap("textures (the EXRs' own time is beside)")
         mesh_file = _write_mesh(out, scene_data)
         timer.lap("mesh")
@@ -192,9 +192,6 @@ class _OutputTimer:
         future = self._pool.submit(timed)
         self._running.append(future)
         return future
-
-    def write(self, name: str, writer, *args):
-        self.start(name, writer, *args)
 
     def __enter__(self):
         return self

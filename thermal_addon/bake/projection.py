@@ -106,8 +106,9 @@ def prepared_image(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 def prepared_rgba(values: np.ndarray, weights: np.ndarray, compiled: bool = True, reuse: bool = False) -> np.ndarray:
     """A projector image's pixels, (H, W, 4) float32 C-contiguous with rows bottom-up (Blender's
-    order): RGB the prepared image (prepared_image), A the value itself where the sensor has one
-    (0 elsewhere), which R = value * w loses where w is 0. In one compiled pass where numba
+    order): RGB the prepared image the light samples (prepared_image), A the value itself where the
+    sensor has one (0 elsewhere), which R = value * w loses where w is 0 (depth edges, and every
+    pixel whose ray misses the mesh): what the scene's orthomosaic fills from. In one compiled pass where numba
     runs (kernels.prepared_rgba, 1 ms a 640 x 512 view), else numpy's passes (12 ms with the
     flip's copy); the same float32 numbers either way. reuse: the compiled pass writes one buffer
     kept from call to call (a scene build copies each view's pixels into Blender at once), not a

@@ -95,17 +95,18 @@ def model_format(folder: Path) -> str:
 # three times (pairing the views, building the scene, importing the cameras), 0.2 s each on the
 # sample facade, most of it pycolmap's objects walked point by point in Python
 _LAST_READ: list = [None, None]
+_STATE_FILES = (*_MODEL_FILES, "rigs", "frames")  # what pycolmap reads of a model folder
 
 
 def _files_state(folder: Path) -> tuple:
-    """What tells a model's files apart from what they were: each file's name and a digest of its
-    bytes (not its mtime, which a coarse file system keeps to the second or two; hashing is
-    some 20 times faster than reading the model)."""
+    """What tells a model's files apart from what they were: each model file's name and a digest
+    of its bytes (not its mtime, which a coarse file system keeps to the second or two; hashing is
+    some 20 times faster than reading the model). Other files in the folder are not read."""
     import hashlib
 
     state = []
     for entry in sorted(folder.iterdir()):
-        if entry.is_file():
+        if entry.stem in _STATE_FILES and entry.suffix in (".bin", ".txt") and entry.is_file():
             state.append((entry.name, hashlib.blake2b(entry.read_bytes(), digest_size=16).digest()))
     return (str(folder.resolve()), tuple(state))
 

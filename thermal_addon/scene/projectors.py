@@ -34,15 +34,6 @@ OPACITY_NODE = "Opacity"
 VALUE_IN_ALPHA = "thermal_value_in_alpha"  # on a projector's image: A holds the view's own value
 
 
-def prepared_pixels(values: np.ndarray, weights: np.ndarray, reuse: bool = False) -> np.ndarray:
-    """RGBA float32 in Blender row order (row 0 at the bottom) from top-down value and weight arrays:
-    RGB the prepared image the light samples (projection.prepared_image), A the view's value itself
-    (0 where the sensor has none), which R = value * weight loses where the weight is 0 (depth
-    edges, and every pixel whose ray misses the mesh): what the scene's orthomosaic fills from.
-    reuse: one buffer from call to call (the next call overwrites it)."""
-    return prepared_rgba(values, weights, reuse=reuse)
-
-
 def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, files=None):
     """A float, Non-Color Blender image holding a prepared thermal view (exact float32 values).
 
@@ -55,7 +46,7 @@ def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, 
     if txn is not None:
         txn.track(image)
     _as_thermal(image)
-    rgba = prepared_pixels(values, weights, reuse=True)  # copied into Blender's buffer at once
+    rgba = prepared_rgba(values, weights, reuse=True)  # copied into Blender's buffer at once
     image.pixels.foreach_set(rgba.ravel())
     image.update()
     if files is not None:
@@ -65,7 +56,7 @@ def thermal_image(name: str, values: np.ndarray, weights: np.ndarray, txn=None, 
 
 def _as_thermal(image):
     image.colorspace_settings.name = "Non-Color"
-    image.alpha_mode = "NONE"  # A is the value (prepared_pixels), not a coverage to multiply by
+    image.alpha_mode = "NONE"  # A is the value (projection.prepared_rgba), not a coverage to multiply by
     image.file_format = "OPEN_EXR"  # packing keeps float data
     image[VALUE_IN_ALPHA] = True
 
@@ -403,7 +394,7 @@ def check_projector_images(views):
             bad.append(f"{obj.name} ({image.name!r}: its file {file} is missing)")
             continue
         buf = image_pixels(image)
-        if not buf.size or not (buf[2::4] > 0.5).any():  # B is 1 where the sensor has data (prepared_pixels)
+        if not buf.size or not (buf[2::4] > 0.5).any():  # B is 1 where the sensor has data (prepared_rgba)
             bad.append(f"{obj.name} ({image.name!r} is blank)")
     if bad:
         more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
@@ -413,7 +404,7 @@ def check_projector_images(views):
 
 def projector_values(obj) -> np.ndarray:
     """The projector's thermal image as its view's values, (height, width) top-down as the file's
-    rows, float64, NaN where the sensor has no data: A of the prepared image (prepared_pixels); an
+    rows, float64, NaN where the sensor has no data: A of the prepared image (prepared_rgba); an
     image made before A held the value gives R / G, which is NaN where the edge weight is 0."""
     image = obj.data.node_tree.nodes[IMAGE_NODE].image
     w, h = image.size
