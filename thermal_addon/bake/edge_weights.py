@@ -2,8 +2,9 @@
 
 A pixel next to a silhouette (a roof edge against a cold sky, a balcony edge in front of the wall)
 mixes two surfaces, and a projected texel sampling it inherits the mix. The depth map of the view
-(one ray per pixel centre, cast with trimesh/embree against the scene's triangles) marks those
-pixels; the weight is 0 within `margin_px` of them or of the border and rises with a smoothstep
+(the distance along each pixel centre's ray to the scene's first triangle: rasterised by
+triangles where numba runs and the scene is small enough, PixelGrid; else cast with
+embree or trimesh) marks those pixels; the weight is 0 within `margin_px` of them or of the border and rises with a smoothstep
 to 1 at 2 * margin_px.
 
 Component boundaries mix too (a pixel on the edge of a window frame reads part frame, part wall)
@@ -30,6 +31,12 @@ DEPTH_JUMP = 0.03  # neighbours whose depths differ by more than 3 % are a disco
 # 35 ms on one thread, 22 ms on two); below RAY_SPLIT rays a thread's start costs more than it saves
 RAY_THREADS = min(os.cpu_count() or 1, 8)
 RAY_SPLIT = 1 << 15
+# depth maps by triangles (PixelGrid) in scenes of up to this many triangles: a 640 x 512 map by
+# triangles costs about 45 ms per million of them here, by embree's rays 35-75 ms whatever their
+# number (bench/depth_maps.py: even at 0.8-1 million, 1.6 times below the measured crossing)
+RASTER_TRIANGLES = 500_000
+GNOMONIC_CONE = 0.25  # rays at most 75.5 degrees off the axis (z >= 0.25): the plane z = 1 within 3.9 of its centre
+RASTER_SLACK = 1e-9  # a ray this close to a triangle's edge (barycentric) still hits it
 
 
 class SceneRays:
@@ -39,7 +46,7 @@ class SceneRays:
         self.labels = None if labels is None else np.asarray(labels, np.int64)  # component id per triangle
         self.vertices = np.asarray(vertices, np.float64)
         self.faces = np.asarray(faces, np.int64)
-        self._embree = self._origin = None
+        self._embree = self._origin = self._scratch = None
         try:  # first hits straight from embree: trimesh's wrapper around it costs 10x embree's own time
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
@@ -157,6 +164,10 @@ class SceneRays:
         rays_cam: unit rays per pixel in the camera frame (pixel_rays), made here when not given."""
         if rays_cam is None:
             rays_cam = pixel_rays(camera)
+        kernels = compiled_kernels()
+        if kernels is not None and self._rasterise and rays_cam is pixel_rays(camera):
+            depth, tri = self._raster_depths(kernels, camera, cam_from_world)
+            return self._with_labels(depth, tri, camera)
         world_from_cam = cam_from_world.inverse()
         dirs = rays_cam @ world_from_cam.rotation.T
         # a pixel the inverse model cannot map has a NaN ray, and a rotation spreads a NaN to every
@@ -171,13 +182,44 @@ class SceneRays:
             tri = np.full(len(dirs), -1, np.int64)
             if ok.size:
                 tri[ok], depth[ok] = self._first(world_from_cam.translation, dirs[ok], unit=True)
+        return self._with_labels(depth, tri, camera)
+
+    def _with_labels(self, depth, tri, camera: Camera):
+        """(depth, labels) as (H, W) maps from each pixel's depth and triangle (-1: none)."""
         if self.labels is not None and len(self.labels):
             labels = np.take(self.labels, tri, mode="clip")
             labels[tri < 0] = -1
         else:
-            labels = np.full(len(dirs), -1, np.int64)
+            labels = np.full(len(tri), -1, np.int64)
         shape = (camera.height, camera.width)
         return depth.reshape(shape), labels.reshape(shape)
+
+    @cached_property
+    def _rasterise(self) -> bool:
+        """Whether depth maps are made by triangles (PixelGrid, kernels.depth_raster) rather than
+        by embree's rays: where the scene has fewer triangles than RASTER_TRIANGLES; a view's
+        cost grows with the triangles there, a ray's only with their logarithm."""
+        return 0 < len(self.faces) <= RASTER_TRIANGLES
+
+    def _raster_depths(self, kernels, camera: Camera, cam_from_world: Rigid3):
+        """(depth, triangle) per pixel, flat: the grid's pixels rasterised (kernels.depth_raster),
+        those outside its cone cast as rays, and those without a ray (NaN) left as misses."""
+        rays_cam = pixel_rays(camera)
+        grid = pixel_grid(camera)
+        depth = np.full(len(rays_cam), np.inf)
+        tri = np.full(len(rays_cam), -1, np.int64)
+        if self._scratch is None:
+            self._scratch = np.empty((len(self.vertices), 3))  # kept: no fresh pages per view
+        with KERNEL_LOCK:
+            kernels.depth_raster(self.vertices, self.faces, np.ascontiguousarray(cam_from_world.rotation, np.float64),
+                                 np.asarray(cam_from_world.translation, np.float64), grid.axes, grid.cell_start,
+                                 grid.g, grid.rays, grid.pixel, max(1, kernels.numba.get_num_threads()),
+                                 RASTER_SLACK, self._scratch, depth, tri)
+        if grid.outside.size:
+            world_from_cam = cam_from_world.inverse()
+            dirs = rays_cam[grid.outside] @ world_from_cam.rotation.T
+            tri[grid.outside], depth[grid.outside] = self._first(world_from_cam.translation, dirs, unit=True)
+        return depth, tri
 
 
 @lru_cache(maxsize=16)
@@ -189,6 +231,46 @@ def pixel_rays(camera: Camera) -> np.ndarray:
     rays = camera.ray_from_img(np.column_stack([cols.ravel() + 0.5, rows.ravel() + 0.5]))
     rays.setflags(write=False)
     return rays
+
+
+class PixelGrid:
+    """A camera's pixels binned by where their rays cross the plane z = 1 in front of it (the
+    gnomonic point x / z, y / z), for depth maps made by triangles (kernels.depth_raster).
+
+    embree casts each ray through its Python binding one at a time (a 640 x 512 depth map of the
+    facade's ten triangles: 30 ms); by triangles, the same map takes a few milliseconds. The
+    gnomonic projection is the one that keeps a triangle a triangle: its edges are straight
+    there for any lens, so the triangle's box there bounds the rays that can hit it, and each of
+    them gets the exact ray-triangle test. Rays steeper than GNOMONIC_CONE (a wide fisheye's
+    rim, where the plane's points run off to infinity) are cast with embree as before."""
+
+    def __init__(self, rays_cam: np.ndarray, width: int, height: int):
+        z = rays_cam[:, 2]
+        with np.errstate(invalid="ignore"):
+            inside = z >= GNOMONIC_CONE
+            self.outside = np.flatnonzero(np.isfinite(z) & ~inside)
+        index = np.flatnonzero(inside)
+        g = rays_cam[index, :2] / z[index, None]
+        nx, ny = max(1, width // 2), max(1, height // 2)  # cells of about 2 x 2 pixels
+        lo = g.min(axis=0) if len(g) else np.zeros(2)
+        extent = (g.max(axis=0) - lo) if len(g) else np.ones(2)
+        inv = np.array([nx, ny]) / np.where(extent > 0, extent, 1.0)
+        # the kernel's own formula for a point's cell, so that a point in a box is in its cells
+        cx = np.minimum(np.floor((g[:, 0] - lo[0]) * inv[0]), nx - 1).astype(np.int64)
+        cy = np.minimum(np.floor((g[:, 1] - lo[1]) * inv[1]), ny - 1).astype(np.int64)
+        cell = cy * nx + cx
+        order = np.argsort(cell, kind="stable")
+        self.cell_start = np.concatenate([[0], np.cumsum(np.bincount(cell, minlength=nx * ny))]).astype(np.int64)
+        self.g = np.ascontiguousarray(g[order])
+        self.rays = np.ascontiguousarray(rays_cam[index[order]], np.float64)
+        self.pixel = index[order].astype(np.int64)
+        self.axes = np.array([lo[0], lo[1], inv[0], inv[1], nx, ny], np.float64)
+
+
+@lru_cache(maxsize=16)
+def pixel_grid(camera: Camera) -> PixelGrid:
+    """The PixelGrid of a camera's pixel_rays, kept for the process as its rays are."""
+    return PixelGrid(pixel_rays(camera), camera.width, camera.height)
 
 
 def discontinuities(depth: np.ndarray, jump: float = DEPTH_JUMP) -> np.ndarray:

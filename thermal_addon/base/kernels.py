@@ -694,3 +694,111 @@ def prepared_rgba(values, weights, out):
                 out[o, c, 3] = v
             else:
                 out[o, c, 0] = out[o, c, 1] = out[o, c, 2] = out[o, c, 3] = zero
+
+
+@_compiled(parallel=False)
+def _ray_triangle(dx, dy, dz, ax, ay, az, bx, by, bz, cx, cy, cz, slack):
+    """Distance along the unit ray (dx, dy, dz) from the origin to the triangle a b c (inf: no
+    hit): Moeller and Trumbore's test in float64, its edges widened by `slack` (barycentric) so
+    that a ray through an edge two triangles share hits one of them."""
+    e1x, e1y, e1z = bx - ax, by - ay, bz - az
+    e2x, e2y, e2z = cx - ax, cy - ay, cz - az
+    px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+    det = e1x * px + e1y * py + e1z * pz
+    if det == 0.0:
+        return np.inf
+    inv = 1.0 / det
+    u = -(ax * px + ay * py + az * pz) * inv
+    if u < -slack or u > 1.0 + slack:
+        return np.inf
+    qx, qy, qz = az * e1y - ay * e1z, ax * e1z - az * e1x, ay * e1x - ax * e1y  # (-a) x e1
+    v = (dx * qx + dy * qy + dz * qz) * inv
+    if v < -slack or u + v > 1.0 + slack:
+        return np.inf
+    t = (e2x * qx + e2y * qy + e2z * qz) * inv
+    return t if t > 0.0 else np.inf
+
+
+@_compiled(parallel=False)
+def _cell_span(low, high, lo, inv, n):
+    """The cells [first, last] of a grid axis (n cells from lo, inv cells a unit) that the
+    interval [low, high] touches (first > last: none); the ends may be infinite."""
+    a = (low - lo) * inv
+    b = (high - lo) * inv
+    if b < 0.0 or a >= n:
+        return 1, 0
+    first = 0 if a <= 0.0 else int(np.floor(a))
+    last = n - 1 if b >= n - 1 else int(np.floor(b))
+    return first, last
+
+
+@_compiled
+def depth_raster(vertices, faces, rotation, translation, grid, cell_start, g, rays, pixel, bands, slack,
+                 scratch, depth_out, tri_out):
+    """A view's depth map by triangles instead of by rays (edge_weights.PixelGrid says why): each
+    triangle's pixels are those of the grid cells its gnomonic bounding box touches, and each of
+    them gets the exact ray-triangle test; depth_out and tri_out (per pixel of the frame, filled
+    with inf and -1 by the caller) take the nearest hit. grid: lo_x, lo_y, inv_x, inv_y, nx, ny;
+    g, rays, pixel: the grid's pixels in cell order (their gnomonic point, unit ray, index in the
+    frame); scratch: (>= len(vertices), 3) float64, the vertices in the camera frame. The bands
+    of grid rows run in parallel, each over every triangle, so that no two threads write one pixel."""
+    lo_x, lo_y, inv_x, inv_y = grid[0], grid[1], grid[2], grid[3]
+    nx, ny = int(grid[4]), int(grid[5])
+    for i in numba.prange(vertices.shape[0]):
+        x, y, z = vertices[i, 0], vertices[i, 1], vertices[i, 2]
+        for k in range(3):
+            scratch[i, k] = rotation[k, 0] * x + rotation[k, 1] * y + rotation[k, 2] * z + translation[k]
+    for band in numba.prange(bands):
+        row_lo, row_hi = band * ny // bands, (band + 1) * ny // bands - 1
+        for f in range(faces.shape[0]):
+            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            x0, x1, x2 = scratch[a, 0], scratch[b, 0], scratch[c, 0]
+            y0, y1, y2 = scratch[a, 1], scratch[b, 1], scratch[c, 1]
+            z0, z1, z2 = scratch[a, 2], scratch[b, 2], scratch[c, 2]
+            # the gnomonic bounding box (x / z, y / z) of the triangle's part in front (z > 0): the
+            # front corners', stretched to infinity along the image of each edge to a corner behind
+            low_x = low_y = np.inf
+            high_x = high_y = -np.inf
+            front = 0
+            for k in range(3):
+                px, py, pz = (x0, y0, z0) if k == 0 else ((x1, y1, z1) if k == 1 else (x2, y2, z2))
+                if pz <= 0.0:
+                    continue
+                front += 1
+                gx, gy = px / pz, py / pz
+                low_x, high_x = min(low_x, gx), max(high_x, gx)
+                low_y, high_y = min(low_y, gy), max(high_y, gy)
+                for m in range(3):
+                    qx, qy, qz = (x0, y0, z0) if m == 0 else ((x1, y1, z1) if m == 1 else (x2, y2, z2))
+                    if qz > 0.0:
+                        continue
+                    sx, sy = qx * pz - px * qz, qy * pz - py * qz  # d(x/z, y/z) along p -> q, towards z = 0
+                    if sx > 0.0:
+                        high_x = np.inf
+                    elif sx < 0.0:
+                        low_x = -np.inf
+                    if sy > 0.0:
+                        high_y = np.inf
+                    elif sy < 0.0:
+                        low_y = -np.inf
+            if front == 0:
+                continue
+            # a pixel on the box's edge must stay in it after the divisions' rounding
+            low_x -= slack * (1.0 + abs(low_x))
+            high_x += slack * (1.0 + abs(high_x))
+            low_y -= slack * (1.0 + abs(low_y))
+            high_y += slack * (1.0 + abs(high_y))
+            c_first, c_last = _cell_span(low_x, high_x, lo_x, inv_x, nx)
+            r_first, r_last = _cell_span(low_y, high_y, lo_y, inv_y, ny)
+            r_first, r_last = max(r_first, row_lo), min(r_last, row_hi)
+            if c_first > c_last or r_first > r_last:
+                continue
+            for r in range(r_first, r_last + 1):
+                for k in range(cell_start[r * nx + c_first], cell_start[r * nx + c_last + 1]):
+                    if g[k, 0] < low_x or g[k, 0] > high_x or g[k, 1] < low_y or g[k, 1] > high_y:
+                        continue
+                    t = _ray_triangle(rays[k, 0], rays[k, 1], rays[k, 2], x0, y0, z0, x1, y1, z1, x2, y2, z2, slack)
+                    p = pixel[k]
+                    if t < depth_out[p]:
+                        depth_out[p] = t
+                        tri_out[p] = f
