@@ -19,9 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import extension_package  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
+import extension_package  # noqa: E402,F401
 from thermal_twin.thermal_addon.bake import edge_weights as ew  # noqa: E402
 from thermal_twin.thermal_addon.base.blas_threads import serial_blas  # noqa: E402
 from thermal_twin.thermal_addon.base.compiled import compiled_kernels  # noqa: E402

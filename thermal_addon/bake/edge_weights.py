@@ -3,9 +3,9 @@
 A pixel next to a silhouette (a roof edge against a cold sky, a balcony edge in front of the wall)
 mixes two surfaces, and a projected texel sampling it inherits the mix. The depth map of the view
 (the distance along each pixel centre's ray to the scene's first triangle: rasterised by
-triangles where numba runs and the scene is small enough, PixelGrid; else cast with
-embree or trimesh) marks those pixels; the weight is 0 within `margin_px` of them or of the border and rises with a smoothstep
-to 1 at 2 * margin_px.
+triangles where numba runs and the scene is small enough, PixelGrid; else cast with embree or
+trimesh) marks those pixels; the weight is 0 within `margin_px` of them or of the border and
+rises with a smoothstep to 1 at 2 * margin_px.
 
 Component boundaries mix too (a pixel on the edge of a window frame reads part frame, part wall)
 without any depth jump. With per-triangle component ids, the pixels on either side of a change of
