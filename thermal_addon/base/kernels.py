@@ -34,19 +34,22 @@ EPS = np.finfo(np.float64).eps  # as cameras.py: a fisheye point nearer the axis
 
 
 def _compiled(function=None, parallel=True):
-    """numba.njit(parallel=parallel, cache=True), with the compiled code cached apart for each name this
+    """numba.njit(parallel=parallel, cache=True, nogil=True), with the compiled code cached apart for each name this
     file is imported under: numba's cache rebuilds a function's globals by importing the module it
     was compiled in, so a cache written as thermal_twin.thermal_addon.* (the tests) fails to load as
     thermal_addon.* (the CLI) or bl_ext.*.thermal_twin.* (Blender). numba picks the cache's place
     when it decorates, so its CACHE_DIR is set for that moment only (a folder numba cannot write
-    falls through to its next place, or to compiling in each process)."""
+    falls through to its next place, or to compiling in each process). nogil: the loops touch no
+    Python object, so the threads beside one (the scene build's main thread beside the weights',
+    the outputs' beside the statistics') run Python meanwhile; the parallel loops still take
+    compiled.KERNEL_LOCK, which the GIL no longer gives them for free."""
     if function is None:
         return lambda f: _compiled(f, parallel)
     before = numba.config.CACHE_DIR
     base = Path(before) if before else Path(__file__).parent / "__pycache__"
     numba.config.CACHE_DIR = str(base / f"numba-{__name__}")
     try:
-        return numba.njit(parallel=parallel, cache=True)(function)
+        return numba.njit(parallel=parallel, cache=True, nogil=True)(function)
     finally:
         numba.config.CACHE_DIR = before
 
@@ -732,6 +735,72 @@ def _cell_span(low, high, lo, inv, n):
     return first, last
 
 
+@_compiled(parallel=False)
+def _depth_band(faces, scratch, grid, cell_start, g, rays, pixel, row_lo, row_hi, slack, depth_out, tri_out):
+    """depth_raster's pass over every triangle for the grid rows row_lo to row_hi."""
+    lo_x, lo_y, inv_x, inv_y = grid[0], grid[1], grid[2], grid[3]
+    nx, ny = int(grid[4]), int(grid[5])
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        x0, x1, x2 = scratch[a, 0], scratch[b, 0], scratch[c, 0]
+        y0, y1, y2 = scratch[a, 1], scratch[b, 1], scratch[c, 1]
+        z0, z1, z2 = scratch[a, 2], scratch[b, 2], scratch[c, 2]
+        # the gnomonic bounding box (x / z, y / z) of the triangle's part in front (z > 0): the
+        # front corners', stretched to infinity along the image of each edge to a corner behind
+        low_x = low_y = np.inf
+        high_x = high_y = -np.inf
+        front = 0
+        for k in range(3):
+            px, py, pz = (x0, y0, z0) if k == 0 else ((x1, y1, z1) if k == 1 else (x2, y2, z2))
+            if pz <= 0.0:
+                continue
+            front += 1
+            gx, gy = px / pz, py / pz
+            low_x, high_x = min(low_x, gx), max(high_x, gx)
+            low_y, high_y = min(low_y, gy), max(high_y, gy)
+            for m in range(3):
+                qx, qy, qz = (x0, y0, z0) if m == 0 else ((x1, y1, z1) if m == 1 else (x2, y2, z2))
+                if qz > 0.0:
+                    continue
+                sx, sy = qx * pz - px * qz, qy * pz - py * qz  # d(x/z, y/z) along p -> q, towards z = 0
+                if sx > 0.0:
+                    high_x = np.inf
+                elif sx < 0.0:
+                    low_x = -np.inf
+                if sy > 0.0:
+                    high_y = np.inf
+                elif sy < 0.0:
+                    low_y = -np.inf
+        if front == 0:
+            continue
+        # a pixel on the box's edge must stay in it after the divisions' rounding
+        low_x -= slack * (1.0 + abs(low_x))
+        high_x += slack * (1.0 + abs(high_x))
+        low_y -= slack * (1.0 + abs(low_y))
+        high_y += slack * (1.0 + abs(high_y))
+        c_first, c_last = _cell_span(low_x, high_x, lo_x, inv_x, nx)
+        r_first, r_last = _cell_span(low_y, high_y, lo_y, inv_y, ny)
+        r_first, r_last = max(r_first, row_lo), min(r_last, row_hi)
+        if c_first > c_last or r_first > r_last:
+            continue
+        for r in range(r_first, r_last + 1):
+            for k in range(cell_start[r * nx + c_first], cell_start[r * nx + c_last + 1]):
+                if g[k, 0] < low_x or g[k, 0] > high_x or g[k, 1] < low_y or g[k, 1] > high_y:
+                    continue
+                t = _ray_triangle(rays[k, 0], rays[k, 1], rays[k, 2], x0, y0, z0, x1, y1, z1, x2, y2, z2, slack)
+                p = pixel[k]
+                if t < depth_out[p]:
+                    depth_out[p] = t
+                    tri_out[p] = f
+
+
+@_compiled(parallel=False)
+def _to_camera(vertices, rotation, translation, i, scratch):
+    x, y, z = vertices[i, 0], vertices[i, 1], vertices[i, 2]
+    for k in range(3):
+        scratch[i, k] = rotation[k, 0] * x + rotation[k, 1] * y + rotation[k, 2] * z + translation[k]
+
+
 @_compiled
 def depth_raster(vertices, faces, rotation, translation, grid, cell_start, g, rays, pixel, bands, slack,
                  scratch, depth_out, tri_out):
@@ -742,63 +811,10 @@ def depth_raster(vertices, faces, rotation, translation, grid, cell_start, g, ra
     g, rays, pixel: the grid's pixels in cell order (their gnomonic point, unit ray, index in the
     frame); scratch: (>= len(vertices), 3) float64, the vertices in the camera frame. The bands
     of grid rows run in parallel, each over every triangle, so that no two threads write one pixel."""
-    lo_x, lo_y, inv_x, inv_y = grid[0], grid[1], grid[2], grid[3]
-    nx, ny = int(grid[4]), int(grid[5])
     for i in numba.prange(vertices.shape[0]):
-        x, y, z = vertices[i, 0], vertices[i, 1], vertices[i, 2]
-        for k in range(3):
-            scratch[i, k] = rotation[k, 0] * x + rotation[k, 1] * y + rotation[k, 2] * z + translation[k]
+        _to_camera(vertices, rotation, translation, i, scratch)
+    ny = int(grid[5])
     for band in numba.prange(bands):
-        row_lo, row_hi = band * ny // bands, (band + 1) * ny // bands - 1
-        for f in range(faces.shape[0]):
-            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-            x0, x1, x2 = scratch[a, 0], scratch[b, 0], scratch[c, 0]
-            y0, y1, y2 = scratch[a, 1], scratch[b, 1], scratch[c, 1]
-            z0, z1, z2 = scratch[a, 2], scratch[b, 2], scratch[c, 2]
-            # the gnomonic bounding box (x / z, y / z) of the triangle's part in front (z > 0): the
-            # front corners', stretched to infinity along the image of each edge to a corner behind
-            low_x = low_y = np.inf
-            high_x = high_y = -np.inf
-            front = 0
-            for k in range(3):
-                px, py, pz = (x0, y0, z0) if k == 0 else ((x1, y1, z1) if k == 1 else (x2, y2, z2))
-                if pz <= 0.0:
-                    continue
-                front += 1
-                gx, gy = px / pz, py / pz
-                low_x, high_x = min(low_x, gx), max(high_x, gx)
-                low_y, high_y = min(low_y, gy), max(high_y, gy)
-                for m in range(3):
-                    qx, qy, qz = (x0, y0, z0) if m == 0 else ((x1, y1, z1) if m == 1 else (x2, y2, z2))
-                    if qz > 0.0:
-                        continue
-                    sx, sy = qx * pz - px * qz, qy * pz - py * qz  # d(x/z, y/z) along p -> q, towards z = 0
-                    if sx > 0.0:
-                        high_x = np.inf
-                    elif sx < 0.0:
-                        low_x = -np.inf
-                    if sy > 0.0:
-                        high_y = np.inf
-                    elif sy < 0.0:
-                        low_y = -np.inf
-            if front == 0:
-                continue
-            # a pixel on the box's edge must stay in it after the divisions' rounding
-            low_x -= slack * (1.0 + abs(low_x))
-            high_x += slack * (1.0 + abs(high_x))
-            low_y -= slack * (1.0 + abs(low_y))
-            high_y += slack * (1.0 + abs(high_y))
-            c_first, c_last = _cell_span(low_x, high_x, lo_x, inv_x, nx)
-            r_first, r_last = _cell_span(low_y, high_y, lo_y, inv_y, ny)
-            r_first, r_last = max(r_first, row_lo), min(r_last, row_hi)
-            if c_first > c_last or r_first > r_last:
-                continue
-            for r in range(r_first, r_last + 1):
-                for k in range(cell_start[r * nx + c_first], cell_start[r * nx + c_last + 1]):
-                    if g[k, 0] < low_x or g[k, 0] > high_x or g[k, 1] < low_y or g[k, 1] > high_y:
-                        continue
-                    t = _ray_triangle(rays[k, 0], rays[k, 1], rays[k, 2], x0, y0, z0, x1, y1, z1, x2, y2, z2, slack)
-                    p = pixel[k]
-                    if t < depth_out[p]:
-                        depth_out[p] = t
-                        tri_out[p] = f
+        _depth_band(faces, scratch, grid, cell_start, g, rays, pixel, band * ny // bands,
+                    (band + 1) * ny // bands - 1, slack, depth_out, tri_out)
+
