@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..bake.edge_weights import SceneRays, pixel_rays
+from ..base.compiled import kernels_loading
 from ..base.errors import InputError
 from ..inspection.validation import (
     RESIDUAL_LIMIT_C,
@@ -105,9 +106,6 @@ def _shading_of(camera, coef, flat=None):
 
 @outputs.holds_output(lambda request: request.out)
 def run_validate(request: ValidateRequest) -> dict:
-    from ..scene.mesh_arrays import triangle_uvs, world_triangles
-    from .blender_file import empty_file
-
     survey = request.overrides.applied(load_survey(request.survey))
     out = Path(request.out)
     outputs.check_output_folder(out, input_paths(survey))
@@ -119,6 +117,16 @@ def run_validate(request: ValidateRequest) -> dict:
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     _check_views_left(survey, len(model_views))
     require_capture_times(model_views, survey.harmonise, survey.path, survey.capture_times)
+    with kernels_loading():  # numba loads while Blender starts and the scene is read, as in a bake
+        return _validate_mesh(request, survey, out, texels)
+
+
+def _validate_mesh(request: ValidateRequest, survey, out: Path, texels) -> dict:
+    """run_validate for a mesh twin: the scene and the bake of every view, each held-out view
+    against the twin of the others, then the twin's outputs with validation.json beside them."""
+    from ..scene.mesh_arrays import triangle_uvs, world_triangles
+    from .blender_file import empty_file
+
     empty_file()
     t0 = time.perf_counter()
     with projector_stage(out) as images:
