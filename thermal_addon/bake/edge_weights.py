@@ -33,7 +33,7 @@ RAY_THREADS = min(os.cpu_count() or 1, 8)
 RAY_SPLIT = 1 << 15
 # depth maps by triangles (PixelGrid) in scenes of up to this many triangles: a 640 x 512 map by
 # triangles costs about 45 ms per million of them here, by embree's rays 35-75 ms whatever their
-# number (bench/depth_maps.py: even at 0.8-1 million, 1.6 times below the measured crossing)
+# number, so the two cross near a million (bench/depth_maps.py); the limit is half that
 RASTER_TRIANGLES = 500_000
 GNOMONIC_CONE = 0.25  # rays at most 75.5 degrees off the axis (z >= 0.25): the plane z = 1 within 3.9 of its centre
 RASTER_SLACK = 1e-9  # a ray this close to a triangle's edge (barycentric) still hits it
@@ -238,7 +238,7 @@ class PixelGrid:
     gnomonic point x / z, y / z), for depth maps made by triangles (kernels.depth_raster).
 
     embree casts each ray through its Python binding one at a time (a 640 x 512 depth map of the
-    facade's ten triangles: 30 ms); by triangles, the same map takes a few milliseconds. The
+    facade's ten triangles: 23-30 ms); by triangles, the same map takes under a millisecond. The
     gnomonic projection is the one that keeps a triangle a triangle: its edges are straight
     there for any lens, so the triangle's box there bounds the rays that can hit it, and each of
     them gets the exact ray-triangle test. Rays steeper than GNOMONIC_CONE (a wide fisheye's
