@@ -9,7 +9,9 @@ of the CameraLight bake, of the projection engine and of a plain Cycles DIFFUSE 
 object (one point light), the ratios, one-off setup ("with decode and fusion" includes the texels'
 medians taken at the end, shared out over the views), and
 the accuracy of each engine against the facade's analytic truth (noisy survey, median fusion,
-interior texels fused from >= 3 views: RMSE and p99). With --meshlab, MeshLab's raster
+interior texels fused from >= 3 views: RMSE and p99). The per-view split counts a view's depth map
+and weights at their thread's wall time in the scene build (beside the projectors' creation), and
+prints beside it what they take alone, made again for each view after the bake. With --meshlab, MeshLab's raster
 projection of the same views at each size runs too (bench/meshlab_project.py, needs pymeshlab under xvfb).
 """
 
@@ -46,6 +48,16 @@ result = bake_run.bake_survey(sd)
 t = time.perf_counter()
 fused = result.fusion.result("median")
 median_s = time.perf_counter() - t
+# the depth map and weights of each view again, alone in the process (in the scene build they run
+# on a thread beside the projectors' creation, and their seconds there are that thread's wall time)
+from thermal_twin.thermal_addon.bake.edge_weights import SceneRays, pixel_rays, weight_image
+from thermal_twin.thermal_addon.scene.mesh_arrays import triangle_components, world_triangles
+rays = SceneRays(*world_triangles(sd.target), labels=triangle_components(sd.target))
+t = time.perf_counter()
+for view, _ in sd.views:
+    depth, labels = rays.depth_and_labels(view.camera, view.thermal_from_world, pixel_rays(view.camera))
+    weight_image(depth, survey.bake.edge_margin_px, labels, survey.bake.component_edge_px)
+weights_alone_s = (time.perf_counter() - t) / len(sd.views)
 truth = texel_truth(facade, {res})
 err = result.texture(fused.value * facade.SLOPE + facade.INTERCEPT) - truth["truth"]
 views = result.texture(fused.count.astype(np.float32), 0.0)
@@ -54,6 +66,7 @@ e = err[interior]
 plain = plain_bake_seconds(sd, {res}, {device!r}) if {plain} else None  # bench/plain_cycles.py
 print(json.dumps({{"views": len(result.views), "build_s": build_s,
                    "median_view_s": float(np.median([r.seconds for r in result.views])),
+                   "weights_alone_s": weights_alone_s,
                    "kernels": kernels_in_use(), "timings": result.timings, "plain_s": plain, "median_s": median_s,
                    "scene_timings": {{k: sd.timings[k] for k in ("decode_s", "weights_s")}},
                    "rmse_c": float(np.sqrt(np.mean(e ** 2))), "p99_c": float(np.percentile(np.abs(e), 99)),
@@ -98,7 +111,8 @@ def main():
         for engine, c in cells.items():
             n, t, st = c["views"], c["timings"], c["scene_timings"]
             split = [t["bake_s"] / n, st["weights_s"] / n, t["fusion_s"] / n, st["decode_s"] / n]
-            print(f"    {engine:<12} " + " + ".join(f"{x:.3f}" for x in split) + f" = {sum(split):.3f} s")
+            print(f"    {engine:<12} " + " + ".join(f"{x:.3f}" for x in split) + f" = {sum(split):.3f} s "
+                  f"(the depth map and weights alone: {c['weights_alone_s']:.3f} s a view)")
         speedup = cells["cameralight"]["timings"]["bake_s"] / max(cells["projection"]["timings"]["bake_s"], 1e-9)
         print(f"    projection engine: {speedup:.1f}x faster per view than the CameraLight bake")
         if args.meshlab:  # the same views at the same texture size
