@@ -53,12 +53,12 @@ def timed(function, repeat):
     return out, 1e3 * float(np.median(seconds)), float(np.median(faults))
 
 
-def row(label, vertices, faces, cam_from_world, repeat):
+def row(label, vertices, faces, camera, cam_from_world, repeat):
     by_triangles = ew.SceneRays(vertices, faces)
     by_rays = ew.SceneRays(vertices, faces)
     by_triangles._rasterise, by_rays._rasterise = True, False
-    a, ms_a, pf_a = timed(lambda: by_triangles.depth_map(CAMERA, cam_from_world), repeat)
-    b, ms_b, pf_b = timed(lambda: by_rays.depth_map(CAMERA, cam_from_world), repeat)
+    a, ms_a, pf_a = timed(lambda: by_triangles.depth_map(camera, cam_from_world), repeat)
+    b, ms_b, pf_b = timed(lambda: by_rays.depth_map(camera, cam_from_world), repeat)
     hit = np.isfinite(b)
     same = np.array_equal(hit, np.isfinite(a))
     diff = float(np.abs(a[hit] - b[hit]).max()) if hit.any() else 0.0
@@ -82,7 +82,7 @@ def main():
     for n in (int(s) for s in args.sizes.split(",")):
         vertices, faces = terrain(n)
         for height in (30.0, 80.0):
-            row(f"terrain {n} x {n}, from {height:.0f} m", vertices, faces,
+            row(f"terrain {n} x {n}, from {height:.0f} m", vertices, faces, CAMERA,
                 Rigid3(down, -down @ np.array([50.0, 50.0, height])), args.repeat)
     facade_row(args.repeat)
 
@@ -97,13 +97,12 @@ def facade_row(repeat):
     from thermal_twin.thermal_addon.scene.mesh_import import import_mesh
     from thermal_twin.thermal_addon.survey.schema import load_survey
 
-    global CAMERA
     survey = load_survey(ROOT / "sample_scenes" / "facade" / "survey_known_line.toml")
     bpy.ops.wm.read_homefile(use_empty=True)
     view = pair_views(survey, read_model(survey.colmap))[0][0]
-    CAMERA = view.camera
     vertices, faces = world_triangles(import_mesh(survey.mesh)[0])
-    row(f"the sample facade ({CAMERA.model})", vertices, faces, view.thermal_from_world, repeat)
+    row(f"the sample facade ({view.camera.model})", vertices, faces, view.camera, view.thermal_from_world, repeat)
+
 
 if __name__ == "__main__":
     main()

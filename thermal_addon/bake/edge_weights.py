@@ -166,8 +166,14 @@ class SceneRays:
             rays_cam = pixel_rays(camera)
         kernels = compiled_kernels()
         if kernels is not None and self._rasterise and rays_cam is pixel_rays(camera):
-            depth, tri = self._raster_depths(kernels, camera, cam_from_world)
-            return self._with_labels(depth, tri, camera)
+            depth, tri = self._raster_depths(kernels, camera, cam_from_world, rays_cam)
+        else:
+            tri, depth = self._ray_hits(rays_cam, cam_from_world)
+        return self._with_labels(depth, tri, camera)
+
+    def _ray_hits(self, rays_cam: np.ndarray, cam_from_world: Rigid3):
+        """(triangle or -1, distance or inf, float64) of each camera-frame unit ray cast from the
+        camera's centre (embree, or trimesh); a ray the inverse model could not make is a miss."""
         world_from_cam = cam_from_world.inverse()
         dirs = rays_cam @ world_from_cam.rotation.T
         # a pixel the inverse model cannot map has a NaN ray, and a rotation spreads a NaN to every
@@ -175,14 +181,13 @@ class SceneRays:
         ok = np.isfinite(dirs[:, 0])
         if ok.all():  # every pixel has a ray (the usual case): the hits are the map, no scatter
             tri, dist = self._first(world_from_cam.translation, dirs, unit=True)
-            depth = np.asarray(dist, np.float64)
-        else:
-            ok = np.flatnonzero(ok)
-            depth = np.full(len(dirs), np.inf)
-            tri = np.full(len(dirs), -1, np.int64)
-            if ok.size:
-                tri[ok], depth[ok] = self._first(world_from_cam.translation, dirs[ok], unit=True)
-        return self._with_labels(depth, tri, camera)
+            return tri, np.asarray(dist, np.float64)
+        ok = np.flatnonzero(ok)
+        depth = np.full(len(dirs), np.inf)
+        tri = np.full(len(dirs), -1, np.int64)
+        if ok.size:
+            tri[ok], depth[ok] = self._first(world_from_cam.translation, dirs[ok], unit=True)
+        return tri, depth
 
     def _with_labels(self, depth, tri, camera: Camera):
         """(depth, labels) as (H, W) maps from each pixel's depth and triangle (-1: none)."""
@@ -201,10 +206,10 @@ class SceneRays:
         cost grows with the triangles there, a ray's only with their logarithm."""
         return 0 < len(self.faces) <= RASTER_TRIANGLES
 
-    def _raster_depths(self, kernels, camera: Camera, cam_from_world: Rigid3):
+    def _raster_depths(self, kernels, camera: Camera, cam_from_world: Rigid3, rays_cam: np.ndarray):
         """(depth, triangle) per pixel, flat: the grid's pixels rasterised (kernels.depth_raster),
-        those outside its cone cast as rays, and those without a ray (NaN) left as misses."""
-        rays_cam = pixel_rays(camera)
+        those outside its cone cast as rays, and those without a ray (NaN) left as misses.
+        rays_cam: the camera's pixel_rays, which its PixelGrid holds in cell order."""
         grid = pixel_grid(camera)
         depth = np.full(len(rays_cam), np.inf)
         tri = np.full(len(rays_cam), -1, np.int64)
@@ -216,9 +221,7 @@ class SceneRays:
                                  grid.g, grid.rays, grid.pixel, max(1, kernels.numba.get_num_threads()),
                                  RASTER_SLACK, self._scratch, depth, tri)
         if grid.outside.size:
-            world_from_cam = cam_from_world.inverse()
-            dirs = rays_cam[grid.outside] @ world_from_cam.rotation.T
-            tri[grid.outside], depth[grid.outside] = self._first(world_from_cam.translation, dirs, unit=True)
+            tri[grid.outside], depth[grid.outside] = self._ray_hits(rays_cam[grid.outside], cam_from_world)
         return depth, tri
 
 
