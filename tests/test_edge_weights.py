@@ -105,4 +105,5 @@ def _ray_pair(vertices, faces, labels):
     fast, slow = ew.SceneRays(vertices, faces, labels), ew.SceneRays(vertices, faces, labels)
     assert fast._embree is not None
     slow._embree = None  # trimesh's path
+    fast._rasterise = slow._rasterise = False  # rays both ways (the maps by triangles: test_depth_raster.py)
     return fast, slow
