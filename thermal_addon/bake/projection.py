@@ -285,11 +285,17 @@ class TexelTiles:
     @staticmethod
     def of(covered: np.ndarray, resolution: int, positions: np.ndarray) -> TexelTiles:
         per_side = -(-resolution // TILE)
-        _, tile = np.unique((covered // resolution // TILE) * per_side + (covered % resolution) // TILE,
-                            return_inverse=True)
+        key = (covered // resolution // TILE) * per_side + (covered % resolution) // TILE
+        # each texel's tile numbered by the rank of its key among those present: np.unique's
+        # inverse, without its sort of every texel (the keys are at most per_side^2)
+        present = np.bincount(key, minlength=per_side * per_side) > 0
+        tile = (np.cumsum(present) - 1)[key]
         counts = np.bincount(tile)
         centre = np.stack([np.bincount(tile, positions[:, k]) for k in range(3)], axis=1) / counts[:, None]
-        d = np.linalg.norm(positions - centre[tile], axis=1)
+        d = np.zeros(len(tile))
+        for k in range(3):  # column by column: norm(axis=1) of an (N, 3) array is several times slower
+            d += np.square(positions[:, k] - centre[tile, k])
+        d = np.sqrt(d)
         radius = np.zeros(len(counts))
         np.maximum.at(radius, tile, d)
         run_start = np.concatenate([[0], np.flatnonzero(np.diff(tile)) + 1, [len(tile)]]).astype(np.int64)
