@@ -18,6 +18,15 @@ def test_tables_and_lookup_are_matplotlibs(name):
     values = np.concatenate([rng.uniform(-5, 25, 5000), [0.0, 20.0, 10.0, -1e9, 1e9], np.linspace(0, 20, 257)])
     theirs = cmap(Normalize(0.0, 20.0)(values))[:, :3]
     assert np.abs(colormaps.false_colour(values, 0.0, 20.0, name) - theirs).max() < 1e-12
+    # the bytes (the GLB's texture, the point cloud's colours): matplotlib's colours to 8 bits the
+    # way Blender rounds a float pixel, NaN mid grey, in RGB or OpenCV's BGR order
+    values[::7] = np.nan
+    theirs = np.floor(cmap(Normalize(0.0, 20.0)(values))[:, :3] * 255 + 0.5)
+    theirs[np.isnan(values)] = 128
+    got = colormaps.false_colour_bytes(values.reshape(-1, 1), 0.0, 20.0, name)
+    assert got.dtype == np.uint8 and got.shape == (len(values), 1, 3)
+    assert np.array_equal(got[:, 0], theirs)
+    assert np.array_equal(colormaps.false_colour_bytes(values, 0.0, 20.0, name, bgr=True), theirs[:, ::-1])
 
 
 def test_srgb_transfer_functions_are_inverse_and_standard():

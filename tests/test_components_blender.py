@@ -244,6 +244,7 @@ def test_report_files_ifc_round_trip_and_glb(blender, tiny_twin):
     seen = np.isfinite(temp[::-1])
     assert tex.shape[:2] == temp.shape
     assert np.abs(tex[..., :3][seen].astype(float) - expect[seen]).max() <= 1.0
+    assert (tex[..., :3][~seen] == 128).all()  # no view saw it: mid grey
 
 
 def test_ifc_copy_of_the_source_with_property_sets(blender, tmp_path):

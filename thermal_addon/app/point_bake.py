@@ -23,7 +23,7 @@ from ..geo.georeference import Similarity, add_crs_coordinates, resolve_crs, sca
 from ..inspection.summary import inspect_samples
 from ..io import outputs
 from ..io.colmap import read_model
-from ..io.colormaps import false_colour
+from ..io.colormaps import false_colour_bytes
 from ..io.point_clouds import (
     APPARENT_FIELD,
     COMPONENT_FIELD,
@@ -190,7 +190,7 @@ def write_point_outputs(out: Path, survey, cloud: PointCloud, result: PointResul
     shown = values[seen]
     vmin, vmax = (float(v) for v in np.percentile(shown, [2, 98]))
     best = int(np.argmax([r.used_texels for r in result.views]))
-    colours = (false_colour(values, vmin, vmax)[:, ::-1] * 255 + 0.5).astype(np.uint8)  # BGR
+    colours = false_colour_bytes(values, vmin, vmax, bgr=True)
     picture = point_picture(views[best].camera, views[best].thermal_from_world, result.positions, colours)
     with outputs.staged_outputs(out, replaces=POINT_FILES) as stage:
         files = {"points.ply": "the cloud with " + ", ".join(fields) + " per point"}

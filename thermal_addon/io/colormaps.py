@@ -36,6 +36,19 @@ def false_colour(values: np.ndarray, vmin: float, vmax: float, name: str = DEFAU
     return rgb
 
 
+def false_colour_bytes(values: np.ndarray, vmin: float, vmax: float, name: str = DEFAULT,
+                       bgr: bool = False) -> np.ndarray:
+    """false_colour as 8-bit sRGB, shape values.shape + (3,), RGB order (BGR, OpenCV's, with bgr):
+    each colour's byte is floor(255 c + 0.5), as Blender turns a float pixel into a byte one, and
+    NaN is 128. A lookup in a byte table: the float colours of a 2048^2 texture are 100 MB, and
+    turning them into bytes another pass over them."""
+    values = np.asarray(values)
+    lut = np.floor(np.vstack([table(name), [NO_DATA_GREY] * 3]) * 255 + 0.5).astype(np.uint8)
+    index = bins(values, vmin, vmax)
+    index[np.isnan(values)] = SIZE  # the grey row after the table's
+    return lut[:, ::-1][index] if bgr else lut[index]
+
+
 def srgb_to_linear(c):
     """IEC 61966-2-1 decoding: display sRGB -> scene-linear (what Blender's shaders work in)."""
     c = np.asarray(c, np.float64)

@@ -114,6 +114,18 @@ def write_json(path: Path, data: dict):
         tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=_jsonable) + "\n")
 
 
+def png_bytes(image_bgr: np.ndarray) -> bytes:
+    """A uint8 BGR (or grey) image encoded as PNG, in memory. zlib's level 3 with PNG's row
+    filters: OpenCV's default without a level (run-length coding) made a false-colour texture
+    14 times larger in the same time."""
+    import cv2
+
+    ok, data = cv2.imencode(".png", image_bgr, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if not ok:
+        raise OSError("could not encode an image as PNG")
+    return data.tobytes()
+
+
 def write_png(path: Path, image_bgr: np.ndarray):
     import cv2
 

@@ -35,14 +35,11 @@ def _text(img, text, org, scale=0.4, colour=BLACK):
 def png_base64(bgr: np.ndarray | None) -> str | None:
     import base64
 
-    import cv2
+    from ..io.outputs import png_bytes
 
     if bgr is None:
         return None
-    ok, data = cv2.imencode(".png", bgr)
-    if not ok:
-        raise OSError("could not encode a chart as PNG")
-    return base64.b64encode(data.tobytes()).decode("ascii")
+    return base64.b64encode(png_bytes(bgr)).decode("ascii")
 
 
 def curve_chart(curves: dict, title: str, units: str = "C", width: int = 760, height: int = 420) -> np.ndarray:

@@ -11,8 +11,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..io.colormaps import false_colour
-from ..io.outputs import atomic_path
+from ..io.colormaps import false_colour_bytes
+from ..io.outputs import atomic_path, png_bytes
 from .false_colour import scene_colormap
 from .materials import emit, node_material, uv_texture
 from .mesh_arrays import fill_triangles, triangle_uvs, world_triangles
@@ -20,6 +20,11 @@ from .selection import select_only, selected_objects
 
 # a viewer's mesh: a dense surface's two million faces made a 214 MB GLB; 300,000 make about 32 MB
 GLB_MAX_TRIANGLES = 300_000
+
+
+def false_colour_png(values: np.ndarray, vmin: float, vmax: float, cmap: str) -> bytes:
+    """The false colours of a texture (Blender row order, NaN grey) as the bytes of an RGB PNG."""
+    return png_bytes(false_colour_bytes(np.asarray(values)[::-1], vmin, vmax, cmap, bgr=True))  # rows top-down
 
 
 def _decimated_copy(target, uv_name: str, budget: int):
@@ -48,19 +53,19 @@ def export_false_colour_glb(path, target, values: np.ndarray, vmin: float, vmax:
     node's glTF extras (a georeferenced twin: its CRS and the local offset its coordinates lack).
     A mesh over max_triangles is decimated for the viewer (the texture and the EXRs stay whole).
     Returns a note of what was written."""
-    rgb = false_colour(values, vmin, vmax, scene_colormap())
-    rgba = np.ones(values.shape + (4,), np.float32)
-    rgba[..., :3] = rgb
-    rgba[~np.isfinite(values), :3] = 0.5
     made = []
     selected = selected_objects()
     active = bpy.context.view_layer.objects.active
     try:
         image = bpy.data.images.new("Thermal False Colour", values.shape[1], values.shape[0], alpha=False)
         made.append(image)
-        image.pixels.foreach_set(rgba.ravel())
+        # The PNG encoded here and packed as the image's file, which glTF's exporter then takes as
+        # it is: float pixels handed to Blender are turned into bytes, encoded when packed and
+        # again by the exporter (1.1 s at 2048^2, against 0.3 s this way)
+        png = false_colour_png(values, vmin, vmax, scene_colormap())
+        image.pack(data=png, data_len=len(png))
+        image.source = "FILE"
         image.file_format = "PNG"
-        image.pack()
         mat = node_material("Thermal False Colour")
         made.append(mat)
         emit(mat, uv_texture(mat, image, uv_name).outputs["Color"])
