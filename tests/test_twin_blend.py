@@ -45,3 +45,34 @@ def test_the_saved_twin_is_ready_to_review(blender, tmp_path):
     top, bottom = colormaps.table()[-1] * 255, colormaps.table()[0] * 255
     right = rendered[:, 240:]
     assert np.abs(right - top).sum(axis=2).min() < 12 and np.abs(right - bottom).sum(axis=2).min() < 12
+
+
+def test_the_saved_twin_keeps_its_textures_without_the_exrs_beside_it(blender, tmp_path):
+    """The .blend's result images are temperature.exr and views.exr packed as they were written:
+    the same float32 values (NaN kept) after the .blend left the folder without them."""
+    import shutil
+
+    from thermal_twin.thermal_addon.io.outputs import read_exr
+    from thermal_twin.thermal_addon.scene.bake_result import BAKED_IMAGE, VIEWS_IMAGE
+
+    survey = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+    out = tmp_path / "out"
+    assert main(["bake", str(survey), "--out", str(out), "--resolution", "64", "--no-cache"]) == 0
+    truths = {BAKED_IMAGE: read_exr(out / "temperature.exr"), VIEWS_IMAGE: read_exr(out / "views.exr")}
+    alone = tmp_path / "only the blend" / "twin.blend"
+    alone.parent.mkdir()
+    shutil.copy(out / "thermal_twin.blend", alone)
+    blender.ops.wm.open_mainfile(filepath=str(alone))
+    for name, truth in truths.items():
+        image = blender.data.images[name]
+        assert image.packed_file is not None and image.is_float, name
+        assert image.colorspace_settings.name == "Non-Color", name
+        w, h = image.size
+        pixels = np.empty(w * h * 4, np.float32)
+        image.pixels.foreach_get(pixels)
+        pixels = pixels.reshape(h, w, 4)
+        assert np.isfinite(truth).any() and (np.isnan(truth).any() or name == VIEWS_IMAGE)  # counts: 0 unseen
+        for channel in range(3):  # the file's one channel in R, G and B, as float_image writes them
+            assert np.array_equal(pixels[..., channel], truth, equal_nan=True), (name, channel)
+        assert np.all(pixels[..., 3] == 1.0)
+    assert blender.data.images[BAKED_IMAGE]["thermal_units"] in ("C", "raw")

@@ -84,7 +84,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     seconds their files took, counted with the outputs)."""
     import bpy
 
-    from ..scene.bake_result import show_result
+    from ..scene.bake_result import BAKED_IMAGE, VIEWS_IMAGE, show_result
     from ..scene.deliverables import write_deliverables, write_viewer_glb
     from ..scene.georeference import placed_in_crs
     from ..scene.review import preview_image
@@ -109,11 +109,13 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
             timer.start("apparent.exr", outputs.write_exr, out / "apparent.exr", result.texture(temperature))
             temperature = inspection.temperature.astype(np.float32)
         temp_img = result.texture(temperature)
-        timer.start("temperature.exr", outputs.write_exr, out / "temperature.exr", temp_img)
+        # the scene's result images read these two files (show_result's files): first in the queue
+        written = {"temperature.exr": timer.start("temperature.exr", outputs.write_exr, out / "temperature.exr",
+                                                  temp_img)}
+        views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
+        written["views.exr"] = timer.start("views.exr", outputs.write_exr, out / "views.exr", views_img)
         if survey.values == "raw" and radiometry["unit"] == "C":
             timer.start("raw.exr", outputs.write_exr, out / "raw.exr", result.texture(fused.value))
-        views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
-        timer.start("views.exr", outputs.write_exr, out / "views.exr", views_img)
         timer.start("std.exr", outputs.write_exr, out / "std.exr", result.texture(std))
         timer.lap("textures (the EXRs' own time is beside)")
         mesh_file = _write_mesh(out, scene_data)
@@ -122,17 +124,22 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
                 and radiometry.get("intercept") is not None else (1.0, 0.0))
         vmin, vmax = show_result(scene_data.target, result, temp_img, fused.count, scene_data.uv_name,
                                  units=radiometry["unit"], line=line,
-                                 emissivity_applied=bool(inspection.emissivity["applied"]))
+                                 emissivity_applied=bool(inspection.emissivity["applied"]),
+                                 files=(out / "temperature.exr", out / "views.exr"))
         timer.lap("review material")
+        # the GLB before the preview, which renders the temperature image: its file is being written
+        with placed_in_crs(bpy.context.scene, geo):  # (the statistics still running beside it)
+            glb = write_viewer_glb(out, scene_data.target, scene_data.uv_name, temp_img, vmin, vmax, geo)
+        timer.lap("twin.glb")
+        result_images = [_file_read(written, "temperature.exr", BAKED_IMAGE)]
+        timer.lap("waiting for temperature.exr")
         centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
         preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
         outputs.write_png(out / "preview.png", preview)  # report.html embeds it: written before
         timer.lap("preview.png")
-        with placed_in_crs(bpy.context.scene, geo):  # (the statistics still running beside it)
-            glb = write_viewer_glb(out, scene_data.target, scene_data.uv_name, temp_img, vmin, vmax, geo)
-        timer.lap("twin.glb")
         found = inspection.result()
         timer.lap("waiting for the statistics")
+        result_images.append(_file_read(written, "views.exr", VIEWS_IMAGE))  # long written by now
         report = _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin, vmax, extra)
         if also is not None:
             report.update(also(out))
@@ -151,13 +158,25 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax),
                           radiometry["unit"]):
             with placed_in_crs(bpy.context.scene, geo):
-                pack_and_save(out / "thermal_twin.blend", images)  # a copy made ready to review; this scene stays
+                pack_and_save(out / "thermal_twin.blend", images, result_images)  # a copy ready to review; this scene stays
         timer.lap("thermal_twin.blend")
     report["timings"]["outputs"] = timer.seconds
     if started is not None:
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
     return report
+
+
+def _file_read(written: dict, name: str, image_name: str):
+    """The scene's image that reads the file `name` (show_result's files), once its write (in
+    `written`, the futures by file name) is done, told to read it afresh: whatever asked for its
+    pixels before found the file half written."""
+    import bpy
+
+    written[name].result()
+    image = bpy.data.images[image_name]
+    image.reload()
+    return image
 
 
 class _OutputTimer:
@@ -284,9 +303,11 @@ def _write_mesh(out: Path, scene_data: SurveyScene) -> str:
     return dst.name
 
 
-def pack_and_save(path: Path, images=()):
+def pack_and_save(path: Path, images=(), files=()):
     """The .blend, its generated float images packed; `images` (files in PROJECTOR_IMAGES beside
-    it) referenced by paths relative to it, so the folder can move with its twin."""
+    it) referenced by paths relative to it, so the folder can move with its twin; `files`
+    (images that read a file of the twin's, show_result's) packed as those files are: the
+    .blend keeps the bake's textures even when it leaves the folder."""
     import bpy
 
     from ..scene.projectors import relink_images
@@ -294,6 +315,12 @@ def pack_and_save(path: Path, images=()):
     for image in bpy.data.images:
         if image.source == "GENERATED" and image.is_float and not image.packed_file:
             image.pack()
+    for image in files:
+        if not image.packed_file:
+            image.pack()  # the file's bytes as they are: no second encoding
+    own = [(image, image.filepath_raw) for image in files]
+    for image, file in own:  # what an unpack writes to: the file beside the .blend
+        image.filepath_raw = "//" + Path(file).name
     where = Path(path).parent / PROJECTOR_IMAGES
     relink_images(images, "//" + PROJECTOR_IMAGES)
     try:
@@ -301,3 +328,5 @@ def pack_and_save(path: Path, images=()):
             bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True, relative_remap=False)
     finally:
         relink_images(images, where)
+        for image, file in own:
+            image.filepath_raw = file

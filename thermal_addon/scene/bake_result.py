@@ -34,13 +34,18 @@ def image_units(image) -> str:
 
 
 def show_result(target, result, value_texture, counts, uv_name, units: str | None = None, line=(1.0, 0.0),
-                emissivity_applied: bool = False):
+                emissivity_applied: bool = False, files=None):
     """Result images in Blender and the false-colour review on the target; returns the range.
     line: (slope, intercept) from the projectors' values to the texture's, before an emissivity
-    correction (emissivity_applied), both kept on the image (view_line)."""
+    correction (emissivity_applied), both kept on the image (view_line). files: (the value
+    texture's OpenEXR, the view counts'), io.outputs.write_exr's of the same arrays: the images
+    read them (review.file_float_image) instead of holding pixels of their own."""
     vmin, vmax = display_range(value_texture)
-    image = review.float_image(BAKED_IMAGE, value_texture)
-    views = review.float_image(VIEWS_IMAGE, result.texture(counts.astype(np.float32), fill=0.0))
+    if files is not None:
+        image, views = review.file_float_image(BAKED_IMAGE, files[0]), review.file_float_image(VIEWS_IMAGE, files[1])
+    else:
+        image = review.float_image(BAKED_IMAGE, value_texture)
+        views = review.float_image(VIEWS_IMAGE, result.texture(counts.astype(np.float32), fill=0.0))
     image.use_fake_user = views.use_fake_user = True  # results: kept in the .blend even when nothing shows them
     if units is not None:
         image[UNITS_PROPERTY] = units

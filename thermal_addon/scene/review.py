@@ -51,6 +51,25 @@ def float_image(name, blender_rows: np.ndarray, txn=None):
     return image
 
 
+def file_float_image(name, path):
+    """A float, Non-Color image named `name` that reads the single-channel OpenEXR at `path`
+    (io.outputs.write_exr's: Blender reads its one channel into R, G and B, NaN kept, A = 1, the
+    float_image of the same array). The file need not be complete yet: the image reads it when
+    its pixels are first wanted, and reload() (once it is) forgets an earlier failed read.
+    An image of that name already there is replaced, its users given the new one."""
+    image = bpy.data.images.new(name, 1, 1, alpha=False, float_buffer=True, is_data=True)
+    old = bpy.data.images.get(name)
+    if old is not None and old != image:  # new() named it "name.001": the old one gives way
+        old.user_remap(image)
+        bpy.data.images.remove(old)
+        image.name = name
+    image.source = "FILE"
+    image.filepath = str(path)
+    image.colorspace_settings.name = "Non-Color"
+    image.file_format = "OPEN_EXR"
+    return image
+
+
 def review_material(image, vmin, vmax, uv_name):
     mat = node_material(REVIEW_MATERIAL, reuse=True)
     tex = uv_texture(mat, image, uv_name)
