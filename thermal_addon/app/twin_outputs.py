@@ -50,10 +50,8 @@ def write_outputs(out: Path, scene_data: SurveyScene, result, mode: str, extra=N
 
     # the target's arrays read once for the statistics, the page, the GLB and the IFC
     with outputs.staged_outputs(out, replaces=TWIN_FILES) as stage, arrays_held():
-        t = time.perf_counter()
-        images = _take_projector_images(stage, scene_data)
-        report = _write_files(stage, scene_data, result, mode, fused, extra, started, also, images,
-                              time.perf_counter() - t)
+        report, images = _write_files(stage, scene_data, result, mode, fused, extra, started, also,
+                                      take_images=partial(_take_projector_images, stage, scene_data))
     if images:
         from ..scene.projectors import relink_images
 
@@ -77,11 +75,13 @@ def _take_projector_images(stage: Path, scene_data: SurveyScene) -> list:
     return images
 
 
-def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None, images=(),
-                 images_s: float = 0.0):
+def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, extra, started, also=None,
+                 take_images=list):
     """temperature.exr (+ raw.exr), views.exr, std.exr, mesh, report.json, preview.png, thermal_twin.blend
-    (which reads the projectors' `images`, files in out/projectors, by relative paths; images_s: the
-    seconds their files took, counted with the outputs)."""
+    (which reads the projectors' images, files in out/projectors, by relative paths). take_images()
+    writes the projectors' files and returns their images: called once the statistics and the
+    textures' files are under way on the threads, which its Blender writes do not wait for.
+    Returns (report, the projectors' images)."""
     import bpy
 
     from ..scene.bake_result import BAKED_IMAGE, VIEWS_IMAGE, show_result
@@ -91,10 +91,8 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     from ..scene.twin_view import review_ready
 
     survey = scene_data.survey
-    t_outputs = time.perf_counter() - images_s
+    t_outputs = time.perf_counter()
     with _OutputTimer() as timer:
-        if images:
-            timer.seconds[f"{PROJECTOR_IMAGES}/"] = images_s
         temperature, radiometry = calibrate_fused(survey, result.positions, fused.value.astype(np.float64))
         temperature = temperature.astype(np.float32)
         std = fused.std * (abs(survey.slope) if survey.slope is not None and survey.values == "raw" else 1.0)
@@ -118,6 +116,9 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
             timer.start("raw.exr", outputs.write_exr, out / "raw.exr", result.texture(fused.value))
         timer.start("std.exr", outputs.write_exr, out / "std.exr", result.texture(std))
         timer.lap("textures (the EXRs' own time is beside)")
+        images = take_images()
+        if images:
+            timer.lap(f"{PROJECTOR_IMAGES}/")
         mesh_file = _write_mesh(out, scene_data)
         timer.lap("mesh")
         line = ((radiometry["slope"], radiometry["intercept"]) if radiometry.get("slope") is not None
@@ -164,7 +165,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     if started is not None:
         report["timings"]["wall_s"] = time.perf_counter() - started
     outputs.write_json(out / "report.json", report)
-    return report
+    return report, images
 
 
 def _file_read(written: dict, name: str, image_name: str):
