@@ -159,7 +159,8 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         with review_ready(bpy.context.scene, scene_data.target, centres, float(vmin), float(vmax),
                           radiometry["unit"]):
             with placed_in_crs(bpy.context.scene, geo):
-                pack_and_save(out / "thermal_twin.blend", images, result_images)  # a copy ready to review; this scene stays
+                # a copy made ready to review; this scene stays
+                pack_and_save(out / "thermal_twin.blend", images, result_images)
         timer.lap("thermal_twin.blend")
     report["timings"]["outputs"] = timer.seconds
     if started is not None:
