@@ -208,8 +208,9 @@ def test_compiled_accumulation_equals_the_numpy_passes(monkeypatch):
     assert compiled_kernels() is not None
     rng = np.random.default_rng(7)
     views = []
-    for _ in range(300):
-        idx = np.sort(rng.choice(5000, 3000, replace=False))
+    for k in range(300):
+        idx = rng.choice(5000, 3000, replace=False)  # distinct texels, ascending in every other view
+        idx = np.sort(idx) if k % 2 else idx
         w = rng.choice([0.0, np.nan, 0.3, 0.7, 1.0], idx.size)
         views.append((idx, rng.normal(20, 2, idx.size), w, rng.uniform(0.1, 1.0, idx.size)))
     fused = []

@@ -92,13 +92,15 @@ class Fusion:
             self.robust_count[idx[robust]] += 1
             return
         self._grow_blocks()
-        full_at, full_slot = np.empty(len(idx), np.int64), np.empty(len(idx), np.int64)
+        full_slot = np.empty(len(idx), np.int64)
         with KERNEL_LOCK:
-            deepest, n_full = kernels.push_values(idx, v, robust, self.robust_count, tuple(self.blocks),
-                                                  MEDIAN_EXACT_VIEWS, full_at, full_slot)
-        self._deepest = max(self._deepest, deepest)
-        full_at = full_at[:n_full]
-        self._reservoir(idx[full_at], full_slot[:n_full], v[full_at].astype(np.float32))
+            # a chunk of the samples per thread: a scatter bound by memory, which two cores share
+            chunk_deepest = np.zeros(max(1, kernels.numba.get_num_threads()), np.int64)
+            kernels.push_values(idx, v, robust, self.robust_count, tuple(self.blocks), MEDIAN_EXACT_VIEWS,
+                                full_slot, chunk_deepest)
+        self._deepest = max(self._deepest, int(chunk_deepest.max()))
+        full_at = np.flatnonzero(full_slot >= 0)  # in the samples' order, as the reservoir draws them
+        self._reservoir(idx[full_at], full_slot[full_at], v[full_at].astype(np.float32))
 
     def _accumulate(self, idx, v, w, c):
         """kernels.accumulate as numpy passes: (texels, float32 values) of the robust samples."""

@@ -294,32 +294,34 @@ def accumulate(idx, v, w, c, robust_min_weight, count, sum_w, sum_wv, sum_wv2, s
             vmax[t] = max(vmax[t], np.float32(value))
 
 
-@_compiled(parallel=False)
-def push_values(idx, v, robust, robust_count, blocks, exact, full_at, full_slot):
-    """Fusion.add's median part for one view, in one pass: each robust value v[i] of texel idx[i]
-    goes into the texel's next slot (robust_count[idx[i]]) of the (slots, texels) blocks, as
-    float32, while it has fewer than `exact`; the others are listed (their sample and the count
-    they had, for the reservoir) in full_at / full_slot. Every robust sample counts in
-    robust_count. Returns (the deepest slot count among those written, 0 for none; how many were
-    full). blocks: a tuple of equal blocks, one specialisation per count of blocks; serial: the
-    writes scatter, so the loop is bound by memory, not by the core."""
+@_compiled
+def push_values(idx, v, robust, robust_count, blocks, exact, full_slot, chunk_deepest):
+    """Fusion.add's median part for one view: each robust value v[i] of texel idx[i] goes into the
+    texel's next slot (robust_count[idx[i]]) of the (slots, texels) blocks, as float32, while it
+    has fewer than `exact`; for the others full_slot[i] is the count they had (the reservoir's;
+    -1 for every sample written or not robust). Every robust sample counts in robust_count.
+    chunk_deepest (one per chunk of the samples, run in parallel) gets each chunk's deepest slot
+    count written, 0 for none. idx holds distinct texels (a view samples a texel once), so no two
+    iterations touch one texel and the result is the serial loop's in any order. blocks: a tuple
+    of equal blocks, one specialisation per count of blocks."""
     rows = blocks[0].shape[0]
-    deepest = 0
-    n_full = 0
-    for i in range(idx.size):
-        if not robust[i]:
-            continue
-        t = idx[i]
-        slot = robust_count[t]
-        if slot < exact:
-            blocks[slot // rows][slot % rows, t] = np.float32(v[i])
-            deepest = max(deepest, slot + 1)
-        else:
-            full_at[n_full] = i
-            full_slot[n_full] = slot
-            n_full += 1
-        robust_count[t] = slot + 1
-    return deepest, n_full
+    n = idx.size
+    chunks = chunk_deepest.size
+    for c in numba.prange(chunks):
+        deepest = 0
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            full_slot[i] = -1
+            if not robust[i]:
+                continue
+            t = idx[i]
+            slot = robust_count[t]
+            if slot < exact:
+                blocks[slot // rows][slot % rows, t] = np.float32(v[i])
+                deepest = max(deepest, slot + 1)
+            else:
+                full_slot[i] = slot
+            robust_count[t] = slot + 1
+        chunk_deepest[c] = deepest
 
 
 @_compiled(parallel=False)
