@@ -107,7 +107,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
             timer.start("apparent.exr", outputs.write_exr, out / "apparent.exr", result.texture(temperature))
             temperature = inspection.temperature.astype(np.float32)
         temp_img = result.texture(temperature)
-        # the scene's result images read these two files (show_result's files): first in the queue
+        # the scene's result images read these two files (show_result's files): queued first of the textures'
         written = {"temperature.exr": timer.start("temperature.exr", outputs.write_exr, out / "temperature.exr",
                                                   temp_img)}
         views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
