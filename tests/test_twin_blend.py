@@ -76,3 +76,28 @@ def test_the_saved_twin_keeps_its_textures_without_the_exrs_beside_it(blender, t
             assert np.array_equal(pixels[..., channel], truth, equal_nan=True), (name, channel)
         assert np.all(pixels[..., 3] == 1.0)
     assert blender.data.images[BAKED_IMAGE]["thermal_units"] in ("C", "raw")
+
+
+def test_a_session_writing_over_the_saved_twins_texture_keeps_it_through_save(blender, tmp_path):
+    """The twin's Thermal Temperature reads a packed file; a Blender session that writes new values
+    into it (a bake in the GUI) has them packed by the save and gets them back bit for bit."""
+    from thermal_twin.thermal_addon.scene import review
+    from thermal_twin.thermal_addon.scene.bake_result import BAKED_IMAGE
+    from thermal_twin.thermal_addon.scene.kept_images import pack_changed
+
+    survey = ROOT / "sample_scenes" / "tiny" / "pinhole" / "survey.toml"
+    out = tmp_path / "out"
+    assert main(["bake", str(survey), "--out", str(out), "--resolution", "64", "--no-cache"]) == 0
+    blender.ops.wm.open_mainfile(filepath=str(out / "thermal_twin.blend"))
+    before = blender.data.images[BAKED_IMAGE]
+    assert before.source == "FILE" and before.packed_file is not None
+    values = np.random.default_rng(5).normal(20.0, 3.0, (64, 64)).astype(np.float32)
+    values[:5] = np.nan
+    assert review.float_image(BAKED_IMAGE, values) == before  # the same image, written over
+    assert BAKED_IMAGE in pack_changed()
+    blender.ops.wm.save_as_mainfile(filepath=str(tmp_path / "rebaked.blend"))
+    blender.ops.wm.open_mainfile(filepath=str(tmp_path / "rebaked.blend"))
+    image = blender.data.images[BAKED_IMAGE]
+    pixels = np.empty(64 * 64 * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    assert np.array_equal(pixels.reshape(64, 64, 4)[..., 0], values, equal_nan=True)
