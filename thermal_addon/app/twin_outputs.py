@@ -108,10 +108,9 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
             temperature = inspection.temperature.astype(np.float32)
         temp_img = result.texture(temperature)
         # the scene's result images read these two files (show_result's files): queued first of the textures'
-        written = {"temperature.exr": timer.start("temperature.exr", outputs.write_exr, out / "temperature.exr",
-                                                  temp_img)}
+        temperature_written = timer.start("temperature.exr", outputs.write_exr, out / "temperature.exr", temp_img)
         views_img = result.texture(fused.count.astype(np.float32), fill=0.0)
-        written["views.exr"] = timer.start("views.exr", outputs.write_exr, out / "views.exr", views_img)
+        views_written = timer.start("views.exr", outputs.write_exr, out / "views.exr", views_img)
         if survey.values == "raw" and radiometry["unit"] == "C":
             timer.start("raw.exr", outputs.write_exr, out / "raw.exr", result.texture(fused.value))
         timer.start("std.exr", outputs.write_exr, out / "std.exr", result.texture(std))
@@ -132,7 +131,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         with placed_in_crs(bpy.context.scene, geo):  # (the statistics still running beside it)
             glb = write_viewer_glb(out, scene_data.target, scene_data.uv_name, temp_img, vmin, vmax, geo)
         timer.lap("twin.glb")
-        result_images = [_file_read(written, "temperature.exr", BAKED_IMAGE)]
+        result_images = [_read_when_written(temperature_written, BAKED_IMAGE)]
         timer.lap("waiting for temperature.exr")
         centres = [v.thermal_from_world.centre for v, _ in scene_data.views]
         preview = preview_image(scene_data.target, centres, float(vmin), float(vmax), radiometry["unit"])
@@ -140,7 +139,7 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
         timer.lap("preview.png")
         found = inspection.result()
         timer.lap("waiting for the statistics")
-        result_images.append(_file_read(written, "views.exr", VIEWS_IMAGE))  # long written by now
+        result_images.append(_read_when_written(views_written, VIEWS_IMAGE))  # long written by now
         report = _report(survey, mode, result, radiometry, found, scene_data, mesh_file, vmin, vmax, extra)
         if also is not None:
             report.update(also(out))
@@ -169,13 +168,13 @@ def _write_files(out: Path, scene_data: SurveyScene, result, mode: str, fused, e
     return report, images
 
 
-def _file_read(written: dict, name: str, image_name: str):
-    """The scene's image that reads the file `name` (show_result's files), once its write (in
-    `written`, the futures by file name) is done, told to read it afresh: whatever asked for its
-    pixels before found the file half written."""
+def _read_when_written(written, image_name: str):
+    """The scene's image that reads one of show_result's files, once that file's write (the
+    future `written`) is done, told to read it afresh: whatever asked for its pixels before found
+    the file half written."""
     import bpy
 
-    written[name].result()
+    written.result()
     image = bpy.data.images[image_name]
     image.reload()
     return image
