@@ -36,7 +36,7 @@ def test_compiled_weights_are_the_numpy_passes(seed, dtype):
     rng = np.random.default_rng(seed)
     h, w = int(rng.integers(40, 300)), int(rng.integers(40, 300))
     depth, labels = _random_depths(rng, h, w, dtype)
-    for margin, component in ((2.0, 0.5), (0.0, 0.5), (1.3, 0.0), (2.0, 1.7), (0.7, 0.3)):
+    for margin, component in ((2.0, 0.5), (0.0, 0.5), (1.3, 0.0), (2.0, 1.7), (0.7, 0.3), (4.5, 0.5)):
         for lab in (labels, None):
             fast = ew.weight_image(depth, margin, lab, component)
             slow = ew.weights_numpy(depth, margin, lab, component)

@@ -218,7 +218,7 @@ class SceneRays:
         with KERNEL_LOCK:
             kernels.depth_raster(self.vertices, self.faces, np.ascontiguousarray(cam_from_world.rotation, np.float64),
                                  np.asarray(cam_from_world.translation, np.float64), grid.axes, grid.cell_start,
-                                 grid.g, grid.rays, grid.pixel, max(1, kernels.numba.get_num_threads()),
+                                 grid.rays, grid.pixel, max(1, kernels.numba.get_num_threads()),
                                  RASTER_SLACK, self._scratch, depth, tri)
         if grid.outside.size:
             tri[grid.outside], depth[grid.outside] = self._ray_hits(rays_cam[grid.outside], cam_from_world)
@@ -248,23 +248,23 @@ class PixelGrid:
     rim, where the plane's points run off to infinity) are cast with embree as before."""
 
     def __init__(self, rays_cam: np.ndarray, width: int, height: int):
-        z = rays_cam[:, 2]
+        x, y, z = (rays_cam[:, k] for k in range(3))
         with np.errstate(invalid="ignore"):
             inside = z >= GNOMONIC_CONE
             self.outside = np.flatnonzero(np.isfinite(z) & ~inside)
         index = np.flatnonzero(inside)
-        g = rays_cam[index, :2] / z[index, None]
+        z_in = z[index]
+        gx, gy = x[index] / z_in, y[index] / z_in  # a column at a time: numpy's (n, 2) reductions are 5x slower
         nx, ny = max(1, width // 2), max(1, height // 2)  # cells of about 2 x 2 pixels
-        lo = g.min(axis=0) if len(g) else np.zeros(2)
-        extent = (g.max(axis=0) - lo) if len(g) else np.ones(2)
+        lo = np.array([gx.min(), gy.min()]) if len(index) else np.zeros(2)
+        extent = (np.array([gx.max(), gy.max()]) - lo) if len(index) else np.ones(2)
         inv = np.array([nx, ny]) / np.where(extent > 0, extent, 1.0)
         # the kernel's own formula for a point's cell, so that a point in a box is in its cells
-        cx = np.minimum(np.floor((g[:, 0] - lo[0]) * inv[0]), nx - 1).astype(np.int64)
-        cy = np.minimum(np.floor((g[:, 1] - lo[1]) * inv[1]), ny - 1).astype(np.int64)
+        cx = np.minimum(np.floor((gx - lo[0]) * inv[0]), nx - 1).astype(np.int64)
+        cy = np.minimum(np.floor((gy - lo[1]) * inv[1]), ny - 1).astype(np.int64)
         cell = cy * nx + cx
         order = np.argsort(cell, kind="stable")
         self.cell_start = np.concatenate([[0], np.cumsum(np.bincount(cell, minlength=nx * ny))]).astype(np.int64)
-        self.g = np.ascontiguousarray(g[order])
         self.rays = np.ascontiguousarray(rays_cam[index[order]], np.float64)
         self.pixel = index[order].astype(np.int64)
         self.axes = np.array([lo[0], lo[1], inv[0], inv[1], nx, ny], np.float64)
@@ -349,26 +349,29 @@ def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None 
 
 
 def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
-    """weights_numpy's numbers from two compiled passes and OpenCV's distance transform (a view's
-    numpy passes took 15-20 ms of the scene build's 640 x 512 view, these 4-6)."""
+    """weights_numpy's numbers from compiled passes (a 640 x 512 view's numpy passes took 15-20 ms,
+    the edge pass, OpenCV's distance transform and the ramp 6.5 ms, kernels.edge_ramp 2-3 ms)."""
     h, w = depth.shape
     use_labels = labels is not None and component_margin_px > 0
-    free = np.empty((h, w), np.uint8)
     label_edge = np.zeros((h, w) if use_labels else (1, 1), bool)
-    with KERNEL_LOCK:
-        kernels.edge_pixels(depth, labels if use_labels else np.zeros((1, 1), np.int64), depth.dtype.type(DEPTH_JUMP),
-                            use_labels, free, label_edge)
-    weight = np.ones((h, w), np.float32)
+    lab = labels if use_labels else np.zeros((1, 1), np.int64)
+    jump = depth.dtype.type(DEPTH_JUMP)
+    # the ramp ends within a pixel: 0 on the edge's pixels, 1 beyond (else a ramp of its own)
+    label_zero = use_labels and 2 * component_margin_px <= 1
     if margin_px > 0:
-        dist = _edge_distance(free)
-        np.minimum(dist, _border_distance(h, w), out=dist)
+        weight = np.empty((h, w), np.float32)
         with KERNEL_LOCK:
-            kernels.ramp_weights(dist, np.float32(margin_px), depth, weight)
-    if use_labels:
-        if 2 * component_margin_px <= 1:  # the ramp ends within a pixel: 0 on the edge's pixels, 1 beyond
-            weight[label_edge] = 0.0
-        else:
-            np.minimum(weight, _ramp(label_edge, component_margin_px), out=weight)
+            kernels.edge_ramp(depth, lab, jump, use_labels, label_zero, np.float32(margin_px),
+                              int(np.ceil(2 * margin_px)), np.empty((h, w), np.int32), label_edge, weight)
+    else:
+        weight = np.ones((h, w), np.float32)
+        if use_labels:
+            with KERNEL_LOCK:
+                kernels.edge_pixels(depth, lab, jump, True, np.empty((h, w), np.uint8), label_edge)
+            if label_zero:
+                weight[label_edge] = 0.0
+    if use_labels and not label_zero:
+        np.minimum(weight, _ramp(label_edge, component_margin_px), out=weight)
     return weight
 
 

@@ -649,15 +649,56 @@ def edge_pixels(depth, labels, jump, use_labels, free, label_edge):
 
 
 @_compiled
-def ramp_weights(dist, margin, depth, out):
-    """edge_weights' ramp in float32: out = smoothstep((dist - margin) / margin), and 0 where the
-    depth is a miss (inf)."""
-    zero, one, two, three = np.float32(0.0), np.float32(1.0), np.float32(2.0), np.float32(3.0)
-    h, w = dist.shape
+def edge_ramp(depth, labels, jump, use_labels, label_zero, margin, reach, row_gap, label_edge, out):
+    """edge_weights' depth-edge weights in two passes over a view's pixels, for margin > 0: out =
+    smoothstep((d - margin) / margin) in float32, d a pixel centre's distance to the nearest
+    pixel with a depth jump to one of its four neighbours (edge_pixels' test) or to the frame's
+    border, and 0 where the depth is a miss (inf); label_edge as edge_pixels makes it, and with
+    label_zero the weight 0 on it as well.
+
+    Written here rather than OpenCV's exact distance transform over the whole frame (3.4 ms of a
+    640 x 512 view, beside 2.5 ms for the edge pass and a third pass for the ramp) because the
+    ramp needs d only up to 2 * margin: the distance is exact up to reach (>= 2 * margin), as the
+    separable transform makes it (the squared distance is the least of dy^2 + g^2 over the rows
+    dy away, g the distance along that row to its nearest edge pixel), looking only reach rows up
+    and down; any d beyond reach gives weight 1 either way. row_gap: (H, W) int32 scratch."""
+    h, w = depth.shape
+    far = reach + 1  # a row's distance at least this far counts as none
     for r in numba.prange(h):
+        last = -far
         for c in range(w):
-            x = min(max((dist[r, c] - margin) / margin, zero), one)
-            out[r, c] = zero if np.isinf(depth[r, c]) else x * x * (three - two * x)
+            d = depth[r, c]
+            if (r > 0 and _jumpy(d, depth[r - 1, c], jump)) or (r < h - 1 and _jumpy(d, depth[r + 1, c], jump)) \
+                    or (c > 0 and _jumpy(d, depth[r, c - 1], jump)) or (c < w - 1 and _jumpy(d, depth[r, c + 1], jump)):
+                last = c
+            row_gap[r, c] = min(c - last, far)
+            if use_labels:
+                a = labels[r, c]
+                label_edge[r, c] = (r > 0 and _label_change(a, labels[r - 1, c])) \
+                    or (r < h - 1 and _label_change(a, labels[r + 1, c])) \
+                    or (c > 0 and _label_change(a, labels[r, c - 1])) \
+                    or (c < w - 1 and _label_change(a, labels[r, c + 1]))
+        following = w - 1 + far
+        for c in range(w - 1, -1, -1):
+            if row_gap[r, c] == 0:
+                following = c
+            row_gap[r, c] = min(row_gap[r, c], following - c)
+    zero, one, two, three, half = np.float32(0.0), np.float32(1.0), np.float32(2.0), np.float32(3.0), np.float32(0.5)
+    within = reach * reach  # a row's none (far) gives more than this, as any row beyond reach would
+    for r in numba.prange(h):
+        best = np.full(w, within + 1, np.int32)
+        for q in range(max(r - reach, 0), min(r + reach, h - 1) + 1):  # row by row: a loop the compiler vectorises
+            dy2 = np.int32((q - r) * (q - r))
+            for c in range(w):
+                best[c] = min(best[c], dy2 + row_gap[q, c] * row_gap[q, c])
+        to_rows = min(np.float32(r) + half, np.float32(h - r) - half)
+        for c in range(w):
+            dist = min(to_rows, np.float32(c) + half, np.float32(w - c) - half)
+            if best[c] <= within:
+                dist = min(dist, np.sqrt(np.float32(best[c])))
+            x = min(max((dist - margin) / margin, zero), one)
+            gone = np.isinf(depth[r, c]) or (label_zero and label_edge[r, c])
+            out[r, c] = zero if gone else x * x * (three - two * x)
 
 
 @_compiled
@@ -702,29 +743,6 @@ def prepared_rgba(values, weights, out):
 
 
 @_compiled(parallel=False)
-def _ray_triangle(dx, dy, dz, ax, ay, az, bx, by, bz, cx, cy, cz, slack):
-    """Distance along the unit ray (dx, dy, dz) from the origin to the triangle a b c (inf: no
-    hit): Moeller and Trumbore's test in float64, its edges widened by `slack` (barycentric) so
-    that a ray through an edge two triangles share hits one of them."""
-    e1x, e1y, e1z = bx - ax, by - ay, bz - az
-    e2x, e2y, e2z = cx - ax, cy - ay, cz - az
-    px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
-    det = e1x * px + e1y * py + e1z * pz
-    if det == 0.0:
-        return np.inf
-    inv = 1.0 / det
-    u = -(ax * px + ay * py + az * pz) * inv
-    if u < -slack or u > 1.0 + slack:
-        return np.inf
-    qx, qy, qz = az * e1y - ay * e1z, ax * e1z - az * e1x, ay * e1x - ax * e1y  # (-a) x e1
-    v = (dx * qx + dy * qy + dz * qz) * inv
-    if v < -slack or u + v > 1.0 + slack:
-        return np.inf
-    t = (e2x * qx + e2y * qy + e2z * qz) * inv
-    return t if t > 0.0 else np.inf
-
-
-@_compiled(parallel=False)
 def _cell_span(low, high, lo, inv, n):
     """The cells [first, last] of a grid axis (n cells from lo, inv cells a unit) that the
     interval [low, high] touches (first > last: none); the ends may be infinite."""
@@ -738,7 +756,7 @@ def _cell_span(low, high, lo, inv, n):
 
 
 @_compiled(parallel=False)
-def _depth_band(faces, scratch, grid, cell_start, g, rays, pixel, row_lo, row_hi, slack, depth_out, tri_out):
+def _depth_band(faces, scratch, grid, cell_start, rays, pixel, row_lo, row_hi, slack, depth_out, tri_out):
     """depth_raster's pass over every triangle for the grid rows row_lo to row_hi."""
     lo_x, lo_y, inv_x, inv_y = grid[0], grid[1], grid[2], grid[3]
     nx, ny = int(grid[4]), int(grid[5])
@@ -785,13 +803,35 @@ def _depth_band(faces, scratch, grid, cell_start, g, rays, pixel, row_lo, row_hi
         r_first, r_last = max(r_first, row_lo), min(r_last, row_hi)
         if c_first > c_last or r_first > r_last:
             continue
+        # Moeller and Trumbore's test of a ray from the camera's centre (the origin) along d, its
+        # per-triangle products taken once: with e1 = b - a, e2 = c - a, the ray's determinant is
+        # d . (e2 x e1), u's numerator d . (a x e2), v's d . q with q = (-a) x e1, and t's e2 . q
+        # (the same triple products, associated otherwise); the edges widened by `slack`
+        # (barycentric) so that a ray through an edge two triangles share hits one of them. Every
+        # pixel of the cells the box touches is tested (a test costs less than reading its
+        # gnomonic point to cull it).
+        e1x, e1y, e1z = x1 - x0, y1 - y0, z1 - z0
+        e2x, e2y, e2z = x2 - x0, y2 - y0, z2 - z0
+        nx_, ny_, nz_ = e2y * e1z - e2z * e1y, e2z * e1x - e2x * e1z, e2x * e1y - e2y * e1x
+        ux_, uy_, uz_ = y0 * e2z - z0 * e2y, z0 * e2x - x0 * e2z, x0 * e2y - y0 * e2x
+        qx, qy, qz = z0 * e1y - y0 * e1z, x0 * e1z - z0 * e1x, y0 * e1x - x0 * e1y
+        tq = e2x * qx + e2y * qy + e2z * qz
         for r in range(r_first, r_last + 1):
             for k in range(cell_start[r * nx + c_first], cell_start[r * nx + c_last + 1]):
-                if g[k, 0] < low_x or g[k, 0] > high_x or g[k, 1] < low_y or g[k, 1] > high_y:
+                dx, dy, dz = rays[k, 0], rays[k, 1], rays[k, 2]
+                det = dx * nx_ + dy * ny_ + dz * nz_
+                if det == 0.0:
                     continue
-                t = _ray_triangle(rays[k, 0], rays[k, 1], rays[k, 2], x0, y0, z0, x1, y1, z1, x2, y2, z2, slack)
+                inv = 1.0 / det
+                u = (dx * ux_ + dy * uy_ + dz * uz_) * inv
+                if u < -slack or u > 1.0 + slack:
+                    continue
+                v = (dx * qx + dy * qy + dz * qz) * inv
+                if v < -slack or u + v > 1.0 + slack:
+                    continue
+                t = tq * inv
                 p = pixel[k]
-                if t < depth_out[p]:
+                if 0.0 < t < depth_out[p]:
                     depth_out[p] = t
                     tri_out[p] = f
 
@@ -804,19 +844,18 @@ def _to_camera(vertices, rotation, translation, i, scratch):
 
 
 @_compiled
-def depth_raster(vertices, faces, rotation, translation, grid, cell_start, g, rays, pixel, bands, slack,
+def depth_raster(vertices, faces, rotation, translation, grid, cell_start, rays, pixel, bands, slack,
                  scratch, depth_out, tri_out):
     """A view's depth map by triangles instead of by rays (edge_weights.PixelGrid says why): each
     triangle's pixels are those of the grid cells its gnomonic bounding box touches, and each of
     them gets the exact ray-triangle test; depth_out and tri_out (per pixel of the frame, filled
     with inf and -1 by the caller) take the nearest hit. grid: lo_x, lo_y, inv_x, inv_y, nx, ny;
-    g, rays, pixel: the grid's pixels in cell order (their gnomonic point, unit ray, index in the
-    frame); scratch: (>= len(vertices), 3) float64, the vertices in the camera frame. The bands
+    rays, pixel: the grid's pixels in cell order (their unit ray, their index in the frame); scratch: (>= len(vertices), 3) float64, the vertices in the camera frame. The bands
     of grid rows run in parallel, each over every triangle, so that no two threads write one pixel."""
     for i in numba.prange(vertices.shape[0]):
         _to_camera(vertices, rotation, translation, i, scratch)
     ny = int(grid[5])
     for band in numba.prange(bands):
-        _depth_band(faces, scratch, grid, cell_start, g, rays, pixel, band * ny // bands,
+        _depth_band(faces, scratch, grid, cell_start, rays, pixel, band * ny // bands,
                     (band + 1) * ny // bands - 1, slack, depth_out, tri_out)
 
