@@ -850,8 +850,9 @@ def depth_raster(vertices, faces, rotation, translation, grid, cell_start, rays,
     triangle's pixels are those of the grid cells its gnomonic bounding box touches, and each of
     them gets the exact ray-triangle test; depth_out and tri_out (per pixel of the frame, filled
     with inf and -1 by the caller) take the nearest hit. grid: lo_x, lo_y, inv_x, inv_y, nx, ny;
-    rays, pixel: the grid's pixels in cell order (their unit ray, their index in the frame); scratch: (>= len(vertices), 3) float64, the vertices in the camera frame. The bands
-    of grid rows run in parallel, each over every triangle, so that no two threads write one pixel."""
+    rays, pixel: the grid's pixels in cell order (their unit ray, their index in the frame);
+    scratch: (>= len(vertices), 3) float64, the vertices in the camera frame. The bands of grid rows
+    run in parallel, each over every triangle, so that no two threads write one pixel."""
     for i in numba.prange(vertices.shape[0]):
         _to_camera(vertices, rotation, translation, i, scratch)
     ny = int(grid[5])
