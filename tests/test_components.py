@@ -86,6 +86,12 @@ def test_near_other_label_compiled_is_the_definition():
         assert np.array_equal(got, truth), trial
         assert np.array_equal(near_other_label(pts, labels, size, compiled=False), truth), trial
         assert 0 < truth.sum() < n  # the trial tells flagged from not
+    # tens of thousands of cells: the merge runs in blocks, each starting its merges mid-way
+    pts = rng.uniform(0, 1, (60_000, 3))
+    labels = (pts[:, 0] > 0.5).astype(np.int64) + 2 * (rng.random(len(pts)) < 0.01)
+    got = near_other_label(pts, labels, 0.02)
+    assert np.array_equal(got, near_other_label(pts, labels, 0.02, compiled=False))
+    assert 0.01 < got.mean() < 0.9
 
 
 def _plane_texels(res, size_m):

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.errors import InputError
+from ..base.weighted import weighted_median
 
 GRID_STEP_PX = 16  # footprints sampled every 16th pixel: about a thousand rays a view, enough for a median
 GB_PER_MEGATEXEL = 0.2  # the bake's peak memory per megatexel (README, "Speed": 0.97 GB + 0.20 GB/Mtexel)
@@ -85,13 +86,7 @@ def uv_scale(triangles: np.ndarray, uv: np.ndarray | None) -> tuple[float, float
     jac = np.stack([e1, e2], axis=2)[good] @ inv[good]  # (M, 3, 2): columns along u and v
     sv = np.linalg.svd(jac, compute_uv=False)
     weights = area[good]
-    return _weighted_median(sv[:, 0], weights), _weighted_median(sv[:, 1], weights), ""
-
-
-def _weighted_median(values, weights) -> float:
-    order = np.argsort(values)
-    cumulative = np.cumsum(weights[order])
-    return float(values[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+    return weighted_median(sv[:, 0], weights), weighted_median(sv[:, 1], weights), ""
 
 
 def memory_cap(total_bytes: int | None = None) -> int:

@@ -531,13 +531,15 @@ def interpolate_texels(covered, tri, uv, resolution, corners, flat_normal, smoot
         normals_out[i, 2] = nz / length
 
 
-@_compiled(parallel=False)
+@_compiled
 def near_other_cells(sorted_keys, sorted_labels, deltas, flagged_out):
     """voxels.near_other_label's cell pass on samples sorted by cell key: flagged_out[k] (sample k
     in that order) is True where its cell, or a cell whose key is its own plus one of `deltas`
     (the 26 neighbours), holds a label other than its own. A cell's neighbour keys, taken over
     the sorted cells, are sorted too, so each neighbour is one linear merge over the cells instead
-    of a binary search per cell (numpy's searchsorted: 4.5 of a 2048^2 facade's 9.3 s)."""
+    of a binary search per cell (numpy's searchsorted: 4.5 of a 2048^2 facade's 9.3 s); the cells
+    are split into blocks merged in parallel, each block's merge starting where its first cell's
+    neighbour would be."""
     n = sorted_keys.size
     cells = np.empty(n, np.int64)
     lo = np.empty(n, np.int64)
@@ -555,20 +557,24 @@ def near_other_cells(sorted_keys, sorted_labels, deltas, flagged_out):
             hi[m] = max(hi[m], sorted_labels[k])
         cell_of[k] = m
     m += 1
+    cells = cells[:m]
     flagged = np.empty(m, np.bool_)
-    for i in range(m):
-        flagged[i] = lo[i] != hi[i]  # a cell holding two labels is a boundary for both
-    for d in deltas:
-        j = 0
-        for i in range(m):
-            if flagged[i]:
-                continue
-            q = cells[i] + d
-            while j < m and cells[j] < q:
-                j += 1
-            if j < m and cells[j] == q and (lo[j] != lo[i] or hi[j] != lo[i]):
-                flagged[i] = True
-    for k in range(n):
+    blocks = max(1, min(m // 4096, 64))
+    for b in numba.prange(blocks):
+        first, last = b * m // blocks, (b + 1) * m // blocks
+        for i in range(first, last):
+            flagged[i] = lo[i] != hi[i]  # a cell holding two labels is a boundary for both
+        for d in deltas:
+            j = np.searchsorted(cells, cells[first] + d)
+            for i in range(first, last):
+                if flagged[i]:
+                    continue
+                q = cells[i] + d
+                while j < m and cells[j] < q:
+                    j += 1
+                if j < m and cells[j] == q and (lo[j] != lo[i] or hi[j] != lo[i]):
+                    flagged[i] = True
+    for k in numba.prange(n):
         flagged_out[k] = flagged[cell_of[k]]
 
 

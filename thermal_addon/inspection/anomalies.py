@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..bake.voxels import connected_cells
+from ..base.weighted import weighted_median
 
 
 @dataclass
@@ -43,8 +44,10 @@ def texel_spacing_m(area: np.ndarray) -> float:
     return float(np.sqrt(np.median(area))) if len(area) else 0.0
 
 
-def find_anomalies(positions, ids, temperature, area, components, min_area_m2=0.01, cell_m=None) -> list[Anomaly]:
-    """Anomalies of every component, largest first within each component."""
+def find_anomalies(positions, ids, temperature, area, components, min_area_m2=0.01, cell_m=None,
+                   ranks=None) -> list[Anomaly]:
+    """Anomalies of every component, largest first within each component; ranks: each component's
+    seen samples ranked (statistics.seen_ranks), when made already."""
     cell = cell_m or 2.0 * texel_spacing_m(area)
     found = []
     for comp in components:
@@ -52,7 +55,7 @@ def find_anomalies(positions, ids, temperature, area, components, min_area_m2=0.
         if not m.any():
             continue
         t = temperature[m].astype(np.float64)
-        median = _weighted_median(t, area[m])
+        median = weighted_median(t, area[m], None if ranks is None else ranks.get(comp.id))
         for kind, limit, step in _limits(comp, median):
             sign = 1.0 if kind == "warm" else -1.0
             beyond = sign * (t - limit) > 0
@@ -92,12 +95,6 @@ def _limits(comp, median):
     elif comp.cold_delta_c is not None:
         out.append(("cold", median - comp.cold_delta_c, comp.cold_delta_c))
     return out
-
-
-def _weighted_median(values, weights):
-    order = np.argsort(values)
-    cw = np.cumsum(weights[order])
-    return float(values[order][min(np.searchsorted(cw, cw[-1] / 2), len(values) - 1)])
 
 
 def _split_by_spots(points, excess, step, cell):

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..bake.voxels import near_other_label
 from ..base.compiled import KERNEL_LOCK, compiled_kernels
+from ..base.weighted import ranked, weighted_percentiles
 from .components import UNTAGGED
 
 PERCENTILES = (5, 50, 95)
@@ -70,11 +71,16 @@ def interior_mask(positions: np.ndarray, ids: np.ndarray, margin_m: float) -> np
     return ~near_other_label(positions, ids, margin_m)
 
 
-def weighted_percentiles(values: np.ndarray, weights: np.ndarray, qs) -> list[float]:
-    order = np.argsort(values)
-    cw = np.cumsum(weights[order])
-    cw /= cw[-1]
-    return [float(values[order][min(np.searchsorted(cw, q / 100.0), len(values) - 1)]) for q in qs]
+def seen_ranks(ids: np.ndarray, temperature: np.ndarray, area: np.ndarray) -> dict:
+    """{component id: base.weighted.ranked pair of its seen samples' temperatures (float64) and
+    areas}: made once for the statistics' percentiles and the anomalies' medians (sorting every
+    component twice was a third of the statistics' time on the facade at 2048^2)."""
+    seen = np.isfinite(temperature)
+    out = {}
+    for cid in np.unique(ids[seen]).tolist():
+        m = seen & (ids == cid)
+        out[cid] = ranked(temperature[m].astype(np.float64), area[m])
+    return out
 
 
 def histogram(values: np.ndarray, weights: np.ndarray, bins: int = HISTOGRAM_BINS) -> dict:
@@ -87,8 +93,9 @@ def histogram(values: np.ndarray, weights: np.ndarray, bins: int = HISTOGRAM_BIN
 
 
 def component_statistics(ids, temperature, area, views_count, components, interior=None, surface_m2=None,
-                         extremes_min_views=3) -> dict:
-    """Statistics per component name (untagged texels under "untagged").
+                         extremes_min_views=3, ranks=None) -> dict:
+    """Statistics per component name (untagged texels under "untagged"); ranks: seen_ranks()'s,
+    when made already.
 
     surface_m2 ({id: m^2}, the mesh's own face areas) gives each component's exact area; without
     it the texel areas are summed (which miscounts thin parts a few texels wide at chart borders).
@@ -110,7 +117,7 @@ def component_statistics(ids, temperature, area, views_count, components, interi
             mean = float(np.average(t, weights=w))
             core = seen & interior & (views_count >= extremes_min_views)
             tc = temperature[core] if core.any() else t
-            p = weighted_percentiles(t, w, PERCENTILES)
+            p = weighted_percentiles(t, w, PERCENTILES, None if ranks is None else ranks.get(cid))
             entry.update(
                 mean_c=mean,
                 std_c=float(np.sqrt(np.average((t - mean) ** 2, weights=w))),

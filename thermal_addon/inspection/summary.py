@@ -13,7 +13,7 @@ import numpy as np
 from ..radiometry.probe_fit import correct_per_texel
 from .anomalies import find_anomalies, texel_spacing_m
 from .components import emissivity_per_texel
-from .statistics import component_statistics, interior_mask, texel_area_m2
+from .statistics import component_statistics, interior_mask, seen_ranks, texel_area_m2
 
 
 @dataclass
@@ -74,9 +74,11 @@ def inspect_samples(positions, ids, apparent, area, views_count, components, bou
                                                                                             units)
     margin = boundary_margin_m or 0.5 * texel_spacing_m(area)
     interior = interior_mask(positions, ids, margin)
+    ranks = seen_ranks(ids, temperature, area)
     stats = component_statistics(ids, temperature, area, views_count, components, interior, surface_m2,
-                                 extremes_min_views)
-    found = find_anomalies(positions, ids, temperature, area, components, min_area_m2=min_anomaly_area_m2)
+                                 extremes_min_views, ranks)
+    found = find_anomalies(positions, ids, temperature, area, components, min_area_m2=min_anomaly_area_m2,
+                           ranks=ranks)
     if s != 1.0:
         for a in found:
             a.centroid = [float(c) / s for c in a.centroid]
