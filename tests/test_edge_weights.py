@@ -44,6 +44,11 @@ def test_compiled_weights_are_the_numpy_passes(seed, dtype):
             assert np.abs(fast - slow).max() <= 1e-6, (margin, component, lab is None)
     all_ones = ew.weight_image(np.full((30, 40), 5.0, dtype), 0.0, None, 0.0)
     assert np.all(all_ones == 1.0)
+    # a margin beyond the compiled passes' reach (weight_image takes the numpy passes there): the
+    # compiled passes still give the same weights
+    wide = ew.EDGE_RAMP_REACH / 2 + 0.75
+    fast = ew._weights_compiled(compiled_kernels(), depth, wide, labels, 0.5)
+    assert np.abs(fast - ew.weights_numpy(depth, wide, labels, 0.5)).max() <= 1e-6
 
 
 @pytest.mark.parametrize("compiled", [True, False])

@@ -37,6 +37,10 @@ RAY_SPLIT = 1 << 15
 RASTER_TRIANGLES = 500_000
 GNOMONIC_CONE = 0.25  # rays at most 75.5 degrees off the axis (z >= 0.25): the plane z = 1 within 3.9 of its centre
 RASTER_SLACK = 1e-9  # a ray this close to a triangle's edge (barycentric) still hits it
+# kernels.edge_ramp looks 2 * margin rows up and down from each pixel: 9 rows at the default 2 px
+# (3 ms a 640 x 512 view); beyond this reach the whole-frame distance transform of the numpy
+# passes (15-20 ms whatever the margin) costs less
+EDGE_RAMP_REACH = 24
 
 
 class SceneRays:
@@ -343,7 +347,7 @@ def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None 
                  component_margin_px: float = 0.0) -> np.ndarray:
     """float32 (H, W) weights from a depth map (and component labels); all ones when both margins are 0."""
     kernels = compiled_kernels()
-    if kernels is not None:
+    if kernels is not None and np.ceil(2 * margin_px) <= EDGE_RAMP_REACH:
         return _weights_compiled(kernels, depth, margin_px, labels, component_margin_px)
     return weights_numpy(depth, margin_px, labels, component_margin_px)
 
