@@ -371,7 +371,7 @@ def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
         weight = np.ones((h, w), np.float32)
         if use_labels:
             with KERNEL_LOCK:
-                kernels.edge_pixels(depth, lab, jump, True, np.empty((h, w), np.uint8), label_edge)
+                kernels.label_edges(labels, label_edge)
             if label_zero:
                 weight[label_edge] = 0.0
     if use_labels and not label_zero:

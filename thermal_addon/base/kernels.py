@@ -33,8 +33,9 @@ FISHEYE = 2  # fx, fy, cx, cy, k1, k2, k3, k4 on theta: OPENCV_FISHEYE, and its 
 EPS = np.finfo(np.float64).eps  # as cameras.py: a fisheye point nearer the axis than this is on it
 
 
-def _compiled(function=None, parallel=True):
-    """numba.njit(parallel=parallel, cache=True, nogil=True), with the compiled code cached apart for each name this
+def _compiled(function=None, parallel=True, inline="never"):
+    """numba.njit(parallel=parallel, cache=True, nogil=True, inline=inline; "always": numba's own
+    inlining, for a helper called per pixel), with the compiled code cached apart for each name this
     file is imported under: numba's cache rebuilds a function's globals by importing the module it
     was compiled in, so a cache written as thermal_twin.thermal_addon.* (the tests) fails to load as
     thermal_addon.* (the CLI) or bl_ext.*.thermal_twin.* (Blender). numba picks the cache's place
@@ -44,12 +45,12 @@ def _compiled(function=None, parallel=True):
     the outputs' beside the statistics') run Python meanwhile; the parallel loops still take
     compiled.KERNEL_LOCK, which the GIL no longer gives them for free."""
     if function is None:
-        return lambda f: _compiled(f, parallel)
+        return lambda f: _compiled(f, parallel, inline)
     before = numba.config.CACHE_DIR
     base = Path(before) if before else Path(__file__).parent / "__pycache__"
     numba.config.CACHE_DIR = str(base / f"numba-{__name__}")
     try:
-        return numba.njit(parallel=parallel, cache=True, nogil=True)(function)
+        return numba.njit(parallel=parallel, cache=True, nogil=True, inline=inline)(function)
     finally:
         numba.config.CACHE_DIR = before
 
@@ -633,34 +634,41 @@ def _label_change(a, b):
     return a != b and a >= 0 and b >= 0
 
 
-@_compiled
-def edge_pixels(depth, labels, jump, use_labels, free, label_edge):
-    """edge_weights.discontinuities and label_changes in one pass over a view's pixels: free is 0
-    on a pixel with a depth jump to one of its four neighbours and 1 elsewhere (what OpenCV's
-    distance transform measures from); label_edge is True on a pixel whose label differs from a
-    neighbour's (both >= 0), where use_labels. jump has the depth's type, as numpy computes it."""
+@_compiled(parallel=False, inline="always")  # a call per pixel: as a call it doubled edge_ramp's time
+def _depth_edge(depth, r, c, jump):
+    """Whether pixel (r, c) has a depth jump (_jumpy) to one of its four neighbours."""
     h, w = depth.shape
+    d = depth[r, c]
+    return (r > 0 and _jumpy(d, depth[r - 1, c], jump)) or (r < h - 1 and _jumpy(d, depth[r + 1, c], jump)) \
+        or (c > 0 and _jumpy(d, depth[r, c - 1], jump)) or (c < w - 1 and _jumpy(d, depth[r, c + 1], jump))
+
+
+@_compiled(parallel=False, inline="always")
+def _label_edge(labels, r, c):
+    """Whether pixel (r, c)'s label differs from one of its four neighbours' (both >= 0)."""
+    h, w = labels.shape
+    a = labels[r, c]
+    return (r > 0 and _label_change(a, labels[r - 1, c])) or (r < h - 1 and _label_change(a, labels[r + 1, c])) \
+        or (c > 0 and _label_change(a, labels[r, c - 1])) or (c < w - 1 and _label_change(a, labels[r, c + 1]))
+
+
+@_compiled
+def label_edges(labels, out):
+    """edge_weights.label_changes in one pass over a view's pixels: out is True on a pixel whose
+    label differs from a neighbour's (both >= 0); what a view without depth margins still needs."""
+    h, w = labels.shape
     for r in numba.prange(h):
         for c in range(w):
-            d = depth[r, c]
-            edge = (r > 0 and _jumpy(d, depth[r - 1, c], jump)) or (r < h - 1 and _jumpy(d, depth[r + 1, c], jump)) \
-                or (c > 0 and _jumpy(d, depth[r, c - 1], jump)) or (c < w - 1 and _jumpy(d, depth[r, c + 1], jump))
-            free[r, c] = 0 if edge else 1
-            if use_labels:
-                a = labels[r, c]
-                label_edge[r, c] = (r > 0 and _label_change(a, labels[r - 1, c])) \
-                    or (r < h - 1 and _label_change(a, labels[r + 1, c])) \
-                    or (c > 0 and _label_change(a, labels[r, c - 1])) \
-                    or (c < w - 1 and _label_change(a, labels[r, c + 1]))
+            out[r, c] = _label_edge(labels, r, c)
 
 
 @_compiled
 def edge_ramp(depth, labels, jump, use_labels, label_zero, margin, reach, row_gap, label_edge, out):
     """edge_weights' depth-edge weights in two passes over a view's pixels, for margin > 0: out =
     smoothstep((d - margin) / margin) in float32, d a pixel centre's distance to the nearest
-    pixel with a depth jump to one of its four neighbours (edge_pixels' test) or to the frame's
-    border, and 0 where the depth is a miss (inf); label_edge as edge_pixels makes it, and with
-    label_zero the weight 0 on it as well.
+    pixel with a depth jump to one of its four neighbours (_depth_edge) or to the frame's border,
+    and 0 where the depth is a miss (inf); label_edge as label_edges makes it (where use_labels),
+    and with label_zero the weight 0 on it as well.
 
     Written here rather than OpenCV's exact distance transform over the whole frame (3.4 ms of a
     640 x 512 view, beside 2.5 ms for the edge pass and a third pass for the ramp) because the
@@ -673,17 +681,11 @@ def edge_ramp(depth, labels, jump, use_labels, label_zero, margin, reach, row_ga
     for r in numba.prange(h):
         last = -far
         for c in range(w):
-            d = depth[r, c]
-            if (r > 0 and _jumpy(d, depth[r - 1, c], jump)) or (r < h - 1 and _jumpy(d, depth[r + 1, c], jump)) \
-                    or (c > 0 and _jumpy(d, depth[r, c - 1], jump)) or (c < w - 1 and _jumpy(d, depth[r, c + 1], jump)):
+            if _depth_edge(depth, r, c, jump):
                 last = c
             row_gap[r, c] = min(c - last, far)
             if use_labels:
-                a = labels[r, c]
-                label_edge[r, c] = (r > 0 and _label_change(a, labels[r - 1, c])) \
-                    or (r < h - 1 and _label_change(a, labels[r + 1, c])) \
-                    or (c > 0 and _label_change(a, labels[r, c - 1])) \
-                    or (c < w - 1 and _label_change(a, labels[r, c + 1]))
+                label_edge[r, c] = _label_edge(labels, r, c)
         following = w - 1 + far
         for c in range(w - 1, -1, -1):
             if row_gap[r, c] == 0:
