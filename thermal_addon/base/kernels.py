@@ -35,7 +35,9 @@ EPS = np.finfo(np.float64).eps  # as cameras.py: a fisheye point nearer the axis
 
 def _compiled(function=None, parallel=True, inline="never"):
     """numba.njit(parallel=parallel, cache=True, nogil=True, inline=inline; "always": numba's own
-    inlining, for a helper called per pixel), with the compiled code cached apart for each name this
+    inlining, for every helper called per pixel or texel: as calls they kept the parallel loops
+    from scaling, project_pass on the facade's views at 2048^2 taking 42 ms on two threads against
+    52 on one, and 27 ms on two inlined, the same numbers), with the compiled code cached apart for each name this
     file is imported under: numba's cache rebuilds a function's globals by importing the module it
     was compiled in, so a cache written as thermal_twin.thermal_addon.* (the tests) fails to load as
     thermal_addon.* (the CLI) or bl_ext.*.thermal_twin.* (Blender). numba picks the cache's place
@@ -62,7 +64,7 @@ def probe(out):
         out[i] = i
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _in_front(texels, r, rotation, translation, centre, box, has_box):
     """Texel row r (projection.texel_rows) in the camera frame: (x, y, z, n . (centre - x), whether
     the camera faces its front with it ahead and, with has_box, inside the field's box)."""
@@ -172,7 +174,7 @@ def decode(px, at, cos, cos_min, min_weight, seen, idx_out, value_out, weight_ou
     return lit, grazing, edge, k
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _sample_one(i, u, v, x, y, z, front, both, width, height, smooth_jump, depth_tolerance, hidden, rgb, dist, cos):
     """sample_pass for one candidate (camera-frame point x, y, z at COLMAP pixel u, v): fills rgb[i],
     dist[i] and cos[i] where it lands on sensor data, and returns its code."""
@@ -218,7 +220,7 @@ def sample_pass(xy, x_cam, front, both, width, height, smooth_jump, depth_tolera
                               height, smooth_jump, depth_tolerance, hidden, rgb, dist, cos)
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _pixel(kind, c, x, y, z):
     """COLMAP's img_from_cam of a point ahead of the camera (z > 0) for the PERSPECTIVE and FISHEYE
     families, c their coefficients (projection.compiled_model)."""
@@ -325,7 +327,7 @@ def push_values(idx, v, robust, robust_count, blocks, exact, full_slot, chunk_de
         chunk_deepest[c] = deepest
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _cell_of(q, origin, h, n):
     return min(max(int(np.floor((q - origin) / h)), 0), n - 1)
 
@@ -579,7 +581,7 @@ def near_other_cells(sorted_keys, sorted_labels, deltas, flagged_out):
         flagged_out[k] = flagged[cell_of[k]]
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _texel_step(positions, t, ahead, behind):
     """statistics._difference at one texel along one texture axis, from its neighbours' slots
     (-1: no texel there): the central difference inside a chart, the shorter one-sided one across
@@ -620,7 +622,7 @@ def texel_areas(covered, resolution, slot, positions, out):
         out[t] = np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _jumpy(d1, d2, jump):
     """edge_weights.discontinuities' test of two neighbouring depths: a hit next to a miss, or
     depths more than `jump` of the nearer apart (two misses are no jump)."""
@@ -629,12 +631,12 @@ def _jumpy(d1, d2, jump):
     return abs(d1 - d2) > jump * min(d1, d2)
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _label_change(a, b):
     return a != b and a >= 0 and b >= 0
 
 
-@_compiled(parallel=False, inline="always")  # a call per pixel: as a call it doubled edge_ramp's time
+@_compiled(parallel=False, inline="always")
 def _depth_edge(depth, r, c, jump):
     """Whether pixel (r, c) has a depth jump (_jumpy) to one of its four neighbours."""
     h, w = depth.shape
@@ -844,7 +846,7 @@ def _depth_band(faces, scratch, grid, cell_start, rays, pixel, row_lo, row_hi, s
                     tri_out[p] = f
 
 
-@_compiled(parallel=False)
+@_compiled(parallel=False, inline="always")
 def _to_camera(vertices, rotation, translation, i, scratch):
     x, y, z = vertices[i, 0], vertices[i, 1], vertices[i, 2]
     for k in range(3):
