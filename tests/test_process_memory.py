@@ -85,3 +85,63 @@ def test_cycles_are_still_collected_with_fewer_collections(fewer):
     alive, made = int(out[1]), int(out[2])
     assert made == 2000
     assert alive < 0.1 * made  # 200,000 cycles x 2 objects: the thresholds' 20,000 x 50 reach them
+
+
+# one 64 MB array touched at one byte in every 2 MB: whether fewer_huge_pages changed numpy's
+# setting, whether numpy still asks for huge pages after it, and how much memory became resident
+SPARSE = """
+import sys
+import numpy as np
+sys.path.insert(0, {root!r})
+import extension_package
+from thermal_twin.thermal_addon.base.process_memory import fewer_huge_pages
+changed = fewer_huge_pages() if {fewer} else False
+def resident():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+a = np.empty(64 << 20, np.uint8)
+before = resident()
+a[::2 << 20] = 1
+grown = resident() - before
+asks = np.core.multiarray._set_madvise_hugepage(False)  # it returns the setting it replaces
+print(changed, asks, grown)
+"""
+
+
+def _transparent_huge_pages() -> str:
+    """The kernel's mode, "always", "madvise" or "never" ("never" where it has none)."""
+    try:
+        text = Path("/sys/kernel/mm/transparent_hugepage/enabled").read_text()
+    except OSError:
+        return "never"
+    return text[text.index("[") + 1:text.index("]")]
+
+
+def _sparse(fewer: bool, env=None):
+    out = subprocess.run([sys.executable, "-c", SPARSE.format(root=str(ROOT), fewer=fewer)], capture_output=True,
+                         text=True, check=True, env=env).stdout.split()
+    return out[0] == "True", out[1] == "True", int(out[2])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="transparent huge pages: Linux only")
+def test_sparse_arrays_page_in_only_what_is_touched():
+    """32 bytes touched, 2 MB apart: 32 small pages (128 kB) with fewer_huge_pages, where numpy's
+    default asks for huge pages and the kernel gives them on request (the mode "madvise") or to
+    every mapping ("always"), 32 huge ones (64 MB)."""
+    mode = _transparent_huge_pages()
+    changed, asks, grown = _sparse(True)
+    assert changed and not asks  # numpy no longer asks, whatever the kernel's mode
+    if mode != "always":  # (there the kernel gives huge pages whatever numpy asks)
+        assert grown < 1 << 20
+    _, asks, grown = _sparse(False)
+    assert asks  # numpy's own default on Linux
+    if mode in ("madvise", "always"):
+        assert grown > 32 << 20
+
+
+def test_a_users_huge_page_setting_is_left_alone():
+    import os
+
+    env = dict(os.environ, NUMPY_MADVISE_HUGEPAGE="1")
+    changed, asks, _ = _sparse(True, env)
+    assert not changed and asks
