@@ -26,7 +26,7 @@ from thermal_twin.thermal_addon.bake import edge_weights as ew  # noqa: E402
 from thermal_twin.thermal_addon.base.blas_threads import serial_blas  # noqa: E402
 from thermal_twin.thermal_addon.base.compiled import compiled_kernels  # noqa: E402
 from thermal_twin.thermal_addon.base.conventions import Rigid3  # noqa: E402
-from thermal_twin.thermal_addon.base.process_memory import fewer_huge_pages, keep_freed_memory  # noqa: E402
+from thermal_twin.thermal_addon.base.process_memory import keep_freed_memory  # noqa: E402
 from thermal_twin.thermal_addon.camera.models import Camera  # noqa: E402
 
 CAMERA = Camera("OPENCV", 640, 512, (700.0, 700.0, 320.0, 256.0, -0.1, 0.02, 0.001, -0.001))
@@ -71,7 +71,7 @@ def main():
     parser.add_argument("--sizes", default="100,300,700,1400")
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
-    keep_freed_memory(), fewer_huge_pages(), serial_blas()  # as the command line runs
+    keep_freed_memory(), serial_blas()  # as the command line runs
     kernels = compiled_kernels()
     if kernels is None:
         raise SystemExit("numba cannot run here: depth maps are embree's rays only")

@@ -28,8 +28,8 @@ import json, sys, time
 sys.path.insert(0, {root!r})
 import extension_package  # noqa: F401
 from thermal_twin.thermal_addon.base.blas_threads import serial_blas
-from thermal_twin.thermal_addon.base.process_memory import fewer_huge_pages, keep_freed_memory
-keep_freed_memory(), fewer_huge_pages(), serial_blas()  # as the command line runs
+from thermal_twin.thermal_addon.base.process_memory import keep_freed_memory
+keep_freed_memory(), serial_blas()  # as the command line runs
 sys.path.insert(0, {root!r} + "/bench")
 import bpy, numpy as np
 from plain_cycles import plain_bake_seconds

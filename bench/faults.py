@@ -58,14 +58,12 @@ def main(argv=None):
     parser.add_argument("--outputs", action="store_true", help="write the outputs too")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--glibc-default", action="store_true",
-                        help="leave glibc's malloc and numpy's huge pages as they are (the command line keeps freed "
-                             "memory and asks for no huge pages: process_memory.py)")
+                        help="leave glibc's malloc as it is (the command line keeps freed memory: process_memory.py)")
     args = parser.parse_args(argv)
     if not args.glibc_default:  # as `python -m thermal_addon` runs: before anything large is allocated
-        from thermal_addon.base.process_memory import fewer_huge_pages, keep_freed_memory
+        from thermal_addon.base.process_memory import keep_freed_memory
 
         keep_freed_memory()
-        fewer_huge_pages()
 
     total = Meter()
     meter = Meter()

@@ -1,10 +1,9 @@
 import sys
 
 from .base.blas_threads import serial_blas
-from .base.process_memory import fewer_collections, fewer_huge_pages, keep_freed_memory
+from .base.process_memory import fewer_collections, keep_freed_memory
 
 keep_freed_memory()  # before anything is allocated: a command is one job, then the process ends
-fewer_huge_pages()
 fewer_collections()
 serial_blas()  # numpy's OpenBLAS threads would spin on the cores numba, embree and Cycles work on
 

@@ -1,5 +1,4 @@
-"""The command-line process keeps the memory it frees, so a bake does not fault in fresh pages
-(and leaves numpy's arrays on small pages: fewer_huge_pages).
+"""The command-line process keeps the memory it frees, so a bake does not fault in fresh pages.
 
 glibc's malloc hands every block above its mmap threshold (at most 32 MB) to the kernel with
 mmap and gives it back with munmap when freed; the next array of that size is fresh memory again,
@@ -37,28 +36,6 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, KEEP_TOP))
-
-
-def fewer_huge_pages() -> bool:
-    """numpy's large arrays left on the system's ordinary 4 kB pages in a one-job process; False
-    where the user set NUMPY_MADVISE_HUGEPAGE (numpy reads it itself) or numpy lacks the switch.
-
-    numpy asks the kernel for transparent huge pages (madvise) for every array of 4 MB or more.
-    The kernel then zeroes 2 MB at the first touch of any byte in it, and a bake touches many of
-    its large arrays only in part: the median's slots of the texels few views see, the buffers
-    sized for the largest view, a texture's uncovered texels. On the facade at 2048^2, four runs
-    alternated with and without: the kernel's time 2.2-2.9 s against 3.0-3.6 s (13-14 % of the
-    CPU time against 18 %), the peak 1.93 GB against 2.03, the user time the same. Twice as many
-    faults, each of a 4 kB page. (A kernel set to give huge pages to every mapping, the mode
-    "always", gives them whatever numpy asks.)"""
-    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
-        return False
-    try:
-        from numpy.core.multiarray import _set_madvise_hugepage
-    except ImportError:
-        return False
-    _set_madvise_hugepage(False)
-    return True
 
 
 # Python's cyclic collector, for a one-job process: a young-generation pass every 20,000 new
