@@ -347,9 +347,14 @@ def weight_image(depth: np.ndarray, margin_px: float, labels: np.ndarray | None 
                  component_margin_px: float = 0.0) -> np.ndarray:
     """float32 (H, W) weights from a depth map (and component labels); all ones when both margins are 0."""
     kernels = compiled_kernels()
-    if kernels is not None and np.ceil(2 * margin_px) <= EDGE_RAMP_REACH:
+    if kernels is not None and _ramp_reach(margin_px) <= EDGE_RAMP_REACH:
         return _weights_compiled(kernels, depth, margin_px, labels, component_margin_px)
     return weights_numpy(depth, margin_px, labels, component_margin_px)
+
+
+def _ramp_reach(margin_px: float) -> int:
+    """The rows kernels.edge_ramp looks up and down from each pixel: where a margin's ramp ends."""
+    return int(np.ceil(2 * margin_px))
 
 
 def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
@@ -357,7 +362,7 @@ def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
     the edge pass, OpenCV's distance transform and the ramp 6.5 ms, kernels.edge_ramp 2-3 ms)."""
     h, w = depth.shape
     use_labels = labels is not None and component_margin_px > 0
-    label_edge = np.zeros((h, w) if use_labels else (1, 1), bool)
+    label_edge = np.empty((h, w) if use_labels else (1, 1), bool)  # (both passes write every pixel of it)
     lab = labels if use_labels else np.zeros((1, 1), np.int64)
     jump = depth.dtype.type(DEPTH_JUMP)
     # the ramp ends within a pixel: 0 on the edge's pixels, 1 beyond (else a ramp of its own)
@@ -366,7 +371,7 @@ def _weights_compiled(kernels, depth, margin_px, labels, component_margin_px):
         weight = np.empty((h, w), np.float32)
         with KERNEL_LOCK:
             kernels.edge_ramp(depth, lab, jump, use_labels, label_zero, np.float32(margin_px),
-                              int(np.ceil(2 * margin_px)), np.empty((h, w), np.int32), label_edge, weight)
+                              _ramp_reach(margin_px), np.empty((h, w), np.int32), label_edge, weight)
     else:
         weight = np.ones((h, w), np.float32)
         if use_labels:
