@@ -14,13 +14,13 @@ import numpy as np
 from ..bake.checks import check_min_views
 from ..bake.fusion import MODES
 from ..bake.pairing import MISSING_THERMAL, pair_views, parse_shard
-from ..base.compiled import kernels_loading
 from ..base.errors import InputError
 from ..io.colmap import read_model
 from ..io.outputs import holds_output
 from ..radiometry.harmonise import READ_TIMES
 from ..radiometry.offsets import check_times_csv
 from ..survey.schema import load_survey
+from .blender_file import blender_then_kernels
 from .console import console
 from .requests import BakeRequest, FuseRequest, Overrides
 from .survey_scene import SurveyScene, load_survey_scene
@@ -158,7 +158,7 @@ def run_bake(request: BakeRequest, require_cached: bool = False, extra: dict | N
         report = None if request.force or not request.use_cache else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
             return {**report, "up_to_date": True}
-    with kernels_loading():  # numba loads while Blender starts and the scene is read
+    with blender_then_kernels():  # numba loads while the scene is read
         return _bake_into(request, survey, out, require_cached, extra)
 
 

@@ -15,7 +15,6 @@ from typing import NamedTuple
 import numpy as np
 
 from ..bake.edge_weights import SceneRays, pixel_rays
-from ..base.compiled import kernels_loading
 from ..base.errors import InputError
 from ..inspection.validation import (
     RESIDUAL_LIMIT_C,
@@ -33,6 +32,7 @@ from ..radiometry.offsets import TIMED_MODES, capture_times, kept_samples, predi
 from ..radiometry.shading import shading_at, shading_image
 from ..survey.schema import load_survey
 from .bake_run import bake_survey, georeference_section, resolved_survey, survey_cache
+from .blender_file import blender_then_kernels
 from .console import console
 from .requests import ValidateRequest
 from .run_key import input_paths
@@ -117,7 +117,7 @@ def run_validate(request: ValidateRequest) -> dict:
     model_views = pair_views(survey, read_model(survey.colmap))[0]
     _check_views_left(survey, len(model_views))
     require_capture_times(model_views, survey.harmonise, survey.path, survey.capture_times)
-    with kernels_loading():  # numba loads while Blender starts and the scene is read, as in a bake
+    with blender_then_kernels():  # numba loads while the scene is read
         return _validate_mesh(request, survey, out, texels)
 
 

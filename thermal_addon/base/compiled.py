@@ -42,7 +42,9 @@ def kernels_loading():
     """compiled_kernels() on a thread of its own while the block runs (and waited for when it
     ends, so no import is left half done): numba's import and its cached loops' first load
     (1-1.5 s, held by the GIL) overlap what the block does without the GIL, Blender's operators
-    (its home file, the mesh import) and pycolmap's and embree's compiled code."""
+    (its home file, the mesh import) and pycolmap's and embree's compiled code. Enter it only once
+    bpy is imported (app.blender_file.blender_then_kernels says why: the two imports at once can
+    deadlock)."""
     thread = threading.Thread(target=compiled_kernels, name="numba load", daemon=True)
     thread.start()
     try:
