@@ -245,9 +245,10 @@ def blind_view_warnings(target, views, records, values_of=None, mesh_path=None) 
     return warnings
 
 
-@holds_output(lambda request: request.out)
-def run_fuse(request: FuseRequest) -> dict:
-    """Gather the view caches of shard folders into request.out and fuse them as one run would.
+@holds_output(lambda request, extra=None: request.out)
+def run_fuse(request: FuseRequest, extra: dict | None = None) -> dict:
+    """Gather the view caches of shard folders into request.out and fuse them as one run would
+    (extra: more report keys, the cluster's for bake --cluster).
 
     The shards' bake settings are taken from their cache manifests (the same cache keys, the same
     samples). The fusion mode is request.fusion when given; else the shards' mode when they agree;
@@ -283,4 +284,5 @@ def run_fuse(request: FuseRequest) -> dict:
     else:
         fusion, source = settings.get("fusion"), "the shards"
     overrides = Overrides(**{**{k: settings.get(k) for k in Overrides.names()}, "fusion": fusion})
-    return run_bake(BakeRequest(Path(survey), out, overrides), require_cached=True, extra={"fusion_from": source})
+    return run_bake(BakeRequest(Path(survey), out, overrides), require_cached=True,
+                    extra={"fusion_from": source, **(extra or {})})

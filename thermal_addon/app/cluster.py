@@ -87,6 +87,5 @@ def bake_on_cluster(request: ClusterRequest) -> dict:
         spec, p = failed[0]
         tail = "\n".join((p.stderr or "").strip().splitlines()[-5:])
         raise RuntimeError(f"{len(failed)} of {len(done)} shards failed; views {spec}: exit {p.returncode}\n{tail}")
-    report = run_fuse(FuseRequest(tuple(shards), out, survey.path))
-    report["cluster"] = {"address": str(request.address), "shards": len(shards), "worker_python": python}
-    return report
+    cluster = {"address": str(request.address), "shards": len(shards), "worker_python": python}
+    return run_fuse(FuseRequest(tuple(shards), out, survey.path), extra={"cluster": cluster})  # in report.json too
