@@ -27,7 +27,7 @@ print("BLAS", [i["num_threads"] for i in threadpool_info() if i["user_api"] == "
 def _blas_threads(code, **env):
     environ = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                         env=dict(environ, **env)).stdout
+                         env=dict(environ, **env), timeout=300).stdout
     line = [x for x in out.splitlines() if x.startswith("BLAS ")]
     assert line, out
     return eval(line[-1][5:])  # a list of ints, printed by the child

@@ -32,7 +32,7 @@ print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 
 def _faults(keep: bool, env=None):
     out = subprocess.run([sys.executable, "-c", LOOP.format(root=str(ROOT), keep=keep)], capture_output=True,
-                         text=True, check=True, env=env).stdout.split()
+                         text=True, check=True, env=env, timeout=300).stdout.split()
     return out[0] == "True", int(out[1])
 
 
@@ -80,7 +80,7 @@ def test_cycles_are_still_collected_with_fewer_collections(fewer):
     made: of 200,000 cycles, the ones still alive at the end are no more than the young
     generation's few batches, as with the default."""
     out = subprocess.run([sys.executable, "-c", CYCLES.format(root=str(ROOT), fewer=fewer)], capture_output=True,
-                         text=True, check=True).stdout.split()
+                         text=True, check=True, timeout=300).stdout.split()
     assert (out[0] == "True") == fewer
     alive, made = int(out[1]), int(out[2])
     assert made == 2000
