@@ -406,3 +406,45 @@ def test_fuse_into_the_surveys_folder_is_refused_before_gathering(tiny, tmp_path
     code, _, err = run(capsys, "fuse", tmp_path / "a", "--out", tiny)  # the survey named by the shard
     assert code == 2 and f"{tiny}: the output folder holds {tiny}/" in err
     assert snapshot(tiny) == before and not (tiny / "cache").exists()
+
+
+def test_a_bake_into_a_folder_holding_files_of_its_outputs_names_refuses_and_keeps_them(tiny, tmp_path):
+    """A folder no run of ours wrote, with the user's own preview.png and report.html (names a twin
+    writes): the bake is refused before its scene is built, naming the file, and the folder is as
+    it was (a stranger's run replaced both without a word)."""
+    folder = tmp_path / "my folder"
+    folder.mkdir()
+    mine = {"preview.png": b"my own picture", "report.html": b"<p>my own report</p>", "notes.txt": b"keep"}
+    for name, body in mine.items():
+        (folder / name).write_bytes(body)
+    out = cli("bake", tiny / "survey.toml", "--out", folder, "--resolution", "64")
+    assert out.returncode == 2, out.stderr
+    assert "preview.png" in out.stderr and "no earlier run wrote" in out.stderr and "Traceback" not in out.stderr
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == mine
+
+
+def test_the_swap_replaces_only_what_an_earlier_run_wrote(tmp_path):
+    """staged_outputs: the previous run's files are replaced or removed; a user's file of a name the
+    run writes is refused before the run writes (replaces) and at the swap (a name it made), and
+    a user's file of another name stays."""
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.io import outputs
+
+    out = tmp_path / "twin"
+    with outputs.staged_outputs(out, replaces=("a.txt", "b.txt")) as stage:
+        (stage / "a.txt").write_text("run 1")
+        (stage / "b.txt").write_text("run 1")
+    (out / "mine.txt").write_text("mine")
+    with outputs.staged_outputs(out, replaces=("a.txt", "b.txt")) as stage:  # b.txt not written this time
+        (stage / "a.txt").write_text("run 2")
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["a.txt", "mine.txt"]
+    assert (out / "a.txt").read_text() == "run 2"
+    (out / "b.txt").write_text("the user's b")
+    with pytest.raises(InputError, match="b.txt: holds b.txt, which no earlier run wrote"):
+        with outputs.staged_outputs(out, replaces=("a.txt", "b.txt")):
+            pytest.fail("the run must be refused before it writes")
+    with pytest.raises(InputError, match="mine.txt: holds mine.txt, which no earlier run wrote"):
+        with outputs.staged_outputs(out) as stage:  # a name the run made, not declared up front
+            (stage / "mine.txt").write_text("run 3")
+    assert (out / "mine.txt").read_text() == "mine" and (out / "b.txt").read_text() == "the user's b"
+    assert (out / "a.txt").read_text() == "run 2"

@@ -56,7 +56,7 @@ from ..report.html import write_components_csv, write_html
 from .console import console
 from .survey_scene import view_values
 
-# every file a point bake can write (a folder written before output manifests had these replaced)
+# every file a point bake can write (a run into a folder holding one that no run of ours wrote is refused)
 POINT_FILES = ("points.ply", "points.las", "points.laz", "preview.png", "report.json", "components.csv", "report.html",
                "thermal_twin.blend")
 

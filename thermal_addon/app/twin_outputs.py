@@ -19,7 +19,7 @@ from ..io.pose_hints import views_metadata
 from ..radiometry.probe_fit import calibrate_fused
 from .survey_scene import SurveyScene
 
-# Every file a bake can write: a folder written before output manifests existed has these replaced.
+# Every file a bake can write: a run into a folder holding one that no run of ours wrote is refused
 TWIN_FILES = ("temperature.exr", "raw.exr", "apparent.exr", "views.exr", "std.exr", "mesh.obj", "mesh.ply",
               "mesh.stl", "mesh.glb", "mesh.gltf", "preview.png", "report.json", "components.csv", "report.html",
               "twin.glb", "inspection.ifc", "thermal_twin.blend")
@@ -32,6 +32,7 @@ def projector_stage(out: Path):
     """Where a headless run's scene build writes the projectors' images (build_scene's
     image_folder): a private folder inside `out`, which write_outputs moves into the twin; removed
     when the run ends, so a failed or shard-only run leaves none."""
+    outputs.refuse_unlisted(out, files=TWIN_FILES)  # before the scene is built, not after the bake
     with outputs.run_stage(out, folders=(PROJECTOR_IMAGES,)) as stage:
         yield stage / PROJECTOR_IMAGES
 

@@ -232,15 +232,17 @@ def require_complete(folder: Path):
 @contextmanager
 def staged_outputs(out: Path, replaces=(), whole_run: bool = True):
     """Yields a private folder inside `out` for a run's files; when the block ends without error
-    they replace the previous run's files (those its manifest lists, and the names in `replaces`
-    for a folder written before manifests existed) in `out`, else they are dropped and `out` is
-    untouched. whole_run=False (a run that rewrites some of a twin's files, like `report`) swaps
+    they replace the previous run's files (those its manifest lists) in `out`, else they are
+    dropped and `out` is untouched. `replaces`: the names the run may write, refused now, before it
+    writes anything, where `out` holds a file of that name that no run of ours wrote (refuse_unlisted).
+    whole_run=False (a run that rewrites some of a twin's files, like `report`) swaps
     its files in and leaves the others. The swap itself is a few renames under an INCOMPLETE marker:
     a run killed then leaves the marker, and readers refuse the folder until a run completes."""
     out = Path(out)
+    refuse_unlisted(out, files=replaces)
     with _private_stage(out) as stage:
         yield stage
-        _swap_in(stage, out, replaces, whole_run)
+        _swap_in(stage, out, whole_run)
 
 
 @contextmanager
@@ -251,13 +253,23 @@ def run_stage(out: Path, folders=()):
     output folders the run will swap in, refused now, before any work, if `out` holds a folder of
     that name that no run of ours wrote (the swap would replace it)."""
     out = Path(out)
-    ours = set(_previous_outputs(out))  # (the folder itself is checked by _private_stage)
-    for name in folders:
-        if (out / name).exists() and name not in ours:
-            raise InputError(f"holds {name}, which no earlier run wrote, and this run writes a folder of that name: "
-                             "move it, or give another --out", out / name)
+    refuse_unlisted(out, folders=folders)  # (the folder itself is checked by _private_stage)
     with _private_stage(out) as stage:
         yield stage
+
+
+def refuse_unlisted(out: Path, files=(), folders=()):
+    """An InputError naming the first of `files` and `folders` (names a run writes) that `out`
+    holds although no earlier run of ours wrote it (no outputs manifest lists it): the run would
+    replace a user's file. Called before any work where the names are known (the scene build's
+    stage), and again by the swap itself for every name the run made."""
+    out = Path(out)
+    ours = set(_previous_outputs(out))
+    for names, kind in ((folders, "a folder"), (files, "a file")):
+        for name in names:
+            if (out / name).exists() and name not in ours:
+                raise InputError(f"holds {name}, which no earlier run wrote, and this run writes {kind} of that "
+                                 "name: move it, or give another --out", out / name)
 
 
 _live: set[str] = set()  # this process's staging folders still in use (not a killed run's leftovers)
@@ -279,16 +291,18 @@ def _private_stage(out: Path):
         shutil.rmtree(stage, ignore_errors=True)
 
 
-def _swap_in(stage: Path, out: Path, replaces, whole_run: bool):
-    """The stage's files and folders (a folder is one output, replaced whole) into `out`."""
+def _swap_in(stage: Path, out: Path, whole_run: bool):
+    """The stage's files and folders (a folder is one output, replaced whole) into `out`: only
+    what an earlier run of ours wrote is replaced or removed, never a user's file or folder."""
     new = sorted(p.name for p in stage.iterdir())
     previous = _previous_outputs(out)
-    for name in new:  # a run replaces its own outputs, never a user's folder
+    for name in new:
         target = out / name
         if target.is_dir() and not target.is_symlink() and not ((stage / name).is_dir() and name in previous):
             raise InputError("is a folder, where this run writes its output of that name: move it or give another "
                              "--out", target)
-    old = previous + [n for n in replaces if (out / n).is_file()] if whole_run else []
+    refuse_unlisted(out, files=new)
+    old = previous if whole_run else []
     # each file's size and digest, so a rerun can tell a damaged or replaced output from the one written
     digests = {} if whole_run else _previous_digests(out)
     digests.update({name: output_record(stage / name) for name in new})
