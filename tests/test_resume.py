@@ -59,12 +59,33 @@ def test_shards_fuse_into_the_same_floats_as_one_run(blender, tiny_reference, tm
     assert not (tmp_path / "d" / "temperature.exr").exists()
 
 
-def test_shards_of_other_settings_are_refused(blender, tmp_path):
+def test_shards_of_other_settings_are_refused(blender, tmp_path, capsys):
     from thermal_twin.thermal_addon.app.cli import main
 
     assert _bake(TINY, tmp_path / "a", "--views", "0:4") == 0
     assert main(["bake", str(TINY), "--out", str(tmp_path / "b"), "--resolution", "128", "--views", "4:8"]) == 0
+    capsys.readouterr()
     assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "c")]) == 2
+    said = capsys.readouterr().err
+    assert f"{tmp_path / 'b'}: baked with other settings (resolution) or another mesh than {tmp_path / 'a'}" in said
+    assert not (tmp_path / "c").exists()  # refused before a view is gathered
+
+
+def test_shards_of_two_surveys_or_one_shard_twice_are_refused(blender, tmp_path, capsys):
+    """The fisheye and the pinhole tiny surveys share their mesh and settings: fused together, the
+    second survey's views were left out of the twin without a word."""
+    from thermal_twin.thermal_addon.app.cli import main
+
+    fisheye = ROOT / "sample_scenes" / "tiny" / "fisheye" / "survey.toml"
+    assert _bake(TINY, tmp_path / "a", "--views", "0:8", "--cache-only") == 0
+    assert _bake(fisheye, tmp_path / "f", "--views", "0:4", "--cache-only") == 0
+    capsys.readouterr()
+    assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "f"), "--out", str(tmp_path / "c")]) == 2
+    said = capsys.readouterr().err
+    assert f"{tmp_path / 'f'}: baked from the survey {fisheye}" in said and "one survey" in said
+    assert main(["fuse", str(tmp_path / "a"), str(tmp_path / "a"), "--out", str(tmp_path / "c")]) == 2
+    assert "given twice" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
 
 
 def test_sigkill_mid_bake_then_resume(blender, tmp_path):

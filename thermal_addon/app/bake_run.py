@@ -268,7 +268,7 @@ def run_fuse(request: FuseRequest, extra: dict | None = None) -> dict:
             named = None
     if named:  # before the shards' views are gathered into out/cache
         check_output_folder(out, input_paths(load_survey(named)))
-    manifests = gather([str(s) for s in request.shards], out / "cache")
+    manifests = gather([str(s) for s in request.shards], out / "cache", one_survey=not request.survey)
     survey = request.survey or manifests[0].get("survey")
     if not survey:
         raise InputError("the shards do not name their survey: pass --survey")

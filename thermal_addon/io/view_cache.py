@@ -218,10 +218,18 @@ def _write_atomic(path: Path, data: bytes):
         raise
 
 
-def gather(shards, out_cache: Path) -> dict:
+def gather(shards, out_cache: Path, one_survey: bool = True) -> dict:
     """Copy (hard-link when possible) the cached views of several shard folders into one cache;
-    returns the shards' manifests. Shards whose samples differ (mesh, resolution, margins, ...)
-    are refused; the fusion mode is not in the samples, so shards of different modes can be fused."""
+    returns the shards' manifests. Refused, naming the shard, before anything is copied: a shard
+    given twice, shards whose samples differ (mesh, resolution, margins, ...), and with one_survey
+    shards that name different surveys (their views would be left out of the twin without a word).
+    The fusion mode is not in the samples, so shards of different modes can be fused."""
+    seen = {}
+    for shard in shards:
+        key = Path(shard).resolve()
+        if key in seen:
+            raise InputError(f"given twice (also as {seen[key]})", Path(shard))
+        seen[key] = shard
     manifests = []
     for shard in shards:
         m = Path(shard) / "cache" / MANIFEST
@@ -231,9 +239,18 @@ def gather(shards, out_cache: Path) -> dict:
         if manifest is None or "base" not in manifest:
             raise InputError("the shard's cache manifest is damaged (bake the shard again)", m)
         manifests.append(manifest)
-    bases = {m["base"] for m in manifests}
-    if len(bases) != 1 or len({m.get("layout") for m in manifests}) != 1:
-        raise InputError("the shards were baked with different settings or meshes; they cannot be fused")
+    first = manifests[0]
+    for shard, m in zip(shards, manifests):
+        if m["base"] != first["base"] or m.get("layout") != first.get("layout"):
+            said = sorted(k for k in set(m.get("settings", {})) | set(first.get("settings", {}))
+                          if m.get("settings", {}).get(k) != first.get("settings", {}).get(k) and k != "fusion")
+            which = f" ({', '.join(said)})" if said else ""
+            raise InputError(f"baked with other settings{which} or another mesh than {shards[0]}: "
+                             "only shards of one bake can be fused", Path(shard))
+        if one_survey and _same_path(m.get("survey")) != _same_path(first.get("survey")):
+            raise InputError(f"baked from the survey {m.get('survey')}, and {shards[0]} from {first.get('survey')}: "
+                             "only shards of one survey can be fused (--survey names it, if the shards name one "
+                             "survey at two paths)", Path(shard))
     out_cache.mkdir(parents=True, exist_ok=True)
     for shard in shards:
         for f in (Path(shard) / "cache").glob("*.npz"):
@@ -245,3 +262,8 @@ def gather(shards, out_cache: Path) -> dict:
             except OSError:
                 _write_atomic(dst, f.read_bytes())
     return manifests
+
+
+def _same_path(path):
+    """A manifest's survey path as one file is named wherever it was written from."""
+    return None if not path else str(Path(path).resolve())
