@@ -149,11 +149,13 @@ def run_bake(request: BakeRequest, require_cached: bool = False, extra: dict | N
     from ..io.outputs import check_output_folder
     from .run_key import input_paths, run_key, up_to_date
 
+    if request.cache_only and not request.use_cache:
+        raise InputError("--cache-only bakes the views into DIR/cache, which --no-cache turns off: give one of them")
     survey = request.overrides.applied(load_survey(request.survey))
     out = Path(request.out)
     check_output_folder(out, input_paths(survey))
     if request.whole_run:
-        key = run_key(survey, {"command": "bake", **(extra or {})}, out)
+        key = (extra or {}).get("run_key") or run_key(survey, {"command": "bake", **(extra or {})}, out)
         extra = {**(extra or {}), "run_key": key}
         report = None if request.force or not request.use_cache else up_to_date(out, key)
         if report is not None:  # decided before Blender is even imported
@@ -248,7 +250,8 @@ def blind_view_warnings(target, views, records, values_of=None, mesh_path=None) 
 @holds_output(lambda request, extra=None: request.out)
 def run_fuse(request: FuseRequest, extra: dict | None = None) -> dict:
     """Gather the view caches of shard folders into request.out and fuse them as one run would
-    (extra: more report keys, the cluster's for bake --cluster).
+    (extra: more report keys, the cluster's for bake --cluster, and its run_key: the twin keyed as
+    the local bake it equals).
 
     The shards' bake settings are taken from their cache manifests (the same cache keys, the same
     samples). The fusion mode is request.fusion when given; else the shards' mode when they agree;
@@ -284,5 +287,5 @@ def run_fuse(request: FuseRequest, extra: dict | None = None) -> dict:
     else:
         fusion, source = settings.get("fusion"), "the shards"
     overrides = Overrides(**{**{k: settings.get(k) for k in Overrides.names()}, "fusion": fusion})
-    return run_bake(BakeRequest(Path(survey), out, overrides), require_cached=True,
+    return run_bake(BakeRequest(Path(survey), out, overrides, force=request.force), require_cached=True,
                     extra={"fusion_from": source, **(extra or {})})

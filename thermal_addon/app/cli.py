@@ -118,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="bake even when DIR already holds this very run (the view cache is still used)")
     bake.add_argument("--cluster", metavar="ADDRESS",
                       help="spread view shards over this Dask scheduler (tcp://host:8786), then fuse here")
-    bake.add_argument("--shard-size", type=int, default=8, dest="shard_size", help="views per cluster task")
+    bake.add_argument("--shard-size", type=int, dest="shard_size",
+                      help=f"views per cluster task (default {ClusterRequest.shard_size})")
     bake.add_argument("--worker-python", dest="worker_python",
                       help="the Python with bpy on the cluster's workers (default: this one)")
     bake.add_argument("--cache-only", action="store_true", dest="cache_only",
@@ -385,19 +386,31 @@ def _overrides(args) -> Overrides:
 def _cmd_bake(args) -> int:
     request = BakeRequest(Path(args.survey), Path(args.out), _overrides(args), views=args.views,
                           use_cache=not args.no_cache, force=args.force, cache_only=args.cache_only)
-    if args.cluster:
+    if args.cluster is not None:
+        if not args.cluster.strip():
+            raise InputError("--cluster needs the Dask scheduler's address (tcp://HOST:8786)")
         if args.views or args.no_cache or args.cache_only:
-            raise InputError("--cluster shards the views itself (no --views) and needs the cache (no --no-cache)")
+            raise InputError("--cluster shards the views itself and fuses them here (no --views, no --cache-only), "
+                             "through the cache (no --no-cache)")
         from .cluster import bake_on_cluster
 
-        report = bake_on_cluster(ClusterRequest(request, args.cluster, args.shard_size, args.worker_python))
+        size = {} if args.shard_size is None else {"shard_size": args.shard_size}
+        report = bake_on_cluster(ClusterRequest(request, args.cluster, worker_python=args.worker_python, **size))
     else:
+        for given, flag in ((args.shard_size, "--shard-size"), (args.worker_python, "--worker-python")):
+            if given is not None:
+                raise InputError(f"{flag} is for --cluster (the views per cluster task, the workers' Python)")
         from .bake_run import run_bake
 
         report = run_bake(request)
     if report.get("up_to_date"):
         _emit(args, report, f"{report['out']}: up to date (the survey, its inputs, the settings and the code are "
                             "those of its last run): nothing to do; --force bakes it again")
+        return EXIT_OK
+    if request.cache_only:  # a shard: its views in its cache, no twin
+        cache = report.get("cache", {})
+        _emit(args, report, f"views {args.views or 'all'} in {cache.get('folder')}: {cache.get('views_baked', 0)} "
+                            f"baked, {cache.get('views_from_cache', 0)} there already (fuse makes the twin)")
         return EXIT_OK
     wall = report.get("timings", {}).get("wall_s")
     _emit(args, report, _flat_field_lines(report) + f"outputs in {report['out']}"

@@ -13,16 +13,19 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
 
 from ..base.errors import InputError
-from ..io.outputs import atomic_path, holds_output
+from ..io.outputs import atomic_path, check_output_folder, holds_output
 from .console import console
 from .requests import BakeRequest, ClusterRequest, FuseRequest
 
 LIBRARY_ROOT = Path(__file__).resolve().parents[2]  # the folder `python -m thermal_addon` runs from
+CONNECT_S = 30  # to reach the scheduler and hear it answer as one
+WORKER_WAIT_S = 120  # for the first worker to join a scheduler that has none
 
 
 def shard_specs(n_views: int, shard_size: int) -> list[str]:
@@ -40,28 +43,32 @@ def shard_command(python: str, request_file: Path) -> list[str]:
 def bake_on_cluster(request: ClusterRequest) -> dict:
     """Shards of request.bake over the Dask scheduler at request.address, then the fuse into its out."""
     try:
-        from distributed import Client, as_completed
+        from distributed import as_completed
     except ImportError:
         raise InputError('--cluster needs Dask: pip install "dask[distributed]"') from None
     from ..bake.pairing import pair_views
     from ..io.colmap import read_model
     from ..survey.schema import load_survey
     from .bake_run import resolved_survey, run_fuse
+    from .run_key import input_paths, run_key, up_to_date
 
     bake = request.bake
     overrides = bake.overrides
     survey = overrides.applied(load_survey(bake.survey))
+    out = Path(bake.out).resolve()
+    check_output_folder(out, input_paths(survey))  # before a shard's folder is made in it
+    key = run_key(survey, {"command": "bake"}, out)  # a local bake's: the cluster's twin is the same floats
+    if not bake.force:
+        report = up_to_date(out, key)
+        if report is not None:  # decided before any shard runs
+            return {**report, "up_to_date": True}
     if survey.bake.resolution == "auto":  # sized once here: every shard and the fuse bake the same texture
         survey, _ = resolved_survey(survey)
         overrides = replace(overrides, resolution=survey.bake.resolution)
     n = len(pair_views(survey, read_model(survey.colmap))[0])
-    out = Path(bake.out).resolve()
     specs = shard_specs(n, request.shard_size)
     shards = [out / "shards" / f"{k:04d}" for k in range(len(specs))]
-    try:
-        client = Client(request.address, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        raise InputError(f"--cluster {request.address}: cannot reach the Dask scheduler ({exc})") from None
+    client = _client(request.address)
     python = request.worker_python or sys.executable
     files = []
     for d, spec in zip(shards, specs):  # each shard's request, in its folder
@@ -71,6 +78,7 @@ def bake_on_cluster(request: ClusterRequest) -> dict:
         with atomic_path(files[-1]) as tmp:
             tmp.write_text(shard.to_json())
     with client:
+        _wait_for_a_worker(client, request.address)
         futures = [client.submit(subprocess.run, shard_command(python, f),
                                  capture_output=True, text=True, cwd=str(LIBRARY_ROOT), pure=False,
                                  key=f"thermal-shard-{spec}-{out}")
@@ -88,4 +96,45 @@ def bake_on_cluster(request: ClusterRequest) -> dict:
         tail = "\n".join((p.stderr or "").strip().splitlines()[-5:])
         raise RuntimeError(f"{len(failed)} of {len(done)} shards failed; views {spec}: exit {p.returncode}\n{tail}")
     cluster = {"address": str(request.address), "shards": len(shards), "worker_python": python}
-    return run_fuse(FuseRequest(tuple(shards), out, survey.path), extra={"cluster": cluster})  # in report.json too
+    return run_fuse(FuseRequest(tuple(shards), out, survey.path, force=True),  # the shards ran: fused, not "up to date"
+                    extra={"cluster": cluster, "run_key": key})
+
+
+def _client(address: str):
+    """A Dask client of the scheduler at `address`, or an InputError naming it. Dask's own timeout
+    bounds the TCP connection but not the handshake after it: a port where something else listens
+    (the dashboard's, a web server) held the client for good, and a garbled answer raised whatever
+    its decoding did (a MemoryError). So the client is made on a thread of its own, waited for
+    CONNECT_S, and left behind (a daemon) if it never answers."""
+    from distributed import Client
+
+    made = {}
+
+    def connect():
+        try:
+            made["client"] = Client(address, timeout="10s")
+        except Exception as exc:  # noqa: BLE001 - a bad address, a refused or garbled connection: all bad input
+            made["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask connect", daemon=True)
+    thread.start()
+    thread.join(CONNECT_S)
+    if thread.is_alive():
+        raise InputError(f"--cluster {address}: no Dask scheduler answered there in {CONNECT_S} s (the scheduler's "
+                         "address, as `dask scheduler` prints it: tcp://HOST:8786, not its dashboard's)")
+    if "error" in made:
+        raise InputError(f"--cluster {address}: cannot reach a Dask scheduler there ({made['error']})")
+    return made["client"]
+
+
+def _wait_for_a_worker(client, address: str):
+    """Returns once the scheduler has a worker; a scheduler without any for WORKER_WAIT_S is an
+    InputError (the shards would wait for good, saying nothing)."""
+    if client.scheduler_info().get("workers"):
+        return
+    console.line(f"waiting for a worker to join the scheduler at {address} (up to {WORKER_WAIT_S} s)")
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except TimeoutError:
+        raise InputError(f"--cluster {address}: the scheduler has no worker, and none joined in {WORKER_WAIT_S} s: "
+                         f"start one (dask worker {address})") from None

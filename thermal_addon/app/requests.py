@@ -88,6 +88,7 @@ class FuseRequest:
     out: Path
     survey: Path | None = None  # default: the survey the shards name
     fusion: str | None = None  # default: the shards' own mode, or the survey's when they differ
+    force: bool = False  # fused again even where out holds this very twin (bake --cluster --force)
 
 
 @dataclass(frozen=True)
