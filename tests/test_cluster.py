@@ -104,6 +104,9 @@ def test_two_worker_cluster_matches_a_local_run_and_is_then_up_to_date(blender, 
         first = _cli(*farm, "--shard-size", "3")
         again = _cli(*farm, "--shard-size", "3")  # nothing changed: up to date before any shard runs
         forced = _cli(*farm, "--shard-size", "4", "--force")
+        no_python = tmp_path / "no such python"
+        bad = _cli("bake", TINY, "--out", tmp_path / "bad", "--resolution", "256", "--cluster", address,
+                   "--worker-python", no_python)
     finally:
         _stop(processes)
     assert first.returncode == 0, f"{first.stdout}\n{first.stderr}\n{_logs(logs)}"
@@ -111,6 +114,7 @@ def test_two_worker_cluster_matches_a_local_run_and_is_then_up_to_date(blender, 
     assert first.stderr.count(" done, ") == 3, first.stderr  # each shard said on stderr as it finished
     assert again.returncode == 0 and "up to date" in again.stdout and " done, " not in again.stderr, again.stderr
     assert forced.returncode == 0 and forced.stderr.count(" done, ") == 2, forced.stderr
+    assert bad.returncode == 2 and f"--worker-python {no_python}: a worker cannot run it" in bad.stderr, bad.stderr
     report = json.loads((tmp_path / "farm" / "report.json").read_text())
     assert report["cache"]["views_from_cache"] == 8 and report["cache"]["views_baked"] == 0
     assert report["cluster"] == {"address": address, "shards": 2, "worker_python": sys.executable}

@@ -109,8 +109,11 @@ def test_a_damaged_output_is_baked_again_not_up_to_date(tiny, tmp_path, capsys, 
     out = tmp_path / "out"
     assert run(capsys, "bake", survey, "--out", out)[0] == 0
     first = (out / "temperature.exr").read_bytes()
+    (out / ".staging.killed").mkdir()  # what a run killed before its swap leaves
+    (out / ".staging.killed" / "temperature.exr").write_bytes(first)
     code, said, _ = run(capsys, "bake", survey, "--out", out)
     assert code == 0 and "up to date" in said  # untouched: nothing to do
+    assert not (out / ".staging.killed").exists()  # but the killed run's leftovers are gone
     exr = out / "temperature.exr"
     if damage == "cut to 200 bytes":
         exr.write_bytes(first[:200])

@@ -86,6 +86,8 @@ def bake_on_cluster(request: ClusterRequest) -> dict:
         spec_of = {f.key: spec for f, spec in zip(futures, specs)}
         started = time.perf_counter()
         for k, future in enumerate(as_completed(futures), start=1):  # each shard said as it finishes
+            if isinstance(future.exception(), OSError):  # the worker could not start the shard's process
+                raise InputError(f"--worker-python {python}: a worker cannot run it ({future.exception()})")
             status = "done" if future.result().returncode == 0 else f"FAILED (exit {future.result().returncode})"
             console.line(f"shard {k}/{len(futures)} (views {spec_of[future.key]}) {status}, "
                          f"{time.perf_counter() - started:.1f} s")

@@ -17,7 +17,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..io.outputs import INCOMPLETE, OUTPUTS_MANIFEST, intact_outputs
+from ..io.outputs import INCOMPLETE, OUTPUTS_MANIFEST, drop_leftover_stages, intact_outputs
 
 FORMAT = "thermal-twin-run-1"
 _PACKAGE = Path(__file__).resolve().parents[2]  # the extension: thermal_addon/, __init__.py, manifest
@@ -99,7 +99,9 @@ def run_key(survey, settings: dict, out: Path) -> str:
 
 
 def up_to_date(out: Path, key: str) -> dict | None:
-    """The folder's report when its last run had this key and all its files are there as written."""
+    """The folder's report when its last run had this key and all its files are there as written;
+    then the staging folders of runs killed in it since are dropped too (the caller holds the
+    folder: run_bake, bake_on_cluster), as a run that bakes drops them."""
     out = Path(out)
     try:
         report = json.loads((out / "report.json").read_text())
@@ -113,4 +115,5 @@ def up_to_date(out: Path, key: str) -> dict | None:
         return None
     if "report.json" not in files or not intact_outputs(out):  # every file that run swapped in, as it was written
         return None
+    drop_leftover_stages(out)
     return report

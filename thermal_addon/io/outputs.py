@@ -279,9 +279,7 @@ _live: set[str] = set()  # this process's staging folders still in use (not a ki
 def _private_stage(out: Path):
     check_output_folder(out)
     out.mkdir(parents=True, exist_ok=True)
-    for leftover in out.glob(".staging.*"):  # of runs killed before their swap: never part of the outputs
-        if str(leftover) not in _live:
-            shutil.rmtree(leftover, ignore_errors=True)
+    drop_leftover_stages(out)
     stage = Path(tempfile.mkdtemp(prefix=".staging.", dir=out))
     _live.add(str(stage))
     try:
@@ -289,6 +287,14 @@ def _private_stage(out: Path):
     finally:
         _live.discard(str(stage))
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def drop_leftover_stages(out: Path):
+    """The staging folders of runs killed before their swap (never part of the outputs) removed;
+    called by a run holding the folder (output_lock), also one that finds its twin up to date."""
+    for leftover in Path(out).glob(".staging.*"):
+        if str(leftover) not in _live:
+            shutil.rmtree(leftover, ignore_errors=True)
 
 
 def _swap_in(stage: Path, out: Path, whole_run: bool):
