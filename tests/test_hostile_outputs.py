@@ -30,6 +30,14 @@ def add_to(survey, table, text):
     survey.write_text(body.replace(f"[{table}]\n", f"[{table}]\n{text}\n", 1))
 
 
+def _tiny_twin(tiny, twin, capsys):
+    """The tiny survey copy baked at 64^2 into twin: (its survey file, twin)."""
+    survey = tiny / "survey.toml"
+    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
+    assert run(capsys, "bake", survey, "--out", twin)[0] == 0
+    return survey, twin
+
+
 # --- 1. a point twin from the COLMAP sparse points, beside a mesh -----------------------------------
 
 
@@ -74,10 +82,7 @@ def test_an_output_folder_holding_the_surveys_inputs_is_refused(tiny, tmp_path, 
 
 @pytest.mark.blender
 def test_report_into_a_folder_holding_the_twin_or_the_survey_is_refused(tiny, tmp_path, capsys):
-    survey = tiny / "survey.toml"
-    survey.write_text(survey.read_text().replace("resolution = 256", "resolution = 64"))
-    twin = tmp_path / "twin"
-    assert run(capsys, "bake", survey, "--out", twin)[0] == 0
+    survey, twin = _tiny_twin(tiny, tmp_path / "twin", capsys)
     before = snapshot(tmp_path)
     for out in (tmp_path, tiny):
         code, _, err = run(capsys, "report", twin, "--survey", survey, "--out", out)
@@ -257,6 +262,9 @@ def test_ortho_whose_png_is_a_folder_writes_nothing_and_keeps_the_previous_set(t
     assert snapshot(mosaic) == before and sorted(os.listdir(mosaic)) == sorted(ORTHO_SET)
     (mosaic / "ortho.png").rmdir()
     code, _, err = run(capsys, "ortho", tmp_path / "twin", "--gsd", "0.05", "--out", mosaic / "ortho.tif")
+    assert code == 2 and f"{mosaic / 'ortho.tif'}: is there already: --force replaces it" in err  # a user's set
+    assert snapshot(mosaic) == before
+    code, _, err = run(capsys, "ortho", tmp_path / "twin", "--gsd", "0.05", "--out", mosaic / "ortho.tif", "--force")
     assert code == 0, err
     assert sorted(os.listdir(mosaic)) == sorted(ORTHO_SET)
     assert all((mosaic / n).read_bytes()[:8] != b"previous" for n in ORTHO_SET)  # the whole new set
@@ -451,3 +459,39 @@ def test_the_swap_replaces_only_what_an_earlier_run_wrote(tmp_path):
             (stage / "mine.txt").write_text("run 3")
     assert (out / "mine.txt").read_text() == "mine" and (out / "b.txt").read_text() == "the user's b"
     assert (out / "a.txt").read_text() == "run 2"
+
+
+@pytest.mark.blender
+def test_export_replaces_a_file_only_with_force_and_never_the_twins_or_its_inputs(tiny, tmp_path, capsys):
+    """export wrote over whatever FILE named: a user's file, the twin's own report.json (every
+    command on the twin then failed), the survey file it was baked from."""
+    survey, twin = _tiny_twin(tiny, tmp_path / "twin", capsys)
+    mine = tmp_path / "mine.csv"
+    mine.write_text("my own table")
+    code, _, err = run(capsys, "export", twin, "--format", "csv", "--out", mine)
+    assert code == 2 and f"{mine}: is there already: --force replaces it" in err
+    assert mine.read_text() == "my own table"
+    assert run(capsys, "export", twin, "--format", "csv", "--out", mine, "--force")[0] == 0
+    assert mine.read_text().startswith("component")  # the twin's table now, as asked
+    kept = {p: p.read_bytes() for p in (twin / "report.json", survey, tiny / "thermal" / "view_00.exr")}
+    for target, said in ((twin / "report.json", "a file of the twin"), (survey, "an input of its survey"),
+                         (tiny / "thermal" / "view_00.exr", f"inside {(tiny / 'thermal').resolve()}"),
+                         (twin / "projectors" / "x.glb", "inside")):
+        code, _, err = run(capsys, "export", twin, "--format", "ifc", "--out", target, "--force")
+        assert code == 2 and f"{target}: is" in err and said in err, err
+    assert {p: p.read_bytes() for p in kept} == kept
+    code, _, err = run(capsys, "export", twin, "--format", "glb", "--out", tmp_path, "--force")
+    assert code == 2 and f"{tmp_path}: is a folder" in err
+
+
+@pytest.mark.blender
+def test_a_rebake_keeps_a_users_file_inside_the_projectors_folder(tiny, tmp_path, capsys):
+    """The projectors' folder is replaced whole by a rebake: a file of the user's in it was deleted."""
+    survey, twin = _tiny_twin(tiny, tmp_path / "twin", capsys)
+    notes = twin / "projectors" / "my_notes.txt"
+    notes.write_text("mine")
+    code, _, err = run(capsys, "bake", survey, "--out", twin, "--force")
+    assert code == 2 and f"{twin / 'projectors'}: holds my_notes.txt, which no earlier run wrote" in err
+    assert notes.read_text() == "mine"
+    notes.unlink()
+    assert run(capsys, "bake", survey, "--out", twin, "--force")[0] == 0

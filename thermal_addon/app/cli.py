@@ -179,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the views' ground footprints)")
     ortho.add_argument("--out", required=True, help="the GeoTIFF to write (ortho.png, .pgw, .prj and _legend.png "
                                                  "beside it)")
+    ortho.add_argument("--force", action="store_true", help="replace the set's files where they are already")
     ortho.add_argument("--json", action="store_true", help="machine-readable summary")
 
     prof = sub.add_parser("profile", help="every view's reading at a 3D point of a baked twin (mesh or points)")
@@ -194,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("twin", help="folder a bake wrote")
     export.add_argument("--format", required=True, choices=("glb", "ifc", "csv"))
     export.add_argument("--out", required=True, help="file to write")
+    export.add_argument("--force", action="store_true", help="replace FILE if it is already there")
     export.add_argument("--json", action="store_true", help="machine-readable summary")
     return parser
 
@@ -520,7 +522,7 @@ def _cmd_sequence(args) -> int:
 def _cmd_ortho(args) -> int:
     from .ortho_run import run_ortho
 
-    r = run_ortho(OrthoRequest(Path(args.twin), Path(args.out), args.gsd, args.bounds))
+    r = run_ortho(OrthoRequest(Path(args.twin), Path(args.out), args.gsd, args.bounds, force=args.force))
     w, s, e, n = r["bounds"]
     _emit(args, r, f"{r['width']} x {r['height']} pixels at {r['gsd']:g} in {r['crs']}, {100 * r['coverage']:.1f} % "
                    f"with a temperature ({r['value_range'][0]:.2f} to {r['value_range'][1]:.2f} {r['units']}; "
@@ -575,7 +577,7 @@ def _cmd_report(args) -> int:
 def _cmd_export(args) -> int:
     from .twin_commands import run_export
 
-    summary = run_export(ExportRequest(Path(args.twin), args.format, Path(args.out)))
+    summary = run_export(ExportRequest(Path(args.twin), args.format, Path(args.out), force=args.force))
     _emit(args, summary, f"wrote {summary['out']}")
     return EXIT_OK
 

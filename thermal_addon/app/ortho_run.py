@@ -43,6 +43,7 @@ from ..io.outputs import (
     display_range,
     holds_output,
     read_exr,
+    refuse_replacing,
     require_complete,
     staged_files,
     write_png,
@@ -226,7 +227,7 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float | None, b
         raise InputError("the orthomosaic is a GeoTIFF: its file name must end in .tif", out)
     if out.is_dir():
         raise InputError("this is a folder: give the GeoTIFF's file name", out)
-    files = [out, *(out.with_suffix(s) for s in (".png", ".pgw", ".prj")), out.with_name(out.stem + "_legend.png")]
+    files = ortho_files(out)
     check_file_targets(files)  # before the work, not after it
     crs = _crs(geo["crs"], out)
     rays = SceneRays(surface.vertices, surface.faces)
@@ -276,11 +277,19 @@ def write_ortho(surface: TwinSurface, geo: dict, out: Path, gsd: float | None, b
             "files": [p.name for p in (out, png, pgw, prj, legend_png)], "seconds": time.perf_counter() - started}
 
 
+def ortho_files(out: Path) -> list[Path]:
+    """The set an orthomosaic writes: the GeoTIFF, its PNG with world file and projection, the legend."""
+    return [out, *(out.with_suffix(s) for s in (".png", ".pgw", ".prj")), out.with_name(out.stem + "_legend.png")]
+
+
 def run_ortho(request: OrthoRequest) -> dict:
     """`thermal ortho TWIN`: the mosaic of a twin folder."""
+    from .twin_commands import kept_files
+
     started = time.perf_counter()
     folder = Path(request.twin)
     report, vertices, faces, uv, temperature, views = _read_twin(folder)
+    refuse_replacing(ortho_files(Path(request.out)), request.force, kept_files(folder, report))
     geo = report["georeference"]
     transform = Similarity.from_matrix(geo["matrix"])
     surface = TwinSurface(vertices, faces, uv[faces], temperature, views, transform,

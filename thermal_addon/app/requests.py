@@ -137,6 +137,7 @@ class OrthoRequest:
     gsd: float | None = None  # default: the views' ground sampling distance
     bounds: str | None = None  # "W,S,E,N" in the CRS (default: the twin and the views' footprints)
     use_cache: bool = True  # the views' decoded frames from the frame cache
+    force: bool = False  # replace files already where the set is written (never the twin's or its inputs)
 
 
 @dataclass(frozen=True)
@@ -166,6 +167,7 @@ class ExportRequest:
     twin: Path
     format: str
     out: Path
+    force: bool = False  # replace a file already at out (never the twin's own, or its survey's inputs)
 
 
 @dataclass(frozen=True)

@@ -100,6 +100,7 @@ def run_export(request: ExportRequest) -> dict:
         raise InputError("no report.json here (bake or report into this folder first)", Path(request.twin))
     report = read_json(report_path, what="twin's report.json")
     out = Path(request.out)
+    outputs.refuse_replacing([out], request.force, kept_files(Path(request.twin), report))
     if request.format == "csv":
         write_components_csv(out, report)
         return {"out": str(out), "format": "csv"}
@@ -116,3 +117,20 @@ def run_export(request: ExportRequest) -> dict:
                                     crs_extras(geo))
             return {"out": str(out), "format": "glb"}
         return {"out": str(out), "format": "ifc", "what": write_inspection_ifc(out, target, report)}
+
+
+def kept_files(twin: Path, report: dict) -> list[Path]:
+    """What a command writing beside a twin must never replace: the files its bake wrote, and
+    the inputs of the survey it names (where that survey still reads)."""
+    from .run_key import input_paths
+
+    kept = outputs.written_files(twin)
+    named = report.get("survey")
+    if named and Path(named).is_file():
+        from ..survey.schema import load_survey
+
+        try:
+            kept += [Path(named), *input_paths(load_survey(named))]
+        except InputError:  # a survey edited since into one that no longer reads: its file at least
+            kept.append(Path(named))
+    return kept

@@ -297,6 +297,31 @@ def drop_leftover_stages(out: Path):
             shutil.rmtree(leftover, ignore_errors=True)
 
 
+def written_files(folder: Path) -> list[Path]:
+    """The files and folders the last run swapped into `folder` (its outputs manifest)."""
+    return [Path(folder) / name for name in _previous_outputs(Path(folder))]
+
+
+def refuse_replacing(paths, force: bool, keep=()):
+    """Files a command writes where the user names them (export's FILE, ortho's set of five): one
+    that is, or lies inside, one of `keep` (a twin's own files, its survey's inputs) is refused
+    whatever --force says; one that exists is replaced only with force. An InputError naming it."""
+    keep = [Path(k).resolve() for k in keep]
+    for path in map(Path, paths):
+        where = path.resolve()
+        for k in keep:
+            if where == k or k in where.parents:
+                raise InputError(f"is {'' if where == k else 'inside '}{k}, a file of the twin or an input of its "
+                                 "survey: give another --out", path)
+    for path in map(Path, paths):
+        if path.is_dir():
+            raise InputError("is a folder: --out names the file to write", path)
+    if not force:
+        for path in map(Path, paths):
+            if path.exists():
+                raise InputError("is there already: --force replaces it, or give another --out", path)
+
+
 def _swap_in(stage: Path, out: Path, whole_run: bool):
     """The stage's files and folders (a folder is one output, replaced whole) into `out`: only
     what an earlier run of ours wrote is replaced or removed, never a user's file or folder."""
@@ -308,6 +333,15 @@ def _swap_in(stage: Path, out: Path, whole_run: bool):
             raise InputError("is a folder, where this run writes its output of that name: move it or give another "
                              "--out", target)
     refuse_unlisted(out, files=new)
+    recorded = _previous_digests(out)
+    for name in new:  # an earlier run's folder is replaced whole: only if it holds nothing but what it wrote
+        if (stage / name).is_dir() and (out / name).is_dir() and name in previous:
+            theirs = set(recorded.get(name, {}).get("files", {}))
+            extra = sorted(f.relative_to(out / name).as_posix() for f in (out / name).rglob("*")
+                           if f.is_file() and f.relative_to(out / name).as_posix() not in theirs)
+            if extra:
+                raise InputError(f"holds {extra[0]}, which no earlier run wrote, and this run replaces the folder "
+                                 "whole: move it, or give another --out", out / name)
     old = previous if whole_run else []
     # each file's size and digest, so a rerun can tell a damaged or replaced output from the one written
     digests = {} if whole_run else _previous_digests(out)
