@@ -495,3 +495,16 @@ def test_a_rebake_keeps_a_users_file_inside_the_projectors_folder(tiny, tmp_path
     assert notes.read_text() == "mine"
     notes.unlink()
     assert run(capsys, "bake", survey, "--out", twin, "--force")[0] == 0
+
+
+@pytest.mark.blender
+def test_validate_refuses_a_users_validation_json_before_the_bake(tiny, tmp_path, capsys):
+    """Refused only at the swap before, after the held-out work, with a cache folder left behind."""
+    survey = tiny / "survey.toml"
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "validation.json").write_text('{"mine": true}')
+    code, _, err = run(capsys, "validate", survey, "--holdout", "2", "--out", folder, "--resolution", "64")
+    assert code == 2 and f"{folder / 'validation.json'}: holds validation.json, which no earlier run wrote" in err
+    assert sorted(p.name for p in folder.iterdir()) == ["validation.json"]
+    assert (folder / "validation.json").read_text() == '{"mine": true}'

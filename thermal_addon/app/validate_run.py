@@ -136,6 +136,8 @@ def _validate_mesh(request: ValidateRequest, survey, out: Path, texels) -> dict:
         for note in scene_data.notes:
             console.warn(note)
         held = chosen_views([v.name for v in views], request.holdout, request.views)
+        # validate's own files, named once the held-out views are known: refused before the bake
+        outputs.refuse_unlisted(out, files=[VALIDATION_FILE, *(residual_file(views[k].name) for k in held)])
         cache = survey_cache(survey, out) if request.use_cache else None
         samples = []
         t_bake = time.perf_counter()
