@@ -508,3 +508,17 @@ def test_validate_refuses_a_users_validation_json_before_the_bake(tiny, tmp_path
     assert code == 2 and f"{folder / 'validation.json'}: holds validation.json, which no earlier run wrote" in err
     assert sorted(p.name for p in folder.iterdir()) == ["validation.json"]
     assert (folder / "validation.json").read_text() == '{"mine": true}'
+
+
+def test_a_users_file_named_incomplete_is_refused_not_deleted(tmp_path):
+    """INCOMPLETE marks a swap under way; a user's own file of that name was deleted by the swap."""
+    from thermal_twin.thermal_addon.base.errors import InputError
+    from thermal_twin.thermal_addon.io import outputs
+
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "INCOMPLETE").write_text("my list of things to finish")
+    with pytest.raises(InputError, match="INCOMPLETE: holds INCOMPLETE, which no run of ours wrote"):
+        with outputs.staged_outputs(out) as stage:
+            (stage / "a.txt").write_text("run")
+    assert (out / "INCOMPLETE").read_text() == "my list of things to finish" and not (out / "a.txt").exists()

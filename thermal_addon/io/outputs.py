@@ -195,6 +195,10 @@ def check_output_folder(out: Path, inputs=()):
     Nothing is made here: a run that fails later leaves no folder."""
     out = Path(out)
     refuse_holding_inputs(out, inputs)
+    marker = out / INCOMPLETE
+    if marker.is_file() and not _is_marker(marker):  # an ordinary name: the user's file, which a swap would delete
+        raise InputError(f"holds {INCOMPLETE}, which no run of ours wrote (a run marks its swap with a file of that "
+                         "name): move it, or give another --out", marker)
     probe = out
     while not probe.exists() and probe.parent != probe:
         probe = probe.parent
@@ -206,6 +210,14 @@ def check_output_folder(out: Path, inputs=()):
             pass
     except OSError as exc:
         raise InputError(f"the output folder cannot be written ({exc.strerror or exc})", out) from None
+
+
+def _is_marker(path: Path) -> bool:
+    """Whether `path` is a swap's INCOMPLETE marker (write_json of its files and pid)."""
+    try:
+        return isinstance(json.loads(path.read_text()).get("files"), list)
+    except (OSError, ValueError, AttributeError, UnicodeDecodeError):
+        return False
 
 
 def refuse_holding_inputs(out: Path, inputs):
