@@ -339,24 +339,25 @@ def _swap_in(stage: Path, out: Path, whole_run: bool):
     what an earlier run of ours wrote is replaced or removed, never a user's file or folder."""
     new = sorted(p.name for p in stage.iterdir())
     previous = _previous_outputs(out)
+    recorded = _previous_digests(out)
     for name in new:
         target = out / name
-        if target.is_dir() and not target.is_symlink() and not ((stage / name).is_dir() and name in previous):
+        if not target.is_dir() or target.is_symlink():
+            continue
+        if not ((stage / name).is_dir() and name in previous):
             raise InputError("is a folder, where this run writes its output of that name: move it or give another "
                              "--out", target)
+        # an earlier run's folder is replaced whole: only if it holds nothing but what that run wrote
+        theirs = set(recorded.get(name, {}).get("files", {}))
+        extra = sorted(rel for rel in (f.relative_to(target).as_posix() for f in target.rglob("*") if f.is_file())
+                       if rel not in theirs)
+        if extra:
+            raise InputError(f"holds {extra[0]}, which no earlier run wrote, and this run replaces the folder "
+                             "whole: move it, or give another --out", target)
     refuse_unlisted(out, files=new)
-    recorded = _previous_digests(out)
-    for name in new:  # an earlier run's folder is replaced whole: only if it holds nothing but what it wrote
-        if (stage / name).is_dir() and (out / name).is_dir() and name in previous:
-            theirs = set(recorded.get(name, {}).get("files", {}))
-            extra = sorted(f.relative_to(out / name).as_posix() for f in (out / name).rglob("*")
-                           if f.is_file() and f.relative_to(out / name).as_posix() not in theirs)
-            if extra:
-                raise InputError(f"holds {extra[0]}, which no earlier run wrote, and this run replaces the folder "
-                                 "whole: move it, or give another --out", out / name)
     old = previous if whole_run else []
     # each file's size and digest, so a rerun can tell a damaged or replaced output from the one written
-    digests = {} if whole_run else _previous_digests(out)
+    digests = {} if whole_run else dict(recorded)
     digests.update({name: output_record(stage / name) for name in new})
     write_json(out / INCOMPLETE, {"files": new, "pid": os.getpid()})
     retired = stage / ".retired"  # the previous run's folders, removed with the stage
